@@ -1,0 +1,343 @@
+//! The GPU handle: an adapter picked headlessly, or a device handed to us by an application.
+
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex};
+
+use crate::kernels::{Kernel, KernelKey};
+
+/// Errors from creating or querying a [`Gpu`].
+#[derive(Debug, thiserror::Error)]
+pub enum DeviceError {
+    /// No adapter matched the request (none at all, or none for `WGPU_BACKEND`/`WGPU_ADAPTER_NAME`).
+    #[error("no GPU adapter found (backends {backends}, adapter name filter {name_filter:?}); on a machine without a GPU install Mesa lavapipe: apt-get install -y mesa-vulkan-drivers libvulkan1")]
+    NoAdapter {
+        /// Backends that were searched.
+        backends: String,
+        /// The `WGPU_ADAPTER_NAME` filter, if set.
+        name_filter: Option<String>,
+    },
+    /// The adapter refused to create a device.
+    #[error("adapter {adapter:?} refused to create a device: {source}")]
+    RequestDevice {
+        /// The adapter's name.
+        adapter: String,
+        /// wgpu's reason.
+        #[source]
+        source: wgpu::RequestDeviceError,
+    },
+    /// A shader failed to compile into a pipeline.
+    #[error("kernel {kernel} ({file}) failed to build a pipeline: {message}")]
+    Pipeline {
+        /// Kernel entry point.
+        kernel: &'static str,
+        /// Shader file.
+        file: &'static str,
+        /// wgpu's validation message.
+        message: String,
+    },
+    /// A kernel needs more workgroup memory than the device grants.
+    #[error("kernel {kernel} needs {needed} bytes of workgroup memory, the device allows {limit}")]
+    WorkgroupMemory {
+        /// Kernel entry point.
+        kernel: &'static str,
+        /// Bytes the kernel declares.
+        needed: u32,
+        /// `max_compute_workgroup_storage_size`.
+        limit: u32,
+    },
+}
+
+/// Facts about the adapter that the engine plans with.
+#[derive(Debug, Clone)]
+pub struct AdapterSummary {
+    /// Adapter name (e.g. `llvmpipe (LLVM 15.0.6, 256 bits)`), or `"embedded device"` when the
+    /// device was handed in without its adapter.
+    pub name: String,
+    /// Driver name and version info.
+    pub driver: String,
+    /// Backend (Vulkan, Metal, ...).
+    pub backend: String,
+    /// Device type (CPU, discrete GPU, ...).
+    pub device_type: String,
+    /// Smallest and largest subgroup size the adapter reports (8 and 8 on lavapipe); `None` when unknown.
+    pub subgroup_size: Option<(u32, u32)>,
+}
+
+pub(crate) struct PipelineEntry {
+    pub pipeline: wgpu::ComputePipeline,
+    pub layout: wgpu::BindGroupLayout,
+}
+
+/// A wgpu device and queue plus the engine's pipeline cache.
+///
+/// Make one with [`Gpu::new`] (headless: picks an adapter) or [`Gpu::from_device`] (embedding:
+/// runs on the device an application already renders with). Cloning is cheap and shares the
+/// pipeline cache.
+#[derive(Clone)]
+pub struct Gpu {
+    device: Arc<wgpu::Device>,
+    queue: Arc<wgpu::Queue>,
+    summary: Arc<AdapterSummary>,
+    pipelines: Arc<Mutex<HashMap<KernelKey, Arc<PipelineEntry>>>>,
+    dummy: wgpu::Buffer,
+}
+
+impl std::fmt::Debug for Gpu {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Gpu")
+            .field("adapter", &self.summary.name)
+            .finish()
+    }
+}
+
+fn backends_from_env() -> wgpu::Backends {
+    wgpu::Backends::from_env().unwrap_or(wgpu::Backends::PRIMARY)
+}
+
+impl Gpu {
+    /// Picks an adapter and creates a device, headless.
+    ///
+    /// Honours `WGPU_BACKEND` (e.g. `vulkan`) and `WGPU_ADAPTER_NAME` (a case-insensitive
+    /// substring of the adapter name) like wgpu's own `util` helpers, and `WGPU_POWER_PREF`.
+    /// Requests the adapter's full limits and timestamp queries when available; logs the
+    /// adapter, driver and limits at `info` level.
+    pub fn new() -> Result<Self, DeviceError> {
+        pollster::block_on(Self::new_async())
+    }
+
+    /// Async form of [`Gpu::new`].
+    pub async fn new_async() -> Result<Self, DeviceError> {
+        let backends = backends_from_env();
+        let instance = wgpu::Instance::new(wgpu::InstanceDescriptor {
+            backends,
+            ..wgpu::InstanceDescriptor::new_without_display_handle_from_env()
+        });
+        let name_filter = std::env::var("WGPU_ADAPTER_NAME")
+            .ok()
+            .map(|s| s.to_lowercase());
+        let adapter = match &name_filter {
+            Some(filter) => instance
+                .enumerate_adapters(backends)
+                .await
+                .into_iter()
+                .find(|a| a.get_info().name.to_lowercase().contains(filter.as_str())),
+            None => instance
+                .request_adapter(&wgpu::RequestAdapterOptions {
+                    power_preference: wgpu::PowerPreference::from_env()
+                        .unwrap_or(wgpu::PowerPreference::HighPerformance),
+                    force_fallback_adapter: false,
+                    compatible_surface: None,
+                    apply_limit_buckets: false,
+                })
+                .await
+                .ok(),
+        };
+        let adapter = adapter.ok_or_else(|| DeviceError::NoAdapter {
+            backends: format!("{backends:?}"),
+            name_filter: name_filter.clone(),
+        })?;
+        let info = adapter.get_info();
+        let wanted =
+            wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::TIMESTAMP_QUERY_INSIDE_ENCODERS;
+        let features = adapter.features() & wanted;
+        let (device, queue) = adapter
+            .request_device(&wgpu::DeviceDescriptor {
+                label: Some("posefuse"),
+                required_features: features,
+                required_limits: adapter.limits(),
+                experimental_features: wgpu::ExperimentalFeatures::disabled(),
+                memory_hints: wgpu::MemoryHints::Performance,
+                trace: wgpu::Trace::Off,
+            })
+            .await
+            .map_err(|source| DeviceError::RequestDevice {
+                adapter: info.name.clone(),
+                source,
+            })?;
+        let summary = AdapterSummary {
+            name: info.name.clone(),
+            driver: format!("{} {}", info.driver, info.driver_info)
+                .trim()
+                .to_string(),
+            backend: format!("{:?}", info.backend),
+            device_type: format!("{:?}", info.device_type),
+            subgroup_size: (info.subgroup_max_size > 0)
+                .then_some((info.subgroup_min_size, info.subgroup_max_size)),
+        };
+        let gpu = Self::build(Arc::new(device), Arc::new(queue), summary);
+        let l = gpu.limits();
+        log::info!(
+            "adapter {} ({}, {}), driver {}; max storage binding {} B, max buffer {} B, {} workgroups/dim, {} B workgroup memory",
+            gpu.summary.name,
+            gpu.summary.backend,
+            gpu.summary.device_type,
+            gpu.summary.driver,
+            l.max_storage_buffer_binding_size,
+            l.max_buffer_size,
+            l.max_compute_workgroups_per_dimension,
+            l.max_compute_workgroup_storage_size
+        );
+        Ok(gpu)
+    }
+
+    /// Wraps a device an application already owns (for example the one its renderer uses).
+    ///
+    /// The engine plans with `device.limits()` and `device.features()`; timestamps are used
+    /// only if the device was created with `TIMESTAMP_QUERY` and `TIMESTAMP_QUERY_INSIDE_ENCODERS`.
+    pub fn from_device(device: Arc<wgpu::Device>, queue: Arc<wgpu::Queue>) -> Self {
+        let summary = AdapterSummary {
+            name: "embedded device".to_string(),
+            driver: String::new(),
+            backend: String::new(),
+            device_type: String::new(),
+            subgroup_size: None,
+        };
+        Self::build(device, queue, summary)
+    }
+
+    fn build(device: Arc<wgpu::Device>, queue: Arc<wgpu::Queue>, summary: AdapterSummary) -> Self {
+        // Bound in place of absent optional operands (a bias-free matmul, an unmasked softmax).
+        let dummy = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("posefuse dummy"),
+            size: 16,
+            usage: wgpu::BufferUsages::STORAGE,
+            mapped_at_creation: false,
+        });
+        Self {
+            device,
+            queue,
+            summary: Arc::new(summary),
+            pipelines: Arc::default(),
+            dummy,
+        }
+    }
+
+    /// The wgpu device.
+    pub fn device(&self) -> &Arc<wgpu::Device> {
+        &self.device
+    }
+
+    /// The wgpu queue.
+    pub fn queue(&self) -> &Arc<wgpu::Queue> {
+        &self.queue
+    }
+
+    /// The device's limits (what bindings, dispatches and buffers are checked against).
+    pub fn limits(&self) -> wgpu::Limits {
+        self.device.limits()
+    }
+
+    /// The device's enabled features.
+    pub fn features(&self) -> wgpu::Features {
+        self.device.features()
+    }
+
+    /// Adapter facts (name, driver, backend, subgroup size).
+    pub fn adapter(&self) -> &AdapterSummary {
+        &self.summary
+    }
+
+    /// Whether per-node GPU timestamps can be recorded.
+    pub fn supports_timestamps(&self) -> bool {
+        self.features().contains(
+            wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::TIMESTAMP_QUERY_INSIDE_ENCODERS,
+        )
+    }
+
+    pub(crate) fn dummy_buffer(&self) -> &wgpu::Buffer {
+        &self.dummy
+    }
+
+    /// Returns the cached pipeline for `key`, creating it on first use.
+    pub(crate) fn pipeline(&self, key: &KernelKey) -> Result<Arc<PipelineEntry>, DeviceError> {
+        let mut cache = self.pipelines.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some(entry) = cache.get(key) {
+            return Ok(entry.clone());
+        }
+        let kernel: &Kernel = key.kernel.info();
+        let limit = self.limits().max_compute_workgroup_storage_size;
+        if kernel.workgroup_bytes > limit {
+            return Err(DeviceError::WorkgroupMemory {
+                kernel: kernel.entry,
+                needed: kernel.workgroup_bytes,
+                limit,
+            });
+        }
+        let source = crate::kernels::shader_source(kernel.file);
+        let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let module = self
+            .device
+            .create_shader_module(wgpu::ShaderModuleDescriptor {
+                label: Some(kernel.file),
+                source: wgpu::ShaderSource::Wgsl(source.into()),
+            });
+        let entries: Vec<wgpu::BindGroupLayoutEntry> = kernel
+            .bindings
+            .iter()
+            .map(|&(binding, kind)| wgpu::BindGroupLayoutEntry {
+                binding,
+                visibility: wgpu::ShaderStages::COMPUTE,
+                ty: match kind {
+                    crate::kernels::BindingKind::Uniform => wgpu::BindingType::Buffer {
+                        ty: wgpu::BufferBindingType::Uniform,
+                        has_dynamic_offset: false,
+                        min_binding_size: None,
+                    },
+                    crate::kernels::BindingKind::Read => wgpu::BindingType::Buffer {
+                        ty: wgpu::BufferBindingType::Storage { read_only: true },
+                        has_dynamic_offset: false,
+                        min_binding_size: None,
+                    },
+                    crate::kernels::BindingKind::Write => wgpu::BindingType::Buffer {
+                        ty: wgpu::BufferBindingType::Storage { read_only: false },
+                        has_dynamic_offset: false,
+                        min_binding_size: None,
+                    },
+                },
+                count: None,
+            })
+            .collect();
+        let layout = self
+            .device
+            .create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+                label: Some(kernel.entry),
+                entries: &entries,
+            });
+        let pipeline_layout = self
+            .device
+            .create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+                label: Some(kernel.entry),
+                bind_group_layouts: &[Some(&layout)],
+                immediate_size: 0,
+            });
+        let constants = key.constants();
+        let pipeline = self
+            .device
+            .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                label: Some(kernel.entry),
+                layout: Some(&pipeline_layout),
+                module: &module,
+                entry_point: Some(kernel.entry),
+                compilation_options: wgpu::PipelineCompilationOptions {
+                    constants: &constants,
+                    zero_initialize_workgroup_memory: false,
+                },
+                cache: None,
+            });
+        if let Some(err) = pollster::block_on(scope.pop()) {
+            return Err(DeviceError::Pipeline {
+                kernel: kernel.entry,
+                file: kernel.file,
+                message: err.to_string(),
+            });
+        }
+        let entry = Arc::new(PipelineEntry { pipeline, layout });
+        cache.insert(key.clone(), entry.clone());
+        Ok(entry)
+    }
+
+    /// Number of distinct pipelines created so far (for tests of the cache).
+    pub fn cached_pipelines(&self) -> usize {
+        self.pipelines.lock().map(|c| c.len()).unwrap_or(0)
+    }
+}

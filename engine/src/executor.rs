@@ -1,0 +1,1237 @@
+//! Compiling and running graphs.
+//!
+//! Compiling schedules the nodes (builder order is topological; nodes no output depends on
+//! are dropped), plans buffers by liveness (an intermediate buffer freed after its last reader
+//! is reused by a later value of the same or smaller size; a node's output is allocated before
+//! its inputs are released, so no dispatch binds one buffer both read-only and read-write),
+//! uploads weights, creates pipelines once through the [`Gpu`]'s cache, and writes every
+//! dispatch's parameters into one uniform buffer and its bind group, once.
+//!
+//! Running copies inputs in, records every dispatch into one command encoder and submits it
+//! once. Running the same [`CompiledGraph`] again allocates nothing.
+
+use std::collections::HashMap;
+use std::sync::Arc;
+
+use crate::device::{DeviceError, Gpu, PipelineEntry};
+use crate::graph::{Graph, Op, Value, ValueKind};
+use crate::kernels::{KernelId, KernelKey, Params};
+use crate::tensor::{storage_usages, DType, PendingDownload, Shape, Tensor, TensorError};
+
+/// Errors from compiling or running a graph.
+#[derive(Debug, thiserror::Error)]
+pub enum ExecError {
+    /// Pipeline creation failed or a kernel does not fit the device.
+    #[error(transparent)]
+    Device(#[from] DeviceError),
+    /// A tensor is too large to bind on this device.
+    #[error("tensor {tensor} needs {bytes} bytes; this device binds at most {limit} bytes per storage buffer ({limit_name})")]
+    TooLarge {
+        /// The tensor (value or weight name).
+        tensor: String,
+        /// Its size.
+        bytes: u64,
+        /// The device limit.
+        limit: u64,
+        /// Which limit.
+        limit_name: &'static str,
+    },
+    /// A dispatch needs more workgroups than even a folded 2-D grid allows.
+    #[error("node {node} needs {groups} workgroups, more than {limit}² (max_compute_workgroups_per_dimension)")]
+    TooManyWorkgroups {
+        /// The node.
+        node: String,
+        /// Workgroups needed.
+        groups: u64,
+        /// Per-dimension limit.
+        limit: u32,
+    },
+    /// The graph still holds placeholders for weights that failed to load.
+    #[error("graph has {} weights that were not loaded: {}", .0.len(), .0.join(", "))]
+    MissingWeights(Vec<String>),
+    /// The graph has no outputs.
+    #[error("graph has no outputs: mark at least one value with Graph::output")]
+    NoOutputs,
+    /// No input of that name.
+    #[error("unknown input {name:?}; the graph's inputs are {known:?}")]
+    UnknownInput {
+        /// The name given.
+        name: String,
+        /// Declared inputs.
+        known: Vec<String>,
+    },
+    /// No output of that name.
+    #[error("unknown output {name:?}; the graph's outputs are {known:?}")]
+    UnknownOutput {
+        /// The name given.
+        name: String,
+        /// Declared outputs.
+        known: Vec<String>,
+    },
+    /// An input was never given data.
+    #[error("input {name:?} was not set before running")]
+    InputNotSet {
+        /// The input.
+        name: String,
+    },
+    /// Input data of the wrong size or type.
+    #[error("input {name:?}: expected {expected}, found {found}")]
+    InputMismatch {
+        /// The input.
+        name: String,
+        /// Expected shape/type.
+        expected: String,
+        /// What was given.
+        found: String,
+    },
+    /// A non-blocking run of this graph is still pending; wait for or drop its [`PendingRun`].
+    #[error("a submitted run of this graph is still pending; wait for it or drop it first")]
+    Busy,
+    /// The GPU did not finish.
+    #[error("waiting for the GPU failed: {0}")]
+    Poll(String),
+    /// Reading back failed.
+    #[error(transparent)]
+    Download(#[from] TensorError),
+}
+
+/// Memory and work accounting of a compiled graph.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct MemoryReport {
+    /// Op nodes scheduled.
+    pub nodes: usize,
+    /// Compute dispatches per run.
+    pub dispatches: usize,
+    /// Bytes all intermediate values would take with a buffer each.
+    pub intermediate_bytes_without_reuse: u64,
+    /// Bytes of intermediate buffers actually allocated (the peak, since buffers are reused).
+    pub peak_intermediate_bytes: u64,
+    /// Number of intermediate buffers allocated.
+    pub intermediate_buffers: usize,
+    /// Bytes of weights and constants.
+    pub weight_bytes: u64,
+    /// Bytes of input buffers.
+    pub input_bytes: u64,
+    /// Bytes of output buffers.
+    pub output_bytes: u64,
+}
+
+impl std::fmt::Display for MemoryReport {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let mib = |b: u64| b as f64 / (1024.0 * 1024.0);
+        write!(
+            f,
+            "{} nodes, {} dispatches; intermediates {:.2} MiB without reuse, {:.2} MiB peak with reuse ({} buffers); weights {:.2} MiB; inputs {:.2} MiB; outputs {:.2} MiB",
+            self.nodes,
+            self.dispatches,
+            mib(self.intermediate_bytes_without_reuse),
+            mib(self.peak_intermediate_bytes),
+            self.intermediate_buffers,
+            mib(self.weight_bytes),
+            mib(self.input_bytes),
+            mib(self.output_bytes)
+        )
+    }
+}
+
+/// GPU time of one node, from timestamp queries.
+#[derive(Clone, Debug)]
+pub struct NodeTiming {
+    /// Node name (scope path and op).
+    pub name: String,
+    /// Op kind.
+    pub op: &'static str,
+    /// GPU time in microseconds.
+    pub micros: f64,
+}
+
+/// Options for [`CompiledGraph::compile_with`].
+#[derive(Clone, Copy, Debug, Default)]
+pub struct CompileOptions {
+    /// Record GPU timestamps around every node (ignored if the device lacks timestamp queries).
+    pub profile: bool,
+}
+
+enum Bind {
+    Value(Value),
+    Dummy,
+}
+
+struct DispatchSpec {
+    key: KernelKey,
+    params: Params,
+    binds: Vec<Bind>,
+    groups: u64,
+}
+
+struct Dispatch {
+    pipeline: Arc<PipelineEntry>,
+    bind_group: wgpu::BindGroup,
+    grid: (u32, u32),
+    node: usize,
+}
+
+struct Slot {
+    name: String,
+    buffer: wgpu::Buffer,
+    byte_offset: u64,
+    shape: Shape,
+    dtype: DType,
+}
+
+struct OutputSlot {
+    slot: Slot,
+    staging: wgpu::Buffer,
+}
+
+struct Profiler {
+    queries: wgpu::QuerySet,
+    resolve: wgpu::Buffer,
+    staging: wgpu::Buffer,
+    /// Nodes with dispatches, in order (query pair i belongs to nodes[i]).
+    nodes: Vec<usize>,
+    recorded: bool,
+}
+
+/// A graph planned for one device: buffers, pipelines, bind groups and parameters are all
+/// created once; [`CompiledGraph::run`] only writes inputs and submits. `Send`, so it can be
+/// compiled on one thread and run on another.
+pub struct CompiledGraph {
+    gpu: Gpu,
+    dispatches: Vec<Dispatch>,
+    node_names: Vec<(String, &'static str)>,
+    inputs: Vec<Slot>,
+    inputs_set: Vec<bool>,
+    outputs: Vec<OutputSlot>,
+    _uniform: wgpu::Buffer,
+    report: MemoryReport,
+    profiler: Option<Profiler>,
+    in_flight: Arc<()>,
+}
+
+fn groups_for(count: usize, kernel: KernelId) -> u64 {
+    count.div_ceil(kernel.workgroup_size() as usize) as u64
+}
+
+fn elementwise_key(kernel: KernelId, op: u32) -> KernelKey {
+    KernelKey::new(kernel).with("OP", op)
+}
+
+/// Translates one node into kernel dispatches (offsets in elements, relative to each value's
+/// storage root).
+fn lower(graph: &Graph, node_index: usize) -> Vec<DispatchSpec> {
+    let node = &graph.nodes[node_index];
+    let out = node.output;
+    let off = |v: Value| graph.storage_of(v).1;
+    let numel = |v: Value| graph.values[v.0].shape.numel();
+    match &node.op {
+        Op::Unary { act } => {
+            let (code, param) = act.code();
+            let x = node.inputs[0];
+            let params = Params::default()
+                .dims8(&[])
+                .dims8(&[])
+                .dims8(&[])
+                .u(0)
+                .u(numel(out))
+                .u(off(x))
+                .u(0)
+                .u(off(out))
+                .f(param)
+                .u(1)
+                .u(0);
+            vec![DispatchSpec {
+                key: elementwise_key(KernelId::Unary, code),
+                params,
+                binds: vec![Bind::Value(x), Bind::Dummy, Bind::Value(out)],
+                groups: groups_for(numel(out), KernelId::Unary),
+            }]
+        }
+        Op::Binary {
+            op,
+            shape,
+            a_strides,
+            b_strides,
+            contiguous,
+        } => {
+            let (a, b) = (node.inputs[0], node.inputs[1]);
+            let params = Params::default()
+                .dims8(shape)
+                .dims8(a_strides)
+                .dims8(b_strides)
+                .u(shape.len())
+                .u(numel(out))
+                .u(off(a))
+                .u(off(b))
+                .u(off(out))
+                .f(0.0)
+                .u(*contiguous as usize)
+                .u(0);
+            vec![DispatchSpec {
+                key: elementwise_key(KernelId::Binary, *op as u32),
+                params,
+                binds: vec![Bind::Value(a), Bind::Value(b), Bind::Value(out)],
+                groups: groups_for(numel(out), KernelId::Binary),
+            }]
+        }
+        Op::Matmul {
+            m,
+            n,
+            k,
+            batch0,
+            batch1,
+            a,
+            b,
+            c_ld,
+            c_stride0,
+            c_stride1,
+            trans_b,
+            alpha,
+            act,
+            bias,
+        } => {
+            let (code, act_param) = act.code();
+            let tiles_n = n.div_ceil(MATMUL_COLS);
+            let tiles_m = m.div_ceil(MATMUL_ROWS);
+            let batch = batch0 * batch1;
+            let params = Params::default()
+                .u(*m)
+                .u(*n)
+                .u(*k)
+                .u(*batch1)
+                .u(a.offset)
+                .u(a.ld)
+                .u(a.stride0)
+                .u(a.stride1)
+                .u(b.offset)
+                .u(b.ld)
+                .u(b.stride0)
+                .u(b.stride1)
+                .u(off(out))
+                .u(*c_ld)
+                .u(*c_stride0)
+                .u(*c_stride1)
+                .u(bias.map(off).unwrap_or(0))
+                .u(tiles_n)
+                .u(tiles_m)
+                .u(batch)
+                .f(*alpha)
+                .f(act_param)
+                .u(0)
+                .u(0);
+            let key = KernelKey::new(KernelId::Matmul)
+                .with("TRANS_B", *trans_b as u32)
+                .with("HAS_BIAS", bias.is_some() as u32)
+                .with("ACT", code)
+                .with(
+                    "VEC_A",
+                    (a.ld % 4 == 0 && a.offset % 4 == 0 && a.stride0 % 4 == 0 && a.stride1 % 4 == 0)
+                        as u32,
+                );
+            let bias_bind = bias.map(Bind::Value).unwrap_or(Bind::Dummy);
+            vec![DispatchSpec {
+                key,
+                params,
+                binds: vec![
+                    Bind::Value(a.value),
+                    Bind::Value(b.value),
+                    bias_bind,
+                    Bind::Value(out),
+                ],
+                groups: (tiles_n * tiles_m * batch) as u64,
+            }]
+        }
+        Op::Softmax {
+            rows,
+            len,
+            scale,
+            mask,
+        } => {
+            let x = node.inputs[0];
+            let mut params = Params::default()
+                .u(*rows)
+                .u(*len)
+                .u(off(x))
+                .u(off(out))
+                .f(*scale);
+            let mut binds = vec![Bind::Value(x)];
+            match mask {
+                Some(m) => {
+                    params = params
+                        .u(1)
+                        .u(off(m.value))
+                        .u(m.dim1)
+                        .u(m.dim2)
+                        .u(m.strides[0])
+                        .u(m.strides[1])
+                        .u(m.strides[2])
+                        .u(m.col_stride);
+                    binds.push(Bind::Value(m.value));
+                }
+                None => {
+                    params = params.u(0).u(0).u(1).u(1).u(0).u(0).u(0).u(0);
+                    binds.push(Bind::Dummy);
+                }
+            }
+            binds.push(Bind::Value(out));
+            vec![DispatchSpec {
+                key: KernelKey::new(KernelId::Softmax),
+                params: params.u(0).u(0).u(0),
+                binds,
+                groups: *rows as u64,
+            }]
+        }
+        Op::LayerNorm {
+            rows,
+            len,
+            eps,
+            affine,
+        } => {
+            let x = node.inputs[0];
+            let (wb, bb, wo, bo) = match affine {
+                Some((w, b)) => (Bind::Value(*w), Bind::Value(*b), off(*w), off(*b)),
+                None => (Bind::Dummy, Bind::Dummy, 0, 0),
+            };
+            let params = Params::default()
+                .u(*rows)
+                .u(*len)
+                .u(off(x))
+                .u(off(out))
+                .u(wo)
+                .u(bo)
+                .f(*eps)
+                .u(affine.is_some() as usize);
+            vec![DispatchSpec {
+                key: KernelKey::new(KernelId::LayerNorm),
+                params,
+                binds: vec![Bind::Value(x), wb, bb, Bind::Value(out)],
+                groups: *rows as u64,
+            }]
+        }
+        Op::Copy { pieces } => pieces
+            .iter()
+            .map(|p| {
+                let src = node.inputs[p.input];
+                let count: usize = p.shape.iter().product();
+                let params = Params::default()
+                    .dims8(&p.shape)
+                    .dims8(&p.src_strides)
+                    .dims8(&p.dst_strides)
+                    .u(p.shape.len())
+                    .u(count)
+                    .u(off(src) + p.src_offset)
+                    .u(off(out) + p.dst_offset);
+                DispatchSpec {
+                    key: KernelKey::new(KernelId::StridedCopy),
+                    params,
+                    binds: vec![Bind::Value(src), Bind::Value(out)],
+                    groups: groups_for(count, KernelId::StridedCopy),
+                }
+            })
+            .collect(),
+        Op::Gather {
+            outer,
+            src_len,
+            index_count,
+            inner,
+        } => {
+            let (x, idx) = (node.inputs[0], node.inputs[1]);
+            let count = numel(out);
+            let params = Params::default()
+                .u(*outer)
+                .u(*src_len)
+                .u(*index_count)
+                .u(*inner)
+                .u(off(x))
+                .u(off(idx))
+                .u(off(out))
+                .u(count);
+            vec![DispatchSpec {
+                key: KernelKey::new(KernelId::Gather),
+                params,
+                binds: vec![Bind::Value(x), Bind::Value(idx), Bind::Value(out)],
+                groups: groups_for(count, KernelId::Gather),
+            }]
+        }
+        Op::Reduce {
+            op,
+            outer,
+            len,
+            inner,
+        } => vec![reduce_spec(
+            graph,
+            node_index,
+            elementwise_key(KernelId::Reduce, *op as u32),
+            *outer,
+            *len,
+            *inner,
+        )],
+        Op::Argmax { outer, len, inner } => vec![reduce_spec(
+            graph,
+            node_index,
+            KernelKey::new(KernelId::Argmax),
+            *outer,
+            *len,
+            *inner,
+        )],
+        Op::Im2col {
+            channels,
+            height,
+            width,
+            kernel,
+            stride,
+            padding,
+            out_hw,
+        } => {
+            let x = node.inputs[0];
+            let count = numel(out);
+            let params = Params::default()
+                .u(*channels)
+                .u(*height)
+                .u(*width)
+                .u(kernel[0])
+                .u(kernel[1])
+                .u(stride[0])
+                .u(stride[1])
+                .u(padding[0])
+                .u(padding[1])
+                .u(out_hw[0])
+                .u(out_hw[1])
+                .u(count)
+                .u(off(x))
+                .u(off(out))
+                .u(0)
+                .u(0);
+            vec![DispatchSpec {
+                key: KernelKey::new(KernelId::Im2col),
+                params,
+                binds: vec![Bind::Value(x), Bind::Value(out)],
+                groups: groups_for(count, KernelId::Im2col),
+            }]
+        }
+    }
+}
+
+fn reduce_spec(
+    graph: &Graph,
+    node_index: usize,
+    key: KernelKey,
+    outer: usize,
+    len: usize,
+    inner: usize,
+) -> DispatchSpec {
+    let node = &graph.nodes[node_index];
+    let (x, out) = (node.inputs[0], node.output);
+    let count = outer * inner;
+    let params = Params::default()
+        .u(outer)
+        .u(len)
+        .u(inner)
+        .u(count)
+        .u(graph.storage_of(x).1)
+        .u(graph.storage_of(out).1)
+        .u(0)
+        .u(0);
+    DispatchSpec {
+        key,
+        params,
+        binds: vec![Bind::Value(x), Bind::Value(out)],
+        groups: groups_for(count, KernelId::Reduce),
+    }
+}
+
+const UNIFORM_SLOT: u64 = 256;
+/// Tile of C one matmul workgroup owns (`ROWS`, `COLS` in matmul.wgsl).
+const MATMUL_ROWS: usize = 128;
+const MATMUL_COLS: usize = 8;
+
+impl CompiledGraph {
+    /// Compiles `graph` for `gpu`.
+    pub fn compile(gpu: &Gpu, graph: &Graph) -> Result<Self, ExecError> {
+        Self::compile_with(gpu, graph, CompileOptions::default())
+    }
+
+    /// Compiles with options (profiling).
+    pub fn compile_with(
+        gpu: &Gpu,
+        graph: &Graph,
+        options: CompileOptions,
+    ) -> Result<Self, ExecError> {
+        if graph.outputs.is_empty() {
+            return Err(ExecError::NoOutputs);
+        }
+        let nv = graph.values.len();
+        let root = |v: Value| graph.storage_of(v).0;
+
+        // Schedule: nodes some output depends on, in builder (topological) order.
+        let mut needed_node = vec![false; graph.nodes.len()];
+        let mut stack: Vec<Value> = graph.outputs.iter().map(|(_, v)| *v).collect();
+        let mut seen = vec![false; nv];
+        while let Some(v) = stack.pop() {
+            let r = root(v);
+            if std::mem::replace(&mut seen[r.0], true) {
+                continue;
+            }
+            if let ValueKind::Node(id) = graph.values[r.0].kind {
+                needed_node[id] = true;
+                stack.extend(graph.nodes[id].inputs.iter().copied());
+            }
+        }
+        let schedule: Vec<usize> = (0..graph.nodes.len()).filter(|&i| needed_node[i]).collect();
+
+        let missing: Vec<String> = (0..nv)
+            .filter(|&i| seen[i])
+            .filter_map(|i| match &graph.values[i].kind {
+                ValueKind::MissingWeight(n) => Some(n.clone()),
+                _ => None,
+            })
+            .collect();
+        if !missing.is_empty() {
+            return Err(ExecError::MissingWeights(missing));
+        }
+
+        let limits = gpu.limits();
+        let bind_limit = limits
+            .max_storage_buffer_binding_size
+            .min(limits.max_buffer_size);
+        let bytes_of =
+            |v: Value| (graph.values[v.0].shape.numel() * graph.values[v.0].dtype.size()) as u64;
+        let check_size = |v: Value| -> Result<u64, ExecError> {
+            let bytes = bytes_of(v);
+            if bytes > bind_limit {
+                let limit_name = if limits.max_storage_buffer_binding_size <= limits.max_buffer_size
+                {
+                    "max_storage_buffer_binding_size"
+                } else {
+                    "max_buffer_size"
+                };
+                return Err(ExecError::TooLarge {
+                    tensor: graph.values[v.0].name.clone(),
+                    bytes,
+                    limit: bind_limit,
+                    limit_name,
+                });
+            }
+            Ok(bytes)
+        };
+        let device = gpu.device();
+        let new_buffer = |label: &str, size: u64, usage: wgpu::BufferUsages| {
+            device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some(label),
+                size: size.max(16).next_multiple_of(4),
+                usage,
+                mapped_at_creation: false,
+            })
+        };
+
+        let mut report = MemoryReport {
+            nodes: schedule.len(),
+            ..Default::default()
+        };
+        let mut buffer_of: Vec<Option<wgpu::Buffer>> = vec![None; nv];
+
+        // Outputs: dedicated buffers an application may bind (vertex/index usage too).
+        let out_usage = storage_usages() | wgpu::BufferUsages::VERTEX | wgpu::BufferUsages::INDEX;
+        let mut outputs = Vec::new();
+        for (name, v) in &graph.outputs {
+            let r = root(*v);
+            let bytes = check_size(r)?;
+            if buffer_of[r.0].is_none() {
+                // An output that is an input or a weight is that same buffer, given output usage.
+                if matches!(graph.values[r.0].kind, ValueKind::Node(_)) {
+                    report.output_bytes += bytes;
+                }
+                buffer_of[r.0] = Some(new_buffer(name, bytes, out_usage));
+            }
+            let vb = bytes_of(*v);
+            let staging = new_buffer(
+                &format!("{name} readback"),
+                vb,
+                wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            );
+            let info = &graph.values[v.0];
+            outputs.push(OutputSlot {
+                slot: Slot {
+                    name: name.clone(),
+                    buffer: buffer_of[r.0].clone().expect("output buffer just created"),
+                    byte_offset: (graph.storage_of(*v).1 * 4) as u64,
+                    shape: info.shape.clone(),
+                    dtype: info.dtype,
+                },
+                staging,
+            });
+        }
+
+        // Inputs and weights.
+        let mut inputs = Vec::new();
+        for i in 0..nv {
+            if !seen[i] {
+                continue;
+            }
+            let v = Value(i);
+            match &graph.values[i].kind {
+                ValueKind::Input(name) => {
+                    let bytes = check_size(v)?;
+                    report.input_bytes += bytes;
+                    let b = buffer_of[i]
+                        .get_or_insert_with(|| new_buffer(name, bytes, storage_usages()))
+                        .clone();
+                    inputs.push(Slot {
+                        name: name.clone(),
+                        buffer: b,
+                        byte_offset: 0,
+                        shape: graph.values[i].shape.clone(),
+                        dtype: graph.values[i].dtype,
+                    });
+                }
+                ValueKind::Weight(words) => {
+                    let bytes = check_size(v)?;
+                    report.weight_bytes += bytes;
+                    let b = buffer_of[i]
+                        .get_or_insert_with(|| {
+                            new_buffer(&graph.values[i].name, bytes, storage_usages())
+                        })
+                        .clone();
+                    gpu.queue().write_buffer(&b, 0, bytemuck::cast_slice(words));
+                }
+                _ => {}
+            }
+        }
+        inputs.sort_by(|a, b| a.name.cmp(&b.name));
+
+        // Liveness of intermediate roots.
+        let mut last_use = vec![0usize; nv];
+        for (pos, &n) in schedule.iter().enumerate() {
+            for &inp in &graph.nodes[n].inputs {
+                let r = root(inp);
+                last_use[r.0] = last_use[r.0].max(pos);
+            }
+        }
+        // Pool: (size, buffer), free list by index.
+        let mut pool: Vec<(u64, wgpu::Buffer)> = Vec::new();
+        let mut free: Vec<usize> = Vec::new();
+        let mut holder: HashMap<usize, usize> = HashMap::new(); // value -> pool index
+        let mut release_at: Vec<Vec<usize>> = vec![Vec::new(); schedule.len()];
+        for (pos, &n) in schedule.iter().enumerate() {
+            let out = graph.nodes[n].output;
+            if buffer_of[out.0].is_none() {
+                let bytes = check_size(out)?;
+                report.intermediate_bytes_without_reuse += bytes;
+                // Best fit among free buffers at least this large.
+                let pick = free
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, &p)| pool[p].0 >= bytes)
+                    .min_by_key(|(_, &p)| pool[p].0)
+                    .map(|(i, _)| i);
+                let p = match pick {
+                    Some(i) => free.swap_remove(i),
+                    None => {
+                        pool.push((bytes, new_buffer("intermediate", bytes, storage_usages())));
+                        pool.len() - 1
+                    }
+                };
+                buffer_of[out.0] = Some(pool[p].1.clone());
+                holder.insert(out.0, p);
+                // A value nobody reads (kept only for its views' sake) dies right after its node.
+                let last = if last_use[out.0] > pos {
+                    last_use[out.0]
+                } else {
+                    pos
+                };
+                release_at[last].push(out.0);
+            }
+            for &v in &release_at[pos] {
+                if let Some(p) = holder.remove(&v) {
+                    free.push(p);
+                }
+            }
+        }
+        report.intermediate_buffers = pool.len();
+        report.peak_intermediate_bytes = pool.iter().map(|(s, _)| *s).sum();
+
+        // Dispatches: pipelines, uniform slots, bind groups.
+        let mut specs: Vec<(usize, DispatchSpec)> = Vec::new();
+        for &n in &schedule {
+            for s in lower(graph, n) {
+                specs.push((n, s));
+            }
+        }
+        report.dispatches = specs.len();
+        let align = (limits.min_uniform_buffer_offset_alignment as u64).max(UNIFORM_SLOT);
+        let uniform = new_buffer(
+            "dispatch parameters",
+            align * specs.len().max(1) as u64,
+            wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+        );
+        let mut uniform_data = vec![0u8; (align * specs.len().max(1) as u64) as usize];
+        let max_dim = limits.max_compute_workgroups_per_dimension;
+        let mut dispatches = Vec::with_capacity(specs.len());
+        for (i, (n, spec)) in specs.iter().enumerate() {
+            let bytes: &[u8] = bytemuck::cast_slice(&spec.params.0);
+            let at = i * align as usize;
+            uniform_data[at..at + bytes.len()].copy_from_slice(bytes);
+            let entry = gpu.pipeline(&spec.key)?;
+            let groups = spec.groups.max(1);
+            let x = groups.min(max_dim as u64);
+            let y = groups.div_ceil(x);
+            if y > max_dim as u64 {
+                return Err(ExecError::TooManyWorkgroups {
+                    node: graph.nodes[*n].name.clone(),
+                    groups,
+                    limit: max_dim,
+                });
+            }
+            let layout = spec.key.kernel.info().bindings;
+            let mut entries = vec![wgpu::BindGroupEntry {
+                binding: 0,
+                resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+                    buffer: &uniform,
+                    offset: at as u64,
+                    size: std::num::NonZeroU64::new(UNIFORM_SLOT),
+                }),
+            }];
+            for (bind, &(binding, _)) in spec.binds.iter().zip(layout.iter().skip(1)) {
+                let buffer = match bind {
+                    Bind::Value(v) => buffer_of[root(*v).0]
+                        .as_ref()
+                        .expect("every bound value has a buffer"),
+                    Bind::Dummy => gpu.dummy_buffer(),
+                };
+                entries.push(wgpu::BindGroupEntry {
+                    binding,
+                    resource: buffer.as_entire_binding(),
+                });
+            }
+            let bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+                label: Some(&graph.nodes[*n].name),
+                layout: &entry.layout,
+                entries: &entries,
+            });
+            dispatches.push(Dispatch {
+                pipeline: entry,
+                bind_group,
+                grid: (x as u32, y as u32),
+                node: *n,
+            });
+        }
+        gpu.queue().write_buffer(&uniform, 0, &uniform_data);
+
+        let profiler = if options.profile && gpu.supports_timestamps() {
+            let mut nodes: Vec<usize> = dispatches.iter().map(|d| d.node).collect();
+            nodes.dedup();
+            let count = (nodes.len() * 2) as u32;
+            let queries = device.create_query_set(&wgpu::QuerySetDescriptor {
+                label: Some("node timestamps"),
+                ty: wgpu::QueryType::Timestamp,
+                count,
+            });
+            let bytes = count as u64 * 8;
+            let resolve = new_buffer(
+                "timestamps",
+                bytes,
+                wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC,
+            );
+            let staging = new_buffer(
+                "timestamps readback",
+                bytes,
+                wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            );
+            Some(Profiler {
+                queries,
+                resolve,
+                staging,
+                nodes,
+                recorded: false,
+            })
+        } else {
+            None
+        };
+
+        let node_names = graph
+            .nodes
+            .iter()
+            .map(|n| (n.name.clone(), n.op.kind()))
+            .collect();
+        let inputs_set = vec![false; inputs.len()];
+        Ok(Self {
+            gpu: gpu.clone(),
+            dispatches,
+            node_names,
+            inputs,
+            inputs_set,
+            outputs,
+            _uniform: uniform,
+            report,
+            profiler,
+            in_flight: Arc::new(()),
+        })
+    }
+
+    /// Memory and dispatch accounting.
+    pub fn report(&self) -> &MemoryReport {
+        &self.report
+    }
+
+    /// The device this graph runs on.
+    pub fn gpu(&self) -> &Gpu {
+        &self.gpu
+    }
+
+    /// Input names and shapes.
+    pub fn inputs(&self) -> impl Iterator<Item = (&str, &[usize], DType)> {
+        self.inputs
+            .iter()
+            .map(|s| (s.name.as_str(), s.shape.dims(), s.dtype))
+    }
+
+    /// Output names and shapes.
+    pub fn outputs(&self) -> impl Iterator<Item = (&str, &[usize], DType)> {
+        self.outputs
+            .iter()
+            .map(|o| (o.slot.name.as_str(), o.slot.shape.dims(), o.slot.dtype))
+    }
+
+    fn input_index(&self, name: &str) -> Result<usize, ExecError> {
+        self.inputs
+            .iter()
+            .position(|s| s.name == name)
+            .ok_or_else(|| ExecError::UnknownInput {
+                name: name.into(),
+                known: self.inputs.iter().map(|s| s.name.clone()).collect(),
+            })
+    }
+
+    fn output_slot(&self, name: &str) -> Result<&OutputSlot, ExecError> {
+        self.outputs
+            .iter()
+            .find(|o| o.slot.name == name)
+            .ok_or_else(|| ExecError::UnknownOutput {
+                name: name.into(),
+                known: self.outputs.iter().map(|o| o.slot.name.clone()).collect(),
+            })
+    }
+
+    fn write_input_words(
+        &mut self,
+        name: &str,
+        words: &[u8],
+        len: usize,
+        dtype: DType,
+    ) -> Result<(), ExecError> {
+        let i = self.input_index(name)?;
+        let slot = &self.inputs[i];
+        if slot.dtype != dtype || slot.shape.numel() != len {
+            return Err(ExecError::InputMismatch {
+                name: name.into(),
+                expected: format!(
+                    "{:?} {} ({} elements)",
+                    slot.dtype,
+                    slot.shape,
+                    slot.shape.numel()
+                ),
+                found: format!("{dtype:?} data of {len} elements"),
+            });
+        }
+        self.gpu.queue().write_buffer(&slot.buffer, 0, words);
+        self.inputs_set[i] = true;
+        Ok(())
+    }
+
+    /// Writes f32 data into an input (takes effect at the next run).
+    pub fn set_input(&mut self, name: &str, data: &[f32]) -> Result<(), ExecError> {
+        self.write_input_words(name, bytemuck::cast_slice(data), data.len(), DType::F32)
+    }
+
+    /// Writes i32 data into an input.
+    pub fn set_input_i32(&mut self, name: &str, data: &[i32]) -> Result<(), ExecError> {
+        self.write_input_words(name, bytemuck::cast_slice(data), data.len(), DType::I32)
+    }
+
+    /// Copies a GPU tensor into an input, on the GPU (no host round trip).
+    pub fn set_input_tensor(&mut self, name: &str, tensor: &Tensor) -> Result<(), ExecError> {
+        let i = self.input_index(name)?;
+        let slot = &self.inputs[i];
+        if slot.dtype != tensor.dtype() || slot.shape != *tensor.shape() {
+            return Err(ExecError::InputMismatch {
+                name: name.into(),
+                expected: format!("{:?} {}", slot.dtype, slot.shape),
+                found: format!("{:?} {}", tensor.dtype(), tensor.shape()),
+            });
+        }
+        let mut enc = self
+            .gpu
+            .device()
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("input copy"),
+            });
+        enc.copy_buffer_to_buffer(
+            tensor.buffer(),
+            tensor.offset(),
+            &slot.buffer,
+            0,
+            tensor.size(),
+        );
+        self.gpu.queue().submit([enc.finish()]);
+        self.inputs_set[i] = true;
+        Ok(())
+    }
+
+    fn encode(&mut self, read: &[usize]) -> Result<wgpu::CommandBuffer, ExecError> {
+        if Arc::strong_count(&self.in_flight) > 1 {
+            return Err(ExecError::Busy);
+        }
+        if let Some(i) = self.inputs_set.iter().position(|s| !s) {
+            return Err(ExecError::InputNotSet {
+                name: self.inputs[i].name.clone(),
+            });
+        }
+        let device = self.gpu.device();
+        let mut enc = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
+            label: Some("posefuse run"),
+        });
+        match &mut self.profiler {
+            None => {
+                let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                    label: Some("graph"),
+                    timestamp_writes: None,
+                });
+                for d in &self.dispatches {
+                    pass.set_pipeline(&d.pipeline.pipeline);
+                    pass.set_bind_group(0, &d.bind_group, &[]);
+                    pass.dispatch_workgroups(d.grid.0, d.grid.1, 1);
+                }
+            }
+            Some(p) => {
+                let mut at = 0;
+                for (qi, &node) in p.nodes.iter().enumerate() {
+                    let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                        label: Some(&self.node_names[node].0),
+                        timestamp_writes: Some(wgpu::ComputePassTimestampWrites {
+                            query_set: &p.queries,
+                            beginning_of_pass_write_index: Some(2 * qi as u32),
+                            end_of_pass_write_index: Some(2 * qi as u32 + 1),
+                        }),
+                    });
+                    while at < self.dispatches.len() && self.dispatches[at].node == node {
+                        let d = &self.dispatches[at];
+                        pass.set_pipeline(&d.pipeline.pipeline);
+                        pass.set_bind_group(0, &d.bind_group, &[]);
+                        pass.dispatch_workgroups(d.grid.0, d.grid.1, 1);
+                        at += 1;
+                    }
+                }
+                enc.resolve_query_set(&p.queries, 0..(p.nodes.len() * 2) as u32, &p.resolve, 0);
+                enc.copy_buffer_to_buffer(&p.resolve, 0, &p.staging, 0, p.resolve.size());
+                p.recorded = true;
+            }
+        }
+        for &o in read {
+            let s = &self.outputs[o];
+            enc.copy_buffer_to_buffer(
+                &s.slot.buffer,
+                s.slot.byte_offset,
+                &s.staging,
+                0,
+                (s.slot.shape.numel() * 4) as u64,
+            );
+        }
+        Ok(enc.finish())
+    }
+
+    fn wait(&self) -> Result<(), ExecError> {
+        self.gpu
+            .device()
+            .poll(wgpu::PollType::wait_indefinitely())
+            .map(|_| ())
+            .map_err(|e| ExecError::Poll(e.to_string()))
+    }
+
+    /// Runs the graph once and waits for the GPU. Outputs stay on the GPU until read.
+    pub fn run(&mut self) -> Result<(), ExecError> {
+        let cmd = self.encode(&[])?;
+        self.gpu.queue().submit([cmd]);
+        self.wait()
+    }
+
+    /// Sets the given f32 inputs, then [`CompiledGraph::run`]s.
+    pub fn run_with(&mut self, inputs: &[(&str, &[f32])]) -> Result<(), ExecError> {
+        for (name, data) in inputs {
+            self.set_input(name, data)?;
+        }
+        self.run()
+    }
+
+    /// Runs and reads back the named outputs in the same submission (blocking).
+    pub fn run_and_read(&mut self, names: &[&str]) -> Result<RunOutputs, ExecError> {
+        self.submit(names)?.wait()
+    }
+
+    /// Non-blocking run: submits the work plus read-backs of `read` and returns at once. Poll
+    /// the [`PendingRun`] from a render loop; until it is finished or dropped this graph
+    /// refuses to run again ([`ExecError::Busy`]).
+    pub fn submit(&mut self, read: &[&str]) -> Result<PendingRun, ExecError> {
+        let mut idx = Vec::with_capacity(read.len());
+        for name in read {
+            let s = self.output_slot(name)?;
+            idx.push(
+                self.outputs
+                    .iter()
+                    .position(|o| std::ptr::eq(o, s))
+                    .unwrap_or(0),
+            );
+        }
+        let cmd = self.encode(&idx)?;
+        self.gpu.queue().submit([cmd]);
+        let downloads = idx
+            .iter()
+            .map(|&i| {
+                let o = &self.outputs[i];
+                let len = (o.slot.shape.numel() * 4) as u64;
+                (
+                    o.slot.name.clone(),
+                    o.slot.dtype,
+                    PendingDownload::with_len(
+                        self.gpu.clone(),
+                        o.staging.clone(),
+                        len,
+                        o.slot.name.clone(),
+                    ),
+                )
+            })
+            .collect();
+        Ok(PendingRun {
+            downloads,
+            _token: self.in_flight.clone(),
+        })
+    }
+
+    /// An output as a GPU tensor (its buffer, byte offset and size), for use without download.
+    pub fn output(&self, name: &str) -> Result<Tensor, ExecError> {
+        let s = &self.output_slot(name)?.slot;
+        Ok(Tensor::from_parts(
+            s.buffer.clone(),
+            s.byte_offset,
+            s.shape.clone(),
+            s.dtype,
+        ))
+    }
+
+    /// Reads an f32 output back (blocking), through the output's preallocated staging buffer.
+    pub fn read_output(&mut self, name: &str) -> Result<Vec<f32>, ExecError> {
+        Ok(bytemuck::cast_vec(self.read_words(name, DType::F32)?))
+    }
+
+    /// Reads an i32 output back (blocking).
+    pub fn read_output_i32(&mut self, name: &str) -> Result<Vec<i32>, ExecError> {
+        Ok(bytemuck::cast_vec(self.read_words(name, DType::I32)?))
+    }
+
+    fn read_words(&mut self, name: &str, dtype: DType) -> Result<Vec<u32>, ExecError> {
+        if Arc::strong_count(&self.in_flight) > 1 {
+            return Err(ExecError::Busy);
+        }
+        let o = self.output_slot(name)?;
+        if o.slot.dtype != dtype {
+            return Err(ExecError::InputMismatch {
+                name: name.into(),
+                expected: format!("{:?}", o.slot.dtype),
+                found: format!("a read as {dtype:?}"),
+            });
+        }
+        let len = (o.slot.shape.numel() * 4) as u64;
+        let mut enc = self
+            .gpu
+            .device()
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("read output"),
+            });
+        enc.copy_buffer_to_buffer(&o.slot.buffer, o.slot.byte_offset, &o.staging, 0, len);
+        self.gpu.queue().submit([enc.finish()]);
+        Ok(
+            PendingDownload::with_len(self.gpu.clone(), o.staging.clone(), len, name.into())
+                .wait()?,
+        )
+    }
+
+    /// Per-node GPU times of the last run, if compiled with profiling on a device with
+    /// timestamp queries; `None` otherwise.
+    pub fn timings(&mut self) -> Result<Option<Vec<NodeTiming>>, ExecError> {
+        let Some(p) = &self.profiler else {
+            return Ok(None);
+        };
+        if !p.recorded {
+            return Ok(None);
+        }
+        let words = PendingDownload::new(self.gpu.clone(), p.staging.clone(), "timestamps".into())
+            .wait()?;
+        let ticks: &[u64] = bytemuck::cast_slice(&words);
+        let period = self.gpu.queue().get_timestamp_period() as f64;
+        Ok(Some(
+            p.nodes
+                .iter()
+                .enumerate()
+                .map(|(i, &n)| NodeTiming {
+                    name: self.node_names[n].0.clone(),
+                    op: self.node_names[n].1,
+                    micros: ticks[2 * i + 1].saturating_sub(ticks[2 * i]) as f64 * period / 1000.0,
+                })
+                .collect(),
+        ))
+    }
+}
+
+/// Outputs read back by [`CompiledGraph::run_and_read`] or a [`PendingRun`].
+#[derive(Debug, Default, Clone)]
+pub struct RunOutputs {
+    values: HashMap<String, (DType, Vec<u32>)>,
+}
+
+impl RunOutputs {
+    /// An f32 output.
+    pub fn f32(&self, name: &str) -> Option<Vec<f32>> {
+        self.values
+            .get(name)
+            .filter(|(d, _)| *d == DType::F32)
+            .map(|(_, w)| bytemuck::cast_slice(w).to_vec())
+    }
+
+    /// An i32 output.
+    pub fn i32(&self, name: &str) -> Option<Vec<i32>> {
+        self.values
+            .get(name)
+            .filter(|(d, _)| *d == DType::I32)
+            .map(|(_, w)| bytemuck::cast_slice(w).to_vec())
+    }
+}
+
+/// A submitted run whose outputs are read when ready ([`CompiledGraph::submit`]).
+pub struct PendingRun {
+    downloads: Vec<(String, DType, PendingDownload)>,
+    _token: Arc<()>,
+}
+
+impl PendingRun {
+    /// Polls the device once (never blocks) and reports whether every requested output has landed.
+    pub fn is_ready(&self) -> bool {
+        self.downloads.iter().all(|(_, _, d)| d.is_ready())
+    }
+
+    /// Blocks until done and returns the outputs.
+    pub fn wait(self) -> Result<RunOutputs, ExecError> {
+        let mut values = HashMap::new();
+        for (name, dtype, d) in self.downloads {
+            values.insert(name, (dtype, d.wait()?));
+        }
+        Ok(RunOutputs { values })
+    }
+
+    /// Returns the outputs if ready, without blocking; otherwise gives the run back.
+    pub fn try_take(self) -> Result<Result<RunOutputs, ExecError>, PendingRun> {
+        if self.is_ready() {
+            Ok(self.wait())
+        } else {
+            Err(self)
+        }
+    }
+}

@@ -1,0 +1,54 @@
+//! # posefuse-engine
+//!
+//! The compute core of posefuse: a [`Gpu`] (a wgpu device, created headless or handed in by
+//! an application), [`Tensor`]s in GPU buffers, WGSL kernels (one `.wgsl` file per kernel
+//! family under `shaders/`), a [`Graph`] builder with shape checking, and the
+//! [`CompiledGraph`] executor that plans buffers, caches pipelines and runs a whole graph in
+//! one submission.
+//!
+//! Contract:
+//! - The engine never creates a device behind your back: [`Gpu::from_device`] runs on the
+//!   device you render with; [`Gpu::new`] is the headless convenience.
+//! - Semantics are PyTorch's (row-major NCHW / (B, N, C) layouts, op definitions); every op
+//!   is golden-tested against PyTorch.
+//! - Device limits are queried, never assumed: a tensor too large to bind, or a dispatch too
+//!   large to fold into the workgroup grid, is a typed error before any wgpu call could panic.
+//! - Models build graphs through [`Graph`] and [`nn`] layers; they never touch wgpu.
+
+#![warn(missing_docs)]
+
+pub mod device;
+pub mod executor;
+pub mod graph;
+pub mod kernels;
+pub mod nn;
+pub mod tensor;
+pub mod weights;
+
+pub use device::{AdapterSummary, DeviceError, Gpu};
+pub use executor::{
+    CompileOptions, CompiledGraph, ExecError, MemoryReport, NodeTiming, PendingRun, RunOutputs,
+};
+pub use graph::{Activation, BinaryOp, Graph, GraphError, ReduceOp, Value};
+pub use tensor::{DType, Shape, Tensor, TensorError, MAX_RANK};
+pub use weights::{ShapeMismatch, WeightError, WeightReader, Weights};
+
+/// The engine's errors in one type, for callers that do not need to tell them apart.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    /// Device creation or pipelines.
+    #[error(transparent)]
+    Device(#[from] DeviceError),
+    /// Graph construction.
+    #[error(transparent)]
+    Graph(#[from] GraphError),
+    /// Compiling or running.
+    #[error(transparent)]
+    Exec(#[from] ExecError),
+    /// Weights.
+    #[error(transparent)]
+    Weights(#[from] WeightError),
+    /// Tensors.
+    #[error(transparent)]
+    Tensor(#[from] TensorError),
+}

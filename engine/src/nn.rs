@@ -1,0 +1,335 @@
+//! PyTorch-compatible layers built from graph ops, loading `state_dict` keys through a
+//! [`WeightReader`]. Each layer has `load` (reads its keys under a prefix) and `forward`
+//! (adds nodes to a graph).
+
+use crate::graph::{Activation, Graph, GraphError, Value};
+use crate::weights::WeightReader;
+
+fn key(prefix: &str, name: &str) -> String {
+    if prefix.is_empty() {
+        name.to_string()
+    } else {
+        format!("{prefix}.{name}")
+    }
+}
+
+/// Reads `prefix.name` with the given shape into a graph weight (a placeholder if absent).
+pub fn param(
+    r: &mut WeightReader<'_>,
+    g: &mut Graph,
+    prefix: &str,
+    name: &str,
+    dims: &[usize],
+) -> Result<Value, GraphError> {
+    let k = key(prefix, name);
+    let data = r.read(&k, dims);
+    g.weight_or_placeholder(&k, dims, data)
+}
+
+/// `nn.Linear` (keys `weight` (out, in), `bias` (out)).
+#[derive(Clone, Debug)]
+pub struct Linear {
+    weight: Value,
+    bias: Option<Value>,
+}
+
+impl Linear {
+    /// Loads `prefix.weight` and, if `bias`, `prefix.bias`.
+    pub fn load(
+        r: &mut WeightReader<'_>,
+        g: &mut Graph,
+        prefix: &str,
+        in_features: usize,
+        out_features: usize,
+        bias: bool,
+    ) -> Result<Self, GraphError> {
+        let weight = param(r, g, prefix, "weight", &[out_features, in_features])?;
+        let bias = if bias {
+            Some(param(r, g, prefix, "bias", &[out_features])?)
+        } else {
+            None
+        };
+        Ok(Self { weight, bias })
+    }
+
+    /// From existing weight values.
+    pub fn from_values(weight: Value, bias: Option<Value>) -> Self {
+        Self { weight, bias }
+    }
+
+    /// `x Wᵀ + b`.
+    ///
+    /// # Shapes
+    /// `(..., in)` → `(..., out)`.
+    pub fn forward(&self, g: &mut Graph, x: Value) -> Result<Value, GraphError> {
+        g.linear(x, self.weight, self.bias, Activation::None)
+    }
+
+    /// `act(x Wᵀ + b)` with the activation fused into the matmul.
+    ///
+    /// # Shapes
+    /// `(..., in)` → `(..., out)`.
+    pub fn forward_act(
+        &self,
+        g: &mut Graph,
+        x: Value,
+        act: Activation,
+    ) -> Result<Value, GraphError> {
+        g.linear(x, self.weight, self.bias, act)
+    }
+}
+
+/// `nn.LayerNorm` over the last dimension (keys `weight`, `bias`).
+#[derive(Clone, Debug)]
+pub struct LayerNorm {
+    weight: Value,
+    bias: Value,
+    eps: f32,
+}
+
+impl LayerNorm {
+    /// Loads `prefix.weight` and `prefix.bias` of size `dim`.
+    pub fn load(
+        r: &mut WeightReader<'_>,
+        g: &mut Graph,
+        prefix: &str,
+        dim: usize,
+        eps: f32,
+    ) -> Result<Self, GraphError> {
+        Ok(Self {
+            weight: param(r, g, prefix, "weight", &[dim])?,
+            bias: param(r, g, prefix, "bias", &[dim])?,
+            eps,
+        })
+    }
+
+    /// Normalises the last dimension.
+    ///
+    /// # Shapes
+    /// `(..., dim)` → `(..., dim)`.
+    pub fn forward(&self, g: &mut Graph, x: Value) -> Result<Value, GraphError> {
+        g.layer_norm(x, Some(self.weight), Some(self.bias), self.eps)
+    }
+}
+
+/// timm `Mlp`: `fc1` → activation → `fc2`.
+#[derive(Clone, Debug)]
+pub struct Mlp {
+    fc1: Linear,
+    fc2: Linear,
+    act: Activation,
+}
+
+impl Mlp {
+    /// Loads `prefix.fc1` (dim → hidden) and `prefix.fc2` (hidden → dim).
+    pub fn load(
+        r: &mut WeightReader<'_>,
+        g: &mut Graph,
+        prefix: &str,
+        dim: usize,
+        hidden: usize,
+        act: Activation,
+    ) -> Result<Self, GraphError> {
+        Ok(Self {
+            fc1: Linear::load(r, g, &key(prefix, "fc1"), dim, hidden, true)?,
+            fc2: Linear::load(r, g, &key(prefix, "fc2"), hidden, dim, true)?,
+            act,
+        })
+    }
+
+    /// # Shapes
+    /// `(..., dim)` → `(..., dim)`.
+    pub fn forward(&self, g: &mut Graph, x: Value) -> Result<Value, GraphError> {
+        let h = self.fc1.forward_act(g, x, self.act)?;
+        self.fc2.forward(g, h)
+    }
+}
+
+/// `(B, N, H·d)` → `(B, H, N, d)`.
+pub fn split_heads(g: &mut Graph, x: Value, heads: usize) -> Result<Value, GraphError> {
+    let s = g.shape(x).to_vec();
+    let (b, n, e) = (s[0] as isize, s[1] as isize, s[2]);
+    let x = g.reshape(x, &[b, n, heads as isize, (e / heads.max(1)) as isize])?;
+    g.permute(x, &[0, 2, 1, 3])
+}
+
+/// `(B, H, N, d)` → `(B, N, H·d)`.
+pub fn merge_heads(g: &mut Graph, x: Value) -> Result<Value, GraphError> {
+    let s = g.shape(x).to_vec();
+    let x = g.permute(x, &[0, 2, 1, 3])?;
+    g.reshape(x, &[s[0] as isize, s[2] as isize, (s[1] * s[3]) as isize])
+}
+
+/// `nn.MultiheadAttention(embed_dim, num_heads, kdim, vdim, batch_first=True)`.
+///
+/// Keys: `in_proj_weight` (3E, E) when `kdim = vdim = E`, otherwise `q_proj_weight` (E, E),
+/// `k_proj_weight` (E, kdim), `v_proj_weight` (E, vdim); `in_proj_bias` (3E) if biased;
+/// `out_proj.weight` (E, E), `out_proj.bias` (E).
+#[derive(Clone, Debug)]
+pub struct MultiheadAttention {
+    heads: usize,
+    q: Linear,
+    k: Linear,
+    v: Linear,
+    out: Linear,
+}
+
+impl MultiheadAttention {
+    /// Loads the keys under `prefix`.
+    pub fn load(
+        r: &mut WeightReader<'_>,
+        g: &mut Graph,
+        prefix: &str,
+        embed_dim: usize,
+        heads: usize,
+        kdim: usize,
+        vdim: usize,
+        bias: bool,
+    ) -> Result<Self, GraphError> {
+        let e = embed_dim;
+        if heads == 0 || e % heads != 0 {
+            return Err(GraphError::Shape {
+                node: key(prefix, "MultiheadAttention"),
+                what: "embed_dim".into(),
+                expected: format!("divisible by num_heads = {heads}"),
+                found: e.to_string(),
+            });
+        }
+        let (wq, wk, wv) = if kdim == e && vdim == e {
+            let k = key(prefix, "in_proj_weight");
+            match r.read(&k, &[3 * e, e]) {
+                Some(w) => {
+                    let n = e * e;
+                    (
+                        g.weight(&format!("{k}[q]"), &[e, e], w[..n].to_vec())?,
+                        g.weight(&format!("{k}[k]"), &[e, e], w[n..2 * n].to_vec())?,
+                        g.weight(&format!("{k}[v]"), &[e, e], w[2 * n..].to_vec())?,
+                    )
+                }
+                None => (
+                    g.weight_or_placeholder(&k, &[e, e], None)?,
+                    g.weight_or_placeholder(&k, &[e, e], None)?,
+                    g.weight_or_placeholder(&k, &[e, e], None)?,
+                ),
+            }
+        } else {
+            (
+                param(r, g, prefix, "q_proj_weight", &[e, e])?,
+                param(r, g, prefix, "k_proj_weight", &[e, kdim])?,
+                param(r, g, prefix, "v_proj_weight", &[e, vdim])?,
+            )
+        };
+        let (bq, bk, bv) = if bias {
+            let k = key(prefix, "in_proj_bias");
+            match r.read(&k, &[3 * e]) {
+                Some(b) => (
+                    Some(g.weight(&format!("{k}[q]"), &[e], b[..e].to_vec())?),
+                    Some(g.weight(&format!("{k}[k]"), &[e], b[e..2 * e].to_vec())?),
+                    Some(g.weight(&format!("{k}[v]"), &[e], b[2 * e..].to_vec())?),
+                ),
+                None => {
+                    let p = g.weight_or_placeholder(&k, &[e], None)?;
+                    (Some(p), Some(p), Some(p))
+                }
+            }
+        } else {
+            (None, None, None)
+        };
+        let out = Linear::load(r, g, &key(prefix, "out_proj"), e, e, bias)?;
+        Ok(Self {
+            heads,
+            q: Linear::from_values(wq, bq),
+            k: Linear::from_values(wk, bk),
+            v: Linear::from_values(wv, bv),
+            out,
+        })
+    }
+
+    /// `attn(query, key, value, attn_mask)[0]` with `batch_first=True`; `mask` is additive
+    /// and broadcasts to `(B, H, Nq, Nk)` (a `(Nq, Nk)` float mask as in PyTorch).
+    ///
+    /// # Shapes
+    /// `query (B, Nq, E)`, `key (B, Nk, kdim)`, `value (B, Nk, vdim)` → `(B, Nq, E)`.
+    pub fn forward(
+        &self,
+        g: &mut Graph,
+        query: Value,
+        key_in: Value,
+        value: Value,
+        mask: Option<Value>,
+    ) -> Result<Value, GraphError> {
+        let q = self.q.forward(g, query)?;
+        let k = self.k.forward(g, key_in)?;
+        let v = self.v.forward(g, value)?;
+        let (q, k, v) = (
+            split_heads(g, q, self.heads)?,
+            split_heads(g, k, self.heads)?,
+            split_heads(g, v, self.heads)?,
+        );
+        let o = g.scaled_dot_product_attention(q, k, v, mask, None)?;
+        let o = merge_heads(g, o)?;
+        self.out.forward(g, o)
+    }
+}
+
+/// timm `Attention`: fused `qkv` projection (3·dim), `proj` output projection.
+#[derive(Clone, Debug)]
+pub struct FusedQkvAttention {
+    heads: usize,
+    qkv: Linear,
+    proj: Linear,
+}
+
+impl FusedQkvAttention {
+    /// Loads `prefix.qkv.{weight,bias}` and `prefix.proj.{weight,bias}`.
+    pub fn load(
+        r: &mut WeightReader<'_>,
+        g: &mut Graph,
+        prefix: &str,
+        dim: usize,
+        heads: usize,
+        qkv_bias: bool,
+    ) -> Result<Self, GraphError> {
+        if heads == 0 || dim % heads != 0 {
+            return Err(GraphError::Shape {
+                node: key(prefix, "Attention"),
+                what: "dim".into(),
+                expected: format!("divisible by num_heads = {heads}"),
+                found: dim.to_string(),
+            });
+        }
+        Ok(Self {
+            heads,
+            qkv: Linear::load(r, g, &key(prefix, "qkv"), dim, 3 * dim, qkv_bias)?,
+            proj: Linear::load(r, g, &key(prefix, "proj"), dim, dim, true)?,
+        })
+    }
+
+    /// Self-attention exactly as timm: `qkv(x).reshape(B, N, 3, H, d).permute(2, 0, 3, 1, 4)`.
+    ///
+    /// # Shapes
+    /// `(B, N, dim)` → `(B, N, dim)`.
+    pub fn forward(&self, g: &mut Graph, x: Value) -> Result<Value, GraphError> {
+        let s = g.shape(x).to_vec();
+        let (b, n, c) = (s[0], s[1], s[2]);
+        let hd = c / self.heads;
+        let qkv = self.qkv.forward(g, x)?;
+        let qkv = g.reshape(
+            qkv,
+            &[b as isize, n as isize, 3, self.heads as isize, hd as isize],
+        )?;
+        let qkv = g.permute(qkv, &[2, 0, 3, 1, 4])?;
+        let q = g.narrow(qkv, 0, 0, 1)?;
+        let k = g.narrow(qkv, 0, 1, 1)?;
+        let v = g.narrow(qkv, 0, 2, 1)?;
+        let dims = [b as isize, self.heads as isize, n as isize, hd as isize];
+        let (q, k, v) = (
+            g.reshape(q, &dims)?,
+            g.reshape(k, &dims)?,
+            g.reshape(v, &dims)?,
+        );
+        let o = g.scaled_dot_product_attention(q, k, v, None, None)?;
+        let o = merge_heads(g, o)?;
+        self.proj.forward(g, o)
+    }
+}

@@ -1,0 +1,467 @@
+//! Weights from `.safetensors` files (memory-mapped), checked against what a model expects.
+//!
+//! Keys are the PyTorch `state_dict` names of the reference module. F32, F16, BF16 (and F64)
+//! are converted to f32 on load. A model reads its parameters through a [`WeightReader`],
+//! which records every missing key, unexpected key and shape mismatch and reports them all
+//! in one [`WeightError::Mismatch`].
+
+use std::collections::{BTreeMap, BTreeSet, HashMap};
+use std::fmt;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use safetensors::tensor::Dtype;
+
+/// One expected-versus-found shape disagreement.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ShapeMismatch {
+    /// The key.
+    pub name: String,
+    /// Shape the model expects.
+    pub expected: Vec<usize>,
+    /// Shape the file holds.
+    pub found: Vec<usize>,
+}
+
+/// Errors from opening or reading weight files.
+#[derive(Debug, thiserror::Error)]
+pub enum WeightError {
+    /// The file could not be opened or mapped.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The OS error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The file is not valid safetensors (truncated, bad header, offsets out of range).
+    #[error("{path}: not a valid safetensors file: {reason}")]
+    Parse {
+        /// The file.
+        path: PathBuf,
+        /// What the parser said.
+        reason: String,
+    },
+    /// A key appears in two of the files being merged.
+    #[error("key {key} is in both {first} and {second}")]
+    DuplicateKey {
+        /// The key.
+        key: String,
+        /// First file holding it.
+        first: PathBuf,
+        /// Second file holding it.
+        second: PathBuf,
+    },
+    /// A tensor of an element type that cannot be converted.
+    #[error("tensor {name}: dtype {found} is not supported here (expected {expected})")]
+    DType {
+        /// The key.
+        name: String,
+        /// What is accepted.
+        expected: &'static str,
+        /// What the file holds.
+        found: String,
+    },
+    /// A tensor that was asked for is not in the file(s).
+    #[error("tensor {name} not found")]
+    NotFound {
+        /// The key.
+        name: String,
+    },
+    /// An integer tensor holds a value that does not fit i32.
+    #[error("tensor {name}: value {value} does not fit in i32")]
+    IntRange {
+        /// The key.
+        name: String,
+        /// The value.
+        value: i64,
+    },
+    /// The checkpoint does not match the model: every problem at once.
+    #[error("{}", mismatch_message(.model, .missing, .unexpected, .shapes))]
+    Mismatch {
+        /// Which model was being loaded.
+        model: String,
+        /// Keys the model needs that the file lacks.
+        missing: Vec<String>,
+        /// Keys in the file the model does not use.
+        unexpected: Vec<String>,
+        /// Keys present with the wrong shape.
+        shapes: Vec<ShapeMismatch>,
+    },
+}
+
+fn mismatch_message(
+    model: &str,
+    missing: &[String],
+    unexpected: &[String],
+    shapes: &[ShapeMismatch],
+) -> String {
+    let mut parts = Vec::new();
+    if !missing.is_empty() {
+        parts.push(format!("{} missing: {}", missing.len(), missing.join(", ")));
+    }
+    if !unexpected.is_empty() {
+        parts.push(format!(
+            "{} unexpected: {}",
+            unexpected.len(),
+            unexpected.join(", ")
+        ));
+    }
+    if !shapes.is_empty() {
+        let s: Vec<String> = shapes
+            .iter()
+            .map(|m| format!("{} expected {:?} found {:?}", m.name, m.expected, m.found))
+            .collect();
+        parts.push(format!(
+            "{} shape mismatches: {}",
+            shapes.len(),
+            s.join(", ")
+        ));
+    }
+    format!("weights do not match {model}: {}", parts.join("; "))
+}
+
+#[derive(Debug, Clone)]
+struct Entry {
+    file: usize,
+    dtype: Dtype,
+    shape: Vec<usize>,
+    range: std::ops::Range<usize>,
+}
+
+enum Storage {
+    Mapped(memmap2::Mmap),
+    Owned(Vec<u8>),
+}
+
+impl Storage {
+    fn bytes(&self) -> &[u8] {
+        match self {
+            Storage::Mapped(m) => m,
+            Storage::Owned(v) => v,
+        }
+    }
+}
+
+struct Source {
+    path: PathBuf,
+    storage: Storage,
+}
+
+/// A set of named tensors from one or more safetensors files (merged; a key in two files is
+/// an error), or built in memory.
+#[derive(Clone)]
+pub struct Weights {
+    sources: Arc<Vec<Source>>,
+    entries: BTreeMap<String, Entry>,
+    metadata: HashMap<String, String>,
+}
+
+impl fmt::Debug for Weights {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("Weights")
+            .field("tensors", &self.entries.len())
+            .finish()
+    }
+}
+
+fn index_file(
+    path: &Path,
+    bytes: &[u8],
+    file: usize,
+) -> Result<(Vec<(String, Entry)>, HashMap<String, String>), WeightError> {
+    let parse = |e: safetensors::SafeTensorError| WeightError::Parse {
+        path: path.to_path_buf(),
+        reason: e.to_string(),
+    };
+    let st = safetensors::SafeTensors::deserialize(bytes).map_err(parse)?;
+    let (_, meta) = safetensors::SafeTensors::read_metadata(bytes).map_err(parse)?;
+    let base = bytes.as_ptr() as usize;
+    let entries = st
+        .iter()
+        .map(|(name, view)| {
+            let start = view.data().as_ptr() as usize - base;
+            let entry = Entry {
+                file,
+                dtype: view.dtype(),
+                shape: view.shape().to_vec(),
+                range: start..start + view.data().len(),
+            };
+            (name.to_string(), entry)
+        })
+        .collect();
+    Ok((entries, meta.metadata().clone().unwrap_or_default()))
+}
+
+impl Weights {
+    /// Memory-maps and indexes one safetensors file.
+    pub fn open(path: impl AsRef<Path>) -> Result<Self, WeightError> {
+        Self::open_many(&[path.as_ref()])
+    }
+
+    /// Memory-maps several files and merges their keys; a key found in two files is an error.
+    pub fn open_many<P: AsRef<Path>>(paths: &[P]) -> Result<Self, WeightError> {
+        let mut sources = Vec::new();
+        for p in paths {
+            let path = p.as_ref().to_path_buf();
+            let io = |source| WeightError::Io {
+                path: path.clone(),
+                source,
+            };
+            let file = std::fs::File::open(&path).map_err(io)?;
+            // SAFETY: the map is read-only; a file truncated underneath us would fault, which
+            // is the accepted contract of memory-mapped weights (the same as safetensors' own).
+            let map = unsafe { memmap2::Mmap::map(&file) }.map_err(io)?;
+            sources.push(Source {
+                path,
+                storage: Storage::Mapped(map),
+            });
+        }
+        Self::index(sources)
+    }
+
+    /// Parses safetensors bytes held in memory.
+    pub fn from_bytes(bytes: Vec<u8>, label: &str) -> Result<Self, WeightError> {
+        Self::index(vec![Source {
+            path: PathBuf::from(label),
+            storage: Storage::Owned(bytes),
+        }])
+    }
+
+    /// Builds weights from f32 tensors in memory (seeded test models, benchmarks).
+    pub fn from_f32(tensors: Vec<(String, Vec<usize>, Vec<f32>)>) -> Result<Self, WeightError> {
+        let mut bytes_store = Vec::with_capacity(tensors.len());
+        for (name, shape, data) in &tensors {
+            bytes_store.push((
+                name.clone(),
+                shape.clone(),
+                bytemuck::cast_slice::<f32, u8>(data).to_vec(),
+            ));
+        }
+        let mut views = Vec::with_capacity(bytes_store.len());
+        for (name, shape, bytes) in &bytes_store {
+            let view = safetensors::tensor::TensorView::new(Dtype::F32, shape.clone(), bytes)
+                .map_err(|e| WeightError::Parse {
+                    path: PathBuf::from(name),
+                    reason: e.to_string(),
+                })?;
+            views.push((name.clone(), view));
+        }
+        let bytes = safetensors::serialize(views, None).map_err(|e| WeightError::Parse {
+            path: PathBuf::from("<memory>"),
+            reason: e.to_string(),
+        })?;
+        Self::from_bytes(bytes, "<memory>")
+    }
+
+    fn index(sources: Vec<Source>) -> Result<Self, WeightError> {
+        let mut entries: BTreeMap<String, Entry> = BTreeMap::new();
+        let mut metadata = HashMap::new();
+        for (i, src) in sources.iter().enumerate() {
+            let (list, meta) = index_file(&src.path, src.storage.bytes(), i)?;
+            for (name, entry) in list {
+                if let Some(prev) = entries.get(&name) {
+                    return Err(WeightError::DuplicateKey {
+                        key: name,
+                        first: sources[prev.file].path.clone(),
+                        second: src.path.clone(),
+                    });
+                }
+                entries.insert(name, entry);
+            }
+            metadata.extend(meta);
+        }
+        Ok(Self {
+            sources: Arc::new(sources),
+            entries,
+            metadata,
+        })
+    }
+
+    /// All keys, sorted.
+    pub fn keys(&self) -> impl Iterator<Item = &str> {
+        self.entries.keys().map(String::as_str)
+    }
+
+    /// Whether a key exists.
+    pub fn contains(&self, name: &str) -> bool {
+        self.entries.contains_key(name)
+    }
+
+    /// The shape of a key, if present.
+    pub fn shape(&self, name: &str) -> Option<&[usize]> {
+        self.entries.get(name).map(|e| e.shape.as_slice())
+    }
+
+    /// The `__metadata__` string map of the file(s).
+    pub fn metadata(&self) -> &HashMap<String, String> {
+        &self.metadata
+    }
+
+    fn entry(&self, name: &str) -> Result<(&Entry, &[u8]), WeightError> {
+        let e = self
+            .entries
+            .get(name)
+            .ok_or_else(|| WeightError::NotFound {
+                name: name.to_string(),
+            })?;
+        Ok((e, &self.sources[e.file].storage.bytes()[e.range.clone()]))
+    }
+
+    /// Reads a float tensor as f32 (F32, F16, BF16 and F64 are converted).
+    pub fn f32(&self, name: &str) -> Result<(Vec<usize>, Vec<f32>), WeightError> {
+        let (e, bytes) = self.entry(name)?;
+        let data = match e.dtype {
+            Dtype::F32 => bytes
+                .chunks_exact(4)
+                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                .collect(),
+            Dtype::F16 => bytes
+                .chunks_exact(2)
+                .map(|c| half::f16::from_le_bytes([c[0], c[1]]).to_f32())
+                .collect(),
+            Dtype::BF16 => bytes
+                .chunks_exact(2)
+                .map(|c| half::bf16::from_le_bytes([c[0], c[1]]).to_f32())
+                .collect(),
+            Dtype::F64 => bytes
+                .chunks_exact(8)
+                .map(|c| {
+                    f64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]) as f32
+                })
+                .collect(),
+            other => {
+                return Err(WeightError::DType {
+                    name: name.to_string(),
+                    expected: "F32, F16, BF16 or F64",
+                    found: format!("{other:?}"),
+                })
+            }
+        };
+        Ok((e.shape.clone(), data))
+    }
+
+    /// Reads an integer tensor (I32, I64, U8, BOOL) as i32.
+    pub fn i32(&self, name: &str) -> Result<(Vec<usize>, Vec<i32>), WeightError> {
+        let (e, bytes) = self.entry(name)?;
+        let data = match e.dtype {
+            Dtype::I32 => bytes
+                .chunks_exact(4)
+                .map(|c| i32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                .collect(),
+            Dtype::I64 => bytes
+                .chunks_exact(8)
+                .map(|c| {
+                    let v = i64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]);
+                    i32::try_from(v).map_err(|_| WeightError::IntRange {
+                        name: name.to_string(),
+                        value: v,
+                    })
+                })
+                .collect::<Result<_, _>>()?,
+            Dtype::U8 | Dtype::BOOL => bytes.iter().map(|&b| b as i32).collect(),
+            other => {
+                return Err(WeightError::DType {
+                    name: name.to_string(),
+                    expected: "I32, I64, U8 or BOOL",
+                    found: format!("{other:?}"),
+                })
+            }
+        };
+        Ok((e.shape.clone(), data))
+    }
+}
+
+/// Reads a model's parameters from [`Weights`], collecting every problem instead of stopping
+/// at the first, so one error lists all missing keys, unexpected keys and shape mismatches.
+pub struct WeightReader<'a> {
+    weights: &'a Weights,
+    model: String,
+    used: BTreeSet<String>,
+    missing: Vec<String>,
+    shapes: Vec<ShapeMismatch>,
+    other: Option<WeightError>,
+}
+
+impl<'a> WeightReader<'a> {
+    /// Starts reading for `model` (named in the error).
+    pub fn new(weights: &'a Weights, model: &str) -> Self {
+        Self {
+            weights,
+            model: model.to_string(),
+            used: BTreeSet::new(),
+            missing: Vec::new(),
+            shapes: Vec::new(),
+            other: None,
+        }
+    }
+
+    /// Reads `name` expecting `shape`. On any problem the problem is recorded and `None` is
+    /// returned; the model keeps building so that [`WeightReader::finish`] can report all of them.
+    pub fn read(&mut self, name: &str, shape: &[usize]) -> Option<Vec<f32>> {
+        self.used.insert(name.to_string());
+        let Some(found) = self.weights.shape(name) else {
+            self.missing.push(name.to_string());
+            return None;
+        };
+        if found != shape {
+            self.shapes.push(ShapeMismatch {
+                name: name.to_string(),
+                expected: shape.to_vec(),
+                found: found.to_vec(),
+            });
+            return None;
+        }
+        match self.weights.f32(name) {
+            Ok((_, data)) => Some(data),
+            Err(e) => {
+                self.other.get_or_insert(e);
+                None
+            }
+        }
+    }
+
+    /// Whether the weights hold `name` (does not count as a use).
+    pub fn contains(&self, name: &str) -> bool {
+        self.weights.contains(name)
+    }
+
+    /// Shape of `name` in the weights, if present (does not count as a use).
+    pub fn shape_of(&self, name: &str) -> Option<&[usize]> {
+        self.weights.shape(name)
+    }
+
+    /// Marks keys under these prefixes as deliberately unused (e.g. a classifier head).
+    pub fn ignore_prefix(&mut self, prefix: &str) {
+        let keys: Vec<String> = self
+            .weights
+            .keys()
+            .filter(|k| k.starts_with(prefix))
+            .map(str::to_string)
+            .collect();
+        self.used.extend(keys);
+    }
+
+    /// Succeeds only if every expected key was present with the right shape and no key was left unused.
+    pub fn finish(self) -> Result<(), WeightError> {
+        if let Some(e) = self.other {
+            return Err(e);
+        }
+        let unexpected: Vec<String> = self
+            .weights
+            .keys()
+            .filter(|k| !self.used.contains(*k))
+            .map(str::to_string)
+            .collect();
+        if self.missing.is_empty() && unexpected.is_empty() && self.shapes.is_empty() {
+            return Ok(());
+        }
+        Err(WeightError::Mismatch {
+            model: self.model,
+            missing: self.missing,
+            unexpected,
+            shapes: self.shapes,
+        })
+    }
+}

@@ -1,0 +1,80 @@
+// Elementwise kernels: `unary` applies an activation, `binary` combines two tensors with NumPy
+// broadcasting (a broadcast dimension has stride 0).
+// requires: activation.wgsl
+
+struct Params {
+    shape: array<vec4<u32>, 2>,
+    a_strides: array<vec4<u32>, 2>,
+    b_strides: array<vec4<u32>, 2>,
+    rank: u32,
+    count: u32,
+    a_offset: u32,
+    b_offset: u32,
+    out_offset: u32,
+    param: f32,
+    contiguous: u32,
+    _pad: u32,
+}
+
+// Unary: activation code (see activation.wgsl). Binary: 0 add, 1 sub, 2 mul, 3 div, 4 max, 5 min, 6 pow.
+override OP: u32 = 0u;
+
+@group(0) @binding(0) var<uniform> params: Params;
+@group(0) @binding(1) var<storage, read> a: array<f32>;
+@group(0) @binding(2) var<storage, read> b: array<f32>;
+@group(0) @binding(3) var<storage, read_write> out: array<f32>;
+
+fn dim_of(v: array<vec4<u32>, 2>, i: u32) -> u32 {
+    return v[i / 4u][i % 4u];
+}
+
+fn flat_index(wid: vec3<u32>, nwg: vec3<u32>, lid: u32) -> u32 {
+    // Dispatches over 65535 workgroups are folded into a 2-D grid.
+    return (wid.x + wid.y * nwg.x) * 256u + lid;
+}
+
+@compute @workgroup_size(256)
+fn unary(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+         @builtin(local_invocation_index) lid: u32) {
+    let i = flat_index(wid, nwg, lid);
+    if (i >= params.count) {
+        return;
+    }
+    out[params.out_offset + i] = apply_activation(a[params.a_offset + i], OP, params.param);
+}
+
+fn combine(x: f32, y: f32) -> f32 {
+    switch OP {
+        case 1u: { return x - y; }
+        case 2u: { return x * y; }
+        case 3u: { return x / y; }
+        case 4u: { return max(x, y); }
+        case 5u: { return min(x, y); }
+        case 6u: { return pow(x, y); }
+        default: { return x + y; }
+    }
+}
+
+@compute @workgroup_size(256)
+fn binary(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+          @builtin(local_invocation_index) lid: u32) {
+    let i = flat_index(wid, nwg, lid);
+    if (i >= params.count) {
+        return;
+    }
+    var ia = i;
+    var ib = i;
+    if (params.contiguous == 0u) {
+        var rem = i;
+        ia = 0u;
+        ib = 0u;
+        for (var d = i32(params.rank) - 1; d >= 0; d = d - 1) {
+            let n = dim_of(params.shape, u32(d));
+            let idx = rem % n;
+            rem = rem / n;
+            ia = ia + idx * dim_of(params.a_strides, u32(d));
+            ib = ib + idx * dim_of(params.b_strides, u32(d));
+        }
+    }
+    out[params.out_offset + i] = combine(a[params.a_offset + ia], b[params.b_offset + ib]);
+}

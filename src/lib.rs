@@ -1,0 +1,8 @@
+//! # posefuse
+//!
+//! A GPU compute engine (wgpu, WGSL) for multimodal pose-estimation models. This facade
+//! re-exports the engine ([`engine`]) and the models ([`models`]); the `posefuse` binary is
+//! the command-line runner.
+
+pub use posefuse_engine as engine;
+pub use posefuse_models as models;

@@ -1,0 +1,68 @@
+//! Shared helpers of the GPU integration tests.
+#![allow(dead_code)]
+
+use std::path::PathBuf;
+use std::sync::OnceLock;
+
+use posefuse::engine::{Gpu, Weights};
+
+/// f32 tolerance of the golden tests: relative L2 error `‖got − want‖ / ‖want‖`.
+pub const REL_L2_TOL: f64 = 1e-4;
+
+/// The adapter every test runs on. No adapter is a test FAILURE, never a skip.
+pub fn gpu() -> Gpu {
+    static GPU: OnceLock<Gpu> = OnceLock::new();
+    GPU.get_or_init(|| match Gpu::new() {
+        Ok(g) => g,
+        Err(e) => panic!("no GPU adapter: the GPU tests cannot run ({e})"),
+    })
+    .clone()
+}
+
+pub fn fixture_path(name: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("tests")
+        .join("fixtures")
+        .join(name)
+}
+
+pub fn fixture(name: &str) -> Weights {
+    let path = fixture_path(name);
+    Weights::open(&path).unwrap_or_else(|e| {
+        panic!(
+            "fixture {}: {e} (regenerate with tools/ref)",
+            path.display()
+        )
+    })
+}
+
+/// (max absolute error, relative L2 error).
+pub fn errors(got: &[f32], want: &[f32]) -> (f64, f64) {
+    assert_eq!(got.len(), want.len(), "length mismatch");
+    let mut max_abs = 0f64;
+    let mut diff2 = 0f64;
+    let mut ref2 = 0f64;
+    for (&g, &w) in got.iter().zip(want) {
+        let d = (g as f64 - w as f64).abs();
+        let d = if d.is_nan() && !(g.is_nan() && w.is_nan()) {
+            f64::INFINITY
+        } else if d.is_nan() {
+            0.0
+        } else {
+            d
+        };
+        max_abs = max_abs.max(d);
+        diff2 += d * d;
+        ref2 += (w as f64) * (w as f64);
+    }
+    (max_abs, (diff2 / ref2.max(1e-30)).sqrt())
+}
+
+/// Asserts relative L2 error below `tol`, reporting both error measures.
+pub fn assert_close(what: &str, got: &[f32], want: &[f32], tol: f64) {
+    let (max_abs, rel) = errors(got, want);
+    assert!(
+        rel < tol,
+        "{what}: relative L2 error {rel:.3e} ≥ {tol:.0e} (max abs {max_abs:.3e})"
+    );
+}

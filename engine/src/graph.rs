@@ -712,6 +712,43 @@ impl Graph {
         self.permute(x, &perm)
     }
 
+    /// `torch.expand` materialised: size-1 dimensions repeated to `dims` (leading dims may be
+    /// added).
+    ///
+    /// # Shapes
+    /// `x` must broadcast to `dims`.
+    pub fn expand(&mut self, x: Value, dims: &[usize]) -> Result<Value, GraphError> {
+        let info = self.check(x)?.clone();
+        match broadcast(info.shape.dims(), dims) {
+            Some((out, src_strides, _)) if out == dims => {
+                let dst_strides = Shape::from_vec_unchecked(out.clone()).strides();
+                let piece = CopyPiece {
+                    input: 0,
+                    shape: out.clone(),
+                    src_offset: 0,
+                    src_strides,
+                    dst_offset: 0,
+                    dst_strides,
+                };
+                self.push_node(
+                    "expand",
+                    Op::Copy {
+                        pieces: vec![piece],
+                    },
+                    vec![x],
+                    out,
+                    info.dtype,
+                )
+            }
+            _ => Err(self.shape_err(
+                "expand",
+                "target",
+                format!("a shape {:?} broadcasts to", info.shape.dims()),
+                dims_string(dims),
+            )),
+        }
+    }
+
     /// `torch.narrow`: `length` entries of `dim` starting at `start`. A view when the result is
     /// contiguous (every dim before `dim` has size 1), otherwise a copy.
     ///

@@ -379,7 +379,7 @@ pub struct WeightReader<'a> {
     weights: &'a Weights,
     model: String,
     used: BTreeSet<String>,
-    missing: Vec<String>,
+    missing: Vec<(String, Vec<usize>)>,
     shapes: Vec<ShapeMismatch>,
     other: Option<WeightError>,
 }
@@ -402,7 +402,7 @@ impl<'a> WeightReader<'a> {
     pub fn read(&mut self, name: &str, shape: &[usize]) -> Option<Vec<f32>> {
         self.used.insert(name.to_string());
         let Some(found) = self.weights.shape(name) else {
-            self.missing.push(name.to_string());
+            self.missing.push((name.to_string(), shape.to_vec()));
             return None;
         };
         if found != shape {
@@ -443,6 +443,12 @@ impl<'a> WeightReader<'a> {
         self.used.extend(keys);
     }
 
+    /// Keys (with shapes) asked for but absent, in request order: reading a model against
+    /// empty [`Weights`] lists its whole parameter set.
+    pub fn missing(&self) -> &[(String, Vec<usize>)] {
+        &self.missing
+    }
+
     /// Succeeds only if every expected key was present with the right shape and no key was left unused.
     pub fn finish(self) -> Result<(), WeightError> {
         if let Some(e) = self.other {
@@ -459,9 +465,63 @@ impl<'a> WeightReader<'a> {
         }
         Err(WeightError::Mismatch {
             model: self.model,
-            missing: self.missing,
+            missing: self.missing.into_iter().map(|(n, _)| n).collect(),
             unexpected,
             shapes: self.shapes,
         })
+    }
+}
+
+/// Deterministic pseudo-random parameters, identical to `tools/ref/seeded.py`, so tests and
+/// demos can use full-size models whose weights are regenerated rather than committed.
+///
+/// Element `i` of tensor `key` is `u = splitmix64(fnv1a64(key) ^ seed, i)` mapped to
+/// `r = 2u - 1 ∈ [-1, 1)` with 24-bit resolution, then scaled by the tensor's role:
+/// 1-D `*weight` (norm scales) `1 + 0.1 r`; other 1-D (biases) `0.05 r`; `cls_token`,
+/// `pos_embed` and other tensors with leading dimension 1 `0.1 r`; everything else
+/// `r · sqrt(3 / fan_in)` with `fan_in = numel / shape[0]` (unit-variance activations).
+pub fn seeded_tensor(key: &str, shape: &[usize], seed: u64) -> Vec<f32> {
+    let mut h: u64 = 0xcbf29ce484222325;
+    for b in key.bytes() {
+        h ^= b as u64;
+        h = h.wrapping_mul(0x100000001b3);
+    }
+    let base = h ^ seed;
+    let numel: usize = shape.iter().product();
+    let scale_of = |r: f32| -> f32 {
+        if shape.len() == 1 {
+            if key.ends_with("weight") {
+                1.0 + 0.1 * r
+            } else {
+                0.05 * r
+            }
+        } else if shape.first() == Some(&1) {
+            0.1 * r
+        } else {
+            let fan_in = (numel / shape[0].max(1)).max(1) as f32;
+            r * (3.0 / fan_in).sqrt()
+        }
+    };
+    (0..numel as u64)
+        .map(|i| {
+            let mut z = base.wrapping_add((i + 1).wrapping_mul(0x9e3779b97f4a7c15));
+            z = (z ^ (z >> 30)).wrapping_mul(0xbf58476d1ce4e5b9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94d049bb133111eb);
+            z ^= z >> 31;
+            let u = (z >> 40) as f32 / (1u64 << 24) as f32;
+            scale_of(2.0 * u - 1.0)
+        })
+        .collect()
+}
+
+impl Weights {
+    /// Seeded weights (see [`seeded_tensor`]) for the given keys and shapes.
+    pub fn seeded(specs: &[(String, Vec<usize>)], seed: u64) -> Result<Self, WeightError> {
+        Self::from_f32(
+            specs
+                .iter()
+                .map(|(k, s)| (k.clone(), s.clone(), seeded_tensor(k, s, seed)))
+                .collect(),
+        )
     }
 }

@@ -1,1 +1,115 @@
-pub fn x() {}
+//! # posefuse-models
+//!
+//! One module per model. Each has a `Config` (deserialised from the runner's JSON), loads its
+//! parameters by their PyTorch `state_dict` keys through a [`WeightReader`], and builds an
+//! engine [`Graph`]; models never touch wgpu.
+//!
+//! [`build`] is the registry the `posefuse run` command drives: model name, JSON config,
+//! weights and input shapes in, a graph with named inputs and outputs out.
+
+#![warn(missing_docs)]
+
+use std::collections::HashMap;
+
+use posefuse_engine::{Graph, GraphError, WeightError, Weights};
+
+pub mod vit;
+
+pub use posefuse_engine::WeightReader;
+
+/// Errors from configuring or building a model.
+#[derive(Debug, thiserror::Error)]
+pub enum ModelError {
+    /// The JSON config is malformed or inconsistent.
+    #[error("config of {model}: {what}: expected {expected}, found {found}")]
+    Config {
+        /// The model.
+        model: &'static str,
+        /// The key or rule.
+        what: String,
+        /// What is accepted.
+        expected: String,
+        /// What was given.
+        found: String,
+    },
+    /// An input tensor is missing or has the wrong shape.
+    #[error("input {name:?} of {model}: expected {expected}, found {found}")]
+    Input {
+        /// The model.
+        model: &'static str,
+        /// The input.
+        name: String,
+        /// Expected shape.
+        expected: String,
+        /// What was given.
+        found: String,
+    },
+    /// No model of that name.
+    #[error("unknown model {name:?}; known models: {known}")]
+    UnknownModel {
+        /// The name given.
+        name: String,
+        /// The registry.
+        known: String,
+    },
+    /// The weights do not fit the model.
+    #[error(transparent)]
+    Weights(#[from] WeightError),
+    /// Graph construction failed (a shape error names the node).
+    #[error(transparent)]
+    Graph(#[from] GraphError),
+}
+
+/// Names of the models the runner knows.
+pub const MODELS: &[&str] = &["vit"];
+
+/// Builds the graph of `model` from its JSON config, weights and the shapes of the given
+/// input tensors (the batch size comes from the inputs).
+pub fn build(
+    model: &str,
+    config: &serde_json::Value,
+    weights: &Weights,
+    inputs: &HashMap<String, Vec<usize>>,
+) -> Result<Graph, ModelError> {
+    match model {
+        "vit" => vit::build_graph(&vit::Config::from_json(config)?, weights, inputs),
+        _ => Err(ModelError::UnknownModel {
+            name: model.to_string(),
+            known: MODELS.join(", "),
+        }),
+    }
+}
+
+/// Every parameter `model` reads for this config, with its shape, in load order (the model
+/// is built against empty weights and the reader's requests are collected).
+pub fn expected_weights(
+    model: &str,
+    config: &serde_json::Value,
+    inputs: &HashMap<String, Vec<usize>>,
+) -> Result<Vec<(String, Vec<usize>)>, ModelError> {
+    let empty = Weights::from_f32(Vec::new())?;
+    match model {
+        "vit" => vit::expected_weights(&vit::Config::from_json(config)?, &empty, inputs),
+        _ => Err(ModelError::UnknownModel {
+            name: model.to_string(),
+            known: MODELS.join(", "),
+        }),
+    }
+}
+
+pub(crate) fn input_shape<'a>(
+    model: &'static str,
+    inputs: &'a HashMap<String, Vec<usize>>,
+    name: &str,
+    expected: &str,
+) -> Result<&'a [usize], ModelError> {
+    inputs
+        .get(name)
+        .map(Vec::as_slice)
+        .ok_or_else(|| ModelError::Input {
+            model,
+            name: name.into(),
+            expected: expected.into(),
+            found: "no such tensor in the input file".into(),
+        })
+}

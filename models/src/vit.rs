@@ -1,0 +1,398 @@
+//! Vision Transformer image encoder, exactly timm's `VisionTransformer.forward_features`.
+//!
+//! Keys (timm `state_dict`): `patch_embed.proj.{weight,bias}`, `cls_token`, `pos_embed`,
+//! `blocks.{i}.{norm1,attn.qkv,attn.proj,norm2,mlp.fc1,mlp.fc2}.{weight,bias}`, `norm.*`.
+//! Classifier keys (`head.*`, `fc_norm.*`) are ignored. Every size (S/B/L/H) comes from the
+//! same code through [`Config`].
+
+use std::collections::HashMap;
+
+use posefuse_engine::nn::{self, FusedQkvAttention, LayerNorm, Mlp};
+use posefuse_engine::{Activation, Graph, Value, WeightReader, Weights};
+use serde::Deserialize;
+
+use crate::{input_shape, ModelError};
+
+fn default_eps() -> f32 {
+    1e-6
+}
+fn default_true() -> bool {
+    true
+}
+
+/// ViT configuration (the runner's JSON keys).
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Config {
+    /// Input `[H, W]` (non-square allowed, e.g. `[256, 192]`).
+    pub img_size: [usize; 2],
+    /// Patch size (kernel and stride of the patch embedding).
+    pub patch_size: usize,
+    /// Token width D.
+    pub embed_dim: usize,
+    /// Number of blocks.
+    pub depth: usize,
+    /// Attention heads (D must be divisible).
+    pub num_heads: usize,
+    /// MLP hidden width = `mlp_ratio · D`.
+    pub mlp_ratio: f32,
+    /// Bias on the fused qkv projection.
+    #[serde(default = "default_true")]
+    pub qkv_bias: bool,
+    /// Prepend a class token.
+    #[serde(default = "default_true")]
+    pub class_token: bool,
+    /// LayerNorm epsilon (timm uses 1e-6).
+    #[serde(default = "default_eps")]
+    pub ln_eps: f32,
+    /// Apply the final `norm` (timm: off when `global_pool='avg'` moves it to `fc_norm`).
+    #[serde(default = "default_true")]
+    pub final_norm: bool,
+}
+
+impl Config {
+    /// Parses the runner's JSON.
+    pub fn from_json(v: &serde_json::Value) -> Result<Self, ModelError> {
+        let cfg: Self = serde_json::from_value(v.clone()).map_err(|e| ModelError::Config {
+            model: "vit",
+            what: "JSON".into(),
+            expected: "the keys in the README's runner table".into(),
+            found: e.to_string(),
+        })?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// A timm size preset: `"small"` (384, 12 blocks, 6 heads), `"base"` (768, 12, 12),
+    /// `"large"` (1024, 24, 16) or `"huge"` (1280, 32, 16), MLP ratio 4.
+    pub fn preset(size: &str, img_size: [usize; 2], patch_size: usize) -> Option<Self> {
+        let (embed_dim, depth, num_heads) = match size {
+            "small" | "s" => (384, 12, 6),
+            "base" | "b" => (768, 12, 12),
+            "large" | "l" => (1024, 24, 16),
+            "huge" | "h" => (1280, 32, 16),
+            _ => return None,
+        };
+        Some(Self {
+            img_size,
+            patch_size,
+            embed_dim,
+            depth,
+            num_heads,
+            mlp_ratio: 4.0,
+            qkv_bias: true,
+            class_token: true,
+            ln_eps: 1e-6,
+            final_norm: true,
+        })
+    }
+
+    fn validate(&self) -> Result<(), ModelError> {
+        let err = |what: &str, expected: String, found: String| {
+            Err(ModelError::Config {
+                model: "vit",
+                what: what.into(),
+                expected,
+                found,
+            })
+        };
+        if self.patch_size == 0
+            || self
+                .img_size
+                .iter()
+                .any(|&s| s == 0 || s % self.patch_size != 0)
+        {
+            return err(
+                "img_size",
+                format!("positive multiples of patch_size {}", self.patch_size),
+                format!("{:?}", self.img_size),
+            );
+        }
+        if self.num_heads == 0 || self.embed_dim % self.num_heads != 0 {
+            return err(
+                "embed_dim",
+                format!("divisible by num_heads {}", self.num_heads),
+                self.embed_dim.to_string(),
+            );
+        }
+        if !(self.mlp_ratio > 0.0) {
+            return err("mlp_ratio", "positive".into(), self.mlp_ratio.to_string());
+        }
+        Ok(())
+    }
+
+    /// Patch grid (rows, columns).
+    pub fn grid(&self) -> (usize, usize) {
+        (
+            self.img_size[0] / self.patch_size,
+            self.img_size[1] / self.patch_size,
+        )
+    }
+
+    /// Tokens out: patches plus the class token.
+    pub fn tokens(&self) -> usize {
+        let (h, w) = self.grid();
+        h * w + self.class_token as usize
+    }
+
+    fn hidden(&self) -> usize {
+        (self.embed_dim as f32 * self.mlp_ratio) as usize
+    }
+}
+
+/// One pre-norm transformer block: `x + attn(norm1 x)`, then `x + mlp(norm2 x)`.
+struct Block {
+    norm1: LayerNorm,
+    attn: FusedQkvAttention,
+    norm2: LayerNorm,
+    mlp: Mlp,
+}
+
+impl Block {
+    fn new(
+        r: &mut WeightReader<'_>,
+        g: &mut Graph,
+        prefix: &str,
+        cfg: &Config,
+    ) -> Result<Self, ModelError> {
+        let d = cfg.embed_dim;
+        Ok(Self {
+            norm1: LayerNorm::load(r, g, &format!("{prefix}.norm1"), d, cfg.ln_eps)?,
+            attn: FusedQkvAttention::load(
+                r,
+                g,
+                &format!("{prefix}.attn"),
+                d,
+                cfg.num_heads,
+                cfg.qkv_bias,
+            )?,
+            norm2: LayerNorm::load(r, g, &format!("{prefix}.norm2"), d, cfg.ln_eps)?,
+            mlp: Mlp::load(
+                r,
+                g,
+                &format!("{prefix}.mlp"),
+                d,
+                cfg.hidden(),
+                Activation::Gelu,
+            )?,
+        })
+    }
+
+    fn forward(&self, g: &mut Graph, x: Value) -> Result<Value, ModelError> {
+        let h = self.norm1.forward(g, x)?;
+        let h = self.attn.forward(g, h)?;
+        let x = g.add(x, h)?;
+        let h = self.norm2.forward(g, x)?;
+        let h = self.mlp.forward(g, h)?;
+        Ok(g.add(x, h)?)
+    }
+}
+
+/// The encoder's parameters as graph values.
+pub struct VisionTransformer {
+    cfg: Config,
+    patch_weight: Value,
+    patch_bias: Value,
+    cls_token: Option<Value>,
+    pos_embed: Value,
+    blocks: Vec<Block>,
+    norm: Option<LayerNorm>,
+}
+
+fn key(prefix: &str, name: &str) -> String {
+    if prefix.is_empty() {
+        name.to_string()
+    } else {
+        format!("{prefix}.{name}")
+    }
+}
+
+impl VisionTransformer {
+    /// Reads the parameters under `prefix` (`""` for a bare timm checkpoint).
+    pub fn new(
+        r: &mut WeightReader<'_>,
+        g: &mut Graph,
+        prefix: &str,
+        cfg: &Config,
+    ) -> Result<Self, ModelError> {
+        let d = cfg.embed_dim;
+        let p = cfg.patch_size;
+        g.push_scope(if prefix.is_empty() { "vit" } else { prefix });
+        let patch_weight = nn::param(
+            r,
+            g,
+            &key(prefix, "patch_embed.proj"),
+            "weight",
+            &[d, 3, p, p],
+        )?;
+        let patch_bias = nn::param(r, g, &key(prefix, "patch_embed.proj"), "bias", &[d])?;
+        let cls_token = if cfg.class_token {
+            Some(nn::param(r, g, prefix, "cls_token", &[1, 1, d])?)
+        } else {
+            None
+        };
+        let pos_embed = nn::param(r, g, prefix, "pos_embed", &[1, cfg.tokens(), d])?;
+        let blocks = (0..cfg.depth)
+            .map(|i| Block::new(r, g, &key(prefix, &format!("blocks.{i}")), cfg))
+            .collect::<Result<Vec<_>, _>>()?;
+        let norm = if cfg.final_norm {
+            Some(LayerNorm::load(r, g, &key(prefix, "norm"), d, cfg.ln_eps)?)
+        } else {
+            None
+        };
+        r.ignore_prefix(&key(prefix, "head."));
+        r.ignore_prefix(&key(prefix, "fc_norm."));
+        g.pop_scope();
+        Ok(Self {
+            cfg: cfg.clone(),
+            patch_weight,
+            patch_bias,
+            cls_token,
+            pos_embed,
+            blocks,
+            norm,
+        })
+    }
+
+    /// `forward_features`: patch embedding, class token, position embedding, blocks, norm.
+    ///
+    /// # Shapes
+    /// `image (B, 3, H, W)` → `tokens (B, N, D)` with `N = (H/p)(W/p) + class_token`.
+    pub fn forward(&self, g: &mut Graph, image: Value) -> Result<Value, ModelError> {
+        let b = g.shape(image)[0];
+        let d = self.cfg.embed_dim;
+        let p = self.cfg.patch_size;
+        let (gh, gw) = self.cfg.grid();
+        let x = g.conv2d_tokens(
+            image,
+            self.patch_weight,
+            Some(self.patch_bias),
+            [p, p],
+            [0, 0],
+        )?;
+        let mut x = g.reshape(x, &[b as isize, (gh * gw) as isize, d as isize])?;
+        if let Some(cls) = self.cls_token {
+            let cls = g.expand(cls, &[b, 1, d])?;
+            x = g.concat(&[cls, x], 1)?;
+        }
+        x = g.add(x, self.pos_embed)?;
+        for (i, block) in self.blocks.iter().enumerate() {
+            g.push_scope(&format!("blocks.{i}"));
+            let y = block.forward(g, x);
+            g.pop_scope();
+            x = y?;
+        }
+        if let Some(norm) = &self.norm {
+            x = norm.forward(g, x)?;
+        }
+        Ok(x)
+    }
+}
+
+pub(crate) fn expected_weights(
+    cfg: &Config,
+    empty: &Weights,
+    inputs: &HashMap<String, Vec<usize>>,
+) -> Result<Vec<(String, Vec<usize>)>, ModelError> {
+    let _ = input_shape("vit", inputs, "image", "(B, 3, H, W)")?;
+    let mut g = Graph::new();
+    let mut r = WeightReader::new(empty, "vit");
+    VisionTransformer::new(&mut r, &mut g, "", cfg)?;
+    Ok(r.missing().to_vec())
+}
+
+/// The runner's graph: input `image (B, 3, H, W)`, output `tokens (B, N, D)`.
+pub fn build_graph(
+    cfg: &Config,
+    weights: &Weights,
+    inputs: &HashMap<String, Vec<usize>>,
+) -> Result<Graph, ModelError> {
+    let [h, w] = cfg.img_size;
+    let shape = input_shape("vit", inputs, "image", &format!("(B, 3, {h}, {w})"))?;
+    if shape.len() != 4 || shape[1] != 3 || shape[2] != h || shape[3] != w {
+        return Err(ModelError::Input {
+            model: "vit",
+            name: "image".into(),
+            expected: format!("(B, 3, {h}, {w})"),
+            found: format!("{shape:?}"),
+        });
+    }
+    let mut g = Graph::new();
+    let image = g.input("image", shape)?;
+    let mut r = WeightReader::new(weights, "vit");
+    let vit = VisionTransformer::new(&mut r, &mut g, "", cfg)?;
+    r.finish()?;
+    let tokens = vit.forward(&mut g, image)?;
+    g.output("tokens", tokens)?;
+    Ok(g)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn config_rejects_bad_sizes() {
+        let bad = serde_json::json!({"img_size": [250, 192], "patch_size": 16, "embed_dim": 64, "depth": 1, "num_heads": 4, "mlp_ratio": 4.0});
+        assert!(matches!(
+            Config::from_json(&bad),
+            Err(ModelError::Config { .. })
+        ));
+        let bad = serde_json::json!({"img_size": [256, 192], "patch_size": 16, "embed_dim": 65, "depth": 1, "num_heads": 4, "mlp_ratio": 4.0});
+        assert!(matches!(
+            Config::from_json(&bad),
+            Err(ModelError::Config { .. })
+        ));
+        let unknown = serde_json::json!({"img_size": [256, 192], "patch_size": 16, "embed_dim": 64, "depth": 1, "num_heads": 4, "mlp_ratio": 4.0, "typo": 1});
+        assert!(Config::from_json(&unknown).is_err());
+    }
+
+    #[test]
+    fn presets_have_timm_widths() {
+        let b = Config::preset("base", [256, 192], 16).unwrap();
+        assert_eq!(
+            (b.embed_dim, b.depth, b.num_heads, b.tokens()),
+            (768, 12, 12, 193)
+        );
+        assert!(Config::preset("giant", [224, 224], 16).is_none());
+    }
+
+    #[test]
+    fn missing_and_unexpected_keys_reported_together() {
+        let cfg = Config {
+            img_size: [32, 32],
+            patch_size: 16,
+            embed_dim: 8,
+            depth: 1,
+            num_heads: 2,
+            mlp_ratio: 2.0,
+            qkv_bias: true,
+            class_token: false,
+            ln_eps: 1e-6,
+            final_norm: true,
+        };
+        let w = Weights::from_f32(vec![
+            ("pos_embed".into(), vec![1, 4, 8], vec![0.0; 32]),
+            ("extra.weight".into(), vec![2], vec![0.0; 2]),
+            ("norm.weight".into(), vec![9], vec![0.0; 9]),
+        ])
+        .unwrap();
+        let mut inputs = HashMap::new();
+        inputs.insert("image".to_string(), vec![1, 3, 32, 32]);
+        match build_graph(&cfg, &w, &inputs) {
+            Err(ModelError::Weights(posefuse_engine::WeightError::Mismatch {
+                missing,
+                unexpected,
+                shapes,
+                ..
+            })) => {
+                assert!(missing.contains(&"blocks.0.attn.qkv.weight".to_string()));
+                assert_eq!(unexpected, vec!["extra.weight".to_string()]);
+                assert_eq!(shapes.len(), 1);
+                assert_eq!(shapes[0].name, "norm.weight");
+            }
+            Err(e) => panic!("wrong error {e}"),
+            Ok(_) => panic!("a graph was built from incomplete weights"),
+        }
+    }
+}

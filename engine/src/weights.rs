@@ -525,3 +525,150 @@ impl Weights {
         )
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use safetensors::tensor::TensorView;
+
+    fn file(tensors: &[(&str, Dtype, Vec<usize>, Vec<u8>)]) -> Vec<u8> {
+        let views: Vec<(String, TensorView<'_>)> = tensors
+            .iter()
+            .map(|(n, d, s, b)| (n.to_string(), TensorView::new(*d, s.clone(), b).unwrap()))
+            .collect();
+        safetensors::serialize(views, None).unwrap()
+    }
+
+    #[test]
+    fn half_precision_is_converted_to_f32() {
+        let vals = [1.5f32, -2.25, 0.0, 65504.0];
+        let f16: Vec<u8> = vals
+            .iter()
+            .flat_map(|v| half::f16::from_f32(*v).to_le_bytes())
+            .collect();
+        let bf16: Vec<u8> = vals
+            .iter()
+            .flat_map(|v| half::bf16::from_f32(*v).to_le_bytes())
+            .collect();
+        let w = Weights::from_bytes(
+            file(&[
+                ("a", Dtype::F16, vec![4], f16),
+                ("b", Dtype::BF16, vec![2, 2], bf16),
+            ]),
+            "mem",
+        )
+        .unwrap();
+        assert_eq!(w.f32("a").unwrap().1, vals.to_vec());
+        let (shape, b) = w.f32("b").unwrap();
+        assert_eq!(shape, vec![2, 2]);
+        assert_eq!(&b[..3], &vals[..3]);
+    }
+
+    #[test]
+    fn truncated_and_garbage_files_are_typed_errors() {
+        let bytes = file(&[("a", Dtype::F32, vec![8], vec![0u8; 32])]);
+        for cut in [0, 5, 8, 20, bytes.len() - 1] {
+            assert!(
+                matches!(
+                    Weights::from_bytes(bytes[..cut].to_vec(), "cut"),
+                    Err(WeightError::Parse { .. })
+                ),
+                "cut at {cut}"
+            );
+        }
+        assert!(matches!(
+            Weights::from_bytes(b"not a safetensors file at all".to_vec(), "junk"),
+            Err(WeightError::Parse { .. })
+        ));
+        assert!(matches!(
+            Weights::open("/nonexistent/w.safetensors"),
+            Err(WeightError::Io { .. })
+        ));
+    }
+
+    #[test]
+    fn wrong_dtype_and_missing_keys_are_typed_errors() {
+        let w = Weights::from_bytes(file(&[("idx", Dtype::I32, vec![2], vec![0u8; 8])]), "mem")
+            .unwrap();
+        assert!(matches!(w.f32("idx"), Err(WeightError::DType { .. })));
+        assert!(matches!(w.f32("nope"), Err(WeightError::NotFound { .. })));
+        assert_eq!(w.i32("idx").unwrap().1, vec![0, 0]);
+    }
+
+    #[test]
+    fn a_key_in_two_files_is_an_error() {
+        let dir = std::env::temp_dir().join(format!("posefuse-weights-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let (p1, p2) = (dir.join("a.safetensors"), dir.join("b.safetensors"));
+        std::fs::write(&p1, file(&[("x", Dtype::F32, vec![1], vec![0u8; 4])])).unwrap();
+        std::fs::write(
+            &p2,
+            file(&[
+                ("x", Dtype::F32, vec![1], vec![0u8; 4]),
+                ("y", Dtype::F32, vec![1], vec![0u8; 4]),
+            ]),
+        )
+        .unwrap();
+        assert!(matches!(
+            Weights::open_many(&[&p1, &p2]),
+            Err(WeightError::DuplicateKey { .. })
+        ));
+        std::fs::write(&p2, file(&[("y", Dtype::F32, vec![1], vec![0u8; 4])])).unwrap();
+        let merged = Weights::open_many(&[&p1, &p2]).unwrap();
+        assert_eq!(merged.keys().collect::<Vec<_>>(), vec!["x", "y"]);
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn reader_reports_everything_at_once() {
+        let w = Weights::from_f32(vec![
+            ("a".into(), vec![2], vec![1.0, 2.0]),
+            ("b".into(), vec![3], vec![0.0; 3]),
+            ("c".into(), vec![1], vec![0.0]),
+        ])
+        .unwrap();
+        let mut r = WeightReader::new(&w, "test");
+        assert_eq!(r.read("a", &[2]), Some(vec![1.0, 2.0]));
+        assert_eq!(r.read("b", &[4]), None);
+        assert_eq!(r.read("d", &[5]), None);
+        match r.finish() {
+            Err(WeightError::Mismatch {
+                missing,
+                unexpected,
+                shapes,
+                ..
+            }) => {
+                assert_eq!(missing, vec!["d".to_string()]);
+                assert_eq!(unexpected, vec!["c".to_string()]);
+                assert_eq!(
+                    shapes,
+                    vec![ShapeMismatch {
+                        name: "b".into(),
+                        expected: vec![4],
+                        found: vec![3]
+                    }]
+                );
+            }
+            other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
+    fn seeded_values_are_stable() {
+        // Pinned against tools/ref/seeded.py (python -c "from seeded import *; print(seeded_tensor('w', (2, 3), 7))").
+        let a = seeded_tensor("w", &[2, 3], 7);
+        let python = [
+            -0.20392609f32,
+            -0.79051816,
+            -0.7518059,
+            0.24128997,
+            -0.6072459,
+            0.78957915,
+        ];
+        for (x, y) in a.iter().zip(python) {
+            assert!((x - y).abs() < 1e-7, "{a:?} vs {python:?}");
+        }
+        assert_ne!(a, seeded_tensor("w", &[2, 3], 8));
+        assert!(a.iter().all(|v| v.abs() <= 1.0));
+    }
+}

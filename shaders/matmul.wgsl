@@ -3,11 +3,11 @@
 // B is (N, K) (the nn.Linear weight layout). Batch index = i0 * batch1 + i1, each operand
 // has its own strides for i0 and i1 (0 broadcasts).
 //
-// Shaped for SIMD CPUs (lavapipe runs 8 invocations per vector) as much as for GPUs: a
-// workgroup owns 128 rows x 8 columns of C, each invocation 2 rows x 8 columns in four vec4
-// accumulators (dynamically indexed private arrays would spill). B addresses depend only on
-// the workgroup, so B loads are uniform (one scalar load, broadcast); A is read as vec4 along
-// k. Rows and columns past the edge are clamped to valid memory and never stored.
+// Tuned for lavapipe (llvmpipe runs 8 invocations as one 8-wide SIMD vector; every storage
+// load inside a loop is gathered lane by lane, so the kernel maximises FMAs per loaded
+// element): a workgroup of 64 owns 64 rows x 96 columns of C, each invocation 8 rows x
+// 12 columns in 24 named vec4 accumulators (dynamically indexed private arrays spill).
+// Rows and columns past the edge are clamped to valid memory and never stored.
 // requires: activation.wgsl
 
 struct MatmulParams {
@@ -42,14 +42,16 @@ override HAS_BIAS: bool = false;
 override ACT: u32 = 0u;
 // A rows and offsets are multiples of 4, so A can be read as aligned vec4.
 override VEC_A: bool = false;
+// B rows, offsets and N (non-transposed) or K (transposed) are multiples of 4.
+override VEC_B: bool = false;
 
-const ROWS_PER_INVOCATION: u32 = 2u;
-const TILE_M: u32 = 128u;
-const TILE_N: u32 = 8u;
+const TILE_M: u32 = 64u;
+const AVEC_NT: bool = true;
+const TILE_N: u32 = 96u;
 
 @group(0) @binding(0) var<uniform> params: MatmulParams;
 @group(0) @binding(1) var<storage, read> a: array<vec4<f32>>;
-@group(0) @binding(2) var<storage, read> b: array<f32>;
+@group(0) @binding(2) var<storage, read> b: array<vec4<f32>>;
 @group(0) @binding(3) var<storage, read> bias: array<f32>;
 @group(0) @binding(4) var<storage, read_write> c: array<f32>;
 
@@ -57,27 +59,30 @@ fn a_at(i: u32) -> f32 {
     return a[i / 4u][i % 4u];
 }
 
-// A[row][k..k+4] for a row base index.
-fn load_a4(base: u32, k: u32) -> vec4<f32> {
-    if (VEC_A) {
-        return a[(base + k) / 4u];
-    }
-    return vec4<f32>(a_at(base + k), a_at(base + k + 1u), a_at(base + k + 2u), a_at(base + k + 3u));
+fn b_at(i: u32) -> f32 {
+    return b[i / 4u][i % 4u];
 }
 
-// op(B)[k][n0..n0+4].
+// op(B)[k][n0..n0+4] for non-transposed B, n0 already clamped so that n0 + 3 < n when VEC_B.
 fn load_b4(b_base: u32, k: u32, n0: u32) -> vec4<f32> {
-    let n1 = params.n - 1u;
-    if (TRANS_B) {
-        let base = b_base + k;
-        return vec4<f32>(b[base + min(n0, n1) * params.b_ld], b[base + min(n0 + 1u, n1) * params.b_ld],
-                         b[base + min(n0 + 2u, n1) * params.b_ld], b[base + min(n0 + 3u, n1) * params.b_ld]);
-    }
     let base = b_base + k * params.b_ld;
-    return vec4<f32>(b[base + min(n0, n1)], b[base + min(n0 + 1u, n1)], b[base + min(n0 + 2u, n1)], b[base + min(n0 + 3u, n1)]);
+    if (VEC_B) {
+        return b[(base + n0) / 4u];
+    }
+    let n1 = params.n - 1u;
+    return vec4<f32>(b_at(base + min(n0, n1)), b_at(base + min(n0 + 1u, n1)), b_at(base + min(n0 + 2u, n1)), b_at(base + min(n0 + 3u, n1)));
 }
 
-fn epilogue(acc: vec4<f32>, row: u32, col0: u32, c_base: u32) {
+fn load4(v: bool, i: u32, is_a: bool) -> vec4<f32> {
+    if (is_a) {
+        if (v) { return a[i / 4u]; }
+        return vec4<f32>(a_at(i), a_at(i + 1u), a_at(i + 2u), a_at(i + 3u));
+    }
+    if (v) { return b[i / 4u]; }
+    return vec4<f32>(b_at(i), b_at(i + 1u), b_at(i + 2u), b_at(i + 3u));
+}
+
+fn store4(acc: vec4<f32>, row: u32, col0: u32, c_base: u32) {
     if (row >= params.m) {
         return;
     }
@@ -110,57 +115,393 @@ fn matmul(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: v
     let a_base = params.a_offset + i0 * params.a_stride0 + i1 * params.a_stride1;
     let b_base = params.b_offset + i0 * params.b_stride0 + i1 * params.b_stride1;
     let c_base = params.c_offset + i0 * params.c_stride0 + i1 * params.c_stride1;
-    let row0 = tile_m * TILE_M + lid * ROWS_PER_INVOCATION;
-    let n0 = tile_n * TILE_N;
+    let row0 = tile_m * TILE_M + (lid / 8u) * 8u;
+    let col0 = tile_n * TILE_N + (lid % 8u) * 12u;
     let m1 = params.m - 1u;
-    let ra = a_base + min(row0, m1) * params.a_ld;
-    let rb = a_base + min(row0 + 1u, m1) * params.a_ld;
-
-    var c00 = vec4<f32>(0.0);
-    var c01 = vec4<f32>(0.0);
-    var c10 = vec4<f32>(0.0);
-    var c11 = vec4<f32>(0.0);
+    let n1 = params.n - 1u;
+    let ra0 = a_base + min(row0 + 0u, m1) * params.a_ld;
+    let ra1 = a_base + min(row0 + 1u, m1) * params.a_ld;
+    let ra2 = a_base + min(row0 + 2u, m1) * params.a_ld;
+    let ra3 = a_base + min(row0 + 3u, m1) * params.a_ld;
+    let ra4 = a_base + min(row0 + 4u, m1) * params.a_ld;
+    let ra5 = a_base + min(row0 + 5u, m1) * params.a_ld;
+    let ra6 = a_base + min(row0 + 6u, m1) * params.a_ld;
+    let ra7 = a_base + min(row0 + 7u, m1) * params.a_ld;
+    var c0_0 = vec4<f32>(0.0);
+    var c0_1 = vec4<f32>(0.0);
+    var c0_2 = vec4<f32>(0.0);
+    var c1_0 = vec4<f32>(0.0);
+    var c1_1 = vec4<f32>(0.0);
+    var c1_2 = vec4<f32>(0.0);
+    var c2_0 = vec4<f32>(0.0);
+    var c2_1 = vec4<f32>(0.0);
+    var c2_2 = vec4<f32>(0.0);
+    var c3_0 = vec4<f32>(0.0);
+    var c3_1 = vec4<f32>(0.0);
+    var c3_2 = vec4<f32>(0.0);
+    var c4_0 = vec4<f32>(0.0);
+    var c4_1 = vec4<f32>(0.0);
+    var c4_2 = vec4<f32>(0.0);
+    var c5_0 = vec4<f32>(0.0);
+    var c5_1 = vec4<f32>(0.0);
+    var c5_2 = vec4<f32>(0.0);
+    var c6_0 = vec4<f32>(0.0);
+    var c6_1 = vec4<f32>(0.0);
+    var c6_2 = vec4<f32>(0.0);
+    var c7_0 = vec4<f32>(0.0);
+    var c7_1 = vec4<f32>(0.0);
+    var c7_2 = vec4<f32>(0.0);
     let k4 = params.k & ~3u;
-    for (var k = 0u; k < k4; k = k + 4u) {
-        let a0 = load_a4(ra, k);
-        let a1 = load_a4(rb, k);
-        var b0 = load_b4(b_base, k, n0);
-        var b1 = load_b4(b_base, k, n0 + 4u);
-        c00 = fma(vec4<f32>(a0.x), b0, c00);
-        c01 = fma(vec4<f32>(a0.x), b1, c01);
-        c10 = fma(vec4<f32>(a1.x), b0, c10);
-        c11 = fma(vec4<f32>(a1.x), b1, c11);
-        b0 = load_b4(b_base, k + 1u, n0);
-        b1 = load_b4(b_base, k + 1u, n0 + 4u);
-        c00 = fma(vec4<f32>(a0.y), b0, c00);
-        c01 = fma(vec4<f32>(a0.y), b1, c01);
-        c10 = fma(vec4<f32>(a1.y), b0, c10);
-        c11 = fma(vec4<f32>(a1.y), b1, c11);
-        b0 = load_b4(b_base, k + 2u, n0);
-        b1 = load_b4(b_base, k + 2u, n0 + 4u);
-        c00 = fma(vec4<f32>(a0.z), b0, c00);
-        c01 = fma(vec4<f32>(a0.z), b1, c01);
-        c10 = fma(vec4<f32>(a1.z), b0, c10);
-        c11 = fma(vec4<f32>(a1.z), b1, c11);
-        b0 = load_b4(b_base, k + 3u, n0);
-        b1 = load_b4(b_base, k + 3u, n0 + 4u);
-        c00 = fma(vec4<f32>(a0.w), b0, c00);
-        c01 = fma(vec4<f32>(a0.w), b1, c01);
-        c10 = fma(vec4<f32>(a1.w), b0, c10);
-        c11 = fma(vec4<f32>(a1.w), b1, c11);
+    if (TRANS_B) {
+        let rb0 = b_base + min(col0 + 0u, n1) * params.b_ld;
+        let rb1 = b_base + min(col0 + 1u, n1) * params.b_ld;
+        let rb2 = b_base + min(col0 + 2u, n1) * params.b_ld;
+        let rb3 = b_base + min(col0 + 3u, n1) * params.b_ld;
+        let rb4 = b_base + min(col0 + 4u, n1) * params.b_ld;
+        let rb5 = b_base + min(col0 + 5u, n1) * params.b_ld;
+        let rb6 = b_base + min(col0 + 6u, n1) * params.b_ld;
+        let rb7 = b_base + min(col0 + 7u, n1) * params.b_ld;
+        let rb8 = b_base + min(col0 + 8u, n1) * params.b_ld;
+        let rb9 = b_base + min(col0 + 9u, n1) * params.b_ld;
+        let rb10 = b_base + min(col0 + 10u, n1) * params.b_ld;
+        let rb11 = b_base + min(col0 + 11u, n1) * params.b_ld;
+        for (var k = 0u; k < k4; k = k + 4u) {
+            let b0 = load4(VEC_B, rb0 + k, false);
+            let b1 = load4(VEC_B, rb1 + k, false);
+            let b2 = load4(VEC_B, rb2 + k, false);
+            let b3 = load4(VEC_B, rb3 + k, false);
+            let b4 = load4(VEC_B, rb4 + k, false);
+            let b5 = load4(VEC_B, rb5 + k, false);
+            let b6 = load4(VEC_B, rb6 + k, false);
+            let b7 = load4(VEC_B, rb7 + k, false);
+            let b8 = load4(VEC_B, rb8 + k, false);
+            let b9 = load4(VEC_B, rb9 + k, false);
+            let b10 = load4(VEC_B, rb10 + k, false);
+            let b11 = load4(VEC_B, rb11 + k, false);
+            let a0 = load4(VEC_A, ra0 + k, true);
+            c0_0 = fma(vec4<f32>(a0.x), vec4<f32>(b0.x, b1.x, b2.x, b3.x), c0_0);
+            c0_0 = fma(vec4<f32>(a0.y), vec4<f32>(b0.y, b1.y, b2.y, b3.y), c0_0);
+            c0_0 = fma(vec4<f32>(a0.z), vec4<f32>(b0.z, b1.z, b2.z, b3.z), c0_0);
+            c0_0 = fma(vec4<f32>(a0.w), vec4<f32>(b0.w, b1.w, b2.w, b3.w), c0_0);
+            c0_1 = fma(vec4<f32>(a0.x), vec4<f32>(b4.x, b5.x, b6.x, b7.x), c0_1);
+            c0_1 = fma(vec4<f32>(a0.y), vec4<f32>(b4.y, b5.y, b6.y, b7.y), c0_1);
+            c0_1 = fma(vec4<f32>(a0.z), vec4<f32>(b4.z, b5.z, b6.z, b7.z), c0_1);
+            c0_1 = fma(vec4<f32>(a0.w), vec4<f32>(b4.w, b5.w, b6.w, b7.w), c0_1);
+            c0_2 = fma(vec4<f32>(a0.x), vec4<f32>(b8.x, b9.x, b10.x, b11.x), c0_2);
+            c0_2 = fma(vec4<f32>(a0.y), vec4<f32>(b8.y, b9.y, b10.y, b11.y), c0_2);
+            c0_2 = fma(vec4<f32>(a0.z), vec4<f32>(b8.z, b9.z, b10.z, b11.z), c0_2);
+            c0_2 = fma(vec4<f32>(a0.w), vec4<f32>(b8.w, b9.w, b10.w, b11.w), c0_2);
+            let a1 = load4(VEC_A, ra1 + k, true);
+            c1_0 = fma(vec4<f32>(a1.x), vec4<f32>(b0.x, b1.x, b2.x, b3.x), c1_0);
+            c1_0 = fma(vec4<f32>(a1.y), vec4<f32>(b0.y, b1.y, b2.y, b3.y), c1_0);
+            c1_0 = fma(vec4<f32>(a1.z), vec4<f32>(b0.z, b1.z, b2.z, b3.z), c1_0);
+            c1_0 = fma(vec4<f32>(a1.w), vec4<f32>(b0.w, b1.w, b2.w, b3.w), c1_0);
+            c1_1 = fma(vec4<f32>(a1.x), vec4<f32>(b4.x, b5.x, b6.x, b7.x), c1_1);
+            c1_1 = fma(vec4<f32>(a1.y), vec4<f32>(b4.y, b5.y, b6.y, b7.y), c1_1);
+            c1_1 = fma(vec4<f32>(a1.z), vec4<f32>(b4.z, b5.z, b6.z, b7.z), c1_1);
+            c1_1 = fma(vec4<f32>(a1.w), vec4<f32>(b4.w, b5.w, b6.w, b7.w), c1_1);
+            c1_2 = fma(vec4<f32>(a1.x), vec4<f32>(b8.x, b9.x, b10.x, b11.x), c1_2);
+            c1_2 = fma(vec4<f32>(a1.y), vec4<f32>(b8.y, b9.y, b10.y, b11.y), c1_2);
+            c1_2 = fma(vec4<f32>(a1.z), vec4<f32>(b8.z, b9.z, b10.z, b11.z), c1_2);
+            c1_2 = fma(vec4<f32>(a1.w), vec4<f32>(b8.w, b9.w, b10.w, b11.w), c1_2);
+            let a2 = load4(VEC_A, ra2 + k, true);
+            c2_0 = fma(vec4<f32>(a2.x), vec4<f32>(b0.x, b1.x, b2.x, b3.x), c2_0);
+            c2_0 = fma(vec4<f32>(a2.y), vec4<f32>(b0.y, b1.y, b2.y, b3.y), c2_0);
+            c2_0 = fma(vec4<f32>(a2.z), vec4<f32>(b0.z, b1.z, b2.z, b3.z), c2_0);
+            c2_0 = fma(vec4<f32>(a2.w), vec4<f32>(b0.w, b1.w, b2.w, b3.w), c2_0);
+            c2_1 = fma(vec4<f32>(a2.x), vec4<f32>(b4.x, b5.x, b6.x, b7.x), c2_1);
+            c2_1 = fma(vec4<f32>(a2.y), vec4<f32>(b4.y, b5.y, b6.y, b7.y), c2_1);
+            c2_1 = fma(vec4<f32>(a2.z), vec4<f32>(b4.z, b5.z, b6.z, b7.z), c2_1);
+            c2_1 = fma(vec4<f32>(a2.w), vec4<f32>(b4.w, b5.w, b6.w, b7.w), c2_1);
+            c2_2 = fma(vec4<f32>(a2.x), vec4<f32>(b8.x, b9.x, b10.x, b11.x), c2_2);
+            c2_2 = fma(vec4<f32>(a2.y), vec4<f32>(b8.y, b9.y, b10.y, b11.y), c2_2);
+            c2_2 = fma(vec4<f32>(a2.z), vec4<f32>(b8.z, b9.z, b10.z, b11.z), c2_2);
+            c2_2 = fma(vec4<f32>(a2.w), vec4<f32>(b8.w, b9.w, b10.w, b11.w), c2_2);
+            let a3 = load4(VEC_A, ra3 + k, true);
+            c3_0 = fma(vec4<f32>(a3.x), vec4<f32>(b0.x, b1.x, b2.x, b3.x), c3_0);
+            c3_0 = fma(vec4<f32>(a3.y), vec4<f32>(b0.y, b1.y, b2.y, b3.y), c3_0);
+            c3_0 = fma(vec4<f32>(a3.z), vec4<f32>(b0.z, b1.z, b2.z, b3.z), c3_0);
+            c3_0 = fma(vec4<f32>(a3.w), vec4<f32>(b0.w, b1.w, b2.w, b3.w), c3_0);
+            c3_1 = fma(vec4<f32>(a3.x), vec4<f32>(b4.x, b5.x, b6.x, b7.x), c3_1);
+            c3_1 = fma(vec4<f32>(a3.y), vec4<f32>(b4.y, b5.y, b6.y, b7.y), c3_1);
+            c3_1 = fma(vec4<f32>(a3.z), vec4<f32>(b4.z, b5.z, b6.z, b7.z), c3_1);
+            c3_1 = fma(vec4<f32>(a3.w), vec4<f32>(b4.w, b5.w, b6.w, b7.w), c3_1);
+            c3_2 = fma(vec4<f32>(a3.x), vec4<f32>(b8.x, b9.x, b10.x, b11.x), c3_2);
+            c3_2 = fma(vec4<f32>(a3.y), vec4<f32>(b8.y, b9.y, b10.y, b11.y), c3_2);
+            c3_2 = fma(vec4<f32>(a3.z), vec4<f32>(b8.z, b9.z, b10.z, b11.z), c3_2);
+            c3_2 = fma(vec4<f32>(a3.w), vec4<f32>(b8.w, b9.w, b10.w, b11.w), c3_2);
+            let a4 = load4(VEC_A, ra4 + k, true);
+            c4_0 = fma(vec4<f32>(a4.x), vec4<f32>(b0.x, b1.x, b2.x, b3.x), c4_0);
+            c4_0 = fma(vec4<f32>(a4.y), vec4<f32>(b0.y, b1.y, b2.y, b3.y), c4_0);
+            c4_0 = fma(vec4<f32>(a4.z), vec4<f32>(b0.z, b1.z, b2.z, b3.z), c4_0);
+            c4_0 = fma(vec4<f32>(a4.w), vec4<f32>(b0.w, b1.w, b2.w, b3.w), c4_0);
+            c4_1 = fma(vec4<f32>(a4.x), vec4<f32>(b4.x, b5.x, b6.x, b7.x), c4_1);
+            c4_1 = fma(vec4<f32>(a4.y), vec4<f32>(b4.y, b5.y, b6.y, b7.y), c4_1);
+            c4_1 = fma(vec4<f32>(a4.z), vec4<f32>(b4.z, b5.z, b6.z, b7.z), c4_1);
+            c4_1 = fma(vec4<f32>(a4.w), vec4<f32>(b4.w, b5.w, b6.w, b7.w), c4_1);
+            c4_2 = fma(vec4<f32>(a4.x), vec4<f32>(b8.x, b9.x, b10.x, b11.x), c4_2);
+            c4_2 = fma(vec4<f32>(a4.y), vec4<f32>(b8.y, b9.y, b10.y, b11.y), c4_2);
+            c4_2 = fma(vec4<f32>(a4.z), vec4<f32>(b8.z, b9.z, b10.z, b11.z), c4_2);
+            c4_2 = fma(vec4<f32>(a4.w), vec4<f32>(b8.w, b9.w, b10.w, b11.w), c4_2);
+            let a5 = load4(VEC_A, ra5 + k, true);
+            c5_0 = fma(vec4<f32>(a5.x), vec4<f32>(b0.x, b1.x, b2.x, b3.x), c5_0);
+            c5_0 = fma(vec4<f32>(a5.y), vec4<f32>(b0.y, b1.y, b2.y, b3.y), c5_0);
+            c5_0 = fma(vec4<f32>(a5.z), vec4<f32>(b0.z, b1.z, b2.z, b3.z), c5_0);
+            c5_0 = fma(vec4<f32>(a5.w), vec4<f32>(b0.w, b1.w, b2.w, b3.w), c5_0);
+            c5_1 = fma(vec4<f32>(a5.x), vec4<f32>(b4.x, b5.x, b6.x, b7.x), c5_1);
+            c5_1 = fma(vec4<f32>(a5.y), vec4<f32>(b4.y, b5.y, b6.y, b7.y), c5_1);
+            c5_1 = fma(vec4<f32>(a5.z), vec4<f32>(b4.z, b5.z, b6.z, b7.z), c5_1);
+            c5_1 = fma(vec4<f32>(a5.w), vec4<f32>(b4.w, b5.w, b6.w, b7.w), c5_1);
+            c5_2 = fma(vec4<f32>(a5.x), vec4<f32>(b8.x, b9.x, b10.x, b11.x), c5_2);
+            c5_2 = fma(vec4<f32>(a5.y), vec4<f32>(b8.y, b9.y, b10.y, b11.y), c5_2);
+            c5_2 = fma(vec4<f32>(a5.z), vec4<f32>(b8.z, b9.z, b10.z, b11.z), c5_2);
+            c5_2 = fma(vec4<f32>(a5.w), vec4<f32>(b8.w, b9.w, b10.w, b11.w), c5_2);
+            let a6 = load4(VEC_A, ra6 + k, true);
+            c6_0 = fma(vec4<f32>(a6.x), vec4<f32>(b0.x, b1.x, b2.x, b3.x), c6_0);
+            c6_0 = fma(vec4<f32>(a6.y), vec4<f32>(b0.y, b1.y, b2.y, b3.y), c6_0);
+            c6_0 = fma(vec4<f32>(a6.z), vec4<f32>(b0.z, b1.z, b2.z, b3.z), c6_0);
+            c6_0 = fma(vec4<f32>(a6.w), vec4<f32>(b0.w, b1.w, b2.w, b3.w), c6_0);
+            c6_1 = fma(vec4<f32>(a6.x), vec4<f32>(b4.x, b5.x, b6.x, b7.x), c6_1);
+            c6_1 = fma(vec4<f32>(a6.y), vec4<f32>(b4.y, b5.y, b6.y, b7.y), c6_1);
+            c6_1 = fma(vec4<f32>(a6.z), vec4<f32>(b4.z, b5.z, b6.z, b7.z), c6_1);
+            c6_1 = fma(vec4<f32>(a6.w), vec4<f32>(b4.w, b5.w, b6.w, b7.w), c6_1);
+            c6_2 = fma(vec4<f32>(a6.x), vec4<f32>(b8.x, b9.x, b10.x, b11.x), c6_2);
+            c6_2 = fma(vec4<f32>(a6.y), vec4<f32>(b8.y, b9.y, b10.y, b11.y), c6_2);
+            c6_2 = fma(vec4<f32>(a6.z), vec4<f32>(b8.z, b9.z, b10.z, b11.z), c6_2);
+            c6_2 = fma(vec4<f32>(a6.w), vec4<f32>(b8.w, b9.w, b10.w, b11.w), c6_2);
+            let a7 = load4(VEC_A, ra7 + k, true);
+            c7_0 = fma(vec4<f32>(a7.x), vec4<f32>(b0.x, b1.x, b2.x, b3.x), c7_0);
+            c7_0 = fma(vec4<f32>(a7.y), vec4<f32>(b0.y, b1.y, b2.y, b3.y), c7_0);
+            c7_0 = fma(vec4<f32>(a7.z), vec4<f32>(b0.z, b1.z, b2.z, b3.z), c7_0);
+            c7_0 = fma(vec4<f32>(a7.w), vec4<f32>(b0.w, b1.w, b2.w, b3.w), c7_0);
+            c7_1 = fma(vec4<f32>(a7.x), vec4<f32>(b4.x, b5.x, b6.x, b7.x), c7_1);
+            c7_1 = fma(vec4<f32>(a7.y), vec4<f32>(b4.y, b5.y, b6.y, b7.y), c7_1);
+            c7_1 = fma(vec4<f32>(a7.z), vec4<f32>(b4.z, b5.z, b6.z, b7.z), c7_1);
+            c7_1 = fma(vec4<f32>(a7.w), vec4<f32>(b4.w, b5.w, b6.w, b7.w), c7_1);
+            c7_2 = fma(vec4<f32>(a7.x), vec4<f32>(b8.x, b9.x, b10.x, b11.x), c7_2);
+            c7_2 = fma(vec4<f32>(a7.y), vec4<f32>(b8.y, b9.y, b10.y, b11.y), c7_2);
+            c7_2 = fma(vec4<f32>(a7.z), vec4<f32>(b8.z, b9.z, b10.z, b11.z), c7_2);
+            c7_2 = fma(vec4<f32>(a7.w), vec4<f32>(b8.w, b9.w, b10.w, b11.w), c7_2);
+        }
+        for (var k = k4; k < params.k; k = k + 1u) {
+            let bt0 = vec4<f32>(b_at(rb0 + k), b_at(rb1 + k), b_at(rb2 + k), b_at(rb3 + k));
+            let bt1 = vec4<f32>(b_at(rb4 + k), b_at(rb5 + k), b_at(rb6 + k), b_at(rb7 + k));
+            let bt2 = vec4<f32>(b_at(rb8 + k), b_at(rb9 + k), b_at(rb10 + k), b_at(rb11 + k));
+            let a0 = a_at(ra0 + k);
+            c0_0 = fma(vec4<f32>(a0), bt0, c0_0);
+            c0_1 = fma(vec4<f32>(a0), bt1, c0_1);
+            c0_2 = fma(vec4<f32>(a0), bt2, c0_2);
+            let a1 = a_at(ra1 + k);
+            c1_0 = fma(vec4<f32>(a1), bt0, c1_0);
+            c1_1 = fma(vec4<f32>(a1), bt1, c1_1);
+            c1_2 = fma(vec4<f32>(a1), bt2, c1_2);
+            let a2 = a_at(ra2 + k);
+            c2_0 = fma(vec4<f32>(a2), bt0, c2_0);
+            c2_1 = fma(vec4<f32>(a2), bt1, c2_1);
+            c2_2 = fma(vec4<f32>(a2), bt2, c2_2);
+            let a3 = a_at(ra3 + k);
+            c3_0 = fma(vec4<f32>(a3), bt0, c3_0);
+            c3_1 = fma(vec4<f32>(a3), bt1, c3_1);
+            c3_2 = fma(vec4<f32>(a3), bt2, c3_2);
+            let a4 = a_at(ra4 + k);
+            c4_0 = fma(vec4<f32>(a4), bt0, c4_0);
+            c4_1 = fma(vec4<f32>(a4), bt1, c4_1);
+            c4_2 = fma(vec4<f32>(a4), bt2, c4_2);
+            let a5 = a_at(ra5 + k);
+            c5_0 = fma(vec4<f32>(a5), bt0, c5_0);
+            c5_1 = fma(vec4<f32>(a5), bt1, c5_1);
+            c5_2 = fma(vec4<f32>(a5), bt2, c5_2);
+            let a6 = a_at(ra6 + k);
+            c6_0 = fma(vec4<f32>(a6), bt0, c6_0);
+            c6_1 = fma(vec4<f32>(a6), bt1, c6_1);
+            c6_2 = fma(vec4<f32>(a6), bt2, c6_2);
+            let a7 = a_at(ra7 + k);
+            c7_0 = fma(vec4<f32>(a7), bt0, c7_0);
+            c7_1 = fma(vec4<f32>(a7), bt1, c7_1);
+            c7_2 = fma(vec4<f32>(a7), bt2, c7_2);
+        }
+    } else {
+        let n0 = select(col0 + 0u, min(col0 + 0u, params.n - 4u), VEC_B);
+        let n1 = select(col0 + 4u, min(col0 + 4u, params.n - 4u), VEC_B);
+        let n2 = select(col0 + 8u, min(col0 + 8u, params.n - 4u), VEC_B);
+        for (var k = 0u; k < k4; k = k + 4u) {
+            let a0 = load4(VEC_A, ra0 + k, true);
+            let a1 = load4(VEC_A, ra1 + k, true);
+            let a2 = load4(VEC_A, ra2 + k, true);
+            let a3 = load4(VEC_A, ra3 + k, true);
+            let a4 = load4(VEC_A, ra4 + k, true);
+            let a5 = load4(VEC_A, ra5 + k, true);
+            let a6 = load4(VEC_A, ra6 + k, true);
+            let a7 = load4(VEC_A, ra7 + k, true);
+            let b0_0 = load_b4(b_base, k + 0u, n0);
+            let b0_1 = load_b4(b_base, k + 0u, n1);
+            let b0_2 = load_b4(b_base, k + 0u, n2);
+            c0_0 = fma(vec4<f32>(a0.x), b0_0, c0_0);
+            c0_1 = fma(vec4<f32>(a0.x), b0_1, c0_1);
+            c0_2 = fma(vec4<f32>(a0.x), b0_2, c0_2);
+            c1_0 = fma(vec4<f32>(a1.x), b0_0, c1_0);
+            c1_1 = fma(vec4<f32>(a1.x), b0_1, c1_1);
+            c1_2 = fma(vec4<f32>(a1.x), b0_2, c1_2);
+            c2_0 = fma(vec4<f32>(a2.x), b0_0, c2_0);
+            c2_1 = fma(vec4<f32>(a2.x), b0_1, c2_1);
+            c2_2 = fma(vec4<f32>(a2.x), b0_2, c2_2);
+            c3_0 = fma(vec4<f32>(a3.x), b0_0, c3_0);
+            c3_1 = fma(vec4<f32>(a3.x), b0_1, c3_1);
+            c3_2 = fma(vec4<f32>(a3.x), b0_2, c3_2);
+            c4_0 = fma(vec4<f32>(a4.x), b0_0, c4_0);
+            c4_1 = fma(vec4<f32>(a4.x), b0_1, c4_1);
+            c4_2 = fma(vec4<f32>(a4.x), b0_2, c4_2);
+            c5_0 = fma(vec4<f32>(a5.x), b0_0, c5_0);
+            c5_1 = fma(vec4<f32>(a5.x), b0_1, c5_1);
+            c5_2 = fma(vec4<f32>(a5.x), b0_2, c5_2);
+            c6_0 = fma(vec4<f32>(a6.x), b0_0, c6_0);
+            c6_1 = fma(vec4<f32>(a6.x), b0_1, c6_1);
+            c6_2 = fma(vec4<f32>(a6.x), b0_2, c6_2);
+            c7_0 = fma(vec4<f32>(a7.x), b0_0, c7_0);
+            c7_1 = fma(vec4<f32>(a7.x), b0_1, c7_1);
+            c7_2 = fma(vec4<f32>(a7.x), b0_2, c7_2);
+            let b1_0 = load_b4(b_base, k + 1u, n0);
+            let b1_1 = load_b4(b_base, k + 1u, n1);
+            let b1_2 = load_b4(b_base, k + 1u, n2);
+            c0_0 = fma(vec4<f32>(a0.y), b1_0, c0_0);
+            c0_1 = fma(vec4<f32>(a0.y), b1_1, c0_1);
+            c0_2 = fma(vec4<f32>(a0.y), b1_2, c0_2);
+            c1_0 = fma(vec4<f32>(a1.y), b1_0, c1_0);
+            c1_1 = fma(vec4<f32>(a1.y), b1_1, c1_1);
+            c1_2 = fma(vec4<f32>(a1.y), b1_2, c1_2);
+            c2_0 = fma(vec4<f32>(a2.y), b1_0, c2_0);
+            c2_1 = fma(vec4<f32>(a2.y), b1_1, c2_1);
+            c2_2 = fma(vec4<f32>(a2.y), b1_2, c2_2);
+            c3_0 = fma(vec4<f32>(a3.y), b1_0, c3_0);
+            c3_1 = fma(vec4<f32>(a3.y), b1_1, c3_1);
+            c3_2 = fma(vec4<f32>(a3.y), b1_2, c3_2);
+            c4_0 = fma(vec4<f32>(a4.y), b1_0, c4_0);
+            c4_1 = fma(vec4<f32>(a4.y), b1_1, c4_1);
+            c4_2 = fma(vec4<f32>(a4.y), b1_2, c4_2);
+            c5_0 = fma(vec4<f32>(a5.y), b1_0, c5_0);
+            c5_1 = fma(vec4<f32>(a5.y), b1_1, c5_1);
+            c5_2 = fma(vec4<f32>(a5.y), b1_2, c5_2);
+            c6_0 = fma(vec4<f32>(a6.y), b1_0, c6_0);
+            c6_1 = fma(vec4<f32>(a6.y), b1_1, c6_1);
+            c6_2 = fma(vec4<f32>(a6.y), b1_2, c6_2);
+            c7_0 = fma(vec4<f32>(a7.y), b1_0, c7_0);
+            c7_1 = fma(vec4<f32>(a7.y), b1_1, c7_1);
+            c7_2 = fma(vec4<f32>(a7.y), b1_2, c7_2);
+            let b2_0 = load_b4(b_base, k + 2u, n0);
+            let b2_1 = load_b4(b_base, k + 2u, n1);
+            let b2_2 = load_b4(b_base, k + 2u, n2);
+            c0_0 = fma(vec4<f32>(a0.z), b2_0, c0_0);
+            c0_1 = fma(vec4<f32>(a0.z), b2_1, c0_1);
+            c0_2 = fma(vec4<f32>(a0.z), b2_2, c0_2);
+            c1_0 = fma(vec4<f32>(a1.z), b2_0, c1_0);
+            c1_1 = fma(vec4<f32>(a1.z), b2_1, c1_1);
+            c1_2 = fma(vec4<f32>(a1.z), b2_2, c1_2);
+            c2_0 = fma(vec4<f32>(a2.z), b2_0, c2_0);
+            c2_1 = fma(vec4<f32>(a2.z), b2_1, c2_1);
+            c2_2 = fma(vec4<f32>(a2.z), b2_2, c2_2);
+            c3_0 = fma(vec4<f32>(a3.z), b2_0, c3_0);
+            c3_1 = fma(vec4<f32>(a3.z), b2_1, c3_1);
+            c3_2 = fma(vec4<f32>(a3.z), b2_2, c3_2);
+            c4_0 = fma(vec4<f32>(a4.z), b2_0, c4_0);
+            c4_1 = fma(vec4<f32>(a4.z), b2_1, c4_1);
+            c4_2 = fma(vec4<f32>(a4.z), b2_2, c4_2);
+            c5_0 = fma(vec4<f32>(a5.z), b2_0, c5_0);
+            c5_1 = fma(vec4<f32>(a5.z), b2_1, c5_1);
+            c5_2 = fma(vec4<f32>(a5.z), b2_2, c5_2);
+            c6_0 = fma(vec4<f32>(a6.z), b2_0, c6_0);
+            c6_1 = fma(vec4<f32>(a6.z), b2_1, c6_1);
+            c6_2 = fma(vec4<f32>(a6.z), b2_2, c6_2);
+            c7_0 = fma(vec4<f32>(a7.z), b2_0, c7_0);
+            c7_1 = fma(vec4<f32>(a7.z), b2_1, c7_1);
+            c7_2 = fma(vec4<f32>(a7.z), b2_2, c7_2);
+            let b3_0 = load_b4(b_base, k + 3u, n0);
+            let b3_1 = load_b4(b_base, k + 3u, n1);
+            let b3_2 = load_b4(b_base, k + 3u, n2);
+            c0_0 = fma(vec4<f32>(a0.w), b3_0, c0_0);
+            c0_1 = fma(vec4<f32>(a0.w), b3_1, c0_1);
+            c0_2 = fma(vec4<f32>(a0.w), b3_2, c0_2);
+            c1_0 = fma(vec4<f32>(a1.w), b3_0, c1_0);
+            c1_1 = fma(vec4<f32>(a1.w), b3_1, c1_1);
+            c1_2 = fma(vec4<f32>(a1.w), b3_2, c1_2);
+            c2_0 = fma(vec4<f32>(a2.w), b3_0, c2_0);
+            c2_1 = fma(vec4<f32>(a2.w), b3_1, c2_1);
+            c2_2 = fma(vec4<f32>(a2.w), b3_2, c2_2);
+            c3_0 = fma(vec4<f32>(a3.w), b3_0, c3_0);
+            c3_1 = fma(vec4<f32>(a3.w), b3_1, c3_1);
+            c3_2 = fma(vec4<f32>(a3.w), b3_2, c3_2);
+            c4_0 = fma(vec4<f32>(a4.w), b3_0, c4_0);
+            c4_1 = fma(vec4<f32>(a4.w), b3_1, c4_1);
+            c4_2 = fma(vec4<f32>(a4.w), b3_2, c4_2);
+            c5_0 = fma(vec4<f32>(a5.w), b3_0, c5_0);
+            c5_1 = fma(vec4<f32>(a5.w), b3_1, c5_1);
+            c5_2 = fma(vec4<f32>(a5.w), b3_2, c5_2);
+            c6_0 = fma(vec4<f32>(a6.w), b3_0, c6_0);
+            c6_1 = fma(vec4<f32>(a6.w), b3_1, c6_1);
+            c6_2 = fma(vec4<f32>(a6.w), b3_2, c6_2);
+            c7_0 = fma(vec4<f32>(a7.w), b3_0, c7_0);
+            c7_1 = fma(vec4<f32>(a7.w), b3_1, c7_1);
+            c7_2 = fma(vec4<f32>(a7.w), b3_2, c7_2);
+        }
+        for (var k = select(0u, k4, AVEC_NT); k < params.k; k = k + 1u) {
+            let b0 = load_b4(b_base, k, n0);
+            let b1 = load_b4(b_base, k, n1);
+            let b2 = load_b4(b_base, k, n2);
+            let a0 = a_at(ra0 + k);
+            c0_0 = fma(vec4<f32>(a0), b0, c0_0);
+            c0_1 = fma(vec4<f32>(a0), b1, c0_1);
+            c0_2 = fma(vec4<f32>(a0), b2, c0_2);
+            let a1 = a_at(ra1 + k);
+            c1_0 = fma(vec4<f32>(a1), b0, c1_0);
+            c1_1 = fma(vec4<f32>(a1), b1, c1_1);
+            c1_2 = fma(vec4<f32>(a1), b2, c1_2);
+            let a2 = a_at(ra2 + k);
+            c2_0 = fma(vec4<f32>(a2), b0, c2_0);
+            c2_1 = fma(vec4<f32>(a2), b1, c2_1);
+            c2_2 = fma(vec4<f32>(a2), b2, c2_2);
+            let a3 = a_at(ra3 + k);
+            c3_0 = fma(vec4<f32>(a3), b0, c3_0);
+            c3_1 = fma(vec4<f32>(a3), b1, c3_1);
+            c3_2 = fma(vec4<f32>(a3), b2, c3_2);
+            let a4 = a_at(ra4 + k);
+            c4_0 = fma(vec4<f32>(a4), b0, c4_0);
+            c4_1 = fma(vec4<f32>(a4), b1, c4_1);
+            c4_2 = fma(vec4<f32>(a4), b2, c4_2);
+            let a5 = a_at(ra5 + k);
+            c5_0 = fma(vec4<f32>(a5), b0, c5_0);
+            c5_1 = fma(vec4<f32>(a5), b1, c5_1);
+            c5_2 = fma(vec4<f32>(a5), b2, c5_2);
+            let a6 = a_at(ra6 + k);
+            c6_0 = fma(vec4<f32>(a6), b0, c6_0);
+            c6_1 = fma(vec4<f32>(a6), b1, c6_1);
+            c6_2 = fma(vec4<f32>(a6), b2, c6_2);
+            let a7 = a_at(ra7 + k);
+            c7_0 = fma(vec4<f32>(a7), b0, c7_0);
+            c7_1 = fma(vec4<f32>(a7), b1, c7_1);
+            c7_2 = fma(vec4<f32>(a7), b2, c7_2);
+        }
     }
-    for (var k = k4; k < params.k; k = k + 1u) {
-        let x0 = a_at(ra + k);
-        let x1 = a_at(rb + k);
-        let b0 = load_b4(b_base, k, n0);
-        let b1 = load_b4(b_base, k, n0 + 4u);
-        c00 = fma(vec4<f32>(x0), b0, c00);
-        c01 = fma(vec4<f32>(x0), b1, c01);
-        c10 = fma(vec4<f32>(x1), b0, c10);
-        c11 = fma(vec4<f32>(x1), b1, c11);
-    }
-    epilogue(c00, row0, n0, c_base);
-    epilogue(c01, row0, n0 + 4u, c_base);
-    epilogue(c10, row0 + 1u, n0, c_base);
-    epilogue(c11, row0 + 1u, n0 + 4u, c_base);
+    store4(c0_0, row0 + 0u, col0 + 0u, c_base);
+    store4(c0_1, row0 + 0u, col0 + 4u, c_base);
+    store4(c0_2, row0 + 0u, col0 + 8u, c_base);
+    store4(c1_0, row0 + 1u, col0 + 0u, c_base);
+    store4(c1_1, row0 + 1u, col0 + 4u, c_base);
+    store4(c1_2, row0 + 1u, col0 + 8u, c_base);
+    store4(c2_0, row0 + 2u, col0 + 0u, c_base);
+    store4(c2_1, row0 + 2u, col0 + 4u, c_base);
+    store4(c2_2, row0 + 2u, col0 + 8u, c_base);
+    store4(c3_0, row0 + 3u, col0 + 0u, c_base);
+    store4(c3_1, row0 + 3u, col0 + 4u, c_base);
+    store4(c3_2, row0 + 3u, col0 + 8u, c_base);
+    store4(c4_0, row0 + 4u, col0 + 0u, c_base);
+    store4(c4_1, row0 + 4u, col0 + 4u, c_base);
+    store4(c4_2, row0 + 4u, col0 + 8u, c_base);
+    store4(c5_0, row0 + 5u, col0 + 0u, c_base);
+    store4(c5_1, row0 + 5u, col0 + 4u, c_base);
+    store4(c5_2, row0 + 5u, col0 + 8u, c_base);
+    store4(c6_0, row0 + 6u, col0 + 0u, c_base);
+    store4(c6_1, row0 + 6u, col0 + 4u, c_base);
+    store4(c6_2, row0 + 6u, col0 + 8u, c_base);
+    store4(c7_0, row0 + 7u, col0 + 0u, c_base);
+    store4(c7_1, row0 + 7u, col0 + 4u, c_base);
+    store4(c7_2, row0 + 7u, col0 + 8u, c_base);
 }

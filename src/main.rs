@@ -1,1 +1,434 @@
-fn main() {}
+//! `posefuse`: the command-line runner (tensor-level model runner, adapter info, demo).
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Instant;
+
+use clap::{Parser, Subcommand};
+use posefuse::engine::{CompileOptions, CompiledGraph, DType, Gpu, Weights};
+use posefuse::models;
+
+#[derive(Parser)]
+#[command(
+    name = "posefuse",
+    version,
+    about = "GPU (wgpu) engine for multimodal pose-estimation models"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run a model on tensors: safetensors in, safetensors out.
+    Run {
+        /// Model name (see the README's runner table).
+        model: String,
+        /// JSON config of the model.
+        #[arg(long)]
+        config: PathBuf,
+        /// Weights (.safetensors); repeat to merge several files.
+        #[arg(long, required = true)]
+        weights: Vec<PathBuf>,
+        /// Input tensors (.safetensors) named as the model expects.
+        #[arg(long)]
+        input: PathBuf,
+        /// Where to write the output tensors (.safetensors).
+        #[arg(long)]
+        output: PathBuf,
+        /// Print GPU time per node (timestamp queries).
+        #[arg(long)]
+        profile: bool,
+        /// After one warm-up, time N more runs (upload + compute + download).
+        #[arg(long, value_name = "N")]
+        bench: Option<usize>,
+    },
+    /// Print the adapter, driver, backend, limits and features the engine sees.
+    Info,
+    /// Run the ViT encoder on the bundled sample image with SEEDED RANDOM weights (a smoke
+    /// run of the whole stack with timings; the tokens mean nothing).
+    Demo {
+        /// Image to encode (resized to 256x192); default: assets/sample_256x192.png.
+        #[arg(long)]
+        image: Option<PathBuf>,
+        /// ViT size: small or base.
+        #[arg(long, default_value = "small")]
+        size: String,
+        /// Timed runs after the first.
+        #[arg(long, default_value_t = 3)]
+        runs: usize,
+    },
+    /// List the weight keys and shapes a model expects for a config (for converters).
+    Keys {
+        /// Model name.
+        model: String,
+        /// JSON config.
+        #[arg(long)]
+        config: PathBuf,
+        /// Input shapes, e.g. `image=1,3,256,192` (repeatable).
+        #[arg(long = "input-shape", value_name = "NAME=D0,D1,..")]
+        input_shapes: Vec<String>,
+    },
+}
+
+type Result<T> = std::result::Result<T, String>;
+
+fn read_json(path: &Path) -> Result<serde_json::Value> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    serde_json::from_str(&text).map_err(|e| format!("{}: invalid JSON: {e}", path.display()))
+}
+
+fn median(xs: &mut [f64]) -> f64 {
+    xs.sort_by(|a, b| a.total_cmp(b));
+    if xs.is_empty() {
+        return f64::NAN;
+    }
+    xs[xs.len() / 2]
+}
+
+fn print_profile(c: &mut CompiledGraph) -> Result<()> {
+    match c.timings().map_err(|e| e.to_string())? {
+        None => println!("profile: this adapter has no timestamp queries"),
+        Some(mut t) => {
+            let total: f64 = t.iter().map(|n| n.micros).sum();
+            t.sort_by(|a, b| b.micros.total_cmp(&a.micros));
+            println!(
+                "profile: {} nodes, {:.3} ms GPU total",
+                t.len(),
+                total / 1000.0
+            );
+            for n in t.iter().take(30) {
+                println!(
+                    "  {:>10.1} us  {:>5.1}%  {:<12} {}",
+                    n.micros,
+                    100.0 * n.micros / total.max(1e-9),
+                    n.op,
+                    n.name
+                );
+            }
+        }
+    }
+    Ok(())
+}
+
+struct Inputs {
+    shapes: HashMap<String, Vec<usize>>,
+    file: Weights,
+}
+
+fn set_inputs(c: &mut CompiledGraph, inputs: &Inputs) -> Result<()> {
+    let names: Vec<(String, DType)> = c.inputs().map(|(n, _, d)| (n.to_string(), d)).collect();
+    for (name, dtype) in names {
+        match dtype {
+            DType::F32 => {
+                let (_, data) = inputs.file.f32(&name).map_err(|e| e.to_string())?;
+                c.set_input(&name, &data).map_err(|e| e.to_string())?;
+            }
+            DType::I32 => {
+                let (_, data) = inputs.file.i32(&name).map_err(|e| e.to_string())?;
+                c.set_input_i32(&name, &data).map_err(|e| e.to_string())?;
+            }
+        }
+    }
+    Ok(())
+}
+
+fn read_outputs(c: &mut CompiledGraph) -> Result<Vec<(String, Vec<usize>, DType, Vec<u8>)>> {
+    let outs: Vec<(String, Vec<usize>, DType)> = c
+        .outputs()
+        .map(|(n, s, d)| (n.to_string(), s.to_vec(), d))
+        .collect();
+    let mut result = Vec::new();
+    for (name, shape, dtype) in outs {
+        let bytes = match dtype {
+            DType::F32 => bytemuck_bytes(&c.read_output(&name).map_err(|e| e.to_string())?),
+            DType::I32 => c
+                .read_output_i32(&name)
+                .map_err(|e| e.to_string())?
+                .iter()
+                .flat_map(|v| v.to_le_bytes())
+                .collect(),
+        };
+        result.push((name, shape, dtype, bytes));
+    }
+    Ok(result)
+}
+
+fn bytemuck_bytes(v: &[f32]) -> Vec<u8> {
+    v.iter().flat_map(|x| x.to_le_bytes()).collect()
+}
+
+fn write_safetensors(path: &Path, tensors: &[(String, Vec<usize>, DType, Vec<u8>)]) -> Result<()> {
+    let mut views = Vec::new();
+    for (name, shape, dtype, bytes) in tensors {
+        let dt = match dtype {
+            DType::F32 => safetensors::Dtype::F32,
+            DType::I32 => safetensors::Dtype::I32,
+        };
+        views.push((
+            name.clone(),
+            safetensors::tensor::TensorView::new(dt, shape.clone(), bytes)
+                .map_err(|e| e.to_string())?,
+        ));
+    }
+    safetensors::serialize_to_file(views, None, path)
+        .map_err(|e| format!("{}: {e}", path.display()))
+}
+
+fn run_model(
+    model: &str,
+    config: &Path,
+    weights: &[PathBuf],
+    input: &Path,
+    output: &Path,
+    profile: bool,
+    bench: Option<usize>,
+) -> Result<()> {
+    let t_cold = Instant::now();
+    let config = read_json(config)?;
+    let file = Weights::open(input).map_err(|e| format!("input: {e}"))?;
+    let shapes: HashMap<String, Vec<usize>> = file
+        .keys()
+        .filter_map(|k| file.shape(k).map(|s| (k.to_string(), s.to_vec())))
+        .collect();
+    let inputs = Inputs { shapes, file };
+    let weights = Weights::open_many(weights).map_err(|e| e.to_string())?;
+    let graph =
+        models::build(model, &config, &weights, &inputs.shapes).map_err(|e| e.to_string())?;
+    let gpu = Gpu::new().map_err(|e| e.to_string())?;
+    let mut c = CompiledGraph::compile_with(&gpu, &graph, CompileOptions { profile })
+        .map_err(|e| e.to_string())?;
+    drop(graph);
+    set_inputs(&mut c, &inputs)?;
+    c.run().map_err(|e| e.to_string())?;
+    let outputs = read_outputs(&mut c)?;
+    let cold = t_cold.elapsed().as_secs_f64();
+    write_safetensors(output, &outputs)?;
+    println!(
+        "adapter: {} ({})",
+        gpu.adapter().name,
+        gpu.adapter().backend
+    );
+    for (name, shape, _, _) in &outputs {
+        println!("output {name}: {shape:?}");
+    }
+    println!(
+        "cold start (load, build, compile incl. pipelines, first run): {:.1} ms",
+        cold * 1e3
+    );
+    if profile {
+        print_profile(&mut c)?;
+    }
+    if let Some(n) = bench {
+        let mut times = Vec::with_capacity(n);
+        set_inputs(&mut c, &inputs)?;
+        c.run().map_err(|e| e.to_string())?;
+        for _ in 0..n {
+            let t = Instant::now();
+            set_inputs(&mut c, &inputs)?;
+            c.run().map_err(|e| e.to_string())?;
+            read_outputs(&mut c)?;
+            times.push(t.elapsed().as_secs_f64() * 1e3);
+        }
+        let min = times.iter().cloned().fold(f64::INFINITY, f64::min);
+        println!(
+            "bench: {n} runs, median {:.2} ms, min {:.2} ms (upload + compute + download)",
+            median(&mut times),
+            min
+        );
+        println!("memory: {}", c.report());
+    }
+    Ok(())
+}
+
+fn info() -> Result<()> {
+    let gpu = Gpu::new().map_err(|e| e.to_string())?;
+    let a = gpu.adapter();
+    println!("adapter: {}", a.name);
+    println!("driver: {}", a.driver);
+    println!("backend: {}", a.backend);
+    println!("device type: {}", a.device_type);
+    match a.subgroup_size {
+        Some((lo, hi)) => println!("subgroup size: {lo}..{hi}"),
+        None => println!("subgroup size: unknown"),
+    }
+    println!(
+        "timestamps: {}",
+        if gpu.supports_timestamps() {
+            "yes"
+        } else {
+            "no"
+        }
+    );
+    println!("features: {:?}", gpu.features());
+    println!("limits: {:#?}", gpu.limits());
+    Ok(())
+}
+
+fn load_image(path: &Path, h: u32, w: u32) -> Result<Vec<f32>> {
+    let img = image::open(path)
+        .map_err(|e| format!("{}: {e}", path.display()))?
+        .to_rgb8();
+    let img = image::imageops::resize(&img, w, h, image::imageops::FilterType::Triangle);
+    // ImageNet mean/std, CHW.
+    let mean = [0.485f32, 0.456, 0.406];
+    let std = [0.229f32, 0.224, 0.225];
+    let mut out = vec![0f32; (3 * h * w) as usize];
+    for (x, y, p) in img.enumerate_pixels() {
+        for c in 0..3 {
+            out[(c as u32 * h * w + y * w + x) as usize] = (p[c] as f32 / 255.0 - mean[c]) / std[c];
+        }
+    }
+    Ok(out)
+}
+
+fn demo(image: Option<PathBuf>, size: &str, runs: usize) -> Result<()> {
+    let path = image.unwrap_or_else(|| {
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("assets")
+            .join("sample_256x192.png")
+    });
+    let cfg = models::vit::Config::preset(size, [256, 192], 16)
+        .ok_or_else(|| format!("unknown ViT size {size:?}: use small or base"))?;
+    let config = serde_json::json!({
+        "img_size": cfg.img_size, "patch_size": cfg.patch_size, "embed_dim": cfg.embed_dim, "depth": cfg.depth,
+        "num_heads": cfg.num_heads, "mlp_ratio": cfg.mlp_ratio, "qkv_bias": cfg.qkv_bias, "class_token": cfg.class_token,
+    });
+    println!(
+        "posefuse demo: ViT-{}/16 encoder at 256x192 on {}",
+        size,
+        path.display()
+    );
+    println!("NOTE: weights are SEEDED RANDOM (no checkpoint is bundled); this times the engine, the tokens are not meaningful.");
+    let pixels = load_image(&path, 256, 192)?;
+    let t_cold = Instant::now();
+    let inputs = HashMap::from([("image".to_string(), vec![1, 3, 256, 192])]);
+    let specs = models::expected_weights("vit", &config, &inputs).map_err(|e| e.to_string())?;
+    let weights = Weights::seeded(&specs, 7).map_err(|e| e.to_string())?;
+    let graph = models::build("vit", &config, &weights, &inputs).map_err(|e| e.to_string())?;
+    let gpu = Gpu::new().map_err(|e| e.to_string())?;
+    println!(
+        "adapter: {} ({}, {})",
+        gpu.adapter().name,
+        gpu.adapter().backend,
+        gpu.adapter().driver
+    );
+    let mut c = CompiledGraph::compile(&gpu, &graph).map_err(|e| e.to_string())?;
+    c.set_input("image", &pixels).map_err(|e| e.to_string())?;
+    c.run().map_err(|e| e.to_string())?;
+    let tokens = c.read_output("tokens").map_err(|e| e.to_string())?;
+    println!(
+        "cold start (seeded weights, build, compile, first run): {:.0} ms",
+        t_cold.elapsed().as_secs_f64() * 1e3
+    );
+    let mut times = Vec::new();
+    for _ in 0..runs {
+        let t = Instant::now();
+        c.set_input("image", &pixels).map_err(|e| e.to_string())?;
+        c.run().map_err(|e| e.to_string())?;
+        c.read_output("tokens").map_err(|e| e.to_string())?;
+        times.push(t.elapsed().as_secs_f64() * 1e3);
+    }
+    let norm: f32 = tokens.iter().map(|v| v * v).sum::<f32>().sqrt();
+    println!(
+        "tokens: (1, {}, {}), L2 norm {norm:.3}",
+        cfg.tokens(),
+        cfg.embed_dim
+    );
+    if runs > 0 {
+        println!(
+            "warm runs: {runs}, median {:.1} ms (upload + compute + download)",
+            median(&mut times)
+        );
+    }
+    println!("memory: {}", c.report());
+    Ok(())
+}
+
+fn keys(model: &str, config: &Path, input_shapes: &[String]) -> Result<()> {
+    let config = read_json(config)?;
+    let mut inputs = HashMap::new();
+    for s in input_shapes {
+        let (name, dims) = s
+            .split_once('=')
+            .ok_or_else(|| format!("--input-shape {s:?}: expected NAME=D0,D1,.."))?;
+        let dims: std::result::Result<Vec<usize>, _> =
+            dims.split(',').map(|d| d.trim().parse::<usize>()).collect();
+        inputs.insert(
+            name.to_string(),
+            dims.map_err(|e| format!("--input-shape {s:?}: {e}"))?,
+        );
+    }
+    for (k, shape) in
+        models::expected_weights(model, &config, &inputs).map_err(|e| e.to_string())?
+    {
+        println!("{k} {shape:?}");
+    }
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("warn")).init();
+    // A bug must still end in one line, not a backtrace.
+    std::panic::set_hook(Box::new(|info| {
+        let msg = info
+            .payload()
+            .downcast_ref::<&str>()
+            .map(|s| s.to_string())
+            .or_else(|| info.payload().downcast_ref::<String>().cloned())
+            .unwrap_or_default();
+        eprintln!(
+            "error: internal error: {} ({})",
+            msg.lines().next().unwrap_or(""),
+            info.location().map(|l| l.to_string()).unwrap_or_default()
+        );
+    }));
+    let cli = match Cli::try_parse() {
+        Ok(c) => c,
+        Err(e) => match e.kind() {
+            clap::error::ErrorKind::DisplayHelp
+            | clap::error::ErrorKind::DisplayVersion
+            | clap::error::ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand => e.exit(),
+            _ => {
+                let text = e.to_string();
+                let line: Vec<&str> = text
+                    .lines()
+                    .take_while(|l| !l.starts_with("Usage:"))
+                    .map(str::trim)
+                    .filter(|l| !l.is_empty())
+                    .collect();
+                let line = line.join(" ");
+                let line = line.trim_start_matches("error: ");
+                eprintln!("error: {line} (see posefuse --help)");
+                return ExitCode::from(2);
+            }
+        },
+    };
+    let result = match cli.command {
+        Command::Run {
+            model,
+            config,
+            weights,
+            input,
+            output,
+            profile,
+            bench,
+        } => run_model(&model, &config, &weights, &input, &output, profile, bench),
+        Command::Info => info(),
+        Command::Demo { image, size, runs } => demo(image, &size, runs),
+        Command::Keys {
+            model,
+            config,
+            input_shapes,
+        } => keys(&model, &config, &input_shapes),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {}", e.replace('\n', " "));
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -327,6 +327,14 @@ fn lower(graph: &Graph, node_index: usize) -> Vec<DispatchSpec> {
                     "VEC_A",
                     (a.ld % 4 == 0 && a.offset % 4 == 0 && a.stride0 % 4 == 0 && a.stride1 % 4 == 0)
                         as u32,
+                )
+                .with(
+                    "VEC_B",
+                    (b.ld % 4 == 0
+                        && b.offset % 4 == 0
+                        && b.stride0 % 4 == 0
+                        && b.stride1 % 4 == 0
+                        && (*trans_b || n % 4 == 0)) as u32,
                 );
             let bias_bind = bias.map(Bind::Value).unwrap_or(Bind::Dummy);
             vec![DispatchSpec {
@@ -541,9 +549,9 @@ fn reduce_spec(
 }
 
 const UNIFORM_SLOT: u64 = 256;
-/// Tile of C one matmul workgroup owns (`ROWS`, `COLS` in matmul.wgsl).
-const MATMUL_ROWS: usize = 128;
-const MATMUL_COLS: usize = 8;
+/// Tile of C one matmul workgroup owns (`TILE_M`, `TILE_N` in matmul.wgsl).
+const MATMUL_ROWS: usize = 64;
+const MATMUL_COLS: usize = 96;
 
 impl CompiledGraph {
     /// Compiles `graph` for `gpu`.

@@ -1,1 +1,836 @@
-fn main() {}
+//! Engine benchmarks: FMA ceiling, matmul, attention and ViT encoders.
+//!
+//! `cargo bench --bench engine` runs everything (about 5 minutes on lavapipe with 2 cores);
+//! `cargo bench --bench engine -- matmul` runs one group. Criterion prints its usual
+//! statistics; after each group the bench prints one `name: median X ms` line per config (the
+//! median of the samples criterion took, or of the manual runs for configs too slow for a
+//! criterion loop) so RESULTS.md can be filled from the output, and
+//! `tools/bench/torch_vit.py` prints the same names for PyTorch on the CPU.
+//!
+//! Wall-clock times: every measured run waits for the GPU (`device.poll`), so a time is what a
+//! caller of `CompiledGraph::run` sees. Throughputs are FLOPs per second (criterion shows them
+//! as `Gelem/s` = GFLOPS), counting a multiply-add as 2.
+//!
+//! The filter is criterion's (a regex on `group/config`). Configs are set up only when the
+//! filter selects them, and the ViT batch-8 configs are timed outside criterion; both decisions
+//! use the small matcher below, which knows `^ $ . * + ? |` and `\` escapes; anything else in a
+//! filter falls back to substring matching.
+
+use std::collections::HashMap;
+use std::time::{Duration, Instant};
+
+use criterion::measurement::WallTime;
+use criterion::{BenchmarkGroup, Criterion, SamplingMode, Throughput};
+use posefuse::engine::weights::seeded_tensor;
+use posefuse::engine::{CompiledGraph, Gpu, Graph, Weights};
+use posefuse::models;
+
+/// Criterion's sample count in every group (its minimum).
+const SAMPLES: usize = 10;
+/// Runs timed by hand for the configs too slow for a criterion loop (ViT batch 8).
+const MANUAL_RUNS: usize = 3;
+/// Wall time one FMA-ceiling dispatch is calibrated to.
+const FMA_TARGET: Duration = Duration::from_millis(100);
+
+// ---------------------------------------------------------------------------------------------
+// Command line: the same arguments criterion parses, read here only for the filter and mode.
+
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+enum Mode {
+    /// `cargo bench`: measure.
+    Bench,
+    /// `cargo test --benches` or `-- --test`: run each config once.
+    Test,
+    /// `-- --list`: print the ids.
+    List,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Atom {
+    Any,
+    Lit(char),
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Rep {
+    One,
+    Opt,
+    Star,
+    Plus,
+}
+
+#[derive(Debug)]
+struct Branch {
+    anchored_start: bool,
+    anchored_end: bool,
+    items: Vec<(Atom, Rep)>,
+}
+
+enum Filter {
+    All,
+    None,
+    Exact(String),
+    Substring(String),
+    Regex(Vec<Branch>),
+}
+
+fn parse_branch(src: &[char]) -> Option<Branch> {
+    let mut s = src;
+    let anchored_start = s.first() == Some(&'^');
+    if anchored_start {
+        s = &s[1..];
+    }
+    let escaped_end = s.len() >= 2 && s[s.len() - 2] == '\\';
+    let anchored_end = s.last() == Some(&'$') && !escaped_end;
+    if anchored_end {
+        s = &s[..s.len() - 1];
+    }
+    let mut items: Vec<(Atom, Rep)> = Vec::new();
+    let mut i = 0;
+    while i < s.len() {
+        let atom = match s[i] {
+            '\\' => {
+                i += 1;
+                match s.get(i) {
+                    Some(c) if !c.is_ascii_alphanumeric() => Atom::Lit(*c),
+                    _ => return None,
+                }
+            }
+            '.' => Atom::Any,
+            '(' | ')' | '[' | ']' | '{' | '}' | '^' | '$' | '*' | '+' | '?' => return None,
+            c => Atom::Lit(c),
+        };
+        i += 1;
+        let rep = match s.get(i) {
+            Some('*') => Rep::Star,
+            Some('+') => Rep::Plus,
+            Some('?') => Rep::Opt,
+            _ => Rep::One,
+        };
+        if rep != Rep::One {
+            i += 1;
+        }
+        items.push((atom, rep));
+    }
+    Some(Branch {
+        anchored_start,
+        anchored_end,
+        items,
+    })
+}
+
+fn match_here(items: &[(Atom, Rep)], t: &[char], anchored_end: bool) -> bool {
+    let Some(&(atom, rep)) = items.first() else {
+        return !anchored_end || t.is_empty();
+    };
+    let ok = |c: char| atom == Atom::Any || atom == Atom::Lit(c);
+    let rest = &items[1..];
+    match rep {
+        Rep::One => !t.is_empty() && ok(t[0]) && match_here(rest, &t[1..], anchored_end),
+        Rep::Opt => {
+            (!t.is_empty() && ok(t[0]) && match_here(rest, &t[1..], anchored_end))
+                || match_here(rest, t, anchored_end)
+        }
+        Rep::Star | Rep::Plus => {
+            let min = usize::from(rep == Rep::Plus);
+            let run = t.iter().take_while(|&&c| ok(c)).count();
+            (min..=run)
+                .rev()
+                .any(|k| match_here(rest, &t[k..], anchored_end))
+        }
+    }
+}
+
+impl Filter {
+    fn new(pattern: Option<String>, exact: bool, ignored: bool) -> Self {
+        match pattern {
+            _ if ignored => Filter::None,
+            None => Filter::All,
+            Some(p) if exact => Filter::Exact(p),
+            Some(p) => {
+                let chars: Vec<char> = p.chars().collect();
+                let branches: Option<Vec<Branch>> =
+                    chars.split(|&c| c == '|').map(parse_branch).collect();
+                match branches {
+                    Some(b) => Filter::Regex(b),
+                    None => {
+                        eprintln!(
+                            "note: filter {p:?} uses regex features this bench does not parse; \
+                             configs are selected by substring (criterion still applies the regex)"
+                        );
+                        Filter::Substring(p)
+                    }
+                }
+            }
+        }
+    }
+
+    fn matches(&self, id: &str) -> bool {
+        match self {
+            Filter::All => true,
+            Filter::None => false,
+            Filter::Exact(e) => id == e,
+            Filter::Substring(s) => id.contains(s.as_str()),
+            Filter::Regex(branches) => {
+                let t: Vec<char> = id.chars().collect();
+                branches.iter().any(|b| {
+                    if b.anchored_start {
+                        match_here(&b.items, &t, b.anchored_end)
+                    } else {
+                        (0..=t.len()).any(|i| match_here(&b.items, &t[i..], b.anchored_end))
+                    }
+                })
+            }
+        }
+    }
+}
+
+struct Cli {
+    filter: Filter,
+    mode: Mode,
+}
+
+impl Cli {
+    fn parse() -> Self {
+        // Criterion's options that take a value (the value is not the filter).
+        const VALUED: &[&str] = &[
+            "-c",
+            "--color",
+            "--colour",
+            "-s",
+            "--save-baseline",
+            "-b",
+            "--baseline",
+            "--baseline-lenient",
+            "--format",
+            "--profile-time",
+            "--load-baseline",
+            "--sample-size",
+            "--warm-up-time",
+            "--measurement-time",
+            "--nresamples",
+            "--noise-threshold",
+            "--confidence-level",
+            "--significance-level",
+            "--plotting-backend",
+            "--output-format",
+        ];
+        let args: Vec<String> = std::env::args().skip(1).collect();
+        let mut pattern = None;
+        let (mut bench, mut test, mut list, mut exact, mut ignored) =
+            (false, false, false, false, false);
+        let mut i = 0;
+        while i < args.len() {
+            let a = args[i].as_str();
+            match a {
+                "--bench" => bench = true,
+                "--test" => test = true,
+                "--list" => list = true,
+                "--exact" => exact = true,
+                "--ignored" => ignored = true,
+                _ if VALUED.contains(&a) => i += 1,
+                _ if a.starts_with('-') => {}
+                _ if pattern.is_none() => pattern = Some(a.to_string()),
+                _ => {}
+            }
+            i += 1;
+        }
+        let mode = if list {
+            Mode::List
+        } else if test || !bench {
+            Mode::Test
+        } else {
+            Mode::Bench
+        };
+        Self {
+            filter: Filter::new(pattern, exact, ignored),
+            mode,
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Timing helpers.
+
+/// Registers one criterion benchmark of `f` and returns the per-iteration seconds of every
+/// routine call criterion made (warm-up calls first, then one per sample).
+fn bench_recorded(
+    group: &mut BenchmarkGroup<'_, WallTime>,
+    id: &str,
+    mut f: impl FnMut(),
+) -> Vec<f64> {
+    let mut record = Vec::new();
+    group.bench_function(id, |b| {
+        b.iter_custom(|iters| {
+            let t = Instant::now();
+            for _ in 0..iters {
+                f();
+            }
+            let e = t.elapsed();
+            record.push(e.as_secs_f64() / iters.max(1) as f64);
+            e
+        })
+    });
+    record
+}
+
+fn median(xs: &[f64]) -> f64 {
+    let mut v = xs.to_vec();
+    v.sort_by(|a, b| a.total_cmp(b));
+    match v.len() {
+        0 => f64::NAN,
+        n if n % 2 == 1 => v[n / 2],
+        n => 0.5 * (v[n / 2 - 1] + v[n / 2]),
+    }
+}
+
+/// Median seconds of criterion's samples: the last `SAMPLES` routine calls (earlier calls are
+/// warm-up). In test mode criterion calls once and that call is used.
+fn sample_median(record: &[f64]) -> f64 {
+    median(&record[record.len().saturating_sub(SAMPLES)..])
+}
+
+fn time_once(f: &mut impl FnMut()) -> f64 {
+    let t = Instant::now();
+    f();
+    t.elapsed().as_secs_f64()
+}
+
+fn ms(seconds: f64) -> f64 {
+    seconds * 1e3
+}
+
+fn configure(group: &mut BenchmarkGroup<'_, WallTime>, measurement: Duration) {
+    group
+        .sample_size(SAMPLES)
+        .sampling_mode(SamplingMode::Flat)
+        .warm_up_time(Duration::from_millis(300))
+        .measurement_time(measurement);
+}
+
+/// Measurement time for a config whose one run took `run_s`: at least `floor`, and no more
+/// than the 10 single-iteration samples need (criterion then warns it cannot fit 10 samples
+/// and runs exactly 10 iterations, which is what we want for slow configs).
+fn measurement_for(run_s: f64, floor: Duration) -> Duration {
+    floor.max(Duration::from_secs_f64(run_s * SAMPLES as f64 * 0.9))
+}
+
+// ---------------------------------------------------------------------------------------------
+// FMA ceiling: raw wgpu on the engine's device.
+
+struct FmaKernel {
+    gpu: Gpu,
+    pipeline: wgpu::ComputePipeline,
+    bind_group: wgpu::BindGroup,
+    params: wgpu::Buffer,
+    sums: wgpu::Buffer,
+    groups: u32,
+    iterations: u32,
+}
+
+impl FmaKernel {
+    fn new(gpu: &Gpu) -> Self {
+        let device = gpu.device();
+        // A CPU adapter gets a few dozen workgroups per core (per-workgroup launch cost stays
+        // far below the loop); a GPU gets enough to keep every SM busy with many waves.
+        let groups: u32 = if gpu.adapter().device_type == "Cpu" {
+            256
+        } else {
+            8192
+        };
+        let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some("fma_ceiling.wgsl"),
+            source: wgpu::ShaderSource::Wgsl(include_str!("../shaders/fma_ceiling.wgsl").into()),
+        });
+        let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+            label: Some("fma_ceiling"),
+            layout: None,
+            module: &module,
+            entry_point: Some("fma_ceiling"),
+            compilation_options: Default::default(),
+            cache: None,
+        });
+        let params = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("fma params"),
+            size: 16,
+            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let sums = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("fma sums"),
+            size: groups as u64 * 64 * 16,
+            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
+            mapped_at_creation: false,
+        });
+        let bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("fma"),
+            layout: &pipeline.get_bind_group_layout(0),
+            entries: &[
+                wgpu::BindGroupEntry {
+                    binding: 0,
+                    resource: params.as_entire_binding(),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 1,
+                    resource: sums.as_entire_binding(),
+                },
+            ],
+        });
+        let mut k = Self {
+            gpu: gpu.clone(),
+            pipeline,
+            bind_group,
+            params,
+            sums,
+            groups,
+            iterations: 0,
+        };
+        k.set_iterations(16);
+        k
+    }
+
+    fn set_iterations(&mut self, n: u32) {
+        self.iterations = n;
+        let mut bytes = Vec::with_capacity(16);
+        bytes.extend_from_slice(&n.to_le_bytes());
+        bytes.extend_from_slice(&0.9999f32.to_le_bytes());
+        bytes.extend_from_slice(&1e-4f32.to_le_bytes());
+        bytes.extend_from_slice(&0u32.to_le_bytes());
+        self.gpu.queue().write_buffer(&self.params, 0, &bytes);
+    }
+
+    /// Records, submits and waits for one dispatch.
+    fn dispatch(&self) {
+        let device = self.gpu.device();
+        let mut enc =
+            device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("fma") });
+        {
+            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("fma"),
+                timestamp_writes: None,
+            });
+            pass.set_pipeline(&self.pipeline);
+            pass.set_bind_group(0, &self.bind_group, &[]);
+            pass.dispatch_workgroups(self.groups, 1, 1);
+        }
+        self.gpu.queue().submit([enc.finish()]);
+        device
+            .poll(wgpu::PollType::wait_indefinitely())
+            .expect("fma dispatch did not finish");
+    }
+
+    fn flops(&self) -> f64 {
+        // 8 accumulators x 4 lanes x (multiply + add) per iteration per invocation.
+        self.groups as f64 * 64.0 * self.iterations as f64 * 8.0 * 4.0 * 2.0
+    }
+
+    /// Grows the iteration count until one dispatch takes about `FMA_TARGET`, so launch and
+    /// submission overhead are noise.
+    fn calibrate(&mut self) {
+        self.dispatch();
+        loop {
+            let t = time_once(&mut || self.dispatch());
+            if t >= FMA_TARGET.as_secs_f64() * 0.8 || self.iterations >= 1 << 26 {
+                break;
+            }
+            let scale = (FMA_TARGET.as_secs_f64() / t.max(1e-6)).clamp(1.5, 16.0);
+            self.set_iterations((self.iterations as f64 * scale) as u32);
+        }
+    }
+
+    /// Reads the sums back: they must be finite and positive, or the kernel did not run the
+    /// arithmetic it was timed for.
+    fn check_sums(&self) {
+        let device = self.gpu.device();
+        let size = self.sums.size();
+        let staging = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("fma staging"),
+            size,
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let mut enc = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
+            label: Some("fma read"),
+        });
+        enc.copy_buffer_to_buffer(&self.sums, 0, &staging, 0, size);
+        self.gpu.queue().submit([enc.finish()]);
+        staging.slice(..).map_async(wgpu::MapMode::Read, |r| {
+            r.expect("mapping the fma sums failed")
+        });
+        device
+            .poll(wgpu::PollType::wait_indefinitely())
+            .expect("fma read-back did not finish");
+        let view = staging.get_mapped_range(..).expect("fma sums not mapped");
+        let bad = view
+            .chunks_exact(4)
+            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+            .filter(|x| !(x.is_finite() && *x > 0.0))
+            .count();
+        assert_eq!(
+            bad, 0,
+            "fma_ceiling wrote {bad} non-finite or non-positive sums"
+        );
+    }
+
+    /// Median GFLOPS of a few dispatches, for the matmul ratios when the fma group was not
+    /// selected.
+    fn quick_gflops(&mut self, mode: Mode) -> f64 {
+        self.calibrate();
+        let runs = if mode == Mode::Bench { 5 } else { 1 };
+        let t: Vec<f64> = (0..runs)
+            .map(|_| time_once(&mut || self.dispatch()))
+            .collect();
+        self.flops() / median(&t) / 1e9
+    }
+}
+
+fn bench_fma(c: &mut Criterion, cli: &Cli, gpu: &Gpu) -> Option<f64> {
+    let id = "fma_ceiling/vec4x8";
+    if !cli.filter.matches(id) {
+        return None;
+    }
+    let mut k = FmaKernel::new(gpu);
+    k.calibrate();
+    let mut group = c.benchmark_group("fma_ceiling");
+    configure(&mut group, Duration::from_secs(2));
+    group.throughput(Throughput::Elements(k.flops() as u64));
+    let record = bench_recorded(&mut group, "vec4x8", || k.dispatch());
+    group.finish();
+    k.check_sums();
+    let t = sample_median(&record);
+    let gflops = k.flops() / t / 1e9;
+    println!(
+        "fma ceiling: {gflops:.1} GFLOPS ({} workgroups x 64 invocations x {} iterations x 8 vec4 FMAs)",
+        k.groups, k.iterations
+    );
+    println!("{id}: median {:.3} ms", ms(t));
+    Some(gflops)
+}
+
+// ---------------------------------------------------------------------------------------------
+// Matmul: (n, n) input x (n, n) weight.
+
+fn bench_matmul(c: &mut Criterion, cli: &Cli, gpu: &Gpu, ceiling: Option<f64>) {
+    let sizes = [512usize, 1024, 2048];
+    let selected: Vec<usize> = sizes
+        .into_iter()
+        .filter(|n| cli.filter.matches(&format!("matmul/{n}")))
+        .collect();
+    if selected.is_empty() {
+        return;
+    }
+    let ceiling = ceiling.unwrap_or_else(|| {
+        let g = FmaKernel::new(gpu).quick_gflops(cli.mode);
+        println!("fma ceiling (quick, for the ratios below): {g:.1} GFLOPS");
+        g
+    });
+    let mut group = c.benchmark_group("matmul");
+    let mut summary = Vec::new();
+    for n in selected {
+        let mut g = Graph::new();
+        let a = g.input("a", &[n, n]).unwrap();
+        let b = g
+            .weight("b", &[n, n], seeded_tensor("b", &[n, n], 7))
+            .unwrap();
+        let y = g.matmul(a, b).unwrap();
+        g.output("y", y).unwrap();
+        let mut cg = CompiledGraph::compile(gpu, &g).unwrap();
+        drop(g);
+        cg.set_input("a", &seeded_tensor("a", &[n, n], 7)).unwrap();
+        let first = time_once(&mut || cg.run().unwrap());
+        let flops = 2.0 * (n as f64).powi(3);
+        configure(&mut group, measurement_for(first, Duration::from_secs(2)));
+        group.throughput(Throughput::Elements(flops as u64));
+        let record = bench_recorded(&mut group, &n.to_string(), || cg.run().unwrap());
+        let t = sample_median(&record);
+        let gflops = flops / t / 1e9;
+        summary.push(format!("matmul/{n}: median {:.3} ms", ms(t)));
+        summary.push(format!(
+            "matmul {n}: {gflops:.1} GFLOPS = {:.1}% of fma ceiling",
+            100.0 * gflops / ceiling
+        ));
+    }
+    group.finish();
+    for line in summary {
+        println!("{line}");
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Attention: softmax(q k^T / sqrt(d)) v on (B, H, N, d).
+
+struct AttentionCase {
+    name: &'static str,
+    heads: usize,
+    nq: usize,
+    nk: usize,
+    d: usize,
+}
+
+const ATTENTION: &[AttentionCase] = &[
+    AttentionCase {
+        name: "self_b1_h8_n192_d64",
+        heads: 8,
+        nq: 192,
+        nk: 192,
+        d: 64,
+    },
+    AttentionCase {
+        name: "self_b1_h8_n192_d160",
+        heads: 8,
+        nq: 192,
+        nk: 192,
+        d: 160,
+    },
+    AttentionCase {
+        name: "cross_b1_h8_nq192_nk1_d64",
+        heads: 8,
+        nq: 192,
+        nk: 1,
+        d: 64,
+    },
+];
+
+fn bench_attention(c: &mut Criterion, cli: &Cli, gpu: &Gpu) {
+    let selected: Vec<&AttentionCase> = ATTENTION
+        .iter()
+        .filter(|a| cli.filter.matches(&format!("attention/{}", a.name)))
+        .collect();
+    if selected.is_empty() {
+        return;
+    }
+    let mut group = c.benchmark_group("attention");
+    let mut summary = Vec::new();
+    for case in selected {
+        let (qs, ks) = (
+            [1, case.heads, case.nq, case.d],
+            [1, case.heads, case.nk, case.d],
+        );
+        let mut g = Graph::new();
+        let q = g.input("q", &qs).unwrap();
+        let k = g.input("k", &ks).unwrap();
+        let v = g.input("v", &ks).unwrap();
+        let y = g.scaled_dot_product_attention(q, k, v, None, None).unwrap();
+        g.output("y", y).unwrap();
+        let mut cg = CompiledGraph::compile(gpu, &g).unwrap();
+        cg.set_input("q", &seeded_tensor("q", &qs, 7)).unwrap();
+        cg.set_input("k", &seeded_tensor("k", &ks, 7)).unwrap();
+        cg.set_input("v", &seeded_tensor("v", &ks, 7)).unwrap();
+        let first = time_once(&mut || cg.run().unwrap());
+        // q k^T and p v: 2 multiply-adds per (query, key, channel).
+        let flops = 4.0 * (case.heads * case.nq * case.nk * case.d) as f64;
+        configure(&mut group, measurement_for(first, Duration::from_secs(1)));
+        group.throughput(Throughput::Elements(flops as u64));
+        let record = bench_recorded(&mut group, case.name, || cg.run().unwrap());
+        let t = sample_median(&record);
+        summary.push(format!(
+            "attention/{}: median {:.3} ms ({:.2} GFLOPS)",
+            case.name,
+            ms(t),
+            flops / t / 1e9
+        ));
+    }
+    group.finish();
+    for line in summary {
+        println!("{line}");
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// ViT encoders (timm VisionTransformer.forward_features) at 256x192, seeded weights.
+
+const VIT_IMG: [usize; 2] = [256, 192];
+const VIT_PATCH: usize = 16;
+
+struct VitCase {
+    id: String,
+    size: &'static str,
+    batch: usize,
+}
+
+/// One ViT config compiled on a fresh device, with its cold-start breakdown.
+struct VitRun {
+    c: CompiledGraph,
+    image: Vec<f32>,
+    cold: [f64; 3],
+    flops: f64,
+}
+
+impl VitRun {
+    /// Full run as an application sees it: upload, run, download.
+    fn run(&mut self) {
+        self.c.set_input("image", &self.image).unwrap();
+        self.c.run().unwrap();
+        std::hint::black_box(self.c.read_output("tokens").unwrap());
+    }
+
+    fn cold_line(&self, id: &str) -> String {
+        let [build, compile, first] = self.cold;
+        format!(
+            "{id} cold start: {:.0} ms (graph build {:.0} ms, compile {:.0} ms, first run {:.0} ms)",
+            ms(build + compile + first),
+            ms(build),
+            ms(compile),
+            ms(first)
+        )
+    }
+}
+
+/// Model FLOPs of `forward_features` for one image (multiply-add = 2).
+fn vit_flops(cfg: &models::vit::Config) -> f64 {
+    let (gh, gw) = cfg.grid();
+    let patches = (gh * gw) as f64;
+    let t = cfg.tokens() as f64;
+    let d = cfg.embed_dim as f64;
+    let hidden = d * cfg.mlp_ratio as f64;
+    let patch_embed = 2.0 * patches * (3 * cfg.patch_size * cfg.patch_size) as f64 * d;
+    // qkv (3 D^2), proj (D^2), fc1 and fc2 (D * hidden each) per token; q k^T and p v.
+    let block = 2.0 * t * (4.0 * d * d + 2.0 * d * hidden) + 4.0 * t * t * d;
+    patch_embed + cfg.depth as f64 * block
+}
+
+fn vit_prepare(case: &VitCase) -> VitRun {
+    let cfg = models::vit::Config::preset(case.size, VIT_IMG, VIT_PATCH).unwrap();
+    let config = serde_json::json!({
+        "img_size": cfg.img_size,
+        "patch_size": cfg.patch_size,
+        "embed_dim": cfg.embed_dim,
+        "depth": cfg.depth,
+        "num_heads": cfg.num_heads,
+        "mlp_ratio": cfg.mlp_ratio,
+        "qkv_bias": cfg.qkv_bias,
+        "class_token": cfg.class_token,
+    });
+    let shape = vec![case.batch, 3, VIT_IMG[0], VIT_IMG[1]];
+    let inputs = HashMap::from([("image".to_string(), shape.clone())]);
+    let specs = models::expected_weights("vit", &config, &inputs).unwrap();
+    let weights = Weights::seeded(&specs, 7).unwrap();
+    let image = seeded_tensor("image", &shape, 7);
+    // A fresh device per config: its pipeline cache is empty, as in a new process.
+    let gpu = Gpu::new().expect("no GPU adapter");
+
+    let t0 = Instant::now();
+    let graph = models::build("vit", &config, &weights, &inputs).unwrap();
+    let t1 = Instant::now();
+    let c = CompiledGraph::compile(&gpu, &graph).unwrap();
+    let t2 = Instant::now();
+    drop((graph, weights));
+    let mut run = VitRun {
+        c,
+        image,
+        cold: [0.0; 3],
+        flops: vit_flops(&cfg) * case.batch as f64,
+    };
+    let t3 = Instant::now();
+    run.run();
+    let first = t3.elapsed().as_secs_f64();
+    run.cold = [(t1 - t0).as_secs_f64(), (t2 - t1).as_secs_f64(), first];
+    println!("{} plan: {}", case.id, run.c.report());
+    run
+}
+
+fn bench_vit(c: &mut Criterion, cli: &Cli) {
+    let cases: Vec<VitCase> = [("s16", "small"), ("b16", "base")]
+        .into_iter()
+        .flat_map(|(tag, size)| {
+            [1usize, 8].into_iter().map(move |batch| VitCase {
+                id: format!("vit/{tag}_b{batch}"),
+                size,
+                batch,
+            })
+        })
+        .filter(|case| cli.filter.matches(&case.id))
+        .collect();
+    if cases.is_empty() {
+        return;
+    }
+    let mut summary = Vec::new();
+    let mut group = c.benchmark_group("vit");
+    for case in cases.iter().filter(|c| c.batch == 1) {
+        let mut run = vit_prepare(case);
+        configure(
+            &mut group,
+            measurement_for(run.cold[2], Duration::from_secs(1)),
+        );
+        group.warm_up_time(Duration::from_millis(1));
+        group.throughput(Throughput::Elements(run.flops as u64));
+        let name = case.id.trim_start_matches("vit/");
+        let record = bench_recorded(&mut group, name, || run.run());
+        let t = sample_median(&record);
+        summary.push(format!(
+            "{}: median {:.1} ms ({:.2} GFLOPS)",
+            case.id,
+            ms(t),
+            run.flops / t / 1e9
+        ));
+        summary.push(run.cold_line(&case.id));
+    }
+    group.finish();
+    // Batch 8 takes tens of seconds per run: a criterion loop (10 samples at least) would not
+    // fit the time budget, so these are a few runs timed by hand.
+    for case in cases.iter().filter(|c| c.batch != 1) {
+        if cli.mode == Mode::Test {
+            println!(
+                "{}: skipped in test mode (timed outside criterion)",
+                case.id
+            );
+            continue;
+        }
+        let mut run = vit_prepare(case);
+        let times: Vec<f64> = (0..MANUAL_RUNS)
+            .map(|_| time_once(&mut || run.run()))
+            .collect();
+        let t = median(&times);
+        let list: Vec<String> = times.iter().map(|&s| format!("{:.0}", ms(s))).collect();
+        summary.push(format!(
+            "{}: median {:.1} ms ({:.2} GFLOPS; {MANUAL_RUNS} manual runs: {} ms)",
+            case.id,
+            ms(t),
+            run.flops / t / 1e9,
+            list.join(", ")
+        ));
+        summary.push(run.cold_line(&case.id));
+    }
+    for line in summary {
+        println!("{line}");
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+
+fn all_ids() -> Vec<String> {
+    let mut ids = vec!["fma_ceiling/vec4x8".to_string()];
+    ids.extend([512, 1024, 2048].map(|n| format!("matmul/{n}")));
+    ids.extend(ATTENTION.iter().map(|a| format!("attention/{}", a.name)));
+    ids.extend(["s16_b1", "b16_b1", "s16_b8", "b16_b8"].map(|s| format!("vit/{s}")));
+    ids
+}
+
+fn main() {
+    let cli = Cli::parse();
+    if cli.mode == Mode::List {
+        for id in all_ids().iter().filter(|id| cli.filter.matches(id)) {
+            println!("{id}: benchmark");
+        }
+        return;
+    }
+    let mut c = Criterion::default().configure_from_args();
+    let wants = |prefix: &str| {
+        all_ids()
+            .iter()
+            .any(|id| id.starts_with(prefix) && cli.filter.matches(id))
+    };
+    if wants("fma_ceiling") || wants("matmul") || wants("attention") {
+        let gpu = Gpu::new().expect("no GPU adapter");
+        let a = gpu.adapter();
+        println!(
+            "adapter: {} ({}, {}), driver {}",
+            a.name, a.backend, a.device_type, a.driver
+        );
+        let ceiling = bench_fma(&mut c, &cli, &gpu);
+        bench_matmul(&mut c, &cli, &gpu, ceiling);
+        bench_attention(&mut c, &cli, &gpu);
+    }
+    bench_vit(&mut c, &cli);
+    c.final_summary();
+}

@@ -135,7 +135,10 @@ fn set_inputs(c: &mut CompiledGraph, inputs: &Inputs) -> Result<()> {
     Ok(())
 }
 
-fn read_outputs(c: &mut CompiledGraph) -> Result<Vec<(String, Vec<usize>, DType, Vec<u8>)>> {
+/// An output read back: name, shape, element type, little-endian bytes.
+type HostTensor = (String, Vec<usize>, DType, Vec<u8>);
+
+fn read_outputs(c: &mut CompiledGraph) -> Result<Vec<HostTensor>> {
     let outs: Vec<(String, Vec<usize>, DType)> = c
         .outputs()
         .map(|(n, s, d)| (n.to_string(), s.to_vec(), d))
@@ -160,7 +163,7 @@ fn bytemuck_bytes(v: &[f32]) -> Vec<u8> {
     v.iter().flat_map(|x| x.to_le_bytes()).collect()
 }
 
-fn write_safetensors(path: &Path, tensors: &[(String, Vec<usize>, DType, Vec<u8>)]) -> Result<()> {
+fn write_safetensors(path: &Path, tensors: &[HostTensor]) -> Result<()> {
     let mut views = Vec::new();
     for (name, shape, dtype, bytes) in tensors {
         let dt = match dtype {

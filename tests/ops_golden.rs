@@ -6,7 +6,7 @@ mod common;
 
 use std::collections::{BTreeMap, BTreeSet};
 
-use posefuse::engine::nn::{FusedQkvAttention, MultiheadAttention};
+use posefuse::engine::nn::{FusedQkvAttention, MultiheadAttention, MultiheadAttentionConfig};
 use posefuse::engine::{Activation, CompiledGraph, Graph, Value, WeightReader, Weights};
 use serde_json::Value as Json;
 
@@ -177,17 +177,13 @@ fn build(g: &mut Graph, w: &Weights, case: &Case) -> Value {
                 p["kdim"].as_u64().unwrap() as usize,
                 p["vdim"].as_u64().unwrap() as usize,
             );
-            let m = MultiheadAttention::load(
-                &mut r,
-                g,
-                "",
-                e,
-                p["heads"].as_u64().unwrap() as usize,
-                kd,
-                vd,
-                true,
-            )
-            .unwrap();
+            let heads = p["heads"].as_u64().unwrap() as usize;
+            let cfg = MultiheadAttentionConfig {
+                kdim: kd,
+                vdim: vd,
+                ..MultiheadAttentionConfig::new(e, heads)
+            };
+            let m = MultiheadAttention::load(&mut r, g, "", cfg).unwrap();
             r.finish().unwrap();
             m.forward(g, xs[0], xs[1], xs[2], None).unwrap()
         }

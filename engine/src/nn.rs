@@ -160,6 +160,34 @@ pub fn merge_heads(g: &mut Graph, x: Value) -> Result<Value, GraphError> {
     g.reshape(x, &[s[0] as isize, s[2] as isize, (s[1] * s[3]) as isize])
 }
 
+/// Constructor arguments of `nn.MultiheadAttention`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct MultiheadAttentionConfig {
+    /// `embed_dim` (E).
+    pub embed_dim: usize,
+    /// `num_heads`.
+    pub num_heads: usize,
+    /// `kdim` (E unless given).
+    pub kdim: usize,
+    /// `vdim` (E unless given).
+    pub vdim: usize,
+    /// `bias` (PyTorch default true).
+    pub bias: bool,
+}
+
+impl MultiheadAttentionConfig {
+    /// Self-attention defaults: `kdim = vdim = embed_dim`, biased.
+    pub fn new(embed_dim: usize, num_heads: usize) -> Self {
+        Self {
+            embed_dim,
+            num_heads,
+            kdim: embed_dim,
+            vdim: embed_dim,
+            bias: true,
+        }
+    }
+}
+
 /// `nn.MultiheadAttention(embed_dim, num_heads, kdim, vdim, batch_first=True)`.
 ///
 /// Keys: `in_proj_weight` (3E, E) when `kdim = vdim = E`, otherwise `q_proj_weight` (E, E),
@@ -180,14 +208,17 @@ impl MultiheadAttention {
         r: &mut WeightReader<'_>,
         g: &mut Graph,
         prefix: &str,
-        embed_dim: usize,
-        heads: usize,
-        kdim: usize,
-        vdim: usize,
-        bias: bool,
+        cfg: MultiheadAttentionConfig,
     ) -> Result<Self, GraphError> {
+        let MultiheadAttentionConfig {
+            embed_dim,
+            num_heads: heads,
+            kdim,
+            vdim,
+            bias,
+        } = cfg;
         let e = embed_dim;
-        if heads == 0 || e % heads != 0 {
+        if heads == 0 || !e.is_multiple_of(heads) {
             return Err(GraphError::Shape {
                 node: key(prefix, "MultiheadAttention"),
                 what: "embed_dim".into(),
@@ -290,7 +321,7 @@ impl FusedQkvAttention {
         heads: usize,
         qkv_bias: bool,
     ) -> Result<Self, GraphError> {
-        if heads == 0 || dim % heads != 0 {
+        if heads == 0 || !dim.is_multiple_of(heads) {
             return Err(GraphError::Shape {
                 node: key(prefix, "Attention"),
                 what: "dim".into(),

@@ -166,11 +166,10 @@ impl fmt::Debug for Weights {
     }
 }
 
-fn index_file(
-    path: &Path,
-    bytes: &[u8],
-    file: usize,
-) -> Result<(Vec<(String, Entry)>, HashMap<String, String>), WeightError> {
+/// A file's tensors and its `__metadata__`.
+type FileIndex = (Vec<(String, Entry)>, HashMap<String, String>);
+
+fn index_file(path: &Path, bytes: &[u8], file: usize) -> Result<FileIndex, WeightError> {
     let parse = |e: safetensors::SafeTensorError| WeightError::Parse {
         path: path.to_path_buf(),
         reason: e.to_string(),

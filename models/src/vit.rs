@@ -108,14 +108,14 @@ impl Config {
                 format!("{:?}", self.img_size),
             );
         }
-        if self.num_heads == 0 || self.embed_dim % self.num_heads != 0 {
+        if self.num_heads == 0 || !self.embed_dim.is_multiple_of(self.num_heads) {
             return err(
                 "embed_dim",
                 format!("divisible by num_heads {}", self.num_heads),
                 self.embed_dim.to_string(),
             );
         }
-        if !(self.mlp_ratio > 0.0) {
+        if self.mlp_ratio.is_nan() || self.mlp_ratio <= 0.0 {
             return err("mlp_ratio", "positive".into(), self.mlp_ratio.to_string());
         }
         Ok(())

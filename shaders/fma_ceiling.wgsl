@@ -34,11 +34,19 @@ fn fma_ceiling(@builtin(global_invocation_id) gid: vec3<u32>) {
     var acc1 = acc0 + 0.1;
     var acc2 = acc0 + 0.2;
     var acc3 = acc0 + 0.3;
+    var acc4 = acc0 + 0.4;
+    var acc5 = acc0 + 0.5;
+    var acc6 = acc0 + 0.6;
+    var acc7 = acc0 + 0.7;
     for (var i = 0u; i < params.iterations; i++) {
         acc0 = fma(acc0, a, b);
         acc1 = fma(acc1, a, b);
         acc2 = fma(acc2, a, b);
         acc3 = fma(acc3, a, b);
+        acc4 = fma(acc4, a, b);
+        acc5 = fma(acc5, a, b);
+        acc6 = fma(acc6, a, b);
+        acc7 = fma(acc7, a, b);
     }
-    sums[gid.x] = (acc0 + acc1) + (acc2 + acc3);
+    sums[gid.x] = ((acc0 + acc1) + (acc2 + acc3)) + ((acc4 + acc5) + (acc6 + acc7));
 }

@@ -59,6 +59,9 @@ enum Command {
         /// Timed runs after the first.
         #[arg(long, default_value_t = 3)]
         runs: usize,
+        /// Print GPU time per node.
+        #[arg(long)]
+        profile: bool,
     },
     /// List the weight keys and shapes a model expects for a config (for converters).
     Keys {
@@ -287,7 +290,7 @@ fn load_image(path: &Path, h: u32, w: u32) -> Result<Vec<f32>> {
     Ok(out)
 }
 
-fn demo(image: Option<PathBuf>, size: &str, runs: usize) -> Result<()> {
+fn demo(image: Option<PathBuf>, size: &str, runs: usize, profile: bool) -> Result<()> {
     let path = image.unwrap_or_else(|| {
         Path::new(env!("CARGO_MANIFEST_DIR"))
             .join("assets")
@@ -318,7 +321,8 @@ fn demo(image: Option<PathBuf>, size: &str, runs: usize) -> Result<()> {
         gpu.adapter().backend,
         gpu.adapter().driver
     );
-    let mut c = CompiledGraph::compile(&gpu, &graph).map_err(|e| e.to_string())?;
+    let mut c = CompiledGraph::compile_with(&gpu, &graph, CompileOptions { profile })
+        .map_err(|e| e.to_string())?;
     c.set_input("image", &pixels).map_err(|e| e.to_string())?;
     c.run().map_err(|e| e.to_string())?;
     let tokens = c.read_output("tokens").map_err(|e| e.to_string())?;
@@ -347,6 +351,9 @@ fn demo(image: Option<PathBuf>, size: &str, runs: usize) -> Result<()> {
         );
     }
     println!("memory: {}", c.report());
+    if profile {
+        print_profile(&mut c)?;
+    }
     Ok(())
 }
 
@@ -420,7 +427,12 @@ fn main() -> ExitCode {
             bench,
         } => run_model(&model, &config, &weights, &input, &output, profile, bench),
         Command::Info => info(),
-        Command::Demo { image, size, runs } => demo(image, &size, runs),
+        Command::Demo {
+            image,
+            size,
+            runs,
+            profile,
+        } => demo(image, &size, runs, profile),
         Command::Keys {
             model,
             config,

@@ -533,45 +533,46 @@ impl Graph {
         dims: &[usize],
         data: Vec<f32>,
     ) -> Result<Value, GraphError> {
-        let shape = self.new_shape(name, dims.to_vec())?;
-        if shape.numel() != data.len() {
-            return Err(GraphError::Tensor {
-                node: name.into(),
-                source: TensorError::Length {
-                    what: name.into(),
-                    shape: dims.to_vec(),
-                    expected: shape.numel(),
-                    found: data.len(),
-                },
-            });
-        }
-        let words = Arc::new(bytemuck::cast_vec(data));
-        Ok(self.push_value(shape, DType::F32, ValueKind::Weight(words), name.into()))
+        self.constant(name, dims, bytemuck::cast_vec(data), DType::F32)
     }
 
     /// Adds a constant i32 tensor (index tables).
+    ///
+    /// # Shapes
+    /// `data.len()` must equal the product of `dims`.
     pub fn constant_i32(
         &mut self,
         name: &str,
         dims: &[usize],
         data: Vec<i32>,
     ) -> Result<Value, GraphError> {
+        self.constant(name, dims, bytemuck::cast_vec(data), DType::I32)
+    }
+
+    fn constant(
+        &mut self,
+        name: &str,
+        dims: &[usize],
+        words: Vec<u32>,
+        dtype: DType,
+    ) -> Result<Value, GraphError> {
         let shape = self.new_shape(name, dims.to_vec())?;
-        if shape.numel() != data.len() {
+        if shape.numel() != words.len() {
+            let source = TensorError::Length {
+                what: name.into(),
+                shape: dims.to_vec(),
+                expected: shape.numel(),
+                found: words.len(),
+            };
             return Err(GraphError::Tensor {
                 node: name.into(),
-                source: TensorError::Length {
-                    what: name.into(),
-                    shape: dims.to_vec(),
-                    expected: shape.numel(),
-                    found: data.len(),
-                },
+                source,
             });
         }
         Ok(self.push_value(
             shape,
-            DType::I32,
-            ValueKind::Weight(Arc::new(bytemuck::cast_vec(data))),
+            dtype,
+            ValueKind::Weight(Arc::new(words)),
             name.into(),
         ))
     }

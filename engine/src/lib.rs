@@ -14,6 +14,21 @@
 //! - Device limits are queried, never assumed: a tensor too large to bind, or a dispatch too
 //!   large to fold into the workgroup grid, is a typed error before any wgpu call could panic.
 //! - Models build graphs through [`Graph`] and [`nn`] layers; they never touch wgpu.
+//!
+//! ```
+//! use posefuse_engine::{Activation, CompiledGraph, Gpu, Graph};
+//!
+//! let gpu = Gpu::new()?; // or Gpu::from_device(device, queue) inside an application
+//! let mut g = Graph::new();
+//! let x = g.input("x", &[2, 3])?;
+//! let w = g.weight("fc.weight", &[4, 3], vec![0.5; 12])?;
+//! let y = g.linear(x, w, None, Activation::Relu)?;
+//! g.output("y", y)?;
+//! let mut compiled = CompiledGraph::compile(&gpu, &g)?;
+//! compiled.run_with(&[("x", &[1.0, 2.0, 3.0, -1.0, -2.0, -3.0])])?;
+//! assert_eq!(compiled.read_output("y")?, vec![3.0, 3.0, 3.0, 3.0, 0.0, 0.0, 0.0, 0.0]);
+//! # Ok::<(), posefuse_engine::Error>(())
+//! ```
 
 #![warn(missing_docs)]
 

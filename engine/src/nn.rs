@@ -31,6 +31,8 @@ pub fn param(
 pub struct Linear {
     weight: Value,
     bias: Option<Value>,
+    /// Last component of the key prefix (`qkv`, `fc1`, ...): the node's scope name.
+    scope: String,
 }
 
 impl Linear {
@@ -49,12 +51,21 @@ impl Linear {
         } else {
             None
         };
-        Ok(Self { weight, bias })
+        let scope = prefix.rsplit('.').next().unwrap_or("").to_string();
+        Ok(Self {
+            weight,
+            bias,
+            scope,
+        })
     }
 
     /// From existing weight values.
-    pub fn from_values(weight: Value, bias: Option<Value>) -> Self {
-        Self { weight, bias }
+    pub fn from_values(weight: Value, bias: Option<Value>, scope: &str) -> Self {
+        Self {
+            weight,
+            bias,
+            scope: scope.to_string(),
+        }
     }
 
     /// `x Wᵀ + b`.
@@ -62,7 +73,7 @@ impl Linear {
     /// # Shapes
     /// `(..., in)` → `(..., out)`.
     pub fn forward(&self, g: &mut Graph, x: Value) -> Result<Value, GraphError> {
-        g.linear(x, self.weight, self.bias, Activation::None)
+        self.forward_act(g, x, Activation::None)
     }
 
     /// `act(x Wᵀ + b)` with the activation fused into the matmul.
@@ -269,9 +280,9 @@ impl MultiheadAttention {
         let out = Linear::load(r, g, &key(prefix, "out_proj"), e, e, bias)?;
         Ok(Self {
             heads,
-            q: Linear::from_values(wq, bq),
-            k: Linear::from_values(wk, bk),
-            v: Linear::from_values(wv, bv),
+            q: Linear::from_values(wq, bq, "q_proj"),
+            k: Linear::from_values(wk, bk, "k_proj"),
+            v: Linear::from_values(wv, bv, "v_proj"),
             out,
         })
     }

@@ -180,11 +180,15 @@ impl Block {
 
     fn forward(&self, g: &mut Graph, x: Value) -> Result<Value, ModelError> {
         let h = self.norm1.forward(g, x)?;
-        let h = self.attn.forward(g, h)?;
-        let x = g.add(x, h)?;
+        g.push_scope("attn");
+        let h = self.attn.forward(g, h);
+        g.pop_scope();
+        let x = g.add(x, h?)?;
         let h = self.norm2.forward(g, x)?;
-        let h = self.mlp.forward(g, h)?;
-        Ok(g.add(x, h)?)
+        g.push_scope("mlp");
+        let h = self.mlp.forward(g, h);
+        g.pop_scope();
+        Ok(g.add(x, h?)?)
     }
 }
 

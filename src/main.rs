@@ -97,11 +97,7 @@ fn print_profile(c: &mut CompiledGraph) -> Result<()> {
         Some(mut t) => {
             let total: f64 = t.iter().map(|n| n.micros).sum();
             t.sort_by(|a, b| b.micros.total_cmp(&a.micros));
-            println!(
-                "profile: {} nodes, {:.3} ms GPU total",
-                t.len(),
-                total / 1000.0
-            );
+            println!("profile: {} nodes, {:.3} ms GPU total", t.len(), total / 1000.0);
             for n in t.iter().take(30) {
                 println!(
                     "  {:>10.1} us  {:>5.1}%  {:<12} {}",
@@ -142,10 +138,7 @@ fn set_inputs(c: &mut CompiledGraph, inputs: &Inputs) -> Result<()> {
 type HostTensor = (String, Vec<usize>, DType, Vec<u8>);
 
 fn read_outputs(c: &mut CompiledGraph) -> Result<Vec<HostTensor>> {
-    let outs: Vec<(String, Vec<usize>, DType)> = c
-        .outputs()
-        .map(|(n, s, d)| (n.to_string(), s.to_vec(), d))
-        .collect();
+    let outs: Vec<(String, Vec<usize>, DType)> = c.outputs().map(|(n, s, d)| (n.to_string(), s.to_vec(), d)).collect();
     let mut result = Vec::new();
     for (name, shape, dtype) in outs {
         let bytes = match dtype {
@@ -175,12 +168,10 @@ fn write_safetensors(path: &Path, tensors: &[HostTensor]) -> Result<()> {
         };
         views.push((
             name.clone(),
-            safetensors::tensor::TensorView::new(dt, shape.clone(), bytes)
-                .map_err(|e| e.to_string())?,
+            safetensors::tensor::TensorView::new(dt, shape.clone(), bytes).map_err(|e| e.to_string())?,
         ));
     }
-    safetensors::serialize_to_file(views, None, path)
-        .map_err(|e| format!("{}: {e}", path.display()))
+    safetensors::serialize_to_file(views, None, path).map_err(|e| format!("{}: {e}", path.display()))
 }
 
 fn run_model(
@@ -201,22 +192,16 @@ fn run_model(
         .collect();
     let inputs = Inputs { shapes, file };
     let weights = Weights::open_many(weights).map_err(|e| e.to_string())?;
-    let graph =
-        models::build(model, &config, &weights, &inputs.shapes).map_err(|e| e.to_string())?;
+    let graph = models::build(model, &config, &weights, &inputs.shapes).map_err(|e| e.to_string())?;
     let gpu = Gpu::new().map_err(|e| e.to_string())?;
-    let mut c = CompiledGraph::compile_with(&gpu, &graph, CompileOptions { profile })
-        .map_err(|e| e.to_string())?;
+    let mut c = CompiledGraph::compile_with(&gpu, &graph, CompileOptions { profile }).map_err(|e| e.to_string())?;
     drop(graph);
     set_inputs(&mut c, &inputs)?;
     c.run().map_err(|e| e.to_string())?;
     let outputs = read_outputs(&mut c)?;
     let cold = t_cold.elapsed().as_secs_f64();
     write_safetensors(output, &outputs)?;
-    println!(
-        "adapter: {} ({})",
-        gpu.adapter().name,
-        gpu.adapter().backend
-    );
+    println!("adapter: {} ({})", gpu.adapter().name, gpu.adapter().backend);
     for (name, shape, _, _) in &outputs {
         println!("output {name}: {shape:?}");
     }
@@ -260,14 +245,7 @@ fn info() -> Result<()> {
         Some((lo, hi)) => println!("subgroup size: {lo}..{hi}"),
         None => println!("subgroup size: unknown"),
     }
-    println!(
-        "timestamps: {}",
-        if gpu.supports_timestamps() {
-            "yes"
-        } else {
-            "no"
-        }
-    );
+    println!("timestamps: {}", if gpu.supports_timestamps() { "yes" } else { "no" });
     println!("features: {:?}", gpu.features());
     println!("limits: {:#?}", gpu.limits());
     Ok(())
@@ -321,8 +299,7 @@ fn demo(image: Option<PathBuf>, size: &str, runs: usize, profile: bool) -> Resul
         gpu.adapter().backend,
         gpu.adapter().driver
     );
-    let mut c = CompiledGraph::compile_with(&gpu, &graph, CompileOptions { profile })
-        .map_err(|e| e.to_string())?;
+    let mut c = CompiledGraph::compile_with(&gpu, &graph, CompileOptions { profile }).map_err(|e| e.to_string())?;
     c.set_input("image", &pixels).map_err(|e| e.to_string())?;
     c.run().map_err(|e| e.to_string())?;
     let tokens = c.read_output("tokens").map_err(|e| e.to_string())?;
@@ -339,11 +316,7 @@ fn demo(image: Option<PathBuf>, size: &str, runs: usize, profile: bool) -> Resul
         times.push(t.elapsed().as_secs_f64() * 1e3);
     }
     let norm: f32 = tokens.iter().map(|v| v * v).sum::<f32>().sqrt();
-    println!(
-        "tokens: (1, {}, {}), L2 norm {norm:.3}",
-        cfg.tokens(),
-        cfg.embed_dim
-    );
+    println!("tokens: (1, {}, {}), L2 norm {norm:.3}", cfg.tokens(), cfg.embed_dim);
     if runs > 0 {
         println!(
             "warm runs: {runs}, median {:.1} ms (upload + compute + download)",
@@ -364,16 +337,10 @@ fn keys(model: &str, config: &Path, input_shapes: &[String]) -> Result<()> {
         let (name, dims) = s
             .split_once('=')
             .ok_or_else(|| format!("--input-shape {s:?}: expected NAME=D0,D1,.."))?;
-        let dims: std::result::Result<Vec<usize>, _> =
-            dims.split(',').map(|d| d.trim().parse::<usize>()).collect();
-        inputs.insert(
-            name.to_string(),
-            dims.map_err(|e| format!("--input-shape {s:?}: {e}"))?,
-        );
+        let dims: std::result::Result<Vec<usize>, _> = dims.split(',').map(|d| d.trim().parse::<usize>()).collect();
+        inputs.insert(name.to_string(), dims.map_err(|e| format!("--input-shape {s:?}: {e}"))?);
     }
-    for (k, shape) in
-        models::expected_weights(model, &config, &inputs).map_err(|e| e.to_string())?
-    {
+    for (k, shape) in models::expected_weights(model, &config, &inputs).map_err(|e| e.to_string())? {
         println!("{k} {shape:?}");
     }
     Ok(())

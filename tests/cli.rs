@@ -20,8 +20,7 @@ fn save(path: &Path, tensors: &[(String, Vec<usize>, Vec<f32>)]) {
         .map(|(n, s, b)| {
             (
                 n.clone(),
-                safetensors::tensor::TensorView::new(safetensors::Dtype::F32, s.clone(), b)
-                    .unwrap(),
+                safetensors::tensor::TensorView::new(safetensors::Dtype::F32, s.clone(), b).unwrap(),
             )
         })
         .collect();
@@ -89,24 +88,14 @@ fn run_vit_from_files_matches_timm_and_bad_input_fails_in_one_line() {
     ]);
     assert!(ok, "run failed: {stderr}");
     assert!(
-        stdout.contains("bench: 2 runs, median")
-            && stdout.contains("profile:")
-            && stdout.contains("memory:"),
+        stdout.contains("bench: 2 runs, median") && stdout.contains("profile:") && stdout.contains("memory:"),
         "{stdout}"
     );
     let got = Weights::open(&out).unwrap().f32("tokens").unwrap().1;
-    common::assert_close(
-        "cli tokens",
-        &got,
-        &fx.f32("tokens").unwrap().1,
-        common::REL_L2_TOL,
-    );
+    common::assert_close("cli tokens", &got, &fx.f32("tokens").unwrap().1, common::REL_L2_TOL);
 
     // Wrong image shape: one line, non-zero exit.
-    save(
-        &inp,
-        &[("image".into(), vec![1, 3, 80, 40], vec![0.0; 3 * 80 * 40])],
-    );
+    save(&inp, &[("image".into(), vec![1, 3, 80, 40], vec![0.0; 3 * 80 * 40])]);
     let (ok, _, stderr) = posefuse(&[
         "run",
         "vit",
@@ -121,10 +110,7 @@ fn run_vit_from_files_matches_timm_and_bad_input_fails_in_one_line() {
     ]);
     assert!(!ok);
     assert_eq!(stderr.lines().count(), 1, "{stderr}");
-    assert!(
-        stderr.starts_with("error: ") && stderr.contains("image"),
-        "{stderr}"
-    );
+    assert!(stderr.starts_with("error: ") && stderr.contains("image"), "{stderr}");
     // Truncated weights, unknown model, unknown flag.
     std::fs::write(&w, b"\x10\x00\x00\x00\x00\x00\x00\x00{\"a\":").unwrap();
     for args in [

@@ -6,9 +6,7 @@ mod common;
 use std::collections::HashMap;
 use std::sync::Arc;
 
-use posefuse::engine::{
-    CompileOptions, CompiledGraph, ExecError, Gpu, Graph, GraphError, Tensor, Weights,
-};
+use posefuse::engine::{CompileOptions, CompiledGraph, ExecError, Gpu, Graph, GraphError, Tensor, Weights};
 use posefuse::models;
 
 fn vit_graph(depth: usize) -> Graph {
@@ -107,11 +105,9 @@ fn compiled_graph_is_send_and_runs_on_another_thread() {
 #[test]
 fn runs_on_a_device_the_application_owns_and_exposes_output_buffers() {
     let instance = wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle());
-    let adapter =
-        pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions::default()))
-            .expect("no adapter: GPU tests cannot run");
-    let (device, queue) =
-        pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor::default())).unwrap();
+    let adapter = pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions::default()))
+        .expect("no adapter: GPU tests cannot run");
+    let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor::default())).unwrap();
     let gpu = Gpu::from_device(Arc::new(device), Arc::new(queue));
     let mut g = Graph::new();
     let x = g.input("x", &[4, 3]).unwrap();
@@ -194,22 +190,13 @@ fn bad_inputs_and_names_are_typed_errors() {
         c.set_input_i32("x", &[1; 6]),
         Err(ExecError::InputMismatch { .. })
     ));
-    c.set_input(
-        "x",
-        &[f32::NAN, f32::INFINITY, -1.0, 0.0, 2.0, f32::NEG_INFINITY],
-    )
-    .unwrap();
+    c.set_input("x", &[f32::NAN, f32::INFINITY, -1.0, 0.0, 2.0, f32::NEG_INFINITY])
+        .unwrap();
     c.run().unwrap();
     let got = c.read_output("y").unwrap();
     assert_eq!(&got[1..], &[f32::INFINITY, 0.0, 0.0, 2.0, 0.0]);
-    assert!(matches!(
-        c.read_output("z"),
-        Err(ExecError::UnknownOutput { .. })
-    ));
-    assert!(matches!(
-        c.read_output_i32("y"),
-        Err(ExecError::InputMismatch { .. })
-    ));
+    assert!(matches!(c.read_output("z"), Err(ExecError::UnknownOutput { .. })));
+    assert!(matches!(c.read_output_i32("y"), Err(ExecError::InputMismatch { .. })));
     assert!(matches!(
         CompiledGraph::compile(&gpu, &Graph::new()),
         Err(ExecError::NoOutputs)
@@ -242,9 +229,7 @@ fn missing_weights_cannot_be_compiled() {
     let mut g = Graph::new();
     let x = g.input("x", &[2, 3]).unwrap();
     let w = g.weight_or_placeholder("fc.weight", &[4, 3], None).unwrap();
-    let y = g
-        .linear(x, w, None, posefuse::engine::Activation::None)
-        .unwrap();
+    let y = g.linear(x, w, None, posefuse::engine::Activation::None).unwrap();
     g.output("y", y).unwrap();
     match CompiledGraph::compile(&gpu, &g) {
         Err(ExecError::MissingWeights(names)) => assert_eq!(names, vec!["fc.weight".to_string()]),
@@ -266,4 +251,31 @@ fn profiling_reports_a_time_per_node() {
     } else {
         assert!(timings.is_none());
     }
+}
+
+#[test]
+fn long_sequences_switch_to_the_fused_attention_kernel() {
+    let gpu = common::gpu();
+    let build = |kernel: posefuse::engine::AttentionKernel| {
+        let mut g = Graph::new();
+        g.set_attention_kernel(kernel);
+        let q = g.input("q", &[1, 8, 4096, 64]).unwrap();
+        let k = g.input("k", &[1, 8, 4096, 64]).unwrap();
+        let v = g.input("v", &[1, 8, 4096, 64]).unwrap();
+        let o = g.scaled_dot_product_attention(q, k, v, None, None).unwrap();
+        g.output("o", o).unwrap();
+        CompiledGraph::compile(&gpu, &g)
+    };
+    // 8 heads x 4096 x 4096 scores = 512 MiB: beyond one binding on most devices.
+    let auto = build(posefuse::engine::AttentionKernel::Auto).unwrap();
+    assert_eq!(auto.report().dispatches, 1);
+    assert_eq!(auto.report().peak_intermediate_bytes, 0, "the fused kernel must not materialise scores");
+    if gpu.limits().max_storage_buffer_binding_size < 512 << 20 {
+        assert!(matches!(build(posefuse::engine::AttentionKernel::TwoPass), Err(ExecError::TooLarge { .. })));
+    }
+    let mut short = Graph::new();
+    let q = short.input("q", &[1, 8, 192, 64]).unwrap();
+    let o = short.scaled_dot_product_attention(q, q, q, None, None).unwrap();
+    short.output("o", o).unwrap();
+    assert_eq!(CompiledGraph::compile(&gpu, &short).unwrap().report().dispatches, 3, "short sequences use the two-pass path");
 }

@@ -7,7 +7,7 @@ mod common;
 use std::collections::{BTreeMap, BTreeSet};
 
 use posefuse::engine::nn::{FusedQkvAttention, MultiheadAttention, MultiheadAttentionConfig};
-use posefuse::engine::{Activation, CompiledGraph, Graph, Value, WeightReader, Weights};
+use posefuse::engine::{Activation, AttentionKernel, CompiledGraph, Graph, Value, WeightReader, Weights};
 use serde_json::Value as Json;
 
 struct Case {
@@ -21,10 +21,7 @@ fn cases(w: &Weights) -> Vec<Case> {
     for key in w.keys() {
         if let Some((case, t)) = key.split_once('.') {
             if t.starts_with("in") {
-                by_case
-                    .entry(case.to_string())
-                    .or_default()
-                    .push(key.to_string());
+                by_case.entry(case.to_string()).or_default().push(key.to_string());
             }
         }
     }
@@ -35,13 +32,8 @@ fn cases(w: &Weights) -> Vec<Case> {
                 .and_then(|(_, n)| n.parse::<usize>().ok())
                 .unwrap_or(0)
         });
-        let params: Json =
-            serde_json::from_str(&w.metadata()[&name]).expect("case metadata is JSON");
-        out.push(Case {
-            name,
-            params,
-            inputs,
-        });
+        let params: Json = serde_json::from_str(&w.metadata()[&name]).expect("case metadata is JSON");
+        out.push(Case { name, params, inputs });
     }
     out
 }
@@ -113,19 +105,12 @@ fn build(g: &mut Graph, w: &Weights, case: &Case) -> Value {
         "gelu" => g.gelu(xs[0]).unwrap(),
         "gelu_tanh" => g.gelu_tanh(xs[0]).unwrap(),
         "silu" => g.silu(xs[0]).unwrap(),
-        "leaky_relu" => g
-            .leaky_relu(xs[0], p["slope"].as_f64().unwrap() as f32)
-            .unwrap(),
+        "leaky_relu" => g.leaky_relu(xs[0], p["slope"].as_f64().unwrap() as f32).unwrap(),
         "sigmoid" => g.sigmoid(xs[0]).unwrap(),
         "tanh" => g.tanh(xs[0]).unwrap(),
         "softmax" => g.softmax(xs[0]).unwrap(),
         "layer_norm" => g
-            .layer_norm(
-                xs[0],
-                Some(xs[1]),
-                Some(xs[2]),
-                p["eps"].as_f64().unwrap() as f32,
-            )
+            .layer_norm(xs[0], Some(xs[1]), Some(xs[2]), p["eps"].as_f64().unwrap() as f32)
             .unwrap(),
         "permute" => g.permute(xs[0], &usize_list("dims")).unwrap(),
         "transpose" => {
@@ -152,15 +137,9 @@ fn build(g: &mut Graph, w: &Weights, case: &Case) -> Value {
             )
             .unwrap(),
         "index_select" => g.index_select(xs[0], dim("dim"), xs[1]).unwrap(),
-        "mean" => g
-            .mean(xs[0], dim("dim"), p["keepdim"].as_bool().unwrap())
-            .unwrap(),
-        "max" => g
-            .max(xs[0], dim("dim"), p["keepdim"].as_bool().unwrap())
-            .unwrap(),
-        "argmax" => g
-            .argmax(xs[0], dim("dim"), p["keepdim"].as_bool().unwrap())
-            .unwrap(),
+        "mean" => g.mean(xs[0], dim("dim"), p["keepdim"].as_bool().unwrap()).unwrap(),
+        "max" => g.max(xs[0], dim("dim"), p["keepdim"].as_bool().unwrap()).unwrap(),
+        "argmax" => g.argmax(xs[0], dim("dim"), p["keepdim"].as_bool().unwrap()).unwrap(),
         "sdpa" => g
             .scaled_dot_product_attention(xs[0], xs[1], xs[2], xs.get(3).copied(), None)
             .unwrap(),
@@ -213,12 +192,21 @@ fn every_op_matches_pytorch() {
     let all = cases(&w);
     let mut failures = Vec::new();
     let mut ops_seen = BTreeSet::new();
-    for case in &all {
+    let runs = all.iter().flat_map(|case| {
+        let op = case.params["op"].as_str().unwrap();
+        let kernels: &[AttentionKernel] = if matches!(op, "sdpa" | "mha" | "timm_attention") {
+            &[AttentionKernel::TwoPass, AttentionKernel::Flash]
+        } else {
+            &[AttentionKernel::Auto]
+        };
+        kernels.iter().map(move |k| (case, *k))
+    });
+    for (case, kernel) in runs {
         let mut g = Graph::new();
+        g.set_attention_kernel(kernel);
         let y = build(&mut g, &w, case);
         g.output("out", y).unwrap();
-        let mut c =
-            CompiledGraph::compile(&gpu, &g).unwrap_or_else(|e| panic!("case {}: {e}", case.name));
+        let mut c = CompiledGraph::compile(&gpu, &g).unwrap_or_else(|e| panic!("case {}: {e}", case.name));
         for (i, key) in case.inputs.iter().enumerate() {
             let name = format!("in{i}");
             if c.inputs().all(|(n, _, _)| n != name) {
@@ -255,15 +243,9 @@ fn every_op_matches_pytorch() {
             case.name
         );
         let (max_abs, rel) = common::errors(&got, &want);
-        println!(
-            "{:<24} {:<16} max abs {max_abs:.2e}  rel L2 {rel:.2e}",
-            case.name, op
-        );
+        println!("{:<24} {:<16} {kernel:<8?} max abs {max_abs:.2e}  rel L2 {rel:.2e}", case.name, op);
         if rel >= common::REL_L2_TOL {
-            failures.push(format!(
-                "{}: relative L2 {rel:.3e} (max abs {max_abs:.3e})",
-                case.name
-            ));
+            failures.push(format!("{} ({kernel:?}): relative L2 {rel:.3e} (max abs {max_abs:.3e})", case.name));
         }
     }
     let required = [

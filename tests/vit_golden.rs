@@ -25,10 +25,7 @@ fn run_case(file: &str) -> (f64, f64) {
     let mut theirs = timm_keys.clone();
     ours.sort();
     theirs.sort();
-    assert_eq!(
-        ours, theirs,
-        "{file}: loader keys differ from timm's state_dict"
-    );
+    assert_eq!(ours, theirs, "{file}: loader keys differ from timm's state_dict");
 
     let weights = Weights::seeded(&expected, seed).unwrap();
     let graph = models::build("vit", &config, &weights, &inputs).unwrap();
@@ -37,10 +34,7 @@ fn run_case(file: &str) -> (f64, f64) {
     c.run().unwrap();
     let got = c.read_output("tokens").unwrap();
     let (max_abs, rel) = common::errors(&got, &want);
-    println!(
-        "{file}: max abs {max_abs:.3e}, rel L2 {rel:.3e}; {}",
-        c.report()
-    );
+    println!("{file}: max abs {max_abs:.3e}, rel L2 {rel:.3e}; {}", c.report());
     common::assert_close(file, &got, &want, common::REL_L2_TOL);
     (max_abs, rel)
 }

@@ -325,8 +325,7 @@ fn lower(graph: &Graph, node_index: usize) -> Vec<DispatchSpec> {
                 .with("ACT", code)
                 .with(
                     "VEC_A",
-                    (a.ld % 4 == 0 && a.offset % 4 == 0 && a.stride0 % 4 == 0 && a.stride1 % 4 == 0)
-                        as u32,
+                    (a.ld % 4 == 0 && a.offset % 4 == 0 && a.stride0 % 4 == 0 && a.stride1 % 4 == 0) as u32,
                 )
                 .with(
                     "VEC_B",
@@ -340,28 +339,13 @@ fn lower(graph: &Graph, node_index: usize) -> Vec<DispatchSpec> {
             vec![DispatchSpec {
                 key,
                 params,
-                binds: vec![
-                    Bind::Value(a.value),
-                    Bind::Value(b.value),
-                    bias_bind,
-                    Bind::Value(out),
-                ],
+                binds: vec![Bind::Value(a.value), Bind::Value(b.value), bias_bind, Bind::Value(out)],
                 groups: (tiles_n * tiles_m * batch) as u64,
             }]
         }
-        Op::Softmax {
-            rows,
-            len,
-            scale,
-            mask,
-        } => {
+        Op::Softmax { rows, len, scale, mask } => {
             let x = node.inputs[0];
-            let mut params = Params::default()
-                .u(*rows)
-                .u(*len)
-                .u(off(x))
-                .u(off(out))
-                .f(*scale);
+            let mut params = Params::default().u(*rows).u(*len).u(off(x)).u(off(out)).f(*scale);
             let mut binds = vec![Bind::Value(x)];
             match mask {
                 Some(m) => {
@@ -389,12 +373,7 @@ fn lower(graph: &Graph, node_index: usize) -> Vec<DispatchSpec> {
                 groups: *rows as u64,
             }]
         }
-        Op::LayerNorm {
-            rows,
-            len,
-            eps,
-            affine,
-        } => {
+        Op::LayerNorm { rows, len, eps, affine } => {
             let x = node.inputs[0];
             let (wb, bb, wo, bo) = match affine {
                 Some((w, b)) => (Bind::Value(*w), Bind::Value(*b), off(*w), off(*b)),
@@ -461,12 +440,7 @@ fn lower(graph: &Graph, node_index: usize) -> Vec<DispatchSpec> {
                 groups: groups_for(count, KernelId::Gather),
             }]
         }
-        Op::Reduce {
-            op,
-            outer,
-            len,
-            inner,
-        } => vec![reduce_spec(
+        Op::Reduce { op, outer, len, inner } => vec![reduce_spec(
             graph,
             node_index,
             elementwise_key(KernelId::Reduce, *op as u32),
@@ -482,6 +456,59 @@ fn lower(graph: &Graph, node_index: usize) -> Vec<DispatchSpec> {
             *len,
             *inner,
         )],
+        Op::FlashAttention {
+            rows,
+            nq,
+            nk,
+            head_dim,
+            value_dim,
+            scale,
+            mask,
+        } => {
+            let (q, k, v) = (node.inputs[0], node.inputs[1], node.inputs[2]);
+            let mut params = Params::default()
+                .u(*rows)
+                .u(*nq)
+                .u(*nk)
+                .u(*head_dim)
+                .u(*value_dim)
+                .u(off(q))
+                .u(off(k))
+                .u(off(v))
+                .u(off(out))
+                .f(*scale);
+            let mask_bind = match mask {
+                Some(m) => {
+                    params = params
+                        .u(1)
+                        .u(off(m.value))
+                        .u(m.dim1)
+                        .u(m.dim2)
+                        .u(m.strides[0])
+                        .u(m.strides[1])
+                        .u(m.strides[2])
+                        .u(m.col_stride);
+                    Bind::Value(m.value)
+                }
+                None => {
+                    params = params.u(0).u(0).u(1).u(1).u(0).u(0).u(0).u(0);
+                    Bind::Dummy
+                }
+            };
+            let groups = (rows / nq) * nq.div_ceil(64);
+            vec![DispatchSpec {
+                key: KernelKey::new(KernelId::FlashAttention),
+                params: params.u(0).u(0),
+                binds: vec![
+                    Bind::Value(q),
+                    Bind::Value(k),
+                    Bind::Value(v),
+                    mask_bind,
+                    Bind::Value(out),
+                ],
+                groups: groups as u64,
+            }]
+        }
         Op::Im2col {
             channels,
             height,
@@ -560,11 +587,7 @@ impl CompiledGraph {
     }
 
     /// Compiles with options (profiling).
-    pub fn compile_with(
-        gpu: &Gpu,
-        graph: &Graph,
-        options: CompileOptions,
-    ) -> Result<Self, ExecError> {
+    pub fn compile_with(gpu: &Gpu, graph: &Graph, options: CompileOptions) -> Result<Self, ExecError> {
         if graph.outputs.is_empty() {
             return Err(ExecError::NoOutputs);
         }
@@ -599,16 +622,12 @@ impl CompiledGraph {
         }
 
         let limits = gpu.limits();
-        let bind_limit = limits
-            .max_storage_buffer_binding_size
-            .min(limits.max_buffer_size);
-        let bytes_of =
-            |v: Value| (graph.values[v.0].shape.numel() * graph.values[v.0].dtype.size()) as u64;
+        let bind_limit = limits.max_storage_buffer_binding_size.min(limits.max_buffer_size);
+        let bytes_of = |v: Value| (graph.values[v.0].shape.numel() * graph.values[v.0].dtype.size()) as u64;
         let check_size = |v: Value| -> Result<u64, ExecError> {
             let bytes = bytes_of(v);
             if bytes > bind_limit {
-                let limit_name = if limits.max_storage_buffer_binding_size <= limits.max_buffer_size
-                {
+                let limit_name = if limits.max_storage_buffer_binding_size <= limits.max_buffer_size {
                     "max_storage_buffer_binding_size"
                 } else {
                     "max_buffer_size"
@@ -696,9 +715,7 @@ impl CompiledGraph {
                     let bytes = check_size(v)?;
                     report.weight_bytes += bytes;
                     let b = buffer_of[i]
-                        .get_or_insert_with(|| {
-                            new_buffer(&graph.values[i].name, bytes, storage_usages())
-                        })
+                        .get_or_insert_with(|| new_buffer(&graph.values[i].name, bytes, storage_usages()))
                         .clone();
                     gpu.queue().write_buffer(&b, 0, bytemuck::cast_slice(words));
                 }
@@ -742,11 +759,7 @@ impl CompiledGraph {
                 buffer_of[out.0] = Some(pool[p].1.clone());
                 holder.insert(out.0, p);
                 // A value nobody reads (kept only for its views' sake) dies right after its node.
-                let last = if last_use[out.0] > pos {
-                    last_use[out.0]
-                } else {
-                    pos
-                };
+                let last = if last_use[out.0] > pos { last_use[out.0] } else { pos };
                 release_at[last].push(out.0);
             }
             for &v in &release_at[pos] {
@@ -801,9 +814,7 @@ impl CompiledGraph {
             }];
             for (bind, &(binding, _)) in spec.binds.iter().zip(layout.iter().skip(1)) {
                 let buffer = match bind {
-                    Bind::Value(v) => buffer_of[root(*v).0]
-                        .as_ref()
-                        .expect("every bound value has a buffer"),
+                    Bind::Value(v) => buffer_of[root(*v).0].as_ref().expect("every bound value has a buffer"),
                     Bind::Dummy => gpu.dummy_buffer(),
                 };
                 entries.push(wgpu::BindGroupEntry {
@@ -856,11 +867,7 @@ impl CompiledGraph {
             None
         };
 
-        let node_names = graph
-            .nodes
-            .iter()
-            .map(|n| (n.name.clone(), n.op.kind()))
-            .collect();
+        let node_names = graph.nodes.iter().map(|n| (n.name.clone(), n.op.kind())).collect();
         let inputs_set = vec![false; inputs.len()];
         Ok(Self {
             gpu: gpu.clone(),
@@ -888,9 +895,7 @@ impl CompiledGraph {
 
     /// Input names and shapes.
     pub fn inputs(&self) -> impl Iterator<Item = (&str, &[usize], DType)> {
-        self.inputs
-            .iter()
-            .map(|s| (s.name.as_str(), s.shape.dims(), s.dtype))
+        self.inputs.iter().map(|s| (s.name.as_str(), s.shape.dims(), s.dtype))
     }
 
     /// Output names and shapes.
@@ -920,24 +925,13 @@ impl CompiledGraph {
             })
     }
 
-    fn write_input_words(
-        &mut self,
-        name: &str,
-        words: &[u8],
-        len: usize,
-        dtype: DType,
-    ) -> Result<(), ExecError> {
+    fn write_input_words(&mut self, name: &str, words: &[u8], len: usize, dtype: DType) -> Result<(), ExecError> {
         let i = self.input_index(name)?;
         let slot = &self.inputs[i];
         if slot.dtype != dtype || slot.shape.numel() != len {
             return Err(ExecError::InputMismatch {
                 name: name.into(),
-                expected: format!(
-                    "{:?} {} ({} elements)",
-                    slot.dtype,
-                    slot.shape,
-                    slot.shape.numel()
-                ),
+                expected: format!("{:?} {} ({} elements)", slot.dtype, slot.shape, slot.shape.numel()),
                 found: format!("{dtype:?} data of {len} elements"),
             });
         }
@@ -973,13 +967,7 @@ impl CompiledGraph {
             .create_command_encoder(&wgpu::CommandEncoderDescriptor {
                 label: Some("input copy"),
             });
-        enc.copy_buffer_to_buffer(
-            tensor.buffer(),
-            tensor.offset(),
-            &slot.buffer,
-            0,
-            tensor.size(),
-        );
+        enc.copy_buffer_to_buffer(tensor.buffer(), tensor.offset(), &slot.buffer, 0, tensor.size());
         self.gpu.queue().submit([enc.finish()]);
         self.inputs_set[i] = true;
         Ok(())
@@ -1082,12 +1070,7 @@ impl CompiledGraph {
         let mut idx = Vec::with_capacity(read.len());
         for name in read {
             let s = self.output_slot(name)?;
-            idx.push(
-                self.outputs
-                    .iter()
-                    .position(|o| std::ptr::eq(o, s))
-                    .unwrap_or(0),
-            );
+            idx.push(self.outputs.iter().position(|o| std::ptr::eq(o, s)).unwrap_or(0));
         }
         let cmd = self.encode(&idx)?;
         self.gpu.queue().submit([cmd]);
@@ -1099,12 +1082,7 @@ impl CompiledGraph {
                 (
                     o.slot.name.clone(),
                     o.slot.dtype,
-                    PendingDownload::with_len(
-                        self.gpu.clone(),
-                        o.staging.clone(),
-                        len,
-                        o.slot.name.clone(),
-                    ),
+                    PendingDownload::with_len(self.gpu.clone(), o.staging.clone(), len, o.slot.name.clone()),
                 )
             })
             .collect();
@@ -1156,10 +1134,7 @@ impl CompiledGraph {
             });
         enc.copy_buffer_to_buffer(&o.slot.buffer, o.slot.byte_offset, &o.staging, 0, len);
         self.gpu.queue().submit([enc.finish()]);
-        Ok(
-            PendingDownload::with_len(self.gpu.clone(), o.staging.clone(), len, name.into())
-                .wait()?,
-        )
+        Ok(PendingDownload::with_len(self.gpu.clone(), o.staging.clone(), len, name.into()).wait()?)
     }
 
     /// Per-node GPU times of the last run, if compiled with profiling on a device with
@@ -1171,8 +1146,7 @@ impl CompiledGraph {
         if !p.recorded {
             return Ok(None);
         }
-        let words = PendingDownload::new(self.gpu.clone(), p.staging.clone(), "timestamps".into())
-            .wait()?;
+        let words = PendingDownload::new(self.gpu.clone(), p.staging.clone(), "timestamps".into()).wait()?;
         let ticks: &[u64] = bytemuck::cast_slice(&words);
         let period = self.gpu.queue().get_timestamp_period() as f64;
         Ok(Some(

@@ -254,6 +254,15 @@ pub(crate) enum Op {
         padding: [usize; 2],
         out_hw: [usize; 2],
     },
+    FlashAttention {
+        rows: usize,
+        nq: usize,
+        nk: usize,
+        head_dim: usize,
+        value_dim: usize,
+        scale: f32,
+        mask: Option<MaskLayout>,
+    },
 }
 
 impl Op {
@@ -269,6 +278,7 @@ impl Op {
             Op::Reduce { .. } => "reduce",
             Op::Argmax { .. } => "argmax",
             Op::Im2col { .. } => "im2col",
+            Op::FlashAttention { .. } => "attention",
         }
     }
 }
@@ -324,7 +334,28 @@ pub struct Graph {
     pub(crate) outputs: Vec<(String, Value)>,
     scope: Vec<String>,
     input_names: HashMap<String, Value>,
+    attention_kernel: AttentionKernel,
 }
+
+/// Which implementation [`Graph::scaled_dot_product_attention`] uses.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum AttentionKernel {
+    /// Two-pass while the score blocks of all heads take at most
+    /// [`FLASH_ATTENTION_THRESHOLD_BYTES`], the fused online-softmax kernel beyond.
+    #[default]
+    Auto,
+    /// Scores matmul, masked softmax, value matmul: fastest for short sequences (it uses the
+    /// tuned matmul), materialises one (Nq × Nk) score block per head.
+    TwoPass,
+    /// Fused online-softmax kernel: no score matrix in memory at all.
+    Flash,
+}
+
+/// Score bytes (B·H·Nq·Nk·4) above which [`AttentionKernel::Auto`] switches to the fused kernel.
+pub const FLASH_ATTENTION_THRESHOLD_BYTES: usize = 32 << 20;
+
+/// Largest head dimension the fused attention kernel holds in registers.
+pub const FLASH_ATTENTION_MAX_HEAD_DIM: usize = 256;
 
 fn dims_string(d: &[usize]) -> String {
     format!("{d:?}")
@@ -366,6 +397,11 @@ impl Graph {
         Self::default()
     }
 
+    /// Chooses the attention implementation for nodes added from now on.
+    pub fn set_attention_kernel(&mut self, kernel: AttentionKernel) {
+        self.attention_kernel = kernel;
+    }
+
     /// Enters a naming scope (e.g. `blocks.3.attn`): node names in errors and profiles are
     /// prefixed with the scope path. Pair with [`Graph::pop_scope`].
     pub fn push_scope(&mut self, name: &str) {
@@ -404,13 +440,7 @@ impl Graph {
         self.values.get(v.0).ok_or(GraphError::ForeignValue(v.0))
     }
 
-    fn shape_err(
-        &self,
-        op: &str,
-        what: &str,
-        expected: impl Into<String>,
-        found: impl Into<String>,
-    ) -> GraphError {
+    fn shape_err(&self, op: &str, what: &str, expected: impl Into<String>, found: impl Into<String>) -> GraphError {
         GraphError::Shape {
             node: self.node_name(op),
             what: what.to_string(),
@@ -505,12 +535,7 @@ impl Graph {
         self.input_typed(name, dims, DType::I32)
     }
 
-    fn input_typed(
-        &mut self,
-        name: &str,
-        dims: &[usize],
-        dtype: DType,
-    ) -> Result<Value, GraphError> {
+    fn input_typed(&mut self, name: &str, dims: &[usize], dtype: DType) -> Result<Value, GraphError> {
         if self.input_names.contains_key(name) {
             return Err(GraphError::DuplicateName {
                 kind: "input",
@@ -527,12 +552,7 @@ impl Graph {
     ///
     /// # Shapes
     /// `data.len()` must equal the product of `dims`.
-    pub fn weight(
-        &mut self,
-        name: &str,
-        dims: &[usize],
-        data: Vec<f32>,
-    ) -> Result<Value, GraphError> {
+    pub fn weight(&mut self, name: &str, dims: &[usize], data: Vec<f32>) -> Result<Value, GraphError> {
         self.constant(name, dims, bytemuck::cast_vec(data), DType::F32)
     }
 
@@ -540,22 +560,11 @@ impl Graph {
     ///
     /// # Shapes
     /// `data.len()` must equal the product of `dims`.
-    pub fn constant_i32(
-        &mut self,
-        name: &str,
-        dims: &[usize],
-        data: Vec<i32>,
-    ) -> Result<Value, GraphError> {
+    pub fn constant_i32(&mut self, name: &str, dims: &[usize], data: Vec<i32>) -> Result<Value, GraphError> {
         self.constant(name, dims, bytemuck::cast_vec(data), DType::I32)
     }
 
-    fn constant(
-        &mut self,
-        name: &str,
-        dims: &[usize],
-        words: Vec<u32>,
-        dtype: DType,
-    ) -> Result<Value, GraphError> {
+    fn constant(&mut self, name: &str, dims: &[usize], words: Vec<u32>, dtype: DType) -> Result<Value, GraphError> {
         let shape = self.new_shape(name, dims.to_vec())?;
         if shape.numel() != words.len() {
             let source = TensorError::Length {
@@ -569,12 +578,7 @@ impl Graph {
                 source,
             });
         }
-        Ok(self.push_value(
-            shape,
-            dtype,
-            ValueKind::Weight(Arc::new(words)),
-            name.into(),
-        ))
+        Ok(self.push_value(shape, dtype, ValueKind::Weight(Arc::new(words)), name.into()))
     }
 
     /// A weight of the given shape, or a placeholder if `data` is `None` (the key was missing
@@ -590,12 +594,7 @@ impl Graph {
             Some(d) => self.weight(name, dims, d),
             None => {
                 let shape = self.new_shape(name, dims.to_vec())?;
-                Ok(self.push_value(
-                    shape,
-                    DType::F32,
-                    ValueKind::MissingWeight(name.into()),
-                    name.into(),
-                ))
+                Ok(self.push_value(shape, DType::F32, ValueKind::MissingWeight(name.into()), name.into()))
             }
         }
     }
@@ -622,11 +621,7 @@ impl Graph {
     pub fn reshape(&mut self, x: Value, dims: &[isize]) -> Result<Value, GraphError> {
         let info = self.check(x)?.clone();
         let numel = info.shape.numel();
-        let known: usize = dims
-            .iter()
-            .filter(|&&d| d >= 0)
-            .map(|&d| d as usize)
-            .product();
+        let known: usize = dims.iter().filter(|&&d| d >= 0).map(|&d| d as usize).product();
         let holes = dims.iter().filter(|&&d| d < 0).count();
         let mut out: Vec<usize> = Vec::with_capacity(dims.len());
         for &d in dims {
@@ -665,11 +660,7 @@ impl Graph {
         let info = self.check(x)?.clone();
         let rank = info.shape.rank();
         let mut seen = vec![false; rank];
-        if dims.len() != rank
-            || dims
-                .iter()
-                .any(|&d| d >= rank || std::mem::replace(&mut seen[d], true))
-        {
+        if dims.len() != rank || dims.iter().any(|&d| d >= rank || std::mem::replace(&mut seen[d], true)) {
             return Err(self.shape_err(
                 "permute",
                 "permutation",
@@ -691,9 +682,7 @@ impl Graph {
         };
         self.push_node(
             "permute",
-            Op::Copy {
-                pieces: vec![piece],
-            },
+            Op::Copy { pieces: vec![piece] },
             vec![x],
             out_dims,
             info.dtype,
@@ -731,15 +720,7 @@ impl Graph {
                     dst_offset: 0,
                     dst_strides,
                 };
-                self.push_node(
-                    "expand",
-                    Op::Copy {
-                        pieces: vec![piece],
-                    },
-                    vec![x],
-                    out,
-                    info.dtype,
-                )
+                self.push_node("expand", Op::Copy { pieces: vec![piece] }, vec![x], out, info.dtype)
             }
             _ => Err(self.shape_err(
                 "expand",
@@ -755,13 +736,7 @@ impl Graph {
     ///
     /// # Shapes
     /// Input `(.., D, ..)` → `(.., length, ..)` with `start + length ≤ D`.
-    pub fn narrow(
-        &mut self,
-        x: Value,
-        dim: isize,
-        start: usize,
-        length: usize,
-    ) -> Result<Value, GraphError> {
+    pub fn narrow(&mut self, x: Value, dim: isize, start: usize, length: usize) -> Result<Value, GraphError> {
         let info = self.check(x)?.clone();
         let dims = info.shape.dims().to_vec();
         let d = self.resolve_dim("narrow", dim, dims.len())?;
@@ -800,15 +775,7 @@ impl Graph {
             dst_offset: 0,
             dst_strides,
         };
-        self.push_node(
-            "narrow",
-            Op::Copy {
-                pieces: vec![piece],
-            },
-            vec![x],
-            out,
-            info.dtype,
-        )
+        self.push_node("narrow", Op::Copy { pieces: vec![piece] }, vec![x], out, info.dtype)
     }
 
     /// Concatenates along `dim` (`torch.cat`).
@@ -862,12 +829,7 @@ impl Graph {
     ///
     /// # Shapes
     /// `x (.., D, ..)`, `index (K,)` → `(.., K, ..)`.
-    pub fn index_select(
-        &mut self,
-        x: Value,
-        dim: isize,
-        index: Value,
-    ) -> Result<Value, GraphError> {
+    pub fn index_select(&mut self, x: Value, dim: isize, index: Value) -> Result<Value, GraphError> {
         self.require_f32("index_select", "x", x)?;
         let dims = self.check(x)?.shape.dims().to_vec();
         let idx = self.check(index)?.clone();
@@ -880,12 +842,7 @@ impl Graph {
             });
         }
         if idx.shape.rank() != 1 {
-            return Err(self.shape_err(
-                "index_select",
-                "index",
-                "a 1-D tensor",
-                dims_string(idx.shape.dims()),
-            ));
+            return Err(self.shape_err("index_select", "index", "a 1-D tensor", dims_string(idx.shape.dims())));
         }
         let d = self.resolve_dim("index_select", dim, dims.len())?;
         let count = idx.shape.dims()[0];
@@ -1022,33 +979,16 @@ impl Graph {
     ///
     /// # Shapes
     /// Batch dimensions broadcast as in [`Graph::matmul`].
-    pub fn matmul_transposed(
-        &mut self,
-        a: Value,
-        b: Value,
-        alpha: f32,
-    ) -> Result<Value, GraphError> {
+    pub fn matmul_transposed(&mut self, a: Value, b: Value, alpha: f32) -> Result<Value, GraphError> {
         self.matmul_general("matmul_nt", a, b, true, alpha)
     }
 
-    fn matmul_general(
-        &mut self,
-        op: &str,
-        a: Value,
-        b: Value,
-        trans_b: bool,
-        alpha: f32,
-    ) -> Result<Value, GraphError> {
+    fn matmul_general(&mut self, op: &str, a: Value, b: Value, trans_b: bool, alpha: f32) -> Result<Value, GraphError> {
         self.require_f32(op, "a", a)?;
         self.require_f32(op, "b", b)?;
         let (sa, sb) = (self.shape(a).to_vec(), self.shape(b).to_vec());
         if sa.len() < 2 || sb.len() < 2 {
-            return Err(self.shape_err(
-                op,
-                "operand rank",
-                "rank ≥ 2",
-                format!("{sa:?} and {sb:?}"),
-            ));
+            return Err(self.shape_err(op, "operand rank", "rank ≥ 2", format!("{sa:?} and {sb:?}")));
         }
         let (m, k) = (sa[sa.len() - 2], sa[sa.len() - 1]);
         let (kb, n) = if trans_b {
@@ -1157,12 +1097,7 @@ impl Graph {
         if let Some(bv) = bias {
             let sbias = self.check(bv)?.shape.dims().to_vec();
             if sbias != [n] {
-                return Err(self.shape_err(
-                    "linear",
-                    "bias",
-                    format!("[{n}]"),
-                    dims_string(&sbias),
-                ));
+                return Err(self.shape_err("linear", "bias", format!("[{n}]"), dims_string(&sbias)));
             }
         }
         let m = sx.iter().product::<usize>() / k;
@@ -1297,47 +1232,12 @@ impl Graph {
 
     /// `softmax(scale · x + mask)` over the last dimension; `mask` broadcasts against `x`
     /// (at most 4-D after broadcasting, last dimension of size 1 or full).
-    pub fn softmax_scaled(
-        &mut self,
-        x: Value,
-        scale: f32,
-        mask: Option<Value>,
-    ) -> Result<Value, GraphError> {
+    pub fn softmax_scaled(&mut self, x: Value, scale: f32, mask: Option<Value>) -> Result<Value, GraphError> {
         self.require_f32("softmax", "x", x)?;
         let dims = self.shape(x).to_vec();
         let len = *dims.last().unwrap_or(&1);
         let rows = dims.iter().product::<usize>() / len;
-        let mask_layout = match mask {
-            None => None,
-            Some(mv) => {
-                self.require_f32("softmax", "mask", mv)?;
-                let sm = self.shape(mv).to_vec();
-                let ok = broadcast(&dims, &sm)
-                    .map(|(o, _, _)| o == dims)
-                    .unwrap_or(false);
-                if !ok || dims.len() > 4 {
-                    return Err(self.shape_err(
-                        "softmax",
-                        "mask",
-                        format!("broadcastable to {dims:?} (rank ≤ 4)"),
-                        dims_string(&sm),
-                    ));
-                }
-                let (_, _, ms) = broadcast(&dims, &sm).unwrap_or_default();
-                // Pad to rank 4: (i0, i1, i2, col).
-                let mut pd = vec![1; 4 - dims.len()];
-                pd.extend_from_slice(&dims);
-                let mut ps = vec![0; 4 - ms.len()];
-                ps.extend_from_slice(&ms);
-                Some(MaskLayout {
-                    value: mv,
-                    dim1: pd[1],
-                    dim2: pd[2],
-                    strides: [ps[0], ps[1], ps[2]],
-                    col_stride: ps[3],
-                })
-            }
-        };
+        let mask_layout = self.mask_layout("softmax", &dims, mask)?;
         let mut inputs = vec![x];
         inputs.extend(mask);
         self.push_node(
@@ -1352,6 +1252,36 @@ impl Graph {
             dims,
             DType::F32,
         )
+    }
+
+    /// How an additive mask broadcasts over logits of shape `dims` (rank ≤ 4, viewed as
+    /// (i0, i1, i2, column)).
+    fn mask_layout(&self, op: &str, dims: &[usize], mask: Option<Value>) -> Result<Option<MaskLayout>, GraphError> {
+        let Some(mv) = mask else { return Ok(None) };
+        self.require_f32(op, "mask", mv)?;
+        let sm = self.shape(mv).to_vec();
+        let strides = match broadcast(dims, &sm) {
+            Some((o, _, ms)) if o == dims && dims.len() <= 4 => ms,
+            _ => {
+                return Err(self.shape_err(
+                    op,
+                    "mask",
+                    format!("broadcastable to {dims:?} (rank ≤ 4)"),
+                    dims_string(&sm),
+                ))
+            }
+        };
+        let mut pd = vec![1; 4 - dims.len()];
+        pd.extend_from_slice(dims);
+        let mut ps = vec![0; 4 - strides.len()];
+        ps.extend_from_slice(&strides);
+        Ok(Some(MaskLayout {
+            value: mv,
+            dim1: pd[1],
+            dim2: pd[2],
+            strides: [ps[0], ps[1], ps[2]],
+            col_stride: ps[3],
+        }))
     }
 
     /// LayerNorm over the last dimension (biased variance, like PyTorch).
@@ -1375,12 +1305,7 @@ impl Graph {
                 for (what, v) in [("weight", w), ("bias", b)] {
                     let s = self.check(v)?.shape.dims().to_vec();
                     if s != [len] {
-                        return Err(self.shape_err(
-                            "layer_norm",
-                            what,
-                            format!("[{len}]"),
-                            dims_string(&s),
-                        ));
+                        return Err(self.shape_err("layer_norm", what, format!("[{len}]"), dims_string(&s)));
                     }
                 }
                 inputs.extend([w, b]);
@@ -1398,12 +1323,7 @@ impl Graph {
         };
         self.push_node(
             "layer_norm",
-            Op::LayerNorm {
-                rows,
-                len,
-                eps,
-                affine,
-            },
+            Op::LayerNorm { rows, len, eps, affine },
             inputs,
             dims,
             DType::F32,
@@ -1417,28 +1337,11 @@ impl Graph {
     /// # Shapes
     /// `(.., D, ..)` → `(.., 1, ..)` if `keepdim`, else the dim is removed (a rank-1 input
     /// reduces to shape `(1,)`).
-    pub fn reduce(
-        &mut self,
-        op: ReduceOp,
-        x: Value,
-        dim: isize,
-        keepdim: bool,
-    ) -> Result<Value, GraphError> {
+    pub fn reduce(&mut self, op: ReduceOp, x: Value, dim: isize, keepdim: bool) -> Result<Value, GraphError> {
         let name = format!("{op:?}").to_lowercase();
         self.require_f32(&name, "x", x)?;
         let (outer, len, inner, out) = self.reduce_layout(&name, x, dim, keepdim)?;
-        self.push_node(
-            &name,
-            Op::Reduce {
-                op,
-                outer,
-                len,
-                inner,
-            },
-            vec![x],
-            out,
-            DType::F32,
-        )
+        self.push_node(&name, Op::Reduce { op, outer, len, inner }, vec![x], out, DType::F32)
     }
 
     /// Mean along `dim`. # Shapes: see [`Graph::reduce`].
@@ -1458,13 +1361,7 @@ impl Graph {
     pub fn argmax(&mut self, x: Value, dim: isize, keepdim: bool) -> Result<Value, GraphError> {
         self.require_f32("argmax", "x", x)?;
         let (outer, len, inner, out) = self.reduce_layout("argmax", x, dim, keepdim)?;
-        self.push_node(
-            "argmax",
-            Op::Argmax { outer, len, inner },
-            vec![x],
-            out,
-            DType::I32,
-        )
+        self.push_node("argmax", Op::Argmax { outer, len, inner }, vec![x], out, DType::I32)
     }
 
     fn reduce_layout(
@@ -1513,11 +1410,7 @@ impl Graph {
         let sq = self.check(q)?.shape.dims().to_vec();
         let sk = self.check(k)?.shape.dims().to_vec();
         let sv = self.check(v)?.shape.dims().to_vec();
-        if sq.len() < 2
-            || sk.len() != sq.len()
-            || sv.len() != sq.len()
-            || sk[sk.len() - 2] != sv[sv.len() - 2]
-        {
+        if sq.len() < 2 || sk.len() != sq.len() || sv.len() != sq.len() || sk[sk.len() - 2] != sv[sv.len() - 2] {
             return Err(self.shape_err(
                 "attention",
                 "q, k, v",
@@ -1527,6 +1420,42 @@ impl Graph {
         }
         let d = *sq.last().unwrap_or(&1);
         let scale = scale.unwrap_or(1.0 / (d as f32).sqrt());
+        let rank = sq.len();
+        let (nq, nk, dv) = (sq[rank - 2], sk[rank - 2], sv[rank - 1]);
+        let batch = &sq[..rank - 2];
+        let same_batch = sk[..rank - 2] == *batch && sv[..rank - 2] == *batch;
+        let score_bytes = batch.iter().product::<usize>() * nq * nk * 4;
+        let fits = d <= FLASH_ATTENTION_MAX_HEAD_DIM && dv <= FLASH_ATTENTION_MAX_HEAD_DIM && sk[rank - 1] == d;
+        let flash = same_batch
+            && fits
+            && match self.attention_kernel {
+                AttentionKernel::Flash => true,
+                AttentionKernel::TwoPass => false,
+                AttentionKernel::Auto => score_bytes > FLASH_ATTENTION_THRESHOLD_BYTES,
+            };
+        if flash {
+            let mut logits = batch.to_vec();
+            logits.extend_from_slice(&[nq, nk]);
+            let mask_layout = self.mask_layout("attention", &logits, mask)?;
+            for (what, v) in [("q", q), ("k", k), ("v", v)] {
+                self.require_f32("attention", what, v)?;
+            }
+            let rows = batch.iter().product::<usize>() * nq;
+            let mut out = batch.to_vec();
+            out.extend_from_slice(&[nq, dv]);
+            let mut inputs = vec![q, k, v];
+            inputs.extend(mask);
+            let op = Op::FlashAttention {
+                rows,
+                nq,
+                nk,
+                head_dim: d,
+                value_dim: dv,
+                scale,
+                mask: mask_layout,
+            };
+            return self.push_node("attention", op, inputs, out, DType::F32);
+        }
         self.push_scope("attention");
         let result = (|| {
             let scores = self.matmul_transposed(q, k, 1.0)?;

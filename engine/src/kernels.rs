@@ -3,21 +3,13 @@
 
 /// Every `.wgsl` file of the engine, as written (library files included).
 pub const SHADER_FILES: &[(&str, &str)] = &[
-    (
-        "activation.wgsl",
-        include_str!("../../shaders/activation.wgsl"),
-    ),
+    ("activation.wgsl", include_str!("../../shaders/activation.wgsl")),
+    ("attention.wgsl", include_str!("../../shaders/attention.wgsl")),
     ("copy.wgsl", include_str!("../../shaders/copy.wgsl")),
-    (
-        "elementwise.wgsl",
-        include_str!("../../shaders/elementwise.wgsl"),
-    ),
+    ("elementwise.wgsl", include_str!("../../shaders/elementwise.wgsl")),
     ("gather.wgsl", include_str!("../../shaders/gather.wgsl")),
     ("im2col.wgsl", include_str!("../../shaders/im2col.wgsl")),
-    (
-        "layer_norm.wgsl",
-        include_str!("../../shaders/layer_norm.wgsl"),
-    ),
+    ("layer_norm.wgsl", include_str!("../../shaders/layer_norm.wgsl")),
     ("matmul.wgsl", include_str!("../../shaders/matmul.wgsl")),
     ("reduce.wgsl", include_str!("../../shaders/reduce.wgsl")),
     ("softmax.wgsl", include_str!("../../shaders/softmax.wgsl")),
@@ -66,6 +58,7 @@ use BindingKind::{Read, Uniform, Write};
 
 const U_R_W: &[(u32, BindingKind)] = &[(0, Uniform), (1, Read), (2, Write)];
 const U_RR_W: &[(u32, BindingKind)] = &[(0, Uniform), (1, Read), (2, Read), (3, Write)];
+const U_RRRR_W: &[(u32, BindingKind)] = &[(0, Uniform), (1, Read), (2, Read), (3, Read), (4, Read), (5, Write)];
 const U_RRR_W: &[(u32, BindingKind)] = &[(0, Uniform), (1, Read), (2, Read), (3, Read), (4, Write)];
 
 /// Kernel entry points.
@@ -81,6 +74,7 @@ pub(crate) enum KernelId {
     LayerNorm,
     Matmul,
     Im2col,
+    FlashAttention,
 }
 
 static KERNELS: &[Kernel] = &[
@@ -144,6 +138,12 @@ static KERNELS: &[Kernel] = &[
         bindings: U_R_W,
         workgroup_bytes: 0,
     },
+    Kernel {
+        file: "attention.wgsl",
+        entry: "flash_attention",
+        bindings: U_RRRR_W,
+        workgroup_bytes: 0,
+    },
 ];
 
 impl KernelId {
@@ -154,7 +154,7 @@ impl KernelId {
     /// Invocations per workgroup along x (all kernels are 1-D).
     pub(crate) fn workgroup_size(self) -> u32 {
         match self {
-            KernelId::Softmax | KernelId::LayerNorm | KernelId::Matmul => 64,
+            KernelId::Softmax | KernelId::LayerNorm | KernelId::Matmul | KernelId::FlashAttention => 64,
             _ => 256,
         }
     }

@@ -41,10 +41,11 @@ pub mod tensor;
 pub mod weights;
 
 pub use device::{AdapterSummary, DeviceError, Gpu};
-pub use executor::{
-    CompileOptions, CompiledGraph, ExecError, MemoryReport, NodeTiming, PendingRun, RunOutputs,
+pub use executor::{CompileOptions, CompiledGraph, ExecError, MemoryReport, NodeTiming, PendingRun, RunOutputs};
+pub use graph::{
+    Activation, AttentionKernel, BinaryOp, Graph, GraphError, ReduceOp, Value, FLASH_ATTENTION_MAX_HEAD_DIM,
+    FLASH_ATTENTION_THRESHOLD_BYTES,
 };
-pub use graph::{Activation, BinaryOp, Graph, GraphError, ReduceOp, Value};
 pub use tensor::{DType, Shape, Tensor, TensorError, MAX_RANK};
 pub use weights::{ShapeMismatch, WeightError, WeightReader, Weights};
 

@@ -52,11 +52,7 @@ impl Linear {
             None
         };
         let scope = prefix.rsplit('.').next().unwrap_or("").to_string();
-        Ok(Self {
-            weight,
-            bias,
-            scope,
-        })
+        Ok(Self { weight, bias, scope })
     }
 
     /// From existing weight values.
@@ -80,13 +76,11 @@ impl Linear {
     ///
     /// # Shapes
     /// `(..., in)` → `(..., out)`.
-    pub fn forward_act(
-        &self,
-        g: &mut Graph,
-        x: Value,
-        act: Activation,
-    ) -> Result<Value, GraphError> {
-        g.linear(x, self.weight, self.bias, act)
+    pub fn forward_act(&self, g: &mut Graph, x: Value, act: Activation) -> Result<Value, GraphError> {
+        g.push_scope(&self.scope);
+        let y = g.linear(x, self.weight, self.bias, act);
+        g.pop_scope();
+        y
     }
 }
 
@@ -356,20 +350,13 @@ impl FusedQkvAttention {
         let (b, n, c) = (s[0], s[1], s[2]);
         let hd = c / self.heads;
         let qkv = self.qkv.forward(g, x)?;
-        let qkv = g.reshape(
-            qkv,
-            &[b as isize, n as isize, 3, self.heads as isize, hd as isize],
-        )?;
+        let qkv = g.reshape(qkv, &[b as isize, n as isize, 3, self.heads as isize, hd as isize])?;
         let qkv = g.permute(qkv, &[2, 0, 3, 1, 4])?;
         let q = g.narrow(qkv, 0, 0, 1)?;
         let k = g.narrow(qkv, 0, 1, 1)?;
         let v = g.narrow(qkv, 0, 2, 1)?;
         let dims = [b as isize, self.heads as isize, n as isize, hd as isize];
-        let (q, k, v) = (
-            g.reshape(q, &dims)?,
-            g.reshape(k, &dims)?,
-            g.reshape(v, &dims)?,
-        );
+        let (q, k, v) = (g.reshape(q, &dims)?, g.reshape(k, &dims)?, g.reshape(v, &dims)?);
         let o = g.scaled_dot_product_attention(q, k, v, None, None)?;
         let o = merge_heads(g, o)?;
         self.proj.forward(g, o)

@@ -165,12 +165,7 @@ pub(crate) fn storage_usages() -> wgpu::BufferUsages {
 }
 
 impl Tensor {
-    pub(crate) fn from_parts(
-        buffer: wgpu::Buffer,
-        offset: u64,
-        shape: Shape,
-        dtype: DType,
-    ) -> Self {
+    pub(crate) fn from_parts(buffer: wgpu::Buffer, offset: u64, shape: Shape, dtype: DType) -> Self {
         Self {
             buffer,
             offset,
@@ -184,33 +179,15 @@ impl Tensor {
     /// # Shapes
     /// `data.len()` must equal the product of `dims`.
     pub fn upload(gpu: &Gpu, dims: &[usize], data: &[f32]) -> Result<Self, TensorError> {
-        Self::upload_bytes(
-            gpu,
-            dims,
-            bytemuck::cast_slice(data),
-            data.len(),
-            DType::F32,
-        )
+        Self::upload_bytes(gpu, dims, bytemuck::cast_slice(data), data.len(), DType::F32)
     }
 
     /// Uploads i32 data (indices) into a new buffer.
     pub fn upload_i32(gpu: &Gpu, dims: &[usize], data: &[i32]) -> Result<Self, TensorError> {
-        Self::upload_bytes(
-            gpu,
-            dims,
-            bytemuck::cast_slice(data),
-            data.len(),
-            DType::I32,
-        )
+        Self::upload_bytes(gpu, dims, bytemuck::cast_slice(data), data.len(), DType::I32)
     }
 
-    fn upload_bytes(
-        gpu: &Gpu,
-        dims: &[usize],
-        bytes: &[u8],
-        len: usize,
-        dtype: DType,
-    ) -> Result<Self, TensorError> {
+    fn upload_bytes(gpu: &Gpu, dims: &[usize], bytes: &[u8], len: usize, dtype: DType) -> Result<Self, TensorError> {
         let shape = Shape::new(dims, "upload")?;
         if shape.numel() != len {
             return Err(TensorError::Length {
@@ -278,11 +255,9 @@ impl Tensor {
             usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         });
-        let mut encoder = gpu
-            .device()
-            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                label: Some("download"),
-            });
+        let mut encoder = gpu.device().create_command_encoder(&wgpu::CommandEncoderDescriptor {
+            label: Some("download"),
+        });
         encoder.copy_buffer_to_buffer(&self.buffer, self.offset, &staging, 0, self.size());
         gpu.queue().submit([encoder.finish()]);
         PendingDownload::new(gpu.clone(), staging, format!("tensor {}", self.shape))
@@ -305,10 +280,7 @@ impl Tensor {
 
     /// Downloads f32 data without blocking the calling thread: the future polls the device
     /// each time it is polled and resolves once the copy has landed.
-    pub fn download(
-        &self,
-        gpu: &Gpu,
-    ) -> impl Future<Output = Result<Vec<f32>, TensorError>> + Send + 'static {
+    pub fn download(&self, gpu: &Gpu) -> impl Future<Output = Result<Vec<f32>, TensorError>> + Send + 'static {
         let pending = self.start_download(gpu);
         async move { Ok(bytemuck::cast_vec(pending.await?)) }
     }
@@ -338,14 +310,9 @@ impl PendingDownload {
     pub(crate) fn with_len(gpu: Gpu, staging: wgpu::Buffer, len: u64, what: String) -> Self {
         let state = Arc::new(AtomicU8::new(MAP_PENDING));
         let s = state.clone();
-        staging
-            .slice(..len)
-            .map_async(wgpu::MapMode::Read, move |r| {
-                s.store(
-                    if r.is_ok() { MAP_DONE } else { MAP_FAILED },
-                    Ordering::Release,
-                );
-            });
+        staging.slice(..len).map_async(wgpu::MapMode::Read, move |r| {
+            s.store(if r.is_ok() { MAP_DONE } else { MAP_FAILED }, Ordering::Release);
+        });
         Self {
             gpu,
             staging: Some(staging),

@@ -91,33 +91,20 @@ pub enum WeightError {
     },
 }
 
-fn mismatch_message(
-    model: &str,
-    missing: &[String],
-    unexpected: &[String],
-    shapes: &[ShapeMismatch],
-) -> String {
+fn mismatch_message(model: &str, missing: &[String], unexpected: &[String], shapes: &[ShapeMismatch]) -> String {
     let mut parts = Vec::new();
     if !missing.is_empty() {
         parts.push(format!("{} missing: {}", missing.len(), missing.join(", ")));
     }
     if !unexpected.is_empty() {
-        parts.push(format!(
-            "{} unexpected: {}",
-            unexpected.len(),
-            unexpected.join(", ")
-        ));
+        parts.push(format!("{} unexpected: {}", unexpected.len(), unexpected.join(", ")));
     }
     if !shapes.is_empty() {
         let s: Vec<String> = shapes
             .iter()
             .map(|m| format!("{} expected {:?} found {:?}", m.name, m.expected, m.found))
             .collect();
-        parts.push(format!(
-            "{} shape mismatches: {}",
-            shapes.len(),
-            s.join(", ")
-        ));
+        parts.push(format!("{} shape mismatches: {}", shapes.len(), s.join(", ")));
     }
     format!("weights do not match {model}: {}", parts.join("; "))
 }
@@ -160,9 +147,7 @@ pub struct Weights {
 
 impl fmt::Debug for Weights {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.debug_struct("Weights")
-            .field("tensors", &self.entries.len())
-            .finish()
+        f.debug_struct("Weights").field("tensors", &self.entries.len()).finish()
     }
 }
 
@@ -240,11 +225,12 @@ impl Weights {
         }
         let mut views = Vec::with_capacity(bytes_store.len());
         for (name, shape, bytes) in &bytes_store {
-            let view = safetensors::tensor::TensorView::new(Dtype::F32, shape.clone(), bytes)
-                .map_err(|e| WeightError::Parse {
+            let view = safetensors::tensor::TensorView::new(Dtype::F32, shape.clone(), bytes).map_err(|e| {
+                WeightError::Parse {
                     path: PathBuf::from(name),
                     reason: e.to_string(),
-                })?;
+                }
+            })?;
             views.push((name.clone(), view));
         }
         let bytes = safetensors::serialize(views, None).map_err(|e| WeightError::Parse {
@@ -302,9 +288,7 @@ impl Weights {
         let e = self
             .entries
             .get(name)
-            .ok_or_else(|| WeightError::NotFound {
-                name: name.to_string(),
-            })?;
+            .ok_or_else(|| WeightError::NotFound { name: name.to_string() })?;
         Ok((e, &self.sources[e.file].storage.bytes()[e.range.clone()]))
     }
 
@@ -326,9 +310,7 @@ impl Weights {
                 .collect(),
             Dtype::F64 => bytes
                 .chunks_exact(8)
-                .map(|c| {
-                    f64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]) as f32
-                })
+                .map(|c| f64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]) as f32)
                 .collect(),
             other => {
                 return Err(WeightError::DType {
@@ -550,10 +532,7 @@ mod tests {
             .flat_map(|v| half::bf16::from_f32(*v).to_le_bytes())
             .collect();
         let w = Weights::from_bytes(
-            file(&[
-                ("a", Dtype::F16, vec![4], f16),
-                ("b", Dtype::BF16, vec![2, 2], bf16),
-            ]),
+            file(&[("a", Dtype::F16, vec![4], f16), ("b", Dtype::BF16, vec![2, 2], bf16)]),
             "mem",
         )
         .unwrap();
@@ -587,8 +566,7 @@ mod tests {
 
     #[test]
     fn wrong_dtype_and_missing_keys_are_typed_errors() {
-        let w = Weights::from_bytes(file(&[("idx", Dtype::I32, vec![2], vec![0u8; 8])]), "mem")
-            .unwrap();
+        let w = Weights::from_bytes(file(&[("idx", Dtype::I32, vec![2], vec![0u8; 8])]), "mem").unwrap();
         assert!(matches!(w.f32("idx"), Err(WeightError::DType { .. })));
         assert!(matches!(w.f32("nope"), Err(WeightError::NotFound { .. })));
         assert_eq!(w.i32("idx").unwrap().1, vec![0, 0]);

@@ -103,13 +103,10 @@ pub(crate) fn input_shape<'a>(
     name: &str,
     expected: &str,
 ) -> Result<&'a [usize], ModelError> {
-    inputs
-        .get(name)
-        .map(Vec::as_slice)
-        .ok_or_else(|| ModelError::Input {
-            model,
-            name: name.into(),
-            expected: expected.into(),
-            found: "no such tensor in the input file".into(),
-        })
+    inputs.get(name).map(Vec::as_slice).ok_or_else(|| ModelError::Input {
+        model,
+        name: name.into(),
+        expected: expected.into(),
+        found: "no such tensor in the input file".into(),
+    })
 }

@@ -96,12 +96,7 @@ impl Config {
                 found,
             })
         };
-        if self.patch_size == 0
-            || self
-                .img_size
-                .iter()
-                .any(|&s| s == 0 || s % self.patch_size != 0)
-        {
+        if self.patch_size == 0 || self.img_size.iter().any(|&s| s == 0 || s % self.patch_size != 0) {
             return err(
                 "img_size",
                 format!("positive multiples of patch_size {}", self.patch_size),
@@ -123,10 +118,7 @@ impl Config {
 
     /// Patch grid (rows, columns).
     pub fn grid(&self) -> (usize, usize) {
-        (
-            self.img_size[0] / self.patch_size,
-            self.img_size[1] / self.patch_size,
-        )
+        (self.img_size[0] / self.patch_size, self.img_size[1] / self.patch_size)
     }
 
     /// Tokens out: patches plus the class token.
@@ -149,32 +141,13 @@ struct Block {
 }
 
 impl Block {
-    fn new(
-        r: &mut WeightReader<'_>,
-        g: &mut Graph,
-        prefix: &str,
-        cfg: &Config,
-    ) -> Result<Self, ModelError> {
+    fn new(r: &mut WeightReader<'_>, g: &mut Graph, prefix: &str, cfg: &Config) -> Result<Self, ModelError> {
         let d = cfg.embed_dim;
         Ok(Self {
             norm1: LayerNorm::load(r, g, &format!("{prefix}.norm1"), d, cfg.ln_eps)?,
-            attn: FusedQkvAttention::load(
-                r,
-                g,
-                &format!("{prefix}.attn"),
-                d,
-                cfg.num_heads,
-                cfg.qkv_bias,
-            )?,
+            attn: FusedQkvAttention::load(r, g, &format!("{prefix}.attn"), d, cfg.num_heads, cfg.qkv_bias)?,
             norm2: LayerNorm::load(r, g, &format!("{prefix}.norm2"), d, cfg.ln_eps)?,
-            mlp: Mlp::load(
-                r,
-                g,
-                &format!("{prefix}.mlp"),
-                d,
-                cfg.hidden(),
-                Activation::Gelu,
-            )?,
+            mlp: Mlp::load(r, g, &format!("{prefix}.mlp"), d, cfg.hidden(), Activation::Gelu)?,
         })
     }
 
@@ -213,22 +186,11 @@ fn key(prefix: &str, name: &str) -> String {
 
 impl VisionTransformer {
     /// Reads the parameters under `prefix` (`""` for a bare timm checkpoint).
-    pub fn new(
-        r: &mut WeightReader<'_>,
-        g: &mut Graph,
-        prefix: &str,
-        cfg: &Config,
-    ) -> Result<Self, ModelError> {
+    pub fn new(r: &mut WeightReader<'_>, g: &mut Graph, prefix: &str, cfg: &Config) -> Result<Self, ModelError> {
         let d = cfg.embed_dim;
         let p = cfg.patch_size;
         g.push_scope(if prefix.is_empty() { "vit" } else { prefix });
-        let patch_weight = nn::param(
-            r,
-            g,
-            &key(prefix, "patch_embed.proj"),
-            "weight",
-            &[d, 3, p, p],
-        )?;
+        let patch_weight = nn::param(r, g, &key(prefix, "patch_embed.proj"), "weight", &[d, 3, p, p])?;
         let patch_bias = nn::param(r, g, &key(prefix, "patch_embed.proj"), "bias", &[d])?;
         let cls_token = if cfg.class_token {
             Some(nn::param(r, g, prefix, "cls_token", &[1, 1, d])?)
@@ -267,13 +229,7 @@ impl VisionTransformer {
         let d = self.cfg.embed_dim;
         let p = self.cfg.patch_size;
         let (gh, gw) = self.cfg.grid();
-        let x = g.conv2d_tokens(
-            image,
-            self.patch_weight,
-            Some(self.patch_bias),
-            [p, p],
-            [0, 0],
-        )?;
+        let x = g.conv2d_tokens(image, self.patch_weight, Some(self.patch_bias), [p, p], [0, 0])?;
         let mut x = g.reshape(x, &[b as isize, (gh * gw) as isize, d as isize])?;
         if let Some(cls) = self.cls_token {
             let cls = g.expand(cls, &[b, 1, d])?;
@@ -306,11 +262,7 @@ pub(crate) fn expected_weights(
 }
 
 /// The runner's graph: input `image (B, 3, H, W)`, output `tokens (B, N, D)`.
-pub fn build_graph(
-    cfg: &Config,
-    weights: &Weights,
-    inputs: &HashMap<String, Vec<usize>>,
-) -> Result<Graph, ModelError> {
+pub fn build_graph(cfg: &Config, weights: &Weights, inputs: &HashMap<String, Vec<usize>>) -> Result<Graph, ModelError> {
     let [h, w] = cfg.img_size;
     let shape = input_shape("vit", inputs, "image", &format!("(B, 3, {h}, {w})"))?;
     if shape.len() != 4 || shape[1] != 3 || shape[2] != h || shape[3] != w {
@@ -338,15 +290,9 @@ mod tests {
     #[test]
     fn config_rejects_bad_sizes() {
         let bad = serde_json::json!({"img_size": [250, 192], "patch_size": 16, "embed_dim": 64, "depth": 1, "num_heads": 4, "mlp_ratio": 4.0});
-        assert!(matches!(
-            Config::from_json(&bad),
-            Err(ModelError::Config { .. })
-        ));
+        assert!(matches!(Config::from_json(&bad), Err(ModelError::Config { .. })));
         let bad = serde_json::json!({"img_size": [256, 192], "patch_size": 16, "embed_dim": 65, "depth": 1, "num_heads": 4, "mlp_ratio": 4.0});
-        assert!(matches!(
-            Config::from_json(&bad),
-            Err(ModelError::Config { .. })
-        ));
+        assert!(matches!(Config::from_json(&bad), Err(ModelError::Config { .. })));
         let unknown = serde_json::json!({"img_size": [256, 192], "patch_size": 16, "embed_dim": 64, "depth": 1, "num_heads": 4, "mlp_ratio": 4.0, "typo": 1});
         assert!(Config::from_json(&unknown).is_err());
     }
@@ -354,10 +300,7 @@ mod tests {
     #[test]
     fn presets_have_timm_widths() {
         let b = Config::preset("base", [256, 192], 16).unwrap();
-        assert_eq!(
-            (b.embed_dim, b.depth, b.num_heads, b.tokens()),
-            (768, 12, 12, 193)
-        );
+        assert_eq!((b.embed_dim, b.depth, b.num_heads, b.tokens()), (768, 12, 12, 193));
         assert!(Config::preset("giant", [224, 224], 16).is_none());
     }
 

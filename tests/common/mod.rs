@@ -28,12 +28,7 @@ pub fn fixture_path(name: &str) -> PathBuf {
 
 pub fn fixture(name: &str) -> Weights {
     let path = fixture_path(name);
-    Weights::open(&path).unwrap_or_else(|e| {
-        panic!(
-            "fixture {}: {e} (regenerate with tools/ref)",
-            path.display()
-        )
-    })
+    Weights::open(&path).unwrap_or_else(|e| panic!("fixture {}: {e} (regenerate with tools/ref)", path.display()))
 }
 
 /// (max absolute error, relative L2 error).

@@ -128,15 +128,12 @@ fn match_here(items: &[(Atom, Rep)], t: &[char], anchored_end: bool) -> bool {
     match rep {
         Rep::One => !t.is_empty() && ok(t[0]) && match_here(rest, &t[1..], anchored_end),
         Rep::Opt => {
-            (!t.is_empty() && ok(t[0]) && match_here(rest, &t[1..], anchored_end))
-                || match_here(rest, t, anchored_end)
+            (!t.is_empty() && ok(t[0]) && match_here(rest, &t[1..], anchored_end)) || match_here(rest, t, anchored_end)
         }
         Rep::Star | Rep::Plus => {
             let min = usize::from(rep == Rep::Plus);
             let run = t.iter().take_while(|&&c| ok(c)).count();
-            (min..=run)
-                .rev()
-                .any(|k| match_here(rest, &t[k..], anchored_end))
+            (min..=run).rev().any(|k| match_here(rest, &t[k..], anchored_end))
         }
     }
 }
@@ -149,8 +146,7 @@ impl Filter {
             Some(p) if exact => Filter::Exact(p),
             Some(p) => {
                 let chars: Vec<char> = p.chars().collect();
-                let branches: Option<Vec<Branch>> =
-                    chars.split(|&c| c == '|').map(parse_branch).collect();
+                let branches: Option<Vec<Branch>> = chars.split(|&c| c == '|').map(parse_branch).collect();
                 match branches {
                     Some(b) => Filter::Regex(b),
                     None => {
@@ -217,8 +213,7 @@ impl Cli {
         ];
         let args: Vec<String> = std::env::args().skip(1).collect();
         let mut pattern = None;
-        let (mut bench, mut test, mut list, mut exact, mut ignored) =
-            (false, false, false, false, false);
+        let (mut bench, mut test, mut list, mut exact, mut ignored) = (false, false, false, false, false);
         let mut i = 0;
         while i < args.len() {
             let a = args[i].as_str();
@@ -254,11 +249,7 @@ impl Cli {
 
 /// Registers one criterion benchmark of `f` and returns the per-iteration seconds of every
 /// routine call criterion made (warm-up calls first, then one per sample).
-fn bench_recorded(
-    group: &mut BenchmarkGroup<'_, WallTime>,
-    id: &str,
-    mut f: impl FnMut(),
-) -> Vec<f64> {
+fn bench_recorded(group: &mut BenchmarkGroup<'_, WallTime>, id: &str, mut f: impl FnMut()) -> Vec<f64> {
     let mut record = Vec::new();
     group.bench_function(id, |b| {
         b.iter_custom(|iters| {
@@ -333,11 +324,7 @@ impl FmaKernel {
         let device = gpu.device();
         // A CPU adapter gets a few dozen workgroups per core (per-workgroup launch cost stays
         // far below the loop); a GPU gets enough to keep every SM busy with many waves.
-        let groups: u32 = if gpu.adapter().device_type == "Cpu" {
-            256
-        } else {
-            8192
-        };
+        let groups: u32 = if gpu.adapter().device_type == "Cpu" { 256 } else { 8192 };
         let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
             label: Some("fma_ceiling.wgsl"),
             source: wgpu::ShaderSource::Wgsl(include_str!("../shaders/fma_ceiling.wgsl").into()),
@@ -402,8 +389,7 @@ impl FmaKernel {
     /// Records, submits and waits for one dispatch.
     fn dispatch(&self) {
         let device = self.gpu.device();
-        let mut enc =
-            device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("fma") });
+        let mut enc = device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("fma") });
         {
             let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
                 label: Some("fma"),
@@ -420,8 +406,9 @@ impl FmaKernel {
     }
 
     fn flops(&self) -> f64 {
-        // 8 accumulators x 4 lanes x (multiply + add) per iteration per invocation.
-        self.groups as f64 * 64.0 * self.iterations as f64 * 8.0 * 4.0 * 2.0
+        // 4 rounds x 8 accumulators x 4 lanes x (multiply + add) per iteration per invocation
+        // (fma_ceiling.wgsl's loop body).
+        self.groups as f64 * 64.0 * self.iterations as f64 * 4.0 * 8.0 * 4.0 * 2.0
     }
 
     /// Grows the iteration count until one dispatch takes about `FMA_TARGET`, so launch and
@@ -454,9 +441,9 @@ impl FmaKernel {
         });
         enc.copy_buffer_to_buffer(&self.sums, 0, &staging, 0, size);
         self.gpu.queue().submit([enc.finish()]);
-        staging.slice(..).map_async(wgpu::MapMode::Read, |r| {
-            r.expect("mapping the fma sums failed")
-        });
+        staging
+            .slice(..)
+            .map_async(wgpu::MapMode::Read, |r| r.expect("mapping the fma sums failed"));
         device
             .poll(wgpu::PollType::wait_indefinitely())
             .expect("fma read-back did not finish");
@@ -466,10 +453,7 @@ impl FmaKernel {
             .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
             .filter(|x| !(x.is_finite() && *x > 0.0))
             .count();
-        assert_eq!(
-            bad, 0,
-            "fma_ceiling wrote {bad} non-finite or non-positive sums"
-        );
+        assert_eq!(bad, 0, "fma_ceiling wrote {bad} non-finite or non-positive sums");
     }
 
     /// Median GFLOPS of a few dispatches, for the matmul ratios when the fma group was not
@@ -477,9 +461,7 @@ impl FmaKernel {
     fn quick_gflops(&mut self, mode: Mode) -> f64 {
         self.calibrate();
         let runs = if mode == Mode::Bench { 5 } else { 1 };
-        let t: Vec<f64> = (0..runs)
-            .map(|_| time_once(&mut || self.dispatch()))
-            .collect();
+        let t: Vec<f64> = (0..runs).map(|_| time_once(&mut || self.dispatch())).collect();
         self.flops() / median(&t) / 1e9
     }
 }
@@ -500,7 +482,7 @@ fn bench_fma(c: &mut Criterion, cli: &Cli, gpu: &Gpu) -> Option<f64> {
     let t = sample_median(&record);
     let gflops = k.flops() / t / 1e9;
     println!(
-        "fma ceiling: {gflops:.1} GFLOPS ({} workgroups x 64 invocations x {} iterations x 8 vec4 FMAs)",
+        "fma ceiling: {gflops:.1} GFLOPS ({} workgroups x 64 invocations x {} iterations x 4 rounds x 8 vec4 FMAs)",
         k.groups, k.iterations
     );
     println!("{id}: median {:.3} ms", ms(t));
@@ -529,9 +511,7 @@ fn bench_matmul(c: &mut Criterion, cli: &Cli, gpu: &Gpu, ceiling: Option<f64>) {
     for n in selected {
         let mut g = Graph::new();
         let a = g.input("a", &[n, n]).unwrap();
-        let b = g
-            .weight("b", &[n, n], seeded_tensor("b", &[n, n], 7))
-            .unwrap();
+        let b = g.weight("b", &[n, n], seeded_tensor("b", &[n, n], 7)).unwrap();
         let y = g.matmul(a, b).unwrap();
         g.output("y", y).unwrap();
         let mut cg = CompiledGraph::compile(gpu, &g).unwrap();
@@ -602,10 +582,7 @@ fn bench_attention(c: &mut Criterion, cli: &Cli, gpu: &Gpu) {
     let mut group = c.benchmark_group("attention");
     let mut summary = Vec::new();
     for case in selected {
-        let (qs, ks) = (
-            [1, case.heads, case.nq, case.d],
-            [1, case.heads, case.nk, case.d],
-        );
+        let (qs, ks) = ([1, case.heads, case.nq, case.d], [1, case.heads, case.nk, case.d]);
         let mut g = Graph::new();
         let q = g.input("q", &qs).unwrap();
         let k = g.input("k", &ks).unwrap();
@@ -748,10 +725,7 @@ fn bench_vit(c: &mut Criterion, cli: &Cli) {
     let mut group = c.benchmark_group("vit");
     for case in cases.iter().filter(|c| c.batch == 1) {
         let mut run = vit_prepare(case);
-        configure(
-            &mut group,
-            measurement_for(run.cold[2], Duration::from_secs(1)),
-        );
+        configure(&mut group, measurement_for(run.cold[2], Duration::from_secs(1)));
         group.warm_up_time(Duration::from_millis(1));
         group.throughput(Throughput::Elements(run.flops as u64));
         let name = case.id.trim_start_matches("vit/");
@@ -770,16 +744,11 @@ fn bench_vit(c: &mut Criterion, cli: &Cli) {
     // fit the time budget, so these are a few runs timed by hand.
     for case in cases.iter().filter(|c| c.batch != 1) {
         if cli.mode == Mode::Test {
-            println!(
-                "{}: skipped in test mode (timed outside criterion)",
-                case.id
-            );
+            println!("{}: skipped in test mode (timed outside criterion)", case.id);
             continue;
         }
         let mut run = vit_prepare(case);
-        let times: Vec<f64> = (0..MANUAL_RUNS)
-            .map(|_| time_once(&mut || run.run()))
-            .collect();
+        let times: Vec<f64> = (0..MANUAL_RUNS).map(|_| time_once(&mut || run.run())).collect();
         let t = median(&times);
         let list: Vec<String> = times.iter().map(|&s| format!("{:.0}", ms(s))).collect();
         summary.push(format!(

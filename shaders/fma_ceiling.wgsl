@@ -3,10 +3,14 @@
 //
 // Eight independent accumulators per invocation, because one dependent chain would measure FMA
 // latency, not throughput: lavapipe runs 8 invocations per 256-bit vector, so each vec4 is four
-// vector registers and the loop issues 32 independent vector FMAs, more than the pipes x
+// vector registers and each round issues 32 independent vector FMAs, more than the pipes x
 // latency that a core needs in flight. They are named variables, not an array, because a
 // private array indexed in a loop is lowered to stack memory and the loop would time loads
 // and stores instead of arithmetic.
+//
+// Each loop iteration runs four rounds over the accumulators, because lavapipe executes a loop
+// with per-iteration mask bookkeeping: with one round per iteration that overhead held the
+// measured rate to about two thirds of this one (2-core Zen 4, measured back to back).
 //
 // Multiplier and addend come from the uniform block so the compiler cannot fold the
 // recurrence; they are scalars splatted to vec4 so they take one register each. With mul < 1
@@ -39,6 +43,33 @@ fn fma_ceiling(@builtin(global_invocation_id) gid: vec3<u32>) {
     var acc6 = acc0 + 0.6;
     var acc7 = acc0 + 0.7;
     for (var i = 0u; i < params.iterations; i++) {
+        acc0 = fma(acc0, a, b);
+        acc1 = fma(acc1, a, b);
+        acc2 = fma(acc2, a, b);
+        acc3 = fma(acc3, a, b);
+        acc4 = fma(acc4, a, b);
+        acc5 = fma(acc5, a, b);
+        acc6 = fma(acc6, a, b);
+        acc7 = fma(acc7, a, b);
+
+        acc0 = fma(acc0, a, b);
+        acc1 = fma(acc1, a, b);
+        acc2 = fma(acc2, a, b);
+        acc3 = fma(acc3, a, b);
+        acc4 = fma(acc4, a, b);
+        acc5 = fma(acc5, a, b);
+        acc6 = fma(acc6, a, b);
+        acc7 = fma(acc7, a, b);
+
+        acc0 = fma(acc0, a, b);
+        acc1 = fma(acc1, a, b);
+        acc2 = fma(acc2, a, b);
+        acc3 = fma(acc3, a, b);
+        acc4 = fma(acc4, a, b);
+        acc5 = fma(acc5, a, b);
+        acc6 = fma(acc6, a, b);
+        acc7 = fma(acc7, a, b);
+
         acc0 = fma(acc0, a, b);
         acc1 = fma(acc1, a, b);
         acc2 = fma(acc2, a, b);

@@ -30,7 +30,18 @@ fn sigmoid_f32(x: f32) -> f32 {
     return 1.0 / (1.0 + exp(-x));
 }
 
+// Subnormal results (GELU and SiLU of large negative inputs, exp of very negative logits)
+// flushed to zero: they change nothing at f32 tolerance, but every later multiply that
+// touches a subnormal takes a microcode slow path on x86 CPUs running lavapipe.
+fn flush_subnormal(x: f32) -> f32 {
+    return select(x, 0.0, abs(x) < 1.17549435e-38);
+}
+
 fn apply_activation(x: f32, act: u32, param: f32) -> f32 {
+    return flush_subnormal(activation_value(x, act, param));
+}
+
+fn activation_value(x: f32, act: u32, param: f32) -> f32 {
     switch act {
         case 1u: { return max(x, 0.0); }
         case 2u: { return 0.5 * x * (1.0 + erf_f32(x * 0.70710678118654752)); }

@@ -1,11 +1,13 @@
-// Data movement: `strided_copy` (permute, narrow, concat pieces, contiguous copies) and
-// `gather` (index_select along a dimension).
+// Strided copy (permute, narrow, expand, concat pieces). Each invocation copies one run of
+// the innermost dimension, so the index arithmetic (integer division, which SIMD CPUs do
+// lane by lane) is paid once per run rather than once per element.
 
 struct CopyParams {
     shape: array<vec4<u32>, 2>,
     src_strides: array<vec4<u32>, 2>,
     dst_strides: array<vec4<u32>, 2>,
     rank: u32,
+    // Runs: elements / shape[rank - 1].
     count: u32,
     src_offset: u32,
     dst_offset: u32,
@@ -26,15 +28,21 @@ fn strided_copy(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) 
     if (i >= params.count) {
         return;
     }
+    let last = params.rank - 1u;
+    let run = dim_of(params.shape, last);
     var rem = i;
     var s = params.src_offset;
     var t = params.dst_offset;
-    for (var d = i32(params.rank) - 1; d >= 0; d = d - 1) {
+    for (var d = i32(last) - 1; d >= 0; d = d - 1) {
         let n = dim_of(params.shape, u32(d));
         let idx = rem % n;
         rem = rem / n;
         s = s + idx * dim_of(params.src_strides, u32(d));
         t = t + idx * dim_of(params.dst_strides, u32(d));
     }
-    dst[t] = src[s];
+    let ss = dim_of(params.src_strides, last);
+    let ts = dim_of(params.dst_strides, last);
+    for (var j = 0u; j < run; j = j + 1u) {
+        dst[t + j * ts] = src[s + j * ss];
+    }
 }

@@ -12,12 +12,15 @@ struct Params {
     b_offset: u32,
     out_offset: u32,
     param: f32,
-    contiguous: u32,
-    _pad: u32,
+    _pad0: u32,
+    _pad1: u32,
 }
 
 // Unary: activation code (see activation.wgsl). Binary: 0 add, 1 sub, 2 mul, 3 div, 4 max, 5 min, 6 pow.
 override OP: u32 = 0u;
+// Both operands have the output's shape. A specialisation, not a uniform: SIMD CPU drivers
+// run a uniform-skipped loop anyway under an all-off mask, and its divisions cost 8x.
+override CONTIGUOUS: bool = false;
 
 @group(0) @binding(0) var<uniform> params: Params;
 @group(0) @binding(1) var<storage, read> a: array<f32>;
@@ -64,7 +67,7 @@ fn binary(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: v
     }
     var ia = i;
     var ib = i;
-    if (params.contiguous == 0u) {
+    if (!CONTIGUOUS) {
         var rem = i;
         ia = 0u;
         ib = 0u;

@@ -5,8 +5,10 @@
 //
 // Tuned for lavapipe (llvmpipe runs 8 invocations as one 8-wide SIMD vector; every storage
 // load inside a loop is gathered lane by lane, so the kernel maximises FMAs per loaded
-// element): a workgroup of 64 owns 64 rows x 96 columns of C, each invocation 8 rows x
-// 12 columns in 24 named vec4 accumulators (dynamically indexed private arrays spill).
+// element): in `matmul` a workgroup of 64 owns 64 rows x 96 columns of C, each
+// invocation 8 rows x 12 columns in 24 named vec4 accumulators (dynamically indexed
+// private arrays spill). `matmul_tail_rows` (1 row per invocation, 8 rows per
+// workgroup) takes the last M mod 64 rows, so M = 193 does not cost a fourth full tile.
 // Rows and columns past the edge are clamped to valid memory and never stored.
 // requires: activation.wgsl
 
@@ -45,9 +47,7 @@ override VEC_A: bool = false;
 // B rows, offsets and N (non-transposed) or K (transposed) are multiples of 4.
 override VEC_B: bool = false;
 
-const TILE_M: u32 = 64u;
 const AVEC_NT: bool = true;
-const TILE_N: u32 = 96u;
 
 @group(0) @binding(0) var<uniform> params: MatmulParams;
 @group(0) @binding(1) var<storage, read> a: array<vec4<f32>>;
@@ -115,8 +115,8 @@ fn matmul(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: v
     let a_base = params.a_offset + i0 * params.a_stride0 + i1 * params.a_stride1;
     let b_base = params.b_offset + i0 * params.b_stride0 + i1 * params.b_stride1;
     let c_base = params.c_offset + i0 * params.c_stride0 + i1 * params.c_stride1;
-    let row0 = tile_m * TILE_M + (lid / 8u) * 8u;
-    let col0 = tile_n * TILE_N + (lid % 8u) * 12u;
+    let row0 = tile_m * 64u + (lid / 8u) * 8u;
+    let col0 = tile_n * 96u + (lid % 8u) * 12u;
     let m1 = params.m - 1u;
     let n1 = params.n - 1u;
     let ra0 = a_base + min(row0 + 0u, m1) * params.a_ld;
@@ -504,4 +504,124 @@ fn matmul(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: v
     store4(c7_0, row0 + 7u, col0 + 0u, c_base);
     store4(c7_1, row0 + 7u, col0 + 4u, c_base);
     store4(c7_2, row0 + 7u, col0 + 8u, c_base);
+}
+
+@compute @workgroup_size(64)
+fn matmul_tail_rows(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+          @builtin(local_invocation_index) lid: u32) {
+    let group = wid.x + wid.y * nwg.x;
+    let tiles = params.tiles_n * params.tiles_m;
+    if (group >= tiles * params.batch) {
+        return;
+    }
+    let batch = group / tiles;
+    let tile_m = (group % tiles) / params.tiles_n;
+    let tile_n = group % params.tiles_n;
+    let i0 = batch / params.batch1;
+    let i1 = batch % params.batch1;
+    let a_base = params.a_offset + i0 * params.a_stride0 + i1 * params.a_stride1;
+    let b_base = params.b_offset + i0 * params.b_stride0 + i1 * params.b_stride1;
+    let c_base = params.c_offset + i0 * params.c_stride0 + i1 * params.c_stride1;
+    let row0 = tile_m * 8u + (lid / 8u) * 1u;
+    let col0 = tile_n * 96u + (lid % 8u) * 12u;
+    let m1 = params.m - 1u;
+    let n1 = params.n - 1u;
+    let ra0 = a_base + min(row0 + 0u, m1) * params.a_ld;
+    var c0_0 = vec4<f32>(0.0);
+    var c0_1 = vec4<f32>(0.0);
+    var c0_2 = vec4<f32>(0.0);
+    let k4 = params.k & ~3u;
+    if (TRANS_B) {
+        let rb0 = b_base + min(col0 + 0u, n1) * params.b_ld;
+        let rb1 = b_base + min(col0 + 1u, n1) * params.b_ld;
+        let rb2 = b_base + min(col0 + 2u, n1) * params.b_ld;
+        let rb3 = b_base + min(col0 + 3u, n1) * params.b_ld;
+        let rb4 = b_base + min(col0 + 4u, n1) * params.b_ld;
+        let rb5 = b_base + min(col0 + 5u, n1) * params.b_ld;
+        let rb6 = b_base + min(col0 + 6u, n1) * params.b_ld;
+        let rb7 = b_base + min(col0 + 7u, n1) * params.b_ld;
+        let rb8 = b_base + min(col0 + 8u, n1) * params.b_ld;
+        let rb9 = b_base + min(col0 + 9u, n1) * params.b_ld;
+        let rb10 = b_base + min(col0 + 10u, n1) * params.b_ld;
+        let rb11 = b_base + min(col0 + 11u, n1) * params.b_ld;
+        for (var k = 0u; k < k4; k = k + 4u) {
+            let b0 = load4(VEC_B, rb0 + k, false);
+            let b1 = load4(VEC_B, rb1 + k, false);
+            let b2 = load4(VEC_B, rb2 + k, false);
+            let b3 = load4(VEC_B, rb3 + k, false);
+            let b4 = load4(VEC_B, rb4 + k, false);
+            let b5 = load4(VEC_B, rb5 + k, false);
+            let b6 = load4(VEC_B, rb6 + k, false);
+            let b7 = load4(VEC_B, rb7 + k, false);
+            let b8 = load4(VEC_B, rb8 + k, false);
+            let b9 = load4(VEC_B, rb9 + k, false);
+            let b10 = load4(VEC_B, rb10 + k, false);
+            let b11 = load4(VEC_B, rb11 + k, false);
+            let a0 = load4(VEC_A, ra0 + k, true);
+            c0_0 = fma(vec4<f32>(a0.x), vec4<f32>(b0.x, b1.x, b2.x, b3.x), c0_0);
+            c0_0 = fma(vec4<f32>(a0.y), vec4<f32>(b0.y, b1.y, b2.y, b3.y), c0_0);
+            c0_0 = fma(vec4<f32>(a0.z), vec4<f32>(b0.z, b1.z, b2.z, b3.z), c0_0);
+            c0_0 = fma(vec4<f32>(a0.w), vec4<f32>(b0.w, b1.w, b2.w, b3.w), c0_0);
+            c0_1 = fma(vec4<f32>(a0.x), vec4<f32>(b4.x, b5.x, b6.x, b7.x), c0_1);
+            c0_1 = fma(vec4<f32>(a0.y), vec4<f32>(b4.y, b5.y, b6.y, b7.y), c0_1);
+            c0_1 = fma(vec4<f32>(a0.z), vec4<f32>(b4.z, b5.z, b6.z, b7.z), c0_1);
+            c0_1 = fma(vec4<f32>(a0.w), vec4<f32>(b4.w, b5.w, b6.w, b7.w), c0_1);
+            c0_2 = fma(vec4<f32>(a0.x), vec4<f32>(b8.x, b9.x, b10.x, b11.x), c0_2);
+            c0_2 = fma(vec4<f32>(a0.y), vec4<f32>(b8.y, b9.y, b10.y, b11.y), c0_2);
+            c0_2 = fma(vec4<f32>(a0.z), vec4<f32>(b8.z, b9.z, b10.z, b11.z), c0_2);
+            c0_2 = fma(vec4<f32>(a0.w), vec4<f32>(b8.w, b9.w, b10.w, b11.w), c0_2);
+        }
+        for (var k = k4; k < params.k; k = k + 1u) {
+            let bt0 = vec4<f32>(b_at(rb0 + k), b_at(rb1 + k), b_at(rb2 + k), b_at(rb3 + k));
+            let bt1 = vec4<f32>(b_at(rb4 + k), b_at(rb5 + k), b_at(rb6 + k), b_at(rb7 + k));
+            let bt2 = vec4<f32>(b_at(rb8 + k), b_at(rb9 + k), b_at(rb10 + k), b_at(rb11 + k));
+            let a0 = a_at(ra0 + k);
+            c0_0 = fma(vec4<f32>(a0), bt0, c0_0);
+            c0_1 = fma(vec4<f32>(a0), bt1, c0_1);
+            c0_2 = fma(vec4<f32>(a0), bt2, c0_2);
+        }
+    } else {
+        let n0 = select(col0 + 0u, min(col0 + 0u, params.n - 4u), VEC_B);
+        let n1 = select(col0 + 4u, min(col0 + 4u, params.n - 4u), VEC_B);
+        let n2 = select(col0 + 8u, min(col0 + 8u, params.n - 4u), VEC_B);
+        for (var k = 0u; k < k4; k = k + 4u) {
+            let a0 = load4(VEC_A, ra0 + k, true);
+            let b0_0 = load_b4(b_base, k + 0u, n0);
+            let b0_1 = load_b4(b_base, k + 0u, n1);
+            let b0_2 = load_b4(b_base, k + 0u, n2);
+            c0_0 = fma(vec4<f32>(a0.x), b0_0, c0_0);
+            c0_1 = fma(vec4<f32>(a0.x), b0_1, c0_1);
+            c0_2 = fma(vec4<f32>(a0.x), b0_2, c0_2);
+            let b1_0 = load_b4(b_base, k + 1u, n0);
+            let b1_1 = load_b4(b_base, k + 1u, n1);
+            let b1_2 = load_b4(b_base, k + 1u, n2);
+            c0_0 = fma(vec4<f32>(a0.y), b1_0, c0_0);
+            c0_1 = fma(vec4<f32>(a0.y), b1_1, c0_1);
+            c0_2 = fma(vec4<f32>(a0.y), b1_2, c0_2);
+            let b2_0 = load_b4(b_base, k + 2u, n0);
+            let b2_1 = load_b4(b_base, k + 2u, n1);
+            let b2_2 = load_b4(b_base, k + 2u, n2);
+            c0_0 = fma(vec4<f32>(a0.z), b2_0, c0_0);
+            c0_1 = fma(vec4<f32>(a0.z), b2_1, c0_1);
+            c0_2 = fma(vec4<f32>(a0.z), b2_2, c0_2);
+            let b3_0 = load_b4(b_base, k + 3u, n0);
+            let b3_1 = load_b4(b_base, k + 3u, n1);
+            let b3_2 = load_b4(b_base, k + 3u, n2);
+            c0_0 = fma(vec4<f32>(a0.w), b3_0, c0_0);
+            c0_1 = fma(vec4<f32>(a0.w), b3_1, c0_1);
+            c0_2 = fma(vec4<f32>(a0.w), b3_2, c0_2);
+        }
+        for (var k = select(0u, k4, AVEC_NT); k < params.k; k = k + 1u) {
+            let b0 = load_b4(b_base, k, n0);
+            let b1 = load_b4(b_base, k, n1);
+            let b2 = load_b4(b_base, k, n2);
+            let a0 = a_at(ra0 + k);
+            c0_0 = fma(vec4<f32>(a0), b0, c0_0);
+            c0_1 = fma(vec4<f32>(a0), b1, c0_1);
+            c0_2 = fma(vec4<f32>(a0), b2, c0_2);
+        }
+    }
+    store4(c0_0, row0 + 0u, col0 + 0u, c_base);
+    store4(c0_1, row0 + 0u, col0 + 4u, c_base);
+    store4(c0_2, row0 + 0u, col0 + 8u, c_base);
 }

@@ -85,6 +85,42 @@ fn softmax(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: 
     }
     let out_base = params.dst_offset + r * params.len;
     for (var c = lid; c < params.len; c = c + WG) {
-        dst[out_base + c] = exp(logit(row_base, mask_base, c) - row_max) * inv;
+        // Subnormal probabilities flushed to zero: they would slow the next matmul on CPUs.
+        let p = exp(logit(row_base, mask_base, c) - row_max) * inv;
+        dst[out_base + c] = select(p, 0.0, abs(p) < 1.17549435e-38);
+    }
+}
+
+// One invocation per row and no barriers: better on SIMD CPUs, where each workgroup barrier
+// is a context switch, whenever there are enough rows to fill the machine.
+@compute @workgroup_size(64)
+fn softmax_rows(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                @builtin(local_invocation_index) lid: u32) {
+    let r = (wid.x + wid.y * nwg.x) * WG + lid;
+    if (r >= params.rows) {
+        return;
+    }
+    let row_base = params.src_offset + r * params.len;
+    let i2 = r % params.dim2;
+    let i1 = (r / params.dim2) % params.dim1;
+    let i0 = r / (params.dim2 * params.dim1);
+    let mask_base = params.mask_offset + i0 * params.mask_stride0 + i1 * params.mask_stride1
+        + i2 * params.mask_stride2;
+    var m = -3.4028235e38;
+    for (var c = 0u; c < params.len; c = c + 1u) {
+        m = max(m, logit(row_base, mask_base, c));
+    }
+    // exp once per element: the unnormalised values go to dst, then are scaled in place.
+    let out_base = params.dst_offset + r * params.len;
+    var sum = 0.0;
+    for (var c = 0u; c < params.len; c = c + 1u) {
+        let e = exp(logit(row_base, mask_base, c) - m);
+        dst[out_base + c] = e;
+        sum = sum + e;
+    }
+    let inv = 1.0 / sum;
+    for (var c = 0u; c < params.len; c = c + 1u) {
+        let p = dst[out_base + c] * inv;
+        dst[out_base + c] = select(p, 0.0, abs(p) < 1.17549435e-38);
     }
 }

@@ -98,6 +98,22 @@ fn print_profile(c: &mut CompiledGraph) -> Result<()> {
             let total: f64 = t.iter().map(|n| n.micros).sum();
             t.sort_by(|a, b| b.micros.total_cmp(&a.micros));
             println!("profile: {} nodes, {:.3} ms GPU total", t.len(), total / 1000.0);
+            let mut by_op: Vec<(&str, f64, usize)> = Vec::new();
+            for n in &t {
+                match by_op.iter_mut().find(|(op, _, _)| *op == n.op) {
+                    Some(e) => {
+                        e.1 += n.micros;
+                        e.2 += 1;
+                    }
+                    None => by_op.push((n.op, n.micros, 1)),
+                }
+            }
+            by_op.sort_by(|a, b| b.1.total_cmp(&a.1));
+            for (op, us, count) in &by_op {
+                let share = 100.0 * us / total.max(1e-9);
+                println!("  {op:<12} {count:>4} nodes {:>10.3} ms  {share:>5.1}%", us / 1000.0);
+            }
+            println!("  slowest nodes:");
             for n in t.iter().take(30) {
                 println!(
                     "  {:>10.1} us  {:>5.1}%  {:<12} {}",

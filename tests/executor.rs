@@ -269,13 +269,24 @@ fn long_sequences_switch_to_the_fused_attention_kernel() {
     // 8 heads x 4096 x 4096 scores = 512 MiB: beyond one binding on most devices.
     let auto = build(posefuse::engine::AttentionKernel::Auto).unwrap();
     assert_eq!(auto.report().dispatches, 1);
-    assert_eq!(auto.report().peak_intermediate_bytes, 0, "the fused kernel must not materialise scores");
+    assert_eq!(
+        auto.report().peak_intermediate_bytes,
+        0,
+        "the fused kernel must not materialise scores"
+    );
     if gpu.limits().max_storage_buffer_binding_size < 512 << 20 {
-        assert!(matches!(build(posefuse::engine::AttentionKernel::TwoPass), Err(ExecError::TooLarge { .. })));
+        assert!(matches!(
+            build(posefuse::engine::AttentionKernel::TwoPass),
+            Err(ExecError::TooLarge { .. })
+        ));
     }
     let mut short = Graph::new();
     let q = short.input("q", &[1, 8, 192, 64]).unwrap();
     let o = short.scaled_dot_product_attention(q, q, q, None, None).unwrap();
     short.output("o", o).unwrap();
-    assert_eq!(CompiledGraph::compile(&gpu, &short).unwrap().report().dispatches, 3, "short sequences use the two-pass path");
+    assert_eq!(
+        CompiledGraph::compile(&gpu, &short).unwrap().report().dispatches,
+        3,
+        "short sequences use the two-pass path"
+    );
 }

@@ -243,9 +243,15 @@ fn every_op_matches_pytorch() {
             case.name
         );
         let (max_abs, rel) = common::errors(&got, &want);
-        println!("{:<24} {:<16} {kernel:<8?} max abs {max_abs:.2e}  rel L2 {rel:.2e}", case.name, op);
+        println!(
+            "{:<24} {:<16} {kernel:<8?} max abs {max_abs:.2e}  rel L2 {rel:.2e}",
+            case.name, op
+        );
         if rel >= common::REL_L2_TOL {
-            failures.push(format!("{} ({kernel:?}): relative L2 {rel:.3e} (max abs {max_abs:.3e})", case.name));
+            failures.push(format!(
+                "{} ({kernel:?}): relative L2 {rel:.3e} (max abs {max_abs:.3e})",
+                case.name
+            ));
         }
     }
     let required = [

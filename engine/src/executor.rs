@@ -265,10 +265,10 @@ fn lower(graph: &Graph, node_index: usize) -> Vec<DispatchSpec> {
                 .u(off(b))
                 .u(off(out))
                 .f(0.0)
-                .u(*contiguous as usize)
+                .u(0)
                 .u(0);
             vec![DispatchSpec {
-                key: elementwise_key(KernelId::Binary, *op as u32),
+                key: elementwise_key(KernelId::Binary, *op as u32).with("CONTIGUOUS", *contiguous as u32),
                 params,
                 binds: vec![Bind::Value(a), Bind::Value(b), Bind::Value(out)],
                 groups: groups_for(numel(out), KernelId::Binary),
@@ -292,33 +292,7 @@ fn lower(graph: &Graph, node_index: usize) -> Vec<DispatchSpec> {
         } => {
             let (code, act_param) = act.code();
             let tiles_n = n.div_ceil(MATMUL_COLS);
-            let tiles_m = m.div_ceil(MATMUL_ROWS);
             let batch = batch0 * batch1;
-            let params = Params::default()
-                .u(*m)
-                .u(*n)
-                .u(*k)
-                .u(*batch1)
-                .u(a.offset)
-                .u(a.ld)
-                .u(a.stride0)
-                .u(a.stride1)
-                .u(b.offset)
-                .u(b.ld)
-                .u(b.stride0)
-                .u(b.stride1)
-                .u(off(out))
-                .u(*c_ld)
-                .u(*c_stride0)
-                .u(*c_stride1)
-                .u(bias.map(off).unwrap_or(0))
-                .u(tiles_n)
-                .u(tiles_m)
-                .u(batch)
-                .f(*alpha)
-                .f(act_param)
-                .u(0)
-                .u(0);
             let key = KernelKey::new(KernelId::Matmul)
                 .with("TRANS_B", *trans_b as u32)
                 .with("HAS_BIAS", bias.is_some() as u32)
@@ -335,13 +309,59 @@ fn lower(graph: &Graph, node_index: usize) -> Vec<DispatchSpec> {
                         && b.stride1 % 4 == 0
                         && (*trans_b || n % 4 == 0)) as u32,
                 );
-            let bias_bind = bias.map(Bind::Value).unwrap_or(Bind::Dummy);
-            vec![DispatchSpec {
-                key,
-                params,
-                binds: vec![Bind::Value(a.value), Bind::Value(b.value), bias_bind, Bind::Value(out)],
-                groups: (tiles_n * tiles_m * batch) as u64,
-            }]
+            // Rows [first, first + rows) with the given kernel and tile height.
+            let spec = |kernel: KernelId, first: usize, rows: usize, tile_rows: usize| {
+                let tiles_m = rows.div_ceil(tile_rows);
+                let params = Params::default()
+                    .u(rows)
+                    .u(*n)
+                    .u(*k)
+                    .u(*batch1)
+                    .u(a.offset + first * a.ld)
+                    .u(a.ld)
+                    .u(a.stride0)
+                    .u(a.stride1)
+                    .u(b.offset)
+                    .u(b.ld)
+                    .u(b.stride0)
+                    .u(b.stride1)
+                    .u(off(out) + first * c_ld)
+                    .u(*c_ld)
+                    .u(*c_stride0)
+                    .u(*c_stride1)
+                    .u(bias.map(off).unwrap_or(0))
+                    .u(tiles_n)
+                    .u(tiles_m)
+                    .u(batch)
+                    .f(*alpha)
+                    .f(act_param)
+                    .u(0)
+                    .u(0);
+                let bias_bind = bias.map(Bind::Value).unwrap_or(Bind::Dummy);
+                DispatchSpec {
+                    key: KernelKey {
+                        kernel,
+                        spec: key.spec.clone(),
+                    },
+                    params,
+                    binds: vec![Bind::Value(a.value), Bind::Value(b.value), bias_bind, Bind::Value(out)],
+                    groups: (tiles_n * tiles_m * batch) as u64,
+                }
+            };
+            // A short remainder of rows (M = 193: one row past three full tiles) goes to the
+            // short-tile kernel instead of costing a whole extra tile.
+            let tail = m % MATMUL_ROWS;
+            if tail == 0 || tail > MATMUL_ROWS / 2 {
+                vec![spec(KernelId::Matmul, 0, *m, MATMUL_ROWS)]
+            } else if *m < MATMUL_ROWS {
+                vec![spec(KernelId::MatmulTailRows, 0, *m, MATMUL_TAIL_ROWS)]
+            } else {
+                let main = m - tail;
+                vec![
+                    spec(KernelId::Matmul, 0, main, MATMUL_ROWS),
+                    spec(KernelId::MatmulTailRows, main, tail, MATMUL_TAIL_ROWS),
+                ]
+            }
         }
         Op::Softmax { rows, len, scale, mask } => {
             let x = node.inputs[0];
@@ -366,11 +386,17 @@ fn lower(graph: &Graph, node_index: usize) -> Vec<DispatchSpec> {
                 }
             }
             binds.push(Bind::Value(out));
+            // Many rows: one invocation per row (no barriers); few long rows: a workgroup each.
+            let (kernel, groups) = if *rows >= SOFTMAX_ROWS_PER_INVOCATION_FROM {
+                (KernelId::SoftmaxRows, groups_for(*rows, KernelId::SoftmaxRows))
+            } else {
+                (KernelId::Softmax, *rows as u64)
+            };
             vec![DispatchSpec {
-                key: KernelKey::new(KernelId::Softmax),
+                key: KernelKey::new(kernel),
                 params: params.u(0).u(0).u(0),
                 binds,
-                groups: *rows as u64,
+                groups,
             }]
         }
         Op::LayerNorm { rows, len, eps, affine } => {
@@ -400,19 +426,20 @@ fn lower(graph: &Graph, node_index: usize) -> Vec<DispatchSpec> {
             .map(|p| {
                 let src = node.inputs[p.input];
                 let count: usize = p.shape.iter().product();
+                let runs = count / p.shape.last().copied().unwrap_or(1).max(1);
                 let params = Params::default()
                     .dims8(&p.shape)
                     .dims8(&p.src_strides)
                     .dims8(&p.dst_strides)
                     .u(p.shape.len())
-                    .u(count)
+                    .u(runs)
                     .u(off(src) + p.src_offset)
                     .u(off(out) + p.dst_offset);
                 DispatchSpec {
                     key: KernelKey::new(KernelId::StridedCopy),
                     params,
                     binds: vec![Bind::Value(src), Bind::Value(out)],
-                    groups: groups_for(count, KernelId::StridedCopy),
+                    groups: groups_for(runs, KernelId::StridedCopy),
                 }
             })
             .collect(),
@@ -576,9 +603,13 @@ fn reduce_spec(
 }
 
 const UNIFORM_SLOT: u64 = 256;
+/// Softmax rows from which one invocation per row beats a workgroup per row.
+const SOFTMAX_ROWS_PER_INVOCATION_FROM: usize = 512;
 /// Tile of C one matmul workgroup owns (`TILE_M`, `TILE_N` in matmul.wgsl).
 const MATMUL_ROWS: usize = 64;
 const MATMUL_COLS: usize = 96;
+/// Rows per workgroup of `matmul_tail_rows`.
+const MATMUL_TAIL_ROWS: usize = 8;
 
 impl CompiledGraph {
     /// Compiles `graph` for `gpu`.

@@ -75,6 +75,8 @@ pub(crate) enum KernelId {
     Matmul,
     Im2col,
     FlashAttention,
+    SoftmaxRows,
+    MatmulTailRows,
 }
 
 static KERNELS: &[Kernel] = &[
@@ -144,6 +146,18 @@ static KERNELS: &[Kernel] = &[
         bindings: U_RRRR_W,
         workgroup_bytes: 0,
     },
+    Kernel {
+        file: "softmax.wgsl",
+        entry: "softmax_rows",
+        bindings: U_RR_W,
+        workgroup_bytes: 64 * 4,
+    },
+    Kernel {
+        file: "matmul.wgsl",
+        entry: "matmul_tail_rows",
+        bindings: U_RRR_W,
+        workgroup_bytes: 0,
+    },
 ];
 
 impl KernelId {
@@ -154,7 +168,12 @@ impl KernelId {
     /// Invocations per workgroup along x (all kernels are 1-D).
     pub(crate) fn workgroup_size(self) -> u32 {
         match self {
-            KernelId::Softmax | KernelId::LayerNorm | KernelId::Matmul | KernelId::FlashAttention => 64,
+            KernelId::Softmax
+            | KernelId::SoftmaxRows
+            | KernelId::LayerNorm
+            | KernelId::Matmul
+            | KernelId::MatmulTailRows
+            | KernelId::FlashAttention => 64,
             _ => 256,
         }
     }

@@ -356,11 +356,16 @@ impl PendingDownload {
 
     /// Blocks until the data is ready and returns it.
     pub(crate) fn wait(mut self) -> Result<Vec<u32>, TensorError> {
-        if self.state.load(Ordering::Acquire) == MAP_PENDING {
+        // Another thread polling the same device may be the one that runs our map callback,
+        // so the work can be done while the flag is not yet set: poll until it is.
+        while self.state.load(Ordering::Acquire) == MAP_PENDING {
             self.gpu
                 .device()
                 .poll(wgpu::PollType::wait_indefinitely())
                 .map_err(|e| self.fail(e.to_string()))?;
+            if self.state.load(Ordering::Acquire) == MAP_PENDING {
+                std::thread::yield_now();
+            }
         }
         self.take()
     }

@@ -82,6 +82,8 @@ x = r(3, 300) * 50 + 1000
 case("softmax_large_logits", "softmax", [x], F.softmax(x, dim=-1))
 x = r(2, 1)
 case("softmax_len1", "softmax", [x], F.softmax(x, dim=-1))
+x = r(700, 45) * 3
+case("softmax_many_rows", "softmax", [x], F.softmax(x, dim=-1))
 
 # layer norm.
 x, w, b = r(2, 7, 37) * 3 + 1, r(37), r(37)
@@ -142,6 +144,9 @@ mask = torch.zeros(13, 9)
 mask[:, 5:] = float("-inf")
 mask[3, :] = -1.5
 sdpa_case("sdpa_masked", 2, 2, 13, 9, 8, 8, mask=mask)
+mask_many = torch.where(r(70, 33) > 1.0, torch.tensor(float("-inf")), r(70, 33))
+mask_many[:, 0] = 0.0
+sdpa_case("sdpa_masked_many_rows", 2, 4, 70, 33, 16, 16, mask=mask_many)
 mask4 = r(2, 1, 5, 6)
 sdpa_case("sdpa_mask_broadcast", 2, 3, 5, 6, 8, 8, mask=mask4)
 

@@ -10,6 +10,7 @@ C = 4 * CV
 WG = LX * LY
 TM = R * LY
 TN = C * LX
+TAIL_R = 1
 o = []
 w = o.append
 w(f"""// Batched matmul with fused epilogue: C = act(alpha * A · op(B) + bias).
@@ -19,8 +20,10 @@ w(f"""// Batched matmul with fused epilogue: C = act(alpha * A · op(B) + bias).
 //
 // Tuned for lavapipe (llvmpipe runs 8 invocations as one 8-wide SIMD vector; every storage
 // load inside a loop is gathered lane by lane, so the kernel maximises FMAs per loaded
-// element): a workgroup of {WG} owns {TM} rows x {TN} columns of C, each invocation {R} rows x
-// {C} columns in {R*CV} named vec4 accumulators (dynamically indexed private arrays spill).
+// element): in `matmul` a workgroup of {WG} owns {TM} rows x {TN} columns of C, each
+// invocation {R} rows x {C} columns in {R*CV} named vec4 accumulators (dynamically indexed
+// private arrays spill). `matmul_tail_rows` ({TAIL_R} row per invocation, {TAIL_R * LY} rows per
+// workgroup) takes the last M mod {TM} rows, so M = 193 does not cost a fourth full tile.
 // Rows and columns past the edge are clamped to valid memory and never stored.
 // requires: activation.wgsl
 
@@ -59,9 +62,7 @@ override VEC_A: bool = false;
 // B rows, offsets and N (non-transposed) or K (transposed) are multiples of 4.
 override VEC_B: bool = false;
 
-const TILE_M: u32 = {TM}u;
 const AVEC_NT: bool = {"true" if AVEC else "false"};
-const TILE_N: u32 = {TN}u;
 
 @group(0) @binding(0) var<uniform> params: MatmulParams;
 @group(0) @binding(1) var<storage, read> a: array<vec4<f32>>;
@@ -113,8 +114,15 @@ fn store4(acc: vec4<f32>, row: u32, col0: u32, c_base: u32) {{
     }}
 }}
 
-@compute @workgroup_size({WG})
-fn matmul(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+""")
+
+
+def entry(NAME, R):
+    TM = R * LY
+    o = []
+    w = o.append
+    w(f"""@compute @workgroup_size({WG})
+fn {NAME}(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
           @builtin(local_invocation_index) lid: u32) {{
     let group = wid.x + wid.y * nwg.x;
     let tiles = params.tiles_n * params.tiles_m;
@@ -129,74 +137,80 @@ fn matmul(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: v
     let a_base = params.a_offset + i0 * params.a_stride0 + i1 * params.a_stride1;
     let b_base = params.b_offset + i0 * params.b_stride0 + i1 * params.b_stride1;
     let c_base = params.c_offset + i0 * params.c_stride0 + i1 * params.c_stride1;
-    let row0 = tile_m * TILE_M + (lid / {LX}u) * {R}u;
-    let col0 = tile_n * TILE_N + (lid % {LX}u) * {C}u;
+    let row0 = tile_m * {TM}u + (lid / {LX}u) * {R}u;
+    let col0 = tile_n * {TN}u + (lid % {LX}u) * {C}u;
     let m1 = params.m - 1u;
     let n1 = params.n - 1u;
 """)
-for r in range(R):
-    w(f"    let ra{r} = a_base + min(row0 + {r}u, m1) * params.a_ld;\n")
-for r in range(R):
-    for j in range(CV):
-        w(f"    var c{r}_{j} = vec4<f32>(0.0);\n")
-w("    let k4 = params.k & ~3u;\n")
-# ---- transposed path
-w("    if (TRANS_B) {\n")
-for q in range(C):
-    w(f"        let rb{q} = b_base + min(col0 + {q}u, n1) * params.b_ld;\n")
-w("        for (var k = 0u; k < k4; k = k + 4u) {\n")
-if AVEC:
+    for r in range(R):
+        w(f"    let ra{r} = a_base + min(row0 + {r}u, m1) * params.a_ld;\n")
+    for r in range(R):
+        for j in range(CV):
+            w(f"    var c{r}_{j} = vec4<f32>(0.0);\n")
+    w("    let k4 = params.k & ~3u;\n")
+    # ---- transposed path
+    w("    if (TRANS_B) {\n")
     for q in range(C):
-        w(f"            let b{q} = load4(VEC_B, rb{q} + k, false);\n")
-    for r in range(R):
-        w(f"            let a{r} = load4(VEC_A, ra{r} + k, true);\n")
-        for j in range(CV):
-            for kk, comp in enumerate("xyzw"):
-                w(f"            c{r}_{j} = fma(vec4<f32>(a{r}.{comp}), vec4<f32>(b{4*j}.{comp}, b{4*j+1}.{comp}, b{4*j+2}.{comp}, b{4*j+3}.{comp}), c{r}_{j});\n")
-else:
-    for kk in range(4):
-        for j in range(CV):
-            w(f"            let bt{kk}_{j} = vec4<f32>(" + ", ".join(f"b_at(rb{4*j+q} + k + {kk}u)" for q in range(4)) + ");\n")
-        for r in range(R):
-            w(f"            let a{kk}_{r} = a_at(ra{r} + k + {kk}u);\n")
-            for j in range(CV):
-                w(f"            c{r}_{j} = fma(vec4<f32>(a{kk}_{r}), bt{kk}_{j}, c{r}_{j});\n")
-w("        }\n")
-w("        for (var k = k4; k < params.k; k = k + 1u) {\n")
-for j in range(CV):
-    w(f"            let bt{j} = vec4<f32>(" + ", ".join(f"b_at(rb{4*j+q} + k)" for q in range(4)) + ");\n")
-for r in range(R):
-    w(f"            let a{r} = a_at(ra{r} + k);\n")
-    for j in range(CV):
-        w(f"            c{r}_{j} = fma(vec4<f32>(a{r}), bt{j}, c{r}_{j});\n")
-w("        }\n")
-w("    } else {\n")
-# ---- non-transposed path: b col groups clamped
-for j in range(CV):
-    w(f"        let n{j} = select(col0 + {4*j}u, min(col0 + {4*j}u, params.n - 4u), VEC_B);\n")
-if AVEC:
+        w(f"        let rb{q} = b_base + min(col0 + {q}u, n1) * params.b_ld;\n")
     w("        for (var k = 0u; k < k4; k = k + 4u) {\n")
-    for r in range(R):
-        w(f"            let a{r} = load4(VEC_A, ra{r} + k, true);\n")
-    for kk, comp in enumerate("xyzw"):
-        for j in range(CV):
-            w(f"            let b{kk}_{j} = load_b4(b_base, k + {kk}u, n{j});\n")
+    if AVEC:
+        for q in range(C):
+            w(f"            let b{q} = load4(VEC_B, rb{q} + k, false);\n")
         for r in range(R):
+            w(f"            let a{r} = load4(VEC_A, ra{r} + k, true);\n")
             for j in range(CV):
-                w(f"            c{r}_{j} = fma(vec4<f32>(a{r}.{comp}), b{kk}_{j}, c{r}_{j});\n")
+                for kk, comp in enumerate("xyzw"):
+                    w(f"            c{r}_{j} = fma(vec4<f32>(a{r}.{comp}), vec4<f32>(b{4*j}.{comp}, b{4*j+1}.{comp}, b{4*j+2}.{comp}, b{4*j+3}.{comp}), c{r}_{j});\n")
+    else:
+        for kk in range(4):
+            for j in range(CV):
+                w(f"            let bt{kk}_{j} = vec4<f32>(" + ", ".join(f"b_at(rb{4*j+q} + k + {kk}u)" for q in range(4)) + ");\n")
+            for r in range(R):
+                w(f"            let a{kk}_{r} = a_at(ra{r} + k + {kk}u);\n")
+                for j in range(CV):
+                    w(f"            c{r}_{j} = fma(vec4<f32>(a{kk}_{r}), bt{kk}_{j}, c{r}_{j});\n")
     w("        }\n")
-w("        for (var k = select(0u, k4, AVEC_NT); k < params.k; k = k + 1u) {\n")
-for j in range(CV):
-    w(f"            let b{j} = load_b4(b_base, k, n{j});\n")
-for r in range(R):
-    w(f"            let a{r} = a_at(ra{r} + k);\n")
+    w("        for (var k = k4; k < params.k; k = k + 1u) {\n")
     for j in range(CV):
-        w(f"            c{r}_{j} = fma(vec4<f32>(a{r}), b{j}, c{r}_{j});\n")
-w("        }\n")
-w("    }\n")
-for r in range(R):
+        w(f"            let bt{j} = vec4<f32>(" + ", ".join(f"b_at(rb{4*j+q} + k)" for q in range(4)) + ");\n")
+    for r in range(R):
+        w(f"            let a{r} = a_at(ra{r} + k);\n")
+        for j in range(CV):
+            w(f"            c{r}_{j} = fma(vec4<f32>(a{r}), bt{j}, c{r}_{j});\n")
+    w("        }\n")
+    w("    } else {\n")
+    # ---- non-transposed path: b col groups clamped
     for j in range(CV):
-        w(f"    store4(c{r}_{j}, row0 + {r}u, col0 + {4*j}u, c_base);\n")
-w("}\n")
+        w(f"        let n{j} = select(col0 + {4*j}u, min(col0 + {4*j}u, params.n - 4u), VEC_B);\n")
+    if AVEC:
+        w("        for (var k = 0u; k < k4; k = k + 4u) {\n")
+        for r in range(R):
+            w(f"            let a{r} = load4(VEC_A, ra{r} + k, true);\n")
+        for kk, comp in enumerate("xyzw"):
+            for j in range(CV):
+                w(f"            let b{kk}_{j} = load_b4(b_base, k + {kk}u, n{j});\n")
+            for r in range(R):
+                for j in range(CV):
+                    w(f"            c{r}_{j} = fma(vec4<f32>(a{r}.{comp}), b{kk}_{j}, c{r}_{j});\n")
+        w("        }\n")
+    w("        for (var k = select(0u, k4, AVEC_NT); k < params.k; k = k + 1u) {\n")
+    for j in range(CV):
+        w(f"            let b{j} = load_b4(b_base, k, n{j});\n")
+    for r in range(R):
+        w(f"            let a{r} = a_at(ra{r} + k);\n")
+        for j in range(CV):
+            w(f"            c{r}_{j} = fma(vec4<f32>(a{r}), b{j}, c{r}_{j});\n")
+    w("        }\n")
+    w("    }\n")
+    for r in range(R):
+        for j in range(CV):
+            w(f"    store4(c{r}_{j}, row0 + {r}u, col0 + {4*j}u, c_base);\n")
+    w("}\n")
+
+    return "".join(o)
+
+w(entry("matmul", R))
+w("\n")
+w(entry("matmul_tail_rows", TAIL_R))
 sys.stdout.write("".join(o))
-sys.stderr.write(f"tile {TM} x {TN}, workgroup {WG}: set MATMUL_ROWS/MATMUL_COLS in engine/src/executor.rs\n")
+sys.stderr.write(f"main tile {TM} x {TN}, tail tile {TAIL_R * LY} x {TN}, workgroup {WG}: keep MATMUL_* in engine/src/executor.rs in step\n")

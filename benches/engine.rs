@@ -12,9 +12,8 @@
 //! as `Gelem/s` = GFLOPS), counting a multiply-add as 2.
 //!
 //! The filter is criterion's (a regex on `group/config`). Configs are set up only when the
-//! filter selects them, and the ViT batch-8 configs are timed outside criterion; both decisions
-//! use the small matcher below, which knows `^ $ . * + ? |` and `\` escapes; anything else in a
-//! filter falls back to substring matching.
+//! filter, read as a substring, selects them (the ViT batch-8 configs, timed outside
+//! criterion, use the same test).
 
 use std::collections::HashMap;
 use std::time::{Duration, Instant};
@@ -45,97 +44,13 @@ enum Mode {
     List,
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-enum Atom {
-    Any,
-    Lit(char),
-}
-
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-enum Rep {
-    One,
-    Opt,
-    Star,
-    Plus,
-}
-
-#[derive(Debug)]
-struct Branch {
-    anchored_start: bool,
-    anchored_end: bool,
-    items: Vec<(Atom, Rep)>,
-}
-
+/// Which configs to set up: criterion's filter read as a substring (criterion itself still
+/// applies it as a regex to what is registered).
 enum Filter {
     All,
     None,
     Exact(String),
     Substring(String),
-    Regex(Vec<Branch>),
-}
-
-fn parse_branch(src: &[char]) -> Option<Branch> {
-    let mut s = src;
-    let anchored_start = s.first() == Some(&'^');
-    if anchored_start {
-        s = &s[1..];
-    }
-    let escaped_end = s.len() >= 2 && s[s.len() - 2] == '\\';
-    let anchored_end = s.last() == Some(&'$') && !escaped_end;
-    if anchored_end {
-        s = &s[..s.len() - 1];
-    }
-    let mut items: Vec<(Atom, Rep)> = Vec::new();
-    let mut i = 0;
-    while i < s.len() {
-        let atom = match s[i] {
-            '\\' => {
-                i += 1;
-                match s.get(i) {
-                    Some(c) if !c.is_ascii_alphanumeric() => Atom::Lit(*c),
-                    _ => return None,
-                }
-            }
-            '.' => Atom::Any,
-            '(' | ')' | '[' | ']' | '{' | '}' | '^' | '$' | '*' | '+' | '?' => return None,
-            c => Atom::Lit(c),
-        };
-        i += 1;
-        let rep = match s.get(i) {
-            Some('*') => Rep::Star,
-            Some('+') => Rep::Plus,
-            Some('?') => Rep::Opt,
-            _ => Rep::One,
-        };
-        if rep != Rep::One {
-            i += 1;
-        }
-        items.push((atom, rep));
-    }
-    Some(Branch {
-        anchored_start,
-        anchored_end,
-        items,
-    })
-}
-
-fn match_here(items: &[(Atom, Rep)], t: &[char], anchored_end: bool) -> bool {
-    let Some(&(atom, rep)) = items.first() else {
-        return !anchored_end || t.is_empty();
-    };
-    let ok = |c: char| atom == Atom::Any || atom == Atom::Lit(c);
-    let rest = &items[1..];
-    match rep {
-        Rep::One => !t.is_empty() && ok(t[0]) && match_here(rest, &t[1..], anchored_end),
-        Rep::Opt => {
-            (!t.is_empty() && ok(t[0]) && match_here(rest, &t[1..], anchored_end)) || match_here(rest, t, anchored_end)
-        }
-        Rep::Star | Rep::Plus => {
-            let min = usize::from(rep == Rep::Plus);
-            let run = t.iter().take_while(|&&c| ok(c)).count();
-            (min..=run).rev().any(|k| match_here(rest, &t[k..], anchored_end))
-        }
-    }
 }
 
 impl Filter {
@@ -144,20 +59,7 @@ impl Filter {
             _ if ignored => Filter::None,
             None => Filter::All,
             Some(p) if exact => Filter::Exact(p),
-            Some(p) => {
-                let chars: Vec<char> = p.chars().collect();
-                let branches: Option<Vec<Branch>> = chars.split(|&c| c == '|').map(parse_branch).collect();
-                match branches {
-                    Some(b) => Filter::Regex(b),
-                    None => {
-                        eprintln!(
-                            "note: filter {p:?} uses regex features this bench does not parse; \
-                             configs are selected by substring (criterion still applies the regex)"
-                        );
-                        Filter::Substring(p)
-                    }
-                }
-            }
+            Some(p) => Filter::Substring(p.trim_start_matches('^').trim_end_matches('$').to_string()),
         }
     }
 
@@ -167,16 +69,6 @@ impl Filter {
             Filter::None => false,
             Filter::Exact(e) => id == e,
             Filter::Substring(s) => id.contains(s.as_str()),
-            Filter::Regex(branches) => {
-                let t: Vec<char> = id.chars().collect();
-                branches.iter().any(|b| {
-                    if b.anchored_start {
-                        match_here(&b.items, &t, b.anchored_end)
-                    } else {
-                        (0..=t.len()).any(|i| match_here(&b.items, &t[i..], b.anchored_end))
-                    }
-                })
-            }
         }
     }
 }

@@ -531,6 +531,9 @@ impl Graph {
     }
 
     /// Declares a named i32 graph input (indices).
+    ///
+    /// # Shapes
+    /// Exactly `dims`.
     pub fn input_i32(&mut self, name: &str, dims: &[usize]) -> Result<Value, GraphError> {
         self.input_typed(name, dims, DType::I32)
     }
@@ -882,37 +885,58 @@ impl Graph {
         )
     }
 
-    /// ReLU. # Shapes: unchanged.
+    /// ReLU.
+    ///
+    /// # Shapes
+    /// Unchanged.
     pub fn relu(&mut self, x: Value) -> Result<Value, GraphError> {
         self.activation(x, Activation::Relu)
     }
 
-    /// Exact (erf) GELU. # Shapes: unchanged.
+    /// Exact (erf) GELU.
+    ///
+    /// # Shapes
+    /// Unchanged.
     pub fn gelu(&mut self, x: Value) -> Result<Value, GraphError> {
         self.activation(x, Activation::Gelu)
     }
 
-    /// Tanh-approximated GELU. # Shapes: unchanged.
+    /// Tanh-approximated GELU.
+    ///
+    /// # Shapes
+    /// Unchanged.
     pub fn gelu_tanh(&mut self, x: Value) -> Result<Value, GraphError> {
         self.activation(x, Activation::GeluTanh)
     }
 
-    /// SiLU. # Shapes: unchanged.
+    /// SiLU.
+    ///
+    /// # Shapes
+    /// Unchanged.
     pub fn silu(&mut self, x: Value) -> Result<Value, GraphError> {
         self.activation(x, Activation::Silu)
     }
 
-    /// LeakyReLU with the given negative slope. # Shapes: unchanged.
+    /// LeakyReLU with the given negative slope.
+    ///
+    /// # Shapes
+    /// Unchanged.
     pub fn leaky_relu(&mut self, x: Value, slope: f32) -> Result<Value, GraphError> {
         self.activation(x, Activation::LeakyRelu(slope))
     }
 
-    /// Sigmoid. # Shapes: unchanged.
+    /// Sigmoid.
+    ///
+    /// # Shapes
+    /// Unchanged.
     pub fn sigmoid(&mut self, x: Value) -> Result<Value, GraphError> {
         self.activation(x, Activation::Sigmoid)
     }
 
-    /// Tanh. # Shapes: unchanged.
+    /// Tanh.
+    ///
+    /// # Shapes
+    /// Unchanged.
     pub fn tanh(&mut self, x: Value) -> Result<Value, GraphError> {
         self.activation(x, Activation::Tanh)
     }
@@ -945,22 +969,34 @@ impl Graph {
         )
     }
 
-    /// `a + b` with broadcasting. # Shapes: see [`Graph::binary`].
+    /// `a + b` with broadcasting.
+    ///
+    /// # Shapes
+    /// See [`Graph::binary`].
     pub fn add(&mut self, a: Value, b: Value) -> Result<Value, GraphError> {
         self.binary(BinaryOp::Add, a, b)
     }
 
-    /// `a - b` with broadcasting. # Shapes: see [`Graph::binary`].
+    /// `a - b` with broadcasting.
+    ///
+    /// # Shapes
+    /// See [`Graph::binary`].
     pub fn sub(&mut self, a: Value, b: Value) -> Result<Value, GraphError> {
         self.binary(BinaryOp::Sub, a, b)
     }
 
-    /// `a * b` with broadcasting. # Shapes: see [`Graph::binary`].
+    /// `a * b` with broadcasting.
+    ///
+    /// # Shapes
+    /// See [`Graph::binary`].
     pub fn mul(&mut self, a: Value, b: Value) -> Result<Value, GraphError> {
         self.binary(BinaryOp::Mul, a, b)
     }
 
-    /// `a / b` with broadcasting. # Shapes: see [`Graph::binary`].
+    /// `a / b` with broadcasting.
+    ///
+    /// # Shapes
+    /// See [`Graph::binary`].
     pub fn div(&mut self, a: Value, b: Value) -> Result<Value, GraphError> {
         self.binary(BinaryOp::Div, a, b)
     }
@@ -1232,6 +1268,9 @@ impl Graph {
 
     /// `softmax(scale · x + mask)` over the last dimension; `mask` broadcasts against `x`
     /// (at most 4-D after broadcasting, last dimension of size 1 or full).
+    ///
+    /// # Shapes
+    /// `x (..., L)` (rank ≤ 4 with a mask) → same shape; `mask` broadcasts to `x`.
     pub fn softmax_scaled(&mut self, x: Value, scale: f32, mask: Option<Value>) -> Result<Value, GraphError> {
         self.require_f32("softmax", "x", x)?;
         let dims = self.shape(x).to_vec();
@@ -1344,12 +1383,18 @@ impl Graph {
         self.push_node(&name, Op::Reduce { op, outer, len, inner }, vec![x], out, DType::F32)
     }
 
-    /// Mean along `dim`. # Shapes: see [`Graph::reduce`].
+    /// Mean along `dim`.
+    ///
+    /// # Shapes
+    /// See [`Graph::reduce`].
     pub fn mean(&mut self, x: Value, dim: isize, keepdim: bool) -> Result<Value, GraphError> {
         self.reduce(ReduceOp::Mean, x, dim, keepdim)
     }
 
-    /// Max along `dim`. # Shapes: see [`Graph::reduce`].
+    /// Max along `dim`.
+    ///
+    /// # Shapes
+    /// See [`Graph::reduce`].
     pub fn max(&mut self, x: Value, dim: isize, keepdim: bool) -> Result<Value, GraphError> {
         self.reduce(ReduceOp::Max, x, dim, keepdim)
     }

@@ -14,7 +14,7 @@ use std::collections::HashMap;
 use std::sync::Arc;
 
 use crate::device::{DeviceError, Gpu, PipelineEntry};
-use crate::graph::{Graph, Op, Value, ValueKind};
+use crate::graph::{Graph, MaskLayout, Op, Value, ValueKind};
 use crate::kernels::{KernelId, KernelKey, Params};
 use crate::tensor::{storage_usages, DType, PendingDownload, Shape, Tensor, TensorError};
 
@@ -365,27 +365,9 @@ fn lower(graph: &Graph, node_index: usize) -> Vec<DispatchSpec> {
         }
         Op::Softmax { rows, len, scale, mask } => {
             let x = node.inputs[0];
-            let mut params = Params::default().u(*rows).u(*len).u(off(x)).u(off(out)).f(*scale);
-            let mut binds = vec![Bind::Value(x)];
-            match mask {
-                Some(m) => {
-                    params = params
-                        .u(1)
-                        .u(off(m.value))
-                        .u(m.dim1)
-                        .u(m.dim2)
-                        .u(m.strides[0])
-                        .u(m.strides[1])
-                        .u(m.strides[2])
-                        .u(m.col_stride);
-                    binds.push(Bind::Value(m.value));
-                }
-                None => {
-                    params = params.u(0).u(0).u(1).u(1).u(0).u(0).u(0).u(0);
-                    binds.push(Bind::Dummy);
-                }
-            }
-            binds.push(Bind::Value(out));
+            let params = Params::default().u(*rows).u(*len).u(off(x)).u(off(out)).f(*scale);
+            let (params, mask_bind) = mask_fields(params, mask, off);
+            let binds = vec![Bind::Value(x), mask_bind, Bind::Value(out)];
             // Many rows: one invocation per row (no barriers); few long rows: a workgroup each.
             let (kernel, groups) = if *rows >= SOFTMAX_ROWS_PER_INVOCATION_FROM {
                 (KernelId::SoftmaxRows, groups_for(*rows, KernelId::SoftmaxRows))
@@ -493,7 +475,7 @@ fn lower(graph: &Graph, node_index: usize) -> Vec<DispatchSpec> {
             mask,
         } => {
             let (q, k, v) = (node.inputs[0], node.inputs[1], node.inputs[2]);
-            let mut params = Params::default()
+            let params = Params::default()
                 .u(*rows)
                 .u(*nq)
                 .u(*nk)
@@ -504,24 +486,7 @@ fn lower(graph: &Graph, node_index: usize) -> Vec<DispatchSpec> {
                 .u(off(v))
                 .u(off(out))
                 .f(*scale);
-            let mask_bind = match mask {
-                Some(m) => {
-                    params = params
-                        .u(1)
-                        .u(off(m.value))
-                        .u(m.dim1)
-                        .u(m.dim2)
-                        .u(m.strides[0])
-                        .u(m.strides[1])
-                        .u(m.strides[2])
-                        .u(m.col_stride);
-                    Bind::Value(m.value)
-                }
-                None => {
-                    params = params.u(0).u(0).u(1).u(1).u(0).u(0).u(0).u(0);
-                    Bind::Dummy
-                }
-            };
+            let (params, mask_bind) = mask_fields(params, mask, off);
             let groups = (rows / nq) * nq.div_ceil(64);
             vec![DispatchSpec {
                 key: KernelKey::new(KernelId::FlashAttention),
@@ -571,6 +536,26 @@ fn lower(graph: &Graph, node_index: usize) -> Vec<DispatchSpec> {
                 groups: groups_for(count, KernelId::Im2col),
             }]
         }
+    }
+}
+
+/// Appends the mask fields shared by softmax.wgsl and attention.wgsl (has_mask, offset,
+/// broadcast dims and strides) and returns the mask's binding.
+fn mask_fields(params: Params, mask: &Option<MaskLayout>, off: impl Fn(Value) -> usize) -> (Params, Bind) {
+    match mask {
+        Some(m) => (
+            params
+                .u(1)
+                .u(off(m.value))
+                .u(m.dim1)
+                .u(m.dim2)
+                .u(m.strides[0])
+                .u(m.strides[1])
+                .u(m.strides[2])
+                .u(m.col_stride),
+            Bind::Value(m.value),
+        ),
+        None => (params.u(0).u(0).u(1).u(1).u(0).u(0).u(0).u(0), Bind::Dummy),
     }
 }
 

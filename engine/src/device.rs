@@ -97,7 +97,7 @@ impl Gpu {
     ///
     /// Honours `WGPU_BACKEND` (e.g. `vulkan`) and `WGPU_ADAPTER_NAME` (a case-insensitive
     /// substring of the adapter name) like wgpu's own `util` helpers, and `WGPU_POWER_PREF`.
-    /// Requests the adapter's full limits and timestamp queries when available; logs the
+    /// Requests the adapter's full limits, timestamp queries and subgroups when available; logs the
     /// adapter, driver and limits at `info` level.
     pub fn new() -> Result<Self, DeviceError> {
         pollster::block_on(Self::new_async())
@@ -133,7 +133,9 @@ impl Gpu {
             name_filter: name_filter.clone(),
         })?;
         let info = adapter.get_info();
-        let wanted = wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::TIMESTAMP_QUERY_INSIDE_ENCODERS;
+        let wanted = wgpu::Features::TIMESTAMP_QUERY
+            | wgpu::Features::TIMESTAMP_QUERY_INSIDE_ENCODERS
+            | wgpu::Features::SUBGROUP;
         let features = adapter.features() & wanted;
         let (device, queue) = adapter
             .request_device(&wgpu::DeviceDescriptor {
@@ -233,6 +235,12 @@ impl Gpu {
     pub fn supports_timestamps(&self) -> bool {
         self.features()
             .contains(wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::TIMESTAMP_QUERY_INSIDE_ENCODERS)
+    }
+
+    /// Whether subgroup operations are enabled and the subgroup size is exactly `size`
+    /// (known only for devices the engine created; an embedded device reports no size).
+    pub fn has_subgroup_size(&self, size: u32) -> bool {
+        self.features().contains(wgpu::Features::SUBGROUP) && self.summary.subgroup_size == Some((size, size))
     }
 
     pub(crate) fn dummy_buffer(&self) -> &wgpu::Buffer {

@@ -219,7 +219,14 @@ fn elementwise_key(kernel: KernelId, op: u32) -> KernelKey {
 
 /// Translates one node into kernel dispatches (offsets in elements, relative to each value's
 /// storage root).
-fn lower(graph: &Graph, node_index: usize) -> Vec<DispatchSpec> {
+/// Device facts that choose between kernel variants.
+#[derive(Clone, Copy, Debug)]
+struct Caps {
+    /// Subgroups of exactly 8 lanes (the subgroup matmul's layout).
+    subgroups_of_8: bool,
+}
+
+fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Vec<DispatchSpec> {
     let node = &graph.nodes[node_index];
     let out = node.output;
     let off = |v: Value| graph.storage_of(v).1;
@@ -351,14 +358,19 @@ fn lower(graph: &Graph, node_index: usize) -> Vec<DispatchSpec> {
             // A short remainder of rows (M = 193: one row past three full tiles) goes to the
             // short-tile kernel instead of costing a whole extra tile.
             let tail = m % MATMUL_ROWS;
+            let full = if caps.subgroups_of_8 {
+                KernelId::MatmulSubgroups
+            } else {
+                KernelId::Matmul
+            };
             if tail == 0 || tail > MATMUL_ROWS / 2 {
-                vec![spec(KernelId::Matmul, 0, *m, MATMUL_ROWS)]
+                vec![spec(full, 0, *m, MATMUL_ROWS)]
             } else if *m < MATMUL_ROWS {
                 vec![spec(KernelId::MatmulTailRows, 0, *m, MATMUL_TAIL_ROWS)]
             } else {
                 let main = m - tail;
                 vec![
-                    spec(KernelId::Matmul, 0, main, MATMUL_ROWS),
+                    spec(full, 0, main, MATMUL_ROWS),
                     spec(KernelId::MatmulTailRows, main, tail, MATMUL_TAIL_ROWS),
                 ]
             }
@@ -788,9 +800,12 @@ impl CompiledGraph {
         report.peak_intermediate_bytes = pool.iter().map(|(s, _)| *s).sum();
 
         // Dispatches: pipelines, uniform slots, bind groups.
+        let caps = Caps {
+            subgroups_of_8: gpu.has_subgroup_size(8) && std::env::var_os("POSEFUSE_NO_SUBGROUPS").is_none(),
+        };
         let mut specs: Vec<(usize, DispatchSpec)> = Vec::new();
         for &n in &schedule {
-            for s in lower(graph, n) {
+            for s in lower(graph, n, caps) {
                 specs.push((n, s));
             }
         }

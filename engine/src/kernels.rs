@@ -11,6 +11,10 @@ pub const SHADER_FILES: &[(&str, &str)] = &[
     ("im2col.wgsl", include_str!("../../shaders/im2col.wgsl")),
     ("layer_norm.wgsl", include_str!("../../shaders/layer_norm.wgsl")),
     ("matmul.wgsl", include_str!("../../shaders/matmul.wgsl")),
+    (
+        "matmul_subgroups.wgsl",
+        include_str!("../../shaders/matmul_subgroups.wgsl"),
+    ),
     ("reduce.wgsl", include_str!("../../shaders/reduce.wgsl")),
     ("softmax.wgsl", include_str!("../../shaders/softmax.wgsl")),
 ];
@@ -77,6 +81,7 @@ pub(crate) enum KernelId {
     FlashAttention,
     SoftmaxRows,
     MatmulTailRows,
+    MatmulSubgroups,
 }
 
 static KERNELS: &[Kernel] = &[
@@ -158,6 +163,12 @@ static KERNELS: &[Kernel] = &[
         bindings: U_RRR_W,
         workgroup_bytes: 0,
     },
+    Kernel {
+        file: "matmul_subgroups.wgsl",
+        entry: "matmul_subgroups",
+        bindings: U_RRR_W,
+        workgroup_bytes: 0,
+    },
 ];
 
 impl KernelId {
@@ -173,6 +184,7 @@ impl KernelId {
             | KernelId::LayerNorm
             | KernelId::Matmul
             | KernelId::MatmulTailRows
+            | KernelId::MatmulSubgroups
             | KernelId::FlashAttention => 64,
             _ => 256,
         }

@@ -1,4 +1,4 @@
-# Generates shaders/matmul.wgsl (the chosen variant: python3 tools/shadergen/matmul.py 8 3 8 8 1 > shaders/matmul.wgsl).
+# Generates shaders/matmul.wgsl and shaders/matmul_subgroups.wgsl (the chosen variant: python3 tools/shadergen/matmul.py 8 3 8 8 1 shaders).
 # Arguments: rows per invocation, vec4 column groups, invocations along columns and rows, vec4-along-k loads.
 import sys
 R = int(sys.argv[1]) if len(sys.argv) > 1 else 8   # rows per invocation
@@ -117,13 +117,24 @@ fn store4(acc: vec4<f32>, row: u32, col0: u32, c_base: u32) {{
 """)
 
 
-def entry(NAME, R):
+def a_load(r, sub):
+    if not sub:
+        return f"            let a{r} = load4(VEC_A, ra{r} + k, true);\n"
+    head = "            let a_mine = load4(VEC_A, ra_lane + k, true);\n" if r == 0 else ""
+    return head + f"            let a{r} = subgroupBroadcast(a_mine, {r}u);\n"
+
+
+def entry(NAME, R, SUB=False):
+    """SUB: rows by subgroup, columns by lane (subgroup size must equal LX and R); each lane
+    loads one of the R shared A rows and subgroupBroadcast hands it to the others, so A costs
+    one gathered load per k step instead of R."""
     TM = R * LY
     o = []
     w = o.append
+    sub_args = ",\n          @builtin(subgroup_invocation_id) lane: u32, @builtin(subgroup_id) sg: u32" if SUB else ""
     w(f"""@compute @workgroup_size({WG})
 fn {NAME}(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-          @builtin(local_invocation_index) lid: u32) {{
+          @builtin(local_invocation_index) lid: u32{sub_args}) {{
     let group = wid.x + wid.y * nwg.x;
     let tiles = params.tiles_n * params.tiles_m;
     if (group >= tiles * params.batch) {{
@@ -137,13 +148,15 @@ fn {NAME}(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: v
     let a_base = params.a_offset + i0 * params.a_stride0 + i1 * params.a_stride1;
     let b_base = params.b_offset + i0 * params.b_stride0 + i1 * params.b_stride1;
     let c_base = params.c_offset + i0 * params.c_stride0 + i1 * params.c_stride1;
-    let row0 = tile_m * {TM}u + (lid / {LX}u) * {R}u;
-    let col0 = tile_n * {TN}u + (lid % {LX}u) * {C}u;
+    let row0 = tile_m * {TM}u + {"sg" if SUB else f"(lid / {LX}u)"} * {R}u;
+    let col0 = tile_n * {TN}u + {"lane" if SUB else f"(lid % {LX}u)"} * {C}u;
     let m1 = params.m - 1u;
     let n1 = params.n - 1u;
 """)
     for r in range(R):
         w(f"    let ra{r} = a_base + min(row0 + {r}u, m1) * params.a_ld;\n")
+    if SUB:
+        w("    let ra_lane = a_base + min(row0 + lane, m1) * params.a_ld;\n")
     for r in range(R):
         for j in range(CV):
             w(f"    var c{r}_{j} = vec4<f32>(0.0);\n")
@@ -157,7 +170,7 @@ fn {NAME}(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: v
         for q in range(C):
             w(f"            let b{q} = load4(VEC_B, rb{q} + k, false);\n")
         for r in range(R):
-            w(f"            let a{r} = load4(VEC_A, ra{r} + k, true);\n")
+            w(a_load(r, SUB))
             for j in range(CV):
                 for kk, comp in enumerate("xyzw"):
                     w(f"            c{r}_{j} = fma(vec4<f32>(a{r}.{comp}), vec4<f32>(b{4*j}.{comp}, b{4*j+1}.{comp}, b{4*j+2}.{comp}, b{4*j+3}.{comp}), c{r}_{j});\n")
@@ -185,7 +198,7 @@ fn {NAME}(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: v
     if AVEC:
         w("        for (var k = 0u; k < k4; k = k + 4u) {\n")
         for r in range(R):
-            w(f"            let a{r} = load4(VEC_A, ra{r} + k, true);\n")
+            w(a_load(r, SUB))
         for kk, comp in enumerate("xyzw"):
             for j in range(CV):
                 w(f"            let b{kk}_{j} = load_b4(b_base, k + {kk}u, n{j});\n")
@@ -209,8 +222,17 @@ fn {NAME}(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: v
 
     return "".join(o)
 
-w(entry("matmul", R))
-w("\n")
-w(entry("matmul_tail_rows", TAIL_R))
-sys.stdout.write("".join(o))
-sys.stderr.write(f"main tile {TM} x {TN}, tail tile {TAIL_R * LY} x {TN}, workgroup {WG}: keep MATMUL_* in engine/src/executor.rs in step\n")
+prelude = "".join(o)
+out_dir = sys.argv[6] if len(sys.argv) > 6 else "shaders"
+with open(f"{out_dir}/matmul.wgsl", "w") as f:
+    f.write(prelude + entry("matmul", R) + "\n" + entry("matmul_tail_rows", TAIL_R))
+# A module of its own: wgpu rejects a module using subgroup builtins on a device without
+# the SUBGROUP feature. (naga 30 takes no `enable subgroups;` yet; the feature gates it.)
+with open(f"{out_dir}/matmul_subgroups.wgsl", "w") as f:
+    header = (
+        "// Generated with matmul.wgsl by tools/shadergen/matmul.py: the same kernel for devices whose\n"
+        f"// subgroup size is exactly {LX}, sharing A rows across a subgroup by broadcast.\n"
+        "\n"
+    )
+    f.write(header + prelude + entry("matmul_subgroups", R, SUB=True))
+sys.stderr.write(f"main tile {TM} x {TN}, tail tile {TAIL_R * LY} x {TN}, workgroup {WG}, subgroup variant for size {LX}: keep MATMUL_* in engine/src/executor.rs in step\n")

@@ -1,0 +1,514 @@
+// Generated with matmul.wgsl by tools/shadergen/matmul.py: the same kernel for devices whose
+// subgroup size is exactly 8, sharing A rows across a subgroup by broadcast.
+
+// Batched matmul with fused epilogue: C = act(alpha * A · op(B) + bias).
+// A is (M, K) row-major with row stride a_ld; op(B) is B (K, N) or, with TRANS_B, B^T where
+// B is (N, K) (the nn.Linear weight layout). Batch index = i0 * batch1 + i1, each operand
+// has its own strides for i0 and i1 (0 broadcasts).
+//
+// Tuned for lavapipe (llvmpipe runs 8 invocations as one 8-wide SIMD vector; every storage
+// load inside a loop is gathered lane by lane, so the kernel maximises FMAs per loaded
+// element): in `matmul` a workgroup of 64 owns 64 rows x 96 columns of C, each
+// invocation 8 rows x 12 columns in 24 named vec4 accumulators (dynamically indexed
+// private arrays spill). `matmul_tail_rows` (1 row per invocation, 8 rows per
+// workgroup) takes the last M mod 64 rows, so M = 193 does not cost a fourth full tile.
+// Rows and columns past the edge are clamped to valid memory and never stored.
+// requires: activation.wgsl
+
+struct MatmulParams {
+    m: u32,
+    n: u32,
+    k: u32,
+    batch1: u32,
+    a_offset: u32,
+    a_ld: u32,
+    a_stride0: u32,
+    a_stride1: u32,
+    b_offset: u32,
+    b_ld: u32,
+    b_stride0: u32,
+    b_stride1: u32,
+    c_offset: u32,
+    c_ld: u32,
+    c_stride0: u32,
+    c_stride1: u32,
+    bias_offset: u32,
+    tiles_n: u32,
+    tiles_m: u32,
+    batch: u32,
+    alpha: f32,
+    act_param: f32,
+    _pad0: u32,
+    _pad1: u32,
+}
+
+override TRANS_B: bool = false;
+override HAS_BIAS: bool = false;
+override ACT: u32 = 0u;
+// A rows and offsets are multiples of 4, so A can be read as aligned vec4.
+override VEC_A: bool = false;
+// B rows, offsets and N (non-transposed) or K (transposed) are multiples of 4.
+override VEC_B: bool = false;
+
+const AVEC_NT: bool = true;
+
+@group(0) @binding(0) var<uniform> params: MatmulParams;
+@group(0) @binding(1) var<storage, read> a: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read> b: array<vec4<f32>>;
+@group(0) @binding(3) var<storage, read> bias: array<f32>;
+@group(0) @binding(4) var<storage, read_write> c: array<f32>;
+
+fn a_at(i: u32) -> f32 {
+    return a[i / 4u][i % 4u];
+}
+
+fn b_at(i: u32) -> f32 {
+    return b[i / 4u][i % 4u];
+}
+
+// op(B)[k][n0..n0+4] for non-transposed B, n0 already clamped so that n0 + 3 < n when VEC_B.
+fn load_b4(b_base: u32, k: u32, n0: u32) -> vec4<f32> {
+    let base = b_base + k * params.b_ld;
+    if (VEC_B) {
+        return b[(base + n0) / 4u];
+    }
+    let n1 = params.n - 1u;
+    return vec4<f32>(b_at(base + min(n0, n1)), b_at(base + min(n0 + 1u, n1)), b_at(base + min(n0 + 2u, n1)), b_at(base + min(n0 + 3u, n1)));
+}
+
+fn load4(v: bool, i: u32, is_a: bool) -> vec4<f32> {
+    if (is_a) {
+        if (v) { return a[i / 4u]; }
+        return vec4<f32>(a_at(i), a_at(i + 1u), a_at(i + 2u), a_at(i + 3u));
+    }
+    if (v) { return b[i / 4u]; }
+    return vec4<f32>(b_at(i), b_at(i + 1u), b_at(i + 2u), b_at(i + 3u));
+}
+
+fn store4(acc: vec4<f32>, row: u32, col0: u32, c_base: u32) {
+    if (row >= params.m) {
+        return;
+    }
+    let values = array<f32, 4>(acc.x, acc.y, acc.z, acc.w);
+    for (var j = 0u; j < 4u; j = j + 1u) {
+        let col = col0 + j;
+        if (col < params.n) {
+            var v = values[j] * params.alpha;
+            if (HAS_BIAS) {
+                v = v + bias[params.bias_offset + col];
+            }
+            c[c_base + row * params.c_ld + col] = apply_activation(v, ACT, params.act_param);
+        }
+    }
+}
+
+@compute @workgroup_size(64)
+fn matmul_subgroups(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+          @builtin(local_invocation_index) lid: u32,
+          @builtin(subgroup_invocation_id) lane: u32, @builtin(subgroup_id) sg: u32) {
+    let group = wid.x + wid.y * nwg.x;
+    let tiles = params.tiles_n * params.tiles_m;
+    if (group >= tiles * params.batch) {
+        return;
+    }
+    let batch = group / tiles;
+    let tile_m = (group % tiles) / params.tiles_n;
+    let tile_n = group % params.tiles_n;
+    let i0 = batch / params.batch1;
+    let i1 = batch % params.batch1;
+    let a_base = params.a_offset + i0 * params.a_stride0 + i1 * params.a_stride1;
+    let b_base = params.b_offset + i0 * params.b_stride0 + i1 * params.b_stride1;
+    let c_base = params.c_offset + i0 * params.c_stride0 + i1 * params.c_stride1;
+    let row0 = tile_m * 64u + sg * 8u;
+    let col0 = tile_n * 96u + lane * 12u;
+    let m1 = params.m - 1u;
+    let n1 = params.n - 1u;
+    let ra0 = a_base + min(row0 + 0u, m1) * params.a_ld;
+    let ra1 = a_base + min(row0 + 1u, m1) * params.a_ld;
+    let ra2 = a_base + min(row0 + 2u, m1) * params.a_ld;
+    let ra3 = a_base + min(row0 + 3u, m1) * params.a_ld;
+    let ra4 = a_base + min(row0 + 4u, m1) * params.a_ld;
+    let ra5 = a_base + min(row0 + 5u, m1) * params.a_ld;
+    let ra6 = a_base + min(row0 + 6u, m1) * params.a_ld;
+    let ra7 = a_base + min(row0 + 7u, m1) * params.a_ld;
+    let ra_lane = a_base + min(row0 + lane, m1) * params.a_ld;
+    var c0_0 = vec4<f32>(0.0);
+    var c0_1 = vec4<f32>(0.0);
+    var c0_2 = vec4<f32>(0.0);
+    var c1_0 = vec4<f32>(0.0);
+    var c1_1 = vec4<f32>(0.0);
+    var c1_2 = vec4<f32>(0.0);
+    var c2_0 = vec4<f32>(0.0);
+    var c2_1 = vec4<f32>(0.0);
+    var c2_2 = vec4<f32>(0.0);
+    var c3_0 = vec4<f32>(0.0);
+    var c3_1 = vec4<f32>(0.0);
+    var c3_2 = vec4<f32>(0.0);
+    var c4_0 = vec4<f32>(0.0);
+    var c4_1 = vec4<f32>(0.0);
+    var c4_2 = vec4<f32>(0.0);
+    var c5_0 = vec4<f32>(0.0);
+    var c5_1 = vec4<f32>(0.0);
+    var c5_2 = vec4<f32>(0.0);
+    var c6_0 = vec4<f32>(0.0);
+    var c6_1 = vec4<f32>(0.0);
+    var c6_2 = vec4<f32>(0.0);
+    var c7_0 = vec4<f32>(0.0);
+    var c7_1 = vec4<f32>(0.0);
+    var c7_2 = vec4<f32>(0.0);
+    let k4 = params.k & ~3u;
+    if (TRANS_B) {
+        let rb0 = b_base + min(col0 + 0u, n1) * params.b_ld;
+        let rb1 = b_base + min(col0 + 1u, n1) * params.b_ld;
+        let rb2 = b_base + min(col0 + 2u, n1) * params.b_ld;
+        let rb3 = b_base + min(col0 + 3u, n1) * params.b_ld;
+        let rb4 = b_base + min(col0 + 4u, n1) * params.b_ld;
+        let rb5 = b_base + min(col0 + 5u, n1) * params.b_ld;
+        let rb6 = b_base + min(col0 + 6u, n1) * params.b_ld;
+        let rb7 = b_base + min(col0 + 7u, n1) * params.b_ld;
+        let rb8 = b_base + min(col0 + 8u, n1) * params.b_ld;
+        let rb9 = b_base + min(col0 + 9u, n1) * params.b_ld;
+        let rb10 = b_base + min(col0 + 10u, n1) * params.b_ld;
+        let rb11 = b_base + min(col0 + 11u, n1) * params.b_ld;
+        for (var k = 0u; k < k4; k = k + 4u) {
+            let b0 = load4(VEC_B, rb0 + k, false);
+            let b1 = load4(VEC_B, rb1 + k, false);
+            let b2 = load4(VEC_B, rb2 + k, false);
+            let b3 = load4(VEC_B, rb3 + k, false);
+            let b4 = load4(VEC_B, rb4 + k, false);
+            let b5 = load4(VEC_B, rb5 + k, false);
+            let b6 = load4(VEC_B, rb6 + k, false);
+            let b7 = load4(VEC_B, rb7 + k, false);
+            let b8 = load4(VEC_B, rb8 + k, false);
+            let b9 = load4(VEC_B, rb9 + k, false);
+            let b10 = load4(VEC_B, rb10 + k, false);
+            let b11 = load4(VEC_B, rb11 + k, false);
+            let a_mine = load4(VEC_A, ra_lane + k, true);
+            let a0 = subgroupBroadcast(a_mine, 0u);
+            c0_0 = fma(vec4<f32>(a0.x), vec4<f32>(b0.x, b1.x, b2.x, b3.x), c0_0);
+            c0_0 = fma(vec4<f32>(a0.y), vec4<f32>(b0.y, b1.y, b2.y, b3.y), c0_0);
+            c0_0 = fma(vec4<f32>(a0.z), vec4<f32>(b0.z, b1.z, b2.z, b3.z), c0_0);
+            c0_0 = fma(vec4<f32>(a0.w), vec4<f32>(b0.w, b1.w, b2.w, b3.w), c0_0);
+            c0_1 = fma(vec4<f32>(a0.x), vec4<f32>(b4.x, b5.x, b6.x, b7.x), c0_1);
+            c0_1 = fma(vec4<f32>(a0.y), vec4<f32>(b4.y, b5.y, b6.y, b7.y), c0_1);
+            c0_1 = fma(vec4<f32>(a0.z), vec4<f32>(b4.z, b5.z, b6.z, b7.z), c0_1);
+            c0_1 = fma(vec4<f32>(a0.w), vec4<f32>(b4.w, b5.w, b6.w, b7.w), c0_1);
+            c0_2 = fma(vec4<f32>(a0.x), vec4<f32>(b8.x, b9.x, b10.x, b11.x), c0_2);
+            c0_2 = fma(vec4<f32>(a0.y), vec4<f32>(b8.y, b9.y, b10.y, b11.y), c0_2);
+            c0_2 = fma(vec4<f32>(a0.z), vec4<f32>(b8.z, b9.z, b10.z, b11.z), c0_2);
+            c0_2 = fma(vec4<f32>(a0.w), vec4<f32>(b8.w, b9.w, b10.w, b11.w), c0_2);
+            let a1 = subgroupBroadcast(a_mine, 1u);
+            c1_0 = fma(vec4<f32>(a1.x), vec4<f32>(b0.x, b1.x, b2.x, b3.x), c1_0);
+            c1_0 = fma(vec4<f32>(a1.y), vec4<f32>(b0.y, b1.y, b2.y, b3.y), c1_0);
+            c1_0 = fma(vec4<f32>(a1.z), vec4<f32>(b0.z, b1.z, b2.z, b3.z), c1_0);
+            c1_0 = fma(vec4<f32>(a1.w), vec4<f32>(b0.w, b1.w, b2.w, b3.w), c1_0);
+            c1_1 = fma(vec4<f32>(a1.x), vec4<f32>(b4.x, b5.x, b6.x, b7.x), c1_1);
+            c1_1 = fma(vec4<f32>(a1.y), vec4<f32>(b4.y, b5.y, b6.y, b7.y), c1_1);
+            c1_1 = fma(vec4<f32>(a1.z), vec4<f32>(b4.z, b5.z, b6.z, b7.z), c1_1);
+            c1_1 = fma(vec4<f32>(a1.w), vec4<f32>(b4.w, b5.w, b6.w, b7.w), c1_1);
+            c1_2 = fma(vec4<f32>(a1.x), vec4<f32>(b8.x, b9.x, b10.x, b11.x), c1_2);
+            c1_2 = fma(vec4<f32>(a1.y), vec4<f32>(b8.y, b9.y, b10.y, b11.y), c1_2);
+            c1_2 = fma(vec4<f32>(a1.z), vec4<f32>(b8.z, b9.z, b10.z, b11.z), c1_2);
+            c1_2 = fma(vec4<f32>(a1.w), vec4<f32>(b8.w, b9.w, b10.w, b11.w), c1_2);
+            let a2 = subgroupBroadcast(a_mine, 2u);
+            c2_0 = fma(vec4<f32>(a2.x), vec4<f32>(b0.x, b1.x, b2.x, b3.x), c2_0);
+            c2_0 = fma(vec4<f32>(a2.y), vec4<f32>(b0.y, b1.y, b2.y, b3.y), c2_0);
+            c2_0 = fma(vec4<f32>(a2.z), vec4<f32>(b0.z, b1.z, b2.z, b3.z), c2_0);
+            c2_0 = fma(vec4<f32>(a2.w), vec4<f32>(b0.w, b1.w, b2.w, b3.w), c2_0);
+            c2_1 = fma(vec4<f32>(a2.x), vec4<f32>(b4.x, b5.x, b6.x, b7.x), c2_1);
+            c2_1 = fma(vec4<f32>(a2.y), vec4<f32>(b4.y, b5.y, b6.y, b7.y), c2_1);
+            c2_1 = fma(vec4<f32>(a2.z), vec4<f32>(b4.z, b5.z, b6.z, b7.z), c2_1);
+            c2_1 = fma(vec4<f32>(a2.w), vec4<f32>(b4.w, b5.w, b6.w, b7.w), c2_1);
+            c2_2 = fma(vec4<f32>(a2.x), vec4<f32>(b8.x, b9.x, b10.x, b11.x), c2_2);
+            c2_2 = fma(vec4<f32>(a2.y), vec4<f32>(b8.y, b9.y, b10.y, b11.y), c2_2);
+            c2_2 = fma(vec4<f32>(a2.z), vec4<f32>(b8.z, b9.z, b10.z, b11.z), c2_2);
+            c2_2 = fma(vec4<f32>(a2.w), vec4<f32>(b8.w, b9.w, b10.w, b11.w), c2_2);
+            let a3 = subgroupBroadcast(a_mine, 3u);
+            c3_0 = fma(vec4<f32>(a3.x), vec4<f32>(b0.x, b1.x, b2.x, b3.x), c3_0);
+            c3_0 = fma(vec4<f32>(a3.y), vec4<f32>(b0.y, b1.y, b2.y, b3.y), c3_0);
+            c3_0 = fma(vec4<f32>(a3.z), vec4<f32>(b0.z, b1.z, b2.z, b3.z), c3_0);
+            c3_0 = fma(vec4<f32>(a3.w), vec4<f32>(b0.w, b1.w, b2.w, b3.w), c3_0);
+            c3_1 = fma(vec4<f32>(a3.x), vec4<f32>(b4.x, b5.x, b6.x, b7.x), c3_1);
+            c3_1 = fma(vec4<f32>(a3.y), vec4<f32>(b4.y, b5.y, b6.y, b7.y), c3_1);
+            c3_1 = fma(vec4<f32>(a3.z), vec4<f32>(b4.z, b5.z, b6.z, b7.z), c3_1);
+            c3_1 = fma(vec4<f32>(a3.w), vec4<f32>(b4.w, b5.w, b6.w, b7.w), c3_1);
+            c3_2 = fma(vec4<f32>(a3.x), vec4<f32>(b8.x, b9.x, b10.x, b11.x), c3_2);
+            c3_2 = fma(vec4<f32>(a3.y), vec4<f32>(b8.y, b9.y, b10.y, b11.y), c3_2);
+            c3_2 = fma(vec4<f32>(a3.z), vec4<f32>(b8.z, b9.z, b10.z, b11.z), c3_2);
+            c3_2 = fma(vec4<f32>(a3.w), vec4<f32>(b8.w, b9.w, b10.w, b11.w), c3_2);
+            let a4 = subgroupBroadcast(a_mine, 4u);
+            c4_0 = fma(vec4<f32>(a4.x), vec4<f32>(b0.x, b1.x, b2.x, b3.x), c4_0);
+            c4_0 = fma(vec4<f32>(a4.y), vec4<f32>(b0.y, b1.y, b2.y, b3.y), c4_0);
+            c4_0 = fma(vec4<f32>(a4.z), vec4<f32>(b0.z, b1.z, b2.z, b3.z), c4_0);
+            c4_0 = fma(vec4<f32>(a4.w), vec4<f32>(b0.w, b1.w, b2.w, b3.w), c4_0);
+            c4_1 = fma(vec4<f32>(a4.x), vec4<f32>(b4.x, b5.x, b6.x, b7.x), c4_1);
+            c4_1 = fma(vec4<f32>(a4.y), vec4<f32>(b4.y, b5.y, b6.y, b7.y), c4_1);
+            c4_1 = fma(vec4<f32>(a4.z), vec4<f32>(b4.z, b5.z, b6.z, b7.z), c4_1);
+            c4_1 = fma(vec4<f32>(a4.w), vec4<f32>(b4.w, b5.w, b6.w, b7.w), c4_1);
+            c4_2 = fma(vec4<f32>(a4.x), vec4<f32>(b8.x, b9.x, b10.x, b11.x), c4_2);
+            c4_2 = fma(vec4<f32>(a4.y), vec4<f32>(b8.y, b9.y, b10.y, b11.y), c4_2);
+            c4_2 = fma(vec4<f32>(a4.z), vec4<f32>(b8.z, b9.z, b10.z, b11.z), c4_2);
+            c4_2 = fma(vec4<f32>(a4.w), vec4<f32>(b8.w, b9.w, b10.w, b11.w), c4_2);
+            let a5 = subgroupBroadcast(a_mine, 5u);
+            c5_0 = fma(vec4<f32>(a5.x), vec4<f32>(b0.x, b1.x, b2.x, b3.x), c5_0);
+            c5_0 = fma(vec4<f32>(a5.y), vec4<f32>(b0.y, b1.y, b2.y, b3.y), c5_0);
+            c5_0 = fma(vec4<f32>(a5.z), vec4<f32>(b0.z, b1.z, b2.z, b3.z), c5_0);
+            c5_0 = fma(vec4<f32>(a5.w), vec4<f32>(b0.w, b1.w, b2.w, b3.w), c5_0);
+            c5_1 = fma(vec4<f32>(a5.x), vec4<f32>(b4.x, b5.x, b6.x, b7.x), c5_1);
+            c5_1 = fma(vec4<f32>(a5.y), vec4<f32>(b4.y, b5.y, b6.y, b7.y), c5_1);
+            c5_1 = fma(vec4<f32>(a5.z), vec4<f32>(b4.z, b5.z, b6.z, b7.z), c5_1);
+            c5_1 = fma(vec4<f32>(a5.w), vec4<f32>(b4.w, b5.w, b6.w, b7.w), c5_1);
+            c5_2 = fma(vec4<f32>(a5.x), vec4<f32>(b8.x, b9.x, b10.x, b11.x), c5_2);
+            c5_2 = fma(vec4<f32>(a5.y), vec4<f32>(b8.y, b9.y, b10.y, b11.y), c5_2);
+            c5_2 = fma(vec4<f32>(a5.z), vec4<f32>(b8.z, b9.z, b10.z, b11.z), c5_2);
+            c5_2 = fma(vec4<f32>(a5.w), vec4<f32>(b8.w, b9.w, b10.w, b11.w), c5_2);
+            let a6 = subgroupBroadcast(a_mine, 6u);
+            c6_0 = fma(vec4<f32>(a6.x), vec4<f32>(b0.x, b1.x, b2.x, b3.x), c6_0);
+            c6_0 = fma(vec4<f32>(a6.y), vec4<f32>(b0.y, b1.y, b2.y, b3.y), c6_0);
+            c6_0 = fma(vec4<f32>(a6.z), vec4<f32>(b0.z, b1.z, b2.z, b3.z), c6_0);
+            c6_0 = fma(vec4<f32>(a6.w), vec4<f32>(b0.w, b1.w, b2.w, b3.w), c6_0);
+            c6_1 = fma(vec4<f32>(a6.x), vec4<f32>(b4.x, b5.x, b6.x, b7.x), c6_1);
+            c6_1 = fma(vec4<f32>(a6.y), vec4<f32>(b4.y, b5.y, b6.y, b7.y), c6_1);
+            c6_1 = fma(vec4<f32>(a6.z), vec4<f32>(b4.z, b5.z, b6.z, b7.z), c6_1);
+            c6_1 = fma(vec4<f32>(a6.w), vec4<f32>(b4.w, b5.w, b6.w, b7.w), c6_1);
+            c6_2 = fma(vec4<f32>(a6.x), vec4<f32>(b8.x, b9.x, b10.x, b11.x), c6_2);
+            c6_2 = fma(vec4<f32>(a6.y), vec4<f32>(b8.y, b9.y, b10.y, b11.y), c6_2);
+            c6_2 = fma(vec4<f32>(a6.z), vec4<f32>(b8.z, b9.z, b10.z, b11.z), c6_2);
+            c6_2 = fma(vec4<f32>(a6.w), vec4<f32>(b8.w, b9.w, b10.w, b11.w), c6_2);
+            let a7 = subgroupBroadcast(a_mine, 7u);
+            c7_0 = fma(vec4<f32>(a7.x), vec4<f32>(b0.x, b1.x, b2.x, b3.x), c7_0);
+            c7_0 = fma(vec4<f32>(a7.y), vec4<f32>(b0.y, b1.y, b2.y, b3.y), c7_0);
+            c7_0 = fma(vec4<f32>(a7.z), vec4<f32>(b0.z, b1.z, b2.z, b3.z), c7_0);
+            c7_0 = fma(vec4<f32>(a7.w), vec4<f32>(b0.w, b1.w, b2.w, b3.w), c7_0);
+            c7_1 = fma(vec4<f32>(a7.x), vec4<f32>(b4.x, b5.x, b6.x, b7.x), c7_1);
+            c7_1 = fma(vec4<f32>(a7.y), vec4<f32>(b4.y, b5.y, b6.y, b7.y), c7_1);
+            c7_1 = fma(vec4<f32>(a7.z), vec4<f32>(b4.z, b5.z, b6.z, b7.z), c7_1);
+            c7_1 = fma(vec4<f32>(a7.w), vec4<f32>(b4.w, b5.w, b6.w, b7.w), c7_1);
+            c7_2 = fma(vec4<f32>(a7.x), vec4<f32>(b8.x, b9.x, b10.x, b11.x), c7_2);
+            c7_2 = fma(vec4<f32>(a7.y), vec4<f32>(b8.y, b9.y, b10.y, b11.y), c7_2);
+            c7_2 = fma(vec4<f32>(a7.z), vec4<f32>(b8.z, b9.z, b10.z, b11.z), c7_2);
+            c7_2 = fma(vec4<f32>(a7.w), vec4<f32>(b8.w, b9.w, b10.w, b11.w), c7_2);
+        }
+        for (var k = k4; k < params.k; k = k + 1u) {
+            let bt0 = vec4<f32>(b_at(rb0 + k), b_at(rb1 + k), b_at(rb2 + k), b_at(rb3 + k));
+            let bt1 = vec4<f32>(b_at(rb4 + k), b_at(rb5 + k), b_at(rb6 + k), b_at(rb7 + k));
+            let bt2 = vec4<f32>(b_at(rb8 + k), b_at(rb9 + k), b_at(rb10 + k), b_at(rb11 + k));
+            let a0 = a_at(ra0 + k);
+            c0_0 = fma(vec4<f32>(a0), bt0, c0_0);
+            c0_1 = fma(vec4<f32>(a0), bt1, c0_1);
+            c0_2 = fma(vec4<f32>(a0), bt2, c0_2);
+            let a1 = a_at(ra1 + k);
+            c1_0 = fma(vec4<f32>(a1), bt0, c1_0);
+            c1_1 = fma(vec4<f32>(a1), bt1, c1_1);
+            c1_2 = fma(vec4<f32>(a1), bt2, c1_2);
+            let a2 = a_at(ra2 + k);
+            c2_0 = fma(vec4<f32>(a2), bt0, c2_0);
+            c2_1 = fma(vec4<f32>(a2), bt1, c2_1);
+            c2_2 = fma(vec4<f32>(a2), bt2, c2_2);
+            let a3 = a_at(ra3 + k);
+            c3_0 = fma(vec4<f32>(a3), bt0, c3_0);
+            c3_1 = fma(vec4<f32>(a3), bt1, c3_1);
+            c3_2 = fma(vec4<f32>(a3), bt2, c3_2);
+            let a4 = a_at(ra4 + k);
+            c4_0 = fma(vec4<f32>(a4), bt0, c4_0);
+            c4_1 = fma(vec4<f32>(a4), bt1, c4_1);
+            c4_2 = fma(vec4<f32>(a4), bt2, c4_2);
+            let a5 = a_at(ra5 + k);
+            c5_0 = fma(vec4<f32>(a5), bt0, c5_0);
+            c5_1 = fma(vec4<f32>(a5), bt1, c5_1);
+            c5_2 = fma(vec4<f32>(a5), bt2, c5_2);
+            let a6 = a_at(ra6 + k);
+            c6_0 = fma(vec4<f32>(a6), bt0, c6_0);
+            c6_1 = fma(vec4<f32>(a6), bt1, c6_1);
+            c6_2 = fma(vec4<f32>(a6), bt2, c6_2);
+            let a7 = a_at(ra7 + k);
+            c7_0 = fma(vec4<f32>(a7), bt0, c7_0);
+            c7_1 = fma(vec4<f32>(a7), bt1, c7_1);
+            c7_2 = fma(vec4<f32>(a7), bt2, c7_2);
+        }
+    } else {
+        let n0 = select(col0 + 0u, min(col0 + 0u, params.n - 4u), VEC_B);
+        let n1 = select(col0 + 4u, min(col0 + 4u, params.n - 4u), VEC_B);
+        let n2 = select(col0 + 8u, min(col0 + 8u, params.n - 4u), VEC_B);
+        for (var k = 0u; k < k4; k = k + 4u) {
+            let a_mine = load4(VEC_A, ra_lane + k, true);
+            let a0 = subgroupBroadcast(a_mine, 0u);
+            let a1 = subgroupBroadcast(a_mine, 1u);
+            let a2 = subgroupBroadcast(a_mine, 2u);
+            let a3 = subgroupBroadcast(a_mine, 3u);
+            let a4 = subgroupBroadcast(a_mine, 4u);
+            let a5 = subgroupBroadcast(a_mine, 5u);
+            let a6 = subgroupBroadcast(a_mine, 6u);
+            let a7 = subgroupBroadcast(a_mine, 7u);
+            let b0_0 = load_b4(b_base, k + 0u, n0);
+            let b0_1 = load_b4(b_base, k + 0u, n1);
+            let b0_2 = load_b4(b_base, k + 0u, n2);
+            c0_0 = fma(vec4<f32>(a0.x), b0_0, c0_0);
+            c0_1 = fma(vec4<f32>(a0.x), b0_1, c0_1);
+            c0_2 = fma(vec4<f32>(a0.x), b0_2, c0_2);
+            c1_0 = fma(vec4<f32>(a1.x), b0_0, c1_0);
+            c1_1 = fma(vec4<f32>(a1.x), b0_1, c1_1);
+            c1_2 = fma(vec4<f32>(a1.x), b0_2, c1_2);
+            c2_0 = fma(vec4<f32>(a2.x), b0_0, c2_0);
+            c2_1 = fma(vec4<f32>(a2.x), b0_1, c2_1);
+            c2_2 = fma(vec4<f32>(a2.x), b0_2, c2_2);
+            c3_0 = fma(vec4<f32>(a3.x), b0_0, c3_0);
+            c3_1 = fma(vec4<f32>(a3.x), b0_1, c3_1);
+            c3_2 = fma(vec4<f32>(a3.x), b0_2, c3_2);
+            c4_0 = fma(vec4<f32>(a4.x), b0_0, c4_0);
+            c4_1 = fma(vec4<f32>(a4.x), b0_1, c4_1);
+            c4_2 = fma(vec4<f32>(a4.x), b0_2, c4_2);
+            c5_0 = fma(vec4<f32>(a5.x), b0_0, c5_0);
+            c5_1 = fma(vec4<f32>(a5.x), b0_1, c5_1);
+            c5_2 = fma(vec4<f32>(a5.x), b0_2, c5_2);
+            c6_0 = fma(vec4<f32>(a6.x), b0_0, c6_0);
+            c6_1 = fma(vec4<f32>(a6.x), b0_1, c6_1);
+            c6_2 = fma(vec4<f32>(a6.x), b0_2, c6_2);
+            c7_0 = fma(vec4<f32>(a7.x), b0_0, c7_0);
+            c7_1 = fma(vec4<f32>(a7.x), b0_1, c7_1);
+            c7_2 = fma(vec4<f32>(a7.x), b0_2, c7_2);
+            let b1_0 = load_b4(b_base, k + 1u, n0);
+            let b1_1 = load_b4(b_base, k + 1u, n1);
+            let b1_2 = load_b4(b_base, k + 1u, n2);
+            c0_0 = fma(vec4<f32>(a0.y), b1_0, c0_0);
+            c0_1 = fma(vec4<f32>(a0.y), b1_1, c0_1);
+            c0_2 = fma(vec4<f32>(a0.y), b1_2, c0_2);
+            c1_0 = fma(vec4<f32>(a1.y), b1_0, c1_0);
+            c1_1 = fma(vec4<f32>(a1.y), b1_1, c1_1);
+            c1_2 = fma(vec4<f32>(a1.y), b1_2, c1_2);
+            c2_0 = fma(vec4<f32>(a2.y), b1_0, c2_0);
+            c2_1 = fma(vec4<f32>(a2.y), b1_1, c2_1);
+            c2_2 = fma(vec4<f32>(a2.y), b1_2, c2_2);
+            c3_0 = fma(vec4<f32>(a3.y), b1_0, c3_0);
+            c3_1 = fma(vec4<f32>(a3.y), b1_1, c3_1);
+            c3_2 = fma(vec4<f32>(a3.y), b1_2, c3_2);
+            c4_0 = fma(vec4<f32>(a4.y), b1_0, c4_0);
+            c4_1 = fma(vec4<f32>(a4.y), b1_1, c4_1);
+            c4_2 = fma(vec4<f32>(a4.y), b1_2, c4_2);
+            c5_0 = fma(vec4<f32>(a5.y), b1_0, c5_0);
+            c5_1 = fma(vec4<f32>(a5.y), b1_1, c5_1);
+            c5_2 = fma(vec4<f32>(a5.y), b1_2, c5_2);
+            c6_0 = fma(vec4<f32>(a6.y), b1_0, c6_0);
+            c6_1 = fma(vec4<f32>(a6.y), b1_1, c6_1);
+            c6_2 = fma(vec4<f32>(a6.y), b1_2, c6_2);
+            c7_0 = fma(vec4<f32>(a7.y), b1_0, c7_0);
+            c7_1 = fma(vec4<f32>(a7.y), b1_1, c7_1);
+            c7_2 = fma(vec4<f32>(a7.y), b1_2, c7_2);
+            let b2_0 = load_b4(b_base, k + 2u, n0);
+            let b2_1 = load_b4(b_base, k + 2u, n1);
+            let b2_2 = load_b4(b_base, k + 2u, n2);
+            c0_0 = fma(vec4<f32>(a0.z), b2_0, c0_0);
+            c0_1 = fma(vec4<f32>(a0.z), b2_1, c0_1);
+            c0_2 = fma(vec4<f32>(a0.z), b2_2, c0_2);
+            c1_0 = fma(vec4<f32>(a1.z), b2_0, c1_0);
+            c1_1 = fma(vec4<f32>(a1.z), b2_1, c1_1);
+            c1_2 = fma(vec4<f32>(a1.z), b2_2, c1_2);
+            c2_0 = fma(vec4<f32>(a2.z), b2_0, c2_0);
+            c2_1 = fma(vec4<f32>(a2.z), b2_1, c2_1);
+            c2_2 = fma(vec4<f32>(a2.z), b2_2, c2_2);
+            c3_0 = fma(vec4<f32>(a3.z), b2_0, c3_0);
+            c3_1 = fma(vec4<f32>(a3.z), b2_1, c3_1);
+            c3_2 = fma(vec4<f32>(a3.z), b2_2, c3_2);
+            c4_0 = fma(vec4<f32>(a4.z), b2_0, c4_0);
+            c4_1 = fma(vec4<f32>(a4.z), b2_1, c4_1);
+            c4_2 = fma(vec4<f32>(a4.z), b2_2, c4_2);
+            c5_0 = fma(vec4<f32>(a5.z), b2_0, c5_0);
+            c5_1 = fma(vec4<f32>(a5.z), b2_1, c5_1);
+            c5_2 = fma(vec4<f32>(a5.z), b2_2, c5_2);
+            c6_0 = fma(vec4<f32>(a6.z), b2_0, c6_0);
+            c6_1 = fma(vec4<f32>(a6.z), b2_1, c6_1);
+            c6_2 = fma(vec4<f32>(a6.z), b2_2, c6_2);
+            c7_0 = fma(vec4<f32>(a7.z), b2_0, c7_0);
+            c7_1 = fma(vec4<f32>(a7.z), b2_1, c7_1);
+            c7_2 = fma(vec4<f32>(a7.z), b2_2, c7_2);
+            let b3_0 = load_b4(b_base, k + 3u, n0);
+            let b3_1 = load_b4(b_base, k + 3u, n1);
+            let b3_2 = load_b4(b_base, k + 3u, n2);
+            c0_0 = fma(vec4<f32>(a0.w), b3_0, c0_0);
+            c0_1 = fma(vec4<f32>(a0.w), b3_1, c0_1);
+            c0_2 = fma(vec4<f32>(a0.w), b3_2, c0_2);
+            c1_0 = fma(vec4<f32>(a1.w), b3_0, c1_0);
+            c1_1 = fma(vec4<f32>(a1.w), b3_1, c1_1);
+            c1_2 = fma(vec4<f32>(a1.w), b3_2, c1_2);
+            c2_0 = fma(vec4<f32>(a2.w), b3_0, c2_0);
+            c2_1 = fma(vec4<f32>(a2.w), b3_1, c2_1);
+            c2_2 = fma(vec4<f32>(a2.w), b3_2, c2_2);
+            c3_0 = fma(vec4<f32>(a3.w), b3_0, c3_0);
+            c3_1 = fma(vec4<f32>(a3.w), b3_1, c3_1);
+            c3_2 = fma(vec4<f32>(a3.w), b3_2, c3_2);
+            c4_0 = fma(vec4<f32>(a4.w), b3_0, c4_0);
+            c4_1 = fma(vec4<f32>(a4.w), b3_1, c4_1);
+            c4_2 = fma(vec4<f32>(a4.w), b3_2, c4_2);
+            c5_0 = fma(vec4<f32>(a5.w), b3_0, c5_0);
+            c5_1 = fma(vec4<f32>(a5.w), b3_1, c5_1);
+            c5_2 = fma(vec4<f32>(a5.w), b3_2, c5_2);
+            c6_0 = fma(vec4<f32>(a6.w), b3_0, c6_0);
+            c6_1 = fma(vec4<f32>(a6.w), b3_1, c6_1);
+            c6_2 = fma(vec4<f32>(a6.w), b3_2, c6_2);
+            c7_0 = fma(vec4<f32>(a7.w), b3_0, c7_0);
+            c7_1 = fma(vec4<f32>(a7.w), b3_1, c7_1);
+            c7_2 = fma(vec4<f32>(a7.w), b3_2, c7_2);
+        }
+        for (var k = select(0u, k4, AVEC_NT); k < params.k; k = k + 1u) {
+            let b0 = load_b4(b_base, k, n0);
+            let b1 = load_b4(b_base, k, n1);
+            let b2 = load_b4(b_base, k, n2);
+            let a0 = a_at(ra0 + k);
+            c0_0 = fma(vec4<f32>(a0), b0, c0_0);
+            c0_1 = fma(vec4<f32>(a0), b1, c0_1);
+            c0_2 = fma(vec4<f32>(a0), b2, c0_2);
+            let a1 = a_at(ra1 + k);
+            c1_0 = fma(vec4<f32>(a1), b0, c1_0);
+            c1_1 = fma(vec4<f32>(a1), b1, c1_1);
+            c1_2 = fma(vec4<f32>(a1), b2, c1_2);
+            let a2 = a_at(ra2 + k);
+            c2_0 = fma(vec4<f32>(a2), b0, c2_0);
+            c2_1 = fma(vec4<f32>(a2), b1, c2_1);
+            c2_2 = fma(vec4<f32>(a2), b2, c2_2);
+            let a3 = a_at(ra3 + k);
+            c3_0 = fma(vec4<f32>(a3), b0, c3_0);
+            c3_1 = fma(vec4<f32>(a3), b1, c3_1);
+            c3_2 = fma(vec4<f32>(a3), b2, c3_2);
+            let a4 = a_at(ra4 + k);
+            c4_0 = fma(vec4<f32>(a4), b0, c4_0);
+            c4_1 = fma(vec4<f32>(a4), b1, c4_1);
+            c4_2 = fma(vec4<f32>(a4), b2, c4_2);
+            let a5 = a_at(ra5 + k);
+            c5_0 = fma(vec4<f32>(a5), b0, c5_0);
+            c5_1 = fma(vec4<f32>(a5), b1, c5_1);
+            c5_2 = fma(vec4<f32>(a5), b2, c5_2);
+            let a6 = a_at(ra6 + k);
+            c6_0 = fma(vec4<f32>(a6), b0, c6_0);
+            c6_1 = fma(vec4<f32>(a6), b1, c6_1);
+            c6_2 = fma(vec4<f32>(a6), b2, c6_2);
+            let a7 = a_at(ra7 + k);
+            c7_0 = fma(vec4<f32>(a7), b0, c7_0);
+            c7_1 = fma(vec4<f32>(a7), b1, c7_1);
+            c7_2 = fma(vec4<f32>(a7), b2, c7_2);
+        }
+    }
+    store4(c0_0, row0 + 0u, col0 + 0u, c_base);
+    store4(c0_1, row0 + 0u, col0 + 4u, c_base);
+    store4(c0_2, row0 + 0u, col0 + 8u, c_base);
+    store4(c1_0, row0 + 1u, col0 + 0u, c_base);
+    store4(c1_1, row0 + 1u, col0 + 4u, c_base);
+    store4(c1_2, row0 + 1u, col0 + 8u, c_base);
+    store4(c2_0, row0 + 2u, col0 + 0u, c_base);
+    store4(c2_1, row0 + 2u, col0 + 4u, c_base);
+    store4(c2_2, row0 + 2u, col0 + 8u, c_base);
+    store4(c3_0, row0 + 3u, col0 + 0u, c_base);
+    store4(c3_1, row0 + 3u, col0 + 4u, c_base);
+    store4(c3_2, row0 + 3u, col0 + 8u, c_base);
+    store4(c4_0, row0 + 4u, col0 + 0u, c_base);
+    store4(c4_1, row0 + 4u, col0 + 4u, c_base);
+    store4(c4_2, row0 + 4u, col0 + 8u, c_base);
+    store4(c5_0, row0 + 5u, col0 + 0u, c_base);
+    store4(c5_1, row0 + 5u, col0 + 4u, c_base);
+    store4(c5_2, row0 + 5u, col0 + 8u, c_base);
+    store4(c6_0, row0 + 6u, col0 + 0u, c_base);
+    store4(c6_1, row0 + 6u, col0 + 4u, c_base);
+    store4(c6_2, row0 + 6u, col0 + 8u, c_base);
+    store4(c7_0, row0 + 7u, col0 + 0u, c_base);
+    store4(c7_1, row0 + 7u, col0 + 4u, c_base);
+    store4(c7_2, row0 + 7u, col0 + 8u, c_base);
+}

@@ -210,7 +210,15 @@ fn run_model(
     let weights = Weights::open_many(weights).map_err(|e| e.to_string())?;
     let graph = models::build(model, &config, &weights, &inputs.shapes).map_err(|e| e.to_string())?;
     let gpu = Gpu::new().map_err(|e| e.to_string())?;
-    let mut c = CompiledGraph::compile_with(&gpu, &graph, CompileOptions { profile }).map_err(|e| e.to_string())?;
+    let mut c = CompiledGraph::compile_with(
+        &gpu,
+        &graph,
+        CompileOptions {
+            profile,
+            ..Default::default()
+        },
+    )
+    .map_err(|e| e.to_string())?;
     drop(graph);
     set_inputs(&mut c, &inputs)?;
     c.run().map_err(|e| e.to_string())?;
@@ -315,7 +323,15 @@ fn demo(image: Option<PathBuf>, size: &str, runs: usize, profile: bool) -> Resul
         gpu.adapter().backend,
         gpu.adapter().driver
     );
-    let mut c = CompiledGraph::compile_with(&gpu, &graph, CompileOptions { profile }).map_err(|e| e.to_string())?;
+    let mut c = CompiledGraph::compile_with(
+        &gpu,
+        &graph,
+        CompileOptions {
+            profile,
+            ..Default::default()
+        },
+    )
+    .map_err(|e| e.to_string())?;
     c.set_input("image", &pixels).map_err(|e| e.to_string())?;
     c.run().map_err(|e| e.to_string())?;
     let tokens = c.read_output("tokens").map_err(|e| e.to_string())?;

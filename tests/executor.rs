@@ -241,7 +241,15 @@ fn missing_weights_cannot_be_compiled() {
 fn profiling_reports_a_time_per_node() {
     let gpu = common::gpu();
     let g = vit_graph(1);
-    let mut c = CompiledGraph::compile_with(&gpu, &g, CompileOptions { profile: true }).unwrap();
+    let mut c = CompiledGraph::compile_with(
+        &gpu,
+        &g,
+        CompileOptions {
+            profile: true,
+            ..Default::default()
+        },
+    )
+    .unwrap();
     c.run_with(&[("image", &image())]).unwrap();
     let timings = c.timings().unwrap();
     if gpu.supports_timestamps() {

@@ -7,7 +7,9 @@ mod common;
 use std::collections::{BTreeMap, BTreeSet};
 
 use posefuse::engine::nn::{FusedQkvAttention, MultiheadAttention, MultiheadAttentionConfig};
-use posefuse::engine::{Activation, AttentionKernel, CompiledGraph, Graph, Value, WeightReader, Weights};
+use posefuse::engine::{
+    Activation, AttentionKernel, CompileOptions, CompiledGraph, Graph, Value, WeightReader, Weights,
+};
 use serde_json::Value as Json;
 
 struct Case {
@@ -199,14 +201,27 @@ fn every_op_matches_pytorch() {
         } else {
             &[AttentionKernel::Auto]
         };
-        kernels.iter().map(move |k| (case, *k))
+        // Matmul-based cases also run with the portable kernels where subgroup ones exist.
+        let portable: &[bool] = if matches!(op, "linear" | "matmul" | "sdpa" | "mha" | "timm_attention" | "conv2d") {
+            &[false, true]
+        } else {
+            &[false]
+        };
+        kernels
+            .iter()
+            .flat_map(move |k| portable.iter().map(move |p| (case, *k, *p)))
     });
-    for (case, kernel) in runs {
+    for (case, kernel, portable_kernels) in runs {
         let mut g = Graph::new();
         g.set_attention_kernel(kernel);
         let y = build(&mut g, &w, case);
         g.output("out", y).unwrap();
-        let mut c = CompiledGraph::compile(&gpu, &g).unwrap_or_else(|e| panic!("case {}: {e}", case.name));
+        let options = CompileOptions {
+            portable_kernels,
+            ..Default::default()
+        };
+        let mut c =
+            CompiledGraph::compile_with(&gpu, &g, options).unwrap_or_else(|e| panic!("case {}: {e}", case.name));
         for (i, key) in case.inputs.iter().enumerate() {
             let name = format!("in{i}");
             if c.inputs().all(|(n, _, _)| n != name) {
@@ -243,13 +258,14 @@ fn every_op_matches_pytorch() {
             case.name
         );
         let (max_abs, rel) = common::errors(&got, &want);
+        let kernel = format!("{kernel:?}{}", if portable_kernels { "/portable" } else { "" });
         println!(
-            "{:<24} {:<16} {kernel:<8?} max abs {max_abs:.2e}  rel L2 {rel:.2e}",
+            "{:<24} {:<16} {kernel:<16} max abs {max_abs:.2e}  rel L2 {rel:.2e}",
             case.name, op
         );
         if rel >= common::REL_L2_TOL {
             failures.push(format!(
-                "{} ({kernel:?}): relative L2 {rel:.3e} (max abs {max_abs:.3e})",
+                "{} ({kernel}): relative L2 {rel:.3e} (max abs {max_abs:.3e})",
                 case.name
             ));
         }

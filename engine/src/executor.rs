@@ -150,6 +150,9 @@ pub struct NodeTiming {
 pub struct CompileOptions {
     /// Record GPU timestamps around every node (ignored if the device lacks timestamp queries).
     pub profile: bool,
+    /// Use only kernels that need no optional device feature (no subgroup variants), e.g.
+    /// to compare against or test the portable kernels on a device that has subgroups.
+    pub portable_kernels: bool,
 }
 
 enum Bind {
@@ -801,7 +804,7 @@ impl CompiledGraph {
 
         // Dispatches: pipelines, uniform slots, bind groups.
         let caps = Caps {
-            subgroups_of_8: gpu.has_subgroup_size(8) && std::env::var_os("POSEFUSE_NO_SUBGROUPS").is_none(),
+            subgroups_of_8: gpu.has_subgroup_size(8) && !options.portable_kernels,
         };
         let mut specs: Vec<(usize, DispatchSpec)> = Vec::new();
         for &n in &schedule {

@@ -82,6 +82,7 @@ pub(crate) enum KernelId {
     SoftmaxRows,
     MatmulTailRows,
     MatmulSubgroups,
+    MatmulSharedB,
 }
 
 static KERNELS: &[Kernel] = &[
@@ -169,6 +170,12 @@ static KERNELS: &[Kernel] = &[
         bindings: U_RRR_W,
         workgroup_bytes: 0,
     },
+    Kernel {
+        file: "matmul_subgroups.wgsl",
+        entry: "matmul_bt_shared_b",
+        bindings: U_RRR_W,
+        workgroup_bytes: 0,
+    },
 ];
 
 impl KernelId {
@@ -185,6 +192,7 @@ impl KernelId {
             | KernelId::Matmul
             | KernelId::MatmulTailRows
             | KernelId::MatmulSubgroups
+            | KernelId::MatmulSharedB
             | KernelId::FlashAttention => 64,
             _ => 256,
         }

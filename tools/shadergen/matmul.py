@@ -11,6 +11,7 @@ WG = LX * LY
 TM = R * LY
 TN = C * LX
 TAIL_R = 1
+TM_MAIN = R * LY
 o = []
 w = o.append
 w(f"""// Batched matmul with fused epilogue: C = act(alpha * A · op(B) + bias).
@@ -222,6 +223,77 @@ fn {NAME}(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: v
 
     return "".join(o)
 
+def entry_bt_shared_b(NAME, R2=4, CV2=6, SG_ROWS=2):
+    """Transposed B only, for subgroups of exactly 8: lanes own different rows (R2 each) and
+    share the subgroup's 4 * CV2 columns; each lane loads a third of those B rows and
+    subgroupBroadcast hands them out. Per k step: R2 + 4 * CV2 / 8 gathered loads for
+    R2 * 16 * CV2 FMAs (4 + 3 for 384 with the defaults, against 8 + 12 in `matmul`).
+    Same 64 x 96 workgroup tile as `matmul`: 2 x 4 subgroups of 32 rows x 24 columns."""
+    C2 = 4 * CV2
+    SG_COLS = WG // 8 // SG_ROWS
+    assert SG_ROWS * 8 * R2 == TM_MAIN and SG_COLS * C2 == TN and C2 % 8 == 0
+    SHARE = C2 // 8
+    o = []
+    w = o.append
+    w(f"""// Transposed B (nn.Linear weights, q·kᵀ) for 8-lane subgroups: lanes own {R2} rows each and
+// share the subgroup's {C2} columns; each lane loads {SHARE} of those B rows per k step and
+// subgroupBroadcast hands them to the others ({R2} + {SHARE} gathered loads per k step
+// instead of the {TM_MAIN // LY} + {C} of `matmul`).
+@compute @workgroup_size({WG})
+fn {NAME}(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+          @builtin(subgroup_invocation_id) lane: u32, @builtin(subgroup_id) sg: u32) {{
+    let group = wid.x + wid.y * nwg.x;
+    let tiles = params.tiles_n * params.tiles_m;
+    if (group >= tiles * params.batch) {{
+        return;
+    }}
+    let batch = group / tiles;
+    let tile_m = (group % tiles) / params.tiles_n;
+    let tile_n = group % params.tiles_n;
+    let i0 = batch / params.batch1;
+    let i1 = batch % params.batch1;
+    let a_base = params.a_offset + i0 * params.a_stride0 + i1 * params.a_stride1;
+    let b_base = params.b_offset + i0 * params.b_stride0 + i1 * params.b_stride1;
+    let c_base = params.c_offset + i0 * params.c_stride0 + i1 * params.c_stride1;
+    let row0 = tile_m * {TM_MAIN}u + (sg / {SG_COLS}u) * {8 * R2}u + lane * {R2}u;
+    let col0 = tile_n * {TN}u + (sg % {SG_COLS}u) * {C2}u;
+    let m1 = params.m - 1u;
+    let n1 = params.n - 1u;
+""")
+    for r in range(R2):
+        w(f"    let ra{r} = a_base + min(row0 + {r}u, m1) * params.a_ld;\n")
+    for s_ in range(SHARE):
+        w(f"    let rs{s_} = b_base + min(col0 + {8 * s_}u + lane, n1) * params.b_ld;\n")
+    for r in range(R2):
+        for j in range(CV2):
+            w(f"    var c{r}_{j} = vec4<f32>(0.0);\n")
+    w("    let k4 = params.k & ~3u;\n")
+    w("    for (var k = 0u; k < k4; k = k + 4u) {\n")
+    for s_ in range(SHARE):
+        w(f"        let mine{s_} = load4(VEC_B, rs{s_} + k, false);\n")
+    for q in range(C2):
+        w(f"        let b{q} = subgroupBroadcast(mine{q // 8}, {q % 8}u);\n")
+    for r in range(R2):
+        w(f"        let a{r} = load4(VEC_A, ra{r} + k, true);\n")
+        for j in range(CV2):
+            for comp in "xyzw":
+                w(f"        c{r}_{j} = fma(vec4<f32>(a{r}.{comp}), vec4<f32>(b{4*j}.{comp}, b{4*j+1}.{comp}, b{4*j+2}.{comp}, b{4*j+3}.{comp}), c{r}_{j});\n")
+    w("    }\n")
+    w("    for (var k = k4; k < params.k; k = k + 1u) {\n")
+    for j in range(CV2):
+        w(f"        let bt{j} = vec4<f32>(" + ", ".join(f"b_at(b_base + min(col0 + {4*j+q}u, n1) * params.b_ld + k)" for q in range(4)) + ");\n")
+    for r in range(R2):
+        w(f"        let a{r} = a_at(ra{r} + k);\n")
+        for j in range(CV2):
+            w(f"        c{r}_{j} = fma(vec4<f32>(a{r}), bt{j}, c{r}_{j});\n")
+    w("    }\n")
+    for r in range(R2):
+        for j in range(CV2):
+            w(f"    store4(c{r}_{j}, row0 + {r}u, col0 + {4*j}u, c_base);\n")
+    w("}\n")
+    return "".join(o)
+
+
 prelude = "".join(o)
 out_dir = sys.argv[6] if len(sys.argv) > 6 else "shaders"
 with open(f"{out_dir}/matmul.wgsl", "w") as f:
@@ -234,5 +306,5 @@ with open(f"{out_dir}/matmul_subgroups.wgsl", "w") as f:
         f"// subgroup size is exactly {LX}, sharing A rows across a subgroup by broadcast.\n"
         "\n"
     )
-    f.write(header + prelude + entry("matmul_subgroups", R, SUB=True))
+    f.write(header + prelude + entry("matmul_subgroups", R, SUB=True) + "\n" + entry_bt_shared_b("matmul_bt_shared_b"))
 sys.stderr.write(f"main tile {TM} x {TN}, tail tile {TAIL_R * LY} x {TN}, workgroup {WG}, subgroup variant for size {LX}: keep MATMUL_* in engine/src/executor.rs in step\n")

@@ -361,10 +361,10 @@ fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Vec<DispatchSpec> {
             // A short remainder of rows (M = 193: one row past three full tiles) goes to the
             // short-tile kernel instead of costing a whole extra tile.
             let tail = m % MATMUL_ROWS;
-            let full = match (caps.subgroups_of_8, *trans_b) {
-                (true, true) => KernelId::MatmulSharedB,
-                (true, false) => KernelId::MatmulSubgroups,
-                (false, _) => KernelId::Matmul,
+            let full = if caps.subgroups_of_8 {
+                KernelId::MatmulSharedB
+            } else {
+                KernelId::Matmul
             };
             if tail == 0 || tail > MATMUL_ROWS / 2 {
                 vec![spec(full, 0, *m, MATMUL_ROWS)]

@@ -81,106 +81,56 @@ pub(crate) enum KernelId {
     FlashAttention,
     SoftmaxRows,
     MatmulTailRows,
-    MatmulSubgroups,
     MatmulSharedB,
 }
 
-static KERNELS: &[Kernel] = &[
-    Kernel {
-        file: "elementwise.wgsl",
-        entry: "unary",
-        bindings: U_RR_W,
-        workgroup_bytes: 0,
-    },
-    Kernel {
-        file: "elementwise.wgsl",
-        entry: "binary",
-        bindings: U_RR_W,
-        workgroup_bytes: 0,
-    },
-    Kernel {
-        file: "copy.wgsl",
-        entry: "strided_copy",
-        bindings: U_R_W,
-        workgroup_bytes: 0,
-    },
-    Kernel {
-        file: "gather.wgsl",
-        entry: "gather",
-        bindings: U_RR_W,
-        workgroup_bytes: 0,
-    },
-    Kernel {
-        file: "reduce.wgsl",
-        entry: "reduce",
-        bindings: U_R_W,
-        workgroup_bytes: 0,
-    },
-    Kernel {
-        file: "reduce.wgsl",
-        entry: "argmax",
-        bindings: &[(0, Uniform), (1, Read), (3, Write)],
-        workgroup_bytes: 0,
-    },
-    Kernel {
-        file: "softmax.wgsl",
-        entry: "softmax",
-        bindings: U_RR_W,
-        workgroup_bytes: 64 * 4,
-    },
-    Kernel {
-        file: "layer_norm.wgsl",
-        entry: "layer_norm",
-        bindings: U_RRR_W,
-        workgroup_bytes: 64 * 4,
-    },
-    Kernel {
-        file: "matmul.wgsl",
-        entry: "matmul",
-        bindings: U_RRR_W,
-        workgroup_bytes: 0,
-    },
-    Kernel {
-        file: "im2col.wgsl",
-        entry: "im2col",
-        bindings: U_R_W,
-        workgroup_bytes: 0,
-    },
-    Kernel {
-        file: "attention.wgsl",
-        entry: "flash_attention",
-        bindings: U_RRRR_W,
-        workgroup_bytes: 0,
-    },
-    Kernel {
-        file: "softmax.wgsl",
-        entry: "softmax_rows",
-        bindings: U_RR_W,
-        workgroup_bytes: 64 * 4,
-    },
-    Kernel {
-        file: "matmul.wgsl",
-        entry: "matmul_tail_rows",
-        bindings: U_RRR_W,
-        workgroup_bytes: 0,
-    },
-    Kernel {
-        file: "matmul_subgroups.wgsl",
-        entry: "matmul_subgroups",
-        bindings: U_RRR_W,
-        workgroup_bytes: 0,
-    },
-    Kernel {
-        file: "matmul_subgroups.wgsl",
-        entry: "matmul_bt_shared_b",
-        bindings: U_RRR_W,
-        workgroup_bytes: 0,
-    },
-];
-
 impl KernelId {
+    /// File, entry point, bindings and workgroup memory (an exhaustive match, so adding a
+    /// variant without its entry does not compile).
     pub(crate) fn info(self) -> &'static Kernel {
-        &KERNELS[self as usize]
+        const fn k(
+            file: &'static str,
+            entry: &'static str,
+            bindings: &'static [(u32, BindingKind)],
+            workgroup_bytes: u32,
+        ) -> Kernel {
+            Kernel {
+                file,
+                entry,
+                bindings,
+                workgroup_bytes,
+            }
+        }
+        static UNARY: Kernel = k("elementwise.wgsl", "unary", U_RR_W, 0);
+        static BINARY: Kernel = k("elementwise.wgsl", "binary", U_RR_W, 0);
+        static STRIDED_COPY: Kernel = k("copy.wgsl", "strided_copy", U_R_W, 0);
+        static GATHER: Kernel = k("gather.wgsl", "gather", U_RR_W, 0);
+        static REDUCE: Kernel = k("reduce.wgsl", "reduce", U_R_W, 0);
+        static ARGMAX: Kernel = k("reduce.wgsl", "argmax", &[(0, Uniform), (1, Read), (3, Write)], 0);
+        static SOFTMAX: Kernel = k("softmax.wgsl", "softmax", U_RR_W, 64 * 4);
+        static SOFTMAX_ROWS: Kernel = k("softmax.wgsl", "softmax_rows", U_RR_W, 64 * 4);
+        static LAYER_NORM: Kernel = k("layer_norm.wgsl", "layer_norm", U_RRR_W, 64 * 4);
+        static MATMUL: Kernel = k("matmul.wgsl", "matmul", U_RRR_W, 0);
+        static MATMUL_TAIL_ROWS: Kernel = k("matmul.wgsl", "matmul_tail_rows", U_RRR_W, 0);
+        static MATMUL_SHARED_B: Kernel = k("matmul_subgroups.wgsl", "matmul_shared_b", U_RRR_W, 0);
+        static IM2COL: Kernel = k("im2col.wgsl", "im2col", U_R_W, 0);
+        static FLASH_ATTENTION: Kernel = k("attention.wgsl", "flash_attention", U_RRRR_W, 0);
+        match self {
+            KernelId::Unary => &UNARY,
+            KernelId::Binary => &BINARY,
+            KernelId::StridedCopy => &STRIDED_COPY,
+            KernelId::Gather => &GATHER,
+            KernelId::Reduce => &REDUCE,
+            KernelId::Argmax => &ARGMAX,
+            KernelId::Softmax => &SOFTMAX,
+            KernelId::SoftmaxRows => &SOFTMAX_ROWS,
+            KernelId::LayerNorm => &LAYER_NORM,
+            KernelId::Matmul => &MATMUL,
+            KernelId::MatmulTailRows => &MATMUL_TAIL_ROWS,
+            KernelId::MatmulSharedB => &MATMUL_SHARED_B,
+            KernelId::Im2col => &IM2COL,
+            KernelId::FlashAttention => &FLASH_ATTENTION,
+        }
     }
 
     /// Invocations per workgroup along x (all kernels are 1-D).
@@ -191,7 +141,6 @@ impl KernelId {
             | KernelId::LayerNorm
             | KernelId::Matmul
             | KernelId::MatmulTailRows
-            | KernelId::MatmulSubgroups
             | KernelId::MatmulSharedB
             | KernelId::FlashAttention => 64,
             _ => 256,

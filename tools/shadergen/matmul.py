@@ -118,24 +118,13 @@ fn store4(acc: vec4<f32>, row: u32, col0: u32, c_base: u32) {{
 """)
 
 
-def a_load(r, sub):
-    if not sub:
-        return f"            let a{r} = load4(VEC_A, ra{r} + k, true);\n"
-    head = "            let a_mine = load4(VEC_A, ra_lane + k, true);\n" if r == 0 else ""
-    return head + f"            let a{r} = subgroupBroadcast(a_mine, {r}u);\n"
-
-
-def entry(NAME, R, SUB=False):
-    """SUB: rows by subgroup, columns by lane (subgroup size must equal LX and R); each lane
-    loads one of the R shared A rows and subgroupBroadcast hands it to the others, so A costs
-    one gathered load per k step instead of R."""
+def entry(NAME, R):
     TM = R * LY
     o = []
     w = o.append
-    sub_args = ",\n          @builtin(subgroup_invocation_id) lane: u32, @builtin(subgroup_id) sg: u32" if SUB else ""
     w(f"""@compute @workgroup_size({WG})
 fn {NAME}(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-          @builtin(local_invocation_index) lid: u32{sub_args}) {{
+          @builtin(local_invocation_index) lid: u32) {{
     let group = wid.x + wid.y * nwg.x;
     let tiles = params.tiles_n * params.tiles_m;
     if (group >= tiles * params.batch) {{
@@ -149,15 +138,13 @@ fn {NAME}(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: v
     let a_base = params.a_offset + i0 * params.a_stride0 + i1 * params.a_stride1;
     let b_base = params.b_offset + i0 * params.b_stride0 + i1 * params.b_stride1;
     let c_base = params.c_offset + i0 * params.c_stride0 + i1 * params.c_stride1;
-    let row0 = tile_m * {TM}u + {"sg" if SUB else f"(lid / {LX}u)"} * {R}u;
-    let col0 = tile_n * {TN}u + {"lane" if SUB else f"(lid % {LX}u)"} * {C}u;
+    let row0 = tile_m * {TM}u + (lid / {LX}u) * {R}u;
+    let col0 = tile_n * {TN}u + (lid % {LX}u) * {C}u;
     let m1 = params.m - 1u;
     let n1 = params.n - 1u;
 """)
     for r in range(R):
         w(f"    let ra{r} = a_base + min(row0 + {r}u, m1) * params.a_ld;\n")
-    if SUB:
-        w("    let ra_lane = a_base + min(row0 + lane, m1) * params.a_ld;\n")
     for r in range(R):
         for j in range(CV):
             w(f"    var c{r}_{j} = vec4<f32>(0.0);\n")
@@ -171,7 +158,7 @@ fn {NAME}(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: v
         for q in range(C):
             w(f"            let b{q} = load4(VEC_B, rb{q} + k, false);\n")
         for r in range(R):
-            w(a_load(r, SUB))
+            w(f"            let a{r} = load4(VEC_A, ra{r} + k, true);\n")
             for j in range(CV):
                 for kk, comp in enumerate("xyzw"):
                     w(f"            c{r}_{j} = fma(vec4<f32>(a{r}.{comp}), vec4<f32>(b{4*j}.{comp}, b{4*j+1}.{comp}, b{4*j+2}.{comp}, b{4*j+3}.{comp}), c{r}_{j});\n")
@@ -199,7 +186,7 @@ fn {NAME}(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: v
     if AVEC:
         w("        for (var k = 0u; k < k4; k = k + 4u) {\n")
         for r in range(R):
-            w(a_load(r, SUB))
+            w(f"            let a{r} = load4(VEC_A, ra{r} + k, true);\n")
         for kk, comp in enumerate("xyzw"):
             for j in range(CV):
                 w(f"            let b{kk}_{j} = load_b4(b_base, k + {kk}u, n{j});\n")
@@ -224,7 +211,7 @@ fn {NAME}(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: v
     return "".join(o)
 
 def entry_bt_shared_b(NAME, R2=4, CV2=6, SG_ROWS=2):
-    """Transposed B only, for subgroups of exactly 8: lanes own different rows (R2 each) and
+    """For subgroups of exactly 8 (both B layouts): lanes own different rows (R2 each) and
     share the subgroup's 4 * CV2 columns; each lane loads a third of those B rows and
     subgroupBroadcast hands them out. Per k step: R2 + 4 * CV2 / 8 gathered loads for
     R2 * 16 * CV2 FMAs (4 + 3 for 384 with the defaults, against 8 + 12 in `matmul`).
@@ -235,10 +222,10 @@ def entry_bt_shared_b(NAME, R2=4, CV2=6, SG_ROWS=2):
     SHARE = C2 // 8
     o = []
     w = o.append
-    w(f"""// Transposed B (nn.Linear weights, q·kᵀ) for 8-lane subgroups: lanes own {R2} rows each and
-// share the subgroup's {C2} columns; each lane loads {SHARE} of those B rows per k step and
-// subgroupBroadcast hands them to the others ({R2} + {SHARE} gathered loads per k step
-// instead of the {TM_MAIN // LY} + {C} of `matmul`).
+    w(f"""// For 8-lane subgroups: lanes own {R2} rows each and share the subgroup's {C2} columns of
+// op(B); each lane loads its share of the B values a k step needs and subgroupBroadcast hands
+// them to the others ({R2} + {SHARE} gathered loads per k step instead of the
+// {TM_MAIN // LY} + {C} of `matmul`).
 @compute @workgroup_size({WG})
 fn {NAME}(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
           @builtin(subgroup_invocation_id) lane: u32, @builtin(subgroup_id) sg: u32) {{
@@ -268,6 +255,7 @@ fn {NAME}(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: v
         for j in range(CV2):
             w(f"    var c{r}_{j} = vec4<f32>(0.0);\n")
     w("    let k4 = params.k & ~3u;\n")
+    w("    if (TRANS_B) {\n")
     w("    for (var k = 0u; k < k4; k = k + 4u) {\n")
     for s_ in range(SHARE):
         w(f"        let mine{s_} = load4(VEC_B, rs{s_} + k, false);\n")
@@ -287,6 +275,40 @@ fn {NAME}(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: v
         for j in range(CV2):
             w(f"        c{r}_{j} = fma(vec4<f32>(a{r}), bt{j}, c{r}_{j});\n")
     w("    }\n")
+    w("    } else {\n")
+    # B is (K, N): per k step of 4 the subgroup needs 4 x CV2 vec4 along n; lane l loads
+    # entries l, l + 8, ... of that list and broadcasts them.
+    per_k4 = 4 * CV2
+    assert per_k4 % 8 == 0
+    for s_ in range(per_k4 // 8):
+        w(f"    let slot{s_} = {8 * s_}u + lane;\n")
+        w(f"    let kk{s_} = slot{s_} / {CV2}u;\n")
+        w(f"    let nb{s_} = col0 + 4u * (slot{s_} % {CV2}u);\n")
+        w(f"    let nc{s_} = select(nb{s_}, min(nb{s_}, params.n - 4u), VEC_B);\n")
+    w("    for (var k = 0u; k < k4; k = k + 4u) {\n")
+    for s_ in range(per_k4 // 8):
+        w(f"        let mine{s_} = load_b4(b_base, k + kk{s_}, nc{s_});\n")
+    for r in range(R2):
+        w(f"        let a{r} = load4(VEC_A, ra{r} + k, true);\n")
+    for kk, comp in enumerate("xyzw"):
+        for j in range(CV2):
+            idx = kk * CV2 + j
+            w(f"        let b{kk}_{j} = subgroupBroadcast(mine{idx // 8}, {idx % 8}u);\n")
+        for r in range(R2):
+            for j in range(CV2):
+                w(f"        c{r}_{j} = fma(vec4<f32>(a{r}.{comp}), b{kk}_{j}, c{r}_{j});\n")
+    w("    }\n")
+    for j in range(CV2):
+        w(f"    let nt{j} = select(col0 + {4*j}u, min(col0 + {4*j}u, params.n - 4u), VEC_B);\n")
+    w("    for (var k = k4; k < params.k; k = k + 1u) {\n")
+    for j in range(CV2):
+        w(f"        let bt{j} = load_b4(b_base, k, nt{j});\n")
+    for r in range(R2):
+        w(f"        let a{r} = a_at(ra{r} + k);\n")
+        for j in range(CV2):
+            w(f"        c{r}_{j} = fma(vec4<f32>(a{r}), bt{j}, c{r}_{j});\n")
+    w("    }\n")
+    w("    }\n")
     for r in range(R2):
         for j in range(CV2):
             w(f"    store4(c{r}_{j}, row0 + {r}u, col0 + {4*j}u, c_base);\n")
@@ -303,8 +325,8 @@ with open(f"{out_dir}/matmul.wgsl", "w") as f:
 with open(f"{out_dir}/matmul_subgroups.wgsl", "w") as f:
     header = (
         "// Generated with matmul.wgsl by tools/shadergen/matmul.py: the same kernel for devices whose\n"
-        f"// subgroup size is exactly {LX}, sharing A rows across a subgroup by broadcast.\n"
+        f"// subgroup size is exactly 8: lanes share the B values of a k step by broadcast.\n"
         "\n"
     )
-    f.write(header + prelude + entry("matmul_subgroups", R, SUB=True) + "\n" + entry_bt_shared_b("matmul_bt_shared_b"))
+    f.write(header + prelude + entry_bt_shared_b("matmul_shared_b"))
 sys.stderr.write(f"main tile {TM} x {TN}, tail tile {TAIL_R * LY} x {TN}, workgroup {WG}, subgroup variant for size {LX}: keep MATMUL_* in engine/src/executor.rs in step\n")

@@ -11,6 +11,7 @@ pub const SHADER_FILES: &[(&str, &str)] = &[
     ("im2col.wgsl", include_str!("../../shaders/im2col.wgsl")),
     ("layer_norm.wgsl", include_str!("../../shaders/layer_norm.wgsl")),
     ("matmul.wgsl", include_str!("../../shaders/matmul.wgsl")),
+    ("matmul_common.wgsl", include_str!("../../shaders/matmul_common.wgsl")),
     (
         "matmul_subgroups.wgsl",
         include_str!("../../shaders/matmul_subgroups.wgsl"),

@@ -297,4 +297,14 @@ fn long_sequences_switch_to_the_fused_attention_kernel() {
         3,
         "short sequences use the two-pass path"
     );
+    let mut one_key = Graph::new();
+    let q = one_key.input("q", &[1, 8, 192, 64]).unwrap();
+    let kv = one_key.input("kv", &[1, 8, 1, 64]).unwrap();
+    let o = one_key.scaled_dot_product_attention(q, kv, kv, None, None).unwrap();
+    one_key.output("o", o).unwrap();
+    assert_eq!(
+        CompiledGraph::compile(&gpu, &one_key).unwrap().report().dispatches,
+        1,
+        "one key uses the fused kernel"
+    );
 }

@@ -341,7 +341,8 @@ pub struct Graph {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum AttentionKernel {
     /// Two-pass while the score blocks of all heads take at most
-    /// [`FLASH_ATTENTION_THRESHOLD_BYTES`], the fused online-softmax kernel beyond.
+    /// [`FLASH_ATTENTION_THRESHOLD_BYTES`], the fused online-softmax kernel beyond, and for
+    /// at most [`FLASH_ATTENTION_MAX_KEYS_SHORT`] keys.
     #[default]
     Auto,
     /// Scores matmul, masked softmax, value matmul: fastest for short sequences (it uses the
@@ -353,6 +354,11 @@ pub enum AttentionKernel {
 
 /// Score bytes (B·H·Nq·Nk·4) above which [`AttentionKernel::Auto`] switches to the fused kernel.
 pub const FLASH_ATTENTION_THRESHOLD_BYTES: usize = 32 << 20;
+
+/// Up to this many keys [`AttentionKernel::Auto`] also uses the fused kernel: one dispatch
+/// beats three when there is almost nothing to reduce (cross-attention to one LiDAR token:
+/// 1.2 ms against 1.8 ms on lavapipe for 8 heads × 192 queries).
+pub const FLASH_ATTENTION_MAX_KEYS_SHORT: usize = 2;
 
 /// Largest head dimension the fused attention kernel holds in registers.
 pub const FLASH_ATTENTION_MAX_HEAD_DIM: usize = 256;
@@ -1476,7 +1482,9 @@ impl Graph {
             && match self.attention_kernel {
                 AttentionKernel::Flash => true,
                 AttentionKernel::TwoPass => false,
-                AttentionKernel::Auto => score_bytes > FLASH_ATTENTION_THRESHOLD_BYTES,
+                AttentionKernel::Auto => {
+                    nk <= FLASH_ATTENTION_MAX_KEYS_SHORT || score_bytes > FLASH_ATTENTION_THRESHOLD_BYTES
+                }
             };
         if flash {
             let mut logits = batch.to_vec();

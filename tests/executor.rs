@@ -108,7 +108,14 @@ fn runs_on_a_device_the_application_owns_and_exposes_output_buffers() {
     let adapter = pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions::default()))
         .expect("no adapter: GPU tests cannot run");
     let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor::default())).unwrap();
-    let gpu = Gpu::from_device(Arc::new(device), Arc::new(queue));
+    let (device, queue) = (Arc::new(device), Arc::new(queue));
+    assert_eq!(
+        Gpu::from_adapter_device(&adapter, device.clone(), queue.clone())
+            .adapter()
+            .name,
+        adapter.get_info().name
+    );
+    let gpu = Gpu::from_device(device, queue);
     let mut g = Graph::new();
     let x = g.input("x", &[4, 3]).unwrap();
     let y = g.relu(x).unwrap();

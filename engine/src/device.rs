@@ -63,6 +63,18 @@ pub struct AdapterSummary {
     pub subgroup_size: Option<(u32, u32)>,
 }
 
+impl AdapterSummary {
+    fn from_info(info: &wgpu::AdapterInfo) -> Self {
+        Self {
+            name: info.name.clone(),
+            driver: format!("{} {}", info.driver, info.driver_info).trim().to_string(),
+            backend: format!("{:?}", info.backend),
+            device_type: format!("{:?}", info.device_type),
+            subgroup_size: (info.subgroup_max_size > 0).then_some((info.subgroup_min_size, info.subgroup_max_size)),
+        }
+    }
+}
+
 pub(crate) struct PipelineEntry {
     pub pipeline: wgpu::ComputePipeline,
     pub layout: wgpu::BindGroupLayout,
@@ -151,14 +163,7 @@ impl Gpu {
                 adapter: info.name.clone(),
                 source,
             })?;
-        let summary = AdapterSummary {
-            name: info.name.clone(),
-            driver: format!("{} {}", info.driver, info.driver_info).trim().to_string(),
-            backend: format!("{:?}", info.backend),
-            device_type: format!("{:?}", info.device_type),
-            subgroup_size: (info.subgroup_max_size > 0).then_some((info.subgroup_min_size, info.subgroup_max_size)),
-        };
-        let gpu = Self::build(Arc::new(device), Arc::new(queue), summary);
+        let gpu = Self::build(Arc::new(device), Arc::new(queue), AdapterSummary::from_info(&info));
         let l = gpu.limits();
         log::info!(
             "adapter {} ({}, {}), driver {}; max storage binding {} B, max buffer {} B, {} workgroups/dim, {} B workgroup memory",
@@ -178,6 +183,8 @@ impl Gpu {
     ///
     /// The engine plans with `device.limits()` and `device.features()`; timestamps are used
     /// only if the device was created with `TIMESTAMP_QUERY` and `TIMESTAMP_QUERY_INSIDE_ENCODERS`.
+    /// Without the adapter the subgroup size is unknown, so only portable kernels run; use
+    /// [`Gpu::from_adapter_device`] to give it.
     pub fn from_device(device: Arc<wgpu::Device>, queue: Arc<wgpu::Queue>) -> Self {
         let summary = AdapterSummary {
             name: "embedded device".to_string(),
@@ -187,6 +194,13 @@ impl Gpu {
             subgroup_size: None,
         };
         Self::build(device, queue, summary)
+    }
+
+    /// Like [`Gpu::from_device`], with the adapter the device came from, so the engine also
+    /// knows the adapter's name, driver and subgroup size (which enables the subgroup
+    /// kernels where the size fits and the device has `SUBGROUP`).
+    pub fn from_adapter_device(adapter: &wgpu::Adapter, device: Arc<wgpu::Device>, queue: Arc<wgpu::Queue>) -> Self {
+        Self::build(device, queue, AdapterSummary::from_info(&adapter.get_info()))
     }
 
     fn build(device: Arc<wgpu::Device>, queue: Arc<wgpu::Queue>, summary: AdapterSummary) -> Self {

@@ -949,14 +949,18 @@ impl CompiledGraph {
             })
     }
 
-    fn output_slot(&self, name: &str) -> Result<&OutputSlot, ExecError> {
+    fn output_index(&self, name: &str) -> Result<usize, ExecError> {
         self.outputs
             .iter()
-            .find(|o| o.slot.name == name)
+            .position(|o| o.slot.name == name)
             .ok_or_else(|| ExecError::UnknownOutput {
                 name: name.into(),
                 known: self.outputs.iter().map(|o| o.slot.name.clone()).collect(),
             })
+    }
+
+    fn output_slot(&self, name: &str) -> Result<&OutputSlot, ExecError> {
+        Ok(&self.outputs[self.output_index(name)?])
     }
 
     fn write_input_words(&mut self, name: &str, words: &[u8], len: usize, dtype: DType) -> Result<(), ExecError> {
@@ -1101,11 +1105,10 @@ impl CompiledGraph {
     /// the [`PendingRun`] from a render loop; until it is finished or dropped this graph
     /// refuses to run again ([`ExecError::Busy`]).
     pub fn submit(&mut self, read: &[&str]) -> Result<PendingRun, ExecError> {
-        let mut idx = Vec::with_capacity(read.len());
-        for name in read {
-            let s = self.output_slot(name)?;
-            idx.push(self.outputs.iter().position(|o| std::ptr::eq(o, s)).unwrap_or(0));
-        }
+        let idx = read
+            .iter()
+            .map(|name| self.output_index(name))
+            .collect::<Result<Vec<_>, _>>()?;
         let cmd = self.encode(&idx)?;
         self.gpu.queue().submit([cmd]);
         let downloads = idx

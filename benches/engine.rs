@@ -572,7 +572,7 @@ fn vit_prepare(case: &VitCase) -> VitRun {
     });
     let shape = vec![case.batch, 3, VIT_IMG[0], VIT_IMG[1]];
     let inputs = HashMap::from([("image".to_string(), shape.clone())]);
-    let specs = models::expected_weights("vit", &config, &inputs).unwrap();
+    let specs = models::expected_weights("vit", &config, &inputs, None).unwrap();
     let weights = Weights::seeded(&specs, 7).unwrap();
     let image = seeded_tensor("image", &shape, 7);
     // A fresh device per config: its pipeline cache is empty, as in a new process.

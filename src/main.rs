@@ -73,6 +73,9 @@ enum Command {
         /// Input shapes, e.g. `image=1,3,256,192` (repeatable).
         #[arg(long = "input-shape", value_name = "NAME=D0,D1,..")]
         input_shapes: Vec<String>,
+        /// The model file, for models whose sizes come from it (smpl).
+        #[arg(long)]
+        weights: Option<PathBuf>,
     },
 }
 
@@ -129,6 +132,7 @@ fn print_profile(c: &mut CompiledGraph) -> Result<()> {
 }
 
 struct Inputs {
+    model: &'static str,
     shapes: HashMap<String, Vec<usize>>,
     file: Weights,
 }
@@ -139,6 +143,7 @@ fn set_inputs(c: &mut CompiledGraph, inputs: &Inputs) -> Result<()> {
         match dtype {
             DType::F32 => {
                 let (_, data) = inputs.file.f32(&name).map_err(|e| e.to_string())?;
+                models::check_finite(inputs.model, &name, &data).map_err(|e| e.to_string())?;
                 c.set_input(&name, &data).map_err(|e| e.to_string())?;
             }
             DType::I32 => {
@@ -206,7 +211,12 @@ fn run_model(
         .keys()
         .filter_map(|k| file.shape(k).map(|s| (k.to_string(), s.to_vec())))
         .collect();
-    let inputs = Inputs { shapes, file };
+    let model_name = models::MODELS.iter().copied().find(|m| *m == model).unwrap_or("model");
+    let inputs = Inputs {
+        model: model_name,
+        shapes,
+        file,
+    };
     let weights = Weights::open_many(weights).map_err(|e| e.to_string())?;
     let graph = models::build(model, &config, &weights, &inputs.shapes).map_err(|e| e.to_string())?;
     let gpu = Gpu::new().map_err(|e| e.to_string())?;
@@ -313,7 +323,7 @@ fn demo(image: Option<PathBuf>, size: &str, runs: usize, profile: bool) -> Resul
     let pixels = load_image(&path, 256, 192)?;
     let t_cold = Instant::now();
     let inputs = HashMap::from([("image".to_string(), vec![1, 3, 256, 192])]);
-    let specs = models::expected_weights("vit", &config, &inputs).map_err(|e| e.to_string())?;
+    let specs = models::expected_weights("vit", &config, &inputs, None).map_err(|e| e.to_string())?;
     let weights = Weights::seeded(&specs, 7).map_err(|e| e.to_string())?;
     let graph = models::build("vit", &config, &weights, &inputs).map_err(|e| e.to_string())?;
     let gpu = Gpu::new().map_err(|e| e.to_string())?;
@@ -362,7 +372,7 @@ fn demo(image: Option<PathBuf>, size: &str, runs: usize, profile: bool) -> Resul
     Ok(())
 }
 
-fn keys(model: &str, config: &Path, input_shapes: &[String]) -> Result<()> {
+fn keys(model: &str, config: &Path, input_shapes: &[String], weights: Option<&Path>) -> Result<()> {
     let config = read_json(config)?;
     let mut inputs = HashMap::new();
     for s in input_shapes {
@@ -372,7 +382,8 @@ fn keys(model: &str, config: &Path, input_shapes: &[String]) -> Result<()> {
         let dims: std::result::Result<Vec<usize>, _> = dims.split(',').map(|d| d.trim().parse::<usize>()).collect();
         inputs.insert(name.to_string(), dims.map_err(|e| format!("--input-shape {s:?}: {e}"))?);
     }
-    for (k, shape) in models::expected_weights(model, &config, &inputs).map_err(|e| e.to_string())? {
+    let file = weights.map(Weights::open).transpose().map_err(|e| e.to_string())?;
+    for (k, shape) in models::expected_weights(model, &config, &inputs, file.as_ref()).map_err(|e| e.to_string())? {
         println!("{k} {shape:?}");
     }
     Ok(())
@@ -436,7 +447,8 @@ fn main() -> ExitCode {
             model,
             config,
             input_shapes,
-        } => keys(&model, &config, &input_shapes),
+            weights,
+        } => keys(&model, &config, &input_shapes, weights.as_deref()),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -56,7 +56,7 @@ fn run_vit_from_files_matches_timm_and_bad_input_fails_in_one_line() {
     let seed: u64 = meta["seed"].parse().unwrap();
     let (shape, image) = fx.f32("image").unwrap();
     let inputs = HashMap::from([("image".to_string(), shape.clone())]);
-    let specs = models::expected_weights("vit", &config, &inputs).unwrap();
+    let specs = models::expected_weights("vit", &config, &inputs, None).unwrap();
     let weights: Vec<_> = specs
         .iter()
         .map(|(k, s)| (k.clone(), s.clone(), seeded_tensor(k, s, seed)))

@@ -12,7 +12,7 @@ use posefuse::models;
 fn vit_graph(depth: usize) -> Graph {
     let config = serde_json::json!({"img_size": [64, 48], "patch_size": 16, "embed_dim": 32, "depth": depth, "num_heads": 4, "mlp_ratio": 4.0, "qkv_bias": true, "class_token": true});
     let inputs = HashMap::from([("image".to_string(), vec![1, 3, 64, 48])]);
-    let specs = models::expected_weights("vit", &config, &inputs).unwrap();
+    let specs = models::expected_weights("vit", &config, &inputs, None).unwrap();
     let weights = Weights::seeded(&specs, 1).unwrap();
     models::build("vit", &config, &weights, &inputs).unwrap()
 }

@@ -19,7 +19,7 @@ fn run_case(file: &str) -> (f64, f64) {
     let (_, want) = fx.f32("tokens").unwrap();
     let inputs = HashMap::from([("image".to_string(), image_shape.clone())]);
 
-    let expected = models::expected_weights("vit", &config, &inputs).unwrap();
+    let expected = models::expected_weights("vit", &config, &inputs, None).unwrap();
     let timm_keys: Vec<(String, Vec<usize>)> = serde_json::from_str(&meta["keys"]).unwrap();
     let mut ours = expected.clone();
     let mut theirs = timm_keys.clone();

@@ -14,7 +14,7 @@ use std::collections::HashMap;
 use std::sync::Arc;
 
 use crate::device::{DeviceError, Gpu, PipelineEntry};
-use crate::graph::{Graph, MaskLayout, Op, Value, ValueKind};
+use crate::graph::{Graph, MaskLayout, Op, Rot6dLayout, RotationKind, Value, ValueKind};
 use crate::kernels::{KernelId, KernelKey, Params};
 use crate::tensor::{storage_usages, DType, PendingDownload, Shape, Tensor, TensorError};
 
@@ -514,6 +514,192 @@ fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Vec<DispatchSpec> {
                     Bind::Value(out),
                 ],
                 groups: groups as u64,
+            }]
+        }
+        Op::Scratch => Vec::new(),
+        Op::FarthestPointSample {
+            batch,
+            n,
+            npoint,
+            resident,
+        } => {
+            let points = node.inputs[0];
+            let scratch = node.inputs.get(1).copied();
+            let params = Params::default()
+                .u(*batch)
+                .u(*n)
+                .u(*npoint)
+                .u(*resident as usize)
+                .u(off(points))
+                .u(off(out))
+                .u(scratch.map_or(0, off))
+                .u(0);
+            vec![DispatchSpec {
+                key: KernelKey::new(KernelId::FarthestPointSample),
+                params,
+                binds: vec![
+                    Bind::Value(points),
+                    scratch.map_or(Bind::Dummy, Bind::Value),
+                    Bind::Value(out),
+                ],
+                groups: *batch as u64,
+            }]
+        }
+        Op::BallQuery {
+            n,
+            npoint,
+            nsample,
+            radius_squared,
+        } => {
+            let (points, centroids) = (node.inputs[0], node.inputs[1]);
+            let count = numel(centroids) / 3;
+            let params = Params::default()
+                .u(*n)
+                .u(*npoint)
+                .u(*nsample)
+                .u(count)
+                .u(off(points))
+                .u(off(centroids))
+                .u(off(out))
+                .f(*radius_squared);
+            vec![DispatchSpec {
+                key: KernelKey::new(KernelId::BallQuery),
+                params,
+                binds: vec![Bind::Value(points), Bind::Value(centroids), Bind::Value(out)],
+                groups: groups_for(count, KernelId::BallQuery),
+            }]
+        }
+        Op::GroupPoints {
+            n,
+            npoint,
+            nsample,
+            feature_channels,
+            xyz_first,
+        } => {
+            let (points, centroids, index) = (node.inputs[0], node.inputs[1], node.inputs[2]);
+            let features = node.inputs.get(3).copied();
+            let count = numel(out);
+            let params = Params::default()
+                .u(*n)
+                .u(*npoint)
+                .u(*nsample)
+                .u(*feature_channels)
+                .u(*xyz_first as usize)
+                .u(count)
+                .u(off(points))
+                .u(off(centroids))
+                .u(off(index))
+                .u(features.map_or(0, off))
+                .u(off(out))
+                .u(0);
+            vec![DispatchSpec {
+                key: KernelKey::new(KernelId::GroupPoints),
+                params,
+                binds: vec![
+                    Bind::Value(points),
+                    Bind::Value(centroids),
+                    Bind::Value(index),
+                    features.map_or(Bind::Dummy, Bind::Value),
+                    Bind::Value(out),
+                ],
+                groups: groups_for(count, KernelId::GroupPoints),
+            }]
+        }
+        Op::GatherRows { n, rows, channels } => {
+            let (x, index) = (node.inputs[0], node.inputs[1]);
+            let count = numel(out);
+            let params = Params::default()
+                .u(*n)
+                .u(*rows)
+                .u(*channels)
+                .u(count)
+                .u(off(x))
+                .u(off(index))
+                .u(off(out))
+                .u(0);
+            vec![DispatchSpec {
+                key: KernelKey::new(KernelId::GatherRows),
+                params,
+                binds: vec![Bind::Value(x), Bind::Value(index), Bind::Value(out)],
+                groups: groups_for(count, KernelId::GatherRows),
+            }]
+        }
+        Op::Rotation { kind, count } => {
+            let x = node.inputs[0];
+            let key = match kind {
+                RotationKind::AxisAngle => KernelKey::new(KernelId::AxisAngleToMatrix),
+                RotationKind::Rot6d(layout) => {
+                    KernelKey::new(KernelId::Rot6dToMatrix).with("LAYOUT", (*layout == Rot6dLayout::Spin) as u32)
+                }
+            };
+            let params = Params::default().u(*count).u(off(x)).u(off(out)).u(0);
+            vec![DispatchSpec {
+                key,
+                params,
+                binds: vec![Bind::Value(x), Bind::Value(out)],
+                groups: groups_for(*count, KernelId::AxisAngleToMatrix),
+            }]
+        }
+        Op::RigidTransform {
+            batch,
+            joints,
+            posed_joints,
+        } => {
+            let (rotations, rest, parents) = (node.inputs[0], node.inputs[1], node.inputs[2]);
+            let params = Params::default()
+                .u(*batch)
+                .u(*joints)
+                .u(off(rotations))
+                .u(off(rest))
+                .u(off(parents))
+                .u(off(out))
+                .u(0)
+                .u(0);
+            vec![DispatchSpec {
+                key: KernelKey::new(KernelId::RigidTransform).with("MODE", *posed_joints as u32),
+                params,
+                binds: vec![
+                    Bind::Value(rotations),
+                    Bind::Value(rest),
+                    Bind::Value(parents),
+                    Bind::Value(out),
+                ],
+                groups: groups_for(batch * joints, KernelId::RigidTransform),
+            }]
+        }
+        Op::Skin {
+            batch,
+            vertices,
+            joints,
+            translation,
+        } => {
+            let (posed, weights, transforms) = (node.inputs[0], node.inputs[1], node.inputs[2]);
+            let transl = translation.then(|| node.inputs[3]);
+            let groups_per_batch = vertices.div_ceil(256);
+            let params = Params::default()
+                .u(*batch)
+                .u(*vertices)
+                .u(*joints)
+                .u(*translation as usize)
+                .u(off(posed))
+                .u(off(weights))
+                .u(off(transforms))
+                .u(transl.map_or(0, off))
+                .u(off(out))
+                .u(groups_per_batch)
+                .u(0)
+                .u(0);
+            vec![DispatchSpec {
+                key: KernelKey::new(KernelId::SkinVertices),
+                params,
+                binds: vec![
+                    Bind::Value(posed),
+                    Bind::Value(weights),
+                    Bind::Value(transforms),
+                    transl.map_or(Bind::Dummy, Bind::Value),
+                    Bind::Value(out),
+                ],
+                groups: (batch * groups_per_batch) as u64,
             }]
         }
         Op::Im2col {

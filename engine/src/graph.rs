@@ -10,6 +10,10 @@ use std::sync::Arc;
 
 use crate::tensor::{DType, Shape, TensorError};
 
+mod geometry;
+pub(crate) use geometry::RotationKind;
+pub use geometry::{Rot6dLayout, FPS_RESIDENT_POINTS, MAX_SKIN_JOINTS};
+
 /// Errors raised while building a graph: each names the node and the shapes involved.
 #[derive(Debug, thiserror::Error)]
 pub enum GraphError {
@@ -263,6 +267,47 @@ pub(crate) enum Op {
         scale: f32,
         mask: Option<MaskLayout>,
     },
+    /// Uninitialised memory a later node of the same op uses as a work area.
+    Scratch,
+    FarthestPointSample {
+        batch: usize,
+        n: usize,
+        npoint: usize,
+        resident: bool,
+    },
+    BallQuery {
+        n: usize,
+        npoint: usize,
+        nsample: usize,
+        radius_squared: f32,
+    },
+    GroupPoints {
+        n: usize,
+        npoint: usize,
+        nsample: usize,
+        feature_channels: usize,
+        xyz_first: bool,
+    },
+    GatherRows {
+        n: usize,
+        rows: usize,
+        channels: usize,
+    },
+    Rotation {
+        kind: RotationKind,
+        count: usize,
+    },
+    RigidTransform {
+        batch: usize,
+        joints: usize,
+        posed_joints: bool,
+    },
+    Skin {
+        batch: usize,
+        vertices: usize,
+        joints: usize,
+        translation: bool,
+    },
 }
 
 impl Op {
@@ -279,6 +324,14 @@ impl Op {
             Op::Argmax { .. } => "argmax",
             Op::Im2col { .. } => "im2col",
             Op::FlashAttention { .. } => "attention",
+            Op::Scratch => "scratch",
+            Op::FarthestPointSample { .. } => "farthest_point_sample",
+            Op::BallQuery { .. } => "ball_query",
+            Op::GroupPoints { .. } => "group_points",
+            Op::GatherRows { .. } => "gather_rows",
+            Op::Rotation { .. } => "rotation",
+            Op::RigidTransform { .. } => "rigid_transform",
+            Op::Skin { .. } => "skin_vertices",
         }
     }
 }

@@ -16,7 +16,10 @@ pub const SHADER_FILES: &[(&str, &str)] = &[
         "matmul_subgroups.wgsl",
         include_str!("../../shaders/matmul_subgroups.wgsl"),
     ),
+    ("point_cloud.wgsl", include_str!("../../shaders/point_cloud.wgsl")),
     ("reduce.wgsl", include_str!("../../shaders/reduce.wgsl")),
+    ("rotation.wgsl", include_str!("../../shaders/rotation.wgsl")),
+    ("skinning.wgsl", include_str!("../../shaders/skinning.wgsl")),
     ("softmax.wgsl", include_str!("../../shaders/softmax.wgsl")),
 ];
 
@@ -65,6 +68,7 @@ const U_R_W: &[(u32, BindingKind)] = &[(0, Uniform), (1, Read), (2, Write)];
 const U_RR_W: &[(u32, BindingKind)] = &[(0, Uniform), (1, Read), (2, Read), (3, Write)];
 const U_RRRR_W: &[(u32, BindingKind)] = &[(0, Uniform), (1, Read), (2, Read), (3, Read), (4, Read), (5, Write)];
 const U_RRR_W: &[(u32, BindingKind)] = &[(0, Uniform), (1, Read), (2, Read), (3, Read), (4, Write)];
+const U_R_W_W: &[(u32, BindingKind)] = &[(0, Uniform), (1, Read), (2, Write), (3, Write)];
 
 /// Kernel entry points.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -83,6 +87,14 @@ pub(crate) enum KernelId {
     SoftmaxRows,
     MatmulTailRows,
     MatmulSharedB,
+    GatherRows,
+    FarthestPointSample,
+    BallQuery,
+    GroupPoints,
+    AxisAngleToMatrix,
+    Rot6dToMatrix,
+    RigidTransform,
+    SkinVertices,
 }
 
 impl KernelId {
@@ -116,7 +128,29 @@ impl KernelId {
         static MATMUL_SHARED_B: Kernel = k("matmul_subgroups.wgsl", "matmul_shared_b", U_RRR_W, 0);
         static IM2COL: Kernel = k("im2col.wgsl", "im2col", U_R_W, 0);
         static FLASH_ATTENTION: Kernel = k("attention.wgsl", "flash_attention", U_RRRR_W, 0);
+        static GATHER_ROWS: Kernel = k("gather.wgsl", "gather_rows", U_RR_W, 0);
+        // Resident distances + the (distance, index) reduction arrays.
+        static FPS: Kernel = k(
+            "point_cloud.wgsl",
+            "farthest_point_sample",
+            U_R_W_W,
+            (3072 + 2 * 256) * 4,
+        );
+        static BALL_QUERY: Kernel = k("point_cloud.wgsl", "ball_query", U_RR_W, 0);
+        static GROUP_POINTS: Kernel = k("point_cloud.wgsl", "group_points", U_RRRR_W, 0);
+        static AXIS_ANGLE: Kernel = k("rotation.wgsl", "axis_angle_to_matrix", U_R_W, 0);
+        static ROT6D: Kernel = k("rotation.wgsl", "rot6d_to_matrix", U_R_W, 0);
+        static RIGID: Kernel = k("skinning.wgsl", "rigid_transform", U_RRR_W, 0);
+        static SKIN: Kernel = k("skinning.wgsl", "skin_vertices", U_RRRR_W, 768 * 4);
         match self {
+            KernelId::GatherRows => &GATHER_ROWS,
+            KernelId::FarthestPointSample => &FPS,
+            KernelId::BallQuery => &BALL_QUERY,
+            KernelId::GroupPoints => &GROUP_POINTS,
+            KernelId::AxisAngleToMatrix => &AXIS_ANGLE,
+            KernelId::Rot6dToMatrix => &ROT6D,
+            KernelId::RigidTransform => &RIGID,
+            KernelId::SkinVertices => &SKIN,
             KernelId::Unary => &UNARY,
             KernelId::Binary => &BINARY,
             KernelId::StridedCopy => &STRIDED_COPY,
@@ -143,7 +177,9 @@ impl KernelId {
             | KernelId::Matmul
             | KernelId::MatmulTailRows
             | KernelId::MatmulSharedB
-            | KernelId::FlashAttention => 64,
+            | KernelId::FlashAttention
+            | KernelId::BallQuery
+            | KernelId::RigidTransform => 64,
             _ => 256,
         }
     }

@@ -43,8 +43,9 @@ pub mod weights;
 pub use device::{AdapterSummary, DeviceError, Gpu};
 pub use executor::{CompileOptions, CompiledGraph, ExecError, MemoryReport, NodeTiming, PendingRun, RunOutputs};
 pub use graph::{
-    Activation, AttentionKernel, BinaryOp, Graph, GraphError, ReduceOp, Value, FLASH_ATTENTION_MAX_HEAD_DIM,
-    FLASH_ATTENTION_MAX_KEYS_SHORT, FLASH_ATTENTION_THRESHOLD_BYTES,
+    Activation, AttentionKernel, BinaryOp, Graph, GraphError, ReduceOp, Rot6dLayout, Value,
+    FLASH_ATTENTION_MAX_HEAD_DIM, FLASH_ATTENTION_MAX_KEYS_SHORT, FLASH_ATTENTION_THRESHOLD_BYTES, FPS_RESIDENT_POINTS,
+    MAX_SKIN_JOINTS,
 };
 pub use tensor::{DType, Shape, Tensor, TensorError, MAX_RANK};
 pub use weights::{ShapeMismatch, WeightError, WeightReader, Weights};

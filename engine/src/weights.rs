@@ -215,22 +215,38 @@ impl Weights {
 
     /// Builds weights from f32 tensors in memory (seeded test models, benchmarks).
     pub fn from_f32(tensors: Vec<(String, Vec<usize>, Vec<f32>)>) -> Result<Self, WeightError> {
-        let mut bytes_store = Vec::with_capacity(tensors.len());
-        for (name, shape, data) in &tensors {
+        Self::from_f32_i32(tensors, Vec::new())
+    }
+
+    /// Builds weights from f32 and i32 tensors in memory (e.g. a model file with `parents`).
+    pub fn from_f32_i32(
+        floats: Vec<(String, Vec<usize>, Vec<f32>)>,
+        ints: Vec<(String, Vec<usize>, Vec<i32>)>,
+    ) -> Result<Self, WeightError> {
+        let mut bytes_store = Vec::with_capacity(floats.len() + ints.len());
+        for (name, shape, data) in &floats {
             bytes_store.push((
                 name.clone(),
                 shape.clone(),
+                Dtype::F32,
                 bytemuck::cast_slice::<f32, u8>(data).to_vec(),
             ));
         }
+        for (name, shape, data) in &ints {
+            bytes_store.push((
+                name.clone(),
+                shape.clone(),
+                Dtype::I32,
+                bytemuck::cast_slice::<i32, u8>(data).to_vec(),
+            ));
+        }
         let mut views = Vec::with_capacity(bytes_store.len());
-        for (name, shape, bytes) in &bytes_store {
-            let view = safetensors::tensor::TensorView::new(Dtype::F32, shape.clone(), bytes).map_err(|e| {
-                WeightError::Parse {
+        for (name, shape, dtype, bytes) in &bytes_store {
+            let view =
+                safetensors::tensor::TensorView::new(*dtype, shape.clone(), bytes).map_err(|e| WeightError::Parse {
                     path: PathBuf::from(name),
                     reason: e.to_string(),
-                }
-            })?;
+                })?;
             views.push((name.clone(), view));
         }
         let bytes = safetensors::serialize(views, None).map_err(|e| WeightError::Parse {
@@ -424,6 +440,18 @@ impl<'a> WeightReader<'a> {
         self.used.extend(keys);
     }
 
+    /// Marks keys ending in `suffix` as deliberately unused (e.g. batch norm's
+    /// `num_batches_tracked`).
+    pub fn ignore_suffix(&mut self, suffix: &str) {
+        let keys: Vec<String> = self
+            .weights
+            .keys()
+            .filter(|k| k.ends_with(suffix))
+            .map(str::to_string)
+            .collect();
+        self.used.extend(keys);
+    }
+
     /// Keys (with shapes) asked for but absent, in request order: reading a model against
     /// empty [`Weights`] lists its whole parameter set.
     pub fn missing(&self) -> &[(String, Vec<usize>)] {
@@ -458,7 +486,7 @@ impl<'a> WeightReader<'a> {
 ///
 /// Element `i` of tensor `key` is `u = splitmix64(fnv1a64(key) ^ seed, i)` mapped to
 /// `r = 2u - 1 ∈ [-1, 1)` with 24-bit resolution, then scaled by the tensor's role:
-/// 1-D `*weight` (norm scales) `1 + 0.1 r`; other 1-D (biases) `0.05 r`; `cls_token`,
+/// 1-D `*weight` (norm scales) and `*running_var` `1 + 0.1 r`; other 1-D (biases) `0.05 r`; `cls_token`,
 /// `pos_embed` and other tensors with leading dimension 1 `0.1 r`; everything else
 /// `r · sqrt(3 / fan_in)` with `fan_in = numel / shape[0]` (unit-variance activations).
 pub fn seeded_tensor(key: &str, shape: &[usize], seed: u64) -> Vec<f32> {
@@ -471,7 +499,7 @@ pub fn seeded_tensor(key: &str, shape: &[usize], seed: u64) -> Vec<f32> {
     let numel: usize = shape.iter().product();
     let scale_of = |r: f32| -> f32 {
         if shape.len() == 1 {
-            if key.ends_with("weight") {
+            if key.ends_with("weight") || key.ends_with("running_var") {
                 1.0 + 0.1 * r
             } else {
                 0.05 * r

@@ -13,6 +13,8 @@ use std::collections::HashMap;
 
 use posefuse_engine::{Graph, GraphError, WeightError, Weights};
 
+pub mod pointnet2;
+pub mod smpl;
 pub mod vit;
 
 pub use posefuse_engine::WeightReader;
@@ -61,7 +63,7 @@ pub enum ModelError {
 }
 
 /// Names of the models the runner knows.
-pub const MODELS: &[&str] = &["vit"];
+pub const MODELS: &[&str] = &["pointnet2", "smpl", "vit"];
 
 /// Builds the graph of `model` from its JSON config, weights and the shapes of the given
 /// input tensors (the batch size comes from the inputs).
@@ -73,6 +75,8 @@ pub fn build(
 ) -> Result<Graph, ModelError> {
     match model {
         "vit" => vit::build_graph(&vit::Config::from_json(config)?, weights, inputs),
+        "pointnet2" => pointnet2::build_graph(&pointnet2::Config::from_json(config)?, weights, inputs),
+        "smpl" => smpl::build_graph(&smpl::Config::from_json(config)?, weights, inputs),
         _ => Err(ModelError::UnknownModel {
             name: model.to_string(),
             known: MODELS.join(", "),
@@ -81,15 +85,27 @@ pub fn build(
 }
 
 /// Every parameter `model` reads for this config, with its shape, in load order (the model
-/// is built against empty weights and the reader's requests are collected).
+/// is built against empty weights and the reader's requests are collected). SMPL's sizes
+/// come from its model file, so `smpl` needs `model_file`; the others ignore it.
 pub fn expected_weights(
     model: &str,
     config: &serde_json::Value,
     inputs: &HashMap<String, Vec<usize>>,
+    model_file: Option<&Weights>,
 ) -> Result<Vec<(String, Vec<usize>)>, ModelError> {
     let empty = Weights::from_f32(Vec::new())?;
     match model {
         "vit" => vit::expected_weights(&vit::Config::from_json(config)?, &empty, inputs),
+        "pointnet2" => pointnet2::expected_weights(&pointnet2::Config::from_json(config)?, &empty, inputs),
+        "smpl" => match model_file {
+            Some(w) => smpl::expected_weights(w, &smpl::Config::from_json(config)?),
+            None => Err(ModelError::Config {
+                model: "smpl",
+                what: "weights".into(),
+                expected: "the converted SMPL model file (its sizes define the parameter set)".into(),
+                found: "none".into(),
+            }),
+        },
         _ => Err(ModelError::UnknownModel {
             name: model.to_string(),
             known: MODELS.join(", "),
@@ -109,4 +125,18 @@ pub(crate) fn input_shape<'a>(
         expected: expected.into(),
         found: "no such tensor in the input file".into(),
     })
+}
+
+/// Rejects NaN and infinite values in an input tensor (sampling, ball queries and skinning
+/// would silently produce garbage from them).
+pub fn check_finite(model: &'static str, name: &str, data: &[f32]) -> Result<(), ModelError> {
+    match data.iter().position(|x| !x.is_finite()) {
+        None => Ok(()),
+        Some(i) => Err(ModelError::Input {
+            model,
+            name: name.into(),
+            expected: "finite values".into(),
+            found: format!("{} at element {i}", data[i]),
+        }),
+    }
 }

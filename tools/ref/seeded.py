@@ -1,7 +1,7 @@
 """Deterministic parameters shared with the engine (posefuse_engine::weights::seeded_tensor).
 
 Element i of tensor `key`: splitmix64(fnv1a64(key) ^ seed, i) -> 24-bit uniform u -> r = 2u - 1,
-scaled by role: 1-D *weight -> 1 + 0.1 r; other 1-D -> 0.05 r; leading dim 1 -> 0.1 r;
+scaled by role: 1-D *weight and *running_var -> 1 + 0.1 r; other 1-D -> 0.05 r; leading dim 1 -> 0.1 r;
 otherwise r * sqrt(3 / fan_in). Keep the two implementations identical.
 """
 import numpy as np
@@ -30,7 +30,7 @@ def seeded_tensor(key, shape, seed):
     u = (z >> np.uint64(40)).astype(np.float32) / np.float32(1 << 24)
     r = np.float32(2.0) * u - np.float32(1.0)
     if len(shape) == 1:
-        v = np.float32(1.0) + np.float32(0.1) * r if key.endswith("weight") else np.float32(0.05) * r
+        v = np.float32(1.0) + np.float32(0.1) * r if key.endswith(("weight", "running_var")) else np.float32(0.05) * r
     elif shape[0] == 1:
         v = np.float32(0.1) * r
     else:

@@ -1,0 +1,352 @@
+//! Point-cloud and body-model ops: PointNet++ sampling and grouping, rotation
+//! parameterisations, kinematic chains and linear blend skinning.
+
+use super::{dims_string, Graph, GraphError, Op, Value};
+use crate::tensor::DType;
+
+/// Points up to which farthest-point sampling keeps its distances in workgroup memory
+/// (`RESIDENT_CAP` in point_cloud.wgsl); larger clouds use a scratch buffer.
+pub const FPS_RESIDENT_POINTS: usize = 3072;
+
+/// Joints up to which [`Graph::skin_vertices`] caches transforms in workgroup memory
+/// (`MAX_SKIN_JOINTS` in skinning.wgsl).
+pub const MAX_SKIN_JOINTS: usize = 64;
+
+/// How a 6-D rotation's six numbers map to the two Gram–Schmidt columns.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Rot6dLayout {
+    /// `a1 = x[0..3]`, `a2 = x[3..6]`: 4D-Humans / HMR2's
+    /// `reshape(-1, 2, 3).permute(0, 2, 1)`.
+    #[default]
+    Hmr2,
+    /// `a1 = x[0, 2, 4]`, `a2 = x[1, 3, 5]`: SPIN's `reshape(-1, 3, 2)`.
+    Spin,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum RotationKind {
+    AxisAngle,
+    Rot6d(Rot6dLayout),
+}
+
+impl Graph {
+    fn require_i32(&self, op: &str, operand: &str, v: Value) -> Result<(), GraphError> {
+        let found = self.check(v)?.dtype;
+        if found != DType::I32 {
+            return Err(GraphError::DType {
+                node: self.node_name(op),
+                operand: operand.into(),
+                expected: DType::I32,
+                found,
+            });
+        }
+        Ok(())
+    }
+
+    /// Checks `v` is f32 `(B, N, channels)` (any `B`, `N` when `None`) and returns its dims.
+    fn require_rows(
+        &self,
+        op: &str,
+        operand: &str,
+        v: Value,
+        batch: Option<usize>,
+        channels: Option<usize>,
+    ) -> Result<[usize; 3], GraphError> {
+        self.require_f32(op, operand, v)?;
+        let d = self.shape(v).to_vec();
+        let ok = d.len() == 3 && batch.is_none_or(|b| d[0] == b) && channels.is_none_or(|c| d[2] == c);
+        if !ok {
+            let expected = format!(
+                "({}, N, {})",
+                batch.map_or("B".to_string(), |b| b.to_string()),
+                channels.map_or("C".to_string(), |c| c.to_string())
+            );
+            return Err(self.shape_err(op, operand, expected, dims_string(&d)));
+        }
+        Ok([d[0], d[1], d[2]])
+    }
+
+    /// Farthest point sampling: starts at index 0 and repeatedly takes the point whose
+    /// squared Euclidean distance to the chosen set is largest, ties to the lowest index.
+    /// Unlike pointnet2_ops it does not skip points near the origin. Once every distinct
+    /// point is chosen all distances are 0 and index 0 repeats (so `npoint > N` is allowed).
+    /// One dispatch: a workgroup per batch element runs all `npoint` steps.
+    ///
+    /// # Shapes
+    /// `points (B, N, 3)` → i32 `(B, npoint)`.
+    pub fn farthest_point_sample(&mut self, points: Value, npoint: usize) -> Result<Value, GraphError> {
+        let [batch, n, _] = self.require_rows("farthest_point_sample", "points", points, None, Some(3))?;
+        if npoint == 0 {
+            return Err(self.shape_err("farthest_point_sample", "npoint", "at least 1", "0"));
+        }
+        let resident = n <= FPS_RESIDENT_POINTS;
+        let mut inputs = vec![points];
+        if !resident {
+            let scratch = self.push_node("fps_distances", Op::Scratch, vec![], vec![batch, n], DType::F32)?;
+            inputs.push(scratch);
+        }
+        self.push_node(
+            "farthest_point_sample",
+            Op::FarthestPointSample {
+                batch,
+                n,
+                npoint,
+                resident,
+            },
+            inputs,
+            vec![batch, npoint],
+            DType::I32,
+        )
+    }
+
+    /// Ball query: for each centroid, the first `nsample` point indices (in index order)
+    /// with squared distance strictly below `radius²`; unfilled slots repeat the first hit,
+    /// and a ball with no point at all is filled with 0 (pointnet2_ops' convention).
+    ///
+    /// # Shapes
+    /// `points (B, N, 3)`, `centroids (B, S, 3)` → i32 `(B, S, nsample)`.
+    pub fn ball_query(
+        &mut self,
+        points: Value,
+        centroids: Value,
+        radius: f32,
+        nsample: usize,
+    ) -> Result<Value, GraphError> {
+        let [batch, n, _] = self.require_rows("ball_query", "points", points, None, Some(3))?;
+        let [_, s, _] = self.require_rows("ball_query", "centroids", centroids, Some(batch), Some(3))?;
+        if nsample == 0 || !(radius.is_finite() && radius > 0.0) {
+            return Err(self.shape_err(
+                "ball_query",
+                "radius, nsample",
+                "a finite radius > 0 and nsample ≥ 1",
+                format!("{radius}, {nsample}"),
+            ));
+        }
+        self.push_node(
+            "ball_query",
+            Op::BallQuery {
+                n,
+                npoint: s,
+                nsample,
+                radius_squared: radius * radius,
+            },
+            vec![points, centroids],
+            vec![batch, s, nsample],
+            DType::I32,
+        )
+    }
+
+    /// Gathers each neighbourhood as `[xyz − centroid, features]` (`xyz_first`, PointNet++
+    /// SSG) or `[features, xyz − centroid]` (yanx27's MSG). Relative coordinates are not
+    /// divided by the radius.
+    ///
+    /// # Shapes
+    /// `points (B, N, 3)`, `centroids (B, S, 3)`, i32 `index (B, S, K)`, `features (B, N, C)`
+    /// → `(B, S, K, 3 + C)` (`C = 0` without features).
+    pub fn group_points(
+        &mut self,
+        points: Value,
+        centroids: Value,
+        index: Value,
+        features: Option<Value>,
+        xyz_first: bool,
+    ) -> Result<Value, GraphError> {
+        let [batch, n, _] = self.require_rows("group_points", "points", points, None, Some(3))?;
+        let [_, s, _] = self.require_rows("group_points", "centroids", centroids, Some(batch), Some(3))?;
+        self.require_i32("group_points", "index", index)?;
+        let di = self.shape(index).to_vec();
+        if di.len() != 3 || di[0] != batch || di[1] != s {
+            return Err(self.shape_err("group_points", "index", format!("({batch}, {s}, K)"), dims_string(&di)));
+        }
+        let mut inputs = vec![points, centroids, index];
+        let mut feature_channels = 0;
+        if let Some(f) = features {
+            let [_, fnum, c] = self.require_rows("group_points", "features", f, Some(batch), None)?;
+            if fnum != n {
+                return Err(self.shape_err(
+                    "group_points",
+                    "features",
+                    format!("({batch}, {n}, C)"),
+                    dims_string(self.shape(f)),
+                ));
+            }
+            feature_channels = c;
+            inputs.push(f);
+        }
+        self.push_node(
+            "group_points",
+            Op::GroupPoints {
+                n,
+                npoint: s,
+                nsample: di[2],
+                feature_channels,
+                xyz_first,
+            },
+            inputs,
+            vec![batch, s, di[2], 3 + feature_channels],
+            DType::F32,
+        )
+    }
+
+    /// Batched row gather (`index_points` in PointNet++ code): `out[b, s] = x[b, index[b, s]]`.
+    /// Indices outside `[0, N)` yield zeros.
+    ///
+    /// # Shapes
+    /// `x (B, N, C)`, i32 `index (B, S)` → `(B, S, C)`.
+    pub fn gather_rows(&mut self, x: Value, index: Value) -> Result<Value, GraphError> {
+        let [batch, n, c] = self.require_rows("gather_rows", "x", x, None, None)?;
+        self.require_i32("gather_rows", "index", index)?;
+        let di = self.shape(index).to_vec();
+        if di.len() != 2 || di[0] != batch {
+            return Err(self.shape_err("gather_rows", "index", format!("({batch}, S)"), dims_string(&di)));
+        }
+        self.push_node(
+            "gather_rows",
+            Op::GatherRows {
+                n,
+                rows: di[1],
+                channels: c,
+            },
+            vec![x, index],
+            vec![batch, di[1], c],
+            DType::F32,
+        )
+    }
+
+    fn rotation(&mut self, op: &str, x: Value, kind: RotationKind, width: usize) -> Result<Value, GraphError> {
+        self.require_f32(op, "x", x)?;
+        let d = self.shape(x).to_vec();
+        if d.last() != Some(&width) {
+            return Err(self.shape_err(op, "x", format!("(..., {width})"), dims_string(&d)));
+        }
+        let count = d.iter().product::<usize>() / width;
+        let mut out = d[..d.len() - 1].to_vec();
+        out.extend([3, 3]);
+        self.push_node(op, Op::Rotation { kind, count }, vec![x], out, DType::F32)
+    }
+
+    /// Axis-angle vectors to rotation matrices, exactly as smplx's `batch_rodrigues`
+    /// (`angle = ‖r + 1e-8‖`, `R = I + sin θ K + (1 − cos θ) K²`).
+    ///
+    /// # Shapes
+    /// `(..., 3)` → `(..., 3, 3)`, row-major.
+    pub fn axis_angle_to_matrix(&mut self, x: Value) -> Result<Value, GraphError> {
+        self.rotation("axis_angle_to_matrix", x, RotationKind::AxisAngle, 3)
+    }
+
+    /// 6-D rotations (Zhou et al.) to matrices by Gram–Schmidt: columns `b1`, `b2`, `b1 × b2`.
+    ///
+    /// # Shapes
+    /// `(..., 6)` → `(..., 3, 3)`, row-major.
+    pub fn rot6d_to_matrix(&mut self, x: Value, layout: Rot6dLayout) -> Result<Value, GraphError> {
+        self.rotation("rot6d_to_matrix", x, RotationKind::Rot6d(layout), 6)
+    }
+
+    fn chain(
+        &mut self,
+        op: &str,
+        rotations: Value,
+        joints: Value,
+        parents: Value,
+        posed_joints: bool,
+    ) -> Result<Value, GraphError> {
+        self.require_f32(op, "rotations", rotations)?;
+        let [batch, count, _] = self.require_rows(op, "joints", joints, None, Some(3))?;
+        let dr = self.shape(rotations).to_vec();
+        if dr != [batch, count, 3, 3] {
+            return Err(self.shape_err(op, "rotations", format!("({batch}, {count}, 3, 3)"), dims_string(&dr)));
+        }
+        self.require_i32(op, "parents", parents)?;
+        if self.shape(parents) != [count] {
+            return Err(self.shape_err(op, "parents", format!("({count},)"), dims_string(self.shape(parents))));
+        }
+        let out = if posed_joints {
+            vec![batch, count, 3]
+        } else {
+            vec![batch, count, 4, 4]
+        };
+        self.push_node(
+            op,
+            Op::RigidTransform {
+                batch,
+                joints: count,
+                posed_joints,
+            },
+            vec![rotations, joints, parents],
+            out,
+            DType::F32,
+        )
+    }
+
+    /// Skinning transforms of a kinematic tree (smplx's `batch_rigid_transform`):
+    /// `G_i = G_parent(i) · [R_i | J_i − J_parent(i)]`, returned as `A_i = [R_Gi | t_Gi − R_Gi J_i]`.
+    /// `parents` holds −1 for roots and must satisfy `parents[i] < i` (checked by the caller:
+    /// the shader trusts it).
+    ///
+    /// # Shapes
+    /// `rotations (B, J, 3, 3)`, `joints (B, J, 3)`, i32 `parents (J,)` → `(B, J, 4, 4)`.
+    pub fn rigid_transforms(&mut self, rotations: Value, joints: Value, parents: Value) -> Result<Value, GraphError> {
+        self.chain("rigid_transforms", rotations, joints, parents, false)
+    }
+
+    /// The posed joint positions of the same chain as [`Graph::rigid_transforms`]
+    /// (the translation of `G_i`).
+    ///
+    /// # Shapes
+    /// `rotations (B, J, 3, 3)`, `joints (B, J, 3)`, i32 `parents (J,)` → `(B, J, 3)`.
+    pub fn posed_joints(&mut self, rotations: Value, joints: Value, parents: Value) -> Result<Value, GraphError> {
+        self.chain("posed_joints", rotations, joints, parents, true)
+    }
+
+    /// Linear blend skinning: `v' = (Σ_j w_vj A_j) · [v; 1] + translation`.
+    ///
+    /// # Shapes
+    /// `vertices (B, V, 3)`, `weights (V, J)` with `J ≤` [`MAX_SKIN_JOINTS`],
+    /// `transforms (B, J, 4, 4)`, `translation (B, 3)` → `(B, V, 3)`.
+    pub fn skin_vertices(
+        &mut self,
+        vertices: Value,
+        weights: Value,
+        transforms: Value,
+        translation: Option<Value>,
+    ) -> Result<Value, GraphError> {
+        let op = "skin_vertices";
+        let [batch, v, _] = self.require_rows(op, "vertices", vertices, None, Some(3))?;
+        self.require_f32(op, "weights", weights)?;
+        self.require_f32(op, "transforms", transforms)?;
+        let dw = self.shape(weights).to_vec();
+        if dw.len() != 2 || dw[0] != v || dw[1] > MAX_SKIN_JOINTS {
+            return Err(self.shape_err(
+                op,
+                "weights",
+                format!("({v}, J) with J ≤ {MAX_SKIN_JOINTS}"),
+                dims_string(&dw),
+            ));
+        }
+        let joints = dw[1];
+        let dt = self.shape(transforms).to_vec();
+        if dt != [batch, joints, 4, 4] {
+            return Err(self.shape_err(op, "transforms", format!("({batch}, {joints}, 4, 4)"), dims_string(&dt)));
+        }
+        let mut inputs = vec![vertices, weights, transforms];
+        if let Some(t) = translation {
+            self.require_f32(op, "translation", t)?;
+            if self.shape(t) != [batch, 3] {
+                return Err(self.shape_err(op, "translation", format!("({batch}, 3)"), dims_string(self.shape(t))));
+            }
+            inputs.push(t);
+        }
+        self.push_node(
+            op,
+            Op::Skin {
+                batch,
+                vertices: v,
+                joints,
+                translation: translation.is_some(),
+            },
+            inputs,
+            vec![batch, v, 3],
+            DType::F32,
+        )
+    }
+}

@@ -1,0 +1,741 @@
+//! PointNet++ set-abstraction encoder (Qi et al. 2017) with the parameter keys of the
+//! pure-PyTorch yanx27/Pointnet_Pointnet2_pytorch: `sa{i}.mlp_convs.{j}` / `sa{i}.mlp_bns.{j}`
+//! for single-scale levels, `sa{i}.conv_blocks.{s}.{j}` / `sa{i}.bn_blocks.{s}.{j}` for
+//! multi-scale ones (`i` from 1).
+//!
+//! Conventions (which differ between public implementations, see the README):
+//! - farthest point sampling starts at index 0 and never skips points near the origin;
+//! - ball query keeps the first `nsample` indices with `d² < r²` (strict), padding with the
+//!   first hit;
+//! - grouped coordinates are `xyz − centroid`, not divided by the radius; single-scale levels
+//!   concatenate `[xyz, features]`, multi-scale levels `[features, xyz]` (yanx27's order);
+//!   group-all uses absolute coordinates;
+//! - each 1×1 conv + batch norm (eval statistics, folded into the conv at load) + ReLU runs
+//!   as one linear kernel over channels-last rows, then a max over the neighbourhood.
+//!
+//! Tensors are channels-last: `points (B, N, 3)`, features `(B, N, C)` (yanx27 is
+//! channels-first; transpose when comparing).
+
+use std::collections::HashMap;
+
+use posefuse_engine::{Activation, Graph, ReduceOp, Value, WeightReader, Weights};
+use serde::Deserialize;
+
+use crate::{input_shape, ModelError};
+
+/// WebGPU's default `max_storage_buffer_binding_size`, which every adapter supports: the
+/// default budget for one chunk of grouped rows (see [`Config::chunk_bytes`]).
+pub const DEFAULT_CHUNK_BYTES: u64 = 128 << 20;
+
+/// One set-abstraction level.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Level {
+    /// `PointNetSetAbstraction`: sample, one ball query, shared MLP, max.
+    SingleScale {
+        /// Centroids sampled by farthest point sampling.
+        npoint: usize,
+        /// Ball radius.
+        radius: f32,
+        /// Neighbours per centroid.
+        nsample: usize,
+        /// Output widths of the shared MLP's layers.
+        mlp: Vec<usize>,
+    },
+    /// `PointNetSetAbstractionMsg`: one sampling, one ball query + MLP per scale, outputs
+    /// concatenated in scale order.
+    MultiScale {
+        /// Centroids.
+        npoint: usize,
+        /// One radius per scale.
+        radii: Vec<f32>,
+        /// Neighbours per scale.
+        nsamples: Vec<usize>,
+        /// MLP widths per scale.
+        mlps: Vec<Vec<usize>>,
+    },
+    /// `group_all=True`: every point in one group around the origin.
+    GroupAll {
+        /// MLP widths.
+        mlp: Vec<usize>,
+    },
+}
+
+impl Level {
+    fn out_channels(&self) -> usize {
+        match self {
+            Level::SingleScale { mlp, .. } | Level::GroupAll { mlp } => *mlp.last().unwrap_or(&0),
+            Level::MultiScale { mlps, .. } => mlps.iter().map(|m| m.last().copied().unwrap_or(0)).sum(),
+        }
+    }
+}
+
+/// Encoder configuration (the runner's JSON).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Config {
+    /// Levels in order.
+    pub sa: Vec<Level>,
+    /// Extra per-point feature channels of the input (0: xyz only).
+    pub in_channels: usize,
+    /// Batch-norm epsilon (PyTorch's default 1e-5).
+    pub bn_eps: f32,
+    /// Most bytes one grouped tensor or MLP activation may take; larger levels are split
+    /// into chunks of batch elements (or of centroids).
+    pub chunk_bytes: u64,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct LevelJson {
+    npoint: Option<usize>,
+    radius: Option<f32>,
+    nsample: Option<usize>,
+    mlp: Option<Vec<usize>>,
+    radii: Option<Vec<f32>>,
+    nsamples: Option<Vec<usize>>,
+    mlps: Option<Vec<Vec<usize>>>,
+    #[serde(default)]
+    group_all: bool,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ConfigJson {
+    sa: Vec<LevelJson>,
+    #[serde(default)]
+    in_channels: usize,
+    bn_eps: Option<f32>,
+    chunk_bytes: Option<u64>,
+}
+
+fn config_error(what: impl Into<String>, expected: impl Into<String>, found: impl Into<String>) -> ModelError {
+    ModelError::Config {
+        model: "pointnet2",
+        what: what.into(),
+        expected: expected.into(),
+        found: found.into(),
+    }
+}
+
+fn check_mlp(level: usize, mlp: &[usize]) -> Result<(), ModelError> {
+    if mlp.is_empty() || mlp.contains(&0) {
+        return Err(config_error(
+            format!("sa[{level}] mlp"),
+            "a non-empty list of positive widths",
+            format!("{mlp:?}"),
+        ));
+    }
+    Ok(())
+}
+
+fn check_ball(level: usize, radius: f32, nsample: usize) -> Result<(), ModelError> {
+    if !(radius.is_finite() && radius > 0.0) || nsample == 0 {
+        return Err(config_error(
+            format!("sa[{level}] radius / nsample"),
+            "radius > 0 and nsample ≥ 1",
+            format!("{radius} / {nsample}"),
+        ));
+    }
+    Ok(())
+}
+
+impl Config {
+    /// LIF-Net's single-scale encoder: 512 → 128 centroids → group-all, 1024-d.
+    pub fn lifnet() -> Self {
+        Config {
+            sa: vec![
+                Level::SingleScale {
+                    npoint: 512,
+                    radius: 0.2,
+                    nsample: 32,
+                    mlp: vec![64, 64, 128],
+                },
+                Level::SingleScale {
+                    npoint: 128,
+                    radius: 0.4,
+                    nsample: 64,
+                    mlp: vec![128, 128, 256],
+                },
+                Level::GroupAll {
+                    mlp: vec![256, 512, 1024],
+                },
+            ],
+            in_channels: 0,
+            bn_eps: 1e-5,
+            chunk_bytes: DEFAULT_CHUNK_BYTES,
+        }
+    }
+
+    /// Parses and validates the runner's JSON config.
+    pub fn from_json(v: &serde_json::Value) -> Result<Self, ModelError> {
+        let raw: ConfigJson = serde_json::from_value(v.clone())
+            .map_err(|e| config_error("JSON", "the pointnet2 config", e.to_string()))?;
+        if raw.sa.is_empty() {
+            return Err(config_error("sa", "at least one level", "[]"));
+        }
+        let mut sa = Vec::new();
+        for (i, l) in raw.sa.into_iter().enumerate() {
+            let level = if l.group_all {
+                if l.npoint.is_some() || l.radius.is_some() || l.radii.is_some() {
+                    return Err(config_error(
+                        format!("sa[{i}]"),
+                        "group_all without npoint/radius",
+                        "both",
+                    ));
+                }
+                let mlp = l
+                    .mlp
+                    .ok_or_else(|| config_error(format!("sa[{i}].mlp"), "a list", "missing"))?;
+                check_mlp(i, &mlp)?;
+                Level::GroupAll { mlp }
+            } else {
+                let npoint = l
+                    .npoint
+                    .filter(|&n| n > 0)
+                    .ok_or_else(|| config_error(format!("sa[{i}].npoint"), "a positive count", "missing or 0"))?;
+                match (l.radius, l.nsample, l.mlp, l.radii, l.nsamples, l.mlps) {
+                    (Some(radius), Some(nsample), Some(mlp), None, None, None) => {
+                        check_ball(i, radius, nsample)?;
+                        check_mlp(i, &mlp)?;
+                        Level::SingleScale {
+                            npoint,
+                            radius,
+                            nsample,
+                            mlp,
+                        }
+                    }
+                    (None, None, None, Some(radii), Some(nsamples), Some(mlps)) => {
+                        if radii.is_empty() || radii.len() != nsamples.len() || radii.len() != mlps.len() {
+                            return Err(config_error(
+                                format!("sa[{i}] radii / nsamples / mlps"),
+                                "three non-empty lists of one length",
+                                format!("lengths {} / {} / {}", radii.len(), nsamples.len(), mlps.len()),
+                            ));
+                        }
+                        for s in 0..radii.len() {
+                            check_ball(i, radii[s], nsamples[s])?;
+                            check_mlp(i, &mlps[s])?;
+                        }
+                        Level::MultiScale {
+                            npoint,
+                            radii,
+                            nsamples,
+                            mlps,
+                        }
+                    }
+                    _ => {
+                        return Err(config_error(
+                            format!("sa[{i}]"),
+                            "either radius + nsample + mlp (single scale) or radii + nsamples + mlps (multi scale)",
+                            "a mix or neither",
+                        ))
+                    }
+                }
+            };
+            sa.push(level);
+        }
+        let bn_eps = raw.bn_eps.unwrap_or(1e-5);
+        if !(bn_eps.is_finite() && bn_eps > 0.0) {
+            return Err(config_error("bn_eps", "a positive number", bn_eps.to_string()));
+        }
+        let chunk_bytes = raw.chunk_bytes.unwrap_or(DEFAULT_CHUNK_BYTES);
+        if chunk_bytes < 4096 {
+            return Err(config_error("chunk_bytes", "at least 4096", chunk_bytes.to_string()));
+        }
+        Ok(Config {
+            sa,
+            in_channels: raw.in_channels,
+            bn_eps,
+            chunk_bytes,
+        })
+    }
+
+    /// Width of the final feature.
+    pub fn out_channels(&self) -> usize {
+        self.sa.last().map_or(0, Level::out_channels)
+    }
+}
+
+/// One 1×1 conv with its batch norm folded in: `y = relu(W' x + b')`.
+struct ConvBn {
+    weight: Value,
+    bias: Value,
+}
+
+impl ConvBn {
+    fn new(
+        r: &mut WeightReader,
+        g: &mut Graph,
+        conv: &str,
+        bn: &str,
+        in_ch: usize,
+        out_ch: usize,
+        eps: f32,
+    ) -> Result<Self, ModelError> {
+        let w = r.read(&format!("{conv}.weight"), &[out_ch, in_ch, 1, 1]);
+        let b = r.read(&format!("{conv}.bias"), &[out_ch]);
+        let gamma = r.read(&format!("{bn}.weight"), &[out_ch]);
+        let beta = r.read(&format!("{bn}.bias"), &[out_ch]);
+        let mean = r.read(&format!("{bn}.running_mean"), &[out_ch]);
+        let var = r.read(&format!("{bn}.running_var"), &[out_ch]);
+        let folded = match (w, b, gamma, beta, mean, var) {
+            (Some(w), Some(b), Some(gamma), Some(beta), Some(mean), Some(var)) => {
+                let mut fw = vec![0f32; out_ch * in_ch];
+                let mut fb = vec![0f32; out_ch];
+                for o in 0..out_ch {
+                    let scale = gamma[o] as f64 / (var[o] as f64 + eps as f64).sqrt();
+                    for i in 0..in_ch {
+                        fw[o * in_ch + i] = (w[o * in_ch + i] as f64 * scale) as f32;
+                    }
+                    fb[o] = ((b[o] as f64 - mean[o] as f64) * scale + beta[o] as f64) as f32;
+                }
+                Some((fw, fb))
+            }
+            _ => None,
+        };
+        let (fw, fb) = folded.unzip();
+        Ok(ConvBn {
+            weight: g.weight_or_placeholder(&format!("{conv}.weight"), &[out_ch, in_ch], fw)?,
+            bias: g.weight_or_placeholder(&format!("{conv}.bias"), &[out_ch], fb)?,
+        })
+    }
+}
+
+/// A shared MLP: 1×1 conv + BN + ReLU layers, then a max over the neighbourhood.
+struct SharedMlp {
+    layers: Vec<ConvBn>,
+    widest: usize,
+}
+
+impl SharedMlp {
+    fn new(
+        r: &mut WeightReader,
+        g: &mut Graph,
+        (conv, bn): (&str, &str),
+        in_ch: usize,
+        widths: &[usize],
+        eps: f32,
+    ) -> Result<Self, ModelError> {
+        let mut layers = Vec::new();
+        let mut c = in_ch;
+        for (j, &w) in widths.iter().enumerate() {
+            layers.push(ConvBn::new(
+                r,
+                g,
+                &format!("{conv}.{j}"),
+                &format!("{bn}.{j}"),
+                c,
+                w,
+                eps,
+            )?);
+            c = w;
+        }
+        let widest = widths.iter().copied().chain([in_ch]).max().unwrap_or(in_ch);
+        Ok(SharedMlp { layers, widest })
+    }
+
+    /// `grouped (b, s, k, c_in)` → `(b, s, c_out)`.
+    fn forward(&self, g: &mut Graph, grouped: Value) -> Result<Value, ModelError> {
+        let mut x = grouped;
+        for l in &self.layers {
+            x = g.linear(x, l.weight, Some(l.bias), Activation::Relu)?;
+        }
+        Ok(g.reduce(ReduceOp::Max, x, 2, false)?)
+    }
+}
+
+/// A contiguous block of centroids processed at once: batch elements `b0..b0+nb`, and
+/// centroids `s0..s0+ns` of each.
+#[derive(Clone, Copy, Debug)]
+struct Chunk {
+    b0: usize,
+    nb: usize,
+    s0: usize,
+    ns: usize,
+}
+
+/// Splits `(batch, centroids)` so that `row_bytes × rows` of each chunk stays within budget.
+fn chunks(batch: usize, centroids: usize, bytes_per_centroid: u64, budget: u64) -> Vec<Chunk> {
+    let per_batch = bytes_per_centroid * centroids as u64;
+    let mut out = Vec::new();
+    if per_batch <= budget {
+        let step = ((budget / per_batch.max(1)) as usize).clamp(1, batch);
+        for b0 in (0..batch).step_by(step) {
+            out.push(Chunk {
+                b0,
+                nb: step.min(batch - b0),
+                s0: 0,
+                ns: centroids,
+            });
+        }
+    } else {
+        let step = ((budget / bytes_per_centroid.max(1)) as usize).max(1);
+        for b0 in 0..batch {
+            for s0 in (0..centroids).step_by(step) {
+                out.push(Chunk {
+                    b0,
+                    nb: 1,
+                    s0,
+                    ns: step.min(centroids - s0),
+                });
+            }
+        }
+    }
+    out
+}
+
+/// Runs `per_chunk` on every chunk and stitches the `(nb, ns, C)` results into `(B, S, C)`.
+fn chunked(
+    g: &mut Graph,
+    parts: &[Chunk],
+    mut per_chunk: impl FnMut(&mut Graph, Chunk) -> Result<Value, ModelError>,
+) -> Result<Value, ModelError> {
+    let mut by_batch: Vec<Value> = Vec::new();
+    let mut row: Vec<Value> = Vec::new();
+    for (i, &c) in parts.iter().enumerate() {
+        row.push(per_chunk(g, c)?);
+        let row_done = parts.get(i + 1).is_none_or(|n| n.s0 == 0);
+        if row_done {
+            let v = if row.len() == 1 { row[0] } else { g.concat(&row, 1)? };
+            by_batch.push(v);
+            row.clear();
+        }
+    }
+    Ok(if by_batch.len() == 1 {
+        by_batch[0]
+    } else {
+        g.concat(&by_batch, 0)?
+    })
+}
+
+struct Scale {
+    radius: f32,
+    nsample: usize,
+    mlp: SharedMlp,
+}
+
+enum Block {
+    Sampled {
+        npoint: usize,
+        scales: Vec<Scale>,
+        xyz_first: bool,
+    },
+    GroupAll {
+        mlp: SharedMlp,
+    },
+}
+
+/// What one level produced.
+pub struct LevelOutput {
+    /// Centroids `(B, S, 3)` (zeros for group-all, as in yanx27).
+    pub xyz: Value,
+    /// Features `(B, S, C)`.
+    pub features: Value,
+    /// Farthest-point-sampling indices `(B, S)` (i32); `None` for group-all.
+    pub indices: Option<Value>,
+}
+
+/// The encoder, with every level's parameters loaded.
+pub struct PointNet2 {
+    blocks: Vec<Block>,
+    chunk_bytes: u64,
+}
+
+impl PointNet2 {
+    /// Loads the parameters of every level (keys `{prefix}sa{i}.…`).
+    pub fn new(r: &mut WeightReader, g: &mut Graph, prefix: &str, cfg: &Config) -> Result<Self, ModelError> {
+        r.ignore_suffix("num_batches_tracked");
+        let mut blocks = Vec::new();
+        let mut c = cfg.in_channels;
+        for (i, level) in cfg.sa.iter().enumerate() {
+            let p = format!("{prefix}sa{}", i + 1);
+            let block = match level {
+                Level::SingleScale {
+                    npoint,
+                    radius,
+                    nsample,
+                    mlp,
+                } => Block::Sampled {
+                    npoint: *npoint,
+                    scales: vec![Scale {
+                        radius: *radius,
+                        nsample: *nsample,
+                        mlp: SharedMlp::new(
+                            r,
+                            g,
+                            (&format!("{p}.mlp_convs"), &format!("{p}.mlp_bns")),
+                            c + 3,
+                            mlp,
+                            cfg.bn_eps,
+                        )?,
+                    }],
+                    xyz_first: true,
+                },
+                Level::MultiScale {
+                    npoint,
+                    radii,
+                    nsamples,
+                    mlps,
+                } => {
+                    let mut scales = Vec::new();
+                    for s in 0..radii.len() {
+                        scales.push(Scale {
+                            radius: radii[s],
+                            nsample: nsamples[s],
+                            mlp: SharedMlp::new(
+                                r,
+                                g,
+                                (&format!("{p}.conv_blocks.{s}"), &format!("{p}.bn_blocks.{s}")),
+                                c + 3,
+                                &mlps[s],
+                                cfg.bn_eps,
+                            )?,
+                        });
+                    }
+                    Block::Sampled {
+                        npoint: *npoint,
+                        scales,
+                        xyz_first: false,
+                    }
+                }
+                Level::GroupAll { mlp } => Block::GroupAll {
+                    mlp: SharedMlp::new(
+                        r,
+                        g,
+                        (&format!("{p}.mlp_convs"), &format!("{p}.mlp_bns")),
+                        c + 3,
+                        mlp,
+                        cfg.bn_eps,
+                    )?,
+                },
+            };
+            blocks.push(block);
+            c = level.out_channels();
+        }
+        Ok(PointNet2 {
+            blocks,
+            chunk_bytes: cfg.chunk_bytes,
+        })
+    }
+
+    /// Runs every level: `points (B, N, 3)`, `features (B, N, C_in)` → one output per level.
+    pub fn forward(
+        &self,
+        g: &mut Graph,
+        points: Value,
+        features: Option<Value>,
+    ) -> Result<Vec<LevelOutput>, ModelError> {
+        let mut xyz = points;
+        let mut feats = features;
+        let mut outs = Vec::new();
+        for (i, block) in self.blocks.iter().enumerate() {
+            g.push_scope(&format!("sa{}", i + 1));
+            let out = self.level(g, block, xyz, feats);
+            g.pop_scope();
+            let out = out?;
+            xyz = out.xyz;
+            feats = Some(out.features);
+            outs.push(out);
+        }
+        Ok(outs)
+    }
+
+    fn level(&self, g: &mut Graph, block: &Block, xyz: Value, feats: Option<Value>) -> Result<LevelOutput, ModelError> {
+        let (batch, n) = (g.shape(xyz)[0], g.shape(xyz)[1]);
+        let feat_ch = feats.map_or(0, |f| g.shape(f)[2]);
+        match block {
+            Block::Sampled {
+                npoint,
+                scales,
+                xyz_first,
+            } => {
+                let indices = g.farthest_point_sample(xyz, *npoint)?;
+                let centroids = g.gather_rows(xyz, indices)?;
+                let mut per_scale = Vec::new();
+                for sc in scales {
+                    let index = g.ball_query(xyz, centroids, sc.radius, sc.nsample)?;
+                    let bytes = (sc.nsample * sc.mlp.widest.max(feat_ch + 3) * 4) as u64;
+                    let parts = chunks(batch, *npoint, bytes, self.chunk_bytes);
+                    let f = chunked(g, &parts, |g, c| {
+                        let p = g.narrow(xyz, 0, c.b0, c.nb)?;
+                        let fv = feats.map(|f| g.narrow(f, 0, c.b0, c.nb)).transpose()?;
+                        let cv = g.narrow(centroids, 0, c.b0, c.nb)?;
+                        let cv = g.narrow(cv, 1, c.s0, c.ns)?;
+                        let iv = g.narrow(index, 0, c.b0, c.nb)?;
+                        let iv = g.narrow(iv, 1, c.s0, c.ns)?;
+                        let grouped = g.group_points(p, cv, iv, fv, *xyz_first)?;
+                        sc.mlp.forward(g, grouped)
+                    })?;
+                    per_scale.push(f);
+                }
+                let features = if per_scale.len() == 1 {
+                    per_scale[0]
+                } else {
+                    g.concat(&per_scale, 2)?
+                };
+                Ok(LevelOutput {
+                    xyz: centroids,
+                    features,
+                    indices: Some(indices),
+                })
+            }
+            Block::GroupAll { mlp } => {
+                let grouped = match feats {
+                    Some(f) => g.concat(&[xyz, f], 2)?,
+                    None => xyz,
+                };
+                let grouped = g.reshape(grouped, &[batch as isize, 1, n as isize, (feat_ch + 3) as isize])?;
+                // Chunks of whole clouds; a cloud too large on its own is split into runs of
+                // points whose maxima are maxed again.
+                let bytes = (n * mlp.widest * 4) as u64;
+                let parts = chunks(batch, n, (mlp.widest * 4) as u64, self.chunk_bytes);
+                let features = chunked(g, &parts, |g, c| {
+                    let v = g.narrow(grouped, 0, c.b0, c.nb)?;
+                    let v = g.narrow(v, 2, c.s0, c.ns)?;
+                    mlp.forward(g, v)
+                })?;
+                let features = if bytes > self.chunk_bytes {
+                    g.reduce(ReduceOp::Max, features, 1, true)?
+                } else {
+                    features
+                };
+                let zeros = g.weight("sa_xyz_origin", &[batch, 1, 3], vec![0.0; batch * 3])?;
+                Ok(LevelOutput {
+                    xyz: zeros,
+                    features,
+                    indices: None,
+                })
+            }
+        }
+    }
+}
+
+/// Reads `points (B, N, 3)` and, when `in_channels > 0`, `features (B, N, in_channels)`.
+fn input_shapes(
+    cfg: &Config,
+    inputs: &HashMap<String, Vec<usize>>,
+) -> Result<(Vec<usize>, Option<Vec<usize>>), ModelError> {
+    let p = input_shape("pointnet2", inputs, "points", "(B, N, 3)")?.to_vec();
+    if p.len() != 3 || p[2] != 3 || p[0] == 0 || p[1] == 0 {
+        return Err(ModelError::Input {
+            model: "pointnet2",
+            name: "points".into(),
+            expected: "(B, N, 3) with B, N ≥ 1".into(),
+            found: format!("{p:?}"),
+        });
+    }
+    let f = if cfg.in_channels > 0 {
+        let expected = format!("({}, {}, {})", p[0], p[1], cfg.in_channels);
+        let f = input_shape("pointnet2", inputs, "features", &expected)?.to_vec();
+        if f != [p[0], p[1], cfg.in_channels] {
+            return Err(ModelError::Input {
+                model: "pointnet2",
+                name: "features".into(),
+                expected,
+                found: format!("{f:?}"),
+            });
+        }
+        Some(f)
+    } else {
+        None
+    };
+    Ok((p, f))
+}
+
+pub(crate) fn expected_weights(
+    cfg: &Config,
+    empty: &Weights,
+    _inputs: &HashMap<String, Vec<usize>>,
+) -> Result<Vec<(String, Vec<usize>)>, ModelError> {
+    let mut g = Graph::new();
+    let mut r = WeightReader::new(empty, "pointnet2");
+    PointNet2::new(&mut r, &mut g, "", cfg)?;
+    Ok(r.missing().to_vec())
+}
+
+/// The runner's graph: inputs `points (B, N, 3)` and, with `in_channels > 0`,
+/// `features (B, N, C)`; outputs `global_feature (B, C_last)` (the last level's features
+/// max-pooled over its centroids, i.e. the group-all feature itself) and per level `i`
+/// (from 1) `sa{i}_xyz`, `sa{i}_features` and, for sampled levels, `sa{i}_indices`.
+pub fn build_graph(cfg: &Config, weights: &Weights, inputs: &HashMap<String, Vec<usize>>) -> Result<Graph, ModelError> {
+    let (ps, fs) = input_shapes(cfg, inputs)?;
+    let mut g = Graph::new();
+    let points = g.input("points", &ps)?;
+    let features = fs.map(|f| g.input("features", &f)).transpose()?;
+    let mut r = WeightReader::new(weights, "pointnet2");
+    let net = PointNet2::new(&mut r, &mut g, "", cfg)?;
+    r.finish()?;
+    let outs = net.forward(&mut g, points, features)?;
+    for (i, o) in outs.iter().enumerate() {
+        g.output(&format!("sa{}_xyz", i + 1), o.xyz)?;
+        g.output(&format!("sa{}_features", i + 1), o.features)?;
+        if let Some(idx) = o.indices {
+            g.output(&format!("sa{}_indices", i + 1), idx)?;
+        }
+    }
+    let last = outs.last().expect("config has at least one level").features;
+    let global = g.reduce(ReduceOp::Max, last, 1, false)?;
+    g.output("global_feature", global)?;
+    Ok(g)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parses_the_issue_config() {
+        let v = serde_json::json!({"sa": [
+            {"npoint": 512, "radius": 0.2, "nsample": 32, "mlp": [64, 64, 128]},
+            {"npoint": 128, "radius": 0.4, "nsample": 64, "mlp": [128, 128, 256]},
+            {"group_all": true, "mlp": [256, 512, 1024]}], "in_channels": 0});
+        assert_eq!(Config::from_json(&v).unwrap(), Config::lifnet());
+    }
+
+    #[test]
+    fn rejects_bad_levels() {
+        for bad in [
+            serde_json::json!({"sa": []}),
+            serde_json::json!({"sa": [{"npoint": 4, "radius": 0.2, "nsample": 4}]}),
+            serde_json::json!({"sa": [{"npoint": 4, "radius": -1.0, "nsample": 4, "mlp": [8]}]}),
+            serde_json::json!({"sa": [{"npoint": 4, "radii": [0.1], "nsamples": [4, 8], "mlps": [[8]]}]}),
+            serde_json::json!({"sa": [{"group_all": true, "npoint": 3, "mlp": [8]}]}),
+            serde_json::json!({"sa": [{"group_all": true, "mlp": [8]}], "typo": 1}),
+        ] {
+            assert!(
+                matches!(Config::from_json(&bad), Err(ModelError::Config { .. })),
+                "{bad}"
+            );
+        }
+    }
+
+    #[test]
+    fn keys_follow_yanx27() {
+        let v = serde_json::json!({"sa": [
+            {"npoint": 8, "radii": [0.1, 0.2], "nsamples": [4, 8], "mlps": [[8], [16, 16]]},
+            {"group_all": true, "mlp": [32]}]});
+        let keys = expected_weights(
+            &Config::from_json(&v).unwrap(),
+            &Weights::from_f32(vec![]).unwrap(),
+            &HashMap::new(),
+        )
+        .unwrap();
+        let names: Vec<&str> = keys.iter().map(|(k, _)| k.as_str()).collect();
+        assert!(names.contains(&"sa1.conv_blocks.1.1.weight"));
+        assert!(names.contains(&"sa1.bn_blocks.0.0.running_var"));
+        let last = keys.iter().find(|(k, _)| k == "sa2.mlp_convs.0.weight").unwrap();
+        // 8 + 16 channels from the two scales, + 3 coordinates.
+        assert_eq!(last.1, vec![32, 27, 1, 1]);
+    }
+
+    #[test]
+    fn chunks_cover_everything_once() {
+        for (batch, s, per, budget) in [(32, 128, 1000, 1_000_000), (3, 100, 50_000, 1_000_000), (1, 7, 10, 25)] {
+            let parts = chunks(batch, s, per, budget);
+            let total: usize = parts.iter().map(|c| c.nb * c.ns).sum();
+            assert_eq!(total, batch * s);
+            assert!(parts
+                .iter()
+                .all(|c| c.nb * c.ns * per as usize <= budget as usize || c.nb * c.ns == 1));
+        }
+    }
+}

@@ -1,0 +1,553 @@
+//! SMPL body model forward (`smplx.lbs.lbs`) as a graph: shape blend shapes, joints
+//! regressed from the shaped mesh, rotations, pose blend shapes, the kinematic chain and
+//! linear blend skinning, all on the GPU.
+//!
+//! The model file is a safetensors file written by `tools/convert_smpl.py` with keys
+//! `v_template (V, 3)`, `shapedirs (V, 3, Bs)`, `posedirs (V, 3, 9(J−1))`,
+//! `J_regressor (J, V)`, `weights (V, J)`, `parents (J,)` (i32, root −1) and `faces (F, 3)`
+//! (i32, for export; the graph does not read it), optionally `J_regressor_extra (J', V)`
+//! (e.g. SPIN's H36M regressor). Nothing assumes 6890 vertices or 24 joints.
+//!
+//! # Outputs
+//! - `vertices (B, V, 3)`: skinned, plus `transl`.
+//! - `joints (B, J + E, 3)`: the chain's posed joints followed by `E` vertex joints (smplx's
+//!   `vertex_joint_selector`: with the default `"smplh"` set and a 6890-vertex model, 45
+//!   joints exactly as `smplx.SMPL.forward`), plus `transl`.
+//! - `keypoints_coco17 (B, 17, 3)`: COCO order, when the smplh vertex joints are present.
+//! - `joints_extra (B, J', 3)`: `J_regressor_extra · vertices`, when the file has one.
+
+use std::collections::HashMap;
+
+use posefuse_engine::{Graph, Rot6dLayout, Value, WeightReader, Weights, MAX_SKIN_JOINTS};
+use serde::Deserialize;
+
+use crate::{input_shape, ModelError};
+
+/// smplx's `vertex_ids['smplh']` in `VertexJointSelector` order: nose, right eye, left eye,
+/// right ear, left ear; left big toe, small toe, heel; right big toe, small toe, heel;
+/// left thumb, index, middle, ring, pinky tips; right ones.
+pub const SMPLH_VERTEX_JOINTS: [i32; 21] = [
+    332, 6260, 2800, 4071, 583, 3216, 3226, 3387, 6617, 6624, 6787, 2746, 2319, 2445, 2556, 2673, 6191, 5782, 5905,
+    6016, 6133,
+];
+
+/// COCO-17 (nose, eyes, ears, shoulders, elbows, wrists, hips, knees, ankles) as indices
+/// into the 45 smplx joints.
+pub const COCO17_FROM_SMPL45: [i32; 17] = [24, 26, 25, 28, 27, 16, 17, 18, 19, 20, 21, 1, 2, 4, 5, 7, 8];
+
+/// How poses are given.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PoseFormat {
+    /// Axis-angle: `global_orient (B, 3)`, `body_pose (B, 3(J−1))`.
+    AxisAngle,
+    /// Rotation matrices: `global_orient (B, 1, 3, 3)`, `body_pose (B, J−1, 3, 3)`.
+    RotationMatrix,
+    /// 6-D rotations: `global_orient (B, 6)`, `body_pose (B, 6(J−1))`.
+    Rot6d(Rot6dLayout),
+}
+
+impl PoseFormat {
+    fn width(self) -> usize {
+        match self {
+            PoseFormat::AxisAngle => 3,
+            PoseFormat::RotationMatrix => 9,
+            PoseFormat::Rot6d(_) => 6,
+        }
+    }
+}
+
+/// Which vertices become extra joints.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum VertexJoints {
+    /// [`SMPLH_VERTEX_JOINTS`] when the model has 6890 vertices, none otherwise.
+    SmplhIfFits,
+    /// No vertex joints (`joints` is the chain only).
+    None,
+    /// These vertex indices, in order.
+    Custom(Vec<i32>),
+}
+
+/// SMPL configuration (the runner's JSON).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Config {
+    /// Shape coefficients used (at most the file's).
+    pub num_betas: usize,
+    /// Pose input format.
+    pub pose_format: PoseFormat,
+    /// Extra vertex joints.
+    pub vertex_joints: VertexJoints,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Config {
+            num_betas: 10,
+            pose_format: PoseFormat::AxisAngle,
+            vertex_joints: VertexJoints::SmplhIfFits,
+        }
+    }
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ConfigJson {
+    num_betas: Option<usize>,
+    pose_format: Option<String>,
+    rot6d_layout: Option<String>,
+    vertex_joints: Option<serde_json::Value>,
+}
+
+fn config_error(what: &str, expected: &str, found: impl Into<String>) -> ModelError {
+    ModelError::Config {
+        model: "smpl",
+        what: what.into(),
+        expected: expected.into(),
+        found: found.into(),
+    }
+}
+
+impl Config {
+    /// Parses `{"num_betas": 10, "pose_format": "axis_angle" | "rotmat" | "rot6d",
+    /// "rot6d_layout": "hmr2" | "spin", "vertex_joints": "smplh" | "none" | [ids]}`.
+    pub fn from_json(v: &serde_json::Value) -> Result<Self, ModelError> {
+        let raw: ConfigJson =
+            serde_json::from_value(v.clone()).map_err(|e| config_error("JSON", "the smpl config", e.to_string()))?;
+        let layout = match raw.rot6d_layout.as_deref() {
+            None | Some("hmr2") => Rot6dLayout::Hmr2,
+            Some("spin") => Rot6dLayout::Spin,
+            Some(other) => return Err(config_error("rot6d_layout", "\"hmr2\" or \"spin\"", other)),
+        };
+        let pose_format = match raw.pose_format.as_deref() {
+            None | Some("axis_angle") => PoseFormat::AxisAngle,
+            Some("rotmat") => PoseFormat::RotationMatrix,
+            Some("rot6d") => PoseFormat::Rot6d(layout),
+            Some(other) => {
+                return Err(config_error(
+                    "pose_format",
+                    "\"axis_angle\", \"rotmat\" or \"rot6d\"",
+                    other,
+                ))
+            }
+        };
+        let vertex_joints = match &raw.vertex_joints {
+            None => VertexJoints::SmplhIfFits,
+            Some(serde_json::Value::String(s)) if s == "smplh" => VertexJoints::SmplhIfFits,
+            Some(serde_json::Value::String(s)) if s == "none" => VertexJoints::None,
+            Some(v @ serde_json::Value::Array(_)) => VertexJoints::Custom(
+                serde_json::from_value::<Vec<i32>>(v.clone())
+                    .map_err(|e| config_error("vertex_joints", "a list of vertex indices", e.to_string()))?,
+            ),
+            Some(other) => {
+                return Err(config_error(
+                    "vertex_joints",
+                    "\"smplh\", \"none\" or a list of vertex indices",
+                    other.to_string(),
+                ))
+            }
+        };
+        let num_betas = raw.num_betas.unwrap_or(10);
+        if num_betas == 0 {
+            return Err(config_error("num_betas", "at least 1", "0"));
+        }
+        Ok(Config {
+            num_betas,
+            pose_format,
+            vertex_joints,
+        })
+    }
+}
+
+/// Sizes read from a model file.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ModelSize {
+    /// Vertices.
+    pub vertices: usize,
+    /// Skeleton joints.
+    pub joints: usize,
+    /// Shape components in the file.
+    pub shape_components: usize,
+}
+
+fn weights_error(what: &str, expected: impl Into<String>, found: impl Into<String>) -> ModelError {
+    config_error(what, &expected.into(), found)
+}
+
+/// Reads and checks the model file's sizes and kinematic tree.
+pub fn model_size(weights: &Weights) -> Result<(ModelSize, Vec<i32>), ModelError> {
+    let shape = |k: &str| -> Result<Vec<usize>, ModelError> {
+        weights
+            .shape(k)
+            .map(<[usize]>::to_vec)
+            .ok_or_else(|| weights_error(k, "a tensor in the SMPL model file (tools/convert_smpl.py)", "missing"))
+    };
+    let vt = shape("v_template")?;
+    let jr = shape("J_regressor")?;
+    let sd = shape("shapedirs")?;
+    if vt.len() != 2 || vt[1] != 3 || jr.len() != 2 || jr[1] != vt[0] || sd.len() != 3 || sd[..2] != vt[..] {
+        return Err(weights_error(
+            "v_template / J_regressor / shapedirs",
+            "(V, 3) / (J, V) / (V, 3, Bs)",
+            format!("{vt:?} / {jr:?} / {sd:?}"),
+        ));
+    }
+    let size = ModelSize {
+        vertices: vt[0],
+        joints: jr[0],
+        shape_components: sd[2],
+    };
+    let (ps, parents) = weights.i32("parents")?;
+    if ps != [size.joints] {
+        return Err(weights_error(
+            "parents",
+            format!("({},)", size.joints),
+            format!("{ps:?}"),
+        ));
+    }
+    for (i, &p) in parents.iter().enumerate() {
+        let ok = if i == 0 { p == -1 } else { p >= 0 && (p as usize) < i };
+        if !ok {
+            return Err(weights_error(
+                "parents",
+                "root −1 at index 0 and every other parent before its child",
+                format!("parents[{i}] = {p}"),
+            ));
+        }
+    }
+    if size.joints > MAX_SKIN_JOINTS {
+        return Err(weights_error(
+            "joints",
+            format!("at most {MAX_SKIN_JOINTS}"),
+            size.joints.to_string(),
+        ));
+    }
+    Ok((size, parents))
+}
+
+/// The loaded body model.
+pub struct Smpl {
+    size: ModelSize,
+    num_betas: usize,
+    shape_basis: Value,
+    template: Value,
+    regressor: Value,
+    pose_basis: Value,
+    skin_weights: Value,
+    parents: Value,
+    identity: Value,
+    vertex_joints: Option<Value>,
+    vertex_joint_count: usize,
+    coco: Option<Value>,
+    extra_regressor: Option<(Value, usize)>,
+}
+
+impl Smpl {
+    /// Loads the model's tensors (`weights` is the converted model file).
+    pub fn new(r: &mut WeightReader, g: &mut Graph, weights: &Weights, cfg: &Config) -> Result<Self, ModelError> {
+        let (size, parents) = model_size(weights)?;
+        let ModelSize {
+            vertices: v,
+            joints: j,
+            shape_components: bs,
+        } = size;
+        if cfg.num_betas > bs {
+            return Err(config_error(
+                "num_betas",
+                &format!("at most the model's {bs} shape components"),
+                cfg.num_betas.to_string(),
+            ));
+        }
+        let nb = cfg.num_betas;
+        r.ignore_prefix("faces");
+        r.ignore_prefix("parents");
+        let shape = r.read("shapedirs", &[v, 3, bs]).map(|sd| {
+            let mut out = Vec::with_capacity(v * 3 * nb);
+            for row in sd.chunks(bs) {
+                out.extend_from_slice(&row[..nb]);
+            }
+            out
+        });
+        let shape_basis = g.weight_or_placeholder("shapedirs", &[v * 3, nb], shape)?;
+        let t = r.read("v_template", &[v, 3]);
+        let template = g.weight_or_placeholder("v_template", &[v * 3], t)?;
+        let jr = r.read("J_regressor", &[j, v]);
+        let regressor = g.weight_or_placeholder("J_regressor", &[j, v], jr)?;
+        let p = 9 * (j - 1);
+        let pd = r.read("posedirs", &[v, 3, p]);
+        let pose_basis = g.weight_or_placeholder("posedirs", &[v * 3, p], pd)?;
+        let w = r.read("weights", &[v, j]);
+        let skin_weights = g.weight_or_placeholder("weights", &[v, j], w)?;
+        let parents = g.constant_i32("parents", &[j], parents)?;
+        let eye = vec![1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0];
+        let identity = g.weight("identity", &[1, 1, 3, 3], eye)?;
+
+        let ids: Vec<i32> = match &cfg.vertex_joints {
+            VertexJoints::SmplhIfFits if v == 6890 => SMPLH_VERTEX_JOINTS.to_vec(),
+            VertexJoints::SmplhIfFits | VertexJoints::None => Vec::new(),
+            VertexJoints::Custom(ids) => ids.clone(),
+        };
+        if let Some(bad) = ids.iter().find(|&&i| i < 0 || i as usize >= v) {
+            return Err(config_error(
+                "vertex_joints",
+                &format!("vertex indices in [0, {v})"),
+                bad.to_string(),
+            ));
+        }
+        let smplh = v == 6890 && ids == SMPLH_VERTEX_JOINTS;
+        let vertex_joint_count = ids.len();
+        let vertex_joints = (!ids.is_empty())
+            .then(|| g.constant_i32("vertex_joints", &[ids.len()], ids))
+            .transpose()?;
+        let coco = (smplh && j == 24)
+            .then(|| g.constant_i32("coco17", &[17], COCO17_FROM_SMPL45.to_vec()))
+            .transpose()?;
+        let extra_regressor = match r.shape_of("J_regressor_extra").map(<[usize]>::to_vec) {
+            Some(s) => {
+                let rows = s.first().copied().unwrap_or(0);
+                let data = r.read("J_regressor_extra", &[rows, v]);
+                Some((
+                    g.weight_or_placeholder("J_regressor_extra", &[rows.max(1), v], data)?,
+                    rows,
+                ))
+            }
+            None => None,
+        };
+        Ok(Smpl {
+            size,
+            num_betas: nb,
+            shape_basis,
+            template,
+            regressor,
+            pose_basis,
+            skin_weights,
+            parents,
+            identity,
+            vertex_joints,
+            vertex_joint_count,
+            coco,
+            extra_regressor,
+        })
+    }
+
+    /// Model sizes.
+    pub fn size(&self) -> ModelSize {
+        self.size
+    }
+
+    /// Joints in the `joints` output (chain + vertex joints).
+    pub fn output_joints(&self) -> usize {
+        self.size.joints + self.vertex_joint_count
+    }
+
+    /// The forward pass. `rotations (B, J, w)` holds the global orientation followed by the
+    /// body pose in `format` (`w` = 3, 9 or 6).
+    pub fn forward(
+        &self,
+        g: &mut Graph,
+        betas: Value,
+        rotations: Value,
+        format: PoseFormat,
+        translation: Option<Value>,
+    ) -> Result<SmplOutput, ModelError> {
+        let ModelSize {
+            vertices: v, joints: j, ..
+        } = self.size;
+        let batch = g.shape(betas)[0];
+        let (b, vi, ji) = (batch as isize, v as isize, j as isize);
+        // v_shaped = v_template + betas · shapedirs (the template rides in as the bias).
+        let shaped = g.linear(
+            betas,
+            self.shape_basis,
+            Some(self.template),
+            posefuse_engine::Activation::None,
+        )?;
+        let shaped = g.reshape(shaped, &[b, vi, 3])?;
+        let rest_joints = g.matmul(self.regressor, shaped)?;
+        let rot = match format {
+            PoseFormat::AxisAngle => g.axis_angle_to_matrix(rotations)?,
+            PoseFormat::Rot6d(layout) => g.rot6d_to_matrix(rotations, layout)?,
+            PoseFormat::RotationMatrix => g.reshape(rotations, &[b, ji, 3, 3])?,
+        };
+        let body = g.narrow(rot, 1, 1, j - 1)?;
+        let feature = g.sub(body, self.identity)?;
+        let feature = g.reshape(feature, &[b, 9 * (ji - 1)])?;
+        let offsets = g.linear(feature, self.pose_basis, None, posefuse_engine::Activation::None)?;
+        let offsets = g.reshape(offsets, &[b, vi, 3])?;
+        let posed = g.add(shaped, offsets)?;
+        let transforms = g.rigid_transforms(rot, rest_joints, self.parents)?;
+        let vertices = g.skin_vertices(posed, self.skin_weights, transforms, translation)?;
+        let mut joints = g.posed_joints(rot, rest_joints, self.parents)?;
+        if let Some(t) = translation {
+            let t = g.reshape(t, &[b, 1, 3])?;
+            joints = g.add(joints, t)?;
+        }
+        if let Some(ids) = self.vertex_joints {
+            let extra = g.index_select(vertices, 1, ids)?;
+            joints = g.concat(&[joints, extra], 1)?;
+        }
+        let coco = self.coco.map(|ids| g.index_select(joints, 1, ids)).transpose()?;
+        let extra = self
+            .extra_regressor
+            .map(|(reg, _)| g.matmul(reg, vertices))
+            .transpose()?;
+        let _ = self.num_betas;
+        Ok(SmplOutput {
+            vertices,
+            joints,
+            coco17: coco,
+            joints_extra: extra,
+        })
+    }
+}
+
+/// Values the forward pass produced.
+pub struct SmplOutput {
+    /// `(B, V, 3)`.
+    pub vertices: Value,
+    /// `(B, J + E, 3)`.
+    pub joints: Value,
+    /// `(B, 17, 3)` when available.
+    pub coco17: Option<Value>,
+    /// `(B, J', 3)` when the model file has `J_regressor_extra`.
+    pub joints_extra: Option<Value>,
+}
+
+/// Checks an input's shape: leading `batch`, then `per_batch` numbers in any layout.
+fn pose_input(
+    inputs: &HashMap<String, Vec<usize>>,
+    name: &str,
+    batch: usize,
+    rows: usize,
+    format: PoseFormat,
+    canonical: &str,
+) -> Result<(), ModelError> {
+    let s = input_shape("smpl", inputs, name, canonical)?;
+    let per: usize = s.iter().skip(1).product();
+    if s.len() < 2 || s[0] != batch || per != rows * format.width() {
+        return Err(ModelError::Input {
+            model: "smpl",
+            name: name.into(),
+            expected: canonical.into(),
+            found: format!("{s:?}"),
+        });
+    }
+    Ok(())
+}
+
+fn canonical_shapes(format: PoseFormat, batch: usize, joints: usize) -> (String, String) {
+    let body = joints - 1;
+    match format {
+        PoseFormat::AxisAngle => (format!("({batch}, 3)"), format!("({batch}, {})", 3 * body)),
+        PoseFormat::RotationMatrix => (format!("({batch}, 1, 3, 3)"), format!("({batch}, {body}, 3, 3)")),
+        PoseFormat::Rot6d(_) => (format!("({batch}, 6)"), format!("({batch}, {})", 6 * body)),
+    }
+}
+
+pub(crate) fn expected_weights(weights: &Weights, cfg: &Config) -> Result<Vec<(String, Vec<usize>)>, ModelError> {
+    let (size, _) = model_size(weights)?;
+    let mut g = Graph::new();
+    let empty = Weights::from_f32(Vec::new())?;
+    let mut r = WeightReader::new(&empty, "smpl");
+    let _ = Smpl::new(&mut r, &mut g, weights, cfg)?;
+    let _ = size;
+    Ok(r.missing().to_vec())
+}
+
+/// The runner's graph: inputs `betas (B, nb)`, `global_orient`, `body_pose` (shapes per
+/// format, see [`PoseFormat`]) and optional `transl (B, 3)`; outputs as in the module docs.
+pub fn build_graph(cfg: &Config, weights: &Weights, inputs: &HashMap<String, Vec<usize>>) -> Result<Graph, ModelError> {
+    let (size, _) = model_size(weights)?;
+    let nb = cfg.num_betas;
+    let bs = input_shape("smpl", inputs, "betas", &format!("(B, {nb})"))?.to_vec();
+    if bs.len() != 2 || bs[1] != nb || bs[0] == 0 {
+        return Err(ModelError::Input {
+            model: "smpl",
+            name: "betas".into(),
+            expected: format!("(B, {nb}) with B ≥ 1"),
+            found: format!("{bs:?}"),
+        });
+    }
+    let batch = bs[0];
+    let (go, bp) = canonical_shapes(cfg.pose_format, batch, size.joints);
+    pose_input(inputs, "global_orient", batch, 1, cfg.pose_format, &go)?;
+    pose_input(inputs, "body_pose", batch, size.joints - 1, cfg.pose_format, &bp)?;
+    let mut g = Graph::new();
+    let betas = g.input("betas", &bs)?;
+    let global = g.input("global_orient", &inputs["global_orient"])?;
+    let body = g.input("body_pose", &inputs["body_pose"])?;
+    let translation = match inputs.get("transl") {
+        Some(t) if t[..] == [batch, 3] => Some(g.input("transl", t)?),
+        Some(t) => {
+            return Err(ModelError::Input {
+                model: "smpl",
+                name: "transl".into(),
+                expected: format!("({batch}, 3)"),
+                found: format!("{t:?}"),
+            })
+        }
+        None => None,
+    };
+    let w = cfg.pose_format.width() as isize;
+    let global = g.reshape(global, &[batch as isize, 1, w])?;
+    let body = g.reshape(body, &[batch as isize, size.joints as isize - 1, w])?;
+    let rotations = g.concat(&[global, body], 1)?;
+    let mut r = WeightReader::new(weights, "smpl");
+    let model = Smpl::new(&mut r, &mut g, weights, cfg)?;
+    r.finish()?;
+    let out = model.forward(&mut g, betas, rotations, cfg.pose_format, translation)?;
+    g.output("vertices", out.vertices)?;
+    g.output("joints", out.joints)?;
+    if let Some(c) = out.coco17 {
+        g.output("keypoints_coco17", c)?;
+    }
+    if let Some(e) = out.joints_extra {
+        g.output("joints_extra", e)?;
+    }
+    Ok(g)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn config_defaults_and_errors() {
+        assert_eq!(Config::from_json(&serde_json::json!({})).unwrap(), Config::default());
+        let c = Config::from_json(&serde_json::json!({"pose_format": "rot6d", "rot6d_layout": "spin"})).unwrap();
+        assert_eq!(c.pose_format, PoseFormat::Rot6d(Rot6dLayout::Spin));
+        for bad in [
+            serde_json::json!({"pose_format": "quaternion"}),
+            serde_json::json!({"num_betas": 0}),
+            serde_json::json!({"vertex_joints": 3}),
+            serde_json::json!({"typo": 1}),
+        ] {
+            assert!(
+                matches!(Config::from_json(&bad), Err(ModelError::Config { .. })),
+                "{bad}"
+            );
+        }
+    }
+
+    fn tiny_model(parents: Vec<i32>) -> Weights {
+        let j = parents.len();
+        let v = 5;
+        Weights::from_f32_i32(
+            vec![
+                ("v_template".into(), vec![v, 3], vec![0.0; v * 3]),
+                ("shapedirs".into(), vec![v, 3, 2], vec![0.0; v * 6]),
+                ("posedirs".into(), vec![v, 3, 9 * (j - 1)], vec![0.0; v * 27 * (j - 1)]),
+                ("J_regressor".into(), vec![j, v], vec![0.0; j * v]),
+                ("weights".into(), vec![v, j], vec![0.0; j * v]),
+            ],
+            vec![("parents".into(), vec![j], parents)],
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn rejects_bad_trees() {
+        assert!(model_size(&tiny_model(vec![-1, 0, 1])).is_ok());
+        for bad in [vec![0, 0, 1], vec![-1, 2, 0], vec![-1, -1, 0]] {
+            assert!(matches!(model_size(&tiny_model(bad)), Err(ModelError::Config { .. })));
+        }
+    }
+}

@@ -1,0 +1,214 @@
+// PointNet++ sampling and grouping on channels-last point clouds (B, N, 3).
+// Squared distances are (dx*dx + dy*dy) + dz*dz everywhere so that the three kernels agree
+// with each other and with the reference on which point is nearer or inside a ball.
+
+struct SampleParams {
+    batch: u32,
+    n: u32,
+    npoint: u32,
+    // 1: distances live in workgroup memory (n <= RESIDENT_CAP); 0: in `scratch`.
+    resident: u32,
+    points_offset: u32,
+    out_offset: u32,
+    scratch_offset: u32,
+    _pad: u32,
+}
+
+const WG: u32 = 256u;
+const RESIDENT_CAP: u32 = 3072u;
+
+@group(0) @binding(0) var<uniform> sample_params: SampleParams;
+@group(0) @binding(1) var<storage, read> sample_points: array<f32>;
+@group(0) @binding(2) var<storage, read_write> sample_scratch: array<f32>;
+@group(0) @binding(3) var<storage, read_write> sample_out: array<i32>;
+
+var<workgroup> resident_distance: array<f32, RESIDENT_CAP>;
+var<workgroup> best_distance: array<f32, WG>;
+var<workgroup> best_index: array<u32, WG>;
+
+fn squared_distance(ax: f32, ay: f32, az: f32, bx: f32, by: f32, bz: f32) -> f32 {
+    let dx = ax - bx;
+    let dy = ay - by;
+    let dz = az - bz;
+    return (dx * dx + dy * dy) + dz * dz;
+}
+
+// One workgroup per batch element walks all npoint steps, so the running minimum distances
+// never leave the workgroup (or its scratch row) and there is one dispatch in total.
+@compute @workgroup_size(256)
+fn farthest_point_sample(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                         @builtin(local_invocation_index) lid: u32) {
+    let b = wid.x + wid.y * nwg.x;
+    if (b >= sample_params.batch) {
+        return;
+    }
+    let n = sample_params.n;
+    let base = sample_params.points_offset + b * n * 3u;
+    let scratch_base = sample_params.scratch_offset + b * n;
+    let out_base = sample_params.out_offset + b * sample_params.npoint;
+    let resident = sample_params.resident == 1u;
+    let far = bitcast<f32>(0x7f800000u);
+    for (var i = lid; i < n; i = i + WG) {
+        if (resident) {
+            resident_distance[i] = far;
+        } else {
+            sample_scratch[scratch_base + i] = far;
+        }
+    }
+    if (lid == 0u) {
+        sample_out[out_base] = 0;
+    }
+    var last = 0u;
+    for (var j = 1u; j < sample_params.npoint; j = j + 1u) {
+        let lx = sample_points[base + last * 3u];
+        let ly = sample_points[base + last * 3u + 1u];
+        let lz = sample_points[base + last * 3u + 2u];
+        var best = -1.0;
+        var best_i = 0u;
+        for (var i = lid; i < n; i = i + WG) {
+            let d = squared_distance(sample_points[base + i * 3u], sample_points[base + i * 3u + 1u],
+                                     sample_points[base + i * 3u + 2u], lx, ly, lz);
+            var m: f32;
+            if (resident) {
+                m = min(resident_distance[i], d);
+                resident_distance[i] = m;
+            } else {
+                m = min(sample_scratch[scratch_base + i], d);
+                sample_scratch[scratch_base + i] = m;
+            }
+            if (m > best) {
+                best = m;
+                best_i = i;
+            }
+        }
+        best_distance[lid] = best;
+        best_index[lid] = best_i;
+        workgroupBarrier();
+        for (var s = WG / 2u; s > 0u; s = s >> 1u) {
+            if (lid < s) {
+                let v = best_distance[lid + s];
+                let k = best_index[lid + s];
+                let mine = best_distance[lid];
+                // Ties go to the lowest index; a lane that saw no point carries -1.
+                if (v > mine || (v == mine && k < best_index[lid])) {
+                    best_distance[lid] = v;
+                    best_index[lid] = k;
+                }
+            }
+            workgroupBarrier();
+        }
+        last = best_index[0];
+        workgroupBarrier();
+        if (lid == 0u) {
+            sample_out[out_base + j] = i32(last);
+        }
+    }
+}
+
+struct BallQueryParams {
+    n: u32,
+    npoint: u32,
+    nsample: u32,
+    count: u32,
+    points_offset: u32,
+    centroids_offset: u32,
+    out_offset: u32,
+    radius_squared: f32,
+}
+
+@group(0) @binding(0) var<uniform> ball_params: BallQueryParams;
+@group(0) @binding(1) var<storage, read> ball_points: array<f32>;
+@group(0) @binding(2) var<storage, read> ball_centroids: array<f32>;
+@group(0) @binding(3) var<storage, read_write> ball_out: array<i32>;
+
+// One invocation per centroid scans the points in index order (the order is the contract).
+@compute @workgroup_size(64)
+fn ball_query(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+              @builtin(local_invocation_index) lid: u32) {
+    let c = (wid.x + wid.y * nwg.x) * 64u + lid;
+    if (c >= ball_params.count) {
+        return;
+    }
+    let b = c / ball_params.npoint;
+    let base = ball_params.points_offset + b * ball_params.n * 3u;
+    let cb = ball_params.centroids_offset + c * 3u;
+    let cx = ball_centroids[cb];
+    let cy = ball_centroids[cb + 1u];
+    let cz = ball_centroids[cb + 2u];
+    let out_base = ball_params.out_offset + c * ball_params.nsample;
+    var found = 0u;
+    var first = 0;
+    for (var i = 0u; i < ball_params.n && found < ball_params.nsample; i = i + 1u) {
+        let d = squared_distance(ball_points[base + i * 3u], ball_points[base + i * 3u + 1u],
+                                 ball_points[base + i * 3u + 2u], cx, cy, cz);
+        if (d < ball_params.radius_squared) {
+            if (found == 0u) {
+                first = i32(i);
+            }
+            ball_out[out_base + found] = i32(i);
+            found = found + 1u;
+        }
+    }
+    for (var k = found; k < ball_params.nsample; k = k + 1u) {
+        ball_out[out_base + k] = first;
+    }
+}
+
+struct GroupParams {
+    n: u32,
+    npoint: u32,
+    nsample: u32,
+    feature_channels: u32,
+    // 1: [xyz - centroid, features] (SSG); 0: [features, xyz - centroid] (yanx27's MSG).
+    xyz_first: u32,
+    count: u32,
+    points_offset: u32,
+    centroids_offset: u32,
+    index_offset: u32,
+    features_offset: u32,
+    out_offset: u32,
+    _pad: u32,
+}
+
+@group(0) @binding(0) var<uniform> group_params: GroupParams;
+@group(0) @binding(1) var<storage, read> group_xyz: array<f32>;
+@group(0) @binding(2) var<storage, read> group_centroids: array<f32>;
+@group(0) @binding(3) var<storage, read> group_index: array<i32>;
+@group(0) @binding(4) var<storage, read> group_features: array<f32>;
+@group(0) @binding(5) var<storage, read_write> group_out: array<f32>;
+
+// out[b, s, k, :] = the channels of neighbour index[b, s, k], relative xyz not divided by the
+// radius. One invocation per output element.
+@compute @workgroup_size(256)
+fn group_points(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                @builtin(local_invocation_index) lid: u32) {
+    let i = (wid.x + wid.y * nwg.x) * 256u + lid;
+    if (i >= group_params.count) {
+        return;
+    }
+    let channels = group_params.feature_channels + 3u;
+    let ch = i % channels;
+    let row = i / channels; // (b * npoint + s) * nsample + k
+    let centroid = row / group_params.nsample;
+    let b = centroid / group_params.npoint;
+    let p = u32(group_index[group_params.index_offset + row]);
+    var xyz_channel: i32;
+    if (group_params.xyz_first == 1u) {
+        xyz_channel = i32(ch);
+    } else {
+        xyz_channel = i32(ch) - i32(group_params.feature_channels);
+    }
+    var v: f32;
+    if (xyz_channel >= 0 && xyz_channel < 3) {
+        let c = u32(xyz_channel);
+        v = group_xyz[group_params.points_offset + (b * group_params.n + p) * 3u + c]
+            - group_centroids[group_params.centroids_offset + centroid * 3u + c];
+    } else {
+        var f = ch;
+        if (group_params.xyz_first == 1u) {
+            f = ch - 3u;
+        }
+        v = group_features[group_params.features_offset + (b * group_params.n + p) * group_params.feature_channels + f];
+    }
+    group_out[group_params.out_offset + i] = v;
+}

@@ -1,0 +1,163 @@
+// Linear blend skinning over a kinematic tree (smplx's batch_rigid_transform and lbs).
+// Transforms are 4×4 row-major; only the top 3×4 is computed, the last row is (0, 0, 0, 1).
+
+struct RigidParams {
+    batch: u32,
+    joints: u32,
+    rotations_offset: u32,
+    joints_offset: u32,
+    parents_offset: u32,
+    out_offset: u32,
+    _pad0: u32,
+    _pad1: u32,
+}
+
+// 0: skinning transforms A_i (B, J, 4, 4), translation t_i - R_i J_i; 1: posed joints (B, J, 3).
+override MODE: u32 = 0u;
+
+@group(0) @binding(0) var<uniform> rigid: RigidParams;
+@group(0) @binding(1) var<storage, read> rotations: array<f32>;
+@group(0) @binding(2) var<storage, read> rest_joints: array<f32>;
+@group(0) @binding(3) var<storage, read> parents: array<i32>;
+@group(0) @binding(4) var<storage, read_write> rigid_out: array<f32>;
+
+fn parent_of(j: u32) -> i32 {
+    return parents[rigid.parents_offset + j];
+}
+
+fn rest_joint(b: u32, j: u32) -> vec3<f32> {
+    let o = rigid.joints_offset + (b * rigid.joints + j) * 3u;
+    return vec3<f32>(rest_joints[o], rest_joints[o + 1u], rest_joints[o + 2u]);
+}
+
+// One invocation per (batch, joint) recomposes its chain from the root, multiplying in the
+// same order as the sequential loop (G_i = G_parent · T_i), so no joint waits for another.
+@compute @workgroup_size(64)
+fn rigid_transform(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                   @builtin(local_invocation_index) lid: u32) {
+    let t = (wid.x + wid.y * nwg.x) * 64u + lid;
+    if (t >= rigid.batch * rigid.joints) {
+        return;
+    }
+    let b = t / rigid.joints;
+    let j = t % rigid.joints;
+    var depth = 0u;
+    var walk = parent_of(j);
+    while (walk >= 0) {
+        depth = depth + 1u;
+        walk = parent_of(u32(walk));
+    }
+    var g = mat3x3<f32>();
+    var gt = vec3<f32>();
+    for (var level = 0u; level <= depth; level = level + 1u) {
+        // The ancestor of j at this level.
+        var a = j;
+        for (var up = level; up < depth; up = up + 1u) {
+            a = u32(parent_of(a));
+        }
+        let ro = rigid.rotations_offset + (b * rigid.joints + a) * 9u;
+        // Rows in, columns for mat3x3.
+        let r = transpose(mat3x3<f32>(
+            vec3<f32>(rotations[ro], rotations[ro + 1u], rotations[ro + 2u]),
+            vec3<f32>(rotations[ro + 3u], rotations[ro + 4u], rotations[ro + 5u]),
+            vec3<f32>(rotations[ro + 6u], rotations[ro + 7u], rotations[ro + 8u])));
+        var rel = rest_joint(b, a);
+        let p = parent_of(a);
+        if (p >= 0) {
+            rel = rel - rest_joint(b, u32(p));
+        }
+        if (level == 0u) {
+            g = r;
+            gt = rel;
+        } else {
+            gt = g * rel + gt;
+            g = g * r;
+        }
+    }
+    if (MODE == 1u) {
+        let o = rigid.out_offset + t * 3u;
+        rigid_out[o] = gt.x;
+        rigid_out[o + 1u] = gt.y;
+        rigid_out[o + 2u] = gt.z;
+        return;
+    }
+    let at = gt - g * rest_joint(b, j);
+    let o = rigid.out_offset + t * 16u;
+    for (var i = 0u; i < 3u; i = i + 1u) {
+        rigid_out[o + i * 4u] = g[0][i];
+        rigid_out[o + i * 4u + 1u] = g[1][i];
+        rigid_out[o + i * 4u + 2u] = g[2][i];
+        rigid_out[o + i * 4u + 3u] = at[i];
+    }
+    rigid_out[o + 12u] = 0.0;
+    rigid_out[o + 13u] = 0.0;
+    rigid_out[o + 14u] = 0.0;
+    rigid_out[o + 15u] = 1.0;
+}
+
+struct SkinParams {
+    batch: u32,
+    vertices: u32,
+    joints: u32,
+    has_translation: u32,
+    vertices_offset: u32,
+    weights_offset: u32,
+    transforms_offset: u32,
+    translation_offset: u32,
+    out_offset: u32,
+    groups_per_batch: u32,
+    _pad0: u32,
+    _pad1: u32,
+}
+
+const MAX_SKIN_JOINTS: u32 = 64u;
+
+@group(0) @binding(0) var<uniform> skin: SkinParams;
+@group(0) @binding(1) var<storage, read> posed: array<f32>;
+@group(0) @binding(2) var<storage, read> skin_weights: array<f32>;
+@group(0) @binding(3) var<storage, read> transforms: array<f32>;
+@group(0) @binding(4) var<storage, read> translation: array<f32>;
+@group(0) @binding(5) var<storage, read_write> skinned: array<f32>;
+
+// The top 3×4 of every joint's transform for this workgroup's batch element.
+var<workgroup> joint_transform: array<f32, 768>; // MAX_SKIN_JOINTS * 12
+
+// v' = (Σ_j w_vj A_j) · [v; 1] + transl; a workgroup covers 256 vertices of one batch element.
+@compute @workgroup_size(256)
+fn skin_vertices(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                 @builtin(local_invocation_index) lid: u32) {
+    let g = wid.x + wid.y * nwg.x;
+    let b = g / skin.groups_per_batch;
+    if (b >= skin.batch) {
+        return;
+    }
+    for (var i = lid; i < skin.joints * 12u; i = i + 256u) {
+        let j = i / 12u;
+        let e = i % 12u;
+        joint_transform[i] = transforms[skin.transforms_offset + (b * skin.joints + j) * 16u + e];
+    }
+    workgroupBarrier();
+    let v = (g % skin.groups_per_batch) * 256u + lid;
+    if (v >= skin.vertices) {
+        return;
+    }
+    var m = array<f32, 12>();
+    let wo = skin.weights_offset + v * skin.joints;
+    for (var j = 0u; j < skin.joints; j = j + 1u) {
+        let w = skin_weights[wo + j];
+        for (var e = 0u; e < 12u; e = e + 1u) {
+            m[e] = m[e] + w * joint_transform[j * 12u + e];
+        }
+    }
+    let po = skin.vertices_offset + (b * skin.vertices + v) * 3u;
+    let p = vec3<f32>(posed[po], posed[po + 1u], posed[po + 2u]);
+    var t = vec3<f32>();
+    if (skin.has_translation == 1u) {
+        let to = skin.translation_offset + b * 3u;
+        t = vec3<f32>(translation[to], translation[to + 1u], translation[to + 2u]);
+    }
+    let o = skin.out_offset + (b * skin.vertices + v) * 3u;
+    for (var i = 0u; i < 3u; i = i + 1u) {
+        skinned[o + i] = m[i * 4u] * p.x + m[i * 4u + 1u] * p.y + m[i * 4u + 2u] * p.z + m[i * 4u + 3u] + t[i];
+    }
+}

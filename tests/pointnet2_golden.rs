@@ -82,7 +82,7 @@ fn farthest_point_sample_matches_reference() {
 #[test]
 fn farthest_point_sample_beyond_workgroup_memory_matches_reference() {
     // 5000 points > FPS_RESIDENT_POINTS: distances live in a scratch buffer.
-    assert!(5000 > posefuse::engine::FPS_RESIDENT_POINTS);
+    const { assert!(5000 > posefuse::engine::FPS_RESIDENT_POINTS) };
     check_fps("fps_large");
 }
 
@@ -214,7 +214,7 @@ fn bad_inputs_are_clear_errors() {
     .unwrap();
     for shape in [vec![0, 16, 3], vec![2, 16, 4], vec![16, 3]] {
         let shapes = HashMap::from([("points".to_string(), shape.clone())]);
-        let err = models::build("pointnet2", &cfg, &w, &shapes).err().expect("must fail");
+        let err = models::build("pointnet2", &cfg, &w, &shapes).expect_err("must fail");
         assert!(matches!(err, ModelError::Input { .. }), "{shape:?}: {err}");
     }
     let err = models::check_finite("pointnet2", "points", &[0.0, f32::NAN, 1.0]).unwrap_err();

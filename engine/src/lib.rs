@@ -40,6 +40,9 @@ pub mod nn;
 pub mod tensor;
 pub mod weights;
 
+/// The wgpu the engine is built on (an embedding app must use this same version).
+pub use wgpu;
+
 pub use device::{AdapterSummary, DeviceError, Gpu};
 pub use executor::{CompileOptions, CompiledGraph, ExecError, MemoryReport, NodeTiming, PendingRun, RunOutputs};
 pub use graph::{

@@ -457,6 +457,13 @@ pub(crate) fn expected_weights(weights: &Weights, cfg: &Config) -> Result<Vec<(S
 pub fn build_graph(cfg: &Config, weights: &Weights, inputs: &HashMap<String, Vec<usize>>) -> Result<Graph, ModelError> {
     let (size, _) = model_size(weights)?;
     let nb = cfg.num_betas;
+    if nb > size.shape_components {
+        return Err(config_error(
+            "num_betas",
+            &format!("at most the model's {} shape components", size.shape_components),
+            nb.to_string(),
+        ));
+    }
     let bs = input_shape("smpl", inputs, "betas", &format!("(B, {nb})"))?.to_vec();
     if bs.len() != 2 || bs[1] != nb || bs[0] == 0 {
         return Err(ModelError::Input {
@@ -503,6 +510,52 @@ pub fn build_graph(cfg: &Config, weights: &Weights, inputs: &HashMap<String, Vec
         g.output("joints_extra", e)?;
     }
     Ok(g)
+}
+
+/// SMPL's kinematic tree (`kintree_table[0]` with the root set to −1).
+pub const SMPL_PARENTS: [i32; 24] = [
+    -1, 0, 0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 9, 9, 12, 13, 14, 16, 17, 18, 19, 20, 21,
+];
+
+/// A random body model in the converted SMPL file format, for tests, demos and benchmarks
+/// (SMPL itself cannot be redistributed): SMPL's kinematic tree with seeded template, blend
+/// shapes, regressors and skinning weights, and `2V` random faces. `tools/ref/seeded.py`'s
+/// `synthetic_smpl` builds the same tensors bit for bit. The mesh is noise, not a body.
+pub fn synthetic_model(
+    vertices: usize,
+    seed: u64,
+    shape_components: usize,
+    extra_joints: usize,
+) -> Result<Weights, ModelError> {
+    use posefuse_engine::weights::seeded_tensor;
+    let (v, j) = (vertices, SMPL_PARENTS.len());
+    let scaled = |key: &str, shape: &[usize], f: &dyn Fn(f32) -> f32| -> (String, Vec<usize>, Vec<f32>) {
+        (
+            key.to_string(),
+            shape.to_vec(),
+            seeded_tensor(key, shape, seed).into_iter().map(f).collect(),
+        )
+    };
+    let norm = 2.0f32 / ((3 * v) as f32).sqrt();
+    let mut floats = vec![
+        scaled("v_template", &[v, 3], &|x| x * 0.5),
+        scaled("shapedirs", &[v, 3, shape_components], &|x| x * 0.1),
+        scaled("posedirs", &[v, 3, 9 * (j - 1)], &|x| x * 0.1),
+        scaled("J_regressor", &[j, v], &|x| x.abs() * norm),
+        scaled("weights", &[v, j], &|x| x.max(0.0) * 0.5),
+    ];
+    if extra_joints > 0 {
+        floats.push(scaled("J_regressor_extra", &[extra_joints, v], &|x| x.abs() * norm));
+    }
+    let faces: Vec<i32> = seeded_tensor("faces", &[2 * v, 3], seed)
+        .into_iter()
+        .map(|r| (((r + 1.0) * 0.5 * v as f32) as i32).clamp(0, v as i32 - 1))
+        .collect();
+    let ints = vec![
+        ("parents".to_string(), vec![j], SMPL_PARENTS.to_vec()),
+        ("faces".to_string(), vec![2 * v, 3], faces),
+    ];
+    Ok(Weights::from_f32_i32(floats, ints)?)
 }
 
 #[cfg(test)]

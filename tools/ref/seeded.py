@@ -37,3 +37,26 @@ def seeded_tensor(key, shape, seed):
         fan_in = max(numel // max(shape[0], 1), 1)
         v = r * np.float32(np.sqrt(np.float32(3.0) / np.float32(fan_in)))
     return v.astype(np.float32).reshape(shape)
+
+
+SMPL_PARENTS = [-1, 0, 0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 9, 9, 12, 13, 14, 16, 17, 18, 19, 20, 21]
+
+
+def synthetic_smpl(vertices, seed, shape_components=10, extra_joints=0):
+    """A random body model in the SMPL file format (posefuse_models::smpl::synthetic_model
+    builds the same tensors): the real SMPL kinematic tree, seeded template, blend shapes,
+    regressors and sparse-ish skinning weights. Only elementwise f32 arithmetic on seeded
+    tensors, so both implementations agree bit for bit."""
+    v, j = vertices, len(SMPL_PARENTS)
+    f32 = np.float32
+    m = {
+        "v_template": seeded_tensor("v_template", (v, 3), seed) * f32(0.5),
+        "shapedirs": seeded_tensor("shapedirs", (v, 3, shape_components), seed) * f32(0.1),
+        "posedirs": seeded_tensor("posedirs", (v, 3, 9 * (j - 1)), seed) * f32(0.1),
+        "J_regressor": np.abs(seeded_tensor("J_regressor", (j, v), seed)) * (f32(2.0) / np.sqrt(f32(3 * v))),
+        "weights": np.maximum(seeded_tensor("weights", (v, j), seed), f32(0.0)) * f32(0.5),
+    }
+    if extra_joints:
+        m["J_regressor_extra"] = np.abs(seeded_tensor("J_regressor_extra", (extra_joints, v), seed)) * (
+            f32(2.0) / np.sqrt(f32(3 * v)))
+    return {k: x.astype(np.float32) for k, x in m.items()}, np.array(SMPL_PARENTS, dtype=np.int32)

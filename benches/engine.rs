@@ -1,4 +1,5 @@
-//! Engine benchmarks: FMA ceiling, matmul, attention and ViT encoders.
+//! Engine benchmarks: FMA ceiling, matmul, attention, ViT encoders, the PointNet++ encoder and
+//! SMPL skinning.
 //!
 //! `cargo bench --bench engine` runs everything (about 5 minutes on lavapipe with 2 cores);
 //! `cargo bench --bench engine -- matmul` runs one group. Criterion prints its usual
@@ -44,8 +45,8 @@ enum Mode {
     List,
 }
 
-/// Which configs to set up: criterion's filter read as a substring (criterion itself still
-/// applies it as a regex to what is registered).
+/// Which configs to set up: criterion's filter read as substrings separated by `|` (criterion
+/// itself still applies it as a regex to what is registered).
 enum Filter {
     All,
     None,
@@ -68,7 +69,8 @@ impl Filter {
             Filter::All => true,
             Filter::None => false,
             Filter::Exact(e) => id == e,
-            Filter::Substring(s) => id.contains(s.as_str()),
+            // `a|b` selects either (criterion reads the same pattern as a regex).
+            Filter::Substring(s) => s.split('|').any(|part| id.contains(part)),
         }
     }
 }
@@ -658,12 +660,182 @@ fn bench_vit(c: &mut Criterion, cli: &Cli) {
 }
 
 // ---------------------------------------------------------------------------------------------
+// PointNet++ encoder and SMPL forward: whole models as an application runs them.
+
+/// A compiled model with its inputs: one run uploads every input, runs, downloads `read`.
+struct ModelRun {
+    c: CompiledGraph,
+    inputs: Vec<(String, Vec<f32>)>,
+    read: &'static str,
+    flops: f64,
+}
+
+impl ModelRun {
+    fn run(&mut self) {
+        for (n, d) in &self.inputs {
+            self.c.set_input(n, d).unwrap();
+        }
+        self.c.run().unwrap();
+        std::hint::black_box(self.c.read_output(self.read).unwrap());
+    }
+}
+
+struct PointCase {
+    id: &'static str,
+    batch: usize,
+    points: usize,
+}
+
+const POINT_CASES: &[PointCase] = &[
+    PointCase {
+        id: "pointnet2/ssg_b1_n512",
+        batch: 1,
+        points: 512,
+    },
+    PointCase {
+        id: "pointnet2/ssg_b32_n512",
+        batch: 32,
+        points: 512,
+    },
+    PointCase {
+        id: "pointnet2/ssg_b1_n16384",
+        batch: 1,
+        points: 16384,
+    },
+];
+
+/// Shared-MLP FLOPs of an SSG encoder (multiply-add = 2; sampling and grouping not counted).
+fn pointnet2_flops(cfg: &models::pointnet2::Config, batch: usize, points: usize) -> f64 {
+    use models::pointnet2::Level;
+    let mut c = cfg.in_channels;
+    let mut n = points;
+    let mut total = 0.0;
+    for level in &cfg.sa {
+        let (rows, mlp, next_n) = match level {
+            Level::SingleScale {
+                npoint, nsample, mlp, ..
+            } => (npoint * nsample, mlp.clone(), *npoint),
+            Level::GroupAll { mlp } => (n, mlp.clone(), 1),
+            Level::MultiScale { .. } => unreachable!("the benchmark encoder is single-scale"),
+        };
+        let mut cin = c + 3;
+        for &w in &mlp {
+            total += 2.0 * (batch * rows) as f64 * (cin * w) as f64;
+            cin = w;
+        }
+        c = *mlp.last().unwrap();
+        n = next_n;
+    }
+    total
+}
+
+fn pointnet2_prepare(gpu: &Gpu, case: &PointCase) -> ModelRun {
+    let cfg = models::pointnet2::Config::lifnet();
+    let config = serde_json::json!({"sa": [
+        {"npoint": 512, "radius": 0.2, "nsample": 32, "mlp": [64, 64, 128]},
+        {"npoint": 128, "radius": 0.4, "nsample": 64, "mlp": [128, 128, 256]},
+        {"group_all": true, "mlp": [256, 512, 1024]}]});
+    let shape = vec![case.batch, case.points, 3];
+    let inputs = HashMap::from([("points".to_string(), shape.clone())]);
+    let specs = models::expected_weights("pointnet2", &config, &inputs, None).unwrap();
+    let weights = Weights::seeded(&specs, 11).unwrap();
+    // Points of a person-sized cloud (about ±0.5 m), as the preprocessing produces.
+    let points: Vec<f32> = seeded_tensor("points", &[1, shape.iter().product()], 11)
+        .iter()
+        .map(|x| x * 5.0)
+        .collect();
+    let graph = models::build("pointnet2", &config, &weights, &inputs).unwrap();
+    let c = CompiledGraph::compile(gpu, &graph).unwrap();
+    println!("{} plan: {}", case.id, c.report());
+    ModelRun {
+        c,
+        inputs: vec![("points".into(), points)],
+        read: "global_feature",
+        flops: pointnet2_flops(&cfg, case.batch, case.points),
+    }
+}
+
+const SMPL_BATCHES: &[usize] = &[1, 64, 1024];
+
+/// SMPL forward FLOPs (blend shapes, joint regression, skinning; multiply-add = 2).
+fn smpl_flops(batch: usize) -> f64 {
+    let (v, j, nb) = (6890.0, 24.0, 10.0);
+    let per = 2.0 * v * 3.0 * nb + 2.0 * v * 3.0 * 207.0 + 2.0 * j * v * 3.0 + 2.0 * v * (j * 12.0 + 9.0);
+    per * batch as f64
+}
+
+fn smpl_prepare(gpu: &Gpu, batch: usize) -> ModelRun {
+    let model = models::smpl::synthetic_model(6890, 3, 10, 0).unwrap();
+    let inputs = HashMap::from([
+        ("betas".to_string(), vec![batch, 10]),
+        ("global_orient".to_string(), vec![batch, 3]),
+        ("body_pose".to_string(), vec![batch, 69]),
+        ("transl".to_string(), vec![batch, 3]),
+    ]);
+    let graph = models::build("smpl", &serde_json::json!({}), &model, &inputs).unwrap();
+    let c = CompiledGraph::compile(gpu, &graph).unwrap();
+    let data = |key: &str, n: usize, scale: f32| -> (String, Vec<f32>) {
+        let v = seeded_tensor(key, &[1, batch * n], 3)
+            .iter()
+            .map(|x| x * scale)
+            .collect();
+        (key.to_string(), v)
+    };
+    println!("smpl/b{batch} plan: {}", c.report());
+    ModelRun {
+        c,
+        inputs: vec![
+            data("betas", 10, 1.0),
+            data("global_orient", 3, 0.6),
+            data("body_pose", 69, 0.6),
+            data("transl", 3, 1.0),
+        ],
+        read: "vertices",
+        flops: smpl_flops(batch),
+    }
+}
+
+fn bench_models(c: &mut Criterion, cli: &Cli, gpu: &Gpu, ceiling: Option<f64>) {
+    let mut prepared: Vec<(String, ModelRun)> = Vec::new();
+    for case in POINT_CASES.iter().filter(|p| cli.filter.matches(p.id)) {
+        prepared.push((case.id.to_string(), pointnet2_prepare(gpu, case)));
+    }
+    for &b in SMPL_BATCHES {
+        let id = format!("smpl/b{b}");
+        if cli.filter.matches(&id) {
+            prepared.push((id, smpl_prepare(gpu, b)));
+        }
+    }
+    let mut summary = Vec::new();
+    for (id, mut run) in prepared {
+        let (group_name, name) = id.split_once('/').unwrap();
+        let first = time_once(&mut || run.run());
+        let mut group = c.benchmark_group(group_name);
+        configure(&mut group, measurement_for(first, Duration::from_secs(1)));
+        group.throughput(Throughput::Elements(run.flops as u64));
+        let record = bench_recorded(&mut group, name, || run.run());
+        group.finish();
+        let t = sample_median(&record);
+        let gflops = run.flops / t / 1e9;
+        let share = ceiling.map_or(String::new(), |c| {
+            format!(", {:.1}% of the FMA ceiling", 100.0 * gflops / c)
+        });
+        summary.push(format!("{id}: median {:.2} ms ({gflops:.2} GFLOPS{share})", ms(t)));
+    }
+    for line in summary {
+        println!("{line}");
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
 
 fn all_ids() -> Vec<String> {
     let mut ids = vec!["fma_ceiling/vec4x8".to_string()];
     ids.extend([512, 1024, 2048].map(|n| format!("matmul/{n}")));
     ids.extend(ATTENTION.iter().map(|a| format!("attention/{}", a.name)));
     ids.extend(["s16_b1", "b16_b1", "s16_b8", "b16_b8"].map(|s| format!("vit/{s}")));
+    ids.extend(POINT_CASES.iter().map(|p| p.id.to_string()));
+    ids.extend(SMPL_BATCHES.iter().map(|b| format!("smpl/b{b}")));
     ids
 }
 
@@ -681,7 +853,7 @@ fn main() {
             .iter()
             .any(|id| id.starts_with(prefix) && cli.filter.matches(id))
     };
-    if wants("fma_ceiling") || wants("matmul") || wants("attention") {
+    if wants("fma_ceiling") || wants("matmul") || wants("attention") || wants("pointnet2") || wants("smpl") {
         let gpu = Gpu::new().expect("no GPU adapter");
         let a = gpu.adapter();
         println!(
@@ -691,6 +863,7 @@ fn main() {
         let ceiling = bench_fma(&mut c, &cli, &gpu);
         bench_matmul(&mut c, &cli, &gpu, ceiling);
         bench_attention(&mut c, &cli, &gpu);
+        bench_models(&mut c, &cli, &gpu, ceiling);
     }
     bench_vit(&mut c, &cli);
     c.final_summary();

@@ -74,3 +74,45 @@ fn rot6d_to_matrix(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroup
     let b2 = normalized(a2 - dot(b1, a2) * b1);
     store(r, mat3x3<f32>(b1, b2, cross(b1, b2)));
 }
+
+struct BlendInputParams {
+    batch: u32,
+    betas: u32,
+    joints: u32,
+    // Row length: betas + 9 (joints - 1), rounded up to a multiple of 4 (zeros after).
+    width: u32,
+    betas_offset: u32,
+    rotations_offset: u32,
+    out_offset: u32,
+    _pad: u32,
+}
+
+@group(0) @binding(0) var<uniform> blend: BlendInputParams;
+@group(0) @binding(1) var<storage, read> blend_betas: array<f32>;
+@group(0) @binding(2) var<storage, read> blend_rotations: array<f32>;
+@group(0) @binding(3) var<storage, read_write> blend_out: array<f32>;
+
+// One row per batch element of [betas | (R_1 − I, …, R_{J−1} − I) row-major | 0…]: the input
+// of the fused shape + pose blend-shape product (smplx's pose feature skips the root).
+@compute @workgroup_size(256)
+fn blend_shape_input(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                     @builtin(local_invocation_index) lid: u32) {
+    let i = (wid.x + wid.y * nwg.x) * 256u + lid;
+    if (i >= blend.batch * blend.width) {
+        return;
+    }
+    let b = i / blend.width;
+    let e = i % blend.width;
+    var v = 0.0;
+    if (e < blend.betas) {
+        v = blend_betas[blend.betas_offset + b * blend.betas + e];
+    } else if (e < blend.betas + 9u * (blend.joints - 1u)) {
+        let f = e - blend.betas;
+        let entry = f % 9u;
+        v = blend_rotations[blend.rotations_offset + (b * blend.joints + 1u + f / 9u) * 9u + entry];
+        if (entry % 4u == 0u) {
+            v = v - 1.0;
+        }
+    }
+    blend_out[blend.out_offset + i] = v;
+}

@@ -119,45 +119,47 @@ const MAX_SKIN_JOINTS: u32 = 64u;
 @group(0) @binding(4) var<storage, read> translation: array<f32>;
 @group(0) @binding(5) var<storage, read_write> skinned: array<f32>;
 
-// The top 3×4 of every joint's transform for this workgroup's batch element.
-var<workgroup> joint_transform: array<f32, 768>; // MAX_SKIN_JOINTS * 12
+// The top 3×4 of every joint's transform (three row vectors) for this workgroup's batch
+// element; vec4 rows keep the weighted sum in registers on CPU drivers.
+var<workgroup> joint_rows: array<vec4<f32>, 192>; // MAX_SKIN_JOINTS * 3
 
 // v' = (Σ_j w_vj A_j) · [v; 1] + transl; a workgroup covers 256 vertices of one batch element.
 @compute @workgroup_size(256)
 fn skin_vertices(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                  @builtin(local_invocation_index) lid: u32) {
     let g = wid.x + wid.y * nwg.x;
-    let b = g / skin.groups_per_batch;
-    if (b >= skin.batch) {
-        return;
-    }
-    for (var i = lid; i < skin.joints * 12u; i = i + 256u) {
-        let j = i / 12u;
-        let e = i % 12u;
-        joint_transform[i] = transforms[skin.transforms_offset + (b * skin.joints + j) * 16u + e];
+    // No early return before the joint loop: CPU drivers (llvmpipe) turn the uniform loads of
+    // joint_rows into scalar loads only while every invocation is known to be active.
+    let b = min(g / skin.groups_per_batch, skin.batch - 1u);
+    for (var i = lid; i < skin.joints * 3u; i = i + 256u) {
+        let o = skin.transforms_offset + (b * skin.joints + i / 3u) * 16u + (i % 3u) * 4u;
+        joint_rows[i] = vec4<f32>(transforms[o], transforms[o + 1u], transforms[o + 2u], transforms[o + 3u]);
     }
     workgroupBarrier();
-    let v = (g % skin.groups_per_batch) * 256u + lid;
-    if (v >= skin.vertices) {
-        return;
-    }
-    var m = array<f32, 12>();
+    let v_unclamped = (g % skin.groups_per_batch) * 256u + lid;
+    let in_range = v_unclamped < skin.vertices && g / skin.groups_per_batch < skin.batch;
+    let v = min(v_unclamped, skin.vertices - 1u);
+    var r0 = vec4<f32>();
+    var r1 = vec4<f32>();
+    var r2 = vec4<f32>();
     let wo = skin.weights_offset + v * skin.joints;
     for (var j = 0u; j < skin.joints; j = j + 1u) {
         let w = skin_weights[wo + j];
-        for (var e = 0u; e < 12u; e = e + 1u) {
-            m[e] = m[e] + w * joint_transform[j * 12u + e];
-        }
+        r0 = r0 + w * joint_rows[j * 3u];
+        r1 = r1 + w * joint_rows[j * 3u + 1u];
+        r2 = r2 + w * joint_rows[j * 3u + 2u];
     }
     let po = skin.vertices_offset + (b * skin.vertices + v) * 3u;
-    let p = vec3<f32>(posed[po], posed[po + 1u], posed[po + 2u]);
+    let p = vec4<f32>(posed[po], posed[po + 1u], posed[po + 2u], 1.0);
     var t = vec3<f32>();
     if (skin.has_translation == 1u) {
         let to = skin.translation_offset + b * 3u;
         t = vec3<f32>(translation[to], translation[to + 1u], translation[to + 2u]);
     }
-    let o = skin.out_offset + (b * skin.vertices + v) * 3u;
-    for (var i = 0u; i < 3u; i = i + 1u) {
-        skinned[o + i] = m[i * 4u] * p.x + m[i * 4u + 1u] * p.y + m[i * 4u + 2u] * p.z + m[i * 4u + 3u] + t[i];
+    if (in_range) {
+        let o = skin.out_offset + (b * skin.vertices + v) * 3u;
+        skinned[o] = dot(r0, p) + t.x;
+        skinned[o + 1u] = dot(r1, p) + t.y;
+        skinned[o + 2u] = dot(r2, p) + t.z;
     }
 }

@@ -276,6 +276,7 @@ impl Gpu {
                 limit,
             });
         }
+        let started = std::time::Instant::now();
         let source = crate::kernels::shader_source(kernel.file);
         let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
         let module = self.device.create_shader_module(wgpu::ShaderModuleDescriptor {
@@ -336,6 +337,13 @@ impl Gpu {
                 message: err.to_string(),
             });
         }
+        // Driver shader compilation dominates cold starts: say which kernel cost what.
+        log::debug!(
+            "pipeline {} {:?}: {:.1} ms",
+            kernel.entry,
+            key.spec,
+            started.elapsed().as_secs_f64() * 1e3
+        );
         let entry = Arc::new(PipelineEntry { pipeline, layout });
         cache.insert(key.clone(), entry.clone());
         Ok(entry)

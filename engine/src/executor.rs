@@ -354,7 +354,14 @@ fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Vec<DispatchSpec> {
                         spec: key.spec.clone(),
                     },
                     params,
-                    binds: vec![Bind::Value(a.value), Bind::Value(b.value), bias_bind, Bind::Value(out)],
+                    binds: vec![
+                        Bind::Value(a.value),
+                        Bind::Value(b.value),
+                        bias_bind,
+                        Bind::Value(out),
+                        Bind::Value(a.value),
+                        Bind::Value(b.value),
+                    ],
                     groups: (tiles_n * tiles_m * batch) as u64,
                 }
             };
@@ -366,7 +373,11 @@ fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Vec<DispatchSpec> {
             } else {
                 KernelId::Matmul
             };
-            if tail == 0 || tail > MATMUL_ROWS / 2 {
+            if *trans_b && batch == 1 && *m <= FEW_ROWS {
+                let mut s = spec(KernelId::MatmulFewRows, 0, *m, FEW_ROWS);
+                s.groups = n.div_ceil(64) as u64;
+                vec![s]
+            } else if tail == 0 || tail > MATMUL_ROWS / 2 {
                 vec![spec(full, 0, *m, MATMUL_ROWS)]
             } else if *m < MATMUL_ROWS {
                 vec![spec(KernelId::MatmulTailRows, 0, *m, MATMUL_TAIL_ROWS)]
@@ -667,6 +678,29 @@ fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Vec<DispatchSpec> {
                 groups: groups_for(batch * joints, KernelId::RigidTransform),
             }]
         }
+        Op::BlendShapeInput {
+            batch,
+            betas,
+            joints,
+            width,
+        } => {
+            let (bv, rv) = (node.inputs[0], node.inputs[1]);
+            let params = Params::default()
+                .u(*batch)
+                .u(*betas)
+                .u(*joints)
+                .u(*width)
+                .u(off(bv))
+                .u(off(rv))
+                .u(off(out))
+                .u(0);
+            vec![DispatchSpec {
+                key: KernelKey::new(KernelId::BlendShapeInput),
+                params,
+                binds: vec![Bind::Value(bv), Bind::Value(rv), Bind::Value(out)],
+                groups: groups_for(batch * width, KernelId::BlendShapeInput),
+            }]
+        }
         Op::Skin {
             batch,
             vertices,
@@ -794,6 +828,8 @@ const SOFTMAX_ROWS_PER_INVOCATION_FROM: usize = 512;
 /// Tile of C one matmul workgroup owns (`TILE_M`, `TILE_N` in matmul.wgsl).
 const MATMUL_ROWS: usize = 64;
 const MATMUL_COLS: usize = 96;
+/// Rows up to which a (non-batched, transposed-B) product runs one invocation per column.
+const FEW_ROWS: usize = 4;
 /// Rows per workgroup of `matmul_tail_rows`.
 const MATMUL_TAIL_ROWS: usize = 8;
 

@@ -302,6 +302,12 @@ pub(crate) enum Op {
         joints: usize,
         posed_joints: bool,
     },
+    BlendShapeInput {
+        batch: usize,
+        betas: usize,
+        joints: usize,
+        width: usize,
+    },
     Skin {
         batch: usize,
         vertices: usize,
@@ -332,6 +338,7 @@ impl Op {
             Op::Rotation { .. } => "rotation",
             Op::RigidTransform { .. } => "rigid_transform",
             Op::Skin { .. } => "skin_vertices",
+            Op::BlendShapeInput { .. } => "blend_shape_input",
         }
     }
 }

@@ -13,6 +13,10 @@ pub const SHADER_FILES: &[(&str, &str)] = &[
     ("matmul.wgsl", include_str!("../../shaders/matmul.wgsl")),
     ("matmul_common.wgsl", include_str!("../../shaders/matmul_common.wgsl")),
     (
+        "matmul_few_rows.wgsl",
+        include_str!("../../shaders/matmul_few_rows.wgsl"),
+    ),
+    (
         "matmul_subgroups.wgsl",
         include_str!("../../shaders/matmul_subgroups.wgsl"),
     ),
@@ -68,6 +72,16 @@ const U_R_W: &[(u32, BindingKind)] = &[(0, Uniform), (1, Read), (2, Write)];
 const U_RR_W: &[(u32, BindingKind)] = &[(0, Uniform), (1, Read), (2, Read), (3, Write)];
 const U_RRRR_W: &[(u32, BindingKind)] = &[(0, Uniform), (1, Read), (2, Read), (3, Read), (4, Read), (5, Write)];
 const U_RRR_W: &[(u32, BindingKind)] = &[(0, Uniform), (1, Read), (2, Read), (3, Read), (4, Write)];
+/// Matmul: A, B, bias, C, then A and B again as scalar arrays (matmul_common.wgsl).
+const MATMUL_BINDINGS: &[(u32, BindingKind)] = &[
+    (0, Uniform),
+    (1, Read),
+    (2, Read),
+    (3, Read),
+    (4, Write),
+    (5, Read),
+    (6, Read),
+];
 const U_R_W_W: &[(u32, BindingKind)] = &[(0, Uniform), (1, Read), (2, Write), (3, Write)];
 
 /// Kernel entry points.
@@ -87,6 +101,8 @@ pub(crate) enum KernelId {
     SoftmaxRows,
     MatmulTailRows,
     MatmulSharedB,
+    MatmulFewRows,
+    BlendShapeInput,
     GatherRows,
     FarthestPointSample,
     BallQuery,
@@ -123,11 +139,13 @@ impl KernelId {
         static SOFTMAX: Kernel = k("softmax.wgsl", "softmax", U_RR_W, 64 * 4);
         static SOFTMAX_ROWS: Kernel = k("softmax.wgsl", "softmax_rows", U_RR_W, 64 * 4);
         static LAYER_NORM: Kernel = k("layer_norm.wgsl", "layer_norm", U_RRR_W, 64 * 4);
-        static MATMUL: Kernel = k("matmul.wgsl", "matmul", U_RRR_W, 0);
-        static MATMUL_TAIL_ROWS: Kernel = k("matmul.wgsl", "matmul_tail_rows", U_RRR_W, 0);
-        static MATMUL_SHARED_B: Kernel = k("matmul_subgroups.wgsl", "matmul_shared_b", U_RRR_W, 0);
+        static MATMUL: Kernel = k("matmul.wgsl", "matmul", MATMUL_BINDINGS, 0);
+        static MATMUL_TAIL_ROWS: Kernel = k("matmul.wgsl", "matmul_tail_rows", MATMUL_BINDINGS, 0);
+        static MATMUL_SHARED_B: Kernel = k("matmul_subgroups.wgsl", "matmul_shared_b", MATMUL_BINDINGS, 0);
         static IM2COL: Kernel = k("im2col.wgsl", "im2col", U_R_W, 0);
         static FLASH_ATTENTION: Kernel = k("attention.wgsl", "flash_attention", U_RRRR_W, 0);
+        static MATMUL_FEW_ROWS: Kernel = k("matmul_few_rows.wgsl", "matmul_few_rows", MATMUL_BINDINGS, 0);
+        static BLEND_INPUT: Kernel = k("rotation.wgsl", "blend_shape_input", U_RR_W, 0);
         static GATHER_ROWS: Kernel = k("gather.wgsl", "gather_rows", U_RR_W, 0);
         // Resident distances + the (distance, index) reduction arrays.
         static FPS: Kernel = k(
@@ -141,8 +159,10 @@ impl KernelId {
         static AXIS_ANGLE: Kernel = k("rotation.wgsl", "axis_angle_to_matrix", U_R_W, 0);
         static ROT6D: Kernel = k("rotation.wgsl", "rot6d_to_matrix", U_R_W, 0);
         static RIGID: Kernel = k("skinning.wgsl", "rigid_transform", U_RRR_W, 0);
-        static SKIN: Kernel = k("skinning.wgsl", "skin_vertices", U_RRRR_W, 768 * 4);
+        static SKIN: Kernel = k("skinning.wgsl", "skin_vertices", U_RRRR_W, 192 * 16);
         match self {
+            KernelId::MatmulFewRows => &MATMUL_FEW_ROWS,
+            KernelId::BlendShapeInput => &BLEND_INPUT,
             KernelId::GatherRows => &GATHER_ROWS,
             KernelId::FarthestPointSample => &FPS,
             KernelId::BallQuery => &BALL_QUERY,
@@ -177,6 +197,7 @@ impl KernelId {
             | KernelId::Matmul
             | KernelId::MatmulTailRows
             | KernelId::MatmulSharedB
+            | KernelId::MatmulFewRows
             | KernelId::FlashAttention
             | KernelId::BallQuery
             | KernelId::RigidTransform => 64,

@@ -226,14 +226,12 @@ pub fn model_size(weights: &Weights) -> Result<(ModelSize, Vec<i32>), ModelError
 /// The loaded body model.
 pub struct Smpl {
     size: ModelSize,
-    num_betas: usize,
-    shape_basis: Value,
+    blend_basis: Value,
     template: Value,
-    regressor: Value,
-    pose_basis: Value,
+    joint_template: Value,
+    joint_shape_basis: Value,
     skin_weights: Value,
     parents: Value,
-    identity: Value,
     vertex_joints: Option<Value>,
     vertex_joint_count: usize,
     coco: Option<Value>,
@@ -259,26 +257,62 @@ impl Smpl {
         let nb = cfg.num_betas;
         r.ignore_prefix("faces");
         r.ignore_prefix("parents");
-        let shape = r.read("shapedirs", &[v, 3, bs]).map(|sd| {
-            let mut out = Vec::with_capacity(v * 3 * nb);
-            for row in sd.chunks(bs) {
-                out.extend_from_slice(&row[..nb]);
-            }
-            out
-        });
-        let shape_basis = g.weight_or_placeholder("shapedirs", &[v * 3, nb], shape)?;
-        let t = r.read("v_template", &[v, 3]);
-        let template = g.weight_or_placeholder("v_template", &[v * 3], t)?;
-        let jr = r.read("J_regressor", &[j, v]);
-        let regressor = g.weight_or_placeholder("J_regressor", &[j, v], jr)?;
         let p = 9 * (j - 1);
-        let pd = r.read("posedirs", &[v, 3, p]);
-        let pose_basis = g.weight_or_placeholder("posedirs", &[v * 3, p], pd)?;
+        let shapedirs = r.read("shapedirs", &[v, 3, bs]);
+        let template = r.read("v_template", &[v, 3]);
+        let regressor = r.read("J_regressor", &[j, v]);
+        let posedirs = r.read("posedirs", &[v, 3, p]);
+        // One linear for both blend shapes: rows [shapedirs[.., :nb] | posedirs] against
+        // [betas | pose feature], the template as its bias.
+        // Zero columns pad the rows to a multiple of 4 (vector loads; see blend_shape_input).
+        let width = (nb + p).next_multiple_of(4);
+        let blend = match (&shapedirs, &posedirs) {
+            (Some(sd), Some(pd)) => {
+                let mut out = Vec::with_capacity(v * 3 * width);
+                for (srow, prow) in sd.chunks(bs).zip(pd.chunks(p)) {
+                    out.extend_from_slice(&srow[..nb]);
+                    out.extend_from_slice(prow);
+                    out.resize(out.len() + width - nb - p, 0.0);
+                }
+                Some(out)
+            }
+            _ => None,
+        };
+        let blend_basis = g.weight_or_placeholder("shapedirs|posedirs", &[v * 3, width], blend)?;
+        // Joints are linear in the shaped mesh, so J_regressor folds into the template and
+        // shape basis at load: J = (R·T) + (R·S)·β, in f64 (a (J, V) × (V, 3) product per
+        // batch element would dominate the forward pass otherwise).
+        let folded = match (&regressor, &template, &shapedirs) {
+            (Some(reg), Some(t), Some(sd)) => {
+                let mut jt = vec![0f64; j * 3];
+                let mut js = vec![0f64; j * 3 * nb];
+                for ji in 0..j {
+                    for vi in 0..v {
+                        let w = reg[ji * v + vi] as f64;
+                        if w == 0.0 {
+                            continue;
+                        }
+                        for k in 0..3 {
+                            jt[ji * 3 + k] += w * t[vi * 3 + k] as f64;
+                            let row = &sd[(vi * 3 + k) * bs..(vi * 3 + k) * bs + nb];
+                            for (l, x) in row.iter().enumerate() {
+                                js[(ji * 3 + k) * nb + l] += w * *x as f64;
+                            }
+                        }
+                    }
+                }
+                let f = |x: Vec<f64>| x.into_iter().map(|y| y as f32).collect::<Vec<f32>>();
+                Some((f(jt), f(js)))
+            }
+            _ => None,
+        };
+        let (jt, js) = folded.unzip();
+        let joint_template = g.weight_or_placeholder("J_regressor·v_template", &[j * 3], jt)?;
+        let joint_shape_basis = g.weight_or_placeholder("J_regressor·shapedirs", &[j * 3, nb], js)?;
+        let template = g.weight_or_placeholder("v_template", &[v * 3], template)?;
         let w = r.read("weights", &[v, j]);
         let skin_weights = g.weight_or_placeholder("weights", &[v, j], w)?;
         let parents = g.constant_i32("parents", &[j], parents)?;
-        let eye = vec![1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0];
-        let identity = g.weight("identity", &[1, 1, 3, 3], eye)?;
 
         let ids: Vec<i32> = match &cfg.vertex_joints {
             VertexJoints::SmplhIfFits if v == 6890 => SMPLH_VERTEX_JOINTS.to_vec(),
@@ -313,14 +347,12 @@ impl Smpl {
         };
         Ok(Smpl {
             size,
-            num_betas: nb,
-            shape_basis,
+            blend_basis,
             template,
-            regressor,
-            pose_basis,
+            joint_template,
+            joint_shape_basis,
             skin_weights,
             parents,
-            identity,
             vertex_joints,
             vertex_joint_count,
             coco,
@@ -353,26 +385,18 @@ impl Smpl {
         } = self.size;
         let batch = g.shape(betas)[0];
         let (b, vi, ji) = (batch as isize, v as isize, j as isize);
-        // v_shaped = v_template + betas · shapedirs (the template rides in as the bias).
-        let shaped = g.linear(
-            betas,
-            self.shape_basis,
-            Some(self.template),
-            posefuse_engine::Activation::None,
-        )?;
-        let shaped = g.reshape(shaped, &[b, vi, 3])?;
-        let rest_joints = g.matmul(self.regressor, shaped)?;
+        let none = posefuse_engine::Activation::None;
+        let rest_joints = g.linear(betas, self.joint_shape_basis, Some(self.joint_template), none)?;
+        let rest_joints = g.reshape(rest_joints, &[b, ji, 3])?;
         let rot = match format {
             PoseFormat::AxisAngle => g.axis_angle_to_matrix(rotations)?,
             PoseFormat::Rot6d(layout) => g.rot6d_to_matrix(rotations, layout)?,
             PoseFormat::RotationMatrix => g.reshape(rotations, &[b, ji, 3, 3])?,
         };
-        let body = g.narrow(rot, 1, 1, j - 1)?;
-        let feature = g.sub(body, self.identity)?;
-        let feature = g.reshape(feature, &[b, 9 * (ji - 1)])?;
-        let offsets = g.linear(feature, self.pose_basis, None, posefuse_engine::Activation::None)?;
-        let offsets = g.reshape(offsets, &[b, vi, 3])?;
-        let posed = g.add(shaped, offsets)?;
+        // v_posed = v_template + shapedirs·β + posedirs·feature, one matmul.
+        let (blend_input, _) = g.blend_shape_input(betas, rot)?;
+        let posed = g.linear(blend_input, self.blend_basis, Some(self.template), none)?;
+        let posed = g.reshape(posed, &[b, vi, 3])?;
         let transforms = g.rigid_transforms(rot, rest_joints, self.parents)?;
         let vertices = g.skin_vertices(posed, self.skin_weights, transforms, translation)?;
         let mut joints = g.posed_joints(rot, rest_joints, self.parents)?;
@@ -385,11 +409,17 @@ impl Smpl {
             joints = g.concat(&[joints, extra], 1)?;
         }
         let coco = self.coco.map(|ids| g.index_select(joints, 1, ids)).transpose()?;
-        let extra = self
-            .extra_regressor
-            .map(|(reg, _)| g.matmul(reg, vertices))
-            .transpose()?;
-        let _ = self.num_betas;
+        // (J', V) · (V, 3B) as one matmul instead of B products with 3 columns each.
+        let extra = match self.extra_regressor {
+            Some((reg, rows)) => {
+                let by_vertex = g.permute(vertices, &[1, 0, 2])?;
+                let by_vertex = g.reshape(by_vertex, &[vi, 3 * b])?;
+                let e = g.matmul(reg, by_vertex)?;
+                let e = g.reshape(e, &[rows as isize, b, 3])?;
+                Some(g.permute(e, &[1, 0, 2])?)
+            }
+            None => None,
+        };
         Ok(SmplOutput {
             vertices,
             joints,

@@ -70,13 +70,18 @@ const AVEC_NT: bool = {"true" if AVEC else "false"};
 @group(0) @binding(2) var<storage, read> b: array<vec4<f32>>;
 @group(0) @binding(3) var<storage, read> bias: array<f32>;
 @group(0) @binding(4) var<storage, read_write> c: array<f32>;
+// The same A and B buffers bound again as scalars: indexing a vec4 by a runtime component
+// (a[i / 4u][i % 4u]) costs CPU drivers a select per load, which made odd-K products several
+// times slower.
+@group(0) @binding(5) var<storage, read> a_scalar: array<f32>;
+@group(0) @binding(6) var<storage, read> b_scalar: array<f32>;
 
 fn a_at(i: u32) -> f32 {{
-    return a[i / 4u][i % 4u];
+    return a_scalar[i];
 }}
 
 fn b_at(i: u32) -> f32 {{
-    return b[i / 4u][i % 4u];
+    return b_scalar[i];
 }}
 
 // op(B)[k][n0..n0+4] for non-transposed B, n0 already clamped so that n0 + 3 < n when VEC_B.

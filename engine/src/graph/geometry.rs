@@ -298,6 +298,42 @@ impl Graph {
         self.chain("posed_joints", rotations, joints, parents, true)
     }
 
+    /// The input row of SMPL's fused blend-shape product: `[betas | (R_1 − I) … (R_{J−1} − I) |
+    /// 0 …]`, the rotations flattened row-major without the root (smplx's pose feature), zero
+    /// padded to a multiple of 4 columns (the padded width is returned with the value).
+    ///
+    /// # Shapes
+    /// `betas (B, nb)`, `rotations (B, J, 3, 3)` → `(B, ⌈(nb + 9(J − 1)) / 4⌉·4)`.
+    pub fn blend_shape_input(&mut self, betas: Value, rotations: Value) -> Result<(Value, usize), GraphError> {
+        let op = "blend_shape_input";
+        self.require_f32(op, "betas", betas)?;
+        self.require_f32(op, "rotations", rotations)?;
+        let db = self.shape(betas).to_vec();
+        let dr = self.shape(rotations).to_vec();
+        if db.len() != 2 || dr.len() != 4 || dr[0] != db[0] || dr[1] < 2 || dr[2..] != [3, 3] {
+            return Err(self.shape_err(
+                op,
+                "betas, rotations",
+                "(B, nb) and (B, J ≥ 2, 3, 3)",
+                format!("{} and {}", dims_string(&db), dims_string(&dr)),
+            ));
+        }
+        let width = (db[1] + 9 * (dr[1] - 1)).next_multiple_of(4);
+        let v = self.push_node(
+            op,
+            Op::BlendShapeInput {
+                batch: db[0],
+                betas: db[1],
+                joints: dr[1],
+                width,
+            },
+            vec![betas, rotations],
+            vec![db[0], width],
+            DType::F32,
+        )?;
+        Ok((v, width))
+    }
+
     /// Linear blend skinning: `v' = (Σ_j w_vj A_j) · [v; 1] + translation`.
     ///
     /// # Shapes

@@ -12,7 +12,8 @@ struct RigidParams {
     _pad1: u32,
 }
 
-// 0: skinning transforms A_i (B, J, 4, 4), translation t_i - R_i J_i; 1: posed joints (B, J, 3).
+// 0: skinning transforms A_i (B, J, 4, 4), translation t_i - R_i J_i; 1: posed joints (B, J, 3);
+// 2: the top three rows of A_i laid out (J, B, 12), the right operand of the weights product.
 override MODE: u32 = 0u;
 
 @group(0) @binding(0) var<uniform> rigid: RigidParams;
@@ -82,6 +83,16 @@ fn rigid_transform(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroup
         return;
     }
     let at = gt - g * rest_joint(b, j);
+    if (MODE == 2u) {
+        let o = rigid.out_offset + (j * rigid.batch + b) * 12u;
+        for (var i = 0u; i < 3u; i = i + 1u) {
+            rigid_out[o + i * 4u] = g[0][i];
+            rigid_out[o + i * 4u + 1u] = g[1][i];
+            rigid_out[o + i * 4u + 2u] = g[2][i];
+            rigid_out[o + i * 4u + 3u] = at[i];
+        }
+        return;
+    }
     let o = rigid.out_offset + t * 16u;
     for (var i = 0u; i < 3u; i = i + 1u) {
         rigid_out[o + i * 4u] = g[0][i];
@@ -95,71 +106,47 @@ fn rigid_transform(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroup
     rigid_out[o + 15u] = 1.0;
 }
 
-struct SkinParams {
+struct ApplyParams {
     batch: u32,
     vertices: u32,
-    joints: u32,
     has_translation: u32,
+    count: u32,
     vertices_offset: u32,
-    weights_offset: u32,
-    transforms_offset: u32,
+    blended_offset: u32,
     translation_offset: u32,
     out_offset: u32,
-    groups_per_batch: u32,
-    _pad0: u32,
-    _pad1: u32,
 }
 
-const MAX_SKIN_JOINTS: u32 = 64u;
-
-@group(0) @binding(0) var<uniform> skin: SkinParams;
+@group(0) @binding(0) var<uniform> apply: ApplyParams;
 @group(0) @binding(1) var<storage, read> posed: array<f32>;
-@group(0) @binding(2) var<storage, read> skin_weights: array<f32>;
-@group(0) @binding(3) var<storage, read> transforms: array<f32>;
-@group(0) @binding(4) var<storage, read> translation: array<f32>;
-@group(0) @binding(5) var<storage, read_write> skinned: array<f32>;
+@group(0) @binding(2) var<storage, read> blended: array<f32>;
+@group(0) @binding(3) var<storage, read> translation: array<f32>;
+@group(0) @binding(4) var<storage, read_write> skinned: array<f32>;
 
-// The top 3×4 of every joint's transform (three row vectors) for this workgroup's batch
-// element; vec4 rows keep the weighted sum in registers on CPU drivers.
-var<workgroup> joint_rows: array<vec4<f32>, 192>; // MAX_SKIN_JOINTS * 3
-
-// v' = (Σ_j w_vj A_j) · [v; 1] + transl; a workgroup covers 256 vertices of one batch element.
+// v' = T_bv · [v; 1] + transl with T_bv = Σ_j w_vj A_bj already blended (V, B, 12) by a
+// matmul; one invocation per (b, v).
 @compute @workgroup_size(256)
-fn skin_vertices(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-                 @builtin(local_invocation_index) lid: u32) {
-    let g = wid.x + wid.y * nwg.x;
-    // No early return before the joint loop: CPU drivers (llvmpipe) turn the uniform loads of
-    // joint_rows into scalar loads only while every invocation is known to be active.
-    let b = min(g / skin.groups_per_batch, skin.batch - 1u);
-    for (var i = lid; i < skin.joints * 3u; i = i + 256u) {
-        let o = skin.transforms_offset + (b * skin.joints + i / 3u) * 16u + (i % 3u) * 4u;
-        joint_rows[i] = vec4<f32>(transforms[o], transforms[o + 1u], transforms[o + 2u], transforms[o + 3u]);
+fn apply_blended_transforms(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                            @builtin(local_invocation_index) lid: u32) {
+    let i = (wid.x + wid.y * nwg.x) * 256u + lid;
+    if (i >= apply.count) {
+        return;
     }
-    workgroupBarrier();
-    let v_unclamped = (g % skin.groups_per_batch) * 256u + lid;
-    let in_range = v_unclamped < skin.vertices && g / skin.groups_per_batch < skin.batch;
-    let v = min(v_unclamped, skin.vertices - 1u);
-    var r0 = vec4<f32>();
-    var r1 = vec4<f32>();
-    var r2 = vec4<f32>();
-    let wo = skin.weights_offset + v * skin.joints;
-    for (var j = 0u; j < skin.joints; j = j + 1u) {
-        let w = skin_weights[wo + j];
-        r0 = r0 + w * joint_rows[j * 3u];
-        r1 = r1 + w * joint_rows[j * 3u + 1u];
-        r2 = r2 + w * joint_rows[j * 3u + 2u];
-    }
-    let po = skin.vertices_offset + (b * skin.vertices + v) * 3u;
+    let b = i / apply.vertices;
+    let v = i % apply.vertices;
+    let to = apply.blended_offset + (v * apply.batch + b) * 12u;
+    let r0 = vec4<f32>(blended[to], blended[to + 1u], blended[to + 2u], blended[to + 3u]);
+    let r1 = vec4<f32>(blended[to + 4u], blended[to + 5u], blended[to + 6u], blended[to + 7u]);
+    let r2 = vec4<f32>(blended[to + 8u], blended[to + 9u], blended[to + 10u], blended[to + 11u]);
+    let po = apply.vertices_offset + i * 3u;
     let p = vec4<f32>(posed[po], posed[po + 1u], posed[po + 2u], 1.0);
     var t = vec3<f32>();
-    if (skin.has_translation == 1u) {
-        let to = skin.translation_offset + b * 3u;
-        t = vec3<f32>(translation[to], translation[to + 1u], translation[to + 2u]);
+    if (apply.has_translation == 1u) {
+        let tt = apply.translation_offset + b * 3u;
+        t = vec3<f32>(translation[tt], translation[tt + 1u], translation[tt + 2u]);
     }
-    if (in_range) {
-        let o = skin.out_offset + (b * skin.vertices + v) * 3u;
-        skinned[o] = dot(r0, p) + t.x;
-        skinned[o + 1u] = dot(r1, p) + t.y;
-        skinned[o + 2u] = dot(r2, p) + t.z;
-    }
+    let o = apply.out_offset + i * 3u;
+    skinned[o] = dot(r0, p) + t.x;
+    skinned[o + 1u] = dot(r1, p) + t.y;
+    skinned[o + 2u] = dot(r2, p) + t.z;
 }

@@ -651,11 +651,7 @@ fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Vec<DispatchSpec> {
                 groups: groups_for(*count, KernelId::AxisAngleToMatrix),
             }]
         }
-        Op::RigidTransform {
-            batch,
-            joints,
-            posed_joints,
-        } => {
+        Op::RigidTransform { batch, joints, mode } => {
             let (rotations, rest, parents) = (node.inputs[0], node.inputs[1], node.inputs[2]);
             let params = Params::default()
                 .u(*batch)
@@ -667,7 +663,7 @@ fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Vec<DispatchSpec> {
                 .u(0)
                 .u(0);
             vec![DispatchSpec {
-                key: KernelKey::new(KernelId::RigidTransform).with("MODE", *posed_joints as u32),
+                key: KernelKey::new(KernelId::RigidTransform).with("MODE", *mode),
                 params,
                 binds: vec![
                     Bind::Value(rotations),
@@ -701,39 +697,33 @@ fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Vec<DispatchSpec> {
                 groups: groups_for(batch * width, KernelId::BlendShapeInput),
             }]
         }
-        Op::Skin {
+        Op::ApplyBlendedTransforms {
             batch,
             vertices,
-            joints,
             translation,
         } => {
-            let (posed, weights, transforms) = (node.inputs[0], node.inputs[1], node.inputs[2]);
-            let transl = translation.then(|| node.inputs[3]);
-            let groups_per_batch = vertices.div_ceil(256);
+            let (posed, blended) = (node.inputs[0], node.inputs[1]);
+            let transl = translation.then(|| node.inputs[2]);
+            let count = batch * vertices;
             let params = Params::default()
                 .u(*batch)
                 .u(*vertices)
-                .u(*joints)
                 .u(*translation as usize)
+                .u(count)
                 .u(off(posed))
-                .u(off(weights))
-                .u(off(transforms))
+                .u(off(blended))
                 .u(transl.map_or(0, off))
-                .u(off(out))
-                .u(groups_per_batch)
-                .u(0)
-                .u(0);
+                .u(off(out));
             vec![DispatchSpec {
-                key: KernelKey::new(KernelId::SkinVertices),
+                key: KernelKey::new(KernelId::ApplyBlendedTransforms),
                 params,
                 binds: vec![
                     Bind::Value(posed),
-                    Bind::Value(weights),
-                    Bind::Value(transforms),
+                    Bind::Value(blended),
                     transl.map_or(Bind::Dummy, Bind::Value),
                     Bind::Value(out),
                 ],
-                groups: (batch * groups_per_batch) as u64,
+                groups: groups_for(count, KernelId::ApplyBlendedTransforms),
             }]
         }
         Op::Im2col {

@@ -12,7 +12,7 @@ use crate::tensor::{DType, Shape, TensorError};
 
 mod geometry;
 pub(crate) use geometry::RotationKind;
-pub use geometry::{Rot6dLayout, FPS_RESIDENT_POINTS, MAX_SKIN_JOINTS};
+pub use geometry::{Rot6dLayout, FPS_RESIDENT_POINTS};
 
 /// Errors raised while building a graph: each names the node and the shapes involved.
 #[derive(Debug, thiserror::Error)]
@@ -300,7 +300,8 @@ pub(crate) enum Op {
     RigidTransform {
         batch: usize,
         joints: usize,
-        posed_joints: bool,
+        /// 0: (B, J, 4, 4) transforms; 1: posed joints; 2: (J, B, 12) transform rows.
+        mode: u32,
     },
     BlendShapeInput {
         batch: usize,
@@ -308,10 +309,9 @@ pub(crate) enum Op {
         joints: usize,
         width: usize,
     },
-    Skin {
+    ApplyBlendedTransforms {
         batch: usize,
         vertices: usize,
-        joints: usize,
         translation: bool,
     },
 }
@@ -337,7 +337,7 @@ impl Op {
             Op::GatherRows { .. } => "gather_rows",
             Op::Rotation { .. } => "rotation",
             Op::RigidTransform { .. } => "rigid_transform",
-            Op::Skin { .. } => "skin_vertices",
+            Op::ApplyBlendedTransforms { .. } => "skin_vertices",
             Op::BlendShapeInput { .. } => "blend_shape_input",
         }
     }

@@ -110,7 +110,7 @@ pub(crate) enum KernelId {
     AxisAngleToMatrix,
     Rot6dToMatrix,
     RigidTransform,
-    SkinVertices,
+    ApplyBlendedTransforms,
 }
 
 impl KernelId {
@@ -159,7 +159,7 @@ impl KernelId {
         static AXIS_ANGLE: Kernel = k("rotation.wgsl", "axis_angle_to_matrix", U_R_W, 0);
         static ROT6D: Kernel = k("rotation.wgsl", "rot6d_to_matrix", U_R_W, 0);
         static RIGID: Kernel = k("skinning.wgsl", "rigid_transform", U_RRR_W, 0);
-        static SKIN: Kernel = k("skinning.wgsl", "skin_vertices", U_RRRR_W, 192 * 16);
+        static APPLY_SKIN: Kernel = k("skinning.wgsl", "apply_blended_transforms", U_RRR_W, 0);
         match self {
             KernelId::MatmulFewRows => &MATMUL_FEW_ROWS,
             KernelId::BlendShapeInput => &BLEND_INPUT,
@@ -170,7 +170,7 @@ impl KernelId {
             KernelId::AxisAngleToMatrix => &AXIS_ANGLE,
             KernelId::Rot6dToMatrix => &ROT6D,
             KernelId::RigidTransform => &RIGID,
-            KernelId::SkinVertices => &SKIN,
+            KernelId::ApplyBlendedTransforms => &APPLY_SKIN,
             KernelId::Unary => &UNARY,
             KernelId::Binary => &BINARY,
             KernelId::StridedCopy => &STRIDED_COPY,

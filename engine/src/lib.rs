@@ -48,7 +48,6 @@ pub use executor::{CompileOptions, CompiledGraph, ExecError, MemoryReport, NodeT
 pub use graph::{
     Activation, AttentionKernel, BinaryOp, Graph, GraphError, ReduceOp, Rot6dLayout, Value,
     FLASH_ATTENTION_MAX_HEAD_DIM, FLASH_ATTENTION_MAX_KEYS_SHORT, FLASH_ATTENTION_THRESHOLD_BYTES, FPS_RESIDENT_POINTS,
-    MAX_SKIN_JOINTS,
 };
 pub use tensor::{DType, Shape, Tensor, TensorError, MAX_RANK};
 pub use weights::{ShapeMismatch, WeightError, WeightReader, Weights};

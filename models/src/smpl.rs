@@ -18,7 +18,7 @@
 
 use std::collections::HashMap;
 
-use posefuse_engine::{Graph, Rot6dLayout, Value, WeightReader, Weights, MAX_SKIN_JOINTS};
+use posefuse_engine::{Graph, Rot6dLayout, Value, WeightReader, Weights};
 use serde::Deserialize;
 
 use crate::{input_shape, ModelError};
@@ -213,13 +213,6 @@ pub fn model_size(weights: &Weights) -> Result<(ModelSize, Vec<i32>), ModelError
             ));
         }
     }
-    if size.joints > MAX_SKIN_JOINTS {
-        return Err(weights_error(
-            "joints",
-            format!("at most {MAX_SKIN_JOINTS}"),
-            size.joints.to_string(),
-        ));
-    }
     Ok((size, parents))
 }
 
@@ -397,7 +390,7 @@ impl Smpl {
         let (blend_input, _) = g.blend_shape_input(betas, rot)?;
         let posed = g.linear(blend_input, self.blend_basis, Some(self.template), none)?;
         let posed = g.reshape(posed, &[b, vi, 3])?;
-        let transforms = g.rigid_transforms(rot, rest_joints, self.parents)?;
+        let transforms = g.skinning_transforms(rot, rest_joints, self.parents)?;
         let vertices = g.skin_vertices(posed, self.skin_weights, transforms, translation)?;
         let mut joints = g.posed_joints(rot, rest_joints, self.parents)?;
         if let Some(t) = translation {

@@ -8,10 +8,6 @@ use crate::tensor::DType;
 /// (`RESIDENT_CAP` in point_cloud.wgsl); larger clouds use a scratch buffer.
 pub const FPS_RESIDENT_POINTS: usize = 3072;
 
-/// Joints up to which [`Graph::skin_vertices`] caches transforms in workgroup memory
-/// (`MAX_SKIN_JOINTS` in skinning.wgsl).
-pub const MAX_SKIN_JOINTS: usize = 64;
-
 /// How a 6-D rotation's six numbers map to the two Gram–Schmidt columns.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub enum Rot6dLayout {
@@ -248,7 +244,7 @@ impl Graph {
         rotations: Value,
         joints: Value,
         parents: Value,
-        posed_joints: bool,
+        mode: u32,
     ) -> Result<Value, GraphError> {
         self.require_f32(op, "rotations", rotations)?;
         let [batch, count, _] = self.require_rows(op, "joints", joints, None, Some(3))?;
@@ -260,17 +256,17 @@ impl Graph {
         if self.shape(parents) != [count] {
             return Err(self.shape_err(op, "parents", format!("({count},)"), dims_string(self.shape(parents))));
         }
-        let out = if posed_joints {
-            vec![batch, count, 3]
-        } else {
-            vec![batch, count, 4, 4]
+        let out = match mode {
+            0 => vec![batch, count, 4, 4],
+            1 => vec![batch, count, 3],
+            _ => vec![count, batch, 12],
         };
         self.push_node(
             op,
             Op::RigidTransform {
                 batch,
                 joints: count,
-                posed_joints,
+                mode,
             },
             vec![rotations, joints, parents],
             out,
@@ -286,7 +282,7 @@ impl Graph {
     /// # Shapes
     /// `rotations (B, J, 3, 3)`, `joints (B, J, 3)`, i32 `parents (J,)` → `(B, J, 4, 4)`.
     pub fn rigid_transforms(&mut self, rotations: Value, joints: Value, parents: Value) -> Result<Value, GraphError> {
-        self.chain("rigid_transforms", rotations, joints, parents, false)
+        self.chain("rigid_transforms", rotations, joints, parents, 0)
     }
 
     /// The posed joint positions of the same chain as [`Graph::rigid_transforms`]
@@ -295,7 +291,21 @@ impl Graph {
     /// # Shapes
     /// `rotations (B, J, 3, 3)`, `joints (B, J, 3)`, i32 `parents (J,)` → `(B, J, 3)`.
     pub fn posed_joints(&mut self, rotations: Value, joints: Value, parents: Value) -> Result<Value, GraphError> {
-        self.chain("posed_joints", rotations, joints, parents, true)
+        self.chain("posed_joints", rotations, joints, parents, 1)
+    }
+
+    /// The transforms of [`Graph::rigid_transforms`] as the input [`Graph::skin_vertices`]
+    /// takes: the top three rows of each `A_i`, joint-major.
+    ///
+    /// # Shapes
+    /// `rotations (B, J, 3, 3)`, `joints (B, J, 3)`, i32 `parents (J,)` → `(J, B, 12)`.
+    pub fn skinning_transforms(
+        &mut self,
+        rotations: Value,
+        joints: Value,
+        parents: Value,
+    ) -> Result<Value, GraphError> {
+        self.chain("skinning_transforms", rotations, joints, parents, 2)
     }
 
     /// The input row of SMPL's fused blend-shape product: `[betas | (R_1 − I) … (R_{J−1} − I) |
@@ -334,11 +344,13 @@ impl Graph {
         Ok((v, width))
     }
 
-    /// Linear blend skinning: `v' = (Σ_j w_vj A_j) · [v; 1] + translation`.
+    /// Linear blend skinning: `v' = (Σ_j w_vj A_j) · [v; 1] + translation`. The weighted sum
+    /// of transforms for every vertex and batch element is one matmul (`W · A`, as smplx
+    /// computes it), then one kernel applies them; any number of joints.
     ///
     /// # Shapes
-    /// `vertices (B, V, 3)`, `weights (V, J)` with `J ≤` [`MAX_SKIN_JOINTS`],
-    /// `transforms (B, J, 4, 4)`, `translation (B, 3)` → `(B, V, 3)`.
+    /// `vertices (B, V, 3)`, `weights (V, J)`, `transforms (J, B, 12)` (from
+    /// [`Graph::skinning_transforms`]), `translation (B, 3)` → `(B, V, 3)`.
     pub fn skin_vertices(
         &mut self,
         vertices: Value,
@@ -351,33 +363,29 @@ impl Graph {
         self.require_f32(op, "weights", weights)?;
         self.require_f32(op, "transforms", transforms)?;
         let dw = self.shape(weights).to_vec();
-        if dw.len() != 2 || dw[0] != v || dw[1] > MAX_SKIN_JOINTS {
-            return Err(self.shape_err(
-                op,
-                "weights",
-                format!("({v}, J) with J ≤ {MAX_SKIN_JOINTS}"),
-                dims_string(&dw),
-            ));
+        if dw.len() != 2 || dw[0] != v {
+            return Err(self.shape_err(op, "weights", format!("({v}, J)"), dims_string(&dw)));
         }
         let joints = dw[1];
         let dt = self.shape(transforms).to_vec();
-        if dt != [batch, joints, 4, 4] {
-            return Err(self.shape_err(op, "transforms", format!("({batch}, {joints}, 4, 4)"), dims_string(&dt)));
+        if dt != [joints, batch, 12] {
+            return Err(self.shape_err(op, "transforms", format!("({joints}, {batch}, 12)"), dims_string(&dt)));
         }
-        let mut inputs = vec![vertices, weights, transforms];
         if let Some(t) = translation {
             self.require_f32(op, "translation", t)?;
             if self.shape(t) != [batch, 3] {
                 return Err(self.shape_err(op, "translation", format!("({batch}, 3)"), dims_string(self.shape(t))));
             }
-            inputs.push(t);
         }
+        let rows = self.reshape(transforms, &[joints as isize, (batch * 12) as isize])?;
+        let blended = self.matmul(weights, rows)?;
+        let mut inputs = vec![vertices, blended];
+        inputs.extend(translation);
         self.push_node(
             op,
-            Op::Skin {
+            Op::ApplyBlendedTransforms {
                 batch,
                 vertices: v,
-                joints,
                 translation: translation.is_some(),
             },
             inputs,

@@ -44,6 +44,34 @@ enum Command {
         /// After one warm-up, time N more runs (upload + compute + download).
         #[arg(long, value_name = "N")]
         bench: Option<usize>,
+        /// smpl only: also write the mesh (.obj or .ply) with the model file's faces; with a
+        /// batch above 1, one file per element (`name_0.obj`, `name_1.obj`, ...).
+        #[arg(long, value_name = "PATH")]
+        mesh: Option<PathBuf>,
+    },
+    /// Read a LiDAR cloud (.ply, KITTI .bin, .npy), transform, centre and sample or pad it to
+    /// N points (LIF-Net's preprocessing); writes `points (1, N, 3)` for `run pointnet2`.
+    Lidar {
+        /// The point cloud file.
+        cloud: PathBuf,
+        /// Where to write the points (.safetensors).
+        #[arg(long)]
+        output: PathBuf,
+        /// Row-major 4x4 extrinsic (16 comma-separated numbers); default identity.
+        #[arg(long, value_name = "M00,M01,..,M33")]
+        extrinsic: Option<String>,
+        /// Root point subtracted after the transform.
+        #[arg(long, value_name = "X,Y,Z")]
+        root: Option<String>,
+        /// Points out.
+        #[arg(long, default_value_t = 512)]
+        points: usize,
+        /// Noise sigma of padded points (metres).
+        #[arg(long, default_value_t = 0.01)]
+        noise: f32,
+        /// Seed of the sampling and padding.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
     },
     /// Print the adapter, driver, backend, limits and features the engine sees.
     Info,
@@ -195,6 +223,86 @@ fn write_safetensors(path: &Path, tensors: &[HostTensor]) -> Result<()> {
     safetensors::serialize_to_file(views, None, path).map_err(|e| format!("{}: {e}", path.display()))
 }
 
+fn numbers(flag: &str, text: &str, count: usize) -> Result<Vec<f32>> {
+    let v: std::result::Result<Vec<f32>, _> = text.split(',').map(|s| s.trim().parse::<f32>()).collect();
+    match v {
+        Ok(v) if v.len() == count => Ok(v),
+        Ok(v) => Err(format!(
+            "--{flag}: expected {count} comma-separated numbers, found {}",
+            v.len()
+        )),
+        Err(e) => Err(format!("--{flag} {text:?}: {e}")),
+    }
+}
+
+fn lidar(
+    cloud: &Path,
+    output: &Path,
+    extrinsic: Option<&str>,
+    root: Option<&str>,
+    points: usize,
+    noise: f32,
+    seed: u64,
+) -> Result<()> {
+    let mut settings = posefuse::lidar::Preprocess {
+        num_points: points,
+        noise_sigma: noise,
+        seed,
+        ..Default::default()
+    };
+    if let Some(e) = extrinsic {
+        let v = numbers("extrinsic", e, 16)?;
+        for (i, row) in settings.extrinsic.iter_mut().enumerate() {
+            row.copy_from_slice(&v[i * 4..i * 4 + 4]);
+        }
+    }
+    if let Some(r) = root {
+        settings.root.copy_from_slice(&numbers("root", r, 3)?);
+    }
+    let pc = posefuse::lidar::read_point_cloud(cloud).map_err(|e| e.to_string())?;
+    let out = posefuse::lidar::preprocess(&pc.points, &settings).map_err(|e| e.to_string())?;
+    let bytes: Vec<u8> = out.points.iter().flatten().flat_map(|x| x.to_le_bytes()).collect();
+    write_safetensors(output, &[("points".into(), vec![1, points, 3], DType::F32, bytes)])?;
+    println!(
+        "{}: {} points read, {} non-finite dropped, {} padded -> {} points in {}",
+        cloud.display(),
+        pc.points.len(),
+        out.dropped_non_finite,
+        out.padded,
+        points,
+        output.display()
+    );
+    Ok(())
+}
+
+fn write_meshes(path: &Path, weights: &Weights, outputs: &[HostTensor]) -> Result<()> {
+    let (_, faces) = weights
+        .i32("faces")
+        .map_err(|e| format!("--mesh needs the model file's faces: {e}"))?;
+    let (_, shape, _, bytes) = outputs
+        .iter()
+        .find(|(n, ..)| n == "vertices")
+        .ok_or("--mesh: this model has no vertices output")?;
+    let per = shape[1] * shape[2];
+    let all: Vec<f32> = bytes
+        .chunks_exact(4)
+        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+        .collect();
+    for b in 0..shape[0] {
+        let target = if shape[0] == 1 {
+            path.to_path_buf()
+        } else {
+            let stem = path.file_stem().and_then(|s| s.to_str()).unwrap_or("mesh");
+            let ext = path.extension().and_then(|s| s.to_str()).unwrap_or("obj");
+            path.with_file_name(format!("{stem}_{b}.{ext}"))
+        };
+        posefuse::mesh::write_mesh(&target, &all[b * per..(b + 1) * per], &faces).map_err(|e| e.to_string())?;
+        println!("mesh: {}", target.display());
+    }
+    Ok(())
+}
+
+#[allow(clippy::too_many_arguments)]
 fn run_model(
     model: &str,
     config: &Path,
@@ -203,6 +311,7 @@ fn run_model(
     output: &Path,
     profile: bool,
     bench: Option<usize>,
+    mesh: Option<&Path>,
 ) -> Result<()> {
     let t_cold = Instant::now();
     let config = read_json(config)?;
@@ -235,6 +344,9 @@ fn run_model(
     let outputs = read_outputs(&mut c)?;
     let cold = t_cold.elapsed().as_secs_f64();
     write_safetensors(output, &outputs)?;
+    if let Some(path) = mesh {
+        write_meshes(path, &weights, &outputs)?;
+    }
     println!("adapter: {} ({})", gpu.adapter().name, gpu.adapter().backend);
     for (name, shape, _, _) in &outputs {
         println!("output {name}: {shape:?}");
@@ -435,7 +547,34 @@ fn main() -> ExitCode {
             output,
             profile,
             bench,
-        } => run_model(&model, &config, &weights, &input, &output, profile, bench),
+            mesh,
+        } => run_model(
+            &model,
+            &config,
+            &weights,
+            &input,
+            &output,
+            profile,
+            bench,
+            mesh.as_deref(),
+        ),
+        Command::Lidar {
+            cloud,
+            output,
+            extrinsic,
+            root,
+            points,
+            noise,
+            seed,
+        } => lidar(
+            &cloud,
+            &output,
+            extrinsic.as_deref(),
+            root.as_deref(),
+            points,
+            noise,
+            seed,
+        ),
         Command::Info => info(),
         Command::Demo {
             image,

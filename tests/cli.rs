@@ -163,3 +163,191 @@ fn info_prints_adapter_and_limits() {
         assert!(stdout.contains(field), "missing {field}: {stdout}");
     }
 }
+
+/// Writes f32 and i32 tensors to one safetensors file.
+fn save_mixed(path: &Path, floats: &[(String, Vec<usize>, Vec<f32>)], ints: &[(String, Vec<usize>, Vec<i32>)]) {
+    let mut bytes: Vec<(String, Vec<usize>, safetensors::Dtype, Vec<u8>)> = floats
+        .iter()
+        .map(|(n, s, d)| {
+            (
+                n.clone(),
+                s.clone(),
+                safetensors::Dtype::F32,
+                bytemuck::cast_slice(d).to_vec(),
+            )
+        })
+        .collect();
+    bytes.extend(ints.iter().map(|(n, s, d)| {
+        (
+            n.clone(),
+            s.clone(),
+            safetensors::Dtype::I32,
+            bytemuck::cast_slice(d).to_vec(),
+        )
+    }));
+    let views: Vec<(String, safetensors::tensor::TensorView<'_>)> = bytes
+        .iter()
+        .map(|(n, s, t, b)| {
+            (
+                n.clone(),
+                safetensors::tensor::TensorView::new(*t, s.clone(), b).unwrap(),
+            )
+        })
+        .collect();
+    safetensors::serialize_to_file(views, None, path).unwrap();
+}
+
+#[test]
+fn lidar_preprocessing_feeds_run_pointnet2() {
+    let _ = common::gpu();
+    let dir = std::env::temp_dir().join(format!("posefuse-cli-pn-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    // A 300-point ASCII PLY, padded to 512 by the command.
+    let mut ply = String::from(
+        "ply\nformat ascii 1.0\nelement vertex 300\nproperty float x\nproperty float y\nproperty float z\nend_header\n",
+    );
+    let raw = seeded_tensor("cloud", &[300, 3], 5);
+    for p in raw.chunks(3) {
+        ply += &format!("{} {} {}\n", p[0], p[1] * 2.0, p[2]);
+    }
+    let cloud = dir.join("person.ply");
+    std::fs::write(&cloud, ply).unwrap();
+    let points = dir.join("points.safetensors");
+    let (ok, stdout, stderr) = posefuse(&[
+        "lidar",
+        cloud.to_str().unwrap(),
+        "--output",
+        points.to_str().unwrap(),
+        "--root",
+        "0,0.1,0",
+        "--seed",
+        "3",
+    ]);
+    assert!(ok, "{stderr}");
+    assert!(
+        stdout.contains("300 points read, 0 non-finite dropped, 212 padded"),
+        "{stdout}"
+    );
+
+    let config = serde_json::json!({"sa": [
+        {"npoint": 64, "radius": 0.4, "nsample": 16, "mlp": [16, 32]},
+        {"group_all": true, "mlp": [32, 64]}]});
+    let cfg_path = dir.join("pointnet2.json");
+    std::fs::write(&cfg_path, config.to_string()).unwrap();
+    let inputs = HashMap::from([("points".to_string(), vec![1, 512, 3])]);
+    let specs = models::expected_weights("pointnet2", &config, &inputs, None).unwrap();
+    let weights = Weights::seeded(&specs, 4).unwrap();
+    let tensors: Vec<_> = specs
+        .iter()
+        .map(|(k, s)| (k.clone(), s.clone(), weights.f32(k).unwrap().1))
+        .collect();
+    let w_path = dir.join("pointnet2.safetensors");
+    save(&w_path, &tensors);
+    let out = dir.join("features.safetensors");
+    let (ok, _, stderr) = posefuse(&[
+        "run",
+        "pointnet2",
+        "--config",
+        cfg_path.to_str().unwrap(),
+        "--weights",
+        w_path.to_str().unwrap(),
+        "--input",
+        points.to_str().unwrap(),
+        "--output",
+        out.to_str().unwrap(),
+    ]);
+    assert!(ok, "{stderr}");
+    // The same points through the library give the same feature.
+    let (_, p) = Weights::open(&points).unwrap().f32("points").unwrap();
+    let graph = models::build("pointnet2", &config, &weights, &inputs).unwrap();
+    let mut c = posefuse::engine::CompiledGraph::compile(&common::gpu(), &graph).unwrap();
+    c.set_input("points", &p).unwrap();
+    c.run().unwrap();
+    let want = c.read_output("global_feature").unwrap();
+    let (shape, got) = Weights::open(&out).unwrap().f32("global_feature").unwrap();
+    assert_eq!(shape, vec![1, 64]);
+    assert_eq!(got, want);
+
+    // NaN in the input: one line, non-zero exit.
+    let bad = dir.join("nan.safetensors");
+    let mut q = p.clone();
+    q[7] = f32::NAN;
+    save(&bad, &[("points".into(), vec![1, 512, 3], q)]);
+    let (ok, _, stderr) = posefuse(&[
+        "run",
+        "pointnet2",
+        "--config",
+        cfg_path.to_str().unwrap(),
+        "--weights",
+        w_path.to_str().unwrap(),
+        "--input",
+        bad.to_str().unwrap(),
+        "--output",
+        out.to_str().unwrap(),
+    ]);
+    assert!(!ok);
+    assert_eq!(stderr.lines().count(), 1, "{stderr}");
+    assert!(stderr.contains("NaN at element 7"), "{stderr}");
+}
+
+#[test]
+fn run_smpl_writes_vertices_and_a_mesh() {
+    let _ = common::gpu();
+    let dir = std::env::temp_dir().join(format!("posefuse-cli-smpl-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let fx = common::fixture("smpl.safetensors");
+    let case = "full_axis_angle_b1";
+    let meta: serde_json::Value = serde_json::from_str(&fx.metadata()[case]).unwrap();
+    let model = models::smpl::synthetic_model(6890, meta["seed"].as_u64().unwrap(), 10, 0).unwrap();
+    let floats: Vec<_> = ["v_template", "shapedirs", "posedirs", "J_regressor", "weights"]
+        .iter()
+        .map(|k| {
+            let (s, d) = model.f32(k).unwrap();
+            (k.to_string(), s, d)
+        })
+        .collect();
+    let ints: Vec<_> = ["parents", "faces"]
+        .iter()
+        .map(|k| {
+            let (s, d) = model.i32(k).unwrap();
+            (k.to_string(), s, d)
+        })
+        .collect();
+    let model_path = dir.join("smpl_synthetic.safetensors");
+    save_mixed(&model_path, &floats, &ints);
+    let inputs: Vec<_> = ["betas", "global_orient", "body_pose", "transl"]
+        .iter()
+        .map(|n| {
+            let (s, d) = fx.f32(&format!("{case}.{n}")).unwrap();
+            (n.to_string(), s, d)
+        })
+        .collect();
+    let in_path = dir.join("pose.safetensors");
+    save(&in_path, &inputs);
+    let cfg = dir.join("smpl.json");
+    std::fs::write(&cfg, meta["config"].to_string()).unwrap();
+    let out = dir.join("body.safetensors");
+    let obj = dir.join("body.obj");
+    let (ok, stdout, stderr) = posefuse(&[
+        "run",
+        "smpl",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--weights",
+        model_path.to_str().unwrap(),
+        "--input",
+        in_path.to_str().unwrap(),
+        "--output",
+        out.to_str().unwrap(),
+        "--mesh",
+        obj.to_str().unwrap(),
+    ]);
+    assert!(ok, "{stderr}");
+    assert!(stdout.contains("output keypoints_coco17: [1, 17, 3]"), "{stdout}");
+    let (_, got) = Weights::open(&out).unwrap().f32("vertices").unwrap();
+    let (_, want) = fx.f32(&format!("{case}.vertices")).unwrap();
+    common::assert_close("cli vertices", &got, &want, 1e-5);
+    let text = std::fs::read_to_string(&obj).unwrap();
+    assert_eq!(text.lines().filter(|l| l.starts_with("v ")).count(), 6890);
+    assert_eq!(text.lines().filter(|l| l.starts_with("f ")).count(), 2 * 6890);
+}

@@ -95,7 +95,7 @@ pub fn read_point_cloud(path: impl AsRef<Path>) -> Result<PointCloud, PointCloud
 pub fn read_kitti_bin(path: impl AsRef<Path>) -> Result<PointCloud, PointCloudError> {
     let path = path.as_ref();
     let bytes = read_bytes(path)?;
-    if bytes.len() % 16 != 0 {
+    if !bytes.len().is_multiple_of(16) {
         return Err(format_error(
             path,
             "size",
@@ -429,7 +429,7 @@ impl SplitMix64 {
 
     /// Uniform in `[0, n)` (n ≥ 1).
     fn below(&mut self, n: usize) -> usize {
-        ((self.next() >> 11) as u128 * n as u128 >> 53) as usize
+        (((self.next() >> 11) as u128 * n as u128) >> 53) as usize
     }
 
     /// Uniform in `(0, 1]`.

@@ -34,7 +34,7 @@ pub enum MeshError {
 }
 
 fn check(vertices: &[f32], faces: &[i32]) -> Result<usize, MeshError> {
-    if vertices.len() % 3 != 0 || vertices.is_empty() {
+    if !vertices.len().is_multiple_of(3) || vertices.is_empty() {
         return Err(MeshError::Invalid {
             what: "vertices",
             expected: "a non-empty multiple of 3 floats (x, y, z)".into(),
@@ -42,7 +42,7 @@ fn check(vertices: &[f32], faces: &[i32]) -> Result<usize, MeshError> {
         });
     }
     let v = vertices.len() / 3;
-    if faces.len() % 3 != 0 {
+    if !faces.len().is_multiple_of(3) {
         return Err(MeshError::Invalid {
             what: "faces",
             expected: "a multiple of 3 indices".into(),

@@ -31,10 +31,17 @@ fn model_for(meta: &serde_json::Value) -> Weights {
 }
 
 fn run_case(case: &str) {
+    run_case_with(case, None);
+}
+
+fn run_case_with(case: &str, chunk_bytes: Option<u64>) {
     let fx = common::fixture(FIXTURE);
     let meta: serde_json::Value = serde_json::from_str(&fx.metadata()[case]).unwrap();
     let model = model_for(&meta);
-    let config = meta["config"].clone();
+    let mut config = meta["config"].clone();
+    if let Some(c) = chunk_bytes {
+        config["chunk_bytes"] = c.into();
+    }
     let names = ["betas", "global_orient", "body_pose", "transl"];
     let mut shapes = HashMap::new();
     let mut data = Vec::new();
@@ -45,6 +52,13 @@ fn run_case(case: &str) {
         }
     }
     let graph = models::build("smpl", &config, &model, &shapes).unwrap();
+    if chunk_bytes.is_some() {
+        let whole = models::build("smpl", &meta["config"], &model, &shapes).unwrap();
+        assert!(
+            graph.node_count() > whole.node_count(),
+            "{case}: the chunk budget did not split the batch"
+        );
+    }
     let mut c = CompiledGraph::compile(&common::gpu(), &graph).unwrap();
     for (n, d) in &data {
         c.set_input(n, d).unwrap();
@@ -103,6 +117,13 @@ fn full_size_all_formats_with_45_joints_and_coco17_match_smplx() {
 #[test]
 fn full_size_batch_32_matches_smplx() {
     run_case("full_axis_angle_b32");
+}
+
+#[test]
+fn batch_chunked_skinning_matches_smplx() {
+    // 3 MiB chunks: 9 batch elements of 6890 vertices per chunk, so 32 takes four.
+    run_case_with("full_axis_angle_b32", Some(3 << 20));
+    run_case_with("reduced_rotmat_b32", Some(12 * 300 * 4 * 5));
 }
 
 #[test]

@@ -76,6 +76,9 @@ pub struct Config {
     pub pose_format: PoseFormat,
     /// Extra vertex joints.
     pub vertex_joints: VertexJoints,
+    /// Most bytes of the blended per-vertex transforms (`12 V B` floats) at once; larger
+    /// batches are skinned in chunks.
+    pub chunk_bytes: u64,
 }
 
 impl Default for Config {
@@ -84,6 +87,7 @@ impl Default for Config {
             num_betas: 10,
             pose_format: PoseFormat::AxisAngle,
             vertex_joints: VertexJoints::SmplhIfFits,
+            chunk_bytes: crate::pointnet2::DEFAULT_CHUNK_BYTES,
         }
     }
 }
@@ -95,6 +99,7 @@ struct ConfigJson {
     pose_format: Option<String>,
     rot6d_layout: Option<String>,
     vertex_joints: Option<serde_json::Value>,
+    chunk_bytes: Option<u64>,
 }
 
 fn config_error(what: &str, expected: &str, found: impl Into<String>) -> ModelError {
@@ -149,10 +154,12 @@ impl Config {
         if num_betas == 0 {
             return Err(config_error("num_betas", "at least 1", "0"));
         }
+        let chunk_bytes = raw.chunk_bytes.unwrap_or(crate::pointnet2::DEFAULT_CHUNK_BYTES);
         Ok(Config {
             num_betas,
             pose_format,
             vertex_joints,
+            chunk_bytes,
         })
     }
 }
@@ -219,6 +226,7 @@ pub fn model_size(weights: &Weights) -> Result<(ModelSize, Vec<i32>), ModelError
 /// The loaded body model.
 pub struct Smpl {
     size: ModelSize,
+    chunk_bytes: u64,
     blend_basis: Value,
     template: Value,
     joint_template: Value,
@@ -340,6 +348,7 @@ impl Smpl {
         };
         Ok(Smpl {
             size,
+            chunk_bytes: cfg.chunk_bytes,
             blend_basis,
             template,
             joint_template,
@@ -390,8 +399,24 @@ impl Smpl {
         let (blend_input, _) = g.blend_shape_input(betas, rot)?;
         let posed = g.linear(blend_input, self.blend_basis, Some(self.template), none)?;
         let posed = g.reshape(posed, &[b, vi, 3])?;
-        let transforms = g.skinning_transforms(rot, rest_joints, self.parents)?;
-        let vertices = g.skin_vertices(posed, self.skin_weights, transforms, translation)?;
+        // Skinned in batch chunks whose blended transforms (V, 12 nb) fit the budget.
+        let per_element = (v * 12 * 4) as u64;
+        let step = ((self.chunk_bytes / per_element.max(1)) as usize).clamp(1, batch);
+        let mut parts = Vec::new();
+        for b0 in (0..batch).step_by(step) {
+            let nb = step.min(batch - b0);
+            let r = g.narrow(rot, 0, b0, nb)?;
+            let jn = g.narrow(rest_joints, 0, b0, nb)?;
+            let p = g.narrow(posed, 0, b0, nb)?;
+            let t = translation.map(|t| g.narrow(t, 0, b0, nb)).transpose()?;
+            let transforms = g.skinning_transforms(r, jn, self.parents)?;
+            parts.push(g.skin_vertices(p, self.skin_weights, transforms, t)?);
+        }
+        let vertices = if parts.len() == 1 {
+            parts[0]
+        } else {
+            g.concat(&parts, 0)?
+        };
         let mut joints = g.posed_joints(rot, rest_joints, self.parents)?;
         if let Some(t) = translation {
             let t = g.reshape(t, &[b, 1, 3])?;

@@ -1,8 +1,8 @@
 """PyTorch CPU reference timings for the PointNet++ and SMPL configs of benches/engine.rs.
 
 - `pointnet2/ssg_b{B}_n{N}`: the pure-PyTorch SSG encoder of tools/ref/gen_pointnet2.py
-  (LIF-Net sizes: 512 / 128 centroids, group-all 1024) on a person-sized cloud, eval, no_grad.
-  Its sampling loop and ball query are plain PyTorch ops, as in yanx27's implementation.
+  (LIF-Net sizes: 512 / 128 centroids, group-all 1024) on a person-sized cloud, eval, no_grad,
+  with farthest point sampling batched as in yanx27 (one argmax per step for all clouds).
 - `smpl/b{B}`: `smplx.lbs.lbs` (the function SMPL.forward calls) plus VertexJointSelector on
   a synthetic 6890-vertex model (tools/ref/seeded.py), axis-angle poses.
 
@@ -20,7 +20,27 @@ import torch
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(HERE, "..", "ref"))
-from gen_pointnet2 import Encoder, human_cloud  # noqa: E402
+import gen_pointnet2  # noqa: E402
+from gen_pointnet2 import Encoder, human_cloud, sqdist  # noqa: E402
+
+
+def farthest_point_sample_batched(xyz, npoint):
+    # The reference loops over clouds for its exact tie rule; timing uses yanx27's batched
+    # loop (one argmax per step for the whole batch), the fast PyTorch formulation.
+    bsz, n, _ = xyz.shape
+    out = torch.zeros(bsz, npoint, dtype=torch.long)
+    dist = torch.full((bsz, n), float("inf"))
+    last = torch.zeros(bsz, dtype=torch.long)
+    rows = torch.arange(bsz)
+    for j in range(1, npoint):
+        d = sqdist(xyz[rows, last].unsqueeze(1), xyz)[:, 0]
+        dist = torch.minimum(dist, d)
+        last = dist.argmax(-1)
+        out[:, j] = last
+    return out.to(torch.int32)
+
+
+gen_pointnet2.farthest_point_sample = farthest_point_sample_batched
 from seeded import synthetic_smpl  # noqa: E402
 
 

@@ -14,7 +14,9 @@ struct SampleParams {
     _pad: u32,
 }
 
-const WG: u32 = 256u;
+// Invocations per workgroup (≤ 256): small clouds use fewer, so each of the npoint steps
+// pays for fewer barrier rounds.
+override WG: u32 = 256u;
 const RESIDENT_CAP: u32 = 3072u;
 
 @group(0) @binding(0) var<uniform> sample_params: SampleParams;
@@ -23,8 +25,8 @@ const RESIDENT_CAP: u32 = 3072u;
 @group(0) @binding(3) var<storage, read_write> sample_out: array<i32>;
 
 var<workgroup> resident_distance: array<f32, RESIDENT_CAP>;
-var<workgroup> best_distance: array<f32, WG>;
-var<workgroup> best_index: array<u32, WG>;
+var<workgroup> best_distance: array<f32, 256>;
+var<workgroup> best_index: array<u32, 256>;
 
 fn squared_distance(ax: f32, ay: f32, az: f32, bx: f32, by: f32, bz: f32) -> f32 {
     let dx = ax - bx;
@@ -35,7 +37,7 @@ fn squared_distance(ax: f32, ay: f32, az: f32, bx: f32, by: f32, bz: f32) -> f32
 
 // One workgroup per batch element walks all npoint steps, so the running minimum distances
 // never leave the workgroup (or its scratch row) and there is one dispatch in total.
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn farthest_point_sample(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                          @builtin(local_invocation_index) lid: u32) {
     let b = wid.x + wid.y * nwg.x;
@@ -167,7 +169,8 @@ struct GroupParams {
     index_offset: u32,
     features_offset: u32,
     out_offset: u32,
-    _pad: u32,
+    // Output row length: 3 + feature_channels, or more (zeros) for vector-friendly rows.
+    out_channels: u32,
 }
 
 @group(0) @binding(0) var<uniform> group_params: GroupParams;
@@ -186,9 +189,12 @@ fn group_points(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) 
     if (i >= group_params.count) {
         return;
     }
-    let channels = group_params.feature_channels + 3u;
-    let ch = i % channels;
-    let row = i / channels; // (b * npoint + s) * nsample + k
+    let ch = i % group_params.out_channels;
+    let row = i / group_params.out_channels; // (b * npoint + s) * nsample + k
+    if (ch >= group_params.feature_channels + 3u) {
+        group_out[group_params.out_offset + i] = 0.0;
+        return;
+    }
     let centroid = row / group_params.nsample;
     let b = centroid / group_params.npoint;
     let p = u32(group_index[group_params.index_offset + row]);
@@ -211,4 +217,56 @@ fn group_points(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) 
         v = group_features[group_params.features_offset + (b * group_params.n + p) * group_params.feature_channels + f];
     }
     group_out[group_params.out_offset + i] = v;
+}
+
+struct ProjectedParams {
+    n: u32,
+    npoint: u32,
+    nsample: u32,
+    channels: u32,
+    count: u32,
+    points_offset: u32,
+    centroids_offset: u32,
+    index_offset: u32,
+    bias_offset: u32,
+    out_offset: u32,
+    relu: u32,
+    _pad: u32,
+}
+
+@group(0) @binding(0) var<uniform> projected_params: ProjectedParams;
+@group(0) @binding(1) var<storage, read> projected_points: array<f32>;
+@group(0) @binding(2) var<storage, read> projected_centroids: array<f32>;
+@group(0) @binding(3) var<storage, read> projected_index: array<i32>;
+@group(0) @binding(4) var<storage, read> projected_bias: array<f32>;
+@group(0) @binding(5) var<storage, read_write> projected_out: array<f32>;
+
+// The first shared-MLP layer without the grouped tensor: W·[p − c, f] = W·[p, f] − W_xyz·c,
+// so out[b, s, k, o] = act(P[b, index[b, s, k], o] − C[b, s, o] + bias[o]) with P projected
+// once per point and C once per centroid. A workgroup per centroid, lanes over channels: no
+// per-element integer division (CPU drivers emulate vector division lane by lane).
+@compute @workgroup_size(64)
+fn group_projected(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                   @builtin(local_invocation_index) lid: u32) {
+    let centroid = wid.x + wid.y * nwg.x;
+    if (centroid >= projected_params.count) {
+        return;
+    }
+    let channels = projected_params.channels;
+    let b = centroid / projected_params.npoint;
+    let points_base = projected_params.points_offset + b * projected_params.n * channels;
+    let centroid_base = projected_params.centroids_offset + centroid * channels;
+    let index_base = projected_params.index_offset + centroid * projected_params.nsample;
+    let out_base = projected_params.out_offset + centroid * projected_params.nsample * channels;
+    for (var k = 0u; k < projected_params.nsample; k = k + 1u) {
+        let p = u32(projected_index[index_base + k]);
+        for (var o = lid; o < channels; o = o + 64u) {
+            var v = projected_points[points_base + p * channels + o] - projected_centroids[centroid_base + o]
+                + projected_bias[projected_params.bias_offset + o];
+            if (projected_params.relu == 1u) {
+                v = max(v, 0.0);
+            }
+            projected_out[out_base + k * channels + o] = v;
+        }
+    }
 }

@@ -545,8 +545,11 @@ fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Vec<DispatchSpec> {
                 .u(off(out))
                 .u(scratch.map_or(0, off))
                 .u(0);
+            // Fewer invocations for small clouds: every sampling step ends in a workgroup
+            // reduction whose barriers dominate when each invocation holds few points.
+            let wg = if *n <= FPS_SMALL_CLOUD { 64 } else { 256 };
             vec![DispatchSpec {
-                key: KernelKey::new(KernelId::FarthestPointSample),
+                key: KernelKey::new(KernelId::FarthestPointSample).with("WG", wg),
                 params,
                 binds: vec![
                     Bind::Value(points),
@@ -586,6 +589,7 @@ fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Vec<DispatchSpec> {
             nsample,
             feature_channels,
             xyz_first,
+            out_channels,
         } => {
             let (points, centroids, index) = (node.inputs[0], node.inputs[1], node.inputs[2]);
             let features = node.inputs.get(3).copied();
@@ -602,7 +606,7 @@ fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Vec<DispatchSpec> {
                 .u(off(index))
                 .u(features.map_or(0, off))
                 .u(off(out))
-                .u(0);
+                .u(*out_channels);
             vec![DispatchSpec {
                 key: KernelKey::new(KernelId::GroupPoints),
                 params,
@@ -614,6 +618,42 @@ fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Vec<DispatchSpec> {
                     Bind::Value(out),
                 ],
                 groups: groups_for(count, KernelId::GroupPoints),
+            }]
+        }
+        Op::GroupProjected {
+            n,
+            npoint,
+            nsample,
+            channels,
+            relu,
+        } => {
+            let (points, centroids, index, bias) = (node.inputs[0], node.inputs[1], node.inputs[2], node.inputs[3]);
+            // One workgroup per centroid.
+            let count = numel(out) / (nsample * channels);
+            let params = Params::default()
+                .u(*n)
+                .u(*npoint)
+                .u(*nsample)
+                .u(*channels)
+                .u(count)
+                .u(off(points))
+                .u(off(centroids))
+                .u(off(index))
+                .u(off(bias))
+                .u(off(out))
+                .u(*relu as usize)
+                .u(0);
+            vec![DispatchSpec {
+                key: KernelKey::new(KernelId::GroupProjected),
+                params,
+                binds: vec![
+                    Bind::Value(points),
+                    Bind::Value(centroids),
+                    Bind::Value(index),
+                    Bind::Value(bias),
+                    Bind::Value(out),
+                ],
+                groups: count as u64,
             }]
         }
         Op::GatherRows { n, rows, channels } => {
@@ -818,6 +858,8 @@ const SOFTMAX_ROWS_PER_INVOCATION_FROM: usize = 512;
 /// Tile of C one matmul workgroup owns (`TILE_M`, `TILE_N` in matmul.wgsl).
 const MATMUL_ROWS: usize = 64;
 const MATMUL_COLS: usize = 96;
+/// Points up to which farthest point sampling runs 64 invocations per cloud instead of 256.
+const FPS_SMALL_CLOUD: usize = 1024;
 /// Rows up to which a (non-batched, transposed-B) product runs one invocation per column.
 const FEW_ROWS: usize = 4;
 /// Rows per workgroup of `matmul_tail_rows`.

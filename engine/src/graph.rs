@@ -287,6 +287,14 @@ pub(crate) enum Op {
         nsample: usize,
         feature_channels: usize,
         xyz_first: bool,
+        out_channels: usize,
+    },
+    GroupProjected {
+        n: usize,
+        npoint: usize,
+        nsample: usize,
+        channels: usize,
+        relu: bool,
     },
     GatherRows {
         n: usize,
@@ -335,6 +343,7 @@ impl Op {
             Op::BallQuery { .. } => "ball_query",
             Op::GroupPoints { .. } => "group_points",
             Op::GatherRows { .. } => "gather_rows",
+            Op::GroupProjected { .. } => "group_projected",
             Op::Rotation { .. } => "rotation",
             Op::RigidTransform { .. } => "rigid_transform",
             Op::ApplyBlendedTransforms { .. } => "skin_vertices",

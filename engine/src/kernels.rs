@@ -107,6 +107,7 @@ pub(crate) enum KernelId {
     FarthestPointSample,
     BallQuery,
     GroupPoints,
+    GroupProjected,
     AxisAngleToMatrix,
     Rot6dToMatrix,
     RigidTransform,
@@ -156,6 +157,7 @@ impl KernelId {
         );
         static BALL_QUERY: Kernel = k("point_cloud.wgsl", "ball_query", U_RR_W, 0);
         static GROUP_POINTS: Kernel = k("point_cloud.wgsl", "group_points", U_RRRR_W, 0);
+        static GROUP_PROJECTED: Kernel = k("point_cloud.wgsl", "group_projected", U_RRRR_W, 0);
         static AXIS_ANGLE: Kernel = k("rotation.wgsl", "axis_angle_to_matrix", U_R_W, 0);
         static ROT6D: Kernel = k("rotation.wgsl", "rot6d_to_matrix", U_R_W, 0);
         static RIGID: Kernel = k("skinning.wgsl", "rigid_transform", U_RRR_W, 0);
@@ -167,6 +169,7 @@ impl KernelId {
             KernelId::FarthestPointSample => &FPS,
             KernelId::BallQuery => &BALL_QUERY,
             KernelId::GroupPoints => &GROUP_POINTS,
+            KernelId::GroupProjected => &GROUP_PROJECTED,
             KernelId::AxisAngleToMatrix => &AXIS_ANGLE,
             KernelId::Rot6dToMatrix => &ROT6D,
             KernelId::RigidTransform => &RIGID,
@@ -200,6 +203,7 @@ impl KernelId {
             | KernelId::MatmulFewRows
             | KernelId::FlashAttention
             | KernelId::BallQuery
+            | KernelId::GroupProjected
             | KernelId::RigidTransform => 64,
             _ => 256,
         }

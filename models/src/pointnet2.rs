@@ -259,6 +259,17 @@ impl Config {
 struct ConvBn {
     weight: Value,
     bias: Value,
+    /// The first layer of a sampled level: the columns of W' that multiply the relative
+    /// coordinates, `(C_out, 3)` (see [`Graph::group_projected`]).
+    xyz_weight: Option<Value>,
+}
+
+/// The rows a conv reads: real channels, padded row length, and where xyz sits in them.
+#[derive(Clone, Copy)]
+struct ConvInput {
+    channels: usize,
+    padded: usize,
+    xyz_column: Option<usize>,
 }
 
 impl ConvBn {
@@ -267,10 +278,11 @@ impl ConvBn {
         g: &mut Graph,
         conv: &str,
         bn: &str,
-        in_ch: usize,
+        input: ConvInput,
         out_ch: usize,
         eps: f32,
     ) -> Result<Self, ModelError> {
+        let (in_ch, in_padded) = (input.channels, input.padded);
         let w = r.read(&format!("{conv}.weight"), &[out_ch, in_ch, 1, 1]);
         let b = r.read(&format!("{conv}.bias"), &[out_ch]);
         let gamma = r.read(&format!("{bn}.weight"), &[out_ch]);
@@ -279,12 +291,13 @@ impl ConvBn {
         let var = r.read(&format!("{bn}.running_var"), &[out_ch]);
         let folded = match (w, b, gamma, beta, mean, var) {
             (Some(w), Some(b), Some(gamma), Some(beta), Some(mean), Some(var)) => {
-                let mut fw = vec![0f32; out_ch * in_ch];
+                // Columns past in_ch (padding of the grouped rows) stay zero.
+                let mut fw = vec![0f32; out_ch * in_padded];
                 let mut fb = vec![0f32; out_ch];
                 for o in 0..out_ch {
                     let scale = gamma[o] as f64 / (var[o] as f64 + eps as f64).sqrt();
                     for i in 0..in_ch {
-                        fw[o * in_ch + i] = (w[o * in_ch + i] as f64 * scale) as f32;
+                        fw[o * in_padded + i] = (w[o * in_ch + i] as f64 * scale) as f32;
                     }
                     fb[o] = ((b[o] as f64 - mean[o] as f64) * scale + beta[o] as f64) as f32;
                 }
@@ -293,9 +306,21 @@ impl ConvBn {
             _ => None,
         };
         let (fw, fb) = folded.unzip();
+        let xyz_weight = match input.xyz_column {
+            Some(col) => {
+                let data = fw.as_ref().map(|w| {
+                    (0..out_ch)
+                        .flat_map(|o| w[o * in_padded + col..o * in_padded + col + 3].to_vec())
+                        .collect::<Vec<f32>>()
+                });
+                Some(g.weight_or_placeholder(&format!("{conv}.weight[xyz]"), &[out_ch, 3], data)?)
+            }
+            None => None,
+        };
         Ok(ConvBn {
-            weight: g.weight_or_placeholder(&format!("{conv}.weight"), &[out_ch, in_ch], fw)?,
+            weight: g.weight_or_placeholder(&format!("{conv}.weight"), &[out_ch, in_padded], fw)?,
             bias: g.weight_or_placeholder(&format!("{conv}.bias"), &[out_ch], fb)?,
+            xyz_weight,
         })
     }
 }
@@ -304,6 +329,8 @@ impl ConvBn {
 struct SharedMlp {
     layers: Vec<ConvBn>,
     widest: usize,
+    /// Channels of the grouped rows it takes (3 + C rounded up to a multiple of 4).
+    padded_input: usize,
 }
 
 impl SharedMlp {
@@ -312,11 +339,19 @@ impl SharedMlp {
         g: &mut Graph,
         (conv, bn): (&str, &str),
         in_ch: usize,
+        xyz_column: Option<usize>,
         widths: &[usize],
         eps: f32,
     ) -> Result<Self, ModelError> {
         let mut layers = Vec::new();
-        let mut c = in_ch;
+        // The grouped rows are zero-padded to a multiple of 4 channels (3 + C is odd in
+        // every standard config), so the first product loads vec4s like the others.
+        let padded = in_ch.next_multiple_of(4);
+        let mut c = ConvInput {
+            channels: in_ch,
+            padded,
+            xyz_column,
+        };
         for (j, &w) in widths.iter().enumerate() {
             layers.push(ConvBn::new(
                 r,
@@ -327,19 +362,45 @@ impl SharedMlp {
                 w,
                 eps,
             )?);
-            c = w;
+            c = ConvInput {
+                channels: w,
+                padded: w,
+                xyz_column: None,
+            };
         }
-        let widest = widths.iter().copied().chain([in_ch]).max().unwrap_or(in_ch);
-        Ok(SharedMlp { layers, widest })
+        let widest = widths.iter().copied().chain([padded]).max().unwrap_or(padded);
+        Ok(SharedMlp {
+            layers,
+            widest,
+            padded_input: padded,
+        })
     }
 
     /// `grouped (b, s, k, c_in)` → `(b, s, c_out)`.
     fn forward(&self, g: &mut Graph, grouped: Value) -> Result<Value, ModelError> {
-        let mut x = grouped;
-        for l in &self.layers {
+        let first = g.linear(grouped, self.layers[0].weight, Some(self.layers[0].bias), Activation::Relu)?;
+        self.forward_from_first(g, first)
+    }
+
+    /// Layers after the first, then the max over the neighbourhood (dim 2).
+    fn forward_from_first(&self, g: &mut Graph, first: Value) -> Result<Value, ModelError> {
+        let mut x = first;
+        for l in &self.layers[1..] {
             x = g.linear(x, l.weight, Some(l.bias), Activation::Relu)?;
         }
         Ok(g.reduce(ReduceOp::Max, x, 2, false)?)
+    }
+
+    /// `(P, C)` of [`Graph::group_projected`]: the first layer applied once per point to the
+    /// (padded) point rows and its xyz columns once per centroid.
+    fn project(&self, g: &mut Graph, point_rows: Value, centroids: Value) -> Result<(Value, Value), ModelError> {
+        let first = &self.layers[0];
+        let xyz_weight = first.xyz_weight.expect("sampled levels keep the xyz columns");
+        let none = Activation::None;
+        Ok((
+            g.linear(point_rows, first.weight, None, none)?,
+            g.linear(centroids, xyz_weight, None, none)?,
+        ))
     }
 }
 
@@ -464,6 +525,7 @@ impl PointNet2 {
                             g,
                             (&format!("{p}.mlp_convs"), &format!("{p}.mlp_bns")),
                             c + 3,
+                            Some(0),
                             mlp,
                             cfg.bn_eps,
                         )?,
@@ -486,6 +548,7 @@ impl PointNet2 {
                                 g,
                                 (&format!("{p}.conv_blocks.{s}"), &format!("{p}.bn_blocks.{s}")),
                                 c + 3,
+                                Some(c),
                                 &mlps[s],
                                 cfg.bn_eps,
                             )?,
@@ -503,6 +566,7 @@ impl PointNet2 {
                         g,
                         (&format!("{p}.mlp_convs"), &format!("{p}.mlp_bns")),
                         c + 3,
+                        None,
                         mlp,
                         cfg.bn_eps,
                     )?,
@@ -550,20 +614,32 @@ impl PointNet2 {
             } => {
                 let indices = g.farthest_point_sample(xyz, *npoint)?;
                 let centroids = g.gather_rows(xyz, indices)?;
+                // Per-point rows in the grouped order ([xyz, f] or [f, xyz]), zero-padded.
+                let pad = scales[0].mlp.padded_input - (feat_ch + 3);
+                let mut row_parts = match (feats, *xyz_first) {
+                    (Some(f), true) => vec![xyz, f],
+                    (Some(f), false) => vec![f, xyz],
+                    (None, _) => vec![xyz],
+                };
+                if pad > 0 {
+                    row_parts.push(g.weight("point_row_padding", &[batch, n, pad], vec![0.0; batch * n * pad])?);
+                }
+                let point_rows = if row_parts.len() == 1 { xyz } else { g.concat(&row_parts, 2)? };
                 let mut per_scale = Vec::new();
                 for sc in scales {
                     let index = g.ball_query(xyz, centroids, sc.radius, sc.nsample)?;
-                    let bytes = (sc.nsample * sc.mlp.widest.max(feat_ch + 3) * 4) as u64;
+                    let (projected_points, projected_centroids) = sc.mlp.project(g, point_rows, centroids)?;
+                    let bias = sc.mlp.layers[0].bias;
+                    let bytes = (sc.nsample * sc.mlp.widest * 4) as u64;
                     let parts = chunks(batch, *npoint, bytes, self.chunk_bytes);
                     let f = chunked(g, &parts, |g, c| {
-                        let p = g.narrow(xyz, 0, c.b0, c.nb)?;
-                        let fv = feats.map(|f| g.narrow(f, 0, c.b0, c.nb)).transpose()?;
-                        let cv = g.narrow(centroids, 0, c.b0, c.nb)?;
+                        let p = g.narrow(projected_points, 0, c.b0, c.nb)?;
+                        let cv = g.narrow(projected_centroids, 0, c.b0, c.nb)?;
                         let cv = g.narrow(cv, 1, c.s0, c.ns)?;
                         let iv = g.narrow(index, 0, c.b0, c.nb)?;
                         let iv = g.narrow(iv, 1, c.s0, c.ns)?;
-                        let grouped = g.group_points(p, cv, iv, fv, *xyz_first)?;
-                        sc.mlp.forward(g, grouped)
+                        let first = g.group_projected(p, cv, iv, bias, true)?;
+                        sc.mlp.forward_from_first(g, first)
                     })?;
                     per_scale.push(f);
                 }
@@ -579,11 +655,14 @@ impl PointNet2 {
                 })
             }
             Block::GroupAll { mlp } => {
-                let grouped = match feats {
-                    Some(f) => g.concat(&[xyz, f], 2)?,
-                    None => xyz,
-                };
-                let grouped = g.reshape(grouped, &[batch as isize, 1, n as isize, (feat_ch + 3) as isize])?;
+                let mut parts = vec![xyz];
+                parts.extend(feats);
+                let pad = mlp.padded_input - (feat_ch + 3);
+                if pad > 0 {
+                    parts.push(g.weight("group_all_padding", &[batch, n, pad], vec![0.0; batch * n * pad])?);
+                }
+                let grouped = if parts.len() == 1 { xyz } else { g.concat(&parts, 2)? };
+                let grouped = g.reshape(grouped, &[batch as isize, 1, n as isize, mlp.padded_input as isize])?;
                 // Chunks of whole clouds; a cloud too large on its own is split into runs of
                 // points whose maxima are maxed again.
                 let bytes = (n * mlp.widest * 4) as u64;

@@ -147,6 +147,23 @@ impl Graph {
         features: Option<Value>,
         xyz_first: bool,
     ) -> Result<Value, GraphError> {
+        self.group_points_padded(points, centroids, index, features, xyz_first, 0)
+    }
+
+    /// [`Graph::group_points`] with each output row zero-padded to `out_channels` (when
+    /// larger than `3 + C`): a multiple of 4 lets the following linear layer load vec4s.
+    ///
+    /// # Shapes
+    /// As [`Graph::group_points`] → `(B, S, K, max(3 + C, out_channels))`.
+    pub fn group_points_padded(
+        &mut self,
+        points: Value,
+        centroids: Value,
+        index: Value,
+        features: Option<Value>,
+        xyz_first: bool,
+        out_channels: usize,
+    ) -> Result<Value, GraphError> {
         let [batch, n, _] = self.require_rows("group_points", "points", points, None, Some(3))?;
         let [_, s, _] = self.require_rows("group_points", "centroids", centroids, Some(batch), Some(3))?;
         self.require_i32("group_points", "index", index)?;
@@ -177,9 +194,53 @@ impl Graph {
                 nsample: di[2],
                 feature_channels,
                 xyz_first,
+                out_channels: out_channels.max(3 + feature_channels),
             },
             inputs,
-            vec![batch, s, di[2], 3 + feature_channels],
+            vec![batch, s, di[2], out_channels.max(3 + feature_channels)],
+            DType::F32,
+        )
+    }
+
+    /// A grouped first layer without the grouped tensor. Since `W·[p − c, f] = W·[p, f] −
+    /// W_xyz·c`, a 1×1 conv over neighbourhoods equals `act(P[index] − C + bias)` with
+    /// `P = W·[p, f]` per point and `C = W_xyz·c` per centroid: B·(N + S) rows of matmul
+    /// instead of B·S·K. `relu` selects ReLU (else identity).
+    ///
+    /// # Shapes
+    /// `projected_points (B, N, D)`, `projected_centroids (B, S, D)`, i32 `index (B, S, K)`,
+    /// `bias (D,)` → `(B, S, K, D)`.
+    pub fn group_projected(
+        &mut self,
+        projected_points: Value,
+        projected_centroids: Value,
+        index: Value,
+        bias: Value,
+        relu: bool,
+    ) -> Result<Value, GraphError> {
+        let op = "group_projected";
+        let [batch, n, d] = self.require_rows(op, "projected_points", projected_points, None, None)?;
+        let [_, s, _] = self.require_rows(op, "projected_centroids", projected_centroids, Some(batch), Some(d))?;
+        self.require_i32(op, "index", index)?;
+        let di = self.shape(index).to_vec();
+        if di.len() != 3 || di[0] != batch || di[1] != s {
+            return Err(self.shape_err(op, "index", format!("({batch}, {s}, K)"), dims_string(&di)));
+        }
+        self.require_f32(op, "bias", bias)?;
+        if self.shape(bias) != [d] {
+            return Err(self.shape_err(op, "bias", format!("({d},)"), dims_string(self.shape(bias))));
+        }
+        self.push_node(
+            op,
+            Op::GroupProjected {
+                n,
+                npoint: s,
+                nsample: di[2],
+                channels: d,
+                relu,
+            },
+            vec![projected_points, projected_centroids, index, bias],
+            vec![batch, s, di[2], d],
             DType::F32,
         )
     }

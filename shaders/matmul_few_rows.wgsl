@@ -3,6 +3,9 @@
 // The general kernels' row tiles would recompute or idle on the missing rows.
 // requires: matmul_common.wgsl, activation.wgsl
 
+// Rows of A (1 to 4): rows past it are neither loaded nor multiplied.
+override ROWS: u32 = 4u;
+
 @compute @workgroup_size(64)
 fn matmul_few_rows(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                    @builtin(local_invocation_index) lid: u32) {
@@ -22,9 +25,15 @@ fn matmul_few_rows(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroup
     for (var k = 0u; k < k4; k = k + 4u) {
         let w = load4(VEC_B, rb + k, false);
         acc0 = acc0 + load4(VEC_A, ra0 + k, true) * w;
-        acc1 = acc1 + load4(VEC_A, ra1 + k, true) * w;
-        acc2 = acc2 + load4(VEC_A, ra2 + k, true) * w;
-        acc3 = acc3 + load4(VEC_A, ra3 + k, true) * w;
+        if (ROWS > 1u) {
+            acc1 = acc1 + load4(VEC_A, ra1 + k, true) * w;
+        }
+        if (ROWS > 2u) {
+            acc2 = acc2 + load4(VEC_A, ra2 + k, true) * w;
+        }
+        if (ROWS > 3u) {
+            acc3 = acc3 + load4(VEC_A, ra3 + k, true) * w;
+        }
     }
     var s = vec4<f32>(dot(acc0, vec4<f32>(1.0)), dot(acc1, vec4<f32>(1.0)), dot(acc2, vec4<f32>(1.0)),
                       dot(acc3, vec4<f32>(1.0)));

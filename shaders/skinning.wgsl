@@ -110,7 +110,8 @@ struct ApplyParams {
     batch: u32,
     vertices: u32,
     has_translation: u32,
-    count: u32,
+    // Workgroups per batch element (256 vertices each).
+    groups_per_batch: u32,
     vertices_offset: u32,
     blended_offset: u32,
     translation_offset: u32,
@@ -124,16 +125,19 @@ struct ApplyParams {
 @group(0) @binding(4) var<storage, read_write> skinned: array<f32>;
 
 // v' = T_bv · [v; 1] + transl with T_bv = Σ_j w_vj A_bj already blended (V, B, 12) by a
-// matmul; one invocation per (b, v).
+// matmul; one invocation per (b, v), a workgroup covering 256 vertices of one element.
 @compute @workgroup_size(256)
 fn apply_blended_transforms(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                             @builtin(local_invocation_index) lid: u32) {
-    let i = (wid.x + wid.y * nwg.x) * 256u + lid;
-    if (i >= apply.count) {
+    // The batch element comes from the workgroup (one scalar division), not from a per-lane
+    // division of the flat index, which CPU drivers emulate lane by lane.
+    let g = wid.x + wid.y * nwg.x;
+    let b = g / apply.groups_per_batch;
+    let v = (g - b * apply.groups_per_batch) * 256u + lid;
+    if (b >= apply.batch || v >= apply.vertices) {
         return;
     }
-    let b = i / apply.vertices;
-    let v = i % apply.vertices;
+    let i = b * apply.vertices + v;
     let to = apply.blended_offset + (v * apply.batch + b) * 12u;
     let r0 = vec4<f32>(blended[to], blended[to + 1u], blended[to + 2u], blended[to + 3u]);
     let r1 = vec4<f32>(blended[to + 4u], blended[to + 5u], blended[to + 6u], blended[to + 7u]);

@@ -356,6 +356,10 @@ fn run_model(
         cold * 1e3
     );
     if profile {
+        // The first run includes the driver's lazy shader compilation (llvmpipe compiles at
+        // first dispatch): profile a second, warm run.
+        set_inputs(&mut c, &inputs)?;
+        c.run().map_err(|e| e.to_string())?;
         print_profile(&mut c)?;
     }
     if let Some(n) = bench {

@@ -375,6 +375,7 @@ fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Vec<DispatchSpec> {
             };
             if *trans_b && batch == 1 && *m <= FEW_ROWS {
                 let mut s = spec(KernelId::MatmulFewRows, 0, *m, FEW_ROWS);
+                s.key = s.key.with("ROWS", *m as u32);
                 s.groups = n.div_ceil(64) as u64;
                 vec![s]
             } else if tail == 0 || tail > MATMUL_ROWS / 2 {
@@ -744,12 +745,12 @@ fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Vec<DispatchSpec> {
         } => {
             let (posed, blended) = (node.inputs[0], node.inputs[1]);
             let transl = translation.then(|| node.inputs[2]);
-            let count = batch * vertices;
+            let groups_per_batch = vertices.div_ceil(256);
             let params = Params::default()
                 .u(*batch)
                 .u(*vertices)
                 .u(*translation as usize)
-                .u(count)
+                .u(groups_per_batch)
                 .u(off(posed))
                 .u(off(blended))
                 .u(transl.map_or(0, off))
@@ -763,7 +764,7 @@ fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Vec<DispatchSpec> {
                     transl.map_or(Bind::Dummy, Bind::Value),
                     Bind::Value(out),
                 ],
-                groups: groups_for(count, KernelId::ApplyBlendedTransforms),
+                groups: (batch * groups_per_batch) as u64,
             }]
         }
         Op::Im2col {

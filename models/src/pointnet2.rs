@@ -378,7 +378,12 @@ impl SharedMlp {
 
     /// `grouped (b, s, k, c_in)` → `(b, s, c_out)`.
     fn forward(&self, g: &mut Graph, grouped: Value) -> Result<Value, ModelError> {
-        let first = g.linear(grouped, self.layers[0].weight, Some(self.layers[0].bias), Activation::Relu)?;
+        let first = g.linear(
+            grouped,
+            self.layers[0].weight,
+            Some(self.layers[0].bias),
+            Activation::Relu,
+        )?;
         self.forward_from_first(g, first)
     }
 
@@ -624,7 +629,11 @@ impl PointNet2 {
                 if pad > 0 {
                     row_parts.push(g.weight("point_row_padding", &[batch, n, pad], vec![0.0; batch * n * pad])?);
                 }
-                let point_rows = if row_parts.len() == 1 { xyz } else { g.concat(&row_parts, 2)? };
+                let point_rows = if row_parts.len() == 1 {
+                    xyz
+                } else {
+                    g.concat(&row_parts, 2)?
+                };
                 let mut per_scale = Vec::new();
                 for sc in scales {
                     let index = g.ball_query(xyz, centroids, sc.radius, sc.nsample)?;

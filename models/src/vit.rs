@@ -1,9 +1,13 @@
-//! Vision Transformer image encoder, exactly timm's `VisionTransformer.forward_features`.
+//! Vision Transformer image encoder: timm's `VisionTransformer.forward_features`, or the
+//! ViTPose backbone HMR2.0 uses ([`Variant::VitPose`]).
 //!
 //! Keys (timm `state_dict`): `patch_embed.proj.{weight,bias}`, `cls_token`, `pos_embed`,
 //! `blocks.{i}.{norm1,attn.qkv,attn.proj,norm2,mlp.fc1,mlp.fc2}.{weight,bias}`, `norm.*`.
-//! Classifier keys (`head.*`, `fc_norm.*`) are ignored. Every size (S/B/L/H) comes from the
-//! same code through [`Config`].
+//! Classifier keys (`head.*`, `fc_norm.*`) are ignored. The ViTPose variant (4D-Humans'
+//! `hmr2/models/backbones/vit.py`) has the same block keys, a patch embedding with padding
+//! 2, no class token, a `pos_embed` of `1 + N` rows applied as
+//! `x + pos_embed[:, 1:] + pos_embed[:, :1]`, and `last_norm` instead of `norm`. Every size
+//! (S/B/L/H) comes from the same code through [`Config`].
 
 use std::collections::HashMap;
 
@@ -18,6 +22,18 @@ fn default_eps() -> f32 {
 }
 fn default_true() -> bool {
     true
+}
+
+/// Which ViT family's embedding and key layout.
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum Variant {
+    /// timm's `VisionTransformer`.
+    #[default]
+    Timm,
+    /// ViTPose as in HMR2.0: patch padding 2, no class token, `pos_embed[:, :1]` added to
+    /// every patch, `last_norm`.
+    VitPose,
 }
 
 /// ViT configuration (the runner's JSON keys).
@@ -48,17 +64,27 @@ pub struct Config {
     /// Apply the final `norm` (timm: off when `global_pool='avg'` moves it to `fc_norm`).
     #[serde(default = "default_true")]
     pub final_norm: bool,
+    /// `"timm"` (default) or `"vitpose"` (HMR2's backbone; implies no class token).
+    #[serde(default)]
+    pub variant: Variant,
+    /// Key prefix of the parameters (`"backbone"` for an HMR2 checkpoint), without the dot.
+    #[serde(default)]
+    pub prefix: String,
 }
 
 impl Config {
     /// Parses the runner's JSON.
     pub fn from_json(v: &serde_json::Value) -> Result<Self, ModelError> {
-        let cfg: Self = serde_json::from_value(v.clone()).map_err(|e| ModelError::Config {
+        let mut cfg: Self = serde_json::from_value(v.clone()).map_err(|e| ModelError::Config {
             model: "vit",
             what: "JSON".into(),
             expected: "the keys in the README's runner table".into(),
             found: e.to_string(),
         })?;
+        // ViTPose has no class token: the default follows the variant.
+        if cfg.variant == Variant::VitPose && v.get("class_token").is_none() {
+            cfg.class_token = false;
+        }
         cfg.validate()?;
         Ok(cfg)
     }
@@ -84,7 +110,27 @@ impl Config {
             class_token: true,
             ln_eps: 1e-6,
             final_norm: true,
+            variant: Variant::Timm,
+            prefix: String::new(),
         })
+    }
+
+    /// HMR2.0's ViTPose backbone at a size (`"huge"` is HMR2's own: 1280, 32 blocks, 16
+    /// heads) on its 256 × 192 input, keys under `backbone.`.
+    pub fn vitpose_preset(size: &str) -> Option<Self> {
+        let mut c = Self::preset(size, [256, 192], 16)?;
+        c.class_token = false;
+        c.variant = Variant::VitPose;
+        c.prefix = "backbone".into();
+        Some(c)
+    }
+
+    /// Zero padding of the patch-embedding convolution (ViTPose: `4 + 2 (ratio / 2 − 1)` = 2).
+    pub fn patch_padding(&self) -> usize {
+        match self.variant {
+            Variant::Timm => 0,
+            Variant::VitPose => 2,
+        }
     }
 
     fn validate(&self) -> Result<(), ModelError> {
@@ -112,6 +158,13 @@ impl Config {
         }
         if self.mlp_ratio.is_nan() || self.mlp_ratio <= 0.0 {
             return err("mlp_ratio", "positive".into(), self.mlp_ratio.to_string());
+        }
+        if self.variant == Variant::VitPose && self.class_token {
+            return err(
+                "class_token",
+                "false with variant \"vitpose\" (it has no class token)".into(),
+                "true".into(),
+            );
         }
         Ok(())
     }
@@ -197,12 +250,26 @@ impl VisionTransformer {
         } else {
             None
         };
-        let pos_embed = nn::param(r, g, prefix, "pos_embed", &[1, cfg.tokens(), d])?;
+        let pos_embed = match cfg.variant {
+            Variant::Timm => nn::param(r, g, prefix, "pos_embed", &[1, cfg.tokens(), d])?,
+            // x + pos[:, 1:] + pos[:, :1]: the class slot is folded into every patch row at load.
+            Variant::VitPose => {
+                let n = cfg.tokens();
+                let data = r
+                    .read(&key(prefix, "pos_embed"), &[1, n + 1, d])
+                    .map(|pos| (0..n * d).map(|i| pos[d + i] + pos[i % d]).collect::<Vec<f32>>());
+                g.weight_or_placeholder(&key(prefix, "pos_embed"), &[1, n, d], data)?
+            }
+        };
         let blocks = (0..cfg.depth)
             .map(|i| Block::new(r, g, &key(prefix, &format!("blocks.{i}")), cfg))
             .collect::<Result<Vec<_>, _>>()?;
+        let norm_key = match cfg.variant {
+            Variant::Timm => "norm",
+            Variant::VitPose => "last_norm",
+        };
         let norm = if cfg.final_norm {
-            Some(LayerNorm::load(r, g, &key(prefix, "norm"), d, cfg.ln_eps)?)
+            Some(LayerNorm::load(r, g, &key(prefix, norm_key), d, cfg.ln_eps)?)
         } else {
             None
         };
@@ -229,7 +296,8 @@ impl VisionTransformer {
         let d = self.cfg.embed_dim;
         let p = self.cfg.patch_size;
         let (gh, gw) = self.cfg.grid();
-        let x = g.conv2d_tokens(image, self.patch_weight, Some(self.patch_bias), [p, p], [0, 0])?;
+        let pad = self.cfg.patch_padding();
+        let x = g.conv2d_tokens(image, self.patch_weight, Some(self.patch_bias), [p, p], [pad, pad])?;
         let mut x = g.reshape(x, &[b as isize, (gh * gw) as isize, d as isize])?;
         if let Some(cls) = self.cls_token {
             let cls = g.expand(cls, &[b, 1, d])?;
@@ -257,7 +325,7 @@ pub(crate) fn expected_weights(
     let _ = input_shape("vit", inputs, "image", "(B, 3, H, W)")?;
     let mut g = Graph::new();
     let mut r = WeightReader::new(empty, "vit");
-    VisionTransformer::new(&mut r, &mut g, "", cfg)?;
+    VisionTransformer::new(&mut r, &mut g, &cfg.prefix, cfg)?;
     Ok(r.missing().to_vec())
 }
 
@@ -276,7 +344,7 @@ pub fn build_graph(cfg: &Config, weights: &Weights, inputs: &HashMap<String, Vec
     let mut g = Graph::new();
     let image = g.input("image", shape)?;
     let mut r = WeightReader::new(weights, "vit");
-    let vit = VisionTransformer::new(&mut r, &mut g, "", cfg)?;
+    let vit = VisionTransformer::new(&mut r, &mut g, &cfg.prefix, cfg)?;
     r.finish()?;
     let tokens = vit.forward(&mut g, image)?;
     g.output("tokens", tokens)?;

@@ -1,0 +1,456 @@
+//! HMR2.0's SMPL regression head (4D-Humans `hmr2/models/heads/smpl_head.py`,
+//! `SMPLTransformerDecoderHead`, with `components/pose_transformer.py`'s
+//! `TransformerDecoder`), and HMR2.0 itself: the ViTPose backbone ([`crate::vit`],
+//! variant `vitpose`) followed by this head.
+//!
+//! The head decodes one token: the zero input `(B, 1, 1)` through `to_token_embedding`
+//! (Linear 1 → dim, so the bias) plus `pos_embedding`, then `depth` layers of
+//! `x += SelfAttn(LN x); x += CrossAttn(LN x, context); x += FeedForward(LN x)` (no final
+//! norm; q/k/v without bias; exact GELU), and `decpose`/`decshape`/`deccam` added to the
+//! mean-parameter buffers `init_body_pose`/`init_betas`/`init_cam` (one iteration, HMR2's
+//! `IEF_ITERS = 1`). Poses are 6-D, converted as 4D-Humans' `rot6d_to_rotmat`
+//! (`reshape(-1, 2, 3).permute(0, 2, 1)`; joint 0 is the global orientation). The camera
+//! translation is `[c1, c2, 2·f / (S·c0 + 1e-9)]` with HMR2's focal length f = 5000 and crop
+//! size S = 256.
+//!
+//! Keys, under `smpl_head.`: `transformer.to_token_embedding.{weight,bias}`,
+//! `transformer.pos_embedding`, `transformer.transformer.layers.{i}.0.{norm.*,fn.to_qkv.weight,
+//! fn.to_out.0.*}`, `….1.{norm.*,fn.to_q.weight,fn.to_kv.weight,fn.to_out.0.*}`,
+//! `….2.{norm.*,fn.net.0.*,fn.net.3.*}`, `decpose.*`, `decshape.*`, `deccam.*`,
+//! `init_body_pose`, `init_betas`, `init_cam`.
+
+use std::collections::HashMap;
+
+use posefuse_engine::nn::{self, merge_heads, split_heads, LayerNorm, Linear};
+use posefuse_engine::{Activation, Graph, Rot6dLayout, Value, WeightReader, Weights};
+use serde::Deserialize;
+
+use crate::vit::{self, VisionTransformer};
+use crate::{input_shape, ModelError};
+
+fn d_dim() -> usize {
+    1024
+}
+fn d_depth() -> usize {
+    6
+}
+fn d_heads() -> usize {
+    8
+}
+fn d_dim_head() -> usize {
+    64
+}
+fn d_mlp() -> usize {
+    1024
+}
+fn d_eps() -> f32 {
+    1e-5
+}
+fn d_joints() -> usize {
+    24
+}
+fn d_focal() -> f32 {
+    5000.0
+}
+fn d_crop() -> f32 {
+    256.0
+}
+
+/// Head configuration (HMR2's `MODEL.SMPL_HEAD.TRANSFORMER_DECODER`); defaults are HMR2's.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct HeadConfig {
+    /// Token width.
+    #[serde(default = "d_dim")]
+    pub dim: usize,
+    /// Decoder layers.
+    #[serde(default = "d_depth")]
+    pub depth: usize,
+    /// Attention heads.
+    #[serde(default = "d_heads")]
+    pub heads: usize,
+    /// Width per head (inner width = heads · dim_head).
+    #[serde(default = "d_dim_head")]
+    pub dim_head: usize,
+    /// Feed-forward hidden width.
+    #[serde(default = "d_mlp")]
+    pub mlp_dim: usize,
+    /// Width of the context tokens (the backbone's D).
+    pub context_dim: usize,
+    /// LayerNorm epsilon (PyTorch's default).
+    #[serde(default = "d_eps")]
+    pub ln_eps: f32,
+    /// Body joints + 1 (the 6-D pose has `6 · joints` numbers).
+    #[serde(default = "d_joints")]
+    pub joints: usize,
+    /// Focal length (pixels) for `pred_cam_t`.
+    #[serde(default = "d_focal")]
+    pub focal_length: f32,
+    /// Crop size (pixels) for `pred_cam_t`.
+    #[serde(default = "d_crop")]
+    pub crop_size: f32,
+}
+
+impl HeadConfig {
+    /// HMR2's head for a backbone of width `context_dim`.
+    pub fn hmr2(context_dim: usize) -> Self {
+        HeadConfig {
+            dim: d_dim(),
+            depth: d_depth(),
+            heads: d_heads(),
+            dim_head: d_dim_head(),
+            mlp_dim: d_mlp(),
+            context_dim,
+            ln_eps: d_eps(),
+            joints: d_joints(),
+            focal_length: d_focal(),
+            crop_size: d_crop(),
+        }
+    }
+
+    fn inner(&self) -> usize {
+        self.heads * self.dim_head
+    }
+}
+
+/// Multi-head attention with separate `to_q`/`to_kv` or fused `to_qkv` projections (no
+/// bias) and `to_out.0` (with bias), as pose_transformer.py's `Attention`/`CrossAttention`.
+struct HeadAttention {
+    heads: usize,
+    to_q: Option<Linear>,
+    to_kv: Option<Linear>,
+    to_qkv: Option<Linear>,
+    to_out: Linear,
+}
+
+impl HeadAttention {
+    fn load(
+        r: &mut WeightReader,
+        g: &mut Graph,
+        prefix: &str,
+        cfg: &HeadConfig,
+        cross: bool,
+    ) -> Result<Self, ModelError> {
+        let inner = cfg.inner();
+        let (to_q, to_kv, to_qkv) = if cross {
+            (
+                Some(Linear::load(r, g, &format!("{prefix}.to_q"), cfg.dim, inner, false)?),
+                Some(Linear::load(
+                    r,
+                    g,
+                    &format!("{prefix}.to_kv"),
+                    cfg.context_dim,
+                    2 * inner,
+                    false,
+                )?),
+                None,
+            )
+        } else {
+            (
+                None,
+                None,
+                Some(Linear::load(
+                    r,
+                    g,
+                    &format!("{prefix}.to_qkv"),
+                    cfg.dim,
+                    3 * inner,
+                    false,
+                )?),
+            )
+        };
+        Ok(HeadAttention {
+            heads: cfg.heads,
+            to_q,
+            to_kv,
+            to_qkv,
+            to_out: Linear::load(r, g, &format!("{prefix}.to_out.0"), inner, cfg.dim, true)?,
+        })
+    }
+
+    /// `x (B, N, dim)`, `context (B, M, context_dim)` (cross) → `(B, N, dim)`.
+    fn forward(&self, g: &mut Graph, x: Value, context: Option<Value>) -> Result<Value, ModelError> {
+        let (q, k, v) = match (&self.to_qkv, &self.to_q, &self.to_kv, context) {
+            (Some(qkv), _, _, _) => {
+                let t = qkv.forward(g, x)?;
+                let w = g.shape(t)[2] / 3;
+                // .chunk(3, dim=-1): q, k, v are consecutive column blocks.
+                (g.narrow(t, 2, 0, w)?, g.narrow(t, 2, w, w)?, g.narrow(t, 2, 2 * w, w)?)
+            }
+            (None, Some(to_q), Some(to_kv), Some(ctx)) => {
+                let q = to_q.forward(g, x)?;
+                let kv = to_kv.forward(g, ctx)?;
+                let w = g.shape(kv)[2] / 2;
+                (q, g.narrow(kv, 2, 0, w)?, g.narrow(kv, 2, w, w)?)
+            }
+            _ => unreachable!("cross-attention always gets a context"),
+        };
+        let (q, k, v) = (
+            split_heads(g, q, self.heads)?,
+            split_heads(g, k, self.heads)?,
+            split_heads(g, v, self.heads)?,
+        );
+        let o = g.scaled_dot_product_attention(q, k, v, None, None)?;
+        let o = merge_heads(g, o)?;
+        Ok(self.to_out.forward(g, o)?)
+    }
+}
+
+struct DecoderLayer {
+    norm_self: LayerNorm,
+    self_attn: HeadAttention,
+    norm_cross: LayerNorm,
+    cross_attn: HeadAttention,
+    norm_ff: LayerNorm,
+    ff_in: Linear,
+    ff_out: Linear,
+}
+
+impl DecoderLayer {
+    fn load(r: &mut WeightReader, g: &mut Graph, prefix: &str, cfg: &HeadConfig) -> Result<Self, ModelError> {
+        let d = cfg.dim;
+        Ok(DecoderLayer {
+            norm_self: LayerNorm::load(r, g, &format!("{prefix}.0.norm"), d, cfg.ln_eps)?,
+            self_attn: HeadAttention::load(r, g, &format!("{prefix}.0.fn"), cfg, false)?,
+            norm_cross: LayerNorm::load(r, g, &format!("{prefix}.1.norm"), d, cfg.ln_eps)?,
+            cross_attn: HeadAttention::load(r, g, &format!("{prefix}.1.fn"), cfg, true)?,
+            norm_ff: LayerNorm::load(r, g, &format!("{prefix}.2.norm"), d, cfg.ln_eps)?,
+            ff_in: Linear::load(r, g, &format!("{prefix}.2.fn.net.0"), d, cfg.mlp_dim, true)?,
+            ff_out: Linear::load(r, g, &format!("{prefix}.2.fn.net.3"), cfg.mlp_dim, d, true)?,
+        })
+    }
+
+    fn forward(&self, g: &mut Graph, x: Value, context: Value) -> Result<Value, ModelError> {
+        let h = self.norm_self.forward(g, x)?;
+        g.push_scope("self_attn");
+        let h = self.self_attn.forward(g, h, None);
+        g.pop_scope();
+        let x = g.add(h?, x)?;
+        let h = self.norm_cross.forward(g, x)?;
+        g.push_scope("cross_attn");
+        let h = self.cross_attn.forward(g, h, Some(context));
+        g.pop_scope();
+        let x = g.add(h?, x)?;
+        let h = self.norm_ff.forward(g, x)?;
+        let h = self.ff_in.forward_act(g, h, Activation::Gelu)?;
+        let h = self.ff_out.forward(g, h)?;
+        Ok(g.add(h, x)?)
+    }
+}
+
+/// What the head predicts.
+pub struct HeadOutput {
+    /// `(B, 6J)`: the 6-D pose (mean + decoded).
+    pub pose_6d: Value,
+    /// `(B, J, 3, 3)`: rotation matrices, joint 0 the global orientation.
+    pub rotations: Value,
+    /// `(B, 10)`.
+    pub betas: Value,
+    /// `(B, 3)`: weak-perspective camera `(s, tx, ty)`.
+    pub cam: Value,
+    /// `(B, 3)`: `[tx, ty, 2f / (S·s + 1e-9)]`.
+    pub cam_t: Value,
+}
+
+/// The loaded head.
+pub struct SmplHead {
+    cfg: HeadConfig,
+    token: Value,
+    layers: Vec<DecoderLayer>,
+    decpose: Linear,
+    decshape: Linear,
+    deccam: Linear,
+    init_pose: Value,
+    init_betas: Value,
+    init_cam: Value,
+}
+
+impl SmplHead {
+    /// Loads the head's keys under `prefix` (`"smpl_head"` in an HMR2 checkpoint).
+    pub fn new(r: &mut WeightReader, g: &mut Graph, prefix: &str, cfg: &HeadConfig) -> Result<Self, ModelError> {
+        let d = cfg.dim;
+        let t = format!("{prefix}.transformer");
+        // to_token_embedding(zeros (B, 1, 1)) is its bias exactly; + pos_embedding.
+        let _ = nn::param(r, g, &format!("{t}.to_token_embedding"), "weight", &[d, 1])?;
+        let bias = r.read(&format!("{t}.to_token_embedding.bias"), &[d]);
+        let pos = r.read(&format!("{t}.pos_embedding"), &[1, 1, d]);
+        let token = bias
+            .zip(pos)
+            .map(|(b, p)| b.iter().zip(&p).map(|(x, y)| x + y).collect());
+        let token =
+            g.weight_or_placeholder(&format!("{t}.to_token_embedding.bias+pos_embedding"), &[1, 1, d], token)?;
+        let layers = (0..cfg.depth)
+            .map(|i| DecoderLayer::load(r, g, &format!("{t}.transformer.layers.{i}"), cfg))
+            .collect::<Result<Vec<_>, _>>()?;
+        let np = 6 * cfg.joints;
+        Ok(SmplHead {
+            cfg: cfg.clone(),
+            token,
+            layers,
+            decpose: Linear::load(r, g, &format!("{prefix}.decpose"), d, np, true)?,
+            decshape: Linear::load(r, g, &format!("{prefix}.decshape"), d, 10, true)?,
+            deccam: Linear::load(r, g, &format!("{prefix}.deccam"), d, 3, true)?,
+            init_pose: nn::param(r, g, prefix, "init_body_pose", &[1, np])?,
+            init_betas: nn::param(r, g, prefix, "init_betas", &[1, 10])?,
+            init_cam: nn::param(r, g, prefix, "init_cam", &[1, 3])?,
+        })
+    }
+
+    /// `context (B, M, context_dim)` (the backbone's tokens in row-major grid order).
+    pub fn forward(&self, g: &mut Graph, context: Value) -> Result<HeadOutput, ModelError> {
+        let b = g.shape(context)[0];
+        let mut x = g.expand(self.token, &[b, 1, self.cfg.dim])?;
+        for (i, layer) in self.layers.iter().enumerate() {
+            g.push_scope(&format!("head.layers.{i}"));
+            let y = layer.forward(g, x, context);
+            g.pop_scope();
+            x = y?;
+        }
+        let token = g.reshape(x, &[b as isize, self.cfg.dim as isize])?;
+        let pose = self.decpose.forward(g, token)?;
+        let pose_6d = g.add(pose, self.init_pose)?;
+        let betas = self.decshape.forward(g, token)?;
+        let betas = g.add(betas, self.init_betas)?;
+        let cam = self.deccam.forward(g, token)?;
+        let cam = g.add(cam, self.init_cam)?;
+        let j = self.cfg.joints as isize;
+        let r6 = g.reshape(pose_6d, &[b as isize, j, 6])?;
+        let rotations = g.rot6d_to_matrix(r6, Rot6dLayout::Hmr2)?;
+        let cam_t = camera_translation(g, cam, self.cfg.focal_length, self.cfg.crop_size)?;
+        Ok(HeadOutput {
+            pose_6d,
+            rotations,
+            betas,
+            cam,
+            cam_t,
+        })
+    }
+}
+
+/// `[c1, c2, 2f / (S·c0 + 1e-9)]` from `cam (B, 3)`.
+fn camera_translation(g: &mut Graph, cam: Value, focal: f32, crop: f32) -> Result<Value, ModelError> {
+    let s = g.narrow(cam, 1, 0, 1)?;
+    let txy = g.narrow(cam, 1, 1, 2)?;
+    let denom = g.activation(s, Activation::Scale(crop))?;
+    let denom = g.activation(denom, Activation::AddScalar(1e-9))?;
+    let b = g.shape(cam)[0];
+    let numerator = g.weight("2f", &[1, 1], vec![2.0 * focal])?;
+    let numerator = g.expand(numerator, &[b, 1])?;
+    let z = g.div(numerator, denom)?;
+    Ok(g.concat(&[txy, z], 1)?)
+}
+
+/// HMR2.0 configuration: the backbone and the head.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Config {
+    /// The ViTPose backbone (`variant: "vitpose"`, keys under `backbone.`).
+    pub vit: vit::Config,
+    /// The head (keys under `smpl_head.`).
+    pub head: HeadConfig,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ConfigJson {
+    vit: serde_json::Value,
+    head: Option<serde_json::Value>,
+}
+
+impl Config {
+    /// `{"vit": "huge" | {vit config}, "head": {head config}}`: a size name gives HMR2's
+    /// ViTPose preset; the head defaults to HMR2's with `context_dim` = the backbone width.
+    pub fn from_json(v: &serde_json::Value) -> Result<Self, ModelError> {
+        let err = |what: &str, expected: &str, found: String| ModelError::Config {
+            model: "hmr2",
+            what: what.into(),
+            expected: expected.into(),
+            found,
+        };
+        let raw: ConfigJson =
+            serde_json::from_value(v.clone()).map_err(|e| err("JSON", "{\"vit\": .., \"head\": ..}", e.to_string()))?;
+        let vit = match &raw.vit {
+            serde_json::Value::String(size) => vit::Config::vitpose_preset(size)
+                .ok_or_else(|| err("vit", "small, base, large, huge or a vit config", size.clone()))?,
+            other => {
+                let mut o = other.clone();
+                if let Some(m) = o.as_object_mut() {
+                    m.entry("variant").or_insert("vitpose".into());
+                    m.entry("prefix").or_insert("backbone".into());
+                }
+                vit::Config::from_json(&o)?
+            }
+        };
+        let head = match raw.head {
+            None => HeadConfig::hmr2(vit.embed_dim),
+            Some(mut h) => {
+                if let Some(m) = h.as_object_mut() {
+                    m.entry("context_dim").or_insert(vit.embed_dim.into());
+                }
+                serde_json::from_value(h).map_err(|e| err("head", "the head keys in the README", e.to_string()))?
+            }
+        };
+        if head.context_dim != vit.embed_dim {
+            return Err(err(
+                "head.context_dim",
+                &format!("the backbone width {}", vit.embed_dim),
+                head.context_dim.to_string(),
+            ));
+        }
+        if head.heads == 0 || head.dim_head == 0 || head.joints == 0 {
+            return Err(err("head", "heads, dim_head and joints ≥ 1", format!("{head:?}")));
+        }
+        Ok(Config { vit, head })
+    }
+}
+
+fn load(r: &mut WeightReader, g: &mut Graph, cfg: &Config) -> Result<(VisionTransformer, SmplHead), ModelError> {
+    let backbone = VisionTransformer::new(r, g, &cfg.vit.prefix, &cfg.vit)?;
+    let head = SmplHead::new(r, g, "smpl_head", &cfg.head)?;
+    // The rest of a Lightning checkpoint: the discriminator and SMPL's own buffers.
+    r.ignore_prefix("discriminator.");
+    r.ignore_prefix("smpl.");
+    Ok((backbone, head))
+}
+
+pub(crate) fn expected_weights(cfg: &Config) -> Result<Vec<(String, Vec<usize>)>, ModelError> {
+    let empty = Weights::from_f32(Vec::new())?;
+    let mut g = Graph::new();
+    let mut r = WeightReader::new(&empty, "hmr2");
+    load(&mut r, &mut g, cfg)?;
+    Ok(r.missing().to_vec())
+}
+
+/// The runner's graph: input `image (B, 3, 256, 192)` (normalised crop); outputs
+/// `global_orient (B, 1, 3, 3)`, `body_pose (B, J − 1, 3, 3)`, `betas (B, 10)`,
+/// `pred_cam (B, 3)`, `pred_cam_t (B, 3)`, `pred_pose_6d (B, 6J)` and `tokens (B, N, D)`.
+pub fn build_graph(cfg: &Config, weights: &Weights, inputs: &HashMap<String, Vec<usize>>) -> Result<Graph, ModelError> {
+    let [h, w] = cfg.vit.img_size;
+    let expected = format!("(B, 3, {h}, {w})");
+    let shape = input_shape("hmr2", inputs, "image", &expected)?;
+    if shape.len() != 4 || shape[0] == 0 || shape[1..] != [3, h, w] {
+        return Err(ModelError::Input {
+            model: "hmr2",
+            name: "image".into(),
+            expected,
+            found: format!("{shape:?}"),
+        });
+    }
+    let mut g = Graph::new();
+    let image = g.input("image", shape)?;
+    let mut r = WeightReader::new(weights, "hmr2");
+    let (backbone, head) = load(&mut r, &mut g, cfg)?;
+    r.finish()?;
+    let tokens = backbone.forward(&mut g, image)?;
+    let out = head.forward(&mut g, tokens)?;
+    let j = cfg.head.joints;
+    let global = g.narrow(out.rotations, 1, 0, 1)?;
+    let body = g.narrow(out.rotations, 1, 1, j - 1)?;
+    g.output("global_orient", global)?;
+    g.output("body_pose", body)?;
+    g.output("betas", out.betas)?;
+    g.output("pred_cam", out.cam)?;
+    g.output("pred_cam_t", out.cam_t)?;
+    g.output("pred_pose_6d", out.pose_6d)?;
+    g.output("tokens", tokens)?;
+    Ok(g)
+}

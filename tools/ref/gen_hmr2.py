@@ -1,0 +1,223 @@
+"""Golden fixtures for HMR2.0 (ViTPose backbone + SMPLTransformerDecoderHead) in PyTorch.
+
+The modules below are our own, written to HMR2.0's public definitions (4D-Humans
+hmr2/models/backbones/vit.py, heads/smpl_head.py, components/pose_transformer.py) so that
+their state_dict keys are exactly a Lightning checkpoint's `backbone.*` and `smpl_head.*`:
+patch embedding Conv2d(3, D, 16, stride 16, padding 2); pos_embed (1, 1 + N, D) used as
+x + pos[:, 1:] + pos[:, :1]; pre-norm blocks (LN 1e-6, qkv bias, exact GELU); last_norm; the
+head's zero token through to_token_embedding + pos_embedding, `depth` layers of PreNorm
+self-attention (to_qkv, no bias), cross-attention (to_q, to_kv, no bias) and feed-forward
+(net.0, GELU, net.3), each with to_out.0; decpose/decshape/deccam on the mean buffers; 6-D
+rotations as 4D-Humans' rot6d_to_rotmat; cam_t = [c1, c2, 2*5000 / (256*c0 + 1e-9)].
+
+Weights come from tools/ref/seeded.py (the engine regenerates them); only the image and the
+outputs are committed. Writes tests/fixtures/hmr2_<case>.safetensors with metadata `config`
+(the runner's JSON), `seed` and `keys` (the state_dict's keys and shapes).
+
+Run: python tools/ref/gen_hmr2.py
+"""
+import json
+import os
+import sys
+
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+from safetensors.torch import save_file
+
+sys.path.insert(0, os.path.dirname(__file__))
+from seeded import seeded_tensor  # noqa: E402
+
+
+class VitBlock(nn.Module):
+    def __init__(self, d, heads, mlp):
+        super().__init__()
+        self.heads = heads
+        self.norm1 = nn.LayerNorm(d, eps=1e-6)
+        self.attn = nn.Module()
+        self.attn.qkv = nn.Linear(d, 3 * d, bias=True)
+        self.attn.proj = nn.Linear(d, d)
+        self.norm2 = nn.LayerNorm(d, eps=1e-6)
+        self.mlp = nn.Module()
+        self.mlp.fc1 = nn.Linear(d, mlp)
+        self.mlp.fc2 = nn.Linear(mlp, d)
+
+    def forward(self, x):
+        b, n, c = x.shape
+        qkv = self.attn.qkv(self.norm1(x)).reshape(b, n, 3, self.heads, c // self.heads).permute(2, 0, 3, 1, 4)
+        o = F.scaled_dot_product_attention(qkv[0], qkv[1], qkv[2]).transpose(1, 2).reshape(b, n, c)
+        x = x + self.attn.proj(o)
+        return x + self.mlp.fc2(F.gelu(self.mlp.fc1(self.norm2(x))))
+
+
+class VitPose(nn.Module):
+    def __init__(self, d, depth, heads, mlp_ratio=4.0, img=(256, 192)):
+        super().__init__()
+        self.patch_embed = nn.Module()
+        self.patch_embed.proj = nn.Conv2d(3, d, 16, stride=16, padding=2)
+        self.pos_embed = nn.Parameter(torch.zeros(1, (img[0] // 16) * (img[1] // 16) + 1, d))
+        self.blocks = nn.ModuleList([VitBlock(d, heads, int(d * mlp_ratio)) for _ in range(depth)])
+        self.last_norm = nn.LayerNorm(d, eps=1e-6)
+
+    def forward(self, x):
+        x = self.patch_embed.proj(x).flatten(2).transpose(1, 2)
+        x = x + self.pos_embed[:, 1:] + self.pos_embed[:, :1]
+        for blk in self.blocks:
+            x = blk(x)
+        return self.last_norm(x)  # (B, N, D); HMR2 permutes to (B, D, h, w) and back
+
+
+class PreNorm(nn.Module):
+    def __init__(self, dim, fn):
+        super().__init__()
+        self.norm = nn.LayerNorm(dim)
+        self.fn = fn
+
+
+class SelfAttention(nn.Module):
+    def __init__(self, dim, heads, dim_head):
+        super().__init__()
+        self.heads = heads
+        self.to_qkv = nn.Linear(dim, 3 * heads * dim_head, bias=False)
+        self.to_out = nn.Sequential(nn.Linear(heads * dim_head, dim), nn.Dropout(0.0))
+
+    def forward(self, x):
+        q, k, v = (split(t, self.heads) for t in self.to_qkv(x).chunk(3, dim=-1))
+        return self.to_out(merge(F.scaled_dot_product_attention(q, k, v)))
+
+
+class CrossAttention(nn.Module):
+    def __init__(self, dim, context_dim, heads, dim_head):
+        super().__init__()
+        self.heads = heads
+        self.to_kv = nn.Linear(context_dim, 2 * heads * dim_head, bias=False)
+        self.to_q = nn.Linear(dim, heads * dim_head, bias=False)
+        self.to_out = nn.Sequential(nn.Linear(heads * dim_head, dim), nn.Dropout(0.0))
+
+    def forward(self, x, context):
+        k, v = self.to_kv(context).chunk(2, dim=-1)
+        q, k, v = split(self.to_q(x), self.heads), split(k, self.heads), split(v, self.heads)
+        return self.to_out(merge(F.scaled_dot_product_attention(q, k, v)))
+
+
+class FeedForward(nn.Module):
+    def __init__(self, dim, hidden):
+        super().__init__()
+        self.net = nn.Sequential(nn.Linear(dim, hidden), nn.GELU(), nn.Dropout(0.0), nn.Linear(hidden, dim), nn.Dropout(0.0))
+
+    def forward(self, x):
+        return self.net(x)
+
+
+def split(t, h):
+    b, n, e = t.shape
+    return t.reshape(b, n, h, e // h).transpose(1, 2)
+
+
+def merge(t):
+    b, h, n, d = t.shape
+    return t.transpose(1, 2).reshape(b, n, h * d)
+
+
+class Decoder(nn.Module):
+    def __init__(self, dim, depth, heads, dim_head, mlp_dim, context_dim):
+        super().__init__()
+        self.to_token_embedding = nn.Linear(1, dim)
+        self.pos_embedding = nn.Parameter(torch.zeros(1, 1, dim))
+        self.transformer = nn.Module()
+        self.transformer.layers = nn.ModuleList([
+            nn.ModuleList([PreNorm(dim, SelfAttention(dim, heads, dim_head)),
+                           PreNorm(dim, CrossAttention(dim, context_dim, heads, dim_head)),
+                           PreNorm(dim, FeedForward(dim, mlp_dim))])
+            for _ in range(depth)])
+
+    def forward(self, token, context):
+        x = self.to_token_embedding(token) + self.pos_embedding
+        for sa, ca, ff in self.transformer.layers:
+            x = sa.fn(sa.norm(x)) + x
+            x = ca.fn(ca.norm(x), context) + x
+            x = ff.fn(ff.norm(x)) + x
+        return x
+
+
+def rot6d_to_rotmat(x):
+    x = x.reshape(-1, 2, 3).permute(0, 2, 1)
+    a1, a2 = x[:, :, 0], x[:, :, 1]
+    b1 = F.normalize(a1)
+    b2 = F.normalize(a2 - torch.einsum("bi,bi->b", b1, a2).unsqueeze(-1) * b1)
+    return torch.stack((b1, b2, torch.cross(b1, b2, dim=1)), dim=-1)
+
+
+class SmplHead(nn.Module):
+    def __init__(self, context_dim, dim=1024, depth=6, heads=8, dim_head=64, mlp_dim=1024, joints=24):
+        super().__init__()
+        self.joints = joints
+        self.transformer = Decoder(dim, depth, heads, dim_head, mlp_dim, context_dim)
+        self.decpose = nn.Linear(dim, 6 * joints)
+        self.decshape = nn.Linear(dim, 10)
+        self.deccam = nn.Linear(dim, 3)
+        self.register_buffer("init_body_pose", torch.zeros(1, 6 * joints))
+        self.register_buffer("init_betas", torch.zeros(1, 10))
+        self.register_buffer("init_cam", torch.zeros(1, 3))
+
+    def forward(self, context):
+        b = context.shape[0]
+        token = torch.zeros(b, 1, 1)
+        t = self.transformer(token, context).squeeze(1)
+        pose = self.decpose(t) + self.init_body_pose
+        betas = self.decshape(t) + self.init_betas
+        cam = self.deccam(t) + self.init_cam
+        rot = rot6d_to_rotmat(pose).view(b, self.joints, 3, 3)
+        cam_t = torch.stack([cam[:, 1], cam[:, 2], 2 * 5000.0 / (256.0 * cam[:, 0] + 1e-9)], dim=-1)
+        return pose, rot, betas, cam, cam_t
+
+
+class Hmr2(nn.Module):
+    def __init__(self, d, depth, heads, head_cfg):
+        super().__init__()
+        self.backbone = VitPose(d, depth, heads)
+        self.smpl_head = SmplHead(d, **head_cfg)
+
+    def forward(self, image):
+        tokens = self.backbone(image)
+        return (tokens, *self.smpl_head(tokens))
+
+
+CASES = {
+    # Reduced widths and depths at the real 256x192 input, batch 1 and 3.
+    "reduced_b3": dict(d=96, depth=2, heads=3, head=dict(dim=64, depth=2, heads=4, dim_head=16, mlp_dim=96), batch=3),
+    "reduced_b1": dict(d=64, depth=1, heads=2, head=dict(dim=128, depth=3, heads=8, dim_head=8, mlp_dim=64), batch=1),
+}
+SEED = 17
+
+
+def main():
+    out_dir = os.path.join(os.path.dirname(__file__), "..", "..", "tests", "fixtures")
+    for name, c in CASES.items():
+        model = Hmr2(c["d"], c["depth"], c["heads"], c["head"]).eval()
+        sd = model.state_dict()
+        seeded = {}
+        for k, v in sd.items():
+            t = torch.from_numpy(seeded_tensor(k, v.shape, SEED))
+            if k.endswith("init_cam"):
+                t = t + torch.tensor([[0.9, 0.0, 0.0]])  # a plausible scale keeps 2f/(S c0) finite
+            seeded[k] = t
+        model.load_state_dict(seeded)
+        image = torch.from_numpy(seeded_tensor("image", (c["batch"], 3, 256, 192), SEED + 1) * 2.0)
+        with torch.no_grad():
+            tokens, pose, rot, betas, cam, cam_t = model(image)
+        head = dict(c["head"], context_dim=c["d"])
+        config = {"vit": {"img_size": [256, 192], "patch_size": 16, "embed_dim": c["d"], "depth": c["depth"],
+                          "num_heads": c["heads"], "mlp_ratio": 4.0}, "head": head}
+        tensors = {"image": image, "tokens": tokens, "pred_pose_6d": pose, "global_orient": rot[:, :1],
+                   "body_pose": rot[:, 1:], "betas": betas, "pred_cam": cam, "pred_cam_t": cam_t}
+        keys = json.dumps([[k, list(v.shape)] for k, v in sd.items()])
+        path = os.path.join(out_dir, f"hmr2_{name}.safetensors")
+        save_file({k: v.contiguous() for k, v in tensors.items()}, path,
+                  metadata={"config": json.dumps(config), "seed": str(SEED), "keys": keys,
+                            "init_cam_offset": json.dumps([0.9, 0.0, 0.0])})
+        print(f"{name}: {len(sd)} keys, cam_t {cam_t[0].tolist()}, {os.path.getsize(path) / 1e6:.2f} MB")
+
+
+if __name__ == "__main__":
+    main()

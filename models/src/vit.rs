@@ -373,6 +373,30 @@ mod tests {
     }
 
     #[test]
+    fn vitpose_variant_defaults_and_keys() {
+        let v = serde_json::json!({"img_size": [256, 192], "patch_size": 16, "embed_dim": 64, "depth": 1,
+                                   "num_heads": 2, "mlp_ratio": 4.0, "variant": "vitpose", "prefix": "backbone"});
+        let cfg = Config::from_json(&v).unwrap();
+        assert!(!cfg.class_token);
+        assert_eq!((cfg.patch_padding(), cfg.tokens()), (2, 192));
+        let keys = expected_weights(
+            &cfg,
+            &Weights::from_f32(vec![]).unwrap(),
+            &HashMap::from([("image".to_string(), vec![1, 3, 256, 192])]),
+        )
+        .unwrap();
+        assert!(keys
+            .iter()
+            .any(|(k, s)| k == "backbone.pos_embed" && s == &vec![1, 193, 64]));
+        assert!(keys.iter().any(|(k, _)| k == "backbone.last_norm.weight"));
+        let h = Config::vitpose_preset("huge").unwrap();
+        assert_eq!((h.embed_dim, h.depth, h.num_heads, h.hidden()), (1280, 32, 16, 5120));
+        let with_cls = serde_json::json!({"img_size": [256, 192], "patch_size": 16, "embed_dim": 64, "depth": 1,
+                                          "num_heads": 2, "mlp_ratio": 4.0, "variant": "vitpose", "class_token": true});
+        assert!(Config::from_json(&with_cls).is_err());
+    }
+
+    #[test]
     fn missing_and_unexpected_keys_reported_together() {
         let cfg = Config {
             img_size: [32, 32],
@@ -385,6 +409,8 @@ mod tests {
             class_token: false,
             ln_eps: 1e-6,
             final_norm: true,
+            variant: Variant::Timm,
+            prefix: String::new(),
         };
         let w = Weights::from_f32(vec![
             ("pos_embed".into(), vec![1, 4, 8], vec![0.0; 32]),

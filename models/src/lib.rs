@@ -14,6 +14,7 @@ use std::collections::HashMap;
 use posefuse_engine::{Graph, GraphError, WeightError, Weights};
 
 pub mod hmr2;
+pub mod lifnet;
 pub mod pointnet2;
 pub mod smpl;
 pub mod vit;
@@ -64,7 +65,7 @@ pub enum ModelError {
 }
 
 /// Names of the models the runner knows.
-pub const MODELS: &[&str] = &["hmr2", "pointnet2", "smpl", "vit"];
+pub const MODELS: &[&str] = &["hmr2", "lifnet", "pointnet2", "smpl", "vit"];
 
 /// Builds the graph of `model` from its JSON config, weights and the shapes of the given
 /// input tensors (the batch size comes from the inputs).
@@ -78,6 +79,7 @@ pub fn build(
         "vit" => vit::build_graph(&vit::Config::from_json(config)?, weights, inputs),
         "pointnet2" => pointnet2::build_graph(&pointnet2::Config::from_json(config)?, weights, inputs),
         "hmr2" => hmr2::build_graph(&hmr2::Config::from_json(config)?, weights, inputs),
+        "lifnet" => lifnet::build_graph(&lifnet::Config::from_json(config)?, weights, inputs),
         "smpl" => smpl::build_graph(&smpl::Config::from_json(config)?, weights, inputs),
         _ => Err(ModelError::UnknownModel {
             name: model.to_string(),
@@ -100,6 +102,7 @@ pub fn expected_weights(
         "vit" => vit::expected_weights(&vit::Config::from_json(config)?, &empty, inputs),
         "pointnet2" => pointnet2::expected_weights(&pointnet2::Config::from_json(config)?, &empty, inputs),
         "hmr2" => hmr2::expected_weights(&hmr2::Config::from_json(config)?),
+        "lifnet" => lifnet::expected_weights(&lifnet::Config::from_json(config)?),
         "smpl" => match model_file {
             Some(w) => smpl::expected_weights(w, &smpl::Config::from_json(config)?),
             None => Err(ModelError::Config {

@@ -61,7 +61,8 @@ pub enum Level {
 }
 
 impl Level {
-    fn out_channels(&self) -> usize {
+    /// Feature width this level outputs.
+    pub fn out_channels(&self) -> usize {
         match self {
             Level::SingleScale { mlp, .. } | Level::GroupAll { mlp } => *mlp.last().unwrap_or(&0),
             Level::MultiScale { mlps, .. } => mlps.iter().map(|m| m.last().copied().unwrap_or(0)).sum(),

@@ -10,8 +10,13 @@ self-attention (to_qkv, no bias), cross-attention (to_q, to_kv, no bias) and fee
 (net.0, GELU, net.3), each with to_out.0; decpose/decshape/deccam on the mean buffers; 6-D
 rotations as 4D-Humans' rot6d_to_rotmat; cam_t = [c1, c2, 2*5000 / (256*c0 + 1e-9)].
 
-Weights come from tools/ref/seeded.py (the engine regenerates them); only the image and the
-outputs are committed. Writes tests/fixtures/hmr2_<case>.safetensors with metadata `config`
+LIF-Net (section III of the seed) adds tools/ref/gen_pointnet2.py's encoder under
+`lidar_encoder.`, `fusion.lidar_proj` / `fusion.lidar_token_proj` and an
+nn.MultiheadAttention(batch_first) `fusion.attn`: f = f_img + attn(f_img, l, l), for the
+fusion, image-only and LiDAR-only modalities.
+
+Weights come from tools/ref/seeded.py (the engine regenerates them); only the inputs and the
+outputs are committed. Writes tests/fixtures/hmr2_<case>.safetensors and lifnet_<case>.safetensors with metadata `config`
 (the runner's JSON), `seed` and `keys` (the state_dict's keys and shapes).
 
 Run: python tools/ref/gen_hmr2.py
@@ -27,6 +32,7 @@ from safetensors.torch import save_file
 
 sys.path.insert(0, os.path.dirname(__file__))
 from seeded import seeded_tensor  # noqa: E402
+from gen_pointnet2 import Encoder  # noqa: E402
 
 
 class VitBlock(nn.Module):
@@ -183,6 +189,99 @@ class Hmr2(nn.Module):
         return (tokens, *self.smpl_head(tokens))
 
 
+class Fusion(nn.Module):
+    def __init__(self, d, lidar_dim, heads, tokens_dim=None):
+        super().__init__()
+        if tokens_dim is None:
+            self.lidar_proj = nn.Linear(lidar_dim, d)
+        else:
+            self.lidar_token_proj = nn.Linear(tokens_dim, d)
+        self.attn = nn.MultiheadAttention(d, heads, batch_first=True)
+
+
+class LifNet(nn.Module):
+    """LIF-Net, section III: ViTPose image tokens, PointNet++ LiDAR feature, Eq. 1 fusion
+    f = f_img + MHA(f_img, l, l), HMR2's head. modality: fusion | image | lidar."""
+
+    def __init__(self, d, depth, heads, head_cfg, pn_cfg, modality, lidar_tokens, fusion_heads=8):
+        super().__init__()
+        self.modality, self.lidar_tokens = modality, lidar_tokens
+        if modality != "lidar":  # the LiDAR-only ablation never looks at the image
+            self.backbone = VitPose(d, depth, heads)
+        if modality != "image":
+            self.lidar_encoder = Encoder(pn_cfg)
+            last = pn_cfg["sa"][-1]["mlp"][-1]
+            sa2 = pn_cfg["sa"][1]["mlp"][-1]
+            self.fusion = Fusion(d, last, fusion_heads, sa2 if lidar_tokens == "sa2" else None)
+            if modality == "lidar":
+                del self.fusion.attn
+        self.smpl_head = SmplHead(d, **head_cfg)
+
+    def forward(self, image, points):
+        f_img = self.backbone(image) if self.modality != "lidar" else None
+        if self.modality == "image":
+            context = f_img
+        else:
+            levels = self.lidar_encoder(points, None)
+            if self.lidar_tokens == "global":
+                tokens = self.fusion.lidar_proj(levels[-1][1].max(1, keepdim=True)[0])
+            else:
+                tokens = self.fusion.lidar_token_proj(levels[1][1])
+            if self.modality == "fusion":
+                context = f_img + self.fusion.attn(f_img, tokens, tokens, need_weights=False)[0]
+            else:
+                context = tokens
+        return self.smpl_head(context)
+
+
+PN_REDUCED = {"sa": [{"npoint": 64, "radius": 0.3, "nsample": 16, "mlp": [16, 32]},
+                     {"npoint": 16, "radius": 0.6, "nsample": 16, "mlp": [32, 48]},
+                     {"group_all": True, "mlp": [48, 64]}]}
+LIFNET_CASES = {
+    "fusion_global_b3": dict(modality="fusion", lidar_tokens="global", batch=3),
+    "fusion_sa2_b1": dict(modality="fusion", lidar_tokens="sa2", batch=1),
+    "image_b1": dict(modality="image", lidar_tokens="global", batch=1),
+    "lidar_b3": dict(modality="lidar", lidar_tokens="global", batch=3),
+}
+
+
+def lifnet_cases(out_dir):
+    d, depth, heads = 64, 1, 2
+    head = dict(dim=64, depth=2, heads=4, dim_head=16, mlp_dim=64)
+    for name, c in LIFNET_CASES.items():
+        model = LifNet(d, depth, heads, head, PN_REDUCED, c["modality"], c["lidar_tokens"]).eval()
+        sd = {k: v for k, v in model.state_dict().items() if not k.endswith("num_batches_tracked")}
+        seeded = {}
+        for k, v in sd.items():
+            t = torch.from_numpy(seeded_tensor(k, v.shape, SEED))
+            if k.endswith("init_cam"):
+                t = t + torch.tensor([[0.9, 0.0, 0.0]])
+            seeded[k] = t
+        model.load_state_dict(seeded, strict=False)
+        b = c["batch"]
+        image = torch.from_numpy(seeded_tensor("image", (b, 3, 256, 192), SEED + 2) * 2.0).half().float()
+        points = torch.randn(b, 256, 3, generator=torch.Generator().manual_seed(5)) * torch.tensor([0.25, 0.5, 0.15])
+        with torch.no_grad():
+            pose, rot, betas, cam, cam_t = model(image, points)
+        config = {"vit": {"img_size": [256, 192], "patch_size": 16, "embed_dim": d, "depth": depth, "num_heads": heads,
+                          "mlp_ratio": 4.0},
+                  "head": head, "pointnet2": PN_REDUCED,
+                  "fusion": {"modality": c["modality"], "lidar_tokens": c["lidar_tokens"], "heads": 8}}
+        tensors = {"image": image, "points": points, "pred_pose_6d": pose, "global_orient": rot[:, :1],
+                   "body_pose": rot[:, 1:], "betas": betas, "pred_cam": cam, "pred_cam_t": cam_t}
+        keys = json.dumps([[k, list(v.shape)] for k, v in sd.items()])
+        path = os.path.join(out_dir, f"lifnet_{name}.safetensors")
+        tensors["image"] = image.half()
+        if c["modality"] == "lidar":
+            del tensors["image"]
+        if c["modality"] == "image":
+            del tensors["points"]
+        save_file({k: v.contiguous() for k, v in tensors.items()}, path,
+                  metadata={"config": json.dumps(config), "seed": str(SEED), "keys": keys,
+                            "init_cam_offset": json.dumps([0.9, 0.0, 0.0])})
+        print(f"lifnet {name}: {len(sd)} keys, {os.path.getsize(path) / 1e6:.2f} MB")
+
+
 CASES = {
     # Reduced widths and depths at the real 256x192 input, batch 1 and 3.
     "reduced_b3": dict(d=96, depth=2, heads=3, head=dict(dim=64, depth=2, heads=4, dim_head=16, mlp_dim=96), batch=3),
@@ -203,7 +302,8 @@ def main():
                 t = t + torch.tensor([[0.9, 0.0, 0.0]])  # a plausible scale keeps 2f/(S c0) finite
             seeded[k] = t
         model.load_state_dict(seeded)
-        image = torch.from_numpy(seeded_tensor("image", (c["batch"], 3, 256, 192), SEED + 1) * 2.0)
+        # Stored as f16 (the engine reads it back as f32): the reference runs on the rounded values.
+        image = torch.from_numpy(seeded_tensor("image", (c["batch"], 3, 256, 192), SEED + 1) * 2.0).half().float()
         with torch.no_grad():
             tokens, pose, rot, betas, cam, cam_t = model(image)
         head = dict(c["head"], context_dim=c["d"])
@@ -213,10 +313,12 @@ def main():
                    "body_pose": rot[:, 1:], "betas": betas, "pred_cam": cam, "pred_cam_t": cam_t}
         keys = json.dumps([[k, list(v.shape)] for k, v in sd.items()])
         path = os.path.join(out_dir, f"hmr2_{name}.safetensors")
+        tensors["image"] = image.half()
         save_file({k: v.contiguous() for k, v in tensors.items()}, path,
                   metadata={"config": json.dumps(config), "seed": str(SEED), "keys": keys,
                             "init_cam_offset": json.dumps([0.9, 0.0, 0.0])})
         print(f"{name}: {len(sd)} keys, cam_t {cam_t[0].tolist()}, {os.path.getsize(path) / 1e6:.2f} MB")
+    lifnet_cases(out_dir)
 
 
 if __name__ == "__main__":

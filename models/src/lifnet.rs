@@ -1,0 +1,372 @@
+//! LIF-Net (seed `000_cecb072a8b89f83b.txt`, section III): the HMR2.0 ViTPose image encoder,
+//! a PointNet++ LiDAR encoder, cross-attention fusion (Eq. 1) and HMR2's SMPL decoder head.
+//!
+//! Fusion: the image tokens `f_img (B, N, D)` are the queries; the LiDAR feature projected
+//! by `fusion.lidar_proj` (Linear 1024 → D) is one key/value token (`lidar_tokens:
+//! "global"`, the paper), or the sa2 centroid features projected by `fusion.lidar_token_proj`
+//! (Linear C_sa2 → D) are 128 of them (`"sa2"`); `fusion.attn` is an
+//! `nn.MultiheadAttention(D, heads, batch_first=True)`, and `f_fusion = f_img + attn(f_img, l, l)`.
+//! `modality: "image"` feeds the head `f_img` alone (HMR2 itself, the paper's image-only
+//! ablation; only `backbone.` and `smpl_head.` weights are read), `"lidar"` the projected
+//! LiDAR tokens alone.
+//!
+//! Keys: `backbone.*` and `smpl_head.*` (an HMR2 checkpoint), `lidar_encoder.sa{i}.*`
+//! (yanx27's PointNet++), `fusion.{lidar_proj,lidar_token_proj,attn}.*`.
+
+use std::collections::HashMap;
+
+use posefuse_engine::nn::{Linear, MultiheadAttention, MultiheadAttentionConfig};
+use posefuse_engine::{Graph, Value, WeightReader, Weights};
+use serde::Deserialize;
+
+use crate::hmr2::{self, SmplHead};
+use crate::pointnet2::{self, PointNet2};
+use crate::vit::VisionTransformer;
+use crate::{input_shape, ModelError};
+
+/// Which features the head attends to.
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum Modality {
+    /// Image tokens refined by cross-attention to the LiDAR tokens (LIF-Net).
+    #[default]
+    Fusion,
+    /// Image tokens only (HMR2.0).
+    Image,
+    /// Projected LiDAR tokens only.
+    Lidar,
+}
+
+/// Which LiDAR features become key/value tokens.
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum LidarTokens {
+    /// The 1024-d global feature: one token (the paper).
+    #[default]
+    Global,
+    /// The sa2 centroid features: one token per centroid.
+    Sa2,
+}
+
+fn d_heads() -> usize {
+    8
+}
+
+/// Fusion settings.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct FusionConfig {
+    /// `"fusion"` (default), `"image"` or `"lidar"`.
+    #[serde(default)]
+    pub modality: Modality,
+    /// `"global"` (default) or `"sa2"`.
+    #[serde(default)]
+    pub lidar_tokens: LidarTokens,
+    /// Heads of `fusion.attn`.
+    #[serde(default = "d_heads")]
+    pub heads: usize,
+}
+
+/// LIF-Net configuration.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Config {
+    /// Image encoder + head (as the `hmr2` model).
+    pub hmr2: hmr2::Config,
+    /// LiDAR encoder.
+    pub pointnet2: pointnet2::Config,
+    /// Fusion.
+    pub fusion: FusionConfig,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ConfigJson {
+    vit: serde_json::Value,
+    head: Option<serde_json::Value>,
+    pointnet2: Option<serde_json::Value>,
+    fusion: Option<FusionConfig>,
+}
+
+impl Config {
+    /// `{"vit": .., "head": .., "pointnet2": .., "fusion": {"modality", "lidar_tokens",
+    /// "heads"}}`; `vit` and `head` as for `hmr2`, `pointnet2` defaults to LIF-Net's SSG
+    /// encoder.
+    pub fn from_json(v: &serde_json::Value) -> Result<Self, ModelError> {
+        let raw: ConfigJson = serde_json::from_value(v.clone()).map_err(|e| ModelError::Config {
+            model: "lifnet",
+            what: "JSON".into(),
+            expected: "{\"vit\", \"head\", \"pointnet2\", \"fusion\"}".into(),
+            found: e.to_string(),
+        })?;
+        let mut h = serde_json::json!({ "vit": raw.vit });
+        if let Some(head) = raw.head {
+            h["head"] = head;
+        }
+        let hmr2 = hmr2::Config::from_json(&h)?;
+        let pointnet2 = match raw.pointnet2 {
+            Some(p) => pointnet2::Config::from_json(&p)?,
+            None => pointnet2::Config::lifnet(),
+        };
+        let fusion = raw.fusion.unwrap_or(FusionConfig {
+            modality: Modality::Fusion,
+            lidar_tokens: LidarTokens::Global,
+            heads: d_heads(),
+        });
+        if fusion.heads == 0 || !hmr2.vit.embed_dim.is_multiple_of(fusion.heads) {
+            return Err(ModelError::Config {
+                model: "lifnet",
+                what: "fusion.heads".into(),
+                expected: format!("a divisor of the image width {}", hmr2.vit.embed_dim),
+                found: fusion.heads.to_string(),
+            });
+        }
+        if fusion.lidar_tokens == LidarTokens::Sa2 && pointnet2.sa.len() < 2 {
+            return Err(ModelError::Config {
+                model: "lifnet",
+                what: "fusion.lidar_tokens".into(),
+                expected: "\"global\" with a PointNet++ of fewer than two levels".into(),
+                found: "\"sa2\"".into(),
+            });
+        }
+        Ok(Config {
+            hmr2,
+            pointnet2,
+            fusion,
+        })
+    }
+
+    fn uses_lidar(&self) -> bool {
+        self.fusion.modality != Modality::Image
+    }
+
+    fn uses_image(&self) -> bool {
+        self.fusion.modality != Modality::Lidar
+    }
+
+    /// Weight groups (key prefixes) the modality reads.
+    pub fn weight_groups(&self) -> Vec<&'static str> {
+        let mut v = Vec::new();
+        if self.uses_image() {
+            v.push("backbone.");
+        }
+        v.push("smpl_head.");
+        if self.uses_lidar() {
+            v.extend(["lidar_encoder.", "fusion."]);
+        }
+        v
+    }
+}
+
+struct Fusion {
+    lidar_proj: Linear,
+    attn: Option<MultiheadAttention>,
+}
+
+/// The loaded model.
+pub struct LifNet {
+    cfg: Config,
+    /// Absent for `modality: lidar`, which never looks at the image.
+    backbone: Option<VisionTransformer>,
+    lidar: Option<(PointNet2, Fusion)>,
+    head: SmplHead,
+}
+
+impl LifNet {
+    /// Loads every part the modality needs.
+    pub fn new(r: &mut WeightReader, g: &mut Graph, cfg: &Config) -> Result<Self, ModelError> {
+        let d = cfg.hmr2.vit.embed_dim;
+        let backbone = if cfg.uses_image() {
+            Some(VisionTransformer::new(r, g, &cfg.hmr2.vit.prefix, &cfg.hmr2.vit)?)
+        } else {
+            r.ignore_prefix("backbone.");
+            None
+        };
+        let lidar = if cfg.uses_lidar() {
+            let encoder = PointNet2::new(r, g, "lidar_encoder.", &cfg.pointnet2)?;
+            let lidar_proj = match cfg.fusion.lidar_tokens {
+                LidarTokens::Global => Linear::load(r, g, "fusion.lidar_proj", cfg.pointnet2.out_channels(), d, true)?,
+                LidarTokens::Sa2 => {
+                    let c = cfg.pointnet2.sa[1].out_channels();
+                    Linear::load(r, g, "fusion.lidar_token_proj", c, d, true)?
+                }
+            };
+            let attn = match cfg.fusion.modality {
+                Modality::Fusion => Some(MultiheadAttention::load(
+                    r,
+                    g,
+                    "fusion.attn",
+                    MultiheadAttentionConfig::new(d, cfg.fusion.heads),
+                )?),
+                _ => None,
+            };
+            Some((encoder, Fusion { lidar_proj, attn }))
+        } else {
+            None
+        };
+        let head = SmplHead::new(r, g, "smpl_head", &cfg.hmr2.head)?;
+        r.ignore_prefix("discriminator.");
+        r.ignore_prefix("smpl.");
+        if !cfg.uses_lidar() {
+            // HMR2 alone: a LIF-Net file's other groups are simply not needed.
+            r.ignore_prefix("lidar_encoder.");
+            r.ignore_prefix("fusion.");
+        }
+        Ok(LifNet {
+            cfg: cfg.clone(),
+            backbone,
+            lidar,
+            head,
+        })
+    }
+
+    /// `image (B, 3, 256, 192)` (unless `modality: lidar`), `points (B, N, 3)` (unless
+    /// `modality: image`) → the head's predictions.
+    pub fn forward(
+        &self,
+        g: &mut Graph,
+        image: Option<Value>,
+        points: Option<Value>,
+    ) -> Result<hmr2::HeadOutput, ModelError> {
+        let f_img = match (&self.backbone, image) {
+            (Some(backbone), Some(image)) => {
+                g.push_scope("backbone");
+                let f = backbone.forward(g, image);
+                g.pop_scope();
+                Some(f?)
+            }
+            (Some(_), None) => {
+                return Err(ModelError::Input {
+                    model: "lifnet",
+                    name: "image".into(),
+                    expected: "(B, 3, 256, 192) for modality fusion or image".into(),
+                    found: "no such input".into(),
+                })
+            }
+            (None, _) => None,
+        };
+        let context = match (&self.lidar, points) {
+            (None, _) => f_img.expect("image-only models have a backbone"),
+            (Some((encoder, fusion)), Some(points)) => {
+                let levels = encoder.forward(g, points, None)?;
+                g.push_scope("fusion");
+                let tokens = match self.cfg.fusion.lidar_tokens {
+                    LidarTokens::Global => {
+                        let last = levels.last().expect("at least one level").features;
+                        let global = g.reduce(posefuse_engine::ReduceOp::Max, last, 1, true)?;
+                        fusion.lidar_proj.forward(g, global)?
+                    }
+                    LidarTokens::Sa2 => fusion.lidar_proj.forward(g, levels[1].features)?,
+                };
+                let out = match (&fusion.attn, f_img) {
+                    (Some(attn), Some(f_img)) => {
+                        let a = attn.forward(g, f_img, tokens, tokens, None)?;
+                        g.add(f_img, a)?
+                    }
+                    _ => tokens,
+                };
+                g.pop_scope();
+                out
+            }
+            (Some(_), None) => {
+                return Err(ModelError::Input {
+                    model: "lifnet",
+                    name: "points".into(),
+                    expected: "(B, N, 3) for modality fusion or lidar".into(),
+                    found: "no such input".into(),
+                })
+            }
+        };
+        self.head.forward(g, context)
+    }
+}
+
+pub(crate) fn expected_weights(cfg: &Config) -> Result<Vec<(String, Vec<usize>)>, ModelError> {
+    let empty = Weights::from_f32(Vec::new())?;
+    let mut g = Graph::new();
+    let mut r = WeightReader::new(&empty, "lifnet");
+    LifNet::new(&mut r, &mut g, cfg)?;
+    Ok(r.missing().to_vec())
+}
+
+/// Prefix groups of a weights file, to say which parts of LIF-Net it holds.
+pub fn weight_groups(weights: &Weights) -> Vec<&'static str> {
+    ["backbone.", "smpl_head.", "lidar_encoder.", "fusion."]
+        .into_iter()
+        .filter(|p| weights.keys().any(|k| k.starts_with(p)))
+        .collect()
+}
+
+/// The runner's graph: inputs `image (B, 3, 256, 192)` (unless `modality: lidar`) and
+/// `points (B, N, 3)` (unless `modality: image`); outputs as the `hmr2` model's
+/// (`global_orient`, `body_pose`, `betas`, `pred_cam`, `pred_cam_t`, `pred_pose_6d`).
+pub fn build_graph(cfg: &Config, weights: &Weights, inputs: &HashMap<String, Vec<usize>>) -> Result<Graph, ModelError> {
+    let [h, w] = cfg.hmr2.vit.img_size;
+    let mut batch = None;
+    let image_shape = if cfg.uses_image() {
+        let expected = format!("(B, 3, {h}, {w})");
+        let shape = input_shape("lifnet", inputs, "image", &expected)?.to_vec();
+        if shape.len() != 4 || shape[0] == 0 || shape[1..] != [3, h, w] {
+            return Err(ModelError::Input {
+                model: "lifnet",
+                name: "image".into(),
+                expected,
+                found: format!("{shape:?}"),
+            });
+        }
+        batch = Some(shape[0]);
+        Some(shape)
+    } else {
+        None
+    };
+    let points_shape = if cfg.uses_lidar() {
+        let b = batch.map_or("B".to_string(), |b| b.to_string());
+        let p = input_shape("lifnet", inputs, "points", &format!("({b}, N, 3)"))?.to_vec();
+        if p.len() != 3 || batch.is_some_and(|b| p[0] != b) || p[0] == 0 || p[2] != 3 || p[1] == 0 {
+            return Err(ModelError::Input {
+                model: "lifnet",
+                name: "points".into(),
+                expected: format!("({b}, N ≥ 1, 3): an empty cloud cannot be fused"),
+                found: format!("{p:?}"),
+            });
+        }
+        Some(p)
+    } else {
+        None
+    };
+    let needed = cfg.weight_groups();
+    let present = weight_groups(weights);
+    let absent: Vec<&str> = needed.iter().copied().filter(|p| !present.contains(p)).collect();
+    if !absent.is_empty() {
+        return Err(ModelError::Config {
+            model: "lifnet",
+            what: "weight groups".into(),
+            expected: format!("{} for modality {:?}", needed.join(" "), cfg.fusion.modality),
+            found: format!(
+                "{} present, {} absent",
+                if present.is_empty() {
+                    "none".to_string()
+                } else {
+                    present.join(" ")
+                },
+                absent.join(" ")
+            ),
+        });
+    }
+    let mut g = Graph::new();
+    let image = image_shape.map(|s| g.input("image", &s)).transpose()?;
+    let points = points_shape.map(|p| g.input("points", &p)).transpose()?;
+    let mut r = WeightReader::new(weights, "lifnet");
+    let model = LifNet::new(&mut r, &mut g, cfg)?;
+    r.finish()?;
+    let out = model.forward(&mut g, image, points)?;
+    let j = cfg.hmr2.head.joints;
+    let global = g.narrow(out.rotations, 1, 0, 1)?;
+    let body = g.narrow(out.rotations, 1, 1, j - 1)?;
+    g.output("global_orient", global)?;
+    g.output("body_pose", body)?;
+    g.output("betas", out.betas)?;
+    g.output("pred_cam", out.cam)?;
+    g.output("pred_cam_t", out.cam_t)?;
+    g.output("pred_pose_6d", out.pose_6d)?;
+    Ok(g)
+}

@@ -3,10 +3,11 @@
 //! A GPU compute engine (wgpu, WGSL) for multimodal pose-estimation models. This facade
 //! re-exports the engine ([`engine`]) and the models ([`models`]); the `posefuse` binary is
 //! the command-line runner. [`lidar`] reads and preprocesses point clouds for the PointNet++
-//! encoder; [`mesh`] writes skinned meshes.
+//! encoder; [`mesh`] writes skinned meshes; [`metrics`] computes MPJPE and PA-MPJPE.
 
 pub use posefuse_engine as engine;
 pub use posefuse_models as models;
 
 pub mod lidar;
 pub mod mesh;
+pub mod metrics;

@@ -49,6 +49,22 @@ enum Command {
         #[arg(long, value_name = "PATH")]
         mesh: Option<PathBuf>,
     },
+    /// MPJPE and PA-MPJPE (similarity Procrustes) of predicted joints against ground truth,
+    /// both (B, J, 3) tensors in safetensors files; printed in millimetres.
+    Eval {
+        /// Predictions (.safetensors).
+        #[arg(long)]
+        pred: PathBuf,
+        /// Ground truth (.safetensors).
+        #[arg(long)]
+        gt: PathBuf,
+        /// Tensor name in both files.
+        #[arg(long, default_value = "joints")]
+        key: String,
+        /// Millimetres per input unit (1000 for metres).
+        #[arg(long, default_value_t = 1000.0)]
+        mm_per_unit: f64,
+    },
     /// Read a LiDAR cloud (.ply, KITTI .bin, .npy), transform, centre and sample or pad it to
     /// N points (LIF-Net's preprocessing); writes `points (1, N, 3)` for `run pointnet2`.
     Lidar {
@@ -221,6 +237,41 @@ fn write_safetensors(path: &Path, tensors: &[HostTensor]) -> Result<()> {
         ));
     }
     safetensors::serialize_to_file(views, None, path).map_err(|e| format!("{}: {e}", path.display()))
+}
+
+fn joint_sets(path: &Path, key: &str) -> Result<(Vec<usize>, Vec<Vec<[f32; 3]>>)> {
+    let file = Weights::open(path).map_err(|e| e.to_string())?;
+    let (shape, data) = file.f32(key).map_err(|e| format!("{}: {e}", path.display()))?;
+    if shape.len() != 3 || shape[2] != 3 || shape[0] == 0 || shape[1] == 0 {
+        return Err(format!(
+            "{}: {key}: expected (B, J, 3), found {shape:?}",
+            path.display()
+        ));
+    }
+    let poses = data
+        .chunks(shape[1] * 3)
+        .map(|p| p.chunks(3).map(|c| [c[0], c[1], c[2]]).collect())
+        .collect();
+    Ok((shape, poses))
+}
+
+fn eval(pred: &Path, gt: &Path, key: &str, mm_per_unit: f64) -> Result<()> {
+    let (ps, p) = joint_sets(pred, key)?;
+    let (gs, g) = joint_sets(gt, key)?;
+    if ps != gs {
+        return Err(format!(
+            "{key}: predictions {ps:?} and ground truth {gs:?} differ in shape"
+        ));
+    }
+    let (m, pa) = posefuse::metrics::evaluate(&p, &g).map_err(|e| e.to_string())?;
+    println!(
+        "{} poses x {} joints: MPJPE {:.2} mm, PA-MPJPE {:.2} mm",
+        ps[0],
+        ps[1],
+        m * mm_per_unit,
+        pa * mm_per_unit
+    );
+    Ok(())
 }
 
 fn numbers(flag: &str, text: &str, count: usize) -> Result<Vec<f32>> {
@@ -562,6 +613,12 @@ fn main() -> ExitCode {
             bench,
             mesh.as_deref(),
         ),
+        Command::Eval {
+            pred,
+            gt,
+            key,
+            mm_per_unit,
+        } => eval(&pred, &gt, &key, mm_per_unit),
         Command::Lidar {
             cloud,
             output,

@@ -351,3 +351,35 @@ fn run_smpl_writes_vertices_and_a_mesh() {
     assert_eq!(text.lines().filter(|l| l.starts_with("v ")).count(), 6890);
     assert_eq!(text.lines().filter(|l| l.starts_with("f ")).count(), 2 * 6890);
 }
+
+#[test]
+fn eval_prints_mpjpe_and_pa_mpjpe_in_millimetres() {
+    let dir = std::env::temp_dir().join(format!("posefuse-cli-eval-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let gt: Vec<f32> = seeded_tensor("gt", &[2, 17, 3], 1);
+    // Everything 10 mm off along x: MPJPE 10 mm, and a translation aligns away entirely.
+    let pred: Vec<f32> = gt
+        .iter()
+        .enumerate()
+        .map(|(i, x)| if i % 3 == 0 { x + 0.01 } else { *x })
+        .collect();
+    let (p, g) = (dir.join("pred.safetensors"), dir.join("gt.safetensors"));
+    save(&p, &[("joints".into(), vec![2, 17, 3], pred)]);
+    save(&g, &[("joints".into(), vec![2, 17, 3], gt)]);
+    let (ok, stdout, stderr) = posefuse(&["eval", "--pred", p.to_str().unwrap(), "--gt", g.to_str().unwrap()]);
+    assert!(ok, "{stderr}");
+    assert!(
+        stdout.contains("2 poses x 17 joints: MPJPE 10.00 mm, PA-MPJPE 0.00 mm"),
+        "{stdout}"
+    );
+    let (ok, _, stderr) = posefuse(&[
+        "eval",
+        "--pred",
+        p.to_str().unwrap(),
+        "--gt",
+        g.to_str().unwrap(),
+        "--key",
+        "nope",
+    ]);
+    assert!(!ok && stderr.lines().count() == 1, "{stderr}");
+}

@@ -239,7 +239,10 @@ fn write_safetensors(path: &Path, tensors: &[HostTensor]) -> Result<()> {
     safetensors::serialize_to_file(views, None, path).map_err(|e| format!("{}: {e}", path.display()))
 }
 
-fn joint_sets(path: &Path, key: &str) -> Result<(Vec<usize>, Vec<Vec<[f32; 3]>>)> {
+/// Joint sets: one list of (x, y, z) per pose.
+type Poses = Vec<Vec<[f32; 3]>>;
+
+fn joint_sets(path: &Path, key: &str) -> Result<(Vec<usize>, Poses)> {
     let file = Weights::open(path).map_err(|e| e.to_string())?;
     let (shape, data) = file.f32(key).map_err(|e| format!("{}: {e}", path.display()))?;
     if shape.len() != 3 || shape[2] != 3 || shape[0] == 0 || shape[1] == 0 {

@@ -7,6 +7,9 @@
 //! equal, or collinear) still give the minimal error: the rotation about the line is free
 //! and does not change it.
 
+// 3 × 3 matrix code reads best with explicit indices.
+#![allow(clippy::needless_range_loop)]
+
 /// Errors from the metrics.
 #[derive(Debug, thiserror::Error)]
 pub enum MetricsError {

@@ -94,3 +94,63 @@ fn hmr2_config_and_input_errors_are_clear() {
     let err = models::build("hmr2", &cfg, &w, &shapes).expect_err("the head is missing");
     assert!(err.to_string().contains("smpl_head.decpose.weight"), "{err}");
 }
+
+#[test]
+fn hmr2_with_an_smpl_model_skins_and_projects_like_smplx() {
+    let file = "hmr2_smpl_b2.safetensors";
+    let fx = common::fixture(file);
+    let meta = fx.metadata();
+    let config: serde_json::Value = serde_json::from_str(&meta["config"]).unwrap();
+    let seed: u64 = meta["seed"].parse().unwrap();
+    let smpl_seed: u64 = meta["smpl_seed"].parse().unwrap();
+    let offset: Vec<f32> = serde_json::from_str(&meta["init_cam_offset"]).unwrap();
+    let (image_shape, image) = fx.f32("image").unwrap();
+    let inputs = HashMap::from([("image".to_string(), image_shape)]);
+    // The HMR2 weights and the SMPL model file, merged as `--weights a --weights b` would.
+    let mut floats: Vec<(String, Vec<usize>, Vec<f32>)> = models::expected_weights("hmr2", &config, &inputs, None)
+        .unwrap()
+        .into_iter()
+        .map(|(k, s)| {
+            let mut v = seeded_tensor(&k, &s, seed);
+            if k.ends_with("init_cam") {
+                v.iter_mut().zip(&offset).for_each(|(x, o)| *x += o);
+            }
+            (k, s, v)
+        })
+        .collect();
+    let smpl = models::smpl::synthetic_model(6890, smpl_seed, 10, 0).unwrap();
+    let mut ints = Vec::new();
+    for k in smpl.keys() {
+        match k {
+            "parents" | "faces" => {
+                let (s, d) = smpl.i32(k).unwrap();
+                ints.push((k.to_string(), s, d));
+            }
+            _ => {
+                let (s, d) = smpl.f32(k).unwrap();
+                floats.push((k.to_string(), s, d));
+            }
+        }
+    }
+    let weights = Weights::from_f32_i32(floats, ints).unwrap();
+    let graph = models::build("hmr2", &config, &weights, &inputs).unwrap();
+    let mut c = CompiledGraph::compile(&common::gpu(), &graph).unwrap();
+    c.set_input("image", &image).unwrap();
+    c.run().unwrap();
+    for name in [
+        "pred_cam_t",
+        "betas",
+        "vertices",
+        "joints",
+        "keypoints_coco17",
+        "keypoints2d",
+    ] {
+        let (want_shape, want) = fx.f32(name).unwrap();
+        let got_shape = c.outputs().find(|(n, _, _)| *n == name).unwrap().1.to_vec();
+        assert_eq!(got_shape, want_shape, "{name} shape");
+        let got = c.read_output(name).unwrap();
+        let (max_abs, rel) = common::errors(&got, &want);
+        println!("{file} {name}: max abs {max_abs:.3e}, rel L2 {rel:.3e}");
+        common::assert_close(&format!("{file} {name}"), &got, &want, common::REL_L2_TOL);
+    }
+}

@@ -327,6 +327,51 @@ impl SmplHead {
     }
 }
 
+/// When `weights` also hold an SMPL model file (`v_template`, … as written by
+/// tools/convert_smpl.py), skins the predicted body and adds the outputs `vertices (B, V, 3)`,
+/// `joints (B, J', 3)` (the 24 chain joints + smplh vertex joints), `keypoints_coco17` when
+/// available, and `keypoints2d (B, J', 2)`: the joints moved by `pred_cam_t` and projected
+/// as HMR2 does (focal f / S, centre 0: normalised crop coordinates).
+pub(crate) fn add_smpl_outputs(
+    g: &mut Graph,
+    r: &mut WeightReader,
+    weights: &Weights,
+    out: &HeadOutput,
+    head: &HeadConfig,
+) -> Result<(), ModelError> {
+    if !weights.contains("v_template") {
+        return Ok(());
+    }
+    let cfg = crate::smpl::Config {
+        pose_format: crate::smpl::PoseFormat::RotationMatrix,
+        ..Default::default()
+    };
+    let model = crate::smpl::Smpl::new(r, g, weights, &cfg)?;
+    if model.size().joints != head.joints {
+        return Err(ModelError::Config {
+            model: "hmr2",
+            what: "SMPL model joints".into(),
+            expected: format!("the head's {}", head.joints),
+            found: model.size().joints.to_string(),
+        });
+    }
+    let body = model.forward(g, out.betas, out.rotations, cfg.pose_format, None)?;
+    let b = g.shape(out.cam_t)[0] as isize;
+    let t = g.reshape(out.cam_t, &[b, 1, 3])?;
+    let moved = g.add(body.joints, t)?;
+    let xy = g.narrow(moved, 2, 0, 2)?;
+    let z = g.narrow(moved, 2, 2, 1)?;
+    let projected = g.div(xy, z)?;
+    let keypoints = g.activation(projected, Activation::Scale(head.focal_length / head.crop_size))?;
+    g.output("vertices", body.vertices)?;
+    g.output("joints", body.joints)?;
+    if let Some(c) = body.coco17 {
+        g.output("keypoints_coco17", c)?;
+    }
+    g.output("keypoints2d", keypoints)?;
+    Ok(())
+}
+
 /// `[c1, c2, 2f / (S·c0 + 1e-9)]` from `cam (B, 3)`.
 fn camera_translation(g: &mut Graph, cam: Value, focal: f32, crop: f32) -> Result<Value, ModelError> {
     let s = g.narrow(cam, 1, 0, 1)?;
@@ -422,7 +467,8 @@ pub(crate) fn expected_weights(cfg: &Config) -> Result<Vec<(String, Vec<usize>)>
 
 /// The runner's graph: input `image (B, 3, 256, 192)` (normalised crop); outputs
 /// `global_orient (B, 1, 3, 3)`, `body_pose (B, J − 1, 3, 3)`, `betas (B, 10)`,
-/// `pred_cam (B, 3)`, `pred_cam_t (B, 3)`, `pred_pose_6d (B, 6J)` and `tokens (B, N, D)`.
+/// `pred_cam (B, 3)`, `pred_cam_t (B, 3)`, `pred_pose_6d (B, 6J)` and `tokens (B, N, D)`; with
+/// an SMPL model file among the weights also the body (see `add_smpl_outputs`).
 pub fn build_graph(cfg: &Config, weights: &Weights, inputs: &HashMap<String, Vec<usize>>) -> Result<Graph, ModelError> {
     let [h, w] = cfg.vit.img_size;
     let expected = format!("(B, 3, {h}, {w})");
@@ -439,9 +485,10 @@ pub fn build_graph(cfg: &Config, weights: &Weights, inputs: &HashMap<String, Vec
     let image = g.input("image", shape)?;
     let mut r = WeightReader::new(weights, "hmr2");
     let (backbone, head) = load(&mut r, &mut g, cfg)?;
-    r.finish()?;
     let tokens = backbone.forward(&mut g, image)?;
     let out = head.forward(&mut g, tokens)?;
+    add_smpl_outputs(&mut g, &mut r, weights, &out, &cfg.head)?;
+    r.finish()?;
     let j = cfg.head.joints;
     let global = g.narrow(out.rotations, 1, 0, 1)?;
     let body = g.narrow(out.rotations, 1, 1, j - 1)?;

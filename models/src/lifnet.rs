@@ -357,8 +357,9 @@ pub fn build_graph(cfg: &Config, weights: &Weights, inputs: &HashMap<String, Vec
     let points = points_shape.map(|p| g.input("points", &p)).transpose()?;
     let mut r = WeightReader::new(weights, "lifnet");
     let model = LifNet::new(&mut r, &mut g, cfg)?;
-    r.finish()?;
     let out = model.forward(&mut g, image, points)?;
+    hmr2::add_smpl_outputs(&mut g, &mut r, weights, &out, &cfg.hmr2.head)?;
+    r.finish()?;
     let j = cfg.hmr2.head.joints;
     let global = g.narrow(out.rotations, 1, 0, 1)?;
     let body = g.narrow(out.rotations, 1, 1, j - 1)?;

@@ -245,6 +245,48 @@ LIFNET_CASES = {
 }
 
 
+def smpl_case(out_dir):
+    """HMR2 + SMPL: the predicted rotations and betas through smplx.lbs (pose2rot=False) on a
+    synthetic 6890-vertex SMPL-format model, smplx's 45 joints, COCO-17, and the 2-D keypoints
+    HMR2 computes: (J + cam_t) projected with focal 5000 / 256 and centre 0."""
+    import numpy as np
+    from seeded import synthetic_smpl
+    from smplx.lbs import lbs
+    from smplx.vertex_ids import vertex_ids
+    from smplx.vertex_joint_selector import VertexJointSelector
+
+    c = CASES["reduced_b1"]
+    model = Hmr2(c["d"], c["depth"], c["heads"], c["head"]).eval()
+    sd = model.state_dict()
+    seeded = {k: torch.from_numpy(seeded_tensor(k, v.shape, SEED)) for k, v in sd.items()}
+    seeded["smpl_head.init_cam"] = seeded["smpl_head.init_cam"] + torch.tensor([[0.9, 0.0, 0.0]])
+    model.load_state_dict(seeded)
+    b, smpl_seed = 2, 41
+    image = torch.from_numpy(seeded_tensor("image", (b, 3, 256, 192), SEED + 3) * 2.0).half().float()
+    m, parents = synthetic_smpl(6890, smpl_seed)
+    t = {k: torch.from_numpy(v) for k, v in m.items()}
+    with torch.no_grad():
+        tokens, pose, rot, betas, cam, cam_t = model(image)
+        posedirs = t["posedirs"].reshape(6890 * 3, 207).T.contiguous()
+        verts, joints = lbs(betas, rot, t["v_template"], t["shapedirs"], posedirs, t["J_regressor"],
+                            torch.from_numpy(parents).long(), t["weights"], pose2rot=False)
+        joints = VertexJointSelector(vertex_ids["smplh"])(verts, joints)
+        moved = joints + cam_t.unsqueeze(1)
+        keypoints2d = moved[..., :2] / moved[..., 2:] * (5000.0 / 256.0)
+    head = dict(c["head"], context_dim=c["d"])
+    config = {"vit": {"img_size": [256, 192], "patch_size": 16, "embed_dim": c["d"], "depth": c["depth"],
+                      "num_heads": c["heads"], "mlp_ratio": 4.0}, "head": head}
+    coco = [24, 26, 25, 28, 27, 16, 17, 18, 19, 20, 21, 1, 2, 4, 5, 7, 8]
+    tensors = {"image": image.half(), "pred_cam_t": cam_t, "betas": betas, "vertices": verts, "joints": joints,
+               "keypoints_coco17": joints[:, coco], "keypoints2d": keypoints2d}
+    path = os.path.join(out_dir, "hmr2_smpl_b2.safetensors")
+    save_file({k: v.contiguous() for k, v in tensors.items()}, path,
+              metadata={"config": json.dumps(config), "seed": str(SEED), "smpl_seed": str(smpl_seed),
+                        "init_cam_offset": json.dumps([0.9, 0.0, 0.0])})
+    print(f"hmr2 + smpl: vertices {tuple(verts.shape)}, keypoints2d {tuple(keypoints2d.shape)}, "
+          f"{os.path.getsize(path) / 1e6:.2f} MB")
+
+
 def lifnet_cases(out_dir):
     d, depth, heads = 64, 1, 2
     head = dict(dim=64, depth=2, heads=4, dim_head=16, mlp_dim=64)
@@ -319,6 +361,7 @@ def main():
                             "init_cam_offset": json.dumps([0.9, 0.0, 0.0])})
         print(f"{name}: {len(sd)} keys, cam_t {cam_t[0].tolist()}, {os.path.getsize(path) / 1e6:.2f} MB")
     lifnet_cases(out_dir)
+    smpl_case(out_dir)
 
 
 if __name__ == "__main__":

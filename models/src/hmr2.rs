@@ -296,12 +296,20 @@ impl SmplHead {
         })
     }
 
-    /// `context (B, M, context_dim)` (the backbone's tokens in row-major grid order).
+    /// `context (B, M, context_dim)` (the backbone's tokens in row-major grid order). Nodes
+    /// are named under `head.`.
     pub fn forward(&self, g: &mut Graph, context: Value) -> Result<HeadOutput, ModelError> {
+        g.push_scope("head");
+        let out = self.forward_in_scope(g, context);
+        g.pop_scope();
+        out
+    }
+
+    fn forward_in_scope(&self, g: &mut Graph, context: Value) -> Result<HeadOutput, ModelError> {
         let b = g.shape(context)[0];
         let mut x = g.expand(self.token, &[b, 1, self.cfg.dim])?;
         for (i, layer) in self.layers.iter().enumerate() {
-            g.push_scope(&format!("head.layers.{i}"));
+            g.push_scope(&format!("layers.{i}"));
             let y = layer.forward(g, x, context);
             g.pop_scope();
             x = y?;
@@ -346,7 +354,21 @@ pub(crate) fn add_smpl_outputs(
         pose_format: crate::smpl::PoseFormat::RotationMatrix,
         ..Default::default()
     };
-    let model = crate::smpl::Smpl::new(r, g, weights, &cfg)?;
+    g.push_scope("smpl");
+    let result = smpl_outputs_in_scope(g, r, weights, out, head, &cfg);
+    g.pop_scope();
+    result
+}
+
+fn smpl_outputs_in_scope(
+    g: &mut Graph,
+    r: &mut WeightReader,
+    weights: &Weights,
+    out: &HeadOutput,
+    head: &HeadConfig,
+    cfg: &crate::smpl::Config,
+) -> Result<(), ModelError> {
+    let model = crate::smpl::Smpl::new(r, g, weights, cfg)?;
     if model.size().joints != head.joints {
         return Err(ModelError::Config {
             model: "hmr2",
@@ -485,7 +507,10 @@ pub fn build_graph(cfg: &Config, weights: &Weights, inputs: &HashMap<String, Vec
     let image = g.input("image", shape)?;
     let mut r = WeightReader::new(weights, "hmr2");
     let (backbone, head) = load(&mut r, &mut g, cfg)?;
-    let tokens = backbone.forward(&mut g, image)?;
+    g.push_scope("backbone");
+    let tokens = backbone.forward(&mut g, image);
+    g.pop_scope();
+    let tokens = tokens?;
     let out = head.forward(&mut g, tokens)?;
     add_smpl_outputs(&mut g, &mut r, weights, &out, &cfg.head)?;
     r.finish()?;

@@ -247,7 +247,10 @@ impl LifNet {
         let context = match (&self.lidar, points) {
             (None, _) => f_img.expect("image-only models have a backbone"),
             (Some((encoder, fusion)), Some(points)) => {
-                let levels = encoder.forward(g, points, None)?;
+                g.push_scope("lidar_encoder");
+                let levels = encoder.forward(g, points, None);
+                g.pop_scope();
+                let levels = levels?;
                 g.push_scope("fusion");
                 let tokens = match self.cfg.fusion.lidar_tokens {
                     LidarTokens::Global => {

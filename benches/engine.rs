@@ -828,6 +828,83 @@ fn bench_models(c: &mut Criterion, cli: &Cli, gpu: &Gpu, ceiling: Option<f64>) {
 }
 
 // ---------------------------------------------------------------------------------------------
+// LIF-Net end to end (ViTPose + PointNet++ + fusion + HMR2 head), fusion modality.
+
+const LIFNET_SIZES: &[(&str, &str)] = &[("s16", "small"), ("b16", "base"), ("h16", "huge")];
+const LIFNET_BATCHES: &[usize] = &[1, 8];
+
+fn lifnet_prepare(gpu: &Gpu, size: &str, batch: usize) -> ModelRun {
+    let config = serde_json::json!({"vit": size});
+    let inputs = HashMap::from([
+        ("image".to_string(), vec![batch, 3, 256, 192]),
+        ("points".to_string(), vec![batch, 512, 3]),
+    ]);
+    let specs = models::expected_weights("lifnet", &config, &inputs, None).unwrap();
+    let weights = Weights::seeded(&specs, 5).unwrap();
+    let graph = models::build("lifnet", &config, &weights, &inputs).unwrap();
+    drop(weights);
+    let c = CompiledGraph::compile(gpu, &graph).unwrap();
+    drop(graph);
+    let cfg = models::lifnet::Config::from_json(&config).unwrap();
+    let flops = (vit_flops(&cfg.hmr2.vit) + pointnet2_flops(&cfg.pointnet2, 1, 512)) * batch as f64;
+    println!("lifnet/{size} b{batch} plan: {}", c.report());
+    ModelRun {
+        c,
+        inputs: vec![
+            ("image".into(), seeded_tensor("image", &[batch, 3, 256, 192], 5)),
+            (
+                "points".into(),
+                seeded_tensor("points", &[1, batch * 512 * 3], 5)
+                    .iter()
+                    .map(|x| x * 5.0)
+                    .collect(),
+            ),
+        ],
+        read: "pred_pose_6d",
+        flops,
+    }
+}
+
+fn bench_lifnet(c: &mut Criterion, cli: &Cli, gpu: &Gpu, ceiling: Option<f64>) {
+    let mut summary = Vec::new();
+    for &(tag, size) in LIFNET_SIZES {
+        for &batch in LIFNET_BATCHES {
+            let id = format!("lifnet/{tag}_b{batch}");
+            if !cli.filter.matches(&id) {
+                continue;
+            }
+            let mut run = lifnet_prepare(gpu, size, batch);
+            let first = time_once(&mut || run.run());
+            // Runs of many seconds (ViT-H, batch 8) are timed by hand, as the ViT batch-8 ones.
+            let t = if first < 5.0 {
+                let mut group = c.benchmark_group("lifnet");
+                configure(&mut group, measurement_for(first, Duration::from_secs(1)));
+                group.throughput(Throughput::Elements(run.flops as u64));
+                let record = bench_recorded(&mut group, &format!("{tag}_b{batch}"), || run.run());
+                group.finish();
+                sample_median(&record)
+            } else if cli.mode == Mode::Test {
+                first
+            } else {
+                median(
+                    &(0..MANUAL_RUNS)
+                        .map(|_| time_once(&mut || run.run()))
+                        .collect::<Vec<_>>(),
+                )
+            };
+            let gflops = run.flops / t / 1e9;
+            let share = ceiling.map_or(String::new(), |c| {
+                format!(", {:.1}% of the FMA ceiling", 100.0 * gflops / c)
+            });
+            summary.push(format!("{id}: median {:.1} ms ({gflops:.2} GFLOPS{share})", ms(t)));
+        }
+    }
+    for line in summary {
+        println!("{line}");
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
 
 fn all_ids() -> Vec<String> {
     let mut ids = vec!["fma_ceiling/vec4x8".to_string()];
@@ -836,6 +913,9 @@ fn all_ids() -> Vec<String> {
     ids.extend(["s16_b1", "b16_b1", "s16_b8", "b16_b8"].map(|s| format!("vit/{s}")));
     ids.extend(POINT_CASES.iter().map(|p| p.id.to_string()));
     ids.extend(SMPL_BATCHES.iter().map(|b| format!("smpl/b{b}")));
+    for (tag, _) in LIFNET_SIZES {
+        ids.extend(LIFNET_BATCHES.iter().map(|b| format!("lifnet/{tag}_b{b}")));
+    }
     ids
 }
 
@@ -853,7 +933,13 @@ fn main() {
             .iter()
             .any(|id| id.starts_with(prefix) && cli.filter.matches(id))
     };
-    if wants("fma_ceiling") || wants("matmul") || wants("attention") || wants("pointnet2") || wants("smpl") {
+    if wants("fma_ceiling")
+        || wants("matmul")
+        || wants("attention")
+        || wants("pointnet2")
+        || wants("smpl")
+        || wants("lifnet")
+    {
         let gpu = Gpu::new().expect("no GPU adapter");
         let a = gpu.adapter();
         println!(
@@ -864,6 +950,7 @@ fn main() {
         bench_matmul(&mut c, &cli, &gpu, ceiling);
         bench_attention(&mut c, &cli, &gpu);
         bench_models(&mut c, &cli, &gpu, ceiling);
+        bench_lifnet(&mut c, &cli, &gpu, ceiling);
     }
     bench_vit(&mut c, &cli);
     c.final_summary();

@@ -843,7 +843,12 @@ fn lifnet_prepare(gpu: &Gpu, size: &str, batch: usize) -> ModelRun {
     let weights = Weights::seeded(&specs, 5).unwrap();
     let graph = models::build("lifnet", &config, &weights, &inputs).unwrap();
     drop(weights);
-    let c = CompiledGraph::compile(gpu, &graph).unwrap();
+    // Timestamps on, for the per-stage breakdown printed after the timing.
+    let options = posefuse::engine::CompileOptions {
+        profile: true,
+        ..Default::default()
+    };
+    let c = CompiledGraph::compile_with(gpu, &graph, options).unwrap();
     drop(graph);
     let cfg = models::lifnet::Config::from_json(&config).unwrap();
     let flops = (vit_flops(&cfg.hmr2.vit) + pointnet2_flops(&cfg.pointnet2, 1, 512)) * batch as f64;
@@ -897,6 +902,23 @@ fn bench_lifnet(c: &mut Criterion, cli: &Cli, gpu: &Gpu, ceiling: Option<f64>) {
                 format!(", {:.1}% of the FMA ceiling", 100.0 * gflops / c)
             });
             summary.push(format!("{id}: median {:.1} ms ({gflops:.2} GFLOPS{share})", ms(t)));
+            // GPU time per stage (first scope component) of the last run.
+            let timings = run.c.timings();
+            if let Err(e) = &timings {
+                summary.push(format!("{id}: no per-stage times ({e})"));
+            }
+            if let Ok(Some(timings)) = timings {
+                let mut stages: Vec<(String, f64)> = Vec::new();
+                for n in &timings {
+                    let stage = n.name.split('.').next().unwrap_or("").to_string();
+                    match stages.iter_mut().find(|(s, _)| *s == stage) {
+                        Some(e) => e.1 += n.micros,
+                        None => stages.push((stage, n.micros)),
+                    }
+                }
+                let parts: Vec<String> = stages.iter().map(|(s, us)| format!("{s} {:.1} ms", us / 1e3)).collect();
+                summary.push(format!("{id} GPU time by stage: {}", parts.join(", ")));
+            }
         }
     }
     for line in summary {

@@ -44,7 +44,11 @@ enum Command {
         /// After one warm-up, time N more runs (upload + compute + download).
         #[arg(long, value_name = "N")]
         bench: Option<usize>,
-        /// smpl only: also write the mesh (.obj or .ply) with the model file's faces; with a
+        /// A converted SMPL model file (tools/convert_smpl.py): hmr2 and lifnet then also output
+        /// the skinned body and 2-D keypoints (the same as adding it with --weights).
+        #[arg(long, value_name = "PATH")]
+        smpl: Option<PathBuf>,
+        /// smpl, hmr2, lifnet: also write the mesh (.obj or .ply) with the model file's faces; with a
         /// batch above 1, one file per element (`name_0.obj`, `name_1.obj`, ...).
         #[arg(long, value_name = "PATH")]
         mesh: Option<PathBuf>,
@@ -625,17 +629,22 @@ fn main() -> ExitCode {
             output,
             profile,
             bench,
+            smpl,
             mesh,
-        } => run_model(
-            &model,
-            &config,
-            &weights,
-            &input,
-            &output,
-            profile,
-            bench,
-            mesh.as_deref(),
-        ),
+        } => {
+            let mut weights = weights;
+            weights.extend(smpl);
+            run_model(
+                &model,
+                &config,
+                &weights,
+                &input,
+                &output,
+                profile,
+                bench,
+                mesh.as_deref(),
+            )
+        }
         Command::Eval {
             pred,
             gt,

@@ -383,3 +383,77 @@ fn eval_prints_mpjpe_and_pa_mpjpe_in_millimetres() {
     ]);
     assert!(!ok && stderr.lines().count() == 1, "{stderr}");
 }
+
+#[test]
+fn run_hmr2_with_smpl_writes_keypoints_and_meshes() {
+    let _ = common::gpu();
+    let dir = std::env::temp_dir().join(format!("posefuse-cli-hmr2-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let fx = common::fixture("hmr2_smpl_b2.safetensors");
+    let meta = fx.metadata();
+    let config: serde_json::Value = serde_json::from_str(&meta["config"]).unwrap();
+    let seed: u64 = meta["seed"].parse().unwrap();
+    let offset: Vec<f32> = serde_json::from_str(&meta["init_cam_offset"]).unwrap();
+    let (shape, image) = fx.f32("image").unwrap();
+    let inputs = HashMap::from([("image".to_string(), shape.clone())]);
+    let hmr2: Vec<_> = models::expected_weights("hmr2", &config, &inputs, None)
+        .unwrap()
+        .into_iter()
+        .map(|(k, s)| {
+            let mut v = seeded_tensor(&k, &s, seed);
+            if k.ends_with("init_cam") {
+                v.iter_mut().zip(&offset).for_each(|(x, o)| *x += o);
+            }
+            (k, s, v)
+        })
+        .collect();
+    let w_path = dir.join("hmr2.safetensors");
+    save(&w_path, &hmr2);
+    let smpl = models::smpl::synthetic_model(6890, meta["smpl_seed"].parse().unwrap(), 10, 0).unwrap();
+    let floats: Vec<_> = ["v_template", "shapedirs", "posedirs", "J_regressor", "weights"]
+        .iter()
+        .map(|k| {
+            let (s, d) = smpl.f32(k).unwrap();
+            (k.to_string(), s, d)
+        })
+        .collect();
+    let ints: Vec<_> = ["parents", "faces"]
+        .iter()
+        .map(|k| {
+            let (s, d) = smpl.i32(k).unwrap();
+            (k.to_string(), s, d)
+        })
+        .collect();
+    let smpl_path = dir.join("smpl.safetensors");
+    save_mixed(&smpl_path, &floats, &ints);
+    let in_path = dir.join("crop.safetensors");
+    save(&in_path, &[("image".into(), shape, image)]);
+    let cfg = dir.join("hmr2.json");
+    std::fs::write(&cfg, config.to_string()).unwrap();
+    let out = dir.join("pred.safetensors");
+    let mesh = dir.join("body.ply");
+    let (ok, stdout, stderr) = posefuse(&[
+        "run",
+        "hmr2",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--weights",
+        w_path.to_str().unwrap(),
+        "--smpl",
+        smpl_path.to_str().unwrap(),
+        "--input",
+        in_path.to_str().unwrap(),
+        "--output",
+        out.to_str().unwrap(),
+        "--mesh",
+        mesh.to_str().unwrap(),
+    ]);
+    assert!(ok, "{stderr}");
+    assert!(stdout.contains("output keypoints2d: [2, 45, 2]"), "{stdout}");
+    let (_, got) = Weights::open(&out).unwrap().f32("keypoints2d").unwrap();
+    let (_, want) = fx.f32("keypoints2d").unwrap();
+    common::assert_close("cli keypoints2d", &got, &want, common::REL_L2_TOL);
+    for b in 0..2 {
+        assert!(dir.join(format!("body_{b}.ply")).exists(), "mesh {b}");
+    }
+}

@@ -197,6 +197,26 @@ fn save_mixed(path: &Path, floats: &[(String, Vec<usize>, Vec<f32>)], ints: &[(S
     safetensors::serialize_to_file(views, None, path).unwrap();
 }
 
+/// Writes the 6890-vertex synthetic SMPL-format model file (as tools/convert_smpl.py would).
+fn save_synthetic_smpl(path: &Path, seed: u64) {
+    let model = models::smpl::synthetic_model(6890, seed, 10, 0).unwrap();
+    let floats: Vec<_> = ["v_template", "shapedirs", "posedirs", "J_regressor", "weights"]
+        .iter()
+        .map(|k| {
+            let (s, d) = model.f32(k).unwrap();
+            (k.to_string(), s, d)
+        })
+        .collect();
+    let ints: Vec<_> = ["parents", "faces"]
+        .iter()
+        .map(|k| {
+            let (s, d) = model.i32(k).unwrap();
+            (k.to_string(), s, d)
+        })
+        .collect();
+    save_mixed(path, &floats, &ints);
+}
+
 #[test]
 fn lidar_preprocessing_feeds_run_pointnet2() {
     let _ = common::gpu();
@@ -298,23 +318,8 @@ fn run_smpl_writes_vertices_and_a_mesh() {
     let fx = common::fixture("smpl.safetensors");
     let case = "full_axis_angle_b1";
     let meta: serde_json::Value = serde_json::from_str(&fx.metadata()[case]).unwrap();
-    let model = models::smpl::synthetic_model(6890, meta["seed"].as_u64().unwrap(), 10, 0).unwrap();
-    let floats: Vec<_> = ["v_template", "shapedirs", "posedirs", "J_regressor", "weights"]
-        .iter()
-        .map(|k| {
-            let (s, d) = model.f32(k).unwrap();
-            (k.to_string(), s, d)
-        })
-        .collect();
-    let ints: Vec<_> = ["parents", "faces"]
-        .iter()
-        .map(|k| {
-            let (s, d) = model.i32(k).unwrap();
-            (k.to_string(), s, d)
-        })
-        .collect();
     let model_path = dir.join("smpl_synthetic.safetensors");
-    save_mixed(&model_path, &floats, &ints);
+    save_synthetic_smpl(&model_path, meta["seed"].as_u64().unwrap());
     let inputs: Vec<_> = ["betas", "global_orient", "body_pose", "transl"]
         .iter()
         .map(|n| {
@@ -409,23 +414,8 @@ fn run_hmr2_with_smpl_writes_keypoints_and_meshes() {
         .collect();
     let w_path = dir.join("hmr2.safetensors");
     save(&w_path, &hmr2);
-    let smpl = models::smpl::synthetic_model(6890, meta["smpl_seed"].parse().unwrap(), 10, 0).unwrap();
-    let floats: Vec<_> = ["v_template", "shapedirs", "posedirs", "J_regressor", "weights"]
-        .iter()
-        .map(|k| {
-            let (s, d) = smpl.f32(k).unwrap();
-            (k.to_string(), s, d)
-        })
-        .collect();
-    let ints: Vec<_> = ["parents", "faces"]
-        .iter()
-        .map(|k| {
-            let (s, d) = smpl.i32(k).unwrap();
-            (k.to_string(), s, d)
-        })
-        .collect();
     let smpl_path = dir.join("smpl.safetensors");
-    save_mixed(&smpl_path, &floats, &ints);
+    save_synthetic_smpl(&smpl_path, meta["smpl_seed"].parse().unwrap());
     let in_path = dir.join("crop.safetensors");
     save(&in_path, &[("image".into(), shape, image)]);
     let cfg = dir.join("hmr2.json");

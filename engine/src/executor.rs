@@ -715,6 +715,41 @@ fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Vec<DispatchSpec> {
                 groups: groups_for(batch * joints, KernelId::RigidTransform),
             }]
         }
+        Op::WarpAffine {
+            height,
+            width,
+            channels,
+            out_h,
+            out_w,
+            x_shift,
+        } => {
+            let (image, transform, norm) = (node.inputs[0], node.inputs[1], node.inputs[2]);
+            let count = numel(out);
+            let params = Params::default()
+                .u(*height)
+                .u(*width)
+                .u(*channels)
+                .u(*out_h)
+                .u(*out_w)
+                .u(*x_shift)
+                .u(off(image))
+                .u(off(transform))
+                .u(off(norm))
+                .u(off(out))
+                .u(count)
+                .u(0);
+            vec![DispatchSpec {
+                key: KernelKey::new(KernelId::WarpAffine),
+                params,
+                binds: vec![
+                    Bind::Value(image),
+                    Bind::Value(transform),
+                    Bind::Value(norm),
+                    Bind::Value(out),
+                ],
+                groups: groups_for(count, KernelId::WarpAffine),
+            }]
+        }
         Op::BlendShapeInput {
             batch,
             betas,

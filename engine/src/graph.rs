@@ -12,7 +12,7 @@ use crate::tensor::{DType, Shape, TensorError};
 
 mod geometry;
 pub(crate) use geometry::RotationKind;
-pub use geometry::{Rot6dLayout, FPS_RESIDENT_POINTS};
+pub use geometry::{invert_affine, Rot6dLayout, FPS_RESIDENT_POINTS};
 
 /// Errors raised while building a graph: each names the node and the shapes involved.
 #[derive(Debug, thiserror::Error)]
@@ -311,6 +311,14 @@ pub(crate) enum Op {
         /// 0: (B, J, 4, 4) transforms; 1: posed joints; 2: (J, B, 12) transform rows.
         mode: u32,
     },
+    WarpAffine {
+        height: usize,
+        width: usize,
+        channels: usize,
+        out_h: usize,
+        out_w: usize,
+        x_shift: usize,
+    },
     BlendShapeInput {
         batch: usize,
         betas: usize,
@@ -348,6 +356,7 @@ impl Op {
             Op::RigidTransform { .. } => "rigid_transform",
             Op::ApplyBlendedTransforms { .. } => "skin_vertices",
             Op::BlendShapeInput { .. } => "blend_shape_input",
+            Op::WarpAffine { .. } => "warp_affine",
         }
     }
 }

@@ -245,6 +245,70 @@ impl Graph {
         )
     }
 
+    /// OpenCV's `warpAffine(INTER_LINEAR, BORDER_CONSTANT 0)` of a float image (exact
+    /// bilinear weights, as OpenCV 5 computes them for float images; OpenCV 4 rounds source
+    /// positions to 1/32 pixel), then `(v − mean[c]) / std[c]`: an image crop such as HMR2's
+    /// bounding-box patch, on the GPU. `inverse_transform` maps destination to source pixels
+    /// ([`invert_affine`] of `cv2.getAffineTransform`'s matrix) and is an input, so a new box
+    /// per frame only rewrites six numbers. Output column `x` is destination column
+    /// `x + x_shift` (HMR2 keeps columns 32..224 of its 256 patch).
+    ///
+    /// # Shapes
+    /// `image (H, W, C)`, `inverse_transform (6,)`, `mean_std (2C)` (means, then standard
+    /// deviations) → `(C, out_h, out_w)`.
+    pub fn warp_affine(
+        &mut self,
+        image: Value,
+        inverse_transform: Value,
+        mean_std: Value,
+        out_size: [usize; 2],
+        x_shift: usize,
+    ) -> Result<Value, GraphError> {
+        let op = "warp_affine";
+        self.require_f32(op, "image", image)?;
+        let di = self.shape(image).to_vec();
+        if di.len() != 3 {
+            return Err(self.shape_err(op, "image", "(H, W, C)", dims_string(&di)));
+        }
+        let (h, w, c) = (di[0], di[1], di[2]);
+        self.require_f32(op, "inverse_transform", inverse_transform)?;
+        if self.shape(inverse_transform) != [6] {
+            return Err(self.shape_err(
+                op,
+                "inverse_transform",
+                "(6,)",
+                dims_string(self.shape(inverse_transform)),
+            ));
+        }
+        self.require_f32(op, "mean_std", mean_std)?;
+        if self.shape(mean_std) != [2 * c] {
+            return Err(self.shape_err(
+                op,
+                "mean_std",
+                format!("({},)", 2 * c),
+                dims_string(self.shape(mean_std)),
+            ));
+        }
+        let [out_h, out_w] = out_size;
+        if out_h == 0 || out_w == 0 {
+            return Err(self.shape_err(op, "out_size", "positive", format!("{out_size:?}")));
+        }
+        self.push_node(
+            op,
+            Op::WarpAffine {
+                height: h,
+                width: w,
+                channels: c,
+                out_h,
+                out_w,
+                x_shift,
+            },
+            vec![image, inverse_transform, mean_std],
+            vec![c, out_h, out_w],
+            DType::F32,
+        )
+    }
+
     /// Batched row gather (`index_points` in PointNet++ code): `out[b, s] = x[b, index[b, s]]`.
     /// Indices outside `[0, N)` yield zeros.
     ///
@@ -454,4 +518,17 @@ impl Graph {
             DType::F32,
         )
     }
+}
+
+/// The inverse of a 2×3 affine transform, as OpenCV's `invertAffineTransform` (in f64);
+/// `None` when it is singular.
+pub fn invert_affine(m: [f64; 6]) -> Option<[f64; 6]> {
+    let det = m[0] * m[4] - m[1] * m[3];
+    if det == 0.0 || !det.is_finite() {
+        return None;
+    }
+    let d = 1.0 / det;
+    let (a11, a22) = (m[4] * d, m[0] * d);
+    let (a12, a21) = (-m[1] * d, -m[3] * d);
+    Some([a11, a12, -a11 * m[2] - a12 * m[5], a21, a22, -a21 * m[2] - a22 * m[5]])
 }

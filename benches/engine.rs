@@ -908,15 +908,10 @@ fn bench_lifnet(c: &mut Criterion, cli: &Cli, gpu: &Gpu, ceiling: Option<f64>) {
                 summary.push(format!("{id}: no per-stage times ({e})"));
             }
             if let Ok(Some(timings)) = timings {
-                let mut stages: Vec<(String, f64)> = Vec::new();
-                for n in &timings {
-                    let stage = n.name.split('.').next().unwrap_or("").to_string();
-                    match stages.iter_mut().find(|(s, _)| *s == stage) {
-                        Some(e) => e.1 += n.micros,
-                        None => stages.push((stage, n.micros)),
-                    }
-                }
-                let parts: Vec<String> = stages.iter().map(|(s, us)| format!("{s} {:.1} ms", us / 1e3)).collect();
+                let parts: Vec<String> = posefuse::engine::stage_times(&timings)
+                    .iter()
+                    .map(|(s, us, _)| format!("{s} {:.1} ms", us / 1e3))
+                    .collect();
                 summary.push(format!("{id} GPU time by stage: {}", parts.join(", ")));
             }
         }

@@ -169,8 +169,7 @@ struct GroupParams {
     index_offset: u32,
     features_offset: u32,
     out_offset: u32,
-    // Output row length: 3 + feature_channels, or more (zeros) for vector-friendly rows.
-    out_channels: u32,
+    _pad: u32,
 }
 
 @group(0) @binding(0) var<uniform> group_params: GroupParams;
@@ -189,12 +188,9 @@ fn group_points(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) 
     if (i >= group_params.count) {
         return;
     }
-    let ch = i % group_params.out_channels;
-    let row = i / group_params.out_channels; // (b * npoint + s) * nsample + k
-    if (ch >= group_params.feature_channels + 3u) {
-        group_out[group_params.out_offset + i] = 0.0;
-        return;
-    }
+    let channels = group_params.feature_channels + 3u;
+    let ch = i % channels;
+    let row = i / channels; // (b * npoint + s) * nsample + k
     let centroid = row / group_params.nsample;
     let b = centroid / group_params.npoint;
     let p = u32(group_index[group_params.index_offset + row]);

@@ -12,8 +12,8 @@ struct RigidParams {
     _pad1: u32,
 }
 
-// 0: skinning transforms A_i (B, J, 4, 4), translation t_i - R_i J_i; 1: posed joints (B, J, 3);
-// 2: the top three rows of A_i laid out (J, B, 12), the right operand of the weights product.
+// 0: the top three rows of the skinning transforms A_i (translation t_i - R_i J_i), laid out
+// (J, B, 12) as the right operand of the weights product; 1: posed joints (B, J, 3).
 override MODE: u32 = 0u;
 
 @group(0) @binding(0) var<uniform> rigid: RigidParams;
@@ -83,27 +83,13 @@ fn rigid_transform(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroup
         return;
     }
     let at = gt - g * rest_joint(b, j);
-    if (MODE == 2u) {
-        let o = rigid.out_offset + (j * rigid.batch + b) * 12u;
-        for (var i = 0u; i < 3u; i = i + 1u) {
-            rigid_out[o + i * 4u] = g[0][i];
-            rigid_out[o + i * 4u + 1u] = g[1][i];
-            rigid_out[o + i * 4u + 2u] = g[2][i];
-            rigid_out[o + i * 4u + 3u] = at[i];
-        }
-        return;
-    }
-    let o = rigid.out_offset + t * 16u;
+    let o = rigid.out_offset + (j * rigid.batch + b) * 12u;
     for (var i = 0u; i < 3u; i = i + 1u) {
         rigid_out[o + i * 4u] = g[0][i];
         rigid_out[o + i * 4u + 1u] = g[1][i];
         rigid_out[o + i * 4u + 2u] = g[2][i];
         rigid_out[o + i * 4u + 3u] = at[i];
     }
-    rigid_out[o + 12u] = 0.0;
-    rigid_out[o + 13u] = 0.0;
-    rigid_out[o + 14u] = 0.0;
-    rigid_out[o + 15u] = 1.0;
 }
 
 struct ApplyParams {

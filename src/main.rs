@@ -147,8 +147,7 @@ fn print_profile(c: &mut CompiledGraph) -> Result<()> {
         None => println!("profile: this adapter has no timestamp queries"),
         Some(mut t) => {
             let total: f64 = t.iter().map(|n| n.micros).sum();
-            // Schedule order, for the per-stage sums.
-            let in_order: Vec<(String, f64)> = t.iter().map(|n| (n.name.clone(), n.micros)).collect();
+            let by_stage = posefuse::engine::stage_times(&t);
             t.sort_by(|a, b| b.micros.total_cmp(&a.micros));
             println!("profile: {} nodes, {:.3} ms GPU total", t.len(), total / 1000.0);
             let mut by_op: Vec<(&str, f64, usize)> = Vec::new();
@@ -165,19 +164,6 @@ fn print_profile(c: &mut CompiledGraph) -> Result<()> {
             for (op, us, count) in &by_op {
                 let share = 100.0 * us / total.max(1e-9);
                 println!("  {op:<12} {count:>4} nodes {:>10.3} ms  {share:>5.1}%", us / 1000.0);
-            }
-            // Per stage: the first component of the node's scope path (backbone, sa1, fusion,
-            // head, ...), in order of first appearance.
-            let mut by_stage: Vec<(String, f64, usize)> = Vec::new();
-            for (name, micros) in &in_order {
-                let stage = name.split('.').next().unwrap_or("").to_string();
-                match by_stage.iter_mut().find(|(s, _, _)| *s == stage) {
-                    Some(e) => {
-                        e.1 += micros;
-                        e.2 += 1;
-                    }
-                    None => by_stage.push((stage, *micros, 1)),
-                }
             }
             println!("  by stage:");
             for (stage, us, count) in &by_stage {

@@ -11,20 +11,7 @@ use posefuse::engine::{weights::seeded_tensor, Weights};
 use posefuse::models;
 
 fn save(path: &Path, tensors: &[(String, Vec<usize>, Vec<f32>)]) {
-    let bytes: Vec<(String, Vec<usize>, Vec<u8>)> = tensors
-        .iter()
-        .map(|(n, s, d)| (n.clone(), s.clone(), bytemuck::cast_slice(d).to_vec()))
-        .collect();
-    let views: Vec<(String, safetensors::tensor::TensorView<'_>)> = bytes
-        .iter()
-        .map(|(n, s, b)| {
-            (
-                n.clone(),
-                safetensors::tensor::TensorView::new(safetensors::Dtype::F32, s.clone(), b).unwrap(),
-            )
-        })
-        .collect();
-    safetensors::serialize_to_file(views, None, path).unwrap();
+    save_mixed(path, tensors, &[]);
 }
 
 fn posefuse(args: &[&str]) -> (bool, String, String) {
@@ -397,21 +384,9 @@ fn run_hmr2_with_smpl_writes_keypoints_and_meshes() {
     let fx = common::fixture("hmr2_smpl_b2.safetensors");
     let meta = fx.metadata();
     let config: serde_json::Value = serde_json::from_str(&meta["config"]).unwrap();
-    let seed: u64 = meta["seed"].parse().unwrap();
-    let offset: Vec<f32> = serde_json::from_str(&meta["init_cam_offset"]).unwrap();
     let (shape, image) = fx.f32("image").unwrap();
     let inputs = HashMap::from([("image".to_string(), shape.clone())]);
-    let hmr2: Vec<_> = models::expected_weights("hmr2", &config, &inputs, None)
-        .unwrap()
-        .into_iter()
-        .map(|(k, s)| {
-            let mut v = seeded_tensor(&k, &s, seed);
-            if k.ends_with("init_cam") {
-                v.iter_mut().zip(&offset).for_each(|(x, o)| *x += o);
-            }
-            (k, s, v)
-        })
-        .collect();
+    let hmr2 = common::seeded_head_weights(meta, &models::expected_weights("hmr2", &config, &inputs, None).unwrap());
     let w_path = dir.join("hmr2.safetensors");
     save(&w_path, &hmr2);
     let smpl_path = dir.join("smpl.safetensors");

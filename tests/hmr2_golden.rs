@@ -6,15 +6,13 @@ mod common;
 
 use std::collections::HashMap;
 
-use posefuse::engine::{weights::seeded_tensor, CompiledGraph, Weights};
+use posefuse::engine::{CompiledGraph, Weights};
 use posefuse::models;
 
 fn run_case(file: &str) {
     let fx = common::fixture(file);
     let meta = fx.metadata();
     let config: serde_json::Value = serde_json::from_str(&meta["config"]).unwrap();
-    let seed: u64 = meta["seed"].parse().unwrap();
-    let offset: Vec<f32> = serde_json::from_str(&meta["init_cam_offset"]).unwrap();
     let (image_shape, image) = fx.f32("image").unwrap();
     let inputs = HashMap::from([("image".to_string(), image_shape)]);
 
@@ -27,17 +25,7 @@ fn run_case(file: &str) {
         ours, theirs,
         "{file}: loader keys differ from the HMR2 reference's state_dict"
     );
-
-    let tensors = expected
-        .iter()
-        .map(|(k, s)| {
-            let mut v = seeded_tensor(k, s, seed);
-            if k.ends_with("init_cam") {
-                v.iter_mut().zip(&offset).for_each(|(x, o)| *x += o);
-            }
-            (k.clone(), s.clone(), v)
-        })
-        .collect();
+    let tensors = common::seeded_head_weights(meta, &expected);
     let weights = Weights::from_f32(tensors).unwrap();
     let graph = models::build("hmr2", &config, &weights, &inputs).unwrap();
     let mut c = CompiledGraph::compile(&common::gpu(), &graph).unwrap();
@@ -101,23 +89,12 @@ fn hmr2_with_an_smpl_model_skins_and_projects_like_smplx() {
     let fx = common::fixture(file);
     let meta = fx.metadata();
     let config: serde_json::Value = serde_json::from_str(&meta["config"]).unwrap();
-    let seed: u64 = meta["seed"].parse().unwrap();
     let smpl_seed: u64 = meta["smpl_seed"].parse().unwrap();
-    let offset: Vec<f32> = serde_json::from_str(&meta["init_cam_offset"]).unwrap();
     let (image_shape, image) = fx.f32("image").unwrap();
     let inputs = HashMap::from([("image".to_string(), image_shape)]);
     // The HMR2 weights and the SMPL model file, merged as `--weights a --weights b` would.
-    let mut floats: Vec<(String, Vec<usize>, Vec<f32>)> = models::expected_weights("hmr2", &config, &inputs, None)
-        .unwrap()
-        .into_iter()
-        .map(|(k, s)| {
-            let mut v = seeded_tensor(&k, &s, seed);
-            if k.ends_with("init_cam") {
-                v.iter_mut().zip(&offset).for_each(|(x, o)| *x += o);
-            }
-            (k, s, v)
-        })
-        .collect();
+    let mut floats =
+        common::seeded_head_weights(meta, &models::expected_weights("hmr2", &config, &inputs, None).unwrap());
     let smpl = models::smpl::synthetic_model(6890, smpl_seed, 10, 0).unwrap();
     let mut ints = Vec::new();
     for k in smpl.keys() {

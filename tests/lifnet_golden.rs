@@ -7,30 +7,19 @@ mod common;
 
 use std::collections::HashMap;
 
-use posefuse::engine::{weights::seeded_tensor, CompiledGraph, Weights};
+use posefuse::engine::{CompiledGraph, Weights};
 use posefuse::models::{self, ModelError};
 
 fn weights_for(fx: &Weights, shapes: &HashMap<String, Vec<usize>>) -> (serde_json::Value, Weights) {
     let meta = fx.metadata();
     let config: serde_json::Value = serde_json::from_str(&meta["config"]).unwrap();
-    let seed: u64 = meta["seed"].parse().unwrap();
-    let offset: Vec<f32> = serde_json::from_str(&meta["init_cam_offset"]).unwrap();
     let expected = models::expected_weights("lifnet", &config, shapes, None).unwrap();
     let mut theirs: Vec<(String, Vec<usize>)> = serde_json::from_str(&meta["keys"]).unwrap();
     let mut ours = expected.clone();
     ours.sort();
     theirs.sort();
     assert_eq!(ours, theirs, "loader keys differ from the reference's state_dict");
-    let tensors = expected
-        .iter()
-        .map(|(k, s)| {
-            let mut v = seeded_tensor(k, s, seed);
-            if k.ends_with("init_cam") {
-                v.iter_mut().zip(&offset).for_each(|(x, o)| *x += o);
-            }
-            (k.clone(), s.clone(), v)
-        })
-        .collect();
+    let tensors = common::seeded_head_weights(meta, &expected);
     (config, Weights::from_f32(tensors).unwrap())
 }
 

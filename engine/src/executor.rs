@@ -145,6 +145,24 @@ pub struct NodeTiming {
     pub micros: f64,
 }
 
+/// GPU time per stage: timings summed by the first component of the node's scope path
+/// (`backbone`, `lidar_encoder`, `head`, ...), as (stage, microseconds, nodes) in order of
+/// first appearance.
+pub fn stage_times(timings: &[NodeTiming]) -> Vec<(String, f64, usize)> {
+    let mut stages: Vec<(String, f64, usize)> = Vec::new();
+    for n in timings {
+        let stage = n.name.split('.').next().unwrap_or("");
+        match stages.iter_mut().find(|(s, _, _)| s == stage) {
+            Some(e) => {
+                e.1 += n.micros;
+                e.2 += 1;
+            }
+            None => stages.push((stage.to_string(), n.micros, 1)),
+        }
+    }
+    stages
+}
+
 /// Options for [`CompiledGraph::compile_with`].
 #[derive(Clone, Copy, Debug, Default)]
 pub struct CompileOptions {
@@ -590,7 +608,6 @@ fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Vec<DispatchSpec> {
             nsample,
             feature_channels,
             xyz_first,
-            out_channels,
         } => {
             let (points, centroids, index) = (node.inputs[0], node.inputs[1], node.inputs[2]);
             let features = node.inputs.get(3).copied();
@@ -607,7 +624,7 @@ fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Vec<DispatchSpec> {
                 .u(off(index))
                 .u(features.map_or(0, off))
                 .u(off(out))
-                .u(*out_channels);
+                .u(0);
             vec![DispatchSpec {
                 key: KernelKey::new(KernelId::GroupPoints),
                 params,

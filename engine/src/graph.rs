@@ -287,7 +287,6 @@ pub(crate) enum Op {
         nsample: usize,
         feature_channels: usize,
         xyz_first: bool,
-        out_channels: usize,
     },
     GroupProjected {
         n: usize,
@@ -308,7 +307,7 @@ pub(crate) enum Op {
     RigidTransform {
         batch: usize,
         joints: usize,
-        /// 0: (B, J, 4, 4) transforms; 1: posed joints; 2: (J, B, 12) transform rows.
+        /// 0: (J, B, 12) skinning-transform rows; 1: posed joints (B, J, 3).
         mode: u32,
     },
     WarpAffine {

@@ -44,7 +44,9 @@ pub mod weights;
 pub use wgpu;
 
 pub use device::{AdapterSummary, DeviceError, Gpu};
-pub use executor::{CompileOptions, CompiledGraph, ExecError, MemoryReport, NodeTiming, PendingRun, RunOutputs};
+pub use executor::{
+    stage_times, CompileOptions, CompiledGraph, ExecError, MemoryReport, NodeTiming, PendingRun, RunOutputs,
+};
 pub use graph::{
     Activation, AttentionKernel, BinaryOp, Graph, GraphError, ReduceOp, Rot6dLayout, Value,
     FLASH_ATTENTION_MAX_HEAD_DIM, FLASH_ATTENTION_MAX_KEYS_SHORT, FLASH_ATTENTION_THRESHOLD_BYTES, FPS_RESIDENT_POINTS,

@@ -492,19 +492,9 @@ pub(crate) fn expected_weights(cfg: &Config) -> Result<Vec<(String, Vec<usize>)>
 /// `pred_cam (B, 3)`, `pred_cam_t (B, 3)`, `pred_pose_6d (B, 6J)` and `tokens (B, N, D)`; with
 /// an SMPL model file among the weights also the body (see `add_smpl_outputs`).
 pub fn build_graph(cfg: &Config, weights: &Weights, inputs: &HashMap<String, Vec<usize>>) -> Result<Graph, ModelError> {
-    let [h, w] = cfg.vit.img_size;
-    let expected = format!("(B, 3, {h}, {w})");
-    let shape = input_shape("hmr2", inputs, "image", &expected)?;
-    if shape.len() != 4 || shape[0] == 0 || shape[1..] != [3, h, w] {
-        return Err(ModelError::Input {
-            model: "hmr2",
-            name: "image".into(),
-            expected,
-            found: format!("{shape:?}"),
-        });
-    }
+    let shape = image_shape("hmr2", &cfg.vit, inputs)?;
     let mut g = Graph::new();
-    let image = g.input("image", shape)?;
+    let image = g.input("image", &shape)?;
     let mut r = WeightReader::new(weights, "hmr2");
     let (backbone, head) = load(&mut r, &mut g, cfg)?;
     g.push_scope("backbone");
@@ -514,15 +504,41 @@ pub fn build_graph(cfg: &Config, weights: &Weights, inputs: &HashMap<String, Vec
     let out = head.forward(&mut g, tokens)?;
     add_smpl_outputs(&mut g, &mut r, weights, &out, &cfg.head)?;
     r.finish()?;
-    let j = cfg.head.joints;
+    add_head_outputs(&mut g, &out, cfg.head.joints)?;
+    g.output("tokens", tokens)?;
+    Ok(g)
+}
+
+/// Checks the runner's `image` input: `(B ≥ 1, 3, H, W)` at the backbone's size.
+pub(crate) fn image_shape(
+    model: &'static str,
+    vit: &vit::Config,
+    inputs: &HashMap<String, Vec<usize>>,
+) -> Result<Vec<usize>, ModelError> {
+    let [h, w] = vit.img_size;
+    let expected = format!("(B, 3, {h}, {w})");
+    let shape = input_shape(model, inputs, "image", &expected)?;
+    if shape.len() != 4 || shape[0] == 0 || shape[1..] != [3, h, w] {
+        return Err(ModelError::Input {
+            model,
+            name: "image".into(),
+            expected,
+            found: format!("{shape:?}"),
+        });
+    }
+    Ok(shape.to_vec())
+}
+
+/// The head's runner outputs: `global_orient`, `body_pose`, `betas`, `pred_cam`,
+/// `pred_cam_t`, `pred_pose_6d`.
+pub(crate) fn add_head_outputs(g: &mut Graph, out: &HeadOutput, joints: usize) -> Result<(), ModelError> {
     let global = g.narrow(out.rotations, 1, 0, 1)?;
-    let body = g.narrow(out.rotations, 1, 1, j - 1)?;
+    let body = g.narrow(out.rotations, 1, 1, joints - 1)?;
     g.output("global_orient", global)?;
     g.output("body_pose", body)?;
     g.output("betas", out.betas)?;
     g.output("pred_cam", out.cam)?;
     g.output("pred_cam_t", out.cam_t)?;
     g.output("pred_pose_6d", out.pose_6d)?;
-    g.output("tokens", tokens)?;
-    Ok(g)
+    Ok(())
 }

@@ -303,24 +303,11 @@ pub fn weight_groups(weights: &Weights) -> Vec<&'static str> {
 /// `points (B, N, 3)` (unless `modality: image`); outputs as the `hmr2` model's
 /// (`global_orient`, `body_pose`, `betas`, `pred_cam`, `pred_cam_t`, `pred_pose_6d`).
 pub fn build_graph(cfg: &Config, weights: &Weights, inputs: &HashMap<String, Vec<usize>>) -> Result<Graph, ModelError> {
-    let [h, w] = cfg.hmr2.vit.img_size;
-    let mut batch = None;
-    let image_shape = if cfg.uses_image() {
-        let expected = format!("(B, 3, {h}, {w})");
-        let shape = input_shape("lifnet", inputs, "image", &expected)?.to_vec();
-        if shape.len() != 4 || shape[0] == 0 || shape[1..] != [3, h, w] {
-            return Err(ModelError::Input {
-                model: "lifnet",
-                name: "image".into(),
-                expected,
-                found: format!("{shape:?}"),
-            });
-        }
-        batch = Some(shape[0]);
-        Some(shape)
-    } else {
-        None
-    };
+    let image_shape = cfg
+        .uses_image()
+        .then(|| hmr2::image_shape("lifnet", &cfg.hmr2.vit, inputs))
+        .transpose()?;
+    let batch = image_shape.as_ref().map(|s| s[0]);
     let points_shape = if cfg.uses_lidar() {
         let b = batch.map_or("B".to_string(), |b| b.to_string());
         let p = input_shape("lifnet", inputs, "points", &format!("({b}, N, 3)"))?.to_vec();
@@ -363,14 +350,6 @@ pub fn build_graph(cfg: &Config, weights: &Weights, inputs: &HashMap<String, Vec
     let out = model.forward(&mut g, image, points)?;
     hmr2::add_smpl_outputs(&mut g, &mut r, weights, &out, &cfg.hmr2.head)?;
     r.finish()?;
-    let j = cfg.hmr2.head.joints;
-    let global = g.narrow(out.rotations, 1, 0, 1)?;
-    let body = g.narrow(out.rotations, 1, 1, j - 1)?;
-    g.output("global_orient", global)?;
-    g.output("body_pose", body)?;
-    g.output("betas", out.betas)?;
-    g.output("pred_cam", out.cam)?;
-    g.output("pred_cam_t", out.cam_t)?;
-    g.output("pred_pose_6d", out.pose_6d)?;
+    hmr2::add_head_outputs(&mut g, &out, cfg.hmr2.head.joints)?;
     Ok(g)
 }

@@ -491,27 +491,23 @@ fn canonical_shapes(format: PoseFormat, batch: usize, joints: usize) -> (String,
 }
 
 pub(crate) fn expected_weights(weights: &Weights, cfg: &Config) -> Result<Vec<(String, Vec<usize>)>, ModelError> {
-    let (size, _) = model_size(weights)?;
     let mut g = Graph::new();
     let empty = Weights::from_f32(Vec::new())?;
     let mut r = WeightReader::new(&empty, "smpl");
-    let _ = Smpl::new(&mut r, &mut g, weights, cfg)?;
-    let _ = size;
+    Smpl::new(&mut r, &mut g, weights, cfg)?;
     Ok(r.missing().to_vec())
 }
 
 /// The runner's graph: inputs `betas (B, nb)`, `global_orient`, `body_pose` (shapes per
 /// format, see [`PoseFormat`]) and optional `transl (B, 3)`; outputs as in the module docs.
 pub fn build_graph(cfg: &Config, weights: &Weights, inputs: &HashMap<String, Vec<usize>>) -> Result<Graph, ModelError> {
-    let (size, _) = model_size(weights)?;
+    // The model first: its file and the config are checked before the inputs.
+    let mut g = Graph::new();
+    let mut r = WeightReader::new(weights, "smpl");
+    let model = Smpl::new(&mut r, &mut g, weights, cfg)?;
+    r.finish()?;
+    let size = model.size();
     let nb = cfg.num_betas;
-    if nb > size.shape_components {
-        return Err(config_error(
-            "num_betas",
-            &format!("at most the model's {} shape components", size.shape_components),
-            nb.to_string(),
-        ));
-    }
     let bs = input_shape("smpl", inputs, "betas", &format!("(B, {nb})"))?.to_vec();
     if bs.len() != 2 || bs[1] != nb || bs[0] == 0 {
         return Err(ModelError::Input {
@@ -525,7 +521,6 @@ pub fn build_graph(cfg: &Config, weights: &Weights, inputs: &HashMap<String, Vec
     let (go, bp) = canonical_shapes(cfg.pose_format, batch, size.joints);
     pose_input(inputs, "global_orient", batch, 1, cfg.pose_format, &go)?;
     pose_input(inputs, "body_pose", batch, size.joints - 1, cfg.pose_format, &bp)?;
-    let mut g = Graph::new();
     let betas = g.input("betas", &bs)?;
     let global = g.input("global_orient", &inputs["global_orient"])?;
     let body = g.input("body_pose", &inputs["body_pose"])?;
@@ -545,9 +540,6 @@ pub fn build_graph(cfg: &Config, weights: &Weights, inputs: &HashMap<String, Vec
     let global = g.reshape(global, &[batch as isize, 1, w])?;
     let body = g.reshape(body, &[batch as isize, size.joints as isize - 1, w])?;
     let rotations = g.concat(&[global, body], 1)?;
-    let mut r = WeightReader::new(weights, "smpl");
-    let model = Smpl::new(&mut r, &mut g, weights, cfg)?;
-    r.finish()?;
     let out = model.forward(&mut g, betas, rotations, cfg.pose_format, translation)?;
     g.output("vertices", out.vertices)?;
     g.output("joints", out.joints)?;

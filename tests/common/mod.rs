@@ -4,7 +4,7 @@
 use std::path::PathBuf;
 use std::sync::OnceLock;
 
-use posefuse::engine::{Gpu, Weights};
+use posefuse::engine::{weights::seeded_tensor, Gpu, Weights};
 
 /// f32 tolerance of the golden tests: relative L2 error `‖got − want‖ / ‖want‖`.
 pub const REL_L2_TOL: f64 = 1e-4;
@@ -60,4 +60,24 @@ pub fn assert_close(what: &str, got: &[f32], want: &[f32], tol: f64) {
         rel < tol,
         "{what}: relative L2 error {rel:.3e} ≥ {tol:.0e} (max abs {max_abs:.3e})"
     );
+}
+
+/// Seeded parameters for `specs` as the HMR2/LIF-Net fixtures were made: the fixture's
+/// metadata `seed`, with `init_cam_offset` added to `*init_cam` (keeps the camera depth finite).
+pub fn seeded_head_weights(
+    meta: &std::collections::HashMap<String, String>,
+    specs: &[(String, Vec<usize>)],
+) -> Vec<(String, Vec<usize>, Vec<f32>)> {
+    let seed: u64 = meta["seed"].parse().unwrap();
+    let offset: Vec<f32> = serde_json::from_str(&meta["init_cam_offset"]).unwrap();
+    specs
+        .iter()
+        .map(|(k, s)| {
+            let mut v = seeded_tensor(k, s, seed);
+            if k.ends_with("init_cam") {
+                v.iter_mut().zip(&offset).for_each(|(x, o)| *x += o);
+            }
+            (k.clone(), s.clone(), v)
+        })
+        .collect()
 }

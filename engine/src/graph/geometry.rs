@@ -147,23 +147,6 @@ impl Graph {
         features: Option<Value>,
         xyz_first: bool,
     ) -> Result<Value, GraphError> {
-        self.group_points_padded(points, centroids, index, features, xyz_first, 0)
-    }
-
-    /// [`Graph::group_points`] with each output row zero-padded to `out_channels` (when
-    /// larger than `3 + C`): a multiple of 4 lets the following linear layer load vec4s.
-    ///
-    /// # Shapes
-    /// As [`Graph::group_points`] → `(B, S, K, max(3 + C, out_channels))`.
-    pub fn group_points_padded(
-        &mut self,
-        points: Value,
-        centroids: Value,
-        index: Value,
-        features: Option<Value>,
-        xyz_first: bool,
-        out_channels: usize,
-    ) -> Result<Value, GraphError> {
         let [batch, n, _] = self.require_rows("group_points", "points", points, None, Some(3))?;
         let [_, s, _] = self.require_rows("group_points", "centroids", centroids, Some(batch), Some(3))?;
         self.require_i32("group_points", "index", index)?;
@@ -194,10 +177,9 @@ impl Graph {
                 nsample: di[2],
                 feature_channels,
                 xyz_first,
-                out_channels: out_channels.max(3 + feature_channels),
             },
             inputs,
-            vec![batch, s, di[2], out_channels.max(3 + feature_channels)],
+            vec![batch, s, di[2], 3 + feature_channels],
             DType::F32,
         )
     }
@@ -381,10 +363,10 @@ impl Graph {
         if self.shape(parents) != [count] {
             return Err(self.shape_err(op, "parents", format!("({count},)"), dims_string(self.shape(parents))));
         }
-        let out = match mode {
-            0 => vec![batch, count, 4, 4],
-            1 => vec![batch, count, 3],
-            _ => vec![count, batch, 12],
+        let out = if mode == 1 {
+            vec![batch, count, 3]
+        } else {
+            vec![count, batch, 12]
         };
         self.push_node(
             op,
@@ -399,19 +381,9 @@ impl Graph {
         )
     }
 
-    /// Skinning transforms of a kinematic tree (smplx's `batch_rigid_transform`):
-    /// `G_i = G_parent(i) · [R_i | J_i − J_parent(i)]`, returned as `A_i = [R_Gi | t_Gi − R_Gi J_i]`.
-    /// `parents` holds −1 for roots and must satisfy `parents[i] < i` (checked by the caller:
-    /// the shader trusts it).
-    ///
-    /// # Shapes
-    /// `rotations (B, J, 3, 3)`, `joints (B, J, 3)`, i32 `parents (J,)` → `(B, J, 4, 4)`.
-    pub fn rigid_transforms(&mut self, rotations: Value, joints: Value, parents: Value) -> Result<Value, GraphError> {
-        self.chain("rigid_transforms", rotations, joints, parents, 0)
-    }
-
-    /// The posed joint positions of the same chain as [`Graph::rigid_transforms`]
-    /// (the translation of `G_i`).
+    /// The posed joint positions of a kinematic tree (smplx's `batch_rigid_transform`):
+    /// the translations of `G_i = G_parent(i) · [R_i | J_i − J_parent(i)]`. `parents` holds −1
+    /// for roots and must satisfy `parents[i] < i` (checked by the caller: the shader trusts it).
     ///
     /// # Shapes
     /// `rotations (B, J, 3, 3)`, `joints (B, J, 3)`, i32 `parents (J,)` → `(B, J, 3)`.
@@ -419,8 +391,8 @@ impl Graph {
         self.chain("posed_joints", rotations, joints, parents, 1)
     }
 
-    /// The transforms of [`Graph::rigid_transforms`] as the input [`Graph::skin_vertices`]
-    /// takes: the top three rows of each `A_i`, joint-major.
+    /// The skinning transforms of the same chain, `A_i = [R_Gi | t_Gi − R_Gi J_i]`, as the input
+    /// [`Graph::skin_vertices`] takes: the top three rows of each `A_i`, joint-major.
     ///
     /// # Shapes
     /// `rotations (B, J, 3, 3)`, `joints (B, J, 3)`, i32 `parents (J,)` → `(J, B, 12)`.
@@ -430,7 +402,7 @@ impl Graph {
         joints: Value,
         parents: Value,
     ) -> Result<Value, GraphError> {
-        self.chain("skinning_transforms", rotations, joints, parents, 2)
+        self.chain("skinning_transforms", rotations, joints, parents, 0)
     }
 
     /// The input row of SMPL's fused blend-shape product: `[betas | (R_1 − I) … (R_{J−1} − I) |

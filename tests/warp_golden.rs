@@ -1,41 +1,69 @@
-//! The GPU crop (`Graph::warp_affine`) against OpenCV's warpAffine(INTER_LINEAR,
-//! BORDER_CONSTANT) + ImageNet normalisation + HMR2's 32-column cut (tools/ref/gen_warp.py):
-//! a box inside the image and one running off its edge. Tolerance: relative L2 below 1e-5
-//! (OpenCV 5's exact bilinear weights; f32 source coordinates on the GPU).
+//! HMR2's person crop on the GPU (`models::box_crop`: the host box geometry, then
+//! `Graph::gaussian_blur` + `Graph::warp_affine`) against tools/ref/gen_warp.py's
+//! transcription of 4D-Humans' ViTDetDataset with skimage's gaussian and OpenCV 5's
+//! warpAffine: a box inside the synthetic frame (no blur) and a huge one running off it
+//! (anti-alias blur, σ 1.36, radius 5). Tolerance: relative L2 below 1e-5.
 
 mod common;
 
 use posefuse::engine::graph::invert_affine;
-use posefuse::engine::{CompiledGraph, Graph};
+use posefuse::engine::CompiledGraph;
+use posefuse::models::box_crop::{crop_graph, BoxCrop};
 
 #[test]
-fn crop_matches_opencv_warp_affine() {
+fn box_crop_matches_vitdet_dataset() {
     let fx = common::fixture("warp.safetensors");
-    let (shape, image) = fx.f32("image").unwrap();
-    let mean = [0.485f32, 0.456, 0.406].map(|v| 255.0 * v);
-    let std = [0.229f32, 0.224, 0.225].map(|v| 255.0 * v);
-    for case in ["inside", "edge"] {
-        let meta: serde_json::Value = serde_json::from_str(&fx.metadata()[case]).unwrap();
-        let m: Vec<f64> = serde_json::from_value(meta["m"].clone()).unwrap();
-        let inverse = invert_affine(m.try_into().unwrap()).unwrap().map(|v| v as f32);
-        let mut g = Graph::new();
-        let img = g.input("image", &shape).unwrap();
-        let t = g.input("inverse_transform", &[6]).unwrap();
-        let norm = g
-            .weight("mean_std", &[6], mean.iter().chain(&std).copied().collect())
-            .unwrap();
-        let out = g.warp_affine(img, t, norm, [256, 192], 32).unwrap();
-        assert_eq!(g.shape(out), &[3, 256, 192]);
-        g.output("crop", out).unwrap();
-        let mut c = CompiledGraph::compile(&common::gpu(), &g).unwrap();
-        c.set_input("image", &image).unwrap();
-        c.set_input("inverse_transform", &inverse).unwrap();
+    let meta = fx.metadata();
+    let [h, w]: [usize; 2] = serde_json::from_str(&meta["frame"]).unwrap();
+    let frame: Vec<f32> = common::synthetic_frame(h, w).into_iter().map(f32::from).collect();
+    for case in ["frame_inside", "frame_blur"] {
+        let info: serde_json::Value = serde_json::from_str(&meta[case]).unwrap();
+        let bbox: [f64; 4] = serde_json::from_value(info["bbox"].clone()).unwrap();
+        let crop = BoxCrop::hmr2(bbox).unwrap();
+        // The host geometry: centre, square size, σ and the transform itself.
+        let center: [f64; 2] = serde_json::from_value(info["center"].clone()).unwrap();
+        assert_eq!(crop.center, center, "{case}: centre");
+        assert!(
+            (crop.size - info["size"].as_f64().unwrap()).abs() < 1e-9,
+            "{case}: size"
+        );
+        assert!(
+            (crop.blur_sigma - info["sigma"].as_f64().unwrap()).abs() < 1e-9,
+            "{case}: σ"
+        );
+        let m: Vec<f64> = serde_json::from_value(info["m"].clone()).unwrap();
+        for (a, b) in crop.transform.iter().zip(&m) {
+            assert!(
+                (a - b).abs() < 1e-5 * (1.0 + b.abs()),
+                "{case}: transform {:?} vs {m:?}",
+                crop.transform
+            );
+        }
+        let radius = crop.blur_radius();
+        assert_eq!(radius > 0, case == "frame_blur");
+        let graph = crop_graph(h, w, radius).unwrap();
+        let mut c = CompiledGraph::compile(&common::gpu(), &graph).unwrap();
+        c.set_input("frame", &frame).unwrap();
+        c.set_input("inverse_transform", &crop.inverse_transform).unwrap();
+        if radius > 0 {
+            c.set_input("blur_taps", &crop.blur_taps(radius)).unwrap();
+        }
         c.run().unwrap();
-        let got = c.read_output("crop").unwrap();
+        let got = c.read_output("image").unwrap();
         let (_, want) = fx.f32(&format!("{case}.out")).unwrap();
         let (max_abs, rel) = common::errors(&got, &want);
-        println!("{case}: max abs {max_abs:.3e}, rel L2 {rel:.3e}");
+        println!("{case}: radius {radius}, max abs {max_abs:.3e}, rel L2 {rel:.3e}");
         common::assert_close(case, &got, &want, 1e-5);
+        if radius > 0 {
+            // Zero-padded taps of a larger radius give the same crop (one graph for all σ).
+            let graph = crop_graph(h, w, radius + 3).unwrap();
+            let mut c = CompiledGraph::compile(&common::gpu(), &graph).unwrap();
+            c.set_input("frame", &frame).unwrap();
+            c.set_input("inverse_transform", &crop.inverse_transform).unwrap();
+            c.set_input("blur_taps", &crop.blur_taps(radius + 3)).unwrap();
+            c.run().unwrap();
+            common::assert_close("padded taps", &c.read_output("image").unwrap(), &want, 1e-5);
+        }
     }
     assert!(
         invert_affine([1.0, 2.0, 0.0, 2.0, 4.0, 0.0]).is_none(),

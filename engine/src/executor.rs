@@ -767,6 +767,31 @@ fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Vec<DispatchSpec> {
                 groups: groups_for(count, KernelId::WarpAffine),
             }]
         }
+        Op::BlurAxis {
+            height,
+            width,
+            channels,
+            radius,
+            axis,
+        } => {
+            let (image, taps) = (node.inputs[0], node.inputs[1]);
+            let count = numel(out);
+            let params = Params::default()
+                .u(*height)
+                .u(*width)
+                .u(*channels)
+                .u(*radius)
+                .u(off(image))
+                .u(off(taps))
+                .u(off(out))
+                .u(count);
+            vec![DispatchSpec {
+                key: KernelKey::new(KernelId::BlurAxis).with("AXIS", *axis),
+                params,
+                binds: vec![Bind::Value(image), Bind::Value(taps), Bind::Value(out)],
+                groups: groups_for(count, KernelId::BlurAxis),
+            }]
+        }
         Op::BlendShapeInput {
             batch,
             betas,

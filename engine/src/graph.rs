@@ -12,7 +12,7 @@ use crate::tensor::{DType, Shape, TensorError};
 
 mod geometry;
 pub(crate) use geometry::RotationKind;
-pub use geometry::{invert_affine, Rot6dLayout, FPS_RESIDENT_POINTS};
+pub use geometry::{gaussian_radius, gaussian_taps, invert_affine, Rot6dLayout, FPS_RESIDENT_POINTS};
 
 /// Errors raised while building a graph: each names the node and the shapes involved.
 #[derive(Debug, thiserror::Error)]
@@ -318,6 +318,14 @@ pub(crate) enum Op {
         out_w: usize,
         x_shift: usize,
     },
+    BlurAxis {
+        height: usize,
+        width: usize,
+        channels: usize,
+        radius: usize,
+        /// 0: along rows (H), 1: along columns (W).
+        axis: u32,
+    },
     BlendShapeInput {
         batch: usize,
         betas: usize,
@@ -356,6 +364,7 @@ impl Op {
             Op::ApplyBlendedTransforms { .. } => "skin_vertices",
             Op::BlendShapeInput { .. } => "blend_shape_input",
             Op::WarpAffine { .. } => "warp_affine",
+            Op::BlurAxis { .. } => "gaussian_blur",
         }
     }
 }

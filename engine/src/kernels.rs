@@ -25,7 +25,7 @@ pub const SHADER_FILES: &[(&str, &str)] = &[
     ("rotation.wgsl", include_str!("../../shaders/rotation.wgsl")),
     ("skinning.wgsl", include_str!("../../shaders/skinning.wgsl")),
     ("softmax.wgsl", include_str!("../../shaders/softmax.wgsl")),
-    ("warp.wgsl", include_str!("../../shaders/warp.wgsl")),
+    ("image.wgsl", include_str!("../../shaders/image.wgsl")),
 ];
 
 /// The source the engine compiles for `file`: the file itself with the libraries named on its
@@ -104,6 +104,7 @@ pub(crate) enum KernelId {
     MatmulSharedB,
     MatmulFewRows,
     WarpAffine,
+    BlurAxis,
     BlendShapeInput,
     GatherRows,
     FarthestPointSample,
@@ -148,7 +149,8 @@ impl KernelId {
         static IM2COL: Kernel = k("im2col.wgsl", "im2col", U_R_W, 0);
         static FLASH_ATTENTION: Kernel = k("attention.wgsl", "flash_attention", U_RRRR_W, 0);
         static MATMUL_FEW_ROWS: Kernel = k("matmul_few_rows.wgsl", "matmul_few_rows", MATMUL_BINDINGS, 0);
-        static WARP_AFFINE: Kernel = k("warp.wgsl", "warp_affine", U_RRR_W, 0);
+        static WARP_AFFINE: Kernel = k("image.wgsl", "warp_affine", U_RRR_W, 0);
+        static BLUR_AXIS: Kernel = k("image.wgsl", "blur_axis", U_RR_W, 0);
         static BLEND_INPUT: Kernel = k("rotation.wgsl", "blend_shape_input", U_RR_W, 0);
         static GATHER_ROWS: Kernel = k("gather.wgsl", "gather_rows", U_RR_W, 0);
         // Resident distances + the (distance, index) reduction arrays.
@@ -169,6 +171,7 @@ impl KernelId {
             KernelId::MatmulFewRows => &MATMUL_FEW_ROWS,
             KernelId::BlendShapeInput => &BLEND_INPUT,
             KernelId::WarpAffine => &WARP_AFFINE,
+            KernelId::BlurAxis => &BLUR_AXIS,
             KernelId::GatherRows => &GATHER_ROWS,
             KernelId::FarthestPointSample => &FPS,
             KernelId::BallQuery => &BALL_QUERY,

@@ -13,6 +13,7 @@ use std::collections::HashMap;
 
 use posefuse_engine::{Graph, GraphError, WeightError, Weights};
 
+pub mod box_crop;
 pub mod hmr2;
 pub mod lifnet;
 pub mod pointnet2;

@@ -81,3 +81,17 @@ pub fn seeded_head_weights(
         })
         .collect()
 }
+
+/// The synthetic uint8 RGB frame of tools/ref/hmr2_crop.py, `(h, w, 3)` row-major:
+/// `((5x + 3y + 70c) xor (xy >> 4)) & 255`.
+pub fn synthetic_frame(h: usize, w: usize) -> Vec<u8> {
+    let mut out = Vec::with_capacity(h * w * 3);
+    for y in 0..h {
+        for x in 0..w {
+            for c in 0..3 {
+                out.push((((5 * x + 3 * y + 70 * c) ^ ((x * y) >> 4)) & 255) as u8);
+            }
+        }
+    }
+    out
+}

@@ -291,6 +291,46 @@ impl Graph {
         )
     }
 
+    /// A separable blur of a channels-last image, clamping at the border: rows first, then
+    /// columns, each weighted by `taps` (tap `radius + d` for the neighbour at offset `d`).
+    /// With Gaussian taps this is `scipy.ndimage.gaussian_filter(image, (σ, σ, 0),
+    /// mode="nearest")`, the anti-alias blur skimage's `gaussian` applies (see
+    /// [`gaussian_taps`](crate::graph::gaussian_taps)). Taps beyond the needed radius may be
+    /// zero, so one graph serves every smaller σ.
+    ///
+    /// # Shapes
+    /// `image (H, W, C)`, `taps (2R + 1,)` → `(H, W, C)`.
+    pub fn gaussian_blur(&mut self, image: Value, taps: Value) -> Result<Value, GraphError> {
+        let op = "gaussian_blur";
+        self.require_f32(op, "image", image)?;
+        self.require_f32(op, "taps", taps)?;
+        let di = self.shape(image).to_vec();
+        if di.len() != 3 || di.contains(&0) {
+            return Err(self.shape_err(op, "image", "(H, W, C), all positive", dims_string(&di)));
+        }
+        let dt = self.shape(taps).to_vec();
+        if dt.len() != 1 || dt[0].is_multiple_of(2) {
+            return Err(self.shape_err(op, "taps", "(2R + 1,)", dims_string(&dt)));
+        }
+        let mut x = image;
+        for axis in 0..2 {
+            x = self.push_node(
+                op,
+                Op::BlurAxis {
+                    height: di[0],
+                    width: di[1],
+                    channels: di[2],
+                    radius: dt[0] / 2,
+                    axis,
+                },
+                vec![x, taps],
+                di.clone(),
+                DType::F32,
+            )?;
+        }
+        Ok(x)
+    }
+
     /// Batched row gather (`index_points` in PointNet++ code): `out[b, s] = x[b, index[b, s]]`.
     /// Indices outside `[0, N)` yield zeros.
     ///
@@ -489,6 +529,36 @@ impl Graph {
             vec![batch, v, 3],
             DType::F32,
         )
+    }
+}
+
+/// Normalised Gaussian taps of σ as scipy's `gaussian_filter1d` makes them (radius
+/// [`gaussian_radius`]), centred in a `2 radius + 1` array and zero beyond; σ ≤ 0 gives the
+/// identity. A `radius` below the needed one truncates the kernel (renormalised).
+pub fn gaussian_taps(sigma: f64, radius: usize) -> Vec<f32> {
+    let needed = gaussian_radius(sigma);
+    let mut taps = vec![0f32; 2 * radius + 1];
+    if sigma <= 0.0 || needed == 0 {
+        taps[radius] = 1.0;
+        return taps;
+    }
+    let r = needed.min(radius) as i64;
+    let w: Vec<f64> = (-r..=r)
+        .map(|d| (-0.5 * (d * d) as f64 / (sigma * sigma)).exp())
+        .collect();
+    let total: f64 = w.iter().sum();
+    for (i, v) in w.iter().enumerate() {
+        taps[radius - r as usize + i] = (v / total) as f32;
+    }
+    taps
+}
+
+/// scipy's Gaussian radius for σ: `int(4 σ + 0.5)` (truncate 4).
+pub fn gaussian_radius(sigma: f64) -> usize {
+    if sigma > 0.0 {
+        (4.0 * sigma + 0.5) as usize
+    } else {
+        0
     }
 }
 

@@ -3,7 +3,8 @@
 //! A GPU compute engine (wgpu, WGSL) for multimodal pose-estimation models. This facade
 //! re-exports the engine ([`engine`]) and the models ([`models`]); the `posefuse` binary is
 //! the command-line runner. [`lidar`] reads and preprocesses point clouds for the PointNet++
-//! encoder; [`mesh`] writes skinned meshes; [`metrics`] computes MPJPE and PA-MPJPE.
+//! encoder; [`mesh`] writes skinned meshes; [`metrics`] computes MPJPE and PA-MPJPE;
+//! [`pose`] runs LIF-Net from a frame, a box and a cloud to a body, frame after frame.
 
 pub use posefuse_engine as engine;
 pub use posefuse_models as models;
@@ -11,3 +12,4 @@ pub use posefuse_models as models;
 pub mod lidar;
 pub mod mesh;
 pub mod metrics;
+pub mod pose;

@@ -53,6 +53,9 @@ enum Command {
         #[arg(long, value_name = "PATH")]
         mesh: Option<PathBuf>,
     },
+    /// LIF-Net from files: a frame, a person box and the person's LiDAR points to an SMPL
+    /// mesh (.obj/.ply, in the frame's camera) and a JSON of parameters and joints.
+    Pose(PoseArgs),
     /// MPJPE and PA-MPJPE (similarity Procrustes) of predicted joints against ground truth,
     /// both (B, J, 3) tensors in safetensors files; printed in millimetres.
     Eval {
@@ -336,6 +339,201 @@ fn lidar(
         points,
         output.display()
     );
+    Ok(())
+}
+
+#[derive(clap::Args)]
+struct PoseArgs {
+    /// The camera frame (PNG or JPEG, any size; the person is cropped on the GPU).
+    #[arg(long)]
+    image: Option<PathBuf>,
+    /// The person's box in frame pixels.
+    #[arg(long, value_name = "X0,Y0,X1,Y1")]
+    bbox: Option<String>,
+    /// The person's LiDAR points (.ply, KITTI .bin, .npy).
+    #[arg(long)]
+    points: Option<PathBuf>,
+    /// JSON 4x4 sensor → camera transform (nested rows or 16 numbers, row-major).
+    #[arg(long)]
+    extrinsics: Option<PathBuf>,
+    /// The root subtracted from the points (camera frame); default: their centroid.
+    #[arg(long, value_name = "X,Y,Z")]
+    root: Option<String>,
+    /// The lifnet JSON config; default `{"vit": "huge"}` (LIF-Net as published).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Override the config's fusion.modality: fusion, image (HMR2 alone) or lidar.
+    #[arg(long)]
+    modality: Option<String>,
+    /// Weights (.safetensors); repeat to merge several files.
+    #[arg(long, required = true)]
+    weights: Vec<PathBuf>,
+    /// A converted SMPL model file: adds the body, joints and mesh.
+    #[arg(long, value_name = "PATH")]
+    smpl: Option<PathBuf>,
+    /// Write the mesh (.obj or .ply; needs --smpl).
+    #[arg(long, value_name = "PATH")]
+    out: Option<PathBuf>,
+    /// Write the JSON here (default: next to --out with .json, else to stdout).
+    #[arg(long, value_name = "PATH")]
+    json: Option<PathBuf>,
+    /// LiDAR points the model takes.
+    #[arg(long, default_value_t = 512)]
+    num_points: usize,
+    /// Seed of the point sampling and padding.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+}
+
+fn read_extrinsics(path: &Path) -> Result<[[f32; 4]; 4]> {
+    let v = read_json(path)?;
+    let flat: Vec<f64> = match &v {
+        serde_json::Value::Array(rows) if rows.iter().all(|r| r.is_array()) => rows
+            .iter()
+            .flat_map(|r| r.as_array().cloned().unwrap_or_default())
+            .filter_map(|x| x.as_f64())
+            .collect(),
+        serde_json::Value::Array(xs) => xs.iter().filter_map(|x| x.as_f64()).collect(),
+        _ => Vec::new(),
+    };
+    let is_4x4 = match &v {
+        serde_json::Value::Array(rows) if rows.iter().all(|r| r.is_array()) => {
+            rows.len() == 4 && rows.iter().all(|r| r.as_array().is_some_and(|r| r.len() == 4))
+        }
+        _ => true,
+    };
+    if flat.len() != 16 || !is_4x4 || flat.iter().any(|x| !x.is_finite()) {
+        return Err(format!(
+            "{}: expected a 4x4 matrix (4 rows of 4 numbers, or 16 numbers, row-major), found {}",
+            path.display(),
+            v.to_string().chars().take(80).collect::<String>()
+        ));
+    }
+    let mut m = [[0f32; 4]; 4];
+    for (i, x) in flat.iter().enumerate() {
+        m[i / 4][i % 4] = *x as f32;
+    }
+    Ok(m)
+}
+
+fn pose(a: PoseArgs) -> Result<()> {
+    use posefuse::pose::{Frame, LidarSettings, PoseEstimator};
+    let mut config = match &a.config {
+        Some(p) => read_json(p)?,
+        None => serde_json::json!({"vit": "huge"}),
+    };
+    if let Some(m) = &a.modality {
+        if !matches!(m.as_str(), "fusion" | "image" | "lidar") {
+            return Err(format!("--modality {m:?}: expected fusion, image or lidar"));
+        }
+        let fusion = config
+            .as_object_mut()
+            .ok_or("the config must be a JSON object")?
+            .entry("fusion")
+            .or_insert_with(|| serde_json::json!({}));
+        fusion["modality"] = m.clone().into();
+    }
+    if a.out.is_some() && a.smpl.is_none() {
+        return Err("--out writes the SMPL mesh: give the model file with --smpl".into());
+    }
+    let modality = config["fusion"]["modality"].as_str().unwrap_or("fusion").to_string();
+    let frame = if modality != "lidar" {
+        let path = a
+            .image
+            .as_ref()
+            .ok_or(format!("--image is required for modality {modality}"))?;
+        let text = a
+            .bbox
+            .as_ref()
+            .ok_or(format!("--bbox is required for modality {modality}"))?;
+        let b = numbers("bbox", text, 4)?;
+        let img = image::open(path)
+            .map_err(|e| format!("{}: {e}", path.display()))?
+            .to_rgb8();
+        let (w, h) = img.dimensions();
+        let frame = Frame::from_rgb8(w as usize, h as usize, img.as_raw()).map_err(|e| e.to_string())?;
+        Some((frame, [b[0] as f64, b[1] as f64, b[2] as f64, b[3] as f64]))
+    } else {
+        None
+    };
+    let cloud = if modality != "image" {
+        let path = a
+            .points
+            .as_ref()
+            .ok_or(format!("--points is required for modality {modality}"))?;
+        let pc = posefuse::lidar::read_point_cloud(path).map_err(|e| e.to_string())?;
+        if pc.points.is_empty() {
+            return Err(format!(
+                "{}: the point cloud is empty; modality {modality} needs the person's LiDAR points (or use --modality image)",
+                path.display()
+            ));
+        }
+        let mut settings = LidarSettings::default();
+        settings.preprocess.seed = a.seed;
+        if let Some(e) = &a.extrinsics {
+            settings.preprocess.extrinsic = read_extrinsics(e)?;
+        }
+        if let Some(r) = &a.root {
+            let v = numbers("root", r, 3)?;
+            settings.root = Some([v[0], v[1], v[2]]);
+        }
+        Some((pc.points, settings))
+    } else {
+        None
+    };
+    let mut files = a.weights.clone();
+    files.extend(a.smpl.clone());
+    let weights = Weights::open_many(&files).map_err(|e| e.to_string())?;
+    let gpu = Gpu::new().map_err(|e| e.to_string())?;
+    let t = Instant::now();
+    let mut estimator = PoseEstimator::new(&gpu, &config, &weights, a.num_points).map_err(|e| e.to_string())?;
+    let estimate = estimator
+        .estimate(
+            frame.as_ref().map(|(f, b)| (f, *b)),
+            cloud.as_ref().map(|(p, s)| (p.as_slice(), s)),
+        )
+        .map_err(|e| e.to_string())?;
+    let elapsed = t.elapsed().as_secs_f64();
+    let size = frame.as_ref().map(|(f, _)| [f.width, f.height]);
+    let mut json = estimate.to_json(size);
+    json["modality"] = modality.clone().into();
+    if let Some((_, b)) = &frame {
+        json["bbox"] = b.to_vec().into();
+    }
+    if let Some(path) = &a.out {
+        let (_, faces) = weights
+            .i32("faces")
+            .map_err(|e| format!("--out needs the SMPL model file's faces: {e}"))?;
+        let vertices: Vec<f32> = match estimate.in_camera("vertices") {
+            Some(v) => v.into_iter().flatten().collect(),
+            None => estimate
+                .get("vertices")
+                .ok_or("--out: the model produced no vertices (is --smpl an SMPL model file?)")?
+                .to_vec(),
+        };
+        posefuse::mesh::write_mesh(path, &vertices, &faces).map_err(|e| e.to_string())?;
+        json["mesh"] = path.display().to_string().into();
+    }
+    let text = serde_json::to_string_pretty(&json).map_err(|e| e.to_string())?;
+    let json_path = a
+        .json
+        .clone()
+        .or_else(|| a.out.as_ref().map(|p| p.with_extension("json")));
+    match &json_path {
+        Some(p) => std::fs::write(p, text + "\n").map_err(|e| format!("{}: {e}", p.display()))?,
+        None => println!("{text}"),
+    }
+    if let Some(json_path) = &json_path {
+        println!("adapter: {} ({})", gpu.adapter().name, gpu.adapter().backend);
+        println!(
+            "modality {modality}: load, compile and first estimate {:.0} ms",
+            elapsed * 1e3
+        );
+        if let Some(p) = &a.out {
+            println!("mesh: {}", p.display());
+        }
+        println!("json: {}", json_path.display());
+    }
     Ok(())
 }
 
@@ -631,6 +829,7 @@ fn main() -> ExitCode {
                 mesh.as_deref(),
             )
         }
+        Command::Pose(args) => pose(args),
         Command::Eval {
             pred,
             gt,

@@ -422,3 +422,159 @@ fn run_hmr2_with_smpl_writes_keypoints_and_meshes() {
         assert!(dir.join(format!("body_{b}.ply")).exists(), "mesh {b}");
     }
 }
+
+/// Writes an ASCII PLY point cloud.
+fn save_ply(path: &Path, points: &[f32]) {
+    let mut text = format!(
+        "ply\nformat ascii 1.0\nelement vertex {}\nproperty float x\nproperty float y\nproperty float z\nend_header\n",
+        points.len() / 3
+    );
+    for p in points.chunks(3) {
+        text.push_str(&format!("{} {} {}\n", p[0], p[1], p[2]));
+    }
+    std::fs::write(path, text).unwrap();
+}
+
+fn json_floats(v: &serde_json::Value) -> Vec<f32> {
+    match v {
+        serde_json::Value::Array(a) => a.iter().flat_map(json_floats).collect(),
+        serde_json::Value::Number(n) => vec![n.as_f64().unwrap() as f32],
+        other => panic!("not a number: {other}"),
+    }
+}
+
+/// `posefuse pose` from files (PNG frame, box, PLY cloud, extrinsics JSON, weights, SMPL)
+/// against tools/ref/gen_hmr2.py's pose case: ViTDetDataset's crop, the LiDAR transform and
+/// centring, the reduced fusion model, SMPL and cam_crop_to_full. Tolerance: relative L2 1e-4.
+#[test]
+fn pose_from_files_matches_the_reference_pipeline() {
+    let _ = common::gpu();
+    let dir = std::env::temp_dir().join(format!("posefuse-cli-pose-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let fx = common::fixture("lifnet_pose.safetensors");
+    let meta = fx.metadata();
+    let config: serde_json::Value = serde_json::from_str(&meta["config"]).unwrap();
+    let [h, w]: [usize; 2] = serde_json::from_str(&meta["frame"]).unwrap();
+    let frame = dir.join("frame.png");
+    image::RgbImage::from_raw(w as u32, h as u32, common::synthetic_frame(h, w))
+        .unwrap()
+        .save(&frame)
+        .unwrap();
+    let (_, raw) = fx.f32("raw_points").unwrap();
+    let cloud = dir.join("person.ply");
+    save_ply(&cloud, &raw);
+    let extrinsics = dir.join("T.json");
+    std::fs::write(&extrinsics, &meta["extrinsic"]).unwrap();
+    let shapes = HashMap::from([
+        ("image".to_string(), vec![1, 3, 256, 192]),
+        ("points".to_string(), vec![1, 512, 3]),
+    ]);
+    let lifnet = common::seeded_head_weights(
+        meta,
+        &models::expected_weights("lifnet", &config, &shapes, None).unwrap(),
+    );
+    let weights = dir.join("lifnet.safetensors");
+    save(&weights, &lifnet);
+    let smpl = dir.join("smpl.safetensors");
+    save_synthetic_smpl(&smpl, meta["smpl_seed"].parse().unwrap());
+    let cfg = dir.join("lifnet.json");
+    std::fs::write(&cfg, config.to_string()).unwrap();
+    let bbox: Vec<f64> = serde_json::from_str(&meta["bbox"]).unwrap();
+    let bbox = bbox.iter().map(|v| v.to_string()).collect::<Vec<_>>().join(",");
+    let mesh = dir.join("person.obj");
+    let base = [
+        "pose",
+        "--image",
+        frame.to_str().unwrap(),
+        "--bbox",
+        &bbox,
+        "--points",
+        cloud.to_str().unwrap(),
+        "--extrinsics",
+        extrinsics.to_str().unwrap(),
+        "--config",
+        cfg.to_str().unwrap(),
+        "--weights",
+        weights.to_str().unwrap(),
+    ];
+    let mut args = base.to_vec();
+    args.extend(["--smpl", smpl.to_str().unwrap(), "--out", mesh.to_str().unwrap()]);
+    let (ok, stdout, stderr) = posefuse(&args);
+    assert!(ok, "{stderr}");
+    assert!(stdout.contains("mesh: ") && stdout.contains("person.json"), "{stdout}");
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("person.json")).unwrap()).unwrap();
+    assert_eq!(json["joints_frame"], "camera");
+    let root: Vec<f32> = serde_json::from_str(&meta["root"]).unwrap();
+    common::assert_close("lidar root", &json_floats(&json["lidar"]["root"]), &root, 1e-6);
+    for (key, name) in [
+        ("betas", "betas"),
+        ("pred_cam", "pred_cam"),
+        ("global_orient", "global_orient"),
+        ("body_pose", "body_pose"),
+        ("camera_translation", "camera_translation"),
+        ("joints", "joints_camera"),
+        ("joints2d", "joints2d"),
+    ] {
+        let (_, want) = fx.f32(name).unwrap();
+        let got = json_floats(&json[key]);
+        let (max_abs, rel) = common::errors(&got, &want);
+        println!("pose {key}: max abs {max_abs:.3e}, rel L2 {rel:.3e}");
+        common::assert_close(&format!("pose {key}"), &got, &want, common::REL_L2_TOL);
+    }
+    // The mesh: vertices in the frame's camera, the model file's faces.
+    let obj = std::fs::read_to_string(&mesh).unwrap();
+    let vertices: Vec<f32> = obj
+        .lines()
+        .filter_map(|l| l.strip_prefix("v "))
+        .flat_map(|l| l.split(' ').map(|v| v.parse::<f32>().unwrap()))
+        .collect();
+    let (_, want) = fx.f32("vertices_camera").unwrap();
+    common::assert_close("pose mesh vertices", &vertices, &want, common::REL_L2_TOL);
+    let (faces, _) = models::smpl::synthetic_model(6890, meta["smpl_seed"].parse().unwrap(), 10, 0)
+        .unwrap()
+        .i32("faces")
+        .unwrap();
+    assert_eq!(obj.lines().filter(|l| l.starts_with("f ")).count(), faces[0]);
+
+    // Bad input: one line, non-zero exit.
+    let empty = dir.join("empty.ply");
+    save_ply(&empty, &[]);
+    let mut args = base.to_vec();
+    args[6] = empty.to_str().unwrap();
+    let (ok, _, stderr) = posefuse(&args);
+    assert!(
+        !ok && stderr.contains("point cloud is empty") && stderr.lines().count() == 1,
+        "{stderr}"
+    );
+    let mut args = base.to_vec();
+    args[4] = "10,10,5,40";
+    let (ok, _, stderr) = posefuse(&args);
+    assert!(
+        !ok && stderr.contains("bbox") && stderr.lines().count() == 1,
+        "{stderr}"
+    );
+    let mut args = base.to_vec();
+    args.extend(["--out", mesh.to_str().unwrap()]);
+    let (ok, _, stderr) = posefuse(&args);
+    assert!(!ok && stderr.contains("--smpl"), "{stderr}");
+    // HMR2 alone (--modality image) from the same weights needs no points.
+    let (ok, stdout, stderr) = posefuse(&[
+        "pose",
+        "--image",
+        frame.to_str().unwrap(),
+        "--bbox",
+        &bbox,
+        "--config",
+        cfg.to_str().unwrap(),
+        "--modality",
+        "image",
+        "--weights",
+        weights.to_str().unwrap(),
+    ]);
+    assert!(ok, "{stderr}");
+    let json: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    assert_eq!(json["modality"], "image");
+    assert!(json["lidar"].is_null() && json["joints"].is_null());
+    assert_eq!(json_floats(&json["betas"]).len(), 10);
+}

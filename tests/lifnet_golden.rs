@@ -118,6 +118,11 @@ fn missing_groups_and_empty_clouds_are_clear_errors() {
     let mut image_cfg = config.clone();
     image_cfg["fusion"]["modality"] = "image".into();
     assert!(models::build("lifnet", &image_cfg, &hmr2_only, &shapes).is_ok());
+    // A crop of the wrong size is rejected with the size the backbone takes.
+    let mut wrong = shapes.clone();
+    wrong.insert("image".into(), vec![3, 3, 224, 224]);
+    let err = models::build("lifnet", &config, &weights, &wrong).expect_err("wrong image size");
+    assert!(err.to_string().contains("(B, 3, 256, 192)"), "{err}");
     // An empty cloud cannot be fused.
     let mut empty = shapes.clone();
     empty.insert("points".into(), vec![3, 0, 3]);

@@ -19,7 +19,7 @@ Weights come from tools/ref/seeded.py (the engine regenerates them); only the in
 outputs are committed. Writes tests/fixtures/hmr2_<case>.safetensors and lifnet_<case>.safetensors with metadata `config`
 (the runner's JSON), `seed` and `keys` (the state_dict's keys and shapes).
 
-Run: python tools/ref/gen_hmr2.py
+Run: python tools/ref/gen_hmr2.py [pose]   (pose: only lifnet_pose.safetensors)
 """
 import json
 import os
@@ -287,19 +287,88 @@ def smpl_case(out_dir):
           f"{os.path.getsize(path) / 1e6:.2f} MB")
 
 
+LIFNET_REDUCED = dict(d=64, depth=1, heads=2, head=dict(dim=64, depth=2, heads=4, dim_head=16, mlp_dim=64))
+
+
+def seeded_lifnet(modality, lidar_tokens):
+    r = LIFNET_REDUCED
+    model = LifNet(r["d"], r["depth"], r["heads"], r["head"], PN_REDUCED, modality, lidar_tokens).eval()
+    sd = {k: v for k, v in model.state_dict().items() if not k.endswith("num_batches_tracked")}
+    seeded = {}
+    for k, v in sd.items():
+        t = torch.from_numpy(seeded_tensor(k, v.shape, SEED))
+        if k.endswith("init_cam"):
+            t = t + torch.tensor([[0.9, 0.0, 0.0]])
+        seeded[k] = t
+    model.load_state_dict(seeded, strict=False)
+    return model, sd
+
+
+def smpl_body(rot, betas, smpl_seed):
+    """smplx.lbs on the synthetic 6890-vertex model + the smplh vertex joints."""
+    from seeded import synthetic_smpl
+    from smplx.lbs import lbs
+    from smplx.vertex_ids import vertex_ids
+    from smplx.vertex_joint_selector import VertexJointSelector
+
+    m, parents = synthetic_smpl(6890, smpl_seed)
+    t = {k: torch.from_numpy(v) for k, v in m.items()}
+    posedirs = t["posedirs"].reshape(6890 * 3, 207).T.contiguous()
+    verts, joints = lbs(betas, rot, t["v_template"], t["shapedirs"], posedirs, t["J_regressor"],
+                        torch.from_numpy(parents).long(), t["weights"], pose2rot=False)
+    return verts, VertexJointSelector(vertex_ids["smplh"])(verts, joints)
+
+
+def pose_case(out_dir):
+    """`posefuse pose` end to end: the synthetic frame cropped as ViTDetDataset does
+    (hmr2_crop.py), 512 LiDAR points through an extrinsic and centred on their centroid, the
+    reduced fusion model, SMPL, and cam_crop_to_full into the frame's camera (focal
+    5000 / 256 * max(W, H)); joints projected into the frame at its centre."""
+    import numpy as np
+    from hmr2_crop import cam_crop_to_full, hmr2_crop, synthetic_frame
+
+    frame_hw, bbox, smpl_seed = (240, 320), (100.0, 30.0, 190.0, 220.0), 41
+    model, sd = seeded_lifnet("fusion", "global")
+    crop, info = hmr2_crop(synthetic_frame(*frame_hw), bbox)
+    rng = np.random.default_rng(12)
+    raw = (rng.normal(size=(512, 3)) * [0.3, 0.6, 0.2] + [1.0, -2.0, 8.0]).astype(np.float32)
+    a = 0.3
+    ext = np.array([[np.cos(a), 0, np.sin(a), 0.1], [0, 1, 0, -0.2], [-np.sin(a), 0, np.cos(a), 0.5], [0, 0, 0, 1]],
+                   dtype=np.float32)
+    cam_pts = raw.astype(np.float64) @ ext[:3, :3].T.astype(np.float64) + ext[:3, 3]
+    root = cam_pts.mean(0)
+    points = torch.from_numpy((cam_pts - root).astype(np.float32))[None]
+    with torch.no_grad():
+        pose, rot, betas, cam, cam_t = model(torch.from_numpy(crop)[None], points)
+        verts, joints = smpl_body(rot, betas, smpl_seed)
+    h, w = frame_hw
+    focal = 5000.0 / 256.0 * max(w, h)
+    t_full = cam_crop_to_full(cam.double().numpy(), info["center"][0], info["center"][1], info["size"], w, h, focal)
+    t_full = torch.from_numpy(t_full)
+    joints_cam = joints.double() + t_full[:, None]
+    joints2d = joints_cam[..., :2] / joints_cam[..., 2:] * focal + torch.tensor([w / 2.0, h / 2.0], dtype=torch.float64)
+    r = LIFNET_REDUCED
+    config = {"vit": {"img_size": [256, 192], "patch_size": 16, "embed_dim": r["d"], "depth": r["depth"],
+                      "num_heads": r["heads"], "mlp_ratio": 4.0},
+              "head": r["head"], "pointnet2": PN_REDUCED, "fusion": {"modality": "fusion", "lidar_tokens": "global"}}
+    tensors = {"raw_points": torch.from_numpy(raw), "betas": betas, "pred_cam": cam, "global_orient": rot[:, :1],
+               "body_pose": rot[:, 1:], "camera_translation": t_full.float(),
+               "vertices_camera": (verts.double() + t_full[:, None]).float(), "joints_camera": joints_cam.float(),
+               "joints2d": joints2d.float()}
+    path = os.path.join(out_dir, "lifnet_pose.safetensors")
+    save_file({k: v.contiguous() for k, v in tensors.items()}, path,
+              metadata={"config": json.dumps(config), "seed": str(SEED), "smpl_seed": str(smpl_seed),
+                        "init_cam_offset": json.dumps([0.9, 0.0, 0.0]), "bbox": json.dumps(bbox),
+                        "frame": json.dumps(frame_hw), "extrinsic": json.dumps(ext.tolist()),
+                        "root": json.dumps(root.tolist())})
+    print(f"lifnet pose: cam_t_full {t_full[0].tolist()}, {os.path.getsize(path) / 1e6:.2f} MB")
+
+
 def lifnet_cases(out_dir):
-    d, depth, heads = 64, 1, 2
-    head = dict(dim=64, depth=2, heads=4, dim_head=16, mlp_dim=64)
+    r = LIFNET_REDUCED
+    d, depth, heads, head = r["d"], r["depth"], r["heads"], r["head"]
     for name, c in LIFNET_CASES.items():
-        model = LifNet(d, depth, heads, head, PN_REDUCED, c["modality"], c["lidar_tokens"]).eval()
-        sd = {k: v for k, v in model.state_dict().items() if not k.endswith("num_batches_tracked")}
-        seeded = {}
-        for k, v in sd.items():
-            t = torch.from_numpy(seeded_tensor(k, v.shape, SEED))
-            if k.endswith("init_cam"):
-                t = t + torch.tensor([[0.9, 0.0, 0.0]])
-            seeded[k] = t
-        model.load_state_dict(seeded, strict=False)
+        model, sd = seeded_lifnet(c["modality"], c["lidar_tokens"])
         b = c["batch"]
         image = torch.from_numpy(seeded_tensor("image", (b, 3, 256, 192), SEED + 2) * 2.0).half().float()
         points = torch.randn(b, 256, 3, generator=torch.Generator().manual_seed(5)) * torch.tensor([0.25, 0.5, 0.15])
@@ -334,6 +403,9 @@ SEED = 17
 
 def main():
     out_dir = os.path.join(os.path.dirname(__file__), "..", "..", "tests", "fixtures")
+    if sys.argv[1:] == ["pose"]:
+        pose_case(out_dir)
+        return
     for name, c in CASES.items():
         model = Hmr2(c["d"], c["depth"], c["heads"], c["head"]).eval()
         sd = model.state_dict()
@@ -362,6 +434,7 @@ def main():
         print(f"{name}: {len(sd)} keys, cam_t {cam_t[0].tolist()}, {os.path.getsize(path) / 1e6:.2f} MB")
     lifnet_cases(out_dir)
     smpl_case(out_dir)
+    pose_case(out_dir)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,358 @@
+//! LIF-Net from a camera frame, a detection box and a LiDAR cloud to an SMPL body: the
+//! pipeline behind `posefuse pose`, for apps that estimate pose frame after frame.
+//!
+//! [`PoseEstimator`] compiles the model once (batch 1) on the device it is handed and a small
+//! crop graph per frame size and blur radius (cached); each [`estimate`](PoseEstimator::estimate)
+//! crops the person on the GPU ([`models::box_crop`](crate::models::box_crop): HMR2's
+//! ViTDetDataset crop), preprocesses the points ([`crate::lidar::preprocess`]: camera frame,
+//! root-centred, sampled or padded to 512), runs the model and, with an SMPL model among the
+//! weights, returns the mesh and joints in the frame's camera (HMR2's `cam_crop_to_full`).
+
+use std::collections::HashMap;
+
+use posefuse_engine::{CompiledGraph, ExecError, Gpu, Weights};
+use posefuse_models::box_crop::{crop_graph, frame_focal_length, BoxCrop};
+use posefuse_models::lifnet::{self, Modality};
+use posefuse_models::ModelError;
+
+use crate::lidar::{self, PointCloudError, Preprocess};
+
+/// Errors of the pose pipeline.
+#[derive(Debug, thiserror::Error)]
+pub enum PoseError {
+    /// The config, weights or an input does not fit the model.
+    #[error(transparent)]
+    Model(#[from] ModelError),
+    /// Compiling or running on the device failed.
+    #[error(transparent)]
+    Executor(#[from] ExecError),
+    /// The point cloud could not be preprocessed (e.g. no finite point).
+    #[error(transparent)]
+    Points(#[from] PointCloudError),
+    /// An input the modality needs is missing or malformed.
+    #[error("{what}: expected {expected}, found {found}")]
+    Input {
+        /// The input.
+        what: String,
+        /// What is accepted.
+        expected: String,
+        /// What was given.
+        found: String,
+    },
+}
+
+/// An RGB frame, row-major `(height, width, 3)`, values 0..255.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Frame {
+    /// Width in pixels.
+    pub width: usize,
+    /// Height in pixels.
+    pub height: usize,
+    /// `height · width · 3` values.
+    pub rgb: Vec<f32>,
+}
+
+impl Frame {
+    /// A frame from 8-bit RGB pixels.
+    pub fn from_rgb8(width: usize, height: usize, rgb: &[u8]) -> Result<Frame, PoseError> {
+        if width == 0 || height == 0 || rgb.len() != width * height * 3 {
+            return Err(PoseError::Input {
+                what: "frame".into(),
+                expected: format!("{width} × {height} × 3 = {} bytes, W, H ≥ 1", width * height * 3),
+                found: format!("{} bytes", rgb.len()),
+            });
+        }
+        Ok(Frame {
+            width,
+            height,
+            rgb: rgb.iter().map(|&v| f32::from(v)).collect(),
+        })
+    }
+}
+
+/// One model output read back: shape and values.
+pub type Output = (Vec<usize>, Vec<f32>);
+
+/// What one estimate returns.
+#[derive(Clone, Debug)]
+pub struct PoseEstimate {
+    /// Every model output by name (`global_orient`, `body_pose`, `betas`, `pred_cam`,
+    /// `pred_cam_t`, `pred_pose_6d`, and with SMPL `vertices`, `joints`, `keypoints2d`, …).
+    pub outputs: HashMap<String, Output>,
+    /// The crop, when the modality reads the image.
+    pub crop: Option<BoxCrop>,
+    /// HMR2's focal length for the frame (`5000 / 256 · max(W, H)`), with the image.
+    pub focal_length: Option<f64>,
+    /// The body's translation in the frame's camera (`cam_crop_to_full`), with the image.
+    pub camera_translation: Option<[f64; 3]>,
+    /// The root subtracted from the points, with LiDAR.
+    pub lidar_root: Option<[f32; 3]>,
+    /// LiDAR points padded (0 when sampled down), with LiDAR.
+    pub lidar_padded: usize,
+}
+
+impl PoseEstimate {
+    /// `name (1, …)` as a flat slice.
+    pub fn get(&self, name: &str) -> Option<&[f32]> {
+        self.outputs.get(name).map(|(_, v)| v.as_slice())
+    }
+
+    /// Points `(1, N, 3)` of `name` (vertices, joints) moved into the frame's camera by
+    /// [`camera_translation`](Self::camera_translation); `None` without the image or output.
+    pub fn in_camera(&self, name: &str) -> Option<Vec<[f32; 3]>> {
+        let t = self.camera_translation?;
+        let v = self.get(name)?;
+        Some(
+            v.chunks_exact(3)
+                .map(|p| [p[0] + t[0] as f32, p[1] + t[1] as f32, p[2] + t[2] as f32])
+                .collect(),
+        )
+    }
+
+    /// The joints projected into the frame in pixels (focal [`focal_length`](Self::focal_length),
+    /// principal point the frame centre, as HMR2 renders), given the frame size.
+    pub fn joints_in_frame(&self, frame_size: [usize; 2]) -> Option<Vec<[f32; 2]>> {
+        let f = self.focal_length?;
+        let (cx, cy) = (frame_size[0] as f64 / 2.0, frame_size[1] as f64 / 2.0);
+        let joints = self.in_camera("joints")?;
+        Some(
+            joints
+                .iter()
+                .map(|p| {
+                    let z = p[2] as f64;
+                    [(f * p[0] as f64 / z + cx) as f32, (f * p[1] as f64 / z + cy) as f32]
+                })
+                .collect(),
+        )
+    }
+}
+
+impl PoseEstimate {
+    /// The estimate as JSON: the crop, the camera (`focal_length`, `camera_translation`),
+    /// `pred_cam`, `pred_cam_t`, `betas`, `global_orient` (3 × 3), `body_pose` (J − 1 of
+    /// 3 × 3), and with SMPL `joints` and `keypoints_coco17` (metres, in the frame's camera
+    /// when the image is used, else in the body frame) and `joints2d` (frame pixels).
+    pub fn to_json(&self, frame_size: Option<[usize; 2]>) -> serde_json::Value {
+        let rows = |name: &str, width: usize| -> serde_json::Value {
+            match self.get(name) {
+                Some(v) => v.chunks(width).map(|r| r.to_vec()).collect::<Vec<_>>().into(),
+                None => serde_json::Value::Null,
+            }
+        };
+        let matrices = |name: &str| -> serde_json::Value {
+            match self.get(name) {
+                Some(v) => v
+                    .chunks(9)
+                    .map(|m| m.chunks(3).map(|r| r.to_vec()).collect::<Vec<_>>())
+                    .collect::<Vec<_>>()
+                    .into(),
+                None => serde_json::Value::Null,
+            }
+        };
+        let points = |name: &str| -> serde_json::Value {
+            match self.in_camera(name) {
+                Some(p) => p.iter().map(|v| v.to_vec()).collect::<Vec<_>>().into(),
+                None => rows(name, 3),
+            }
+        };
+        let flat = |name: &str| -> serde_json::Value { self.get(name).map_or(serde_json::Value::Null, |v| v.into()) };
+        let mut out = serde_json::json!({
+            "pred_cam": flat("pred_cam"),
+            "pred_cam_t": flat("pred_cam_t"),
+            "betas": flat("betas"),
+            "global_orient": matrices("global_orient"),
+            "body_pose": matrices("body_pose"),
+            "joints": points("joints"),
+            "keypoints_coco17": points("keypoints_coco17"),
+            "joints_frame": if self.camera_translation.is_some() { "camera" } else { "body" },
+        });
+        if let Some(c) = &self.crop {
+            out["crop"] = serde_json::json!({"center": c.center, "size": c.size, "blur_sigma": c.blur_sigma});
+            out["focal_length"] = self.focal_length.into();
+            out["camera_translation"] = self.camera_translation.map(|t| t.to_vec()).into();
+        }
+        if let Some(size) = frame_size {
+            if let Some(j) = self.joints_in_frame(size) {
+                out["joints2d"] = j.iter().map(|v| v.to_vec()).collect::<Vec<_>>().into();
+            }
+        }
+        if let Some(r) = self.lidar_root {
+            out["lidar"] = serde_json::json!({"root": r, "padded": self.lidar_padded});
+        }
+        out
+    }
+}
+
+/// How the LiDAR cloud is prepared.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct LidarSettings {
+    /// Extrinsic, sampling and noise ([`Preprocess::root`] is replaced as below).
+    pub preprocess: Preprocess,
+    /// The person's root in the camera frame; `None`: the centroid of the transformed cloud.
+    pub root: Option<[f32; 3]>,
+}
+
+/// LIF-Net compiled on a device, ready for frame after frame.
+pub struct PoseEstimator {
+    gpu: Gpu,
+    modality: Modality,
+    num_points: usize,
+    model: CompiledGraph,
+    /// (height, width, blur radius) → compiled crop graph.
+    crops: HashMap<(usize, usize, usize), CompiledGraph>,
+}
+
+impl PoseEstimator {
+    /// Compiles LIF-Net (the `lifnet` runner's JSON config) for batch 1 and `num_points`
+    /// LiDAR points on `gpu`. An SMPL model file among `weights` adds the body.
+    pub fn new(gpu: &Gpu, config: &serde_json::Value, weights: &Weights, num_points: usize) -> Result<Self, PoseError> {
+        let cfg = lifnet::Config::from_json(config)?;
+        let modality = cfg.fusion.modality;
+        let mut shapes = HashMap::new();
+        if modality != Modality::Lidar {
+            let [h, w] = cfg.hmr2.vit.img_size;
+            shapes.insert("image".to_string(), vec![1, 3, h, w]);
+        }
+        if modality != Modality::Image {
+            shapes.insert("points".to_string(), vec![1, num_points, 3]);
+        }
+        let graph = lifnet::build_graph(&cfg, weights, &shapes)?;
+        let model = CompiledGraph::compile(gpu, &graph)?;
+        Ok(PoseEstimator {
+            gpu: gpu.clone(),
+            modality,
+            num_points,
+            model,
+            crops: HashMap::new(),
+        })
+    }
+
+    /// The model's modality.
+    pub fn modality(&self) -> Modality {
+        self.modality
+    }
+
+    /// The compiled model (for profiling and memory reports).
+    pub fn model(&mut self) -> &mut CompiledGraph {
+        &mut self.model
+    }
+
+    /// One person: `frame` and `bbox = [x0, y0, x1, y1]` (frame pixels) unless the modality
+    /// is `lidar`, `points` (sensor frame; NaN points are dropped) unless it is `image`.
+    pub fn estimate(
+        &mut self,
+        frame: Option<(&Frame, [f64; 4])>,
+        points: Option<(&[[f32; 3]], &LidarSettings)>,
+    ) -> Result<PoseEstimate, PoseError> {
+        let mut estimate = PoseEstimate {
+            outputs: HashMap::new(),
+            crop: None,
+            focal_length: None,
+            camera_translation: None,
+            lidar_root: None,
+            lidar_padded: 0,
+        };
+        if self.modality != Modality::Lidar {
+            let (frame, bbox) = frame.ok_or_else(|| missing("frame and box", self.modality))?;
+            let crop = BoxCrop::hmr2(bbox)?;
+            let image = self.crop(frame, &crop)?;
+            self.model.set_input("image", &image)?;
+            estimate.focal_length = Some(frame_focal_length([frame.width, frame.height]));
+            estimate.crop = Some(crop);
+        }
+        if self.modality != Modality::Image {
+            let (cloud, settings) = points.ok_or_else(|| missing("points", self.modality))?;
+            let mut pre = settings.preprocess.clone();
+            pre.num_points = self.num_points;
+            pre.root = match settings.root {
+                Some(r) => r,
+                None => centroid(cloud, &pre)?,
+            };
+            let out = lidar::preprocess(cloud, &pre)?;
+            let flat: Vec<f32> = out.points.iter().flatten().copied().collect();
+            self.model.set_input("points", &flat)?;
+            estimate.lidar_root = Some(pre.root);
+            estimate.lidar_padded = out.padded;
+        }
+        self.model.run()?;
+        let names: Vec<(String, Vec<usize>)> = self
+            .model
+            .outputs()
+            .map(|(n, s, _)| (n.to_string(), s.to_vec()))
+            .collect();
+        for (name, shape) in names {
+            let data = self.model.read_output(&name)?;
+            estimate.outputs.insert(name, (shape, data));
+        }
+        if let (Some(crop), Some(f), Some(cam)) = (&estimate.crop, estimate.focal_length, estimate.get("pred_cam")) {
+            let cam = [cam[0], cam[1], cam[2]];
+            let (w, h) = match frame {
+                Some((fr, _)) => (fr.width, fr.height),
+                None => unreachable!("an image modality has a frame"),
+            };
+            estimate.camera_translation = Some(crop.camera_translation_in_frame(cam, [w, h], f));
+        }
+        Ok(estimate)
+    }
+
+    /// The backbone input `(1, 3, 256, 192)` of one box, cropped on the GPU.
+    pub fn crop(&mut self, frame: &Frame, crop: &BoxCrop) -> Result<Vec<f32>, PoseError> {
+        if frame.width == 0 || frame.height == 0 || frame.rgb.len() != frame.width * frame.height * 3 {
+            return Err(PoseError::Input {
+                what: "frame".into(),
+                expected: "width · height · 3 values".into(),
+                found: format!("{} for {} × {}", frame.rgb.len(), frame.width, frame.height),
+            });
+        }
+        if let Some(i) = frame.rgb.iter().position(|v| !v.is_finite()) {
+            return Err(PoseError::Input {
+                what: "frame".into(),
+                expected: "finite values".into(),
+                found: format!("{} at index {i}", frame.rgb[i]),
+            });
+        }
+        let radius = crop.blur_radius();
+        let key = (frame.height, frame.width, radius);
+        if !self.crops.contains_key(&key) {
+            let graph = crop_graph(frame.height, frame.width, radius)?;
+            self.crops.insert(key, CompiledGraph::compile(&self.gpu, &graph)?);
+        }
+        let c = self.crops.get_mut(&key).expect("inserted above");
+        c.set_input("frame", &frame.rgb)?;
+        c.set_input("inverse_transform", &crop.inverse_transform)?;
+        if radius > 0 {
+            c.set_input("blur_taps", &crop.blur_taps(radius))?;
+        }
+        c.run()?;
+        Ok(c.read_output("image")?)
+    }
+}
+
+fn missing(what: &str, modality: Modality) -> PoseError {
+    PoseError::Input {
+        what: what.into(),
+        expected: format!("given for modality {modality:?}"),
+        found: "none".into(),
+    }
+}
+
+/// The mean of the finite points after the extrinsic (f64 accumulation).
+fn centroid(points: &[[f32; 3]], pre: &Preprocess) -> Result<[f32; 3], PoseError> {
+    let m = &pre.extrinsic;
+    let mut sum = [0f64; 3];
+    let mut n = 0usize;
+    for p in points.iter().filter(|p| p.iter().all(|x| x.is_finite())) {
+        for (i, s) in sum.iter_mut().enumerate() {
+            *s += (m[i][0] * p[0] + m[i][1] * p[1]) as f64 + (m[i][2] * p[2] + m[i][3]) as f64;
+        }
+        n += 1;
+    }
+    if n == 0 {
+        return Err(PoseError::Input {
+            what: "points".into(),
+            expected: "at least one finite point (the fusion and lidar modalities need the cloud)".into(),
+            found: format!("{} points, none finite", points.len()),
+        });
+    }
+    Ok(sum.map(|s| (s / n as f64) as f32))
+}

@@ -295,7 +295,7 @@ impl Graph {
     /// columns, each weighted by `taps` (tap `radius + d` for the neighbour at offset `d`).
     /// With Gaussian taps this is `scipy.ndimage.gaussian_filter(image, (σ, σ, 0),
     /// mode="nearest")`, the anti-alias blur skimage's `gaussian` applies (see
-    /// [`gaussian_taps`](crate::graph::gaussian_taps)). Taps beyond the needed radius may be
+    /// [`gaussian_taps`]). Taps beyond the needed radius may be
     /// zero, so one graph serves every smaller σ.
     ///
     /// # Shapes

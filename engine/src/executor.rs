@@ -767,6 +767,160 @@ fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Vec<DispatchSpec> {
                 groups: groups_for(count, KernelId::WarpAffine),
             }]
         }
+        Op::Convolution {
+            geometry: geo,
+            transpose,
+            relu,
+        } => {
+            let (x, w) = (node.inputs[0], node.inputs[1]);
+            let bias = node.inputs.get(2).copied();
+            let out_group = geo.out_channels / geo.groups;
+            let co_block = if geo.groups == 1 {
+                match geo.out_channels {
+                    16.. => 16,
+                    8..=15 => 8,
+                    4..=7 => 4,
+                    _ => 1,
+                }
+            } else {
+                [16, 8, 4, 1].into_iter().find(|b| out_group % b == 0).unwrap_or(1)
+            };
+            let co_blocks = geo.out_channels.div_ceil(co_block);
+            let (phases, phase_size) = if *transpose {
+                let ps: Vec<usize> = (0..3).map(|a| geo.out_size[a].div_ceil(geo.stride[a])).collect();
+                (geo.stride.iter().product::<usize>(), [ps[0], ps[1], ps[2]])
+            } else {
+                (1, geo.out_size)
+            };
+            let positions: usize = phase_size.iter().product();
+            let pos_blocks = positions.div_ceil(64);
+            let vec4 = |p: Params, v: [usize; 3]| p.u(v[0]).u(v[1]).u(v[2]).u(0);
+            let mut params = Params::default()
+                .u(geo.batch)
+                .u(geo.in_channels)
+                .u(geo.out_channels)
+                .u(geo.groups);
+            for v in [
+                geo.in_size,
+                geo.out_size,
+                geo.kernel,
+                geo.stride,
+                geo.padding,
+                geo.dilation,
+            ] {
+                params = vec4(params, v);
+            }
+            params = params
+                .u(off(x))
+                .u(off(w))
+                .u(bias.map_or(0, off))
+                .u(off(out))
+                .u(bias.is_some() as usize)
+                .u(co_blocks)
+                .u(pos_blocks)
+                .u(phases);
+            params = vec4(params, phase_size);
+            let kernel = if *transpose {
+                KernelId::ConvTranspose
+            } else {
+                KernelId::Convolution
+            };
+            vec![DispatchSpec {
+                key: KernelKey::new(kernel)
+                    .with("CO_BLOCK", co_block as u32)
+                    .with("ACT", *relu as u32),
+                params,
+                binds: vec![
+                    Bind::Value(x),
+                    Bind::Value(w),
+                    bias.map(Bind::Value).unwrap_or(Bind::Dummy),
+                    Bind::Value(out),
+                ],
+                groups: (pos_blocks * phases * co_blocks * geo.batch) as u64,
+            }]
+        }
+        Op::Pool { geometry: geo, average } => {
+            let x = node.inputs[0];
+            let planes = geo.batch * geo.in_channels;
+            let count: usize = geo.out_size.iter().product();
+            let vec4 = |p: Params, v: [usize; 3]| p.u(v[0]).u(v[1]).u(v[2]).u(0);
+            let mut params = Params::default().u(planes).u(count).u(off(x)).u(off(out));
+            for v in [geo.in_size, geo.out_size, geo.kernel, geo.stride, geo.padding] {
+                params = vec4(params, v);
+            }
+            vec![DispatchSpec {
+                key: KernelKey::new(KernelId::Pool).with("MODE", *average as u32),
+                params,
+                binds: vec![Bind::Value(x), Bind::Value(out)],
+                groups: groups_for(planes * count, KernelId::Pool),
+            }]
+        }
+        Op::UpsampleBilinear {
+            planes,
+            in_size,
+            out_size,
+            align_corners,
+        } => {
+            let x = node.inputs[0];
+            let params = Params::default()
+                .u(*planes)
+                .u(in_size[0])
+                .u(in_size[1])
+                .u(out_size[0])
+                .u(out_size[1])
+                .u(*align_corners as usize)
+                .u(off(x))
+                .u(off(out));
+            vec![DispatchSpec {
+                key: KernelKey::new(KernelId::UpsampleBilinear),
+                params,
+                binds: vec![Bind::Value(x), Bind::Value(out)],
+                groups: groups_for(planes * out_size[0] * out_size[1], KernelId::UpsampleBilinear),
+            }]
+        }
+        Op::ChannelMean { planes, plane_len } => {
+            let x = node.inputs[0];
+            let mut params = Params::default().u(*planes).u(1).u(off(x)).u(off(out));
+            params = params.u(1).u(1).u(*plane_len).u(0);
+            for _ in 0..4 {
+                params = params.u(1).u(1).u(1).u(0);
+            }
+            vec![DispatchSpec {
+                key: KernelKey::new(KernelId::ChannelMean),
+                params,
+                binds: vec![Bind::Value(x), Bind::Value(out)],
+                groups: *planes as u64,
+            }]
+        }
+        Op::ExciteScale {
+            batch,
+            channels,
+            hidden,
+            plane_len,
+        } => {
+            let i = &node.inputs;
+            let params = Params::default()
+                .u(*channels)
+                .u(*hidden)
+                .u(*plane_len)
+                .u(batch * channels)
+                .u(off(i[0]))
+                .u(off(i[1]))
+                .u(off(out))
+                .u(off(i[2]))
+                .u(off(i[3]))
+                .u(off(i[4]))
+                .u(off(i[5]))
+                .u(0);
+            let mut binds: Vec<Bind> = i.iter().map(|v| Bind::Value(*v)).collect();
+            binds.push(Bind::Value(out));
+            vec![DispatchSpec {
+                key: KernelKey::new(KernelId::ExciteScale),
+                params,
+                binds,
+                groups: (batch * channels) as u64,
+            }]
+        }
         Op::BlurAxis {
             height,
             width,

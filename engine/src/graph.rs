@@ -10,7 +10,10 @@ use std::sync::Arc;
 
 use crate::tensor::{DType, Shape, TensorError};
 
+mod convolution;
 mod geometry;
+pub(crate) use convolution::ConvGeometry;
+pub use convolution::ConvOptions;
 pub(crate) use geometry::RotationKind;
 pub use geometry::{gaussian_radius, gaussian_taps, invert_affine, Rot6dLayout, FPS_RESIDENT_POINTS};
 
@@ -318,6 +321,31 @@ pub(crate) enum Op {
         out_w: usize,
         x_shift: usize,
     },
+    Convolution {
+        geometry: ConvGeometry,
+        transpose: bool,
+        relu: bool,
+    },
+    Pool {
+        geometry: ConvGeometry,
+        average: bool,
+    },
+    UpsampleBilinear {
+        planes: usize,
+        in_size: [usize; 2],
+        out_size: [usize; 2],
+        align_corners: bool,
+    },
+    ChannelMean {
+        planes: usize,
+        plane_len: usize,
+    },
+    ExciteScale {
+        batch: usize,
+        channels: usize,
+        hidden: usize,
+        plane_len: usize,
+    },
     BlurAxis {
         height: usize,
         width: usize,
@@ -365,6 +393,13 @@ impl Op {
             Op::BlendShapeInput { .. } => "blend_shape_input",
             Op::WarpAffine { .. } => "warp_affine",
             Op::BlurAxis { .. } => "gaussian_blur",
+            Op::Convolution { transpose: false, .. } => "convolution",
+            Op::Convolution { transpose: true, .. } => "conv_transpose",
+            Op::Pool { average: false, .. } => "max_pool",
+            Op::Pool { average: true, .. } => "avg_pool",
+            Op::ChannelMean { .. } => "channel_mean",
+            Op::UpsampleBilinear { .. } => "upsample_bilinear",
+            Op::ExciteScale { .. } => "squeeze_excitation",
         }
     }
 }
@@ -1266,8 +1301,8 @@ impl Graph {
         self.push_node("linear", op, inputs, out, DType::F32)
     }
 
-    /// 2-D convolution (no dilation, no groups) as im2col + matmul, PyTorch semantics.
-    /// Used for patch embedding (kernel = stride); any kernel/stride/padding works.
+    /// 2-D convolution with stride and padding: [`Graph::convolution`] with
+    /// [`ConvOptions::conv2d`] (dilation and groups there).
     ///
     /// # Shapes
     /// `x (B, C, H, W)`, `weight (O, C, KH, KW)`, `bias (O,)` → `(B, O, OH, OW)` with
@@ -1280,14 +1315,7 @@ impl Graph {
         stride: [usize; 2],
         padding: [usize; 2],
     ) -> Result<Value, GraphError> {
-        let tokens = self.conv2d_tokens(x, weight, bias, stride, padding)?;
-        let (b, oh, ow, o) = {
-            let s = self.shape(tokens);
-            (s[0], s[1], s[2], s[3])
-        };
-        let t = self.reshape(tokens, &[b as isize, (oh * ow) as isize, o as isize])?;
-        let t = self.transpose(t, 1, 2)?;
-        self.reshape(t, &[b as isize, o as isize, oh as isize, ow as isize])
+        self.convolution(x, weight, bias, &ConvOptions::conv2d(stride, padding), Activation::None)
     }
 
     /// The convolution of [`Graph::conv2d`] laid out channels-last, `(B, OH, OW, O)`: the token

@@ -26,6 +26,8 @@ pub const SHADER_FILES: &[(&str, &str)] = &[
     ("skinning.wgsl", include_str!("../../shaders/skinning.wgsl")),
     ("softmax.wgsl", include_str!("../../shaders/softmax.wgsl")),
     ("image.wgsl", include_str!("../../shaders/image.wgsl")),
+    ("convolution.wgsl", include_str!("../../shaders/convolution.wgsl")),
+    ("pooling.wgsl", include_str!("../../shaders/pooling.wgsl")),
 ];
 
 /// The source the engine compiles for `file`: the file itself with the libraries named on its
@@ -83,6 +85,17 @@ const MATMUL_BINDINGS: &[(u32, BindingKind)] = &[
     (5, Read),
     (6, Read),
 ];
+/// Squeeze-excitation: features, means, fc1 weight and bias, fc2 weight and bias, output.
+const EXCITE_BINDINGS: &[(u32, BindingKind)] = &[
+    (0, Uniform),
+    (1, Read),
+    (2, Read),
+    (3, Read),
+    (4, Read),
+    (5, Read),
+    (6, Read),
+    (7, Write),
+];
 const U_R_W_W: &[(u32, BindingKind)] = &[(0, Uniform), (1, Read), (2, Write), (3, Write)];
 
 /// Kernel entry points.
@@ -105,6 +118,12 @@ pub(crate) enum KernelId {
     MatmulFewRows,
     WarpAffine,
     BlurAxis,
+    Convolution,
+    ConvTranspose,
+    Pool,
+    UpsampleBilinear,
+    ChannelMean,
+    ExciteScale,
     BlendShapeInput,
     GatherRows,
     FarthestPointSample,
@@ -151,6 +170,12 @@ impl KernelId {
         static MATMUL_FEW_ROWS: Kernel = k("matmul_few_rows.wgsl", "matmul_few_rows", MATMUL_BINDINGS, 0);
         static WARP_AFFINE: Kernel = k("image.wgsl", "warp_affine", U_RRR_W, 0);
         static BLUR_AXIS: Kernel = k("image.wgsl", "blur_axis", U_RR_W, 0);
+        static CONVOLUTION: Kernel = k("convolution.wgsl", "convolution", U_RRR_W, 0);
+        static CONV_TRANSPOSE: Kernel = k("convolution.wgsl", "conv_transpose", U_RRR_W, 0);
+        static POOL: Kernel = k("pooling.wgsl", "pool", U_R_W, 0);
+        static UPSAMPLE: Kernel = k("image.wgsl", "upsample_bilinear", U_R_W, 0);
+        static CHANNEL_MEAN: Kernel = k("pooling.wgsl", "channel_mean", U_R_W, 256 * 4);
+        static EXCITE_SCALE: Kernel = k("pooling.wgsl", "excite_scale", EXCITE_BINDINGS, 256 * 4);
         static BLEND_INPUT: Kernel = k("rotation.wgsl", "blend_shape_input", U_RR_W, 0);
         static GATHER_ROWS: Kernel = k("gather.wgsl", "gather_rows", U_RR_W, 0);
         // Resident distances + the (distance, index) reduction arrays.
@@ -172,6 +197,12 @@ impl KernelId {
             KernelId::BlendShapeInput => &BLEND_INPUT,
             KernelId::WarpAffine => &WARP_AFFINE,
             KernelId::BlurAxis => &BLUR_AXIS,
+            KernelId::Convolution => &CONVOLUTION,
+            KernelId::ConvTranspose => &CONV_TRANSPOSE,
+            KernelId::Pool => &POOL,
+            KernelId::UpsampleBilinear => &UPSAMPLE,
+            KernelId::ChannelMean => &CHANNEL_MEAN,
+            KernelId::ExciteScale => &EXCITE_SCALE,
             KernelId::GatherRows => &GATHER_ROWS,
             KernelId::FarthestPointSample => &FPS,
             KernelId::BallQuery => &BALL_QUERY,
@@ -211,7 +242,9 @@ impl KernelId {
             | KernelId::FlashAttention
             | KernelId::BallQuery
             | KernelId::GroupProjected
-            | KernelId::RigidTransform => 64,
+            | KernelId::RigidTransform
+            | KernelId::Convolution
+            | KernelId::ConvTranspose => 64,
             _ => 256,
         }
     }

@@ -230,6 +230,10 @@ pub struct CompiledGraph {
     in_flight: Arc<()>,
 }
 
+/// Output positions per workgroup of convolution_subgroups.wgsl (8 subgroups × 8 lanes × the
+/// positions each lane gathers, tools/shadergen/convolution.py).
+const CONV_SHARED_POSITIONS: usize = 256;
+
 fn groups_for(count: usize, kernel: KernelId) -> u64 {
     count.div_ceil(kernel.workgroup_size() as usize) as u64
 }
@@ -775,7 +779,11 @@ fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Vec<DispatchSpec> {
             let (x, w) = (node.inputs[0], node.inputs[1]);
             let bias = node.inputs.get(2).copied();
             let out_group = geo.out_channels / geo.groups;
-            let co_block = if geo.groups == 1 {
+            // The subgroup tile: 32 channels (of one group) × 128 positions per workgroup.
+            let shared = caps.subgroups_of_8 && (geo.groups == 1 || out_group.is_multiple_of(32));
+            let co_block = if shared {
+                32
+            } else if geo.groups == 1 {
                 match geo.out_channels {
                     16.. => 16,
                     8..=15 => 8,
@@ -793,7 +801,7 @@ fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Vec<DispatchSpec> {
                 (1, geo.out_size)
             };
             let positions: usize = phase_size.iter().product();
-            let pos_blocks = positions.div_ceil(64);
+            let pos_blocks = positions.div_ceil(if shared { CONV_SHARED_POSITIONS } else { 64 });
             let vec4 = |p: Params, v: [usize; 3]| p.u(v[0]).u(v[1]).u(v[2]).u(0);
             let mut params = Params::default()
                 .u(geo.batch)
@@ -820,15 +828,20 @@ fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Vec<DispatchSpec> {
                 .u(pos_blocks)
                 .u(phases);
             params = vec4(params, phase_size);
-            let kernel = if *transpose {
-                KernelId::ConvTranspose
+            let kernel = match (*transpose, shared) {
+                (false, false) => KernelId::Convolution,
+                (true, false) => KernelId::ConvTranspose,
+                (false, true) => KernelId::ConvolutionShared,
+                (true, true) => KernelId::ConvTransposeShared,
+            };
+            let key = KernelKey::new(kernel).with("ACT", *relu as u32);
+            let key = if shared {
+                key
             } else {
-                KernelId::Convolution
+                key.with("CO_BLOCK", co_block as u32)
             };
             vec![DispatchSpec {
-                key: KernelKey::new(kernel)
-                    .with("CO_BLOCK", co_block as u32)
-                    .with("ACT", *relu as u32),
+                key,
                 params,
                 binds: vec![
                     Bind::Value(x),

@@ -27,6 +27,10 @@ pub const SHADER_FILES: &[(&str, &str)] = &[
     ("softmax.wgsl", include_str!("../../shaders/softmax.wgsl")),
     ("image.wgsl", include_str!("../../shaders/image.wgsl")),
     ("convolution.wgsl", include_str!("../../shaders/convolution.wgsl")),
+    (
+        "convolution_subgroups.wgsl",
+        include_str!("../../shaders/convolution_subgroups.wgsl"),
+    ),
     ("pooling.wgsl", include_str!("../../shaders/pooling.wgsl")),
 ];
 
@@ -120,6 +124,8 @@ pub(crate) enum KernelId {
     BlurAxis,
     Convolution,
     ConvTranspose,
+    ConvolutionShared,
+    ConvTransposeShared,
     Pool,
     UpsampleBilinear,
     ChannelMean,
@@ -172,6 +178,8 @@ impl KernelId {
         static BLUR_AXIS: Kernel = k("image.wgsl", "blur_axis", U_RR_W, 0);
         static CONVOLUTION: Kernel = k("convolution.wgsl", "convolution", U_RRR_W, 0);
         static CONV_TRANSPOSE: Kernel = k("convolution.wgsl", "conv_transpose", U_RRR_W, 0);
+        static CONVOLUTION_SHARED: Kernel = k("convolution_subgroups.wgsl", "convolution_shared", U_RRR_W, 0);
+        static CONV_TRANSPOSE_SHARED: Kernel = k("convolution_subgroups.wgsl", "conv_transpose_shared", U_RRR_W, 0);
         static POOL: Kernel = k("pooling.wgsl", "pool", U_R_W, 0);
         static UPSAMPLE: Kernel = k("image.wgsl", "upsample_bilinear", U_R_W, 0);
         static CHANNEL_MEAN: Kernel = k("pooling.wgsl", "channel_mean", U_R_W, 256 * 4);
@@ -199,6 +207,8 @@ impl KernelId {
             KernelId::BlurAxis => &BLUR_AXIS,
             KernelId::Convolution => &CONVOLUTION,
             KernelId::ConvTranspose => &CONV_TRANSPOSE,
+            KernelId::ConvolutionShared => &CONVOLUTION_SHARED,
+            KernelId::ConvTransposeShared => &CONV_TRANSPOSE_SHARED,
             KernelId::Pool => &POOL,
             KernelId::UpsampleBilinear => &UPSAMPLE,
             KernelId::ChannelMean => &CHANNEL_MEAN,
@@ -244,7 +254,9 @@ impl KernelId {
             | KernelId::GroupProjected
             | KernelId::RigidTransform
             | KernelId::Convolution
-            | KernelId::ConvTranspose => 64,
+            | KernelId::ConvTranspose
+            | KernelId::ConvolutionShared
+            | KernelId::ConvTransposeShared => 64,
             _ => 256,
         }
     }

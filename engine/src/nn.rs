@@ -2,7 +2,7 @@
 //! [`WeightReader`]. Each layer has `load` (reads its keys under a prefix) and `forward`
 //! (adds nodes to a graph).
 
-use crate::graph::{Activation, Graph, GraphError, Value};
+use crate::graph::{Activation, ConvOptions, Graph, GraphError, Value};
 use crate::weights::WeightReader;
 
 fn key(prefix: &str, name: &str) -> String {
@@ -360,5 +360,213 @@ impl FusedQkvAttention {
         let o = g.scaled_dot_product_attention(q, k, v, None, None)?;
         let o = merge_heads(g, o)?;
         self.proj.forward(g, o)
+    }
+}
+
+/// `nn.Conv2d` / `nn.Conv3d` (keys `weight` (O, C/groups, k…), `bias` (O)), optionally with
+/// the `nn.BatchNorm` that follows it folded in at load (eval statistics):
+/// `W' = W·γ/√(var + ε)`, `b' = (b − mean)·γ/√(var + ε) + β`.
+#[derive(Clone, Debug)]
+pub struct Conv {
+    weight: Value,
+    bias: Option<Value>,
+    options: ConvOptions,
+    scope: String,
+}
+
+fn conv_weight_dims(out_ch: usize, in_per_group: usize, kernel: &[usize]) -> Vec<usize> {
+    let mut dims = vec![out_ch, in_per_group];
+    dims.extend_from_slice(kernel);
+    dims
+}
+
+fn weight_and_bias(
+    r: &mut WeightReader<'_>,
+    g: &mut Graph,
+    prefix: &str,
+    dims: &[usize],
+    out_channels: usize,
+    bias: bool,
+) -> Result<(Value, Option<Value>), GraphError> {
+    let weight = param(r, g, prefix, "weight", dims)?;
+    let bias = bias.then(|| param(r, g, prefix, "bias", &[out_channels])).transpose()?;
+    Ok((weight, bias))
+}
+
+fn scope_of(prefix: &str) -> String {
+    prefix.rsplit('.').next().unwrap_or("").to_string()
+}
+
+impl Conv {
+    /// Loads `prefix.weight` `(out, in / groups, kernel…)` (kernel of 2 or 3 axes) and, if
+    /// `bias`, `prefix.bias`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn load(
+        r: &mut WeightReader<'_>,
+        g: &mut Graph,
+        prefix: &str,
+        in_channels: usize,
+        out_channels: usize,
+        kernel: &[usize],
+        options: ConvOptions,
+        bias: bool,
+    ) -> Result<Self, GraphError> {
+        let dims = conv_weight_dims(out_channels, in_channels / options.groups.max(1), kernel);
+        let (weight, bias) = weight_and_bias(r, g, prefix, &dims, out_channels, bias)?;
+        Ok(Conv {
+            weight,
+            bias,
+            options,
+            scope: scope_of(prefix),
+        })
+    }
+
+    /// A convolution without bias followed by `bn_prefix`'s batch norm (`weight`, `bias`,
+    /// `running_mean`, `running_var`), folded into one convolution with bias.
+    #[allow(clippy::too_many_arguments)]
+    pub fn load_with_batch_norm(
+        r: &mut WeightReader<'_>,
+        g: &mut Graph,
+        prefix: &str,
+        bn_prefix: &str,
+        in_channels: usize,
+        out_channels: usize,
+        kernel: &[usize],
+        options: ConvOptions,
+        eps: f32,
+    ) -> Result<Self, GraphError> {
+        let dims = conv_weight_dims(out_channels, in_channels / options.groups.max(1), kernel);
+        let w = r.read(&key(prefix, "weight"), &dims);
+        let mut bn = ["weight", "bias", "running_mean", "running_var"]
+            .map(|n| r.read(&key(bn_prefix, n), &[out_channels]))
+            .into_iter();
+        r.ignore_suffix("num_batches_tracked");
+        let (gamma, beta, mean, var) = (
+            bn.next().flatten(),
+            bn.next().flatten(),
+            bn.next().flatten(),
+            bn.next().flatten(),
+        );
+        let folded = match (w, gamma, beta, mean, var) {
+            (Some(w), Some(gamma), Some(beta), Some(mean), Some(var)) => {
+                let per = w.len() / out_channels;
+                let mut fw = w;
+                let mut fb = vec![0f32; out_channels];
+                for o in 0..out_channels {
+                    let scale = gamma[o] as f64 / (var[o] as f64 + eps as f64).sqrt();
+                    for v in &mut fw[o * per..(o + 1) * per] {
+                        *v = (*v as f64 * scale) as f32;
+                    }
+                    fb[o] = (beta[o] as f64 - mean[o] as f64 * scale) as f32;
+                }
+                Some((fw, fb))
+            }
+            _ => None,
+        };
+        let (fw, fb) = folded.unzip();
+        Ok(Conv {
+            weight: g.weight_or_placeholder(&key(prefix, "weight"), &dims, fw)?,
+            bias: Some(g.weight_or_placeholder(&key(prefix, "bias"), &[out_channels], fb)?),
+            options,
+            scope: scope_of(prefix),
+        })
+    }
+
+    /// `act(conv(x))` (ReLU fused).
+    ///
+    /// # Shapes
+    /// See [`Graph::convolution`].
+    pub fn forward(&self, g: &mut Graph, x: Value, act: Activation) -> Result<Value, GraphError> {
+        g.push_scope(&self.scope);
+        let y = g.convolution(x, self.weight, self.bias, &self.options, act);
+        g.pop_scope();
+        y
+    }
+}
+
+/// `nn.ConvTranspose2d` / `nn.ConvTranspose3d` (keys `weight` (C, O/groups, k…), `bias` (O)).
+#[derive(Clone, Debug)]
+pub struct ConvTranspose {
+    weight: Value,
+    bias: Option<Value>,
+    options: ConvOptions,
+    scope: String,
+}
+
+impl ConvTranspose {
+    /// Loads `prefix.weight` `(in, out / groups, kernel…)` and, if `bias`, `prefix.bias`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn load(
+        r: &mut WeightReader<'_>,
+        g: &mut Graph,
+        prefix: &str,
+        in_channels: usize,
+        out_channels: usize,
+        kernel: &[usize],
+        options: ConvOptions,
+        bias: bool,
+    ) -> Result<Self, GraphError> {
+        let dims = conv_weight_dims(in_channels, out_channels / options.groups.max(1), kernel);
+        let (weight, bias) = weight_and_bias(r, g, prefix, &dims, out_channels, bias)?;
+        Ok(ConvTranspose {
+            weight,
+            bias,
+            options,
+            scope: scope_of(prefix),
+        })
+    }
+
+    /// `act(conv_transpose(x))`.
+    ///
+    /// # Shapes
+    /// See [`Graph::conv_transpose`].
+    pub fn forward(&self, g: &mut Graph, x: Value, act: Activation) -> Result<Value, GraphError> {
+        g.push_scope(&self.scope);
+        let y = g.conv_transpose(x, self.weight, self.bias, &self.options, act);
+        g.pop_scope();
+        y
+    }
+}
+
+/// Squeeze-and-excitation with two `nn.Linear` layers (`fc1` (R, C), `fc2` (C, R)):
+/// `x · sigmoid(fc2(relu(fc1(mean(x)))))`.
+#[derive(Clone, Debug)]
+pub struct SqueezeExcitation {
+    fc1: (Value, Value),
+    fc2: (Value, Value),
+    scope: String,
+}
+
+impl SqueezeExcitation {
+    /// Loads `prefix.fc1.{weight,bias}` and `prefix.fc2.{weight,bias}`.
+    pub fn load(
+        r: &mut WeightReader<'_>,
+        g: &mut Graph,
+        prefix: &str,
+        channels: usize,
+        hidden: usize,
+    ) -> Result<Self, GraphError> {
+        let fc1 = key(prefix, "fc1");
+        let fc2 = key(prefix, "fc2");
+        Ok(SqueezeExcitation {
+            fc1: (
+                param(r, g, &fc1, "weight", &[hidden, channels])?,
+                param(r, g, &fc1, "bias", &[hidden])?,
+            ),
+            fc2: (
+                param(r, g, &fc2, "weight", &[channels, hidden])?,
+                param(r, g, &fc2, "bias", &[channels])?,
+            ),
+            scope: scope_of(prefix),
+        })
+    }
+
+    /// # Shapes
+    /// `(B, C, ...)` → unchanged.
+    pub fn forward(&self, g: &mut Graph, x: Value) -> Result<Value, GraphError> {
+        g.push_scope(&self.scope);
+        let y = g.squeeze_excitation(x, self.fc1.0, self.fc1.1, self.fc2.0, self.fc2.1);
+        g.pop_scope();
+        y
     }
 }

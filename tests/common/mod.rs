@@ -95,3 +95,36 @@ pub fn synthetic_frame(h: usize, w: usize) -> Vec<u8> {
     }
     out
 }
+
+/// tools/ref/gen_voxelposenet.py's synthetic volume `(1, 1 + k, s, s, s)`: occupancy where
+/// `(5x + 3y + 7z) % 13 == 0` or inside a ball of radius s/4 at the centre, then keypoint i's
+/// Gaussian `exp(−((x − cx)² + (y − cy)²) / 18)` tiled along z (f64, then f32).
+pub fn synthetic_volume(k: usize, s: usize) -> Vec<f32> {
+    let c = s as f64 / 2.0 - 0.5;
+    let mut v = Vec::with_capacity((1 + k) * s * s * s);
+    for z in 0..s {
+        for y in 0..s {
+            for x in 0..s {
+                let (fx, fy, fz) = (x as f64 - c, y as f64 - c, z as f64 - c);
+                let ball = fx * fx + fy * fy + fz * fz < (s as f64 / 4.0).powi(2);
+                v.push(if (5 * x + 3 * y + 7 * z) % 13 == 0 || ball {
+                    1.0
+                } else {
+                    0.0
+                });
+            }
+        }
+    }
+    for i in 0..k {
+        let (cx, cy) = ((s / 4 + (5 * i) % (s / 2)) as f64, (s / 4 + (3 * i) % (s / 2)) as f64);
+        for _z in 0..s {
+            for y in 0..s {
+                for x in 0..s {
+                    let d = (x as f64 - cx).powi(2) + (y as f64 - cy).powi(2);
+                    v.push((-d / 18.0).exp() as f32);
+                }
+            }
+        }
+    }
+    v
+}

@@ -1,0 +1,364 @@
+//! VoxelPoseNet-SE (seed 003, section 2, Table 1): a 3-D U-Net with squeeze-and-excitation
+//! that turns an occupancy grid and tiled 2-D keypoint scoremaps into 3-D keypoint score
+//! volumes, with the side outputs of the original VoxelPoseNet (Zimmermann et al.,
+//! lmb-freiburg/rgbd-pose3d) summed into the final one.
+//!
+//! ```text
+//! SE(c):          fc1 = Linear(c, max(1, c/4)), fc2 = Linear(max(1, c/4), c)
+//! EncBlock(i, c): conv1 = Conv3d(i, c, 3, pad 1); se1 = SE(i + c)
+//!                 conv2 = Conv3d(i + c, c, 3, pad 1); se2 = SE(c)
+//!                 y = se1(cat(x, relu(conv1 x))); y = se2(relu(conv2 y)); maxpool3d(y, 2)
+//! enc1..3 = EncBlock(1 + K, c1), (c1, c2), (c2, c3)            # (c1, c2, c3) = (64, 128, 256)
+//! d1 = se4(relu(conv4(cat(up1(p3), p2))))                     # up1: ConvT(c3, c3, 4, 2, 1)
+//! d2 = se5(relu(conv5(cat(up2(d1), p1))))                     # up2: ConvT(c2, c2, 4, 2, 1)
+//! s  = se_fin(relu(conv_fin(up_fin(d2))))                     # up_fin: ConvT(c1, c1, 4, 2, 1); conv_fin 1×1
+//! side1 = side1.up(side1.conv(p3)), side2 = side2.up(side2.conv(d1))   # ConvT(K, K, 2f, f, f/2), f = 8, 4
+//! scoremaps = s + side1 + side2
+//! ```
+//!
+//! Keys are these attribute paths (`enc1.conv1.weight`, `enc1.se1.fc1.bias`, `up1.weight`,
+//! `side1.conv.weight`, …). Volumes are `(B, C, D, H, W)` with (D, H, W) = camera (z, y, x).
+
+use std::collections::HashMap;
+
+use posefuse_engine::nn::{Conv, ConvTranspose, SqueezeExcitation};
+use posefuse_engine::{Activation, ConvOptions, Graph, Value, WeightReader, Weights};
+use serde::Deserialize;
+
+use crate::{input_shape, ModelError};
+
+fn d_keypoints() -> usize {
+    18
+}
+fn d_grid() -> usize {
+    64
+}
+fn d_voxel() -> f32 {
+    0.034375
+}
+fn d_radius() -> usize {
+    5
+}
+fn d_channels() -> [usize; 3] {
+    [64, 128, 256]
+}
+fn d_chunk() -> usize {
+    128 << 20
+}
+
+/// VoxelPoseNet-SE configuration (defaults: the paper's S = 64, K = 18).
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Config {
+    /// K: keypoints (18 = OpenPose COCO-18; 14 keeps indices 0–13).
+    #[serde(default = "d_keypoints")]
+    pub num_keypoints: usize,
+    /// S: voxels per axis (a multiple of 8).
+    #[serde(default = "d_grid")]
+    pub grid_size: usize,
+    /// Voxel edge in metres.
+    #[serde(default = "d_voxel")]
+    pub voxel_size: f32,
+    /// Pixels searched around the root joint for a valid depth.
+    #[serde(default = "d_radius")]
+    pub root_search_radius: usize,
+    /// Encoder widths (c1, c2, c3); (64, 128, 256) in the paper.
+    #[serde(default = "d_channels")]
+    pub channels: [usize; 3],
+    /// The largest activation one chunk of the batch may hold (bytes); larger batches run
+    /// element groups one after another.
+    #[serde(default = "d_chunk")]
+    pub chunk_bytes: usize,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        serde_json::from_value(serde_json::json!({})).expect("defaults")
+    }
+}
+
+impl Config {
+    /// From the runner's JSON (every key optional).
+    pub fn from_json(v: &serde_json::Value) -> Result<Self, ModelError> {
+        let cfg: Config = serde_json::from_value(v.clone()).map_err(|e| ModelError::Config {
+            model: "voxelposenet",
+            what: "JSON".into(),
+            expected: "num_keypoints, grid_size, voxel_size, root_search_radius, channels, chunk_bytes".into(),
+            found: e.to_string(),
+        })?;
+        let err = |what: &str, expected: &str, found: String| ModelError::Config {
+            model: "voxelposenet",
+            what: what.into(),
+            expected: expected.into(),
+            found,
+        };
+        if cfg.num_keypoints == 0 {
+            return Err(err("num_keypoints", "≥ 1", "0".into()));
+        }
+        if cfg.grid_size < 8 || !cfg.grid_size.is_multiple_of(8) {
+            return Err(err(
+                "grid_size",
+                "a multiple of 8, at least 8",
+                cfg.grid_size.to_string(),
+            ));
+        }
+        if !(cfg.voxel_size.is_finite() && cfg.voxel_size > 0.0) {
+            return Err(err(
+                "voxel_size",
+                "a positive length in metres",
+                cfg.voxel_size.to_string(),
+            ));
+        }
+        if cfg.channels.contains(&0) {
+            return Err(err("channels", "three positive widths", format!("{:?}", cfg.channels)));
+        }
+        let per = cfg.element_bytes();
+        if per > cfg.chunk_bytes {
+            return Err(err(
+                "grid_size",
+                &format!(
+                    "at most {} for chunk_bytes {} (one volume's largest activation must fit)",
+                    cfg.largest_grid(),
+                    cfg.chunk_bytes
+                ),
+                format!("{} ({per} bytes per volume)", cfg.grid_size),
+            ));
+        }
+        Ok(cfg)
+    }
+
+    /// The largest activation of one volume: the first block's concatenation, (1 + K + c1) · S³
+    /// floats (every later tensor is smaller).
+    pub fn element_bytes(&self) -> usize {
+        let s = self.grid_size;
+        let widest = (1 + self.num_keypoints + self.channels[0]).max(self.channels[0] + self.num_keypoints);
+        widest * s * s * s * 4
+    }
+
+    /// The largest S (a multiple of 8) whose volume fits `chunk_bytes`.
+    pub fn largest_grid(&self) -> usize {
+        let widest = 1 + self.num_keypoints + self.channels[0];
+        let mut s: usize = 8;
+        while widest * (s + 8).pow(3) * 4 <= self.chunk_bytes {
+            s += 8;
+        }
+        s
+    }
+
+    /// Volumes per chunk of the batch.
+    pub fn chunk_elements(&self) -> usize {
+        (self.chunk_bytes / self.element_bytes().max(1)).max(1)
+    }
+}
+
+fn se(r: &mut WeightReader, g: &mut Graph, prefix: &str, c: usize) -> Result<SqueezeExcitation, ModelError> {
+    Ok(SqueezeExcitation::load(r, g, prefix, c, (c / 4).max(1))?)
+}
+
+fn conv3(r: &mut WeightReader, g: &mut Graph, prefix: &str, cin: usize, cout: usize) -> Result<Conv, ModelError> {
+    let o = ConvOptions::conv3d([1; 3], [1; 3]);
+    Ok(Conv::load(r, g, prefix, cin, cout, &[3, 3, 3], o, true)?)
+}
+
+fn up(r: &mut WeightReader, g: &mut Graph, prefix: &str, c: usize, factor: usize) -> Result<ConvTranspose, ModelError> {
+    let o = ConvOptions::conv3d([factor; 3], [factor / 2; 3]);
+    Ok(ConvTranspose::load(r, g, prefix, c, c, &[2 * factor; 3], o, true)?)
+}
+
+struct EncBlock {
+    conv1: Conv,
+    se1: SqueezeExcitation,
+    conv2: Conv,
+    se2: SqueezeExcitation,
+}
+
+impl EncBlock {
+    fn new(r: &mut WeightReader, g: &mut Graph, prefix: &str, cin: usize, c: usize) -> Result<Self, ModelError> {
+        Ok(EncBlock {
+            conv1: conv3(r, g, &format!("{prefix}.conv1"), cin, c)?,
+            se1: se(r, g, &format!("{prefix}.se1"), cin + c)?,
+            conv2: conv3(r, g, &format!("{prefix}.conv2"), cin + c, c)?,
+            se2: se(r, g, &format!("{prefix}.se2"), c)?,
+        })
+    }
+
+    fn forward(&self, g: &mut Graph, x: Value) -> Result<Value, ModelError> {
+        let y = self.conv1.forward(g, x, Activation::Relu)?;
+        let y = g.concat(&[x, y], 1)?;
+        let y = self.se1.forward(g, y)?;
+        let y = self.conv2.forward(g, y, Activation::Relu)?;
+        let y = self.se2.forward(g, y)?;
+        Ok(g.max_pool(y, &[2, 2, 2], &[2, 2, 2], &[0, 0, 0])?)
+    }
+}
+
+struct Side {
+    conv: Conv,
+    up: ConvTranspose,
+}
+
+/// The loaded network.
+pub struct VoxelPoseNetSe {
+    enc: [EncBlock; 3],
+    up1: ConvTranspose,
+    conv4: Conv,
+    se4: SqueezeExcitation,
+    up2: ConvTranspose,
+    conv5: Conv,
+    se5: SqueezeExcitation,
+    up_fin: ConvTranspose,
+    conv_fin: Conv,
+    se_fin: SqueezeExcitation,
+    sides: [Side; 2],
+}
+
+/// The network's outputs.
+pub struct Scoremaps {
+    /// `s + side1 + side2`, `(B, K, S, S, S)`.
+    pub scoremaps: Value,
+    /// From the S/8 stage, `(B, K, S, S, S)`.
+    pub side1: Value,
+    /// From the S/4 stage, `(B, K, S, S, S)`.
+    pub side2: Value,
+}
+
+impl VoxelPoseNetSe {
+    /// Loads every key of the network.
+    pub fn new(r: &mut WeightReader, g: &mut Graph, cfg: &Config) -> Result<Self, ModelError> {
+        let k = cfg.num_keypoints;
+        let [c1, c2, c3] = cfg.channels;
+        let one = ConvOptions::default();
+        let side = |r: &mut WeightReader, g: &mut Graph, i: usize, c: usize, f: usize| -> Result<Side, ModelError> {
+            Ok(Side {
+                conv: Conv::load(r, g, &format!("side{i}.conv"), c, k, &[1, 1, 1], one, true)?,
+                up: up(r, g, &format!("side{i}.up"), k, f)?,
+            })
+        };
+        Ok(VoxelPoseNetSe {
+            enc: [
+                EncBlock::new(r, g, "enc1", 1 + k, c1)?,
+                EncBlock::new(r, g, "enc2", c1, c2)?,
+                EncBlock::new(r, g, "enc3", c2, c3)?,
+            ],
+            up1: up(r, g, "up1", c3, 2)?,
+            conv4: conv3(r, g, "conv4", c3 + c2, c2)?,
+            se4: se(r, g, "se4", c2)?,
+            up2: up(r, g, "up2", c2, 2)?,
+            conv5: conv3(r, g, "conv5", c2 + c1, c1)?,
+            se5: se(r, g, "se5", c1)?,
+            up_fin: up(r, g, "up_fin", c1, 2)?,
+            conv_fin: Conv::load(r, g, "conv_fin", c1, k, &[1, 1, 1], one, true)?,
+            se_fin: se(r, g, "se_fin", k)?,
+            sides: [side(r, g, 1, c3, 8)?, side(r, g, 2, c2, 4)?],
+        })
+    }
+
+    /// `volume (B, 1 + K, S, S, S)` → score volumes.
+    pub fn forward(&self, g: &mut Graph, volume: Value) -> Result<Scoremaps, ModelError> {
+        let scoped = |g: &mut Graph, name: &str, f: &dyn Fn(&mut Graph) -> Result<Value, ModelError>| {
+            g.push_scope(name);
+            let y = f(g);
+            g.pop_scope();
+            y
+        };
+        let p1 = scoped(g, "enc1", &|g| self.enc[0].forward(g, volume))?;
+        let p2 = scoped(g, "enc2", &|g| self.enc[1].forward(g, p1))?;
+        let p3 = scoped(g, "enc3", &|g| self.enc[2].forward(g, p2))?;
+        let d1 = scoped(g, "dec1", &|g| {
+            let u = self.up1.forward(g, p3, Activation::None)?;
+            let y = g.concat(&[u, p2], 1)?;
+            let y = self.conv4.forward(g, y, Activation::Relu)?;
+            self.se4.forward(g, y).map_err(ModelError::from)
+        })?;
+        let d2 = scoped(g, "dec2", &|g| {
+            let u = self.up2.forward(g, d1, Activation::None)?;
+            let y = g.concat(&[u, p1], 1)?;
+            let y = self.conv5.forward(g, y, Activation::Relu)?;
+            self.se5.forward(g, y).map_err(ModelError::from)
+        })?;
+        let s = scoped(g, "final", &|g| {
+            let u = self.up_fin.forward(g, d2, Activation::None)?;
+            let y = self.conv_fin.forward(g, u, Activation::Relu)?;
+            self.se_fin.forward(g, y).map_err(ModelError::from)
+        })?;
+        let side = |g: &mut Graph, i: usize, x: Value| -> Result<Value, ModelError> {
+            let y = self.sides[i].conv.forward(g, x, Activation::None)?;
+            Ok(self.sides[i].up.forward(g, y, Activation::None)?)
+        };
+        let side1 = scoped(g, "side1", &|g| side(g, 0, p3))?;
+        let side2 = scoped(g, "side2", &|g| side(g, 1, d1))?;
+        let sum = g.add(s, side1)?;
+        let scoremaps = g.add(sum, side2)?;
+        Ok(Scoremaps {
+            scoremaps,
+            side1,
+            side2,
+        })
+    }
+
+    /// The batch in chunks of `cfg.chunk_elements()` volumes, outputs concatenated.
+    pub fn forward_chunked(&self, g: &mut Graph, volume: Value, cfg: &Config) -> Result<Scoremaps, ModelError> {
+        let b = g.shape(volume)[0];
+        let per = cfg.chunk_elements();
+        if b <= per {
+            return self.forward(g, volume);
+        }
+        let mut parts = (Vec::new(), Vec::new(), Vec::new());
+        for start in (0..b).step_by(per) {
+            let chunk = g.narrow(volume, 0, start, per.min(b - start))?;
+            let out = self.forward(g, chunk)?;
+            parts.0.push(out.scoremaps);
+            parts.1.push(out.side1);
+            parts.2.push(out.side2);
+        }
+        Ok(Scoremaps {
+            scoremaps: g.concat(&parts.0, 0)?,
+            side1: g.concat(&parts.1, 0)?,
+            side2: g.concat(&parts.2, 0)?,
+        })
+    }
+}
+
+/// Checks `volume (B ≥ 1, 1 + K, S, S, S)`.
+pub(crate) fn volume_shape(cfg: &Config, inputs: &HashMap<String, Vec<usize>>) -> Result<Vec<usize>, ModelError> {
+    let (k, s) = (cfg.num_keypoints, cfg.grid_size);
+    let expected = format!("(B, {}, {s}, {s}, {s})", 1 + k);
+    let shape = input_shape("voxelposenet-net", inputs, "volume", &expected)?;
+    if shape.len() != 5 || shape[0] == 0 || shape[1..] != [1 + k, s, s, s] {
+        return Err(ModelError::Input {
+            model: "voxelposenet-net",
+            name: "volume".into(),
+            expected,
+            found: format!("{shape:?}"),
+        });
+    }
+    Ok(shape.to_vec())
+}
+
+pub(crate) fn expected_weights(cfg: &Config) -> Result<Vec<(String, Vec<usize>)>, ModelError> {
+    let empty = Weights::from_f32(Vec::new())?;
+    let mut g = Graph::new();
+    let mut r = WeightReader::new(&empty, "voxelposenet");
+    VoxelPoseNetSe::new(&mut r, &mut g, cfg)?;
+    Ok(r.missing().to_vec())
+}
+
+/// The `voxelposenet-net` runner: input `volume (B, 1 + K, S, S, S)`; outputs `scoremaps`,
+/// `side1`, `side2`, each `(B, K, S, S, S)`.
+pub fn build_net_graph(
+    cfg: &Config,
+    weights: &Weights,
+    inputs: &HashMap<String, Vec<usize>>,
+) -> Result<Graph, ModelError> {
+    let shape = volume_shape(cfg, inputs)?;
+    let mut g = Graph::new();
+    let volume = g.input("volume", &shape)?;
+    let mut r = WeightReader::new(weights, "voxelposenet");
+    let net = VoxelPoseNetSe::new(&mut r, &mut g, cfg)?;
+    r.finish()?;
+    let out = net.forward_chunked(&mut g, volume, cfg)?;
+    g.output("scoremaps", out.scoremaps)?;
+    g.output("side1", out.side1)?;
+    g.output("side2", out.side2)?;
+    Ok(g)
+}

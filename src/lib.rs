@@ -4,7 +4,8 @@
 //! re-exports the engine ([`engine`]) and the models ([`models`]); the `posefuse` binary is
 //! the command-line runner. [`lidar`] reads and preprocesses point clouds for the PointNet++
 //! encoder; [`mesh`] writes skinned meshes; [`metrics`] computes MPJPE and PA-MPJPE;
-//! [`pose`] runs LIF-Net from a frame, a box and a cloud to a body, frame after frame.
+//! [`pose`] runs LIF-Net from a frame, a box and a cloud to a body, frame after frame;
+//! [`rgbd`] runs VoxelPoseNet-SE from a depth map and 2-D keypoints to 3-D keypoints.
 
 pub use posefuse_engine as engine;
 pub use posefuse_models as models;
@@ -13,3 +14,4 @@ pub mod lidar;
 pub mod mesh;
 pub mod metrics;
 pub mod pose;
+pub mod rgbd;

@@ -14,7 +14,7 @@ use std::collections::HashMap;
 use std::sync::Arc;
 
 use crate::device::{DeviceError, Gpu, PipelineEntry};
-use crate::graph::{Graph, MaskLayout, Op, Rot6dLayout, RotationKind, Value, ValueKind};
+use crate::graph::{Graph, MaskLayout, Op, RgbdStage, Rot6dLayout, RotationKind, Value, ValueKind};
 use crate::kernels::{KernelId, KernelKey, Params};
 use crate::tensor::{storage_usages, DType, PendingDownload, Shape, Tensor, TensorError};
 
@@ -890,6 +890,82 @@ fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Vec<DispatchSpec> {
                 binds: vec![Bind::Value(x), Bind::Value(out)],
                 groups: groups_for(planes * out_size[0] * out_size[1], KernelId::UpsampleBilinear),
             }]
+        }
+        Op::Rgbd { spec } => {
+            let i = &node.inputs;
+            let roots = i.get(3).copied();
+            let params = |count: usize| {
+                Params::default()
+                    .u(spec.height)
+                    .u(spec.width)
+                    .u(spec.people)
+                    .u(spec.keypoints)
+                    .u(spec.grid)
+                    .u(spec.radius)
+                    .u(off(i[0]))
+                    .u(off(i[1]))
+                    .u(off(i[2]))
+                    .u(roots.map_or(0, off))
+                    .u(off(out))
+                    .u(count)
+                    .f(spec.voxel)
+                    .f(spec.sigma)
+                    .f(spec.root_threshold)
+                    .u(0)
+                    .u(spec.root_joints[0])
+                    .u(spec.root_joints[1])
+                    .u(spec.root_joints[2])
+                    .u(spec.root_count)
+            };
+            let binds = || {
+                vec![
+                    Bind::Value(i[0]),
+                    Bind::Value(i[1]),
+                    Bind::Value(i[2]),
+                    roots.map(Bind::Value).unwrap_or(Bind::Dummy),
+                    Bind::Value(out),
+                ]
+            };
+            let spec_for = |kernel: KernelId, count: usize, groups: u64| DispatchSpec {
+                key: KernelKey::new(kernel),
+                params: params(count),
+                binds: binds(),
+                groups,
+            };
+            let volume = spec.grid.pow(3);
+            match spec.stage {
+                RgbdStage::RootDepth => vec![spec_for(
+                    KernelId::RootDepth,
+                    spec.people,
+                    groups_for(spec.people, KernelId::RootDepth),
+                )],
+                RgbdStage::Voxelize => {
+                    let clear = spec.people * volume;
+                    let scatter = spec.people * spec.height * spec.width;
+                    let maps = spec.people * spec.keypoints * volume;
+                    vec![
+                        spec_for(
+                            KernelId::OccupancyClear,
+                            clear,
+                            groups_for(clear, KernelId::OccupancyClear),
+                        ),
+                        spec_for(
+                            KernelId::OccupancyScatter,
+                            scatter,
+                            groups_for(scatter, KernelId::OccupancyScatter),
+                        ),
+                        spec_for(
+                            KernelId::KeypointScoremaps,
+                            maps,
+                            groups_for(maps, KernelId::KeypointScoremaps),
+                        ),
+                    ]
+                }
+                RgbdStage::Decode => {
+                    let rows = spec.people * spec.keypoints;
+                    vec![spec_for(KernelId::DecodeKeypoints, rows, rows as u64)]
+                }
+            }
         }
         Op::ChannelMean { planes, plane_len } => {
             let x = node.inputs[0];

@@ -12,10 +12,13 @@ use crate::tensor::{DType, Shape, TensorError};
 
 mod convolution;
 mod geometry;
+mod rgbd;
 pub(crate) use convolution::ConvGeometry;
 pub use convolution::ConvOptions;
 pub(crate) use geometry::RotationKind;
 pub use geometry::{gaussian_radius, gaussian_taps, invert_affine, Rot6dLayout, FPS_RESIDENT_POINTS};
+pub use rgbd::VoxelGrid;
+pub(crate) use rgbd::{RgbdSpec, RgbdStage};
 
 /// Errors raised while building a graph: each names the node and the shapes involved.
 #[derive(Debug, thiserror::Error)]
@@ -336,6 +339,9 @@ pub(crate) enum Op {
         out_size: [usize; 2],
         align_corners: bool,
     },
+    Rgbd {
+        spec: RgbdSpec,
+    },
     ChannelMean {
         planes: usize,
         plane_len: usize,
@@ -398,6 +404,11 @@ impl Op {
             Op::Pool { average: false, .. } => "max_pool",
             Op::Pool { average: true, .. } => "avg_pool",
             Op::ChannelMean { .. } => "channel_mean",
+            Op::Rgbd { spec } => match spec.stage {
+                RgbdStage::RootDepth => "root_depth",
+                RgbdStage::Voxelize => "voxelize",
+                RgbdStage::Decode => "decode_keypoints",
+            },
             Op::UpsampleBilinear { .. } => "upsample_bilinear",
             Op::ExciteScale { .. } => "squeeze_excitation",
         }

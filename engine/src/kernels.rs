@@ -32,6 +32,7 @@ pub const SHADER_FILES: &[(&str, &str)] = &[
         include_str!("../../shaders/convolution_subgroups.wgsl"),
     ),
     ("pooling.wgsl", include_str!("../../shaders/pooling.wgsl")),
+    ("rgbd.wgsl", include_str!("../../shaders/rgbd.wgsl")),
 ];
 
 /// The source the engine compiles for `file`: the file itself with the libraries named on its
@@ -100,6 +101,8 @@ const EXCITE_BINDINGS: &[(u32, BindingKind)] = &[
     (6, Read),
     (7, Write),
 ];
+/// RGB-D stages: depth (or score volumes), keypoints, intrinsics, roots, result.
+const RGBD_BINDINGS: &[(u32, BindingKind)] = &[(0, Uniform), (1, Read), (2, Read), (3, Read), (4, Read), (5, Write)];
 const U_R_W_W: &[(u32, BindingKind)] = &[(0, Uniform), (1, Read), (2, Write), (3, Write)];
 
 /// Kernel entry points.
@@ -127,6 +130,11 @@ pub(crate) enum KernelId {
     ConvolutionShared,
     ConvTransposeShared,
     Pool,
+    RootDepth,
+    OccupancyClear,
+    OccupancyScatter,
+    KeypointScoremaps,
+    DecodeKeypoints,
     UpsampleBilinear,
     ChannelMean,
     ExciteScale,
@@ -181,6 +189,11 @@ impl KernelId {
         static CONVOLUTION_SHARED: Kernel = k("convolution_subgroups.wgsl", "convolution_shared", U_RRR_W, 0);
         static CONV_TRANSPOSE_SHARED: Kernel = k("convolution_subgroups.wgsl", "conv_transpose_shared", U_RRR_W, 0);
         static POOL: Kernel = k("pooling.wgsl", "pool", U_R_W, 0);
+        static ROOT_DEPTH: Kernel = k("rgbd.wgsl", "root_depth", RGBD_BINDINGS, 0);
+        static OCCUPANCY_CLEAR: Kernel = k("rgbd.wgsl", "occupancy_clear", RGBD_BINDINGS, 0);
+        static OCCUPANCY_SCATTER: Kernel = k("rgbd.wgsl", "occupancy_scatter", RGBD_BINDINGS, 0);
+        static KEYPOINT_SCOREMAPS: Kernel = k("rgbd.wgsl", "keypoint_scoremaps", RGBD_BINDINGS, 0);
+        static DECODE_KEYPOINTS: Kernel = k("rgbd.wgsl", "decode_keypoints", RGBD_BINDINGS, 256 * 8);
         static UPSAMPLE: Kernel = k("image.wgsl", "upsample_bilinear", U_R_W, 0);
         static CHANNEL_MEAN: Kernel = k("pooling.wgsl", "channel_mean", U_R_W, 256 * 4);
         static EXCITE_SCALE: Kernel = k("pooling.wgsl", "excite_scale", EXCITE_BINDINGS, 256 * 4);
@@ -210,6 +223,11 @@ impl KernelId {
             KernelId::ConvolutionShared => &CONVOLUTION_SHARED,
             KernelId::ConvTransposeShared => &CONV_TRANSPOSE_SHARED,
             KernelId::Pool => &POOL,
+            KernelId::RootDepth => &ROOT_DEPTH,
+            KernelId::OccupancyClear => &OCCUPANCY_CLEAR,
+            KernelId::OccupancyScatter => &OCCUPANCY_SCATTER,
+            KernelId::KeypointScoremaps => &KEYPOINT_SCOREMAPS,
+            KernelId::DecodeKeypoints => &DECODE_KEYPOINTS,
             KernelId::UpsampleBilinear => &UPSAMPLE,
             KernelId::ChannelMean => &CHANNEL_MEAN,
             KernelId::ExciteScale => &EXCITE_SCALE,
@@ -256,7 +274,8 @@ impl KernelId {
             | KernelId::Convolution
             | KernelId::ConvTranspose
             | KernelId::ConvolutionShared
-            | KernelId::ConvTransposeShared => 64,
+            | KernelId::ConvTransposeShared
+            | KernelId::RootDepth => 64,
             _ => 256,
         }
     }

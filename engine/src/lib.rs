@@ -49,7 +49,7 @@ pub use executor::{
 };
 pub use graph::{
     gaussian_radius, gaussian_taps, invert_affine, Activation, AttentionKernel, BinaryOp, ConvOptions, Graph,
-    GraphError, ReduceOp, Rot6dLayout, Value, FLASH_ATTENTION_MAX_HEAD_DIM, FLASH_ATTENTION_MAX_KEYS_SHORT,
+    GraphError, ReduceOp, Rot6dLayout, Value, VoxelGrid, FLASH_ATTENTION_MAX_HEAD_DIM, FLASH_ATTENTION_MAX_KEYS_SHORT,
     FLASH_ATTENTION_THRESHOLD_BYTES, FPS_RESIDENT_POINTS,
 };
 pub use tensor::{DType, Shape, Tensor, TensorError, MAX_RANK};

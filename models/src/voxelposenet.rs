@@ -335,6 +335,11 @@ pub(crate) fn volume_shape(cfg: &Config, inputs: &HashMap<String, Vec<usize>>) -
     Ok(shape.to_vec())
 }
 
+/// Every parameter the network reads for `cfg`, with its shape.
+pub fn expected_weights_for(cfg: &Config) -> Result<Vec<(String, Vec<usize>)>, ModelError> {
+    expected_weights(cfg)
+}
+
 pub(crate) fn expected_weights(cfg: &Config) -> Result<Vec<(String, Vec<usize>)>, ModelError> {
     let empty = Weights::from_f32(Vec::new())?;
     let mut g = Graph::new();
@@ -360,5 +365,95 @@ pub fn build_net_graph(
     g.output("scoremaps", out.scoremaps)?;
     g.output("side1", out.side1)?;
     g.output("side2", out.side2)?;
+    Ok(g)
+}
+
+/// COCO-18 indices of the root candidates, in order: neck, right hip, left hip.
+pub const ROOT_JOINTS: [usize; 3] = [1, 8, 11];
+/// The 2-D confidence a root candidate needs.
+pub const ROOT_CONFIDENCE: f32 = 0.5;
+/// σ of the tiled keypoint Gaussians, in voxels.
+pub const SCOREMAP_SIGMA: f32 = 3.0;
+
+fn frame_inputs(
+    g: &mut Graph,
+    cfg: &Config,
+    height: usize,
+    width: usize,
+    people: usize,
+) -> Result<[Value; 3], ModelError> {
+    if height == 0 || width == 0 {
+        return Err(ModelError::Input {
+            model: "voxelposenet",
+            name: "depth".into(),
+            expected: "(H ≥ 1, W ≥ 1) in metres".into(),
+            found: format!("({height}, {width})"),
+        });
+    }
+    Ok([
+        g.input("depth", &[height, width])?,
+        g.input("keypoints2d", &[people, cfg.num_keypoints, 3])?,
+        g.input("intrinsics", &[4])?,
+    ])
+}
+
+/// Steps 1–2 of the pipeline for `people ≥ 1` people: inputs `depth (H, W)` (metres, 0 = no
+/// depth), `keypoints2d (P, K, 3)` (u, v, confidence), `intrinsics (4,)` (fx, fy, cx, cy);
+/// output `roots (P, 5)` = found, root depth, root (x, y, z) (see `Graph::root_depth`).
+pub fn roots_graph(cfg: &Config, height: usize, width: usize, people: usize) -> Result<Graph, ModelError> {
+    let mut g = Graph::new();
+    let [depth, keypoints, intrinsics] = frame_inputs(&mut g, cfg, height, width, people)?;
+    let roots = g.root_depth(
+        depth,
+        keypoints,
+        intrinsics,
+        &ROOT_JOINTS,
+        ROOT_CONFIDENCE,
+        cfg.root_search_radius,
+    )?;
+    g.output("roots", roots)?;
+    Ok(g)
+}
+
+/// Steps 3–5 for `found ≥ 1` people whose roots were found: inputs `depth`, `keypoints2d (F,
+/// K, 3)`, `intrinsics` and `roots (F, 5)` (the found rows of [`roots_graph`]'s output);
+/// outputs `keypoints3d (F, K, 3)` (metres, camera frame), `confidence3d (F, K)` and, with
+/// `with_volume`, the network input `volume (F, 1 + K, S, S, S)`.
+pub fn keypoints_graph(
+    cfg: &Config,
+    weights: &Weights,
+    height: usize,
+    width: usize,
+    found: usize,
+    with_volume: bool,
+) -> Result<Graph, ModelError> {
+    let mut g = Graph::new();
+    let [depth, keypoints, intrinsics] = frame_inputs(&mut g, cfg, height, width, found)?;
+    let roots = g.input("roots", &[found, 5])?;
+    let mut r = WeightReader::new(weights, "voxelposenet");
+    let net = VoxelPoseNetSe::new(&mut r, &mut g, cfg)?;
+    r.finish()?;
+    g.push_scope("voxelize");
+    let grid = posefuse_engine::VoxelGrid {
+        size: cfg.grid_size,
+        voxel: cfg.voxel_size,
+        sigma: SCOREMAP_SIGMA,
+    };
+    let volume = g.voxelize(depth, keypoints, roots, intrinsics, grid);
+    g.pop_scope();
+    let volume = volume?;
+    let out = net.forward_chunked(&mut g, volume, cfg)?;
+    g.push_scope("decode");
+    let decoded = g.decode_keypoints(out.scoremaps, keypoints, roots, intrinsics, cfg.voxel_size);
+    g.pop_scope();
+    let decoded = decoded?;
+    let xyz = g.narrow(decoded, 2, 0, 3)?;
+    let c3d = g.narrow(decoded, 2, 3, 1)?;
+    let c3d = g.reshape(c3d, &[found as isize, cfg.num_keypoints as isize])?;
+    g.output("keypoints3d", xyz)?;
+    g.output("confidence3d", c3d)?;
+    if with_volume {
+        g.output("volume", volume)?;
+    }
     Ok(g)
 }

@@ -56,6 +56,9 @@ enum Command {
     /// LIF-Net from files: a frame, a person box and the person's LiDAR points to an SMPL
     /// mesh (.obj/.ply, in the frame's camera) and a JSON of parameters and joints.
     Pose(PoseArgs),
+    /// VoxelPoseNet-SE from files: a 16-bit depth PNG (millimetres) and 2-D keypoints of each
+    /// person to 3-D keypoints in the camera frame (JSON).
+    PoseRgbd(PoseRgbdArgs),
     /// MPJPE and PA-MPJPE (similarity Procrustes) of predicted joints against ground truth,
     /// both (B, J, 3) tensors in safetensors files; printed in millimetres.
     Eval {
@@ -385,6 +388,182 @@ struct PoseArgs {
     seed: u64,
 }
 
+#[derive(clap::Args)]
+struct PoseRgbdArgs {
+    /// Depth image: 16-bit PNG in millimetres (0 = no depth).
+    #[arg(long)]
+    depth: PathBuf,
+    /// 2-D keypoints: OpenPose JSON (`{"people": [{"pose_keypoints_2d": [u, v, c, ...]}]}`) or
+    /// `{"people": [{"keypoints": [[u, v, c], ...]}]}`, K = the config's num_keypoints each.
+    #[arg(long)]
+    keypoints: PathBuf,
+    /// Camera intrinsics in pixels.
+    #[arg(long, value_name = "FX,FY,CX,CY")]
+    intrinsics: String,
+    /// Network weights (.safetensors; repeat to merge).
+    #[arg(long, required = true)]
+    weights: Vec<PathBuf>,
+    /// The voxelposenet JSON config (default: the paper's S = 64, K = 18).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Write the JSON here (default: stdout).
+    #[arg(long)]
+    out: Option<PathBuf>,
+}
+
+fn read_people(path: &Path, k: usize) -> Result<Vec<Vec<[f32; 3]>>> {
+    let v = read_json(path)?;
+    let bad = |what: String| format!("{}: {what}", path.display());
+    let people = v
+        .get("people")
+        .and_then(|p| p.as_array())
+        .ok_or_else(|| bad("expected {\"people\": [...]}".into()))?;
+    let mut out = Vec::new();
+    for (i, person) in people.iter().enumerate() {
+        let numbers: Vec<f32> = if let Some(flat) = person.get("pose_keypoints_2d").and_then(|f| f.as_array()) {
+            flat.iter().map(|x| x.as_f64().map_or(f32::NAN, |x| x as f32)).collect()
+        } else if let Some(rows) = person.get("keypoints").and_then(|f| f.as_array()) {
+            rows.iter()
+                .flat_map(|r| r.as_array().cloned().unwrap_or_default())
+                .map(|x| x.as_f64().map_or(f32::NAN, |x| x as f32))
+                .collect()
+        } else {
+            return Err(bad(format!("person {i}: expected pose_keypoints_2d or keypoints")));
+        };
+        if numbers.len() != 3 * k {
+            return Err(bad(format!(
+                "person {i}: expected {k} keypoints (u, v, confidence), found {} numbers",
+                numbers.len()
+            )));
+        }
+        out.push(numbers.chunks(3).map(|c| [c[0], c[1], c[2]]).collect());
+    }
+    Ok(out)
+}
+
+fn read_depth_png(path: &Path) -> Result<posefuse::rgbd::DepthMap> {
+    let img = image::open(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    if img.color() != image::ColorType::L16 {
+        return Err(format!(
+            "{}: expected a 16-bit single-channel depth PNG in millimetres, found {:?}",
+            path.display(),
+            img.color()
+        ));
+    }
+    let img = img.to_luma16();
+    let (w, h) = img.dimensions();
+    posefuse::rgbd::DepthMap::from_millimetres(w as usize, h as usize, img.as_raw()).map_err(|e| e.to_string())
+}
+
+fn people_json(people: &[posefuse::rgbd::Person]) -> serde_json::Value {
+    serde_json::json!({
+        "people": people.iter().map(|p| serde_json::json!({
+            "found": p.found,
+            "keypoints3d": p.keypoints3d.iter().map(|k| k.to_vec()).collect::<Vec<_>>(),
+            "confidence3d": p.confidence3d,
+            "root": p.root.map(|r| serde_json::json!({"depth": r[0], "position": [r[1], r[2], r[3]]})),
+        })).collect::<Vec<_>>()
+    })
+}
+
+fn pose_rgbd(a: PoseRgbdArgs) -> Result<()> {
+    let config = match &a.config {
+        Some(p) => read_json(p)?,
+        None => serde_json::json!({}),
+    };
+    let k = config["num_keypoints"].as_u64().unwrap_or(18) as usize;
+    let i = numbers("intrinsics", &a.intrinsics, 4)?;
+    let depth = read_depth_png(&a.depth)?;
+    let people = read_people(&a.keypoints, k)?;
+    let weights = Weights::open_many(&a.weights).map_err(|e| e.to_string())?;
+    let gpu = Gpu::new().map_err(|e| e.to_string())?;
+    let mut est = posefuse::rgbd::VoxelPoseEstimator::new(&gpu, &config, weights).map_err(|e| e.to_string())?;
+    let out = est
+        .estimate(&depth, &people, [i[0], i[1], i[2], i[3]])
+        .map_err(|e| e.to_string())?;
+    let text = serde_json::to_string_pretty(&people_json(&out)).map_err(|e| e.to_string())?;
+    match &a.out {
+        Some(p) => {
+            std::fs::write(p, text + "\n").map_err(|e| format!("{}: {e}", p.display()))?;
+            println!(
+                "{} of {} people found; json: {}",
+                out.iter().filter(|p| p.found).count(),
+                out.len(),
+                p.display()
+            );
+        }
+        None => println!("{text}"),
+    }
+    Ok(())
+}
+
+/// `run voxelposenet`: the two-stage RGB-D pipeline on tensors.
+fn run_voxelposenet(config: &Path, weights: &[PathBuf], input: &Path, output: &Path) -> Result<()> {
+    let config = read_json(config)?;
+    let file = Weights::open(input).map_err(|e| format!("input: {e}"))?;
+    let tensor = |name: &str| file.f32(name).map_err(|e| format!("input: {e}"));
+    let (ds, depth) = tensor("depth")?;
+    let (ks, kp) = tensor("keypoints2d")?;
+    let (is, intr) = tensor("intrinsics")?;
+    if ds.len() != 2 || ks.len() != 3 || ks[2] != 3 || is != [4] {
+        return Err(format!(
+            "input: expected depth (H, W), keypoints2d (P, K, 3), intrinsics (4,); found {ds:?}, {ks:?}, {is:?}"
+        ));
+    }
+    models::check_finite("voxelposenet", "intrinsics", &intr).map_err(|e| e.to_string())?;
+    let people: Vec<Vec<[f32; 3]>> = if ks[0] == 0 {
+        Vec::new()
+    } else {
+        kp.chunks(ks[1] * 3)
+            .map(|p| p.chunks(3).map(|c| [c[0], c[1], c[2]]).collect())
+            .collect()
+    };
+    let depth = posefuse::rgbd::DepthMap {
+        width: ds[1],
+        height: ds[0],
+        metres: depth,
+    };
+    let weights = Weights::open_many(weights).map_err(|e| e.to_string())?;
+    let gpu = Gpu::new().map_err(|e| e.to_string())?;
+    let mut est = posefuse::rgbd::VoxelPoseEstimator::new(&gpu, &config, weights).map_err(|e| e.to_string())?;
+    let k = est.config().num_keypoints;
+    let out = est
+        .estimate(&depth, &people, [intr[0], intr[1], intr[2], intr[3]])
+        .map_err(|e| e.to_string())?;
+    let p = out.len();
+    let floats = |v: Vec<f32>| v.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
+    let tensors = vec![
+        (
+            "keypoints3d".to_string(),
+            vec![p, k, 3],
+            DType::F32,
+            floats(
+                out.iter()
+                    .flat_map(|q| q.keypoints3d.iter().flatten().copied())
+                    .collect(),
+            ),
+        ),
+        (
+            "confidence3d".to_string(),
+            vec![p, k],
+            DType::F32,
+            floats(out.iter().flat_map(|q| q.confidence3d.iter().copied()).collect()),
+        ),
+        (
+            "found".to_string(),
+            vec![p],
+            DType::F32,
+            floats(out.iter().map(|q| if q.found { 1.0 } else { 0.0 }).collect()),
+        ),
+    ];
+    write_safetensors(output, &tensors)?;
+    println!(
+        "voxelposenet: {} of {p} people found; outputs keypoints3d [{p}, {k}, 3], confidence3d [{p}, {k}], found [{p}]",
+        out.iter().filter(|q| q.found).count()
+    );
+    Ok(())
+}
+
 fn read_extrinsics(path: &Path) -> Result<[[f32; 4]; 4]> {
     let v = read_json(path)?;
     let flat: Vec<f64> = match &v {
@@ -575,6 +754,9 @@ fn run_model(
     bench: Option<usize>,
     mesh: Option<&Path>,
 ) -> Result<()> {
+    if model == "voxelposenet" {
+        return run_voxelposenet(config, weights, input, output);
+    }
     let t_cold = Instant::now();
     let config = read_json(config)?;
     let file = Weights::open(input).map_err(|e| format!("input: {e}"))?;
@@ -830,6 +1012,7 @@ fn main() -> ExitCode {
             )
         }
         Command::Pose(args) => pose(args),
+        Command::PoseRgbd(args) => pose_rgbd(args),
         Command::Eval {
             pred,
             gt,

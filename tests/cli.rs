@@ -578,3 +578,138 @@ fn pose_from_files_matches_the_reference_pipeline() {
     assert!(json["lidar"].is_null() && json["joints"].is_null());
     assert_eq!(json_floats(&json["betas"]).len(), 10);
 }
+
+/// `run voxelposenet` on tensors against tools/ref/gen_rgbd.py, and `pose-rgbd` from a 16-bit
+/// depth PNG and OpenPose JSON against the library on the same millimetre depth.
+#[test]
+fn voxelposenet_runner_and_pose_rgbd() {
+    let _ = common::gpu();
+    let dir = std::env::temp_dir().join(format!("posefuse-cli-rgbd-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let fx = common::fixture("rgbd.safetensors");
+    let meta = fx.metadata();
+    let config: serde_json::Value = serde_json::from_str(&meta["config"]).unwrap();
+    let (k, s) = (18, config["grid_size"].as_u64().unwrap() as usize);
+    let shapes = HashMap::from([("volume".to_string(), vec![1, 1 + k, s, s, s])]);
+    let specs = models::expected_weights("voxelposenet-net", &config, &shapes, None).unwrap();
+    let seed: u64 = meta["seed"].parse().unwrap();
+    let weights: Vec<_> = specs
+        .iter()
+        .map(|(n, sh)| (n.clone(), sh.clone(), seeded_tensor(n, sh, seed)))
+        .collect();
+    let w_path = dir.join("vpn.safetensors");
+    save(&w_path, &weights);
+    let cfg = dir.join("vpn.json");
+    std::fs::write(&cfg, config.to_string()).unwrap();
+    let inputs: Vec<_> = ["depth", "keypoints2d", "intrinsics"]
+        .iter()
+        .map(|n| {
+            let (sh, d) = fx.f32(n).unwrap();
+            (n.to_string(), sh, d)
+        })
+        .collect();
+    let in_path = dir.join("frame.safetensors");
+    save(&in_path, &inputs);
+    let out = dir.join("out.safetensors");
+    let args = [
+        "run",
+        "voxelposenet",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--weights",
+        w_path.to_str().unwrap(),
+        "--input",
+        in_path.to_str().unwrap(),
+        "--output",
+        out.to_str().unwrap(),
+    ];
+    let (ok, stdout, stderr) = posefuse(&args);
+    assert!(ok, "{stderr}");
+    assert!(stdout.contains("3 of 4 people found"), "{stdout}");
+    let result = Weights::open(&out).unwrap();
+    for name in ["keypoints3d", "found"] {
+        let (_, got) = result.f32(name).unwrap();
+        let (_, want) = fx.f32(name).unwrap();
+        common::assert_close(name, &got, &want, common::REL_L2_TOL);
+    }
+
+    // pose-rgbd: the depth in millimetres as a 16-bit PNG, keypoints as OpenPose JSON.
+    let (ds, depth) = fx.f32("depth").unwrap();
+    let mm: Vec<u16> = depth.iter().map(|d| (d * 1000.0).round() as u16).collect();
+    let png = dir.join("depth.png");
+    image::ImageBuffer::<image::Luma<u16>, _>::from_raw(ds[1] as u32, ds[0] as u32, mm.clone())
+        .unwrap()
+        .save(&png)
+        .unwrap();
+    let (_, kp) = fx.f32("keypoints2d").unwrap();
+    let people: Vec<serde_json::Value> = kp
+        .chunks(k * 3)
+        .map(|p| {
+            let flat: Vec<serde_json::Value> = p
+                .iter()
+                .map(|&v| {
+                    if v.is_finite() {
+                        serde_json::json!(v)
+                    } else {
+                        serde_json::Value::Null
+                    }
+                })
+                .collect();
+            serde_json::json!({ "pose_keypoints_2d": flat })
+        })
+        .collect();
+    let kp_path = dir.join("keypoints.json");
+    std::fs::write(&kp_path, serde_json::json!({ "people": people }).to_string()).unwrap();
+    let (_, intr) = fx.f32("intrinsics").unwrap();
+    let intr_arg = intr.iter().map(|v| v.to_string()).collect::<Vec<_>>().join(",");
+    let json_out = dir.join("people.json");
+    let rgbd_args = [
+        "pose-rgbd",
+        "--depth",
+        png.to_str().unwrap(),
+        "--keypoints",
+        kp_path.to_str().unwrap(),
+        "--intrinsics",
+        &intr_arg,
+        "--weights",
+        w_path.to_str().unwrap(),
+        "--config",
+        cfg.to_str().unwrap(),
+        "--out",
+        json_out.to_str().unwrap(),
+    ];
+    let (ok, stdout, stderr) = posefuse(&rgbd_args);
+    assert!(ok, "{stderr}");
+    assert!(stdout.contains("of 4 people found"), "{stdout}");
+    let json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json_out).unwrap()).unwrap();
+    // The library on the same millimetre depth.
+    let mut est =
+        posefuse::rgbd::VoxelPoseEstimator::new(&common::gpu(), &config, Weights::open(&w_path).unwrap()).unwrap();
+    let depth_mm = posefuse::rgbd::DepthMap::from_millimetres(ds[1], ds[0], &mm).unwrap();
+    let people_in: Vec<Vec<[f32; 3]>> = kp
+        .chunks(k * 3)
+        .map(|p| p.chunks(3).map(|c| [c[0], c[1], c[2]]).collect())
+        .collect();
+    let lib = est
+        .estimate(&depth_mm, &people_in, [intr[0], intr[1], intr[2], intr[3]])
+        .unwrap();
+    for (p, person) in lib.iter().enumerate() {
+        assert_eq!(json["people"][p]["found"], person.found, "person {p}");
+        let got: Vec<f32> = json_floats(&json["people"][p]["keypoints3d"]);
+        let want: Vec<f32> = person.keypoints3d.iter().flatten().copied().collect();
+        assert_eq!(got, want, "person {p}");
+    }
+    // A colour PNG is not a depth map; a wrong keypoint count names the expected K.
+    let colour = dir.join("colour.png");
+    image::RgbImage::new(4, 4).save(&colour).unwrap();
+    let mut bad = rgbd_args.to_vec();
+    bad[2] = colour.to_str().unwrap();
+    let (ok, _, stderr) = posefuse(&bad);
+    assert!(!ok && stderr.contains("16-bit"), "{stderr}");
+    std::fs::write(&kp_path, r#"{"people": [{"pose_keypoints_2d": [1, 2, 0.5]}]}"#).unwrap();
+    let (ok, _, stderr) = posefuse(&rgbd_args);
+    assert!(
+        !ok && stderr.contains("expected 18 keypoints") && stderr.lines().count() == 1,
+        "{stderr}"
+    );
+}

@@ -47,6 +47,40 @@ fn reduced_network_batch_2_matches_reference() {
 }
 
 #[test]
+fn chunked_batch_matches_the_whole_batch() {
+    // chunk_bytes of one volume: the batch of 2 runs as two chunks, then is concatenated.
+    let fx = common::fixture("voxelposenet_reduced.safetensors");
+    let mut config: serde_json::Value = serde_json::from_str(&fx.metadata()["config"]).unwrap();
+    let cfg = models::voxelposenet::Config::from_json(&config).unwrap();
+    config["chunk_bytes"] = cfg.element_bytes().into();
+    assert_eq!(
+        models::voxelposenet::Config::from_json(&config)
+            .unwrap()
+            .chunk_elements(),
+        1
+    );
+    let volume = fx.f32("volume").unwrap();
+    let shapes = HashMap::from([("volume".to_string(), volume.0.clone())]);
+    let weights = seeded(&fx, &config, &shapes);
+    let graph = models::build("voxelposenet-net", &config, &weights, &shapes).unwrap();
+    let mut c = CompiledGraph::compile(&common::gpu(), &graph).unwrap();
+    c.set_input("volume", &volume.1).unwrap();
+    c.run().unwrap();
+    let (_, want) = fx.f32("scoremaps").unwrap();
+    common::assert_close(
+        "chunked scoremaps",
+        &c.read_output("scoremaps").unwrap(),
+        &want,
+        common::REL_L2_TOL,
+    );
+    // A grid whose one volume exceeds chunk_bytes is a config error naming the largest S.
+    config["grid_size"] = 64.into();
+    config["chunk_bytes"] = (1 << 20).into();
+    let err = models::voxelposenet::Config::from_json(&config).unwrap_err();
+    assert!(err.to_string().contains("at most"), "{err}");
+}
+
+#[test]
 fn paper_network_s64_k18_matches_reference() {
     let fx = common::fixture("voxelposenet_full.safetensors");
     let (k, s) = (18, 64);

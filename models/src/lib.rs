@@ -17,6 +17,7 @@ pub mod box_crop;
 pub mod hmr2;
 pub mod lifnet;
 pub mod pointnet2;
+pub mod resnet;
 pub mod smpl;
 pub mod vit;
 pub mod voxelposenet;
@@ -67,7 +68,15 @@ pub enum ModelError {
 }
 
 /// Names of the models the runner knows.
-pub const MODELS: &[&str] = &["hmr2", "lifnet", "pointnet2", "smpl", "vit", "voxelposenet-net"];
+pub const MODELS: &[&str] = &[
+    "hmr2",
+    "lifnet",
+    "pointnet2",
+    "resnet18",
+    "smpl",
+    "vit",
+    "voxelposenet-net",
+];
 
 /// Builds the graph of `model` from its JSON config, weights and the shapes of the given
 /// input tensors (the batch size comes from the inputs).
@@ -83,6 +92,7 @@ pub fn build(
         "hmr2" => hmr2::build_graph(&hmr2::Config::from_json(config)?, weights, inputs),
         "lifnet" => lifnet::build_graph(&lifnet::Config::from_json(config)?, weights, inputs),
         "smpl" => smpl::build_graph(&smpl::Config::from_json(config)?, weights, inputs),
+        "resnet18" => resnet::build_graph(&resnet::Config::from_json(config)?, weights, inputs),
         "voxelposenet-net" => voxelposenet::build_net_graph(&voxelposenet::Config::from_json(config)?, weights, inputs),
         _ => Err(ModelError::UnknownModel {
             name: model.to_string(),
@@ -106,6 +116,7 @@ pub fn expected_weights(
         "pointnet2" => pointnet2::expected_weights(&pointnet2::Config::from_json(config)?, &empty, inputs),
         "hmr2" => hmr2::expected_weights(&hmr2::Config::from_json(config)?),
         "lifnet" => lifnet::expected_weights(&lifnet::Config::from_json(config)?),
+        "resnet18" => resnet::expected_weights(&resnet::Config::from_json(config)?),
         "voxelposenet-net" => voxelposenet::expected_weights(&voxelposenet::Config::from_json(config)?),
         "smpl" => match model_file {
             Some(w) => smpl::expected_weights(w, &smpl::Config::from_json(config)?),

@@ -1,0 +1,245 @@
+//! torchvision's ResNet with basic blocks (`resnet18`: layers 2, 2, 2, 2; `resnet34`: 3, 4,
+//! 6, 3): the model-level check of the 2-D convolution kernels. Keys are torchvision's
+//! `state_dict` names (`conv1.weight`, `bn1.*`, `layer{i}.{j}.conv{1,2}.weight`,
+//! `layer{i}.{j}.bn{1,2}.*`, `layer{i}.0.downsample.{0,1}.*`, `fc.*`); every batch norm is
+//! folded into its convolution at load (eval statistics), `num_batches_tracked` is ignored.
+
+use std::collections::HashMap;
+
+use posefuse_engine::nn::{Conv, Linear};
+use posefuse_engine::{Activation, ConvOptions, Graph, Value, WeightReader, Weights};
+use serde::Deserialize;
+
+use crate::{input_shape, ModelError};
+
+fn d_classes() -> usize {
+    1000
+}
+fn d_layers() -> [usize; 4] {
+    [2, 2, 2, 2]
+}
+fn d_width() -> usize {
+    64
+}
+fn d_eps() -> f32 {
+    1e-5
+}
+
+/// ResNet configuration (defaults: resnet18).
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Config {
+    /// Classes of `fc`.
+    #[serde(default = "d_classes")]
+    pub num_classes: usize,
+    /// Basic blocks per stage.
+    #[serde(default = "d_layers")]
+    pub layers: [usize; 4],
+    /// Channels of the stem and first stage (doubled per stage).
+    #[serde(default = "d_width")]
+    pub width: usize,
+    /// Batch-norm ε.
+    #[serde(default = "d_eps")]
+    pub bn_eps: f32,
+}
+
+impl Config {
+    /// From the runner's JSON (every key optional).
+    pub fn from_json(v: &serde_json::Value) -> Result<Self, ModelError> {
+        let cfg: Config = serde_json::from_value(v.clone()).map_err(|e| ModelError::Config {
+            model: "resnet18",
+            what: "JSON".into(),
+            expected: "num_classes, layers, width, bn_eps".into(),
+            found: e.to_string(),
+        })?;
+        if cfg.num_classes == 0 || cfg.width == 0 || cfg.layers.contains(&0) {
+            return Err(ModelError::Config {
+                model: "resnet18",
+                what: "num_classes, width, layers".into(),
+                expected: "all ≥ 1".into(),
+                found: format!("{cfg:?}"),
+            });
+        }
+        Ok(cfg)
+    }
+}
+
+struct BasicBlock {
+    conv1: Conv,
+    conv2: Conv,
+    downsample: Option<Conv>,
+}
+
+impl BasicBlock {
+    fn new(
+        r: &mut WeightReader,
+        g: &mut Graph,
+        prefix: &str,
+        cin: usize,
+        c: usize,
+        stride: usize,
+        eps: f32,
+    ) -> Result<Self, ModelError> {
+        let k3 = |s: usize| ConvOptions::conv2d([s, s], [1, 1]);
+        let conv1 = Conv::load_with_batch_norm(
+            r,
+            g,
+            &format!("{prefix}.conv1"),
+            &format!("{prefix}.bn1"),
+            cin,
+            c,
+            &[3, 3],
+            k3(stride),
+            eps,
+        )?;
+        let conv2 = Conv::load_with_batch_norm(
+            r,
+            g,
+            &format!("{prefix}.conv2"),
+            &format!("{prefix}.bn2"),
+            c,
+            c,
+            &[3, 3],
+            k3(1),
+            eps,
+        )?;
+        let downsample = if stride != 1 || cin != c {
+            Some(Conv::load_with_batch_norm(
+                r,
+                g,
+                &format!("{prefix}.downsample.0"),
+                &format!("{prefix}.downsample.1"),
+                cin,
+                c,
+                &[1, 1],
+                ConvOptions::conv2d([stride, stride], [0, 0]),
+                eps,
+            )?)
+        } else {
+            None
+        };
+        Ok(BasicBlock {
+            conv1,
+            conv2,
+            downsample,
+        })
+    }
+
+    fn forward(&self, g: &mut Graph, x: Value) -> Result<Value, ModelError> {
+        let y = self.conv1.forward(g, x, Activation::Relu)?;
+        let y = self.conv2.forward(g, y, Activation::None)?;
+        let identity = match &self.downsample {
+            Some(d) => d.forward(g, x, Activation::None)?,
+            None => x,
+        };
+        let y = g.add(y, identity)?;
+        Ok(g.relu(y)?)
+    }
+}
+
+/// The loaded network.
+pub struct ResNet {
+    stem: Conv,
+    stages: Vec<Vec<BasicBlock>>,
+    fc: Linear,
+}
+
+/// The network's outputs.
+pub struct ResNetOutput {
+    /// layer4's output `(B, 8·width, H/32, W/32)`.
+    pub features: Value,
+    /// `fc(avgpool(features))`, `(B, num_classes)`.
+    pub logits: Value,
+}
+
+impl ResNet {
+    /// Loads every key.
+    pub fn new(r: &mut WeightReader, g: &mut Graph, cfg: &Config) -> Result<Self, ModelError> {
+        let w = cfg.width;
+        let stem = Conv::load_with_batch_norm(
+            r,
+            g,
+            "conv1",
+            "bn1",
+            3,
+            w,
+            &[7, 7],
+            ConvOptions::conv2d([2, 2], [3, 3]),
+            cfg.bn_eps,
+        )?;
+        let mut stages = Vec::new();
+        let mut cin = w;
+        for (i, &blocks) in cfg.layers.iter().enumerate() {
+            let c = w << i;
+            let mut stage = Vec::new();
+            for j in 0..blocks {
+                let stride = if i > 0 && j == 0 { 2 } else { 1 };
+                stage.push(BasicBlock::new(
+                    r,
+                    g,
+                    &format!("layer{}.{j}", i + 1),
+                    cin,
+                    c,
+                    stride,
+                    cfg.bn_eps,
+                )?);
+                cin = c;
+            }
+            stages.push(stage);
+        }
+        let fc = Linear::load(r, g, "fc", cin, cfg.num_classes, true)?;
+        Ok(ResNet { stem, stages, fc })
+    }
+
+    /// `image (B, 3, H, W)` → features and logits.
+    pub fn forward(&self, g: &mut Graph, image: Value) -> Result<ResNetOutput, ModelError> {
+        g.push_scope("stem");
+        let x = self.stem.forward(g, image, Activation::Relu);
+        let x = x.and_then(|x| g.max_pool(x, &[3, 3], &[2, 2], &[1, 1]));
+        g.pop_scope();
+        let mut x = x?;
+        for (i, stage) in self.stages.iter().enumerate() {
+            g.push_scope(&format!("layer{}", i + 1));
+            let mut y = Ok(x);
+            for block in stage {
+                y = y.and_then(|v| block.forward(g, v));
+            }
+            g.pop_scope();
+            x = y?;
+        }
+        let pooled = g.global_avg_pool(x)?;
+        let logits = self.fc.forward(g, pooled)?;
+        Ok(ResNetOutput { features: x, logits })
+    }
+}
+
+pub(crate) fn expected_weights(cfg: &Config) -> Result<Vec<(String, Vec<usize>)>, ModelError> {
+    let empty = Weights::from_f32(Vec::new())?;
+    let mut g = Graph::new();
+    let mut r = WeightReader::new(&empty, "resnet18");
+    ResNet::new(&mut r, &mut g, cfg)?;
+    Ok(r.missing().to_vec())
+}
+
+/// The runner's graph: input `image (B, 3, H, W)` (H, W ≥ 32); outputs `features` (layer4)
+/// and `logits`.
+pub fn build_graph(cfg: &Config, weights: &Weights, inputs: &HashMap<String, Vec<usize>>) -> Result<Graph, ModelError> {
+    let shape = input_shape("resnet18", inputs, "image", "(B, 3, H, W)")?.to_vec();
+    if shape.len() != 4 || shape[0] == 0 || shape[1] != 3 || shape[2] < 32 || shape[3] < 32 {
+        return Err(ModelError::Input {
+            model: "resnet18",
+            name: "image".into(),
+            expected: "(B ≥ 1, 3, H ≥ 32, W ≥ 32)".into(),
+            found: format!("{shape:?}"),
+        });
+    }
+    let mut g = Graph::new();
+    let image = g.input("image", &shape)?;
+    let mut r = WeightReader::new(weights, "resnet18");
+    let net = ResNet::new(&mut r, &mut g, cfg)?;
+    r.finish()?;
+    let out = net.forward(&mut g, image)?;
+    g.output("features", out.features)?;
+    g.output("logits", out.logits)?;
+    Ok(g)
+}

@@ -922,6 +922,134 @@ fn bench_lifnet(c: &mut Criterion, cli: &Cli, gpu: &Gpu, ceiling: Option<f64>) {
 }
 
 // ---------------------------------------------------------------------------------------------
+// Convolutions: one VoxelPoseNet layer, VoxelPoseNet-SE (network only) and resnet18.
+
+/// (id, model, config, input shape).
+const CONV_CASES: &[(&str, &str, &str, &[usize])] = &[
+    (
+        "voxelposenet/s32_b1",
+        "voxelposenet-net",
+        r#"{"grid_size": 32}"#,
+        &[1, 19, 32, 32, 32],
+    ),
+    (
+        "voxelposenet/s64_b1",
+        "voxelposenet-net",
+        r#"{"grid_size": 64}"#,
+        &[1, 19, 64, 64, 64],
+    ),
+    ("resnet18/224_b1", "resnet18", "{}", &[1, 3, 224, 224]),
+    ("resnet18/224_b8", "resnet18", "{}", &[8, 3, 224, 224]),
+];
+
+/// Multiply-adds × 2 of a 3-D convolution (cin → cout, k³, output side n) or a k³ stride-2
+/// transposed one (k³ / 8 taps per output).
+fn conv3d_flops(cin: usize, cout: usize, taps: usize, n: usize) -> f64 {
+    2.0 * (cin * cout * taps) as f64 * (n * n * n) as f64
+}
+
+/// VoxelPoseNet-SE's convolution FLOPs at grid S (K = 18, widths 64/128/256).
+fn voxelposenet_flops(s: usize) -> f64 {
+    let k = 18;
+    let (c1, c2, c3) = (64, 128, 256);
+    let enc = |cin: usize, c: usize, n: usize| conv3d_flops(cin, c, 27, n) + conv3d_flops(cin + c, c, 27, n);
+    enc(1 + k, c1, s)
+        + enc(c1, c2, s / 2)
+        + enc(c2, c3, s / 4)
+        + conv3d_flops(c3, c3, 8, s / 4)
+        + conv3d_flops(c3 + c2, c2, 27, s / 4)
+        + conv3d_flops(c2, c2, 8, s / 2)
+        + conv3d_flops(c2 + c1, c1, 27, s / 2)
+        + conv3d_flops(c1, c1, 8, s)
+        + conv3d_flops(c1, k, 1, s)
+        + conv3d_flops(c3, k, 1, s / 8)
+        + conv3d_flops(k, k, 8, s)
+        + conv3d_flops(c2, k, 1, s / 4)
+        + conv3d_flops(k, k, 8, s)
+}
+
+/// resnet18's FLOPs (2 × 1.814 G multiply-adds at 224 × 224, scaled by the pixel count).
+fn resnet18_flops(h: usize, w: usize) -> f64 {
+    2.0 * 1.814e9 * (h * w) as f64 / (224.0 * 224.0)
+}
+
+fn bench_convolutions(c: &mut Criterion, cli: &Cli, gpu: &Gpu, ceiling: Option<f64>) {
+    let mut summary = Vec::new();
+    for &(id, model, config, shape) in CONV_CASES {
+        if !cli.filter.matches(id) {
+            continue;
+        }
+        let config: serde_json::Value = serde_json::from_str(config).unwrap();
+        let name = if model == "resnet18" { "image" } else { "volume" };
+        let inputs = HashMap::from([(name.to_string(), shape.to_vec())]);
+        let specs = models::expected_weights(model, &config, &inputs, None).unwrap();
+        let weights = Weights::seeded(&specs, 5).unwrap();
+        let graph = models::build(model, &config, &weights, &inputs).unwrap();
+        drop(weights);
+        let options = posefuse::engine::CompileOptions {
+            profile: true,
+            ..Default::default()
+        };
+        let compiled = CompiledGraph::compile_with(gpu, &graph, options).unwrap();
+        drop(graph);
+        let flops = if model == "resnet18" {
+            resnet18_flops(shape[2], shape[3]) * shape[0] as f64
+        } else {
+            voxelposenet_flops(shape[2])
+        };
+        let data = seeded_tensor(name, shape, 5).iter().map(|v| v.abs()).collect();
+        let mut run = ModelRun {
+            c: compiled,
+            inputs: vec![(name.to_string(), data)],
+            read: if model == "resnet18" { "logits" } else { "scoremaps" },
+            flops,
+        };
+        let first = time_once(&mut || run.run());
+        let t = if first < 5.0 {
+            let (group_name, tag) = id.split_once('/').unwrap();
+            let mut group = c.benchmark_group(group_name);
+            configure(&mut group, measurement_for(first, Duration::from_secs(1)));
+            group.throughput(Throughput::Elements(run.flops as u64));
+            let record = bench_recorded(&mut group, tag, || run.run());
+            group.finish();
+            sample_median(&record)
+        } else if cli.mode == Mode::Test {
+            first
+        } else {
+            median(
+                &(0..MANUAL_RUNS)
+                    .map(|_| time_once(&mut || run.run()))
+                    .collect::<Vec<_>>(),
+            )
+        };
+        let gflops = run.flops / t / 1e9;
+        let share = ceiling.map_or(String::new(), |c| {
+            format!(", {:.1}% of the FMA ceiling", 100.0 * gflops / c)
+        });
+        summary.push(format!("{id}: median {:.1} ms ({gflops:.2} GFLOPS{share})", ms(t)));
+        if let Ok(Some(timings)) = run.c.timings() {
+            let mut by_op: Vec<(&str, f64)> = Vec::new();
+            for n in &timings {
+                match by_op.iter_mut().find(|(op, _)| *op == n.op) {
+                    Some(e) => e.1 += n.micros,
+                    None => by_op.push((n.op, n.micros)),
+                }
+            }
+            by_op.sort_by(|a, b| b.1.total_cmp(&a.1));
+            let parts: Vec<String> = by_op
+                .iter()
+                .take(5)
+                .map(|(op, us)| format!("{op} {:.1} ms", us / 1e3))
+                .collect();
+            summary.push(format!("{id} GPU time by op: {}", parts.join(", ")));
+        }
+    }
+    for line in summary {
+        println!("{line}");
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
 
 fn all_ids() -> Vec<String> {
     let mut ids = vec!["fma_ceiling/vec4x8".to_string()];
@@ -933,6 +1061,7 @@ fn all_ids() -> Vec<String> {
     for (tag, _) in LIFNET_SIZES {
         ids.extend(LIFNET_BATCHES.iter().map(|b| format!("lifnet/{tag}_b{b}")));
     }
+    ids.extend(CONV_CASES.iter().map(|c| c.0.to_string()));
     ids
 }
 
@@ -956,6 +1085,8 @@ fn main() {
         || wants("pointnet2")
         || wants("smpl")
         || wants("lifnet")
+        || wants("voxelposenet")
+        || wants("resnet18")
     {
         let gpu = Gpu::new().expect("no GPU adapter");
         let a = gpu.adapter();
@@ -968,6 +1099,7 @@ fn main() {
         bench_attention(&mut c, &cli, &gpu);
         bench_models(&mut c, &cli, &gpu, ceiling);
         bench_lifnet(&mut c, &cli, &gpu, ceiling);
+        bench_convolutions(&mut c, &cli, &gpu, ceiling);
     }
     bench_vit(&mut c, &cli);
     c.final_summary();

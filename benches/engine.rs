@@ -938,6 +938,12 @@ const CONV_CASES: &[(&str, &str, &str, &[usize])] = &[
         r#"{"grid_size": 64}"#,
         &[1, 19, 64, 64, 64],
     ),
+    (
+        "voxelposenet/s64_b2",
+        "voxelposenet-net",
+        r#"{"grid_size": 64}"#,
+        &[2, 19, 64, 64, 64],
+    ),
     ("resnet18/224_b1", "resnet18", "{}", &[1, 3, 224, 224]),
     ("resnet18/224_b8", "resnet18", "{}", &[8, 3, 224, 224]),
 ];
@@ -966,6 +972,28 @@ fn voxelposenet_flops(s: usize) -> f64 {
         + conv3d_flops(k, k, 8, s)
         + conv3d_flops(c2, k, 1, s / 4)
         + conv3d_flops(k, k, 8, s)
+}
+
+/// The convolution layers of VoxelPoseNet-SE (Table 1 + the side outputs): graph node name
+/// and FLOPs per volume at grid S.
+fn voxelposenet_layers(s: usize) -> Vec<(&'static str, f64)> {
+    let k = 18;
+    vec![
+        ("enc1.conv1.convolution", conv3d_flops(1 + k, 64, 27, s)),
+        ("enc1.conv2.convolution", conv3d_flops(1 + k + 64, 64, 27, s)),
+        ("enc2.conv1.convolution", conv3d_flops(64, 128, 27, s / 2)),
+        ("enc2.conv2.convolution", conv3d_flops(192, 128, 27, s / 2)),
+        ("enc3.conv1.convolution", conv3d_flops(128, 256, 27, s / 4)),
+        ("enc3.conv2.convolution", conv3d_flops(384, 256, 27, s / 4)),
+        ("dec1.up1.conv_transpose", conv3d_flops(256, 256, 8, s / 4)),
+        ("dec1.conv4.convolution", conv3d_flops(384, 128, 27, s / 4)),
+        ("dec2.up2.conv_transpose", conv3d_flops(128, 128, 8, s / 2)),
+        ("dec2.conv5.convolution", conv3d_flops(192, 64, 27, s / 2)),
+        ("final.up_fin.conv_transpose", conv3d_flops(64, 64, 8, s)),
+        ("final.conv_fin.convolution", conv3d_flops(64, k, 1, s)),
+        ("side1.up.conv_transpose", conv3d_flops(k, k, 8, s)),
+        ("side2.up.conv_transpose", conv3d_flops(k, k, 8, s)),
+    ]
 }
 
 /// resnet18's FLOPs (2 × 1.814 G multiply-adds at 224 × 224, scaled by the pixel count).
@@ -1027,7 +1055,17 @@ fn bench_convolutions(c: &mut Criterion, cli: &Cli, gpu: &Gpu, ceiling: Option<f
             format!(", {:.1}% of the FMA ceiling", 100.0 * gflops / c)
         });
         summary.push(format!("{id}: median {:.1} ms ({gflops:.2} GFLOPS{share})", ms(t)));
+        summary.push(format!("{id} memory: {}", run.c.report()));
         if let Ok(Some(timings)) = run.c.timings() {
+            if model == "voxelposenet-net" {
+                let mut layers = Vec::new();
+                for (name, per_volume) in voxelposenet_layers(shape[2]) {
+                    let us: f64 = timings.iter().filter(|n| n.name == name).map(|n| n.micros).sum();
+                    let gflops = per_volume * shape[0] as f64 / (us * 1e-6) / 1e9;
+                    layers.push(format!("{name} {:.1} ms {gflops:.1} GFLOPS", us / 1e3));
+                }
+                summary.push(format!("{id} layers: {}", layers.join("; ")));
+            }
             let mut by_op: Vec<(&str, f64)> = Vec::new();
             for n in &timings {
                 match by_op.iter_mut().find(|(op, _)| *op == n.op) {

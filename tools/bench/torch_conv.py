@@ -1,6 +1,6 @@
 """PyTorch CPU reference timings for the `voxelposenet/*` and `resnet18/*` configs of
 benches/engine.rs: VoxelPoseNet-SE (tools/ref/gen_voxelposenet.py, K = 18, widths
-64/128/256) at S = 32 and 64, batch 1, and torchvision's resnet18 at 224 x 224, batch 1 and
+64/128/256) at S = 32 (batch 1) and 64 (batch 1 and 2), and torchvision's resnet18 at 224 x 224, batch 1 and
 8; eval, no_grad, random init, two threads.
 
 Prints `name: median X ms` with the Rust bench's names.
@@ -39,6 +39,7 @@ def main():
     cases = {
         "voxelposenet/s32_b1": (lambda: VoxelPoseNetSE(18), (1, 19, 32, 32, 32)),
         "voxelposenet/s64_b1": (lambda: VoxelPoseNetSE(18), (1, 19, 64, 64, 64)),
+        "voxelposenet/s64_b2": (lambda: VoxelPoseNetSE(18), (2, 19, 64, 64, 64)),
         "resnet18/224_b1": (torchvision.models.resnet18, (1, 3, 224, 224)),
         "resnet18/224_b8": (torchvision.models.resnet18, (8, 3, 224, 224)),
     }

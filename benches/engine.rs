@@ -1023,7 +1023,7 @@ fn bench_convolutions(c: &mut Criterion, cli: &Cli, gpu: &Gpu, ceiling: Option<f
         let flops = if model == "resnet18" {
             resnet18_flops(shape[2], shape[3]) * shape[0] as f64
         } else {
-            voxelposenet_flops(shape[2])
+            voxelposenet_flops(shape[2]) * shape[0] as f64
         };
         let data = seeded_tensor(name, shape, 5).iter().map(|v| v.abs()).collect();
         let mut run = ModelRun {

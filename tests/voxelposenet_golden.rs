@@ -73,6 +73,14 @@ fn chunked_batch_matches_the_whole_batch() {
         &want,
         common::REL_L2_TOL,
     );
+    // More volumes than one binding holds are refused with the limit.
+    let cfg = models::voxelposenet::Config::from_json(&serde_json::json!({})).unwrap();
+    assert_eq!(cfg.max_batch(), 6);
+    let too_many = HashMap::from([("volume".to_string(), vec![7, 19, 64, 64, 64])]);
+    let err = models::build("voxelposenet-net", &serde_json::json!({}), &weights, &too_many)
+        .err()
+        .unwrap();
+    assert!(err.to_string().contains("at most 6 volumes"), "{err}");
     // A grid whose one volume exceeds chunk_bytes is a config error naming the largest S.
     config["grid_size"] = 64.into();
     config["chunk_bytes"] = (1 << 20).into();

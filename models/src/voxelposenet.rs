@@ -149,6 +149,14 @@ impl Config {
     pub fn chunk_elements(&self) -> usize {
         (self.chunk_bytes / self.element_bytes().max(1)).max(1)
     }
+
+    /// The most volumes one pass takes: the input `(B, 1 + K, S³)` and the outputs
+    /// `(B, K, S³)` are whole tensors, so `B (1 + K) S³ · 4` must fit `chunk_bytes` (6 at
+    /// S = 64, K = 18 with 128 MiB).
+    pub fn max_batch(&self) -> usize {
+        let s = self.grid_size;
+        (self.chunk_bytes / ((1 + self.num_keypoints) * s * s * s * 4).max(1)).max(1)
+    }
 }
 
 fn se(r: &mut WeightReader, g: &mut Graph, prefix: &str, c: usize) -> Result<SqueezeExcitation, ModelError> {
@@ -329,6 +337,18 @@ pub(crate) fn volume_shape(cfg: &Config, inputs: &HashMap<String, Vec<usize>>) -
             model: "voxelposenet-net",
             name: "volume".into(),
             expected,
+            found: format!("{shape:?}"),
+        });
+    }
+    if shape[0] > cfg.max_batch() {
+        return Err(ModelError::Input {
+            model: "voxelposenet-net",
+            name: "volume".into(),
+            expected: format!(
+                "at most {} volumes per run at S = {s} (the input must fit one {} MiB binding)",
+                cfg.max_batch(),
+                cfg.chunk_bytes >> 20
+            ),
             found: format!("{shape:?}"),
         });
     }

@@ -28,6 +28,11 @@ fn store_column(acc: vec4<f32>, n: u32, co: u32, pos: u32, count: u32, valid: bo
     }
 }
 
+// Column `flat` of the batch-folded position axis (n · count + position).
+fn store_flat(acc: vec4<f32>, co: u32, flat: u32, count: u32, total: u32) {
+    store_column(acc, flat / count, co, flat % count, count, flat < total);
+}
+
 // The output position of phase-grid index q (the output size when it falls outside).
 fn phase_position(q: u32, ph_z: u32, ph_y: u32, ph_x: u32) -> u32 {
     let ps = conv.phase_size;
@@ -45,30 +50,38 @@ fn phase_position(q: u32, ph_z: u32, ph_y: u32, ph_x: u32) -> u32 {
 @compute @workgroup_size(64)
 fn convolution_shared(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                       @builtin(subgroup_invocation_id) lane: u32, @builtin(subgroup_id) sg: u32) {
+    // Positions run over the whole batch (n · count + position), so small planes (7 × 7 at
+    // a ResNet's last stage) still fill the tile.
     let wg = wid.x + wid.y * nwg.x;
     let pos_block = wg % conv.pos_blocks;
-    let rest = wg / conv.pos_blocks;
-    let co_block = rest % conv.co_blocks;
-    let valid = rest / conv.co_blocks < conv.batch;
-    let n = min(rest / conv.co_blocks, conv.batch - 1u);
+    let co_block = min(wg / conv.pos_blocks, conv.co_blocks - 1u);
     let os = conv.out_size;
     let isz = conv.in_size;
     let count = os.x * os.y * os.z;
+    let total = count * conv.batch;
     let p0 = pos_block * 256u + sg * 32u;
     // The positions this lane gathers.
-    let pa = min(p0 + 0u + lane, count - 1u);
+    let fa = min(p0 + 0u + lane, total - 1u);
+    let pa = fa % count;
+    let na = fa / count;
     let za0 = i32((pa / (os.z * os.y)) * conv.stride.x) - i32(conv.padding.x);
     let ya0 = i32(((pa / os.z) % os.y) * conv.stride.y) - i32(conv.padding.y);
     let xa0 = i32((pa % os.z) * conv.stride.z) - i32(conv.padding.z);
-    let pb = min(p0 + 8u + lane, count - 1u);
+    let fb = min(p0 + 8u + lane, total - 1u);
+    let pb = fb % count;
+    let nb = fb / count;
     let zb0 = i32((pb / (os.z * os.y)) * conv.stride.x) - i32(conv.padding.x);
     let yb0 = i32(((pb / os.z) % os.y) * conv.stride.y) - i32(conv.padding.y);
     let xb0 = i32((pb % os.z) * conv.stride.z) - i32(conv.padding.z);
-    let pc = min(p0 + 16u + lane, count - 1u);
+    let fc = min(p0 + 16u + lane, total - 1u);
+    let pc = fc % count;
+    let nc = fc / count;
     let zc0 = i32((pc / (os.z * os.y)) * conv.stride.x) - i32(conv.padding.x);
     let yc0 = i32(((pc / os.z) % os.y) * conv.stride.y) - i32(conv.padding.y);
     let xc0 = i32((pc % os.z) * conv.stride.z) - i32(conv.padding.z);
-    let pd = min(p0 + 24u + lane, count - 1u);
+    let fd = min(p0 + 24u + lane, total - 1u);
+    let pd = fd % count;
+    let nd = fd / count;
     let zd0 = i32((pd / (os.z * os.y)) * conv.stride.x) - i32(conv.padding.x);
     let yd0 = i32(((pd / os.z) % os.y) * conv.stride.y) - i32(conv.padding.y);
     let xd0 = i32((pd % os.z) * conv.stride.z) - i32(conv.padding.z);
@@ -86,6 +99,10 @@ fn convolution_shared(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgr
     let w2 = conv.w_offset + min(co + 2u, last) * ws;
     let w3 = conv.w_offset + min(co + 3u, last) * ws;
     let in_vol = isz.x * isz.y * isz.z;
+    let base_a = conv.x_offset + (na * conv.in_channels + c_first) * in_vol;
+    let base_b = conv.x_offset + (nb * conv.in_channels + c_first) * in_vol;
+    let base_c = conv.x_offset + (nc * conv.in_channels + c_first) * in_vol;
+    let base_d = conv.x_offset + (nd * conv.in_channels + c_first) * in_vol;
     var acc0 = vec4<f32>(0.0);
     var acc1 = vec4<f32>(0.0);
     var acc2 = vec4<f32>(0.0);
@@ -119,7 +136,10 @@ fn convolution_shared(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgr
     var acc30 = vec4<f32>(0.0);
     var acc31 = vec4<f32>(0.0);
     for (var ci = 0u; ci < cg; ci++) {
-        let plane = conv.x_offset + (n * conv.in_channels + c_first + ci) * in_vol;
+        let plane_a = base_a + ci * in_vol;
+        let plane_b = base_b + ci * in_vol;
+        let plane_c = base_c + ci * in_vol;
+        let plane_d = base_d + ci * in_vol;
         let wk = ci * kvol;
         for (var kz = 0u; kz < kd.x; kz++) {
             let za = za0 + i32(kz * dl.x);
@@ -137,16 +157,16 @@ fn convolution_shared(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgr
             for (var ky = 0u; ky < kd.y; ky++) {
                 let ya = ya0 + i32(ky * dl.y);
                 let zya_in = za_in && ya >= 0 && ya < i32(isz.y);
-                let row_a = plane + (za_c * isz.y + u32(clamp(ya, 0, i32(isz.y) - 1))) * isz.z;
+                let row_a = plane_a + (za_c * isz.y + u32(clamp(ya, 0, i32(isz.y) - 1))) * isz.z;
                 let yb = yb0 + i32(ky * dl.y);
                 let zyb_in = zb_in && yb >= 0 && yb < i32(isz.y);
-                let row_b = plane + (zb_c * isz.y + u32(clamp(yb, 0, i32(isz.y) - 1))) * isz.z;
+                let row_b = plane_b + (zb_c * isz.y + u32(clamp(yb, 0, i32(isz.y) - 1))) * isz.z;
                 let yc = yc0 + i32(ky * dl.y);
                 let zyc_in = zc_in && yc >= 0 && yc < i32(isz.y);
-                let row_c = plane + (zc_c * isz.y + u32(clamp(yc, 0, i32(isz.y) - 1))) * isz.z;
+                let row_c = plane_c + (zc_c * isz.y + u32(clamp(yc, 0, i32(isz.y) - 1))) * isz.z;
                 let yd = yd0 + i32(ky * dl.y);
                 let zyd_in = zd_in && yd >= 0 && yd < i32(isz.y);
-                let row_d = plane + (zd_c * isz.y + u32(clamp(yd, 0, i32(isz.y) - 1))) * isz.z;
+                let row_d = plane_d + (zd_c * isz.y + u32(clamp(yd, 0, i32(isz.y) - 1))) * isz.z;
                 let k_row = wk + (kz * kd.y + ky) * kd.z;
                 for (var kx = 0u; kx < kd.z; kx++) {
                     let xa = xa0 + i32(kx * dl.z);
@@ -195,38 +215,38 @@ fn convolution_shared(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgr
             }
         }
     }
-    store_column(acc0, n, co, p0 + 0u, count, valid);
-    store_column(acc1, n, co, p0 + 1u, count, valid);
-    store_column(acc2, n, co, p0 + 2u, count, valid);
-    store_column(acc3, n, co, p0 + 3u, count, valid);
-    store_column(acc4, n, co, p0 + 4u, count, valid);
-    store_column(acc5, n, co, p0 + 5u, count, valid);
-    store_column(acc6, n, co, p0 + 6u, count, valid);
-    store_column(acc7, n, co, p0 + 7u, count, valid);
-    store_column(acc8, n, co, p0 + 8u, count, valid);
-    store_column(acc9, n, co, p0 + 9u, count, valid);
-    store_column(acc10, n, co, p0 + 10u, count, valid);
-    store_column(acc11, n, co, p0 + 11u, count, valid);
-    store_column(acc12, n, co, p0 + 12u, count, valid);
-    store_column(acc13, n, co, p0 + 13u, count, valid);
-    store_column(acc14, n, co, p0 + 14u, count, valid);
-    store_column(acc15, n, co, p0 + 15u, count, valid);
-    store_column(acc16, n, co, p0 + 16u, count, valid);
-    store_column(acc17, n, co, p0 + 17u, count, valid);
-    store_column(acc18, n, co, p0 + 18u, count, valid);
-    store_column(acc19, n, co, p0 + 19u, count, valid);
-    store_column(acc20, n, co, p0 + 20u, count, valid);
-    store_column(acc21, n, co, p0 + 21u, count, valid);
-    store_column(acc22, n, co, p0 + 22u, count, valid);
-    store_column(acc23, n, co, p0 + 23u, count, valid);
-    store_column(acc24, n, co, p0 + 24u, count, valid);
-    store_column(acc25, n, co, p0 + 25u, count, valid);
-    store_column(acc26, n, co, p0 + 26u, count, valid);
-    store_column(acc27, n, co, p0 + 27u, count, valid);
-    store_column(acc28, n, co, p0 + 28u, count, valid);
-    store_column(acc29, n, co, p0 + 29u, count, valid);
-    store_column(acc30, n, co, p0 + 30u, count, valid);
-    store_column(acc31, n, co, p0 + 31u, count, valid);
+    store_flat(acc0, co, p0 + 0u, count, total);
+    store_flat(acc1, co, p0 + 1u, count, total);
+    store_flat(acc2, co, p0 + 2u, count, total);
+    store_flat(acc3, co, p0 + 3u, count, total);
+    store_flat(acc4, co, p0 + 4u, count, total);
+    store_flat(acc5, co, p0 + 5u, count, total);
+    store_flat(acc6, co, p0 + 6u, count, total);
+    store_flat(acc7, co, p0 + 7u, count, total);
+    store_flat(acc8, co, p0 + 8u, count, total);
+    store_flat(acc9, co, p0 + 9u, count, total);
+    store_flat(acc10, co, p0 + 10u, count, total);
+    store_flat(acc11, co, p0 + 11u, count, total);
+    store_flat(acc12, co, p0 + 12u, count, total);
+    store_flat(acc13, co, p0 + 13u, count, total);
+    store_flat(acc14, co, p0 + 14u, count, total);
+    store_flat(acc15, co, p0 + 15u, count, total);
+    store_flat(acc16, co, p0 + 16u, count, total);
+    store_flat(acc17, co, p0 + 17u, count, total);
+    store_flat(acc18, co, p0 + 18u, count, total);
+    store_flat(acc19, co, p0 + 19u, count, total);
+    store_flat(acc20, co, p0 + 20u, count, total);
+    store_flat(acc21, co, p0 + 21u, count, total);
+    store_flat(acc22, co, p0 + 22u, count, total);
+    store_flat(acc23, co, p0 + 23u, count, total);
+    store_flat(acc24, co, p0 + 24u, count, total);
+    store_flat(acc25, co, p0 + 25u, count, total);
+    store_flat(acc26, co, p0 + 26u, count, total);
+    store_flat(acc27, co, p0 + 27u, count, total);
+    store_flat(acc28, co, p0 + 28u, count, total);
+    store_flat(acc29, co, p0 + 29u, count, total);
+    store_flat(acc30, co, p0 + 30u, count, total);
+    store_flat(acc31, co, p0 + 31u, count, total);
 }
 
 // conv_transpose on the same tile: one stride phase per workgroup (see conv_transpose), so

@@ -801,7 +801,13 @@ fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Vec<DispatchSpec> {
                 (1, geo.out_size)
             };
             let positions: usize = phase_size.iter().product();
-            let pos_blocks = positions.div_ceil(if shared { CONV_SHARED_POSITIONS } else { 64 });
+            // The subgroup convolution folds the batch into its position axis.
+            let folded = shared && !*transpose;
+            let pos_blocks = if folded {
+                (positions * geo.batch).div_ceil(CONV_SHARED_POSITIONS)
+            } else {
+                positions.div_ceil(if shared { CONV_SHARED_POSITIONS } else { 64 })
+            };
             let vec4 = |p: Params, v: [usize; 3]| p.u(v[0]).u(v[1]).u(v[2]).u(0);
             let mut params = Params::default()
                 .u(geo.batch)
@@ -849,7 +855,7 @@ fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Vec<DispatchSpec> {
                     bias.map(Bind::Value).unwrap_or(Bind::Dummy),
                     Bind::Value(out),
                 ],
-                groups: (pos_blocks * phases * co_blocks * geo.batch) as u64,
+                groups: (pos_blocks * phases * co_blocks * if folded { 1 } else { geo.batch }) as u64,
             }]
         }
         Op::Pool { geometry: geo, average } => {

@@ -23,7 +23,7 @@ def per_position(template, indent):
                      for g, c in enumerate(L) for line in template.strip("\n").split("\n"))
 
 
-store = "\n".join(f"    store_column(acc{j}, n, co, p0 + {j}u, count, valid);" for j in range(POS))
+store = "\n".join(f"    store_flat(acc{j}, co, p0 + {j}u, count, total);" for j in range(POS))
 store_t = "\n".join(
     f"    store_column(acc{j}, n, co, phase_position(q0 + {j}u, ph_z, ph_y, ph_x), count, valid && q0 + {j}u < pcount);"
     for j in range(POS))
@@ -58,6 +58,11 @@ fn store_column(acc: vec4<f32>, n: u32, co: u32, pos: u32, count: u32, valid: bo
     }
 }
 
+// Column `flat` of the batch-folded position axis (n · count + position).
+fn store_flat(acc: vec4<f32>, co: u32, flat: u32, count: u32, total: u32) {
+    store_column(acc, flat / count, co, flat % count, count, flat < total);
+}
+
 // The output position of phase-grid index q (the output size when it falls outside).
 fn phase_position(q: u32, ph_z: u32, ph_y: u32, ph_x: u32) -> u32 {
     let ps = conv.phase_size;
@@ -77,15 +82,15 @@ CONV = """
 @compute @workgroup_size(64)
 fn convolution_shared(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                       @builtin(subgroup_invocation_id) lane: u32, @builtin(subgroup_id) sg: u32) {
+    // Positions run over the whole batch (n · count + position), so small planes (7 × 7 at
+    // a ResNet's last stage) still fill the tile.
     let wg = wid.x + wid.y * nwg.x;
     let pos_block = wg % conv.pos_blocks;
-    let rest = wg / conv.pos_blocks;
-    let co_block = rest % conv.co_blocks;
-    let valid = rest / conv.co_blocks < conv.batch;
-    let n = min(rest / conv.co_blocks, conv.batch - 1u);
+    let co_block = min(wg / conv.pos_blocks, conv.co_blocks - 1u);
     let os = conv.out_size;
     let isz = conv.in_size;
     let count = os.x * os.y * os.z;
+    let total = count * conv.batch;
     let p0 = pos_block * TILEu + sg * POSu;
     // The positions this lane gathers.
 SETUP
@@ -103,9 +108,10 @@ SETUP
     let w2 = conv.w_offset + min(co + 2u, last) * ws;
     let w3 = conv.w_offset + min(co + 3u, last) * ws;
     let in_vol = isz.x * isz.y * isz.z;
+BASES
 ACC
     for (var ci = 0u; ci < cg; ci++) {
-        let plane = conv.x_offset + (n * conv.in_channels + c_first + ci) * in_vol;
+PLANES
         let wk = ci * kvol;
         for (var kz = 0u; kz < kd.x; kz++) {
 ZLOOP
@@ -126,7 +132,9 @@ STORE
 """
 
 SETUP = """
-let p@ = min(p0 + #u + lane, count - 1u);
+let f@ = min(p0 + #u + lane, total - 1u);
+let p@ = f@ % count;
+let n@ = f@ / count;
 let z@0 = i32((p@ / (os.z * os.y)) * conv.stride.x) - i32(conv.padding.x);
 let y@0 = i32(((p@ / os.z) % os.y) * conv.stride.y) - i32(conv.padding.y);
 let x@0 = i32((p@ % os.z) * conv.stride.z) - i32(conv.padding.z);
@@ -139,7 +147,13 @@ let z@_c = u32(clamp(z@, 0, i32(isz.x) - 1));
 YLOOP = """
 let y@ = y@0 + i32(ky * dl.y);
 let zy@_in = z@_in && y@ >= 0 && y@ < i32(isz.y);
-let row_@ = plane + (z@_c * isz.y + u32(clamp(y@, 0, i32(isz.y) - 1))) * isz.z;
+let row_@ = plane_@ + (z@_c * isz.y + u32(clamp(y@, 0, i32(isz.y) - 1))) * isz.z;
+"""
+BASES = """
+let base_@ = conv.x_offset + (n@ * conv.in_channels + c_first) * in_vol;
+"""
+PLANES = """
+let plane_@ = base_@ + ci * in_vol;
 """
 XLOOP = """
 let x@ = x@0 + i32(kx * dl.z);
@@ -249,7 +263,8 @@ def fill(t, parts):
 
 HEADER = HEADER.replace("POS", str(POS)).replace("FMAS", str(4 * POS)).replace("TILE", str(8 * POS))
 HEADER = HEADER.replace(" G ", f" {G} ")
-src = HEADER + fill(CONV, {"SETUP": per_position(SETUP, 4), "ZLOOP": per_position(ZLOOP, 12),
+src = HEADER + fill(CONV, {"SETUP": per_position(SETUP, 4), "BASES": per_position(BASES, 4),
+                           "PLANES": per_position(PLANES, 8), "ZLOOP": per_position(ZLOOP, 12),
                            "YLOOP": per_position(YLOOP, 16), "XLOOP": per_position(XLOOP, 20),
                            "ACC": acc_decl, "FMA20": fma(20), "STORE": store})
 src += fill(TRANSPOSE, {"SETUP_T": per_position(SETUP_T, 4), "ZLOOP_T": per_position(ZLOOP_T, 12),

@@ -9,6 +9,9 @@
 
 // requires: convolution.wgsl
 
+// convolution_shared: subgroups of a workgroup along channels (1, 2, 4 or 8).
+override SG_CHANNELS: u32 = 1u;
+
 fn store_column(acc: vec4<f32>, n: u32, co: u32, pos: u32, count: u32, valid: bool) {
     if (!valid || pos >= count) {
         return;
@@ -52,6 +55,8 @@ fn convolution_shared(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgr
                       @builtin(subgroup_invocation_id) lane: u32, @builtin(subgroup_id) sg: u32) {
     // Positions run over the whole batch (n · count + position), so small planes (7 × 7 at
     // a ResNet's last stage) still fill the tile.
+    // SG_CHANNELS of the 8 subgroups stack along channels, the rest along positions: few
+    // positions (B = 1 at 7 × 7) take 4 or 8, so the tile is not mostly empty.
     let wg = wid.x + wid.y * nwg.x;
     let pos_block = wg % conv.pos_blocks;
     let co_block = min(wg / conv.pos_blocks, conv.co_blocks - 1u);
@@ -59,7 +64,8 @@ fn convolution_shared(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgr
     let isz = conv.in_size;
     let count = os.x * os.y * os.z;
     let total = count * conv.batch;
-    let p0 = pos_block * 256u + sg * 32u;
+    let p0 = pos_block * (256u / SG_CHANNELS) + (sg / SG_CHANNELS) * 32u;
+    let co_base = (co_block * SG_CHANNELS + sg % SG_CHANNELS) * 32u;
     // The positions this lane gathers.
     let fa = min(p0 + 0u + lane, total - 1u);
     let pa = fa % count;
@@ -87,8 +93,8 @@ fn convolution_shared(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgr
     let xd0 = i32((pd % os.z) * conv.stride.z) - i32(conv.padding.z);
     let cg = conv.in_channels / conv.groups;
     let og = conv.out_channels / conv.groups;
-    let co = co_block * 32u + lane * 4u;
-    let c_first = ((co_block * 32u) / og) * cg;
+    let co = co_base + lane * 4u;
+    let c_first = (min(co_base, conv.out_channels - 1u) / og) * cg;
     let kd = conv.kernel;
     let dl = conv.dilation;
     let kvol = kd.x * kd.y * kd.z;

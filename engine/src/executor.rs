@@ -793,7 +793,22 @@ fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Vec<DispatchSpec> {
             } else {
                 [16, 8, 4, 1].into_iter().find(|b| out_group % b == 0).unwrap_or(1)
             };
-            let co_blocks = geo.out_channels.div_ceil(co_block);
+            let folded = shared && !*transpose;
+            let flat_positions = geo.out_size.iter().product::<usize>() * geo.batch;
+            // Subgroups along channels: the layout that pads the (positions × channels) tile least.
+            let sg_channels = if folded {
+                [1usize, 2, 4, 8]
+                    .into_iter()
+                    .min_by_key(|&c| {
+                        let p = flat_positions.div_ceil(CONV_SHARED_POSITIONS / c) * (CONV_SHARED_POSITIONS / c);
+                        let o = geo.out_channels.div_ceil(32 * c) * 32 * c;
+                        (p * o, c)
+                    })
+                    .unwrap_or(1)
+            } else {
+                1
+            };
+            let co_blocks = geo.out_channels.div_ceil(co_block * sg_channels);
             let (phases, phase_size) = if *transpose {
                 let ps: Vec<usize> = (0..3).map(|a| geo.out_size[a].div_ceil(geo.stride[a])).collect();
                 (geo.stride.iter().product::<usize>(), [ps[0], ps[1], ps[2]])
@@ -802,9 +817,8 @@ fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Vec<DispatchSpec> {
             };
             let positions: usize = phase_size.iter().product();
             // The subgroup convolution folds the batch into its position axis.
-            let folded = shared && !*transpose;
             let pos_blocks = if folded {
-                (positions * geo.batch).div_ceil(CONV_SHARED_POSITIONS)
+                (positions * geo.batch).div_ceil(CONV_SHARED_POSITIONS / sg_channels)
             } else {
                 positions.div_ceil(if shared { CONV_SHARED_POSITIONS } else { 64 })
             };
@@ -841,10 +855,10 @@ fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Vec<DispatchSpec> {
                 (true, true) => KernelId::ConvTransposeShared,
             };
             let key = KernelKey::new(kernel).with("ACT", *relu as u32);
-            let key = if shared {
-                key
-            } else {
-                key.with("CO_BLOCK", co_block as u32)
+            let key = match (shared, folded) {
+                (false, _) => key.with("CO_BLOCK", co_block as u32),
+                (true, true) => key.with("SG_CHANNELS", sg_channels as u32),
+                (true, false) => key,
             };
             vec![DispatchSpec {
                 key,

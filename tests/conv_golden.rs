@@ -2,11 +2,12 @@
 //! conv3d (strides, per-axis padding, dilation, groups, depthwise, fused ReLU, tail channel
 //! blocks), transposed convolutions (k4 s2 p1, k2f s f p f/2 for f = 4, 8, groups with output
 //! padding), max/avg pooling, global average pooling, squeeze-excitation, bilinear upsampling
-//! (both corner conventions) and batch norm. Tolerance: relative L2 below 1e-4 on each.
+//! (both corner conventions) and batch norm, each through the subgroup kernels (8-lane
+//! devices) and the portable ones. Tolerance: relative L2 below 1e-4 on each.
 
 mod common;
 
-use posefuse::engine::{Activation, CompiledGraph, ConvOptions, Graph, Value, Weights};
+use posefuse::engine::{Activation, CompileOptions, CompiledGraph, ConvOptions, Graph, Value, Weights};
 
 fn axes(v: &serde_json::Value, rank: usize, fill: usize) -> [usize; 3] {
     let list: Vec<usize> = match v {
@@ -96,15 +97,23 @@ fn run_case(fx: &Weights, case: &str, p: &serde_json::Value) {
     let (want_shape, want) = fx.f32(&format!("{case}.out")).unwrap();
     assert_eq!(g.shape(y), want_shape.as_slice(), "{case}: shape");
     g.output("y", y).unwrap();
-    let mut c = CompiledGraph::compile(&common::gpu(), &g).unwrap();
-    for (n, d) in &data {
-        c.set_input(n, d).unwrap();
+    // The subgroup kernels (on 8-lane devices) and the portable ones.
+    for portable_kernels in [false, true] {
+        let options = CompileOptions {
+            portable_kernels,
+            ..Default::default()
+        };
+        let mut c = CompiledGraph::compile_with(&common::gpu(), &g, options).unwrap();
+        for (n, d) in &data {
+            c.set_input(n, d).unwrap();
+        }
+        c.run().unwrap();
+        let got = c.read_output("y").unwrap();
+        let (max_abs, rel) = common::errors(&got, &want);
+        let kind = if portable_kernels { "portable" } else { "default" };
+        println!("{case} ({kind}): max abs {max_abs:.3e}, rel L2 {rel:.3e}");
+        common::assert_close(&format!("{case} ({kind})"), &got, &want, common::REL_L2_TOL);
     }
-    c.run().unwrap();
-    let got = c.read_output("y").unwrap();
-    let (max_abs, rel) = common::errors(&got, &want);
-    println!("{case}: max abs {max_abs:.3e}, rel L2 {rel:.3e}");
-    common::assert_close(case, &got, &want, common::REL_L2_TOL);
 }
 
 #[test]

@@ -230,9 +230,14 @@ pub struct CompiledGraph {
     in_flight: Arc<()>,
 }
 
-/// Output positions per workgroup of convolution_subgroups.wgsl (8 subgroups × 8 lanes × the
-/// positions each lane gathers, tools/shadergen/convolution.py).
+/// The tiles of convolution_subgroups.wgsl (tools/shadergen/convolution.py): output positions
+/// per workgroup (8 subgroups × 8 lanes × the positions each lane gathers) and output channels
+/// per subgroup (8 lanes × the channels each lane owns), for `convolution_shared` and
+/// `conv_transpose_shared`.
 const CONV_SHARED_POSITIONS: usize = 256;
+const CONV_SHARED_CHANNELS: usize = 32;
+const CONV_TRANSPOSE_SHARED_POSITIONS: usize = 256;
+const CONV_TRANSPOSE_SHARED_CHANNELS: usize = 32;
 
 fn groups_for(count: usize, kernel: KernelId) -> u64 {
     count.div_ceil(kernel.workgroup_size() as usize) as u64
@@ -779,10 +784,15 @@ fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Vec<DispatchSpec> {
             let (x, w) = (node.inputs[0], node.inputs[1]);
             let bias = node.inputs.get(2).copied();
             let out_group = geo.out_channels / geo.groups;
-            // The subgroup tile: 32 channels (of one group) × 128 positions per workgroup.
-            let shared = caps.subgroups_of_8 && (geo.groups == 1 || out_group.is_multiple_of(32));
+            // The subgroup tiles: channels of one group per subgroup, positions per workgroup.
+            let (tile_channels, tile_positions) = if *transpose {
+                (CONV_TRANSPOSE_SHARED_CHANNELS, CONV_TRANSPOSE_SHARED_POSITIONS)
+            } else {
+                (CONV_SHARED_CHANNELS, CONV_SHARED_POSITIONS)
+            };
+            let shared = caps.subgroups_of_8 && (geo.groups == 1 || out_group.is_multiple_of(tile_channels));
             let co_block = if shared {
-                32
+                tile_channels
             } else if geo.groups == 1 {
                 match geo.out_channels {
                     16.. => 16,
@@ -800,8 +810,8 @@ fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Vec<DispatchSpec> {
                 [1usize, 2, 4, 8]
                     .into_iter()
                     .min_by_key(|&c| {
-                        let p = flat_positions.div_ceil(CONV_SHARED_POSITIONS / c) * (CONV_SHARED_POSITIONS / c);
-                        let o = geo.out_channels.div_ceil(32 * c) * 32 * c;
+                        let p = flat_positions.div_ceil(tile_positions / c) * (tile_positions / c);
+                        let o = geo.out_channels.div_ceil(tile_channels * c) * tile_channels * c;
                         (p * o, c)
                     })
                     .unwrap_or(1)
@@ -818,9 +828,9 @@ fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Vec<DispatchSpec> {
             let positions: usize = phase_size.iter().product();
             // The subgroup convolution folds the batch into its position axis.
             let pos_blocks = if folded {
-                (positions * geo.batch).div_ceil(CONV_SHARED_POSITIONS / sg_channels)
+                (positions * geo.batch).div_ceil(tile_positions / sg_channels)
             } else {
-                positions.div_ceil(if shared { CONV_SHARED_POSITIONS } else { 64 })
+                positions.div_ceil(if shared { tile_positions } else { 64 })
             };
             let vec4 = |p: Params, v: [usize; 3]| p.u(v[0]).u(v[1]).u(v[2]).u(0);
             let mut params = Params::default()

@@ -1,4 +1,6 @@
-# Generates shaders/convolution_subgroups.wgsl (the chosen variant: python3 tools/shadergen/convolution.py shaders 4).
+# Generates shaders/convolution_subgroups.wgsl (the chosen variant: python3 tools/shadergen/convolution.py shaders 4 4 4).
+# Arguments: output folder, G of conv_transpose_shared, then G and channels per lane (4 or 8) of
+# convolution_shared; CONV_SHARED_* / CONV_TRANSPOSE_SHARED_* in engine/src/executor.rs must match.
 # The subgroup-of-8 convolution tile: 4 output channels per lane (one vec4 accumulator per
 # position), 8 G positions per subgroup shared by broadcast (G gathered per lane; G = 4 measured
 # fastest on lavapipe, against 1, 2, 3, 6 and 8: benches/RESULTS.md).
@@ -9,6 +11,32 @@ G = int(sys.argv[2]) if len(sys.argv) > 2 else 4  # positions each lane gathers 
 POS = 8 * G  # positions per subgroup
 L = "abcdefgh"[:G]
 acc_decl = "\n".join(f"    var acc{j} = vec4<f32>(0.0);" for j in range(POS))
+
+
+# The convolution's own tile: GC positions gathered per lane, RC output channels per lane.
+GC = int(sys.argv[3]) if len(sys.argv) > 3 else G
+RC = int(sys.argv[4]) if len(sys.argv) > 4 else 4
+POSC = 8 * GC
+LC = "abcdefgh"[:GC]
+acc_decl_c = "\n".join(f"    var acc{j}_{r} = vec4<f32>(0.0);" for j in range(POSC) for r in range(RC // 4))
+wdecl_c = "\n".join(f"    let wa{i} = conv.w_offset + min(co + {i}u, last) * ws;" for i in range(RC))
+wload_c = "\n".join(
+    f"                    let w_{r} = vec4(weight[wa{4 * r} + k], weight[wa{4 * r + 1} + k], weight[wa{4 * r + 2} + k], weight[wa{4 * r + 3} + k]);"
+    for r in range(RC // 4))
+
+
+def fma_c(indent):
+    pad = " " * indent
+    out = []
+    for g in range(GC):
+        for j in range(8):
+            out.append(f"{pad}let b{8 * g + j} = subgroupBroadcast(v{LC[g]}, {j}u);")
+            out += [f"{pad}acc{8 * g + j}_{r} += w_{r} * b{8 * g + j};" for r in range(RC // 4)]
+    return "\n".join(out)
+
+
+store_c = "\n".join(f"    store_flat(acc{j}_{r}, co + {4 * r}u, p0 + {j}u, count, total);"
+                     for j in range(POSC) for r in range(RC // 4))
 
 
 def fma(indent):
@@ -96,26 +124,23 @@ fn convolution_shared(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgr
     let isz = conv.in_size;
     let count = os.x * os.y * os.z;
     let total = count * conv.batch;
-    let p0 = pos_block * (TILEu / SG_CHANNELS) + (sg / SG_CHANNELS) * POSu;
-    let co_base = (co_block * SG_CHANNELS + sg % SG_CHANNELS) * 32u;
+    let p0 = pos_block * (%TILE% / SG_CHANNELS) + (sg / SG_CHANNELS) * %POS%;
+    let co_base = (co_block * SG_CHANNELS + sg % SG_CHANNELS) * %CHAN%;
     // The positions this lane gathers.
 SETUP
     let cg = conv.in_channels / conv.groups;
     let og = conv.out_channels / conv.groups;
-    let co = co_base + lane * 4u;
+    let co = co_base + lane * %RC%;
     let c_first = (min(co_base, conv.out_channels - 1u) / og) * cg;
     let kd = conv.kernel;
     let dl = conv.dilation;
     let kvol = kd.x * kd.y * kd.z;
     let ws = cg * kvol;
     let last = conv.out_channels - 1u;
-    let w0 = conv.w_offset + min(co, last) * ws;
-    let w1 = conv.w_offset + min(co + 1u, last) * ws;
-    let w2 = conv.w_offset + min(co + 2u, last) * ws;
-    let w3 = conv.w_offset + min(co + 3u, last) * ws;
+WDECL
     let in_vol = isz.x * isz.y * isz.z;
 BASES
-ACC
+ACC_C
     for (var ci = 0u; ci < cg; ci++) {
 PLANES
         let wk = ci * kvol;
@@ -127,13 +152,13 @@ YLOOP
                 for (var kx = 0u; kx < kd.z; kx++) {
 XLOOP
                     let k = k_row + kx;
-                    let w = vec4(weight[w0 + k], weight[w1 + k], weight[w2 + k], weight[w3 + k]);
-FMA20
+WLOAD
+FMA_C
                 }
             }
         }
     }
-STORE
+STORE_C
 }
 """
 
@@ -269,10 +294,20 @@ def fill(t, parts):
 
 HEADER = HEADER.replace("POS", str(POS)).replace("FMAS", str(4 * POS)).replace("TILE", str(8 * POS))
 HEADER = HEADER.replace(" G ", f" {G} ")
-src = HEADER + fill(CONV, {"SETUP": per_position(SETUP, 4), "BASES": per_position(BASES, 4),
-                           "PLANES": per_position(PLANES, 8), "ZLOOP": per_position(ZLOOP, 12),
-                           "YLOOP": per_position(YLOOP, 16), "XLOOP": per_position(XLOOP, 20),
-                           "ACC": acc_decl, "FMA20": fma(20), "STORE": store})
+def per_position_c(template, indent):
+    pad = " " * indent
+    return "\n".join(pad + line.replace("@", c).replace("#", str(8 * g))
+                     for g, c in enumerate(LC) for line in template.strip("\n").split("\n"))
+
+
+conv_src = fill(CONV, {"SETUP": per_position_c(SETUP, 4), "BASES": per_position_c(BASES, 4),
+                       "PLANES": per_position_c(PLANES, 8), "ZLOOP": per_position_c(ZLOOP, 12),
+                       "YLOOP": per_position_c(YLOOP, 16), "XLOOP": per_position_c(XLOOP, 20),
+                       "WDECL": wdecl_c, "WLOAD": wload_c, "ACC_C": acc_decl_c, "FMA_C": fma_c(20),
+                       "STORE_C": store_c})
+conv_src = conv_src.replace("%TILE%", f"{8 * POSC}u").replace("%POS%", f"{POSC}u").replace("%CHAN%", f"{8 * RC}u")
+conv_src = conv_src.replace("%RC%", f"{RC}u")
+src = HEADER + conv_src
 src += fill(TRANSPOSE, {"SETUP_T": per_position(SETUP_T, 4), "ZLOOP_T": per_position(ZLOOP_T, 12),
                         "YLOOP_T": per_position(YLOOP_T, 16), "XLOOP_T": per_position(XLOOP_T, 20),
                         "ACC": acc_decl, "FMA20": fma(20), "STORE_T": store_t})

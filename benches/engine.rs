@@ -870,6 +870,35 @@ fn lifnet_prepare(gpu: &Gpu, size: &str, batch: usize) -> ModelRun {
     }
 }
 
+/// The median wall time of a model run as one summary line (GFLOPS, share of the FMA ceiling):
+/// criterion's samples for runs under 5 s, MANUAL_RUNS timed by hand above (one run with
+/// `--test`). `id` is `group/config`.
+fn time_model(c: &mut Criterion, cli: &Cli, id: &str, run: &mut ModelRun, ceiling: Option<f64>) -> String {
+    let first = time_once(&mut || run.run());
+    let t = if first < 5.0 {
+        let (group_name, tag) = id.split_once('/').unwrap_or((id, id));
+        let mut group = c.benchmark_group(group_name);
+        configure(&mut group, measurement_for(first, Duration::from_secs(1)));
+        group.throughput(Throughput::Elements(run.flops as u64));
+        let record = bench_recorded(&mut group, tag, || run.run());
+        group.finish();
+        sample_median(&record)
+    } else if cli.mode == Mode::Test {
+        first
+    } else {
+        median(
+            &(0..MANUAL_RUNS)
+                .map(|_| time_once(&mut || run.run()))
+                .collect::<Vec<_>>(),
+        )
+    };
+    let gflops = run.flops / t / 1e9;
+    let share = ceiling.map_or(String::new(), |c| {
+        format!(", {:.1}% of the FMA ceiling", 100.0 * gflops / c)
+    });
+    format!("{id}: median {:.1} ms ({gflops:.2} GFLOPS{share})", ms(t))
+}
+
 fn bench_lifnet(c: &mut Criterion, cli: &Cli, gpu: &Gpu, ceiling: Option<f64>) {
     let mut summary = Vec::new();
     for &(tag, size) in LIFNET_SIZES {
@@ -879,29 +908,7 @@ fn bench_lifnet(c: &mut Criterion, cli: &Cli, gpu: &Gpu, ceiling: Option<f64>) {
                 continue;
             }
             let mut run = lifnet_prepare(gpu, size, batch);
-            let first = time_once(&mut || run.run());
-            // Runs of many seconds (ViT-H, batch 8) are timed by hand, as the ViT batch-8 ones.
-            let t = if first < 5.0 {
-                let mut group = c.benchmark_group("lifnet");
-                configure(&mut group, measurement_for(first, Duration::from_secs(1)));
-                group.throughput(Throughput::Elements(run.flops as u64));
-                let record = bench_recorded(&mut group, &format!("{tag}_b{batch}"), || run.run());
-                group.finish();
-                sample_median(&record)
-            } else if cli.mode == Mode::Test {
-                first
-            } else {
-                median(
-                    &(0..MANUAL_RUNS)
-                        .map(|_| time_once(&mut || run.run()))
-                        .collect::<Vec<_>>(),
-                )
-            };
-            let gflops = run.flops / t / 1e9;
-            let share = ceiling.map_or(String::new(), |c| {
-                format!(", {:.1}% of the FMA ceiling", 100.0 * gflops / c)
-            });
-            summary.push(format!("{id}: median {:.1} ms ({gflops:.2} GFLOPS{share})", ms(t)));
+            summary.push(time_model(c, cli, &id, &mut run, ceiling));
             // GPU time per stage (first scope component) of the last run.
             let timings = run.c.timings();
             if let Err(e) = &timings {
@@ -1032,29 +1039,7 @@ fn bench_convolutions(c: &mut Criterion, cli: &Cli, gpu: &Gpu, ceiling: Option<f
             read: if model == "resnet18" { "logits" } else { "scoremaps" },
             flops,
         };
-        let first = time_once(&mut || run.run());
-        let t = if first < 5.0 {
-            let (group_name, tag) = id.split_once('/').unwrap();
-            let mut group = c.benchmark_group(group_name);
-            configure(&mut group, measurement_for(first, Duration::from_secs(1)));
-            group.throughput(Throughput::Elements(run.flops as u64));
-            let record = bench_recorded(&mut group, tag, || run.run());
-            group.finish();
-            sample_median(&record)
-        } else if cli.mode == Mode::Test {
-            first
-        } else {
-            median(
-                &(0..MANUAL_RUNS)
-                    .map(|_| time_once(&mut || run.run()))
-                    .collect::<Vec<_>>(),
-            )
-        };
-        let gflops = run.flops / t / 1e9;
-        let share = ceiling.map_or(String::new(), |c| {
-            format!(", {:.1}% of the FMA ceiling", 100.0 * gflops / c)
-        });
-        summary.push(format!("{id}: median {:.1} ms ({gflops:.2} GFLOPS{share})", ms(t)));
+        summary.push(time_model(c, cli, id, &mut run, ceiling));
         summary.push(format!("{id} memory: {}", run.c.report()));
         if let Ok(Some(timings)) = run.c.timings() {
             if model == "voxelposenet-net" {

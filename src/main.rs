@@ -615,7 +615,9 @@ fn pose(a: PoseArgs) -> Result<()> {
     if a.out.is_some() && a.smpl.is_none() {
         return Err("--out writes the SMPL mesh: give the model file with --smpl".into());
     }
-    let modality = config["fusion"]["modality"].as_str().unwrap_or("fusion").to_string();
+    // The modality decides which files are read: parse (and so check) the config first.
+    let parsed = models::lifnet::Config::from_json(&config).map_err(|e| e.to_string())?;
+    let modality = format!("{:?}", parsed.fusion.modality).to_lowercase();
     let frame = if modality != "lidar" {
         let path = a
             .image

@@ -284,13 +284,15 @@ impl PoseEstimator {
             let data = self.model.read_output(&name)?;
             estimate.outputs.insert(name, (shape, data));
         }
-        if let (Some(crop), Some(f), Some(cam)) = (&estimate.crop, estimate.focal_length, estimate.get("pred_cam")) {
+        let frame_size = frame.map(|(fr, _)| [fr.width, fr.height]);
+        if let (Some(crop), Some(f), Some(cam), Some(size)) = (
+            &estimate.crop,
+            estimate.focal_length,
+            estimate.get("pred_cam"),
+            frame_size,
+        ) {
             let cam = [cam[0], cam[1], cam[2]];
-            let (w, h) = match frame {
-                Some((fr, _)) => (fr.width, fr.height),
-                None => unreachable!("an image modality has a frame"),
-            };
-            estimate.camera_translation = Some(crop.camera_translation_in_frame(cam, [w, h], f));
+            estimate.camera_translation = Some(crop.camera_translation_in_frame(cam, size, f));
         }
         Ok(estimate)
     }

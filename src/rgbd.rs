@@ -99,11 +99,10 @@ impl VoxelPoseEstimator {
     /// The pipeline for `config` (the `voxelposenet` runner's JSON) and the network weights.
     pub fn new(gpu: &Gpu, config: &serde_json::Value, weights: Weights) -> Result<Self, RgbdError> {
         let cfg = Config::from_json(config)?;
-        // Check the weights now, not at the first found person.
-        let probe = voxelposenet::expected_weights_for(&cfg)?;
+        // Check the weights now (keys and shapes, no data), not at the first found person.
         let mut r = posefuse_engine::WeightReader::new(&weights, "voxelposenet");
-        for (k, s) in &probe {
-            r.read(k, s);
+        for (k, s) in &voxelposenet::expected_weights(&cfg)? {
+            r.check(k, s);
         }
         r.finish().map_err(ModelError::from)?;
         Ok(VoxelPoseEstimator {

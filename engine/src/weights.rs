@@ -397,17 +397,7 @@ impl<'a> WeightReader<'a> {
     /// Reads `name` expecting `shape`. On any problem the problem is recorded and `None` is
     /// returned; the model keeps building so that [`WeightReader::finish`] can report all of them.
     pub fn read(&mut self, name: &str, shape: &[usize]) -> Option<Vec<f32>> {
-        self.used.insert(name.to_string());
-        let Some(found) = self.weights.shape(name) else {
-            self.missing.push((name.to_string(), shape.to_vec()));
-            return None;
-        };
-        if found != shape {
-            self.shapes.push(ShapeMismatch {
-                name: name.to_string(),
-                expected: shape.to_vec(),
-                found: found.to_vec(),
-            });
+        if !self.check(name, shape) {
             return None;
         }
         match self.weights.f32(name) {
@@ -417,6 +407,26 @@ impl<'a> WeightReader<'a> {
                 None
             }
         }
+    }
+
+    /// Like [`WeightReader::read`] without decoding the data: records a use, a missing key or
+    /// a shape mismatch, and says whether `name` is there with `shape` (for checking a weights
+    /// file against a model before building it).
+    pub fn check(&mut self, name: &str, shape: &[usize]) -> bool {
+        self.used.insert(name.to_string());
+        let Some(found) = self.weights.shape(name) else {
+            self.missing.push((name.to_string(), shape.to_vec()));
+            return false;
+        };
+        if found != shape {
+            self.shapes.push(ShapeMismatch {
+                name: name.to_string(),
+                expected: shape.to_vec(),
+                found: found.to_vec(),
+            });
+            return false;
+        }
+        true
     }
 
     /// Whether the weights hold `name` (does not count as a use).

@@ -131,15 +131,21 @@ impl Config {
     /// floats (every later tensor is smaller).
     pub fn element_bytes(&self) -> usize {
         let s = self.grid_size;
-        let widest = (1 + self.num_keypoints + self.channels[0]).max(self.channels[0] + self.num_keypoints);
-        widest * s * s * s * 4
+        (1 + self.num_keypoints + self.channels[0]) * s * s * s * 4
     }
 
     /// The largest S (a multiple of 8) whose volume fits `chunk_bytes`.
     pub fn largest_grid(&self) -> usize {
-        let widest = 1 + self.num_keypoints + self.channels[0];
-        let mut s: usize = 8;
-        while widest * (s + 8).pow(3) * 4 <= self.chunk_bytes {
+        let fits = |grid_size: usize| {
+            Config {
+                grid_size,
+                ..self.clone()
+            }
+            .element_bytes()
+                <= self.chunk_bytes
+        };
+        let mut s = 8;
+        while fits(s + 8) {
             s += 8;
         }
         s
@@ -356,11 +362,7 @@ pub(crate) fn volume_shape(cfg: &Config, inputs: &HashMap<String, Vec<usize>>) -
 }
 
 /// Every parameter the network reads for `cfg`, with its shape.
-pub fn expected_weights_for(cfg: &Config) -> Result<Vec<(String, Vec<usize>)>, ModelError> {
-    expected_weights(cfg)
-}
-
-pub(crate) fn expected_weights(cfg: &Config) -> Result<Vec<(String, Vec<usize>)>, ModelError> {
+pub fn expected_weights(cfg: &Config) -> Result<Vec<(String, Vec<usize>)>, ModelError> {
     let empty = Weights::from_f32(Vec::new())?;
     let mut g = Graph::new();
     let mut r = WeightReader::new(&empty, "voxelposenet");

@@ -3,6 +3,9 @@
 // out[r] = Σ_j softmax_j(scale · q_r·k_j + mask[r, j]) v_j for every query row r.
 // One invocation per query row; the 64 rows of a workgroup share (batch, head), so every
 // key and value load is the same address across the workgroup.
+// A dispatch covers keys [key_begin, key_end): long key sequences take several dispatches
+// (an invocation's loop iterations are bounded; engine/src/bounds.rs), which carry the
+// running maximum and sum in `state` and the unnormalised accumulator in `out`.
 
 struct AttentionParams {
     rows: u32,          // batch·heads·Nq
@@ -24,8 +27,11 @@ struct AttentionParams {
     mask_stride1: u32,
     mask_stride2: u32,
     mask_stride_col: u32,
-    _pad0: u32,
-    _pad1: u32,
+    key_begin: u32,
+    key_end: u32,
+    // Bit 0: the first dispatch of the row (no carried state); bit 1: the last (normalise).
+    stage_flags: u32,
+    state_offset: u32,
 }
 
 // Head dims up to 4 * MAX_VEC = 256.
@@ -38,6 +44,7 @@ const KEY_BLOCK: u32 = 4u;
 @group(0) @binding(3) var<storage, read> v: array<f32>;
 @group(0) @binding(4) var<storage, read> mask: array<f32>;
 @group(0) @binding(5) var<storage, read_write> out: array<f32>;
+@group(0) @binding(6) var<storage, read_write> state: array<f32>;
 
 fn score(q_row: ptr<function, array<vec4<f32>, 64>>, k_base: u32, d4: u32, tail: u32) -> f32 {
     var s = vec4<f32>(0.0);
@@ -79,10 +86,24 @@ fn flash_attention(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroup
         }
         q_row[i] = x;
     }
+    let first = (params.stage_flags & 1u) != 0u;
+    let last = (params.stage_flags & 2u) != 0u;
+    let o_base = params.out_offset + row * dv;
+    let s_base = params.state_offset + row * 2u;
     var acc: array<vec4<f32>, 64>;
     let dv4 = (dv + 3u) / 4u;
-    for (var i = 0u; i < dv4; i = i + 1u) {
-        acc[i] = vec4<f32>(0.0);
+    var running_max = -3.4028235e38;
+    var denom = 0.0;
+    if (first) {
+        for (var i = 0u; i < dv4; i = i + 1u) {
+            acc[i] = vec4<f32>(0.0);
+        }
+    } else {
+        running_max = state[s_base];
+        denom = state[s_base + 1u];
+        for (var i = 0u; i < dv; i = i + 1u) {
+            acc[i / 4u][i % 4u] = out[o_base + i];
+        }
     }
 
     let i2 = row % params.dim2;
@@ -92,10 +113,8 @@ fn flash_attention(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroup
     let k_head = params.k_offset + bh * params.nk * d;
     let v_head = params.v_offset + bh * params.nk * dv;
 
-    var running_max = -3.4028235e38;
-    var denom = 0.0;
-    for (var j0 = 0u; j0 < params.nk; j0 = j0 + KEY_BLOCK) {
-        let count = min(KEY_BLOCK, params.nk - j0);
+    for (var j0 = params.key_begin; j0 < params.key_end; j0 = j0 + KEY_BLOCK) {
+        let count = min(KEY_BLOCK, params.key_end - j0);
         // Scores of a block of keys, then one rescale of the accumulator per block.
         var s = vec4<f32>(-3.4028235e38);
         for (var j = 0u; j < count; j = j + 1u) {
@@ -131,8 +150,15 @@ fn flash_attention(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroup
             acc[i] = a;
         }
     }
+    if (!last) {
+        state[s_base] = running_max;
+        state[s_base + 1u] = denom;
+        for (var i = 0u; i < dv; i = i + 1u) {
+            out[o_base + i] = acc[i / 4u][i % 4u];
+        }
+        return;
+    }
     let inv = 1.0 / denom;
-    let o_base = params.out_offset + row * dv;
     for (var i = 0u; i < dv; i = i + 1u) {
         out[o_base + i] = acc[i / 4u][i % 4u] * inv;
     }

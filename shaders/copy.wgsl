@@ -1,16 +1,22 @@
 // Strided copy (permute, narrow, expand, concat pieces). Each invocation copies one run of
 // the innermost dimension, so the index arithmetic (integer division, which SIMD CPUs do
-// lane by lane) is paid once per run rather than once per element.
+// lane by lane) is paid once per run rather than once per element. A run longer than
+// `part_len` is split into `parts` invocations (an invocation's loop iterations are bounded;
+// engine/src/bounds.rs).
 
 struct CopyParams {
     shape: array<vec4<u32>, 2>,
     src_strides: array<vec4<u32>, 2>,
     dst_strides: array<vec4<u32>, 2>,
     rank: u32,
-    // Runs: elements / shape[rank - 1].
+    // Invocations: elements / shape[rank - 1] · parts.
     count: u32,
     src_offset: u32,
     dst_offset: u32,
+    part_len: u32,
+    parts: u32,
+    _pad0: u32,
+    _pad1: u32,
 }
 
 @group(0) @binding(0) var<uniform> params: CopyParams;
@@ -29,8 +35,13 @@ fn strided_copy(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) 
         return;
     }
     let last = params.rank - 1u;
-    let run = dim_of(params.shape, last);
     var rem = i;
+    var begin = 0u;
+    if (params.parts > 1u) {
+        begin = (i % params.parts) * params.part_len;
+        rem = i / params.parts;
+    }
+    let end = min(begin + params.part_len, dim_of(params.shape, last));
     var s = params.src_offset;
     var t = params.dst_offset;
     for (var d = i32(last) - 1; d >= 0; d = d - 1) {
@@ -42,7 +53,7 @@ fn strided_copy(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) 
     }
     let ss = dim_of(params.src_strides, last);
     let ts = dim_of(params.dst_strides, last);
-    for (var j = 0u; j < run; j = j + 1u) {
+    for (var j = begin; j < end; j = j + 1u) {
         dst[t + j * ts] = src[s + j * ss];
     }
 }

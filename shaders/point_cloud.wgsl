@@ -11,7 +11,12 @@ struct SampleParams {
     points_offset: u32,
     out_offset: u32,
     scratch_offset: u32,
-    _pad: u32,
+    // This dispatch's sampling steps [step_begin, step_end); step 1 starts the cloud.
+    step_begin: u32,
+    step_end: u32,
+    _pad0: u32,
+    _pad1: u32,
+    _pad2: u32,
 }
 
 // Invocations per workgroup (≤ 256): small clouds use fewer, so each of the npoint steps
@@ -35,8 +40,10 @@ fn squared_distance(ax: f32, ay: f32, az: f32, bx: f32, by: f32, bz: f32) -> f32
     return (dx * dx + dy * dy) + dz * dz;
 }
 
-// One workgroup per batch element walks all npoint steps, so the running minimum distances
-// never leave the workgroup (or its scratch row) and there is one dispatch in total.
+// One workgroup per batch element walks the steps, so the running minimum distances never
+// leave the workgroup (or its scratch row). A dispatch runs steps [step_begin, step_end):
+// large clouds take several dispatches (an invocation's loop iterations are bounded;
+// engine/src/bounds.rs), each resuming from the scratch row and the last index written.
 @compute @workgroup_size(WG)
 fn farthest_point_sample(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                          @builtin(local_invocation_index) lid: u32) {
@@ -49,19 +56,23 @@ fn farthest_point_sample(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_wor
     let scratch_base = sample_params.scratch_offset + b * n;
     let out_base = sample_params.out_offset + b * sample_params.npoint;
     let resident = sample_params.resident == 1u;
-    let far = bitcast<f32>(0x7f800000u);
-    for (var i = lid; i < n; i = i + WG) {
-        if (resident) {
-            resident_distance[i] = far;
-        } else {
-            sample_scratch[scratch_base + i] = far;
-        }
-    }
-    if (lid == 0u) {
-        sample_out[out_base] = 0;
-    }
     var last = 0u;
-    for (var j = 1u; j < sample_params.npoint; j = j + 1u) {
+    if (sample_params.step_begin == 1u) {
+        let far = bitcast<f32>(0x7f800000u);
+        for (var i = lid; i < n; i = i + WG) {
+            if (resident) {
+                resident_distance[i] = far;
+            } else {
+                sample_scratch[scratch_base + i] = far;
+            }
+        }
+        if (lid == 0u) {
+            sample_out[out_base] = 0;
+        }
+    } else {
+        last = u32(sample_out[out_base + sample_params.step_begin - 1u]);
+    }
+    for (var j = sample_params.step_begin; j < sample_params.step_end; j = j + 1u) {
         let lx = sample_points[base + last * 3u];
         let ly = sample_points[base + last * 3u + 1u];
         let lz = sample_points[base + last * 3u + 2u];
@@ -116,14 +127,23 @@ struct BallQueryParams {
     centroids_offset: u32,
     out_offset: u32,
     radius_squared: f32,
+    // This dispatch scans points [begin, end); `finish` = 1 on the last one, which pads.
+    begin: u32,
+    end: u32,
+    finish: u32,
+    state_offset: u32,
 }
 
 @group(0) @binding(0) var<uniform> ball_params: BallQueryParams;
 @group(0) @binding(1) var<storage, read> ball_points: array<f32>;
 @group(0) @binding(2) var<storage, read> ball_centroids: array<f32>;
 @group(0) @binding(3) var<storage, read_write> ball_out: array<i32>;
+// Hits so far per centroid, carried between the dispatches of a large cloud.
+@group(0) @binding(4) var<storage, read_write> ball_found: array<u32>;
 
 // One invocation per centroid scans the points in index order (the order is the contract).
+// Clouds past one dispatch's loop bound (engine/src/bounds.rs) are scanned in ranges, in
+// order, by successive dispatches.
 @compute @workgroup_size(64)
 fn ball_query(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
               @builtin(local_invocation_index) lid: u32) {
@@ -139,17 +159,24 @@ fn ball_query(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nw
     let cz = ball_centroids[cb + 2u];
     let out_base = ball_params.out_offset + c * ball_params.nsample;
     var found = 0u;
-    var first = 0;
-    for (var i = 0u; i < ball_params.n && found < ball_params.nsample; i = i + 1u) {
+    if (ball_params.begin > 0u) {
+        found = ball_found[ball_params.state_offset + c];
+    }
+    for (var i = ball_params.begin; i < ball_params.end && found < ball_params.nsample; i = i + 1u) {
         let d = squared_distance(ball_points[base + i * 3u], ball_points[base + i * 3u + 1u],
                                  ball_points[base + i * 3u + 2u], cx, cy, cz);
         if (d < ball_params.radius_squared) {
-            if (found == 0u) {
-                first = i32(i);
-            }
             ball_out[out_base + found] = i32(i);
             found = found + 1u;
         }
+    }
+    if (ball_params.finish == 0u) {
+        ball_found[ball_params.state_offset + c] = found;
+        return;
+    }
+    var first = 0;
+    if (found > 0u) {
+        first = ball_out[out_base];
     }
     for (var k = found; k < ball_params.nsample; k = k + 1u) {
         ball_out[out_base + k] = first;

@@ -69,10 +69,15 @@ fn voxel_index(p: f32, root: f32) -> i32 {
 // Per person: [found, root depth, root x, y, z]. The root is the first candidate joint with
 // confidence ≥ root_threshold; its depth that of the nearest pixel with a valid depth within
 // `radius` (Euclidean, around the rounded 2-D location; ties go to the first in row-major
-// order).
-@compute @workgroup_size(64)
-fn root_depth(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let p = gid.x;
+// order). One workgroup per person: the window, clamped to the image, is shared among the
+// lanes (an invocation's loop iterations are bounded; engine/src/bounds.rs), whose nearest
+// pixels are then reduced as (squared distance, row-major index) pairs.
+var<workgroup> root_d2: array<u32, 256>;
+
+@compute @workgroup_size(256)
+fn root_depth(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+              @builtin(local_invocation_index) lid: u32) {
+    let p = wid.x + wid.y * nwg.x;
     if (p >= rgbd.people) {
         return;
     }
@@ -84,37 +89,66 @@ fn root_depth(@builtin(global_invocation_id) gid: vec3<u32>) {
         }
     }
     let out = rgbd.out_offset + p * 5u;
-    result[out] = 0.0;
-    result[out + 1u] = 0.0;
-    result[out + 2u] = 0.0;
-    result[out + 3u] = 0.0;
-    result[out + 4u] = 0.0;
+    // Uniform across the workgroup (one person), so the barriers below are in uniform control.
     if (root == 0xffffffffu) {
+        if (lid == 0u) {
+            for (var i = 0u; i < 5u; i++) {
+                result[out + i] = 0.0;
+            }
+        }
         return;
     }
     let kp = keypoint(p, root);
-    let cu = i32(floor(kp.x + 0.5));
-    let cv = i32(floor(kp.y + 0.5));
-    let r = i32(rgbd.radius);
-    var best = r * r + 1;
-    var d_root = 0.0;
-    for (var dy = -r; dy <= r; dy++) {
-        for (var dx = -r; dx <= r; dx++) {
-            let x = cu + dx;
-            let y = cv + dy;
-            let d2 = dx * dx + dy * dy;
-            if (d2 < best && x >= 0 && y >= 0 && x < i32(rgbd.width) && y < i32(rgbd.height)) {
-                let d = depth[rgbd.depth_offset + u32(y) * rgbd.width + u32(x)];
-                if (valid_depth(d)) {
-                    best = d2;
-                    d_root = d;
-                }
-            }
+    // The window in pixels, clamped to the image (coordinates far outside give an empty one).
+    let r = f32(rgbd.radius);
+    let cu = floor(kp.x + 0.5);
+    let cv = floor(kp.y + 0.5);
+    let x0 = u32(clamp(cu - r, 0.0, f32(rgbd.width)));
+    let x1 = u32(clamp(cu + r + 1.0, 0.0, f32(rgbd.width)));
+    let y0 = u32(clamp(cv - r, 0.0, f32(rgbd.height)));
+    let y1 = u32(clamp(cv + r + 1.0, 0.0, f32(rgbd.height)));
+    let ww = x1 - x0;
+    let area = ww * (y1 - y0);
+    // A non-empty window has |cu| ≤ width + radius (< 2^24), so the offsets are exact.
+    let r2 = rgbd.radius * rgbd.radius;
+    var best = 0xffffffffu;
+    var best_at = 0xffffffffu;
+    for (var t = lid; t < area; t += 256u) {
+        let x = x0 + t % ww;
+        let y = y0 + t / ww;
+        let dx = u32(abs(f32(x) - cu));
+        let dy = u32(abs(f32(y) - cv));
+        let d2 = dx * dx + dy * dy;
+        let at = y * rgbd.width + x;
+        if (d2 <= r2 && d2 < best && valid_depth(depth[rgbd.depth_offset + at])) {
+            best = d2;
+            best_at = at;
         }
     }
-    if (best > r * r) {
+    root_d2[lid] = best;
+    best_index[lid] = best_at;
+    workgroupBarrier();
+    for (var half = 128u; half > 0u; half >>= 1u) {
+        if (lid < half) {
+            let od = root_d2[lid + half];
+            let oi = best_index[lid + half];
+            if (od < root_d2[lid] || (od == root_d2[lid] && oi < best_index[lid])) {
+                root_d2[lid] = od;
+                best_index[lid] = oi;
+            }
+        }
+        workgroupBarrier();
+    }
+    if (lid != 0u) {
         return;
     }
+    if (best_index[0] == 0xffffffffu) {
+        for (var i = 0u; i < 5u; i++) {
+            result[out + i] = 0.0;
+        }
+        return;
+    }
+    let d_root = depth[rgbd.depth_offset + best_index[0]];
     let b = back_project(kp.x, kp.y, d_root);
     result[out] = 1.0;
     result[out + 1u] = d_root;

@@ -313,7 +313,7 @@ impl PoseEstimator {
                 found: format!("{} at index {i}", frame.rgb[i]),
             });
         }
-        let radius = crop.blur_radius();
+        let radius = crop.frame_blur_radius(frame.height, frame.width);
         let key = (frame.height, frame.width, radius);
         if !self.crops.contains_key(&key) {
             let graph = crop_graph(frame.height, frame.width, radius)?;

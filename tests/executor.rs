@@ -283,10 +283,13 @@ fn long_sequences_switch_to_the_fused_attention_kernel() {
     };
     // 8 heads x 4096 x 4096 scores = 512 MiB: beyond one binding on most devices.
     let auto = build(posefuse::engine::AttentionKernel::Auto).unwrap();
-    assert_eq!(auto.report().dispatches, 1);
+    // One dispatch per range of keys the loop bound allows (bounds.rs).
+    let per_dispatch = posefuse::engine::bounds::flash_keys_per_dispatch(64, 64);
+    assert_eq!(auto.report().dispatches, 4096usize.div_ceil(per_dispatch));
+    // Only the (max, sum) carried per query row: O(N), never the O(N²) scores.
     assert_eq!(
         auto.report().peak_intermediate_bytes,
-        0,
+        8 * 4096 * 2 * 4,
         "the fused kernel must not materialise scores"
     );
     if gpu.limits().max_storage_buffer_binding_size < 512 << 20 {

@@ -92,6 +92,7 @@ pub struct Gpu {
     summary: Arc<AdapterSummary>,
     pipelines: Arc<Mutex<HashMap<KernelKey, Arc<PipelineEntry>>>>,
     dummy: wgpu::Buffer,
+    dummy_writable: wgpu::Buffer,
 }
 
 impl std::fmt::Debug for Gpu {
@@ -205,18 +206,25 @@ impl Gpu {
 
     fn build(device: Arc<wgpu::Device>, queue: Arc<wgpu::Queue>, summary: AdapterSummary) -> Self {
         // Bound in place of absent optional operands (a bias-free matmul, an unmasked softmax).
-        let dummy = device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("posefuse dummy"),
-            size: 16,
-            usage: wgpu::BufferUsages::STORAGE,
-            mapped_at_creation: false,
-        });
+        // Two of them: one buffer bound both read-only and read-write in one dispatch would be a
+        // usage conflict.
+        let new_dummy = |label| {
+            device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some(label),
+                size: 16,
+                usage: wgpu::BufferUsages::STORAGE,
+                mapped_at_creation: false,
+            })
+        };
+        let dummy = new_dummy("posefuse dummy");
+        let dummy_writable = new_dummy("posefuse dummy (read-write)");
         Self {
             device,
             queue,
             summary: Arc::new(summary),
             pipelines: Arc::default(),
             dummy,
+            dummy_writable,
         }
     }
 
@@ -257,8 +265,14 @@ impl Gpu {
         self.features().contains(wgpu::Features::SUBGROUP) && self.summary.subgroup_size == Some((size, size))
     }
 
-    pub(crate) fn dummy_buffer(&self) -> &wgpu::Buffer {
-        &self.dummy
+    /// The buffer bound in place of an absent operand: one for read-only bindings, another for
+    /// read-write ones (a scratch a single-dispatch variant does not use).
+    pub(crate) fn dummy_buffer(&self, writable: bool) -> &wgpu::Buffer {
+        if writable {
+            &self.dummy_writable
+        } else {
+            &self.dummy
+        }
     }
 
     /// Returns the cached pipeline for `key`, creating it on first use.

@@ -13,9 +13,10 @@
 use std::collections::HashMap;
 use std::sync::Arc;
 
+use crate::bounds::{self, ceil_div, looped, EPILOGUE_TRIPS, MAX_LOOP_TRIPS};
 use crate::device::{DeviceError, Gpu, PipelineEntry};
-use crate::graph::{Graph, MaskLayout, Op, RgbdStage, Rot6dLayout, RotationKind, Value, ValueKind};
-use crate::kernels::{KernelId, KernelKey, Params};
+use crate::graph::{Graph, MaskLayout, Op, ReduceOp, RgbdStage, Rot6dLayout, RotationKind, Value, ValueKind};
+use crate::kernels::{BindingKind, KernelId, KernelKey, Params};
 use crate::tensor::{storage_usages, DType, PendingDownload, Shape, Tensor, TensorError};
 
 /// Errors from compiling or running a graph.
@@ -45,6 +46,29 @@ pub enum ExecError {
         groups: u64,
         /// Per-dimension limit.
         limit: u32,
+    },
+    /// One invocation of a dispatch would run more loop iterations than any adapter is trusted
+    /// with (llvmpipe silently ends loops past 65 535; see [`crate::bounds`]).
+    #[error("node {node} ({kernel}) needs up to {trips} loop iterations per invocation, more than the bound of {limit}; reduce the size that grows it (see the README's kernel bounds)")]
+    LoopBound {
+        /// The node.
+        node: String,
+        /// The kernel's entry point.
+        kernel: &'static str,
+        /// Worst-case iterations of one invocation.
+        trips: u64,
+        /// The bound ([`MAX_LOOP_TRIPS`]).
+        limit: u64,
+    },
+    /// A size or offset of a dispatch does not fit the kernel's 32-bit parameter.
+    #[error("node {node} ({kernel}): the value {value} does not fit a 32-bit kernel parameter")]
+    ParameterOverflow {
+        /// The node.
+        node: String,
+        /// The kernel's entry point.
+        kernel: &'static str,
+        /// The value that does not fit.
+        value: usize,
     },
     /// The graph still holds placeholders for weights that failed to load.
     #[error("graph has {} weights that were not loaded: {}", .0.len(), .0.join(", "))]
@@ -173,6 +197,7 @@ pub struct CompileOptions {
     pub portable_kernels: bool,
 }
 
+#[derive(Clone, Copy)]
 enum Bind {
     Value(Value),
     Dummy,
@@ -183,6 +208,9 @@ struct DispatchSpec {
     params: Params,
     binds: Vec<Bind>,
     groups: u64,
+    /// Worst-case loop iterations of one invocation (bounds.rs), checked against
+    /// [`MAX_LOOP_TRIPS`] before anything is allocated.
+    trips: u64,
 }
 
 struct Dispatch {
@@ -282,6 +310,7 @@ fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Vec<DispatchSpec> {
                 params,
                 binds: vec![Bind::Value(x), Bind::Dummy, Bind::Value(out)],
                 groups: groups_for(numel(out), KernelId::Unary),
+                trips: looped(8, 0),
             }]
         }
         Op::Binary {
@@ -309,6 +338,7 @@ fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Vec<DispatchSpec> {
                 params,
                 binds: vec![Bind::Value(a), Bind::Value(b), Bind::Value(out)],
                 groups: groups_for(numel(out), KernelId::Binary),
+                trips: looped(shape.len() as u64, 0),
             }]
         }
         Op::Matmul {
@@ -390,6 +420,7 @@ fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Vec<DispatchSpec> {
                         Bind::Value(b.value),
                     ],
                     groups: (tiles_n * tiles_m * batch) as u64,
+                    trips: looped((*k / 4) as u64, 0) + looped(3, 0) + EPILOGUE_TRIPS,
                 }
             };
             // A short remainder of rows (M = 193: one row past three full tiles) goes to the
@@ -422,17 +453,22 @@ fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Vec<DispatchSpec> {
             let params = Params::default().u(*rows).u(*len).u(off(x)).u(off(out)).f(*scale);
             let (params, mask_bind) = mask_fields(params, mask, off);
             let binds = vec![Bind::Value(x), mask_bind, Bind::Value(out)];
-            // Many rows: one invocation per row (no barriers); few long rows: a workgroup each.
-            let (kernel, groups) = if *rows >= SOFTMAX_ROWS_PER_INVOCATION_FROM {
-                (KernelId::SoftmaxRows, groups_for(*rows, KernelId::SoftmaxRows))
-            } else {
-                (KernelId::Softmax, *rows as u64)
-            };
+            // Many rows: one invocation per row (no barriers); few or long rows: a workgroup
+            // each (its lanes share the row's three passes).
+            let (kernel, groups, trips) =
+                if *rows >= SOFTMAX_ROWS_PER_INVOCATION_FROM && *len <= bounds::SOFTMAX_ROW_MAX_LEN {
+                    let trips = 3 * looped(*len as u64, 0);
+                    (KernelId::SoftmaxRows, groups_for(*rows, KernelId::SoftmaxRows), trips)
+                } else {
+                    let trips = 3 * looped(ceil_div(*len, 64), 0) + 2 * looped(6, 0);
+                    (KernelId::Softmax, *rows as u64, trips)
+                };
             vec![DispatchSpec {
                 key: KernelKey::new(kernel),
                 params: params.u(0).u(0).u(0),
                 binds,
                 groups,
+                trips,
             }]
         }
         Op::LayerNorm { rows, len, eps, affine } => {
@@ -455,6 +491,7 @@ fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Vec<DispatchSpec> {
                 params,
                 binds: vec![Bind::Value(x), wb, bb, Bind::Value(out)],
                 groups: *rows as u64,
+                trips: 3 * looped(ceil_div(*len, 64), 0) + 2 * looped(6, 0),
             }]
         }
         Op::Copy { pieces } => pieces
@@ -462,20 +499,28 @@ fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Vec<DispatchSpec> {
             .map(|p| {
                 let src = node.inputs[p.input];
                 let count: usize = p.shape.iter().product();
-                let runs = count / p.shape.last().copied().unwrap_or(1).max(1);
+                let run = p.shape.last().copied().unwrap_or(1).max(1);
+                let parts = run.div_ceil(bounds::COPY_RUN);
+                let part_len = run.div_ceil(parts);
+                let invocations = count / run * parts;
                 let params = Params::default()
                     .dims8(&p.shape)
                     .dims8(&p.src_strides)
                     .dims8(&p.dst_strides)
                     .u(p.shape.len())
-                    .u(runs)
+                    .u(invocations)
                     .u(off(src) + p.src_offset)
-                    .u(off(out) + p.dst_offset);
+                    .u(off(out) + p.dst_offset)
+                    .u(part_len)
+                    .u(parts)
+                    .u(0)
+                    .u(0);
                 DispatchSpec {
                     key: KernelKey::new(KernelId::StridedCopy),
                     params,
                     binds: vec![Bind::Value(src), Bind::Value(out)],
-                    groups: groups_for(runs, KernelId::StridedCopy),
+                    groups: groups_for(invocations, KernelId::StridedCopy),
+                    trips: looped(p.shape.len() as u64, 0) + looped(part_len as u64, 0),
                 }
             })
             .collect(),
@@ -501,24 +546,11 @@ fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Vec<DispatchSpec> {
                 params,
                 binds: vec![Bind::Value(x), Bind::Value(idx), Bind::Value(out)],
                 groups: groups_for(count, KernelId::Gather),
+                trips: 0,
             }]
         }
-        Op::Reduce { op, outer, len, inner } => vec![reduce_spec(
-            graph,
-            node_index,
-            elementwise_key(KernelId::Reduce, *op as u32),
-            *outer,
-            *len,
-            *inner,
-        )],
-        Op::Argmax { outer, len, inner } => vec![reduce_spec(
-            graph,
-            node_index,
-            KernelKey::new(KernelId::Argmax),
-            *outer,
-            *len,
-            *inner,
-        )],
+        Op::Reduce { op, outer, len, inner } => reduce_specs(graph, node_index, Some(*op), *outer, *len, *inner),
+        Op::Argmax { outer, len, inner } => reduce_specs(graph, node_index, None, *outer, *len, *inner),
         Op::FlashAttention {
             rows,
             nq,
@@ -529,6 +561,7 @@ fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Vec<DispatchSpec> {
             mask,
         } => {
             let (q, k, v) = (node.inputs[0], node.inputs[1], node.inputs[2]);
+            let state = node.inputs.get(3 + mask.is_some() as usize).copied();
             let params = Params::default()
                 .u(*rows)
                 .u(*nq)
@@ -542,18 +575,33 @@ fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Vec<DispatchSpec> {
                 .f(*scale);
             let (params, mask_bind) = mask_fields(params, mask, off);
             let groups = (rows / nq) * nq.div_ceil(64);
-            vec![DispatchSpec {
-                key: KernelKey::new(KernelId::FlashAttention),
-                params: params.u(0).u(0),
-                binds: vec![
-                    Bind::Value(q),
-                    Bind::Value(k),
-                    Bind::Value(v),
-                    mask_bind,
-                    Bind::Value(out),
-                ],
-                groups: groups as u64,
-            }]
+            // Without a state scratch (short sequences) one dispatch takes every key.
+            let per_dispatch = if state.is_some() {
+                bounds::flash_keys_per_dispatch(*head_dim, *value_dim).max(4)
+            } else {
+                (*nk).max(1)
+            };
+            let passes = nk.div_ceil(per_dispatch).max(1);
+            (0..passes)
+                .map(|p| {
+                    let (begin, end) = (p * per_dispatch, ((p + 1) * per_dispatch).min(*nk));
+                    let flags = (p == 0) as usize | (((p + 1 == passes) as usize) << 1);
+                    DispatchSpec {
+                        key: KernelKey::new(KernelId::FlashAttention),
+                        params: params.clone().u(begin).u(end).u(flags).u(state.map_or(0, off)),
+                        binds: vec![
+                            Bind::Value(q),
+                            Bind::Value(k),
+                            Bind::Value(v),
+                            mask_bind,
+                            Bind::Value(out),
+                            state.map_or(Bind::Dummy, Bind::Value),
+                        ],
+                        groups: groups as u64,
+                        trips: bounds::flash_trips(*head_dim, *value_dim, end - begin),
+                    }
+                })
+                .collect()
         }
         Op::Scratch => Vec::new(),
         Op::FarthestPointSample {
@@ -564,28 +612,45 @@ fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Vec<DispatchSpec> {
         } => {
             let points = node.inputs[0];
             let scratch = node.inputs.get(1).copied();
-            let params = Params::default()
-                .u(*batch)
-                .u(*n)
-                .u(*npoint)
-                .u(*resident as usize)
-                .u(off(points))
-                .u(off(out))
-                .u(scratch.map_or(0, off))
-                .u(0);
-            // Fewer invocations for small clouds: every sampling step ends in a workgroup
-            // reduction whose barriers dominate when each invocation holds few points.
-            let wg = if *n <= FPS_SMALL_CLOUD { 64 } else { 256 };
-            vec![DispatchSpec {
-                key: KernelKey::new(KernelId::FarthestPointSample).with("WG", wg),
-                params,
-                binds: vec![
-                    Bind::Value(points),
-                    scratch.map_or(Bind::Dummy, Bind::Value),
-                    Bind::Value(out),
-                ],
-                groups: *batch as u64,
-            }]
+            // Resident distances live in workgroup memory, so that variant is one dispatch (the
+            // builder chose it only where every step fits); the scratch variant resumes.
+            let steps = npoint.saturating_sub(1);
+            let per_dispatch = if *resident {
+                steps.max(1)
+            } else {
+                bounds::fps_steps_per_dispatch(*n).max(1)
+            };
+            let passes = steps.div_ceil(per_dispatch).max(1);
+            (0..passes)
+                .map(|p| {
+                    let begin = 1 + p * per_dispatch;
+                    let end = (begin + per_dispatch).min(*npoint);
+                    let params = Params::default()
+                        .u(*batch)
+                        .u(*n)
+                        .u(*npoint)
+                        .u(*resident as usize)
+                        .u(off(points))
+                        .u(off(out))
+                        .u(scratch.map_or(0, off))
+                        .u(begin)
+                        .u(end.max(begin))
+                        .u(0)
+                        .u(0)
+                        .u(0);
+                    DispatchSpec {
+                        key: KernelKey::new(KernelId::FarthestPointSample).with("WG", bounds::fps_workgroup(*n)),
+                        params,
+                        binds: vec![
+                            Bind::Value(points),
+                            scratch.map_or(Bind::Dummy, Bind::Value),
+                            Bind::Value(out),
+                        ],
+                        groups: *batch as u64,
+                        trips: bounds::fps_trips(*n, end.saturating_sub(begin)),
+                    }
+                })
+                .collect()
         }
         Op::BallQuery {
             n,
@@ -594,22 +659,45 @@ fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Vec<DispatchSpec> {
             radius_squared,
         } => {
             let (points, centroids) = (node.inputs[0], node.inputs[1]);
+            let found = node.inputs.get(2).copied();
             let count = numel(centroids) / 3;
-            let params = Params::default()
-                .u(*n)
-                .u(*npoint)
-                .u(*nsample)
-                .u(count)
-                .u(off(points))
-                .u(off(centroids))
-                .u(off(out))
-                .f(*radius_squared);
-            vec![DispatchSpec {
-                key: KernelKey::new(KernelId::BallQuery),
-                params,
-                binds: vec![Bind::Value(points), Bind::Value(centroids), Bind::Value(out)],
-                groups: groups_for(count, KernelId::BallQuery),
-            }]
+            let chunk = if found.is_some() {
+                bounds::BALL_QUERY_CHUNK
+            } else {
+                (*n).max(1)
+            };
+            let passes = n.div_ceil(chunk).max(1);
+            (0..passes)
+                .map(|p| {
+                    let (begin, end) = (p * chunk, ((p + 1) * chunk).min(*n));
+                    let finish = p + 1 == passes;
+                    let params = Params::default()
+                        .u(*n)
+                        .u(*npoint)
+                        .u(*nsample)
+                        .u(count)
+                        .u(off(points))
+                        .u(off(centroids))
+                        .u(off(out))
+                        .f(*radius_squared)
+                        .u(begin)
+                        .u(end)
+                        .u(finish as usize)
+                        .u(found.map_or(0, off));
+                    DispatchSpec {
+                        key: KernelKey::new(KernelId::BallQuery),
+                        params,
+                        binds: vec![
+                            Bind::Value(points),
+                            Bind::Value(centroids),
+                            Bind::Value(out),
+                            found.map_or(Bind::Dummy, Bind::Value),
+                        ],
+                        groups: groups_for(count, KernelId::BallQuery),
+                        trips: looped((end - begin) as u64, 0) + if finish { looped(*nsample as u64, 0) } else { 0 },
+                    }
+                })
+                .collect()
         }
         Op::GroupPoints {
             n,
@@ -645,6 +733,7 @@ fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Vec<DispatchSpec> {
                     Bind::Value(out),
                 ],
                 groups: groups_for(count, KernelId::GroupPoints),
+                trips: 0,
             }]
         }
         Op::GroupProjected {
@@ -681,6 +770,7 @@ fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Vec<DispatchSpec> {
                     Bind::Value(out),
                 ],
                 groups: count as u64,
+                trips: looped(*nsample as u64, looped(ceil_div(*channels, 64), 0)),
             }]
         }
         Op::GatherRows { n, rows, channels } => {
@@ -700,6 +790,7 @@ fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Vec<DispatchSpec> {
                 params,
                 binds: vec![Bind::Value(x), Bind::Value(index), Bind::Value(out)],
                 groups: groups_for(count, KernelId::GatherRows),
+                trips: 0,
             }]
         }
         Op::Rotation { kind, count } => {
@@ -716,6 +807,7 @@ fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Vec<DispatchSpec> {
                 params,
                 binds: vec![Bind::Value(x), Bind::Value(out)],
                 groups: groups_for(*count, KernelId::AxisAngleToMatrix),
+                trips: looped(3, looped(3, 0)),
             }]
         }
         Op::RigidTransform { batch, joints, mode } => {
@@ -739,6 +831,7 @@ fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Vec<DispatchSpec> {
                     Bind::Value(out),
                 ],
                 groups: groups_for(batch * joints, KernelId::RigidTransform),
+                trips: looped(*joints as u64, 0) + looped(*joints as u64, looped(*joints as u64, 0) + EPILOGUE_TRIPS),
             }]
         }
         Op::WarpAffine {
@@ -774,6 +867,7 @@ fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Vec<DispatchSpec> {
                     Bind::Value(out),
                 ],
                 groups: groups_for(count, KernelId::WarpAffine),
+                trips: 0,
             }]
         }
         Op::Convolution {
@@ -858,6 +952,13 @@ fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Vec<DispatchSpec> {
                 .u(pos_blocks)
                 .u(phases);
             params = vec4(params, phase_size);
+            // Per input channel of the group, the taps: a transposed convolution's phase visits
+            // every stride-th tap only.
+            let taps = |a: usize| if *transpose { geo.kernel[a].div_ceil(geo.stride[a]) } else { geo.kernel[a] } as u64;
+            let trips = looped(
+                (geo.in_channels / geo.groups.max(1)) as u64,
+                looped(taps(0), looped(taps(1), looped(taps(2), 0))),
+            ) + EPILOGUE_TRIPS;
             let kernel = match (*transpose, shared) {
                 (false, false) => KernelId::Convolution,
                 (true, false) => KernelId::ConvTranspose,
@@ -880,6 +981,7 @@ fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Vec<DispatchSpec> {
                     Bind::Value(out),
                 ],
                 groups: (pos_blocks * phases * co_blocks * if folded { 1 } else { geo.batch }) as u64,
+                trips,
             }]
         }
         Op::Pool { geometry: geo, average } => {
@@ -896,6 +998,10 @@ fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Vec<DispatchSpec> {
                 params,
                 binds: vec![Bind::Value(x), Bind::Value(out)],
                 groups: groups_for(planes * count, KernelId::Pool),
+                trips: looped(
+                    geo.kernel[0] as u64,
+                    looped(geo.kernel[1] as u64, looped(geo.kernel[2] as u64, 0)),
+                ),
             }]
         }
         Op::UpsampleBilinear {
@@ -919,6 +1025,7 @@ fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Vec<DispatchSpec> {
                 params,
                 binds: vec![Bind::Value(x), Bind::Value(out)],
                 groups: groups_for(planes * out_size[0] * out_size[1], KernelId::UpsampleBilinear),
+                trips: 0,
             }]
         }
         Op::Rgbd { spec } => {
@@ -956,19 +1063,22 @@ fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Vec<DispatchSpec> {
                     Bind::Value(out),
                 ]
             };
-            let spec_for = |kernel: KernelId, count: usize, groups: u64| DispatchSpec {
+            let spec_for = |kernel: KernelId, count: usize, groups: u64, trips: u64| DispatchSpec {
                 key: KernelKey::new(kernel),
                 params: params(count),
                 binds: binds(),
                 groups,
+                trips,
             };
             let volume = spec.grid.pow(3);
             match spec.stage {
-                RgbdStage::RootDepth => vec![spec_for(
-                    KernelId::RootDepth,
-                    spec.people,
-                    groups_for(spec.people, KernelId::RootDepth),
-                )],
+                RgbdStage::RootDepth => {
+                    // The search window, clamped to the image, shared by a workgroup's 256 lanes.
+                    let side = 2 * spec.radius + 1;
+                    let area = side.min(spec.width) * side.min(spec.height);
+                    let trips = looped(3, 0) + looped(ceil_div(area, 256), 0) + looped(8, 0) + 2 * looped(5, 0);
+                    vec![spec_for(KernelId::RootDepth, spec.people, spec.people as u64, trips)]
+                }
                 RgbdStage::Voxelize => {
                     let clear = spec.people * volume;
                     let scatter = spec.people * spec.height * spec.width;
@@ -978,22 +1088,26 @@ fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Vec<DispatchSpec> {
                             KernelId::OccupancyClear,
                             clear,
                             groups_for(clear, KernelId::OccupancyClear),
+                            0,
                         ),
                         spec_for(
                             KernelId::OccupancyScatter,
                             scatter,
                             groups_for(scatter, KernelId::OccupancyScatter),
+                            0,
                         ),
                         spec_for(
                             KernelId::KeypointScoremaps,
                             maps,
                             groups_for(maps, KernelId::KeypointScoremaps),
+                            0,
                         ),
                     ]
                 }
                 RgbdStage::Decode => {
                     let rows = spec.people * spec.keypoints;
-                    vec![spec_for(KernelId::DecodeKeypoints, rows, rows as u64)]
+                    let trips = looped(ceil_div(volume, 256), 0) + looped(8, 0);
+                    vec![spec_for(KernelId::DecodeKeypoints, rows, rows as u64, trips)]
                 }
             }
         }
@@ -1009,6 +1123,7 @@ fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Vec<DispatchSpec> {
                 params,
                 binds: vec![Bind::Value(x), Bind::Value(out)],
                 groups: *planes as u64,
+                trips: looped(ceil_div(*plane_len, 256), 0) + looped(8, 0),
             }]
         }
         Op::ExciteScale {
@@ -1038,6 +1153,10 @@ fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Vec<DispatchSpec> {
                 params,
                 binds,
                 groups: (batch * channels) as u64,
+                trips: looped(ceil_div(*hidden, 256), looped(*channels as u64, 0))
+                    + looped((*hidden).min(256) as u64, 0)
+                    + looped(ceil_div(*plane_len, 256), 0)
+                    + EPILOGUE_TRIPS,
             }]
         }
         Op::BlurAxis {
@@ -1063,6 +1182,7 @@ fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Vec<DispatchSpec> {
                 params,
                 binds: vec![Bind::Value(image), Bind::Value(taps), Bind::Value(out)],
                 groups: groups_for(count, KernelId::BlurAxis),
+                trips: looped(2 * *radius as u64 + 1, 0),
             }]
         }
         Op::BlendShapeInput {
@@ -1086,6 +1206,7 @@ fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Vec<DispatchSpec> {
                 params,
                 binds: vec![Bind::Value(bv), Bind::Value(rv), Bind::Value(out)],
                 groups: groups_for(batch * width, KernelId::BlendShapeInput),
+                trips: 0,
             }]
         }
         Op::ApplyBlendedTransforms {
@@ -1115,6 +1236,7 @@ fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Vec<DispatchSpec> {
                     Bind::Value(out),
                 ],
                 groups: (batch * groups_per_batch) as u64,
+                trips: looped(3, 0),
             }]
         }
         Op::Im2col {
@@ -1150,6 +1272,7 @@ fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Vec<DispatchSpec> {
                 params,
                 binds: vec![Bind::Value(x), Bind::Value(out)],
                 groups: groups_for(count, KernelId::Im2col),
+                trips: 0,
             }]
         }
     }
@@ -1175,31 +1298,113 @@ fn mask_fields(params: Params, mask: &Option<MaskLayout>, off: impl Fn(Value) ->
     }
 }
 
-fn reduce_spec(
+/// A reduction (`op`, or argmax for `None`) along `len`: one dispatch, or, where the builder
+/// added chunk scratch, a dispatch over chunks of [`bounds::REDUCE_CHUNK`] and one over them.
+fn reduce_specs(
     graph: &Graph,
     node_index: usize,
-    key: KernelKey,
+    op: Option<ReduceOp>,
     outer: usize,
     len: usize,
     inner: usize,
-) -> DispatchSpec {
+) -> Vec<DispatchSpec> {
     let node = &graph.nodes[node_index];
     let (x, out) = (node.inputs[0], node.output);
-    let count = outer * inner;
-    let params = Params::default()
-        .u(outer)
-        .u(len)
-        .u(inner)
-        .u(count)
-        .u(graph.storage_of(x).1)
-        .u(graph.storage_of(out).1)
-        .u(0)
-        .u(0);
-    DispatchSpec {
-        key,
-        params,
-        binds: vec![Bind::Value(x), Bind::Value(out)],
-        groups: groups_for(count, KernelId::Reduce),
+    let off = |v: Value| graph.storage_of(v).1;
+    let key = |op: Option<ReduceOp>, stage: u32| match op {
+        Some(op) => elementwise_key(KernelId::Reduce, op as u32),
+        None => KernelKey::new(KernelId::Argmax).with("STAGE", stage),
+    };
+    // One pass over `span` elements of `src` in chunks of `chunk`; a mean always divides by the
+    // node's whole length (its chunk pass sums).
+    let pass =
+        |key: KernelKey, src: Value, span: usize, chunk: usize, dst_offset: usize, index_offset: usize, binds| {
+            let chunks = span.div_ceil(chunk).max(1);
+            let count = outer * chunks * inner;
+            let params = Params::default()
+                .u(outer)
+                .u(span)
+                .u(inner)
+                .u(count)
+                .u(off(src))
+                .u(dst_offset)
+                .u(chunk)
+                .u(chunks)
+                .f(len as f32)
+                .u(index_offset)
+                .u(0)
+                .u(0);
+            DispatchSpec {
+                key,
+                params,
+                binds,
+                groups: groups_for(count, KernelId::Reduce),
+                trips: looped(chunk.min(span) as u64, 0),
+            }
+        };
+    let Some(&partial) = node.inputs.get(1) else {
+        let binds = match op {
+            Some(_) => vec![Bind::Value(x), Bind::Value(out)],
+            None => vec![Bind::Value(x), Bind::Dummy, Bind::Value(out), Bind::Dummy],
+        };
+        return vec![pass(key(op, 0), x, len, len.max(1), off(out), off(out), binds)];
+    };
+    let chunk = bounds::REDUCE_CHUNK;
+    let chunks = len.div_ceil(chunk);
+    match op {
+        Some(op) => {
+            // The mean's chunks are sums; the second pass divides by the whole length.
+            let first = if op == ReduceOp::Mean { ReduceOp::Sum } else { op };
+            let second = pass(
+                key(Some(op), 0),
+                partial,
+                chunks,
+                chunks,
+                off(out),
+                0,
+                vec![Bind::Value(partial), Bind::Value(out)],
+            );
+            vec![
+                pass(
+                    key(Some(first), 0),
+                    x,
+                    len,
+                    chunk,
+                    off(partial),
+                    0,
+                    vec![Bind::Value(x), Bind::Value(partial)],
+                ),
+                second,
+            ]
+        }
+        None => {
+            let indices = node.inputs[2];
+            vec![
+                pass(
+                    key(None, 1),
+                    x,
+                    len,
+                    chunk,
+                    off(partial),
+                    off(indices),
+                    vec![Bind::Value(x), Bind::Value(partial), Bind::Value(indices), Bind::Dummy],
+                ),
+                pass(
+                    key(None, 2),
+                    partial,
+                    chunks,
+                    chunks,
+                    off(out),
+                    off(indices),
+                    vec![
+                        Bind::Value(partial),
+                        Bind::Dummy,
+                        Bind::Value(out),
+                        Bind::Value(indices),
+                    ],
+                ),
+            ]
+        }
     }
 }
 
@@ -1209,8 +1414,6 @@ const SOFTMAX_ROWS_PER_INVOCATION_FROM: usize = 512;
 /// Tile of C one matmul workgroup owns (`TILE_M`, `TILE_N` in matmul.wgsl).
 const MATMUL_ROWS: usize = 64;
 const MATMUL_COLS: usize = 96;
-/// Points up to which farthest point sampling runs 64 invocations per cloud instead of 256.
-const FPS_SMALL_CLOUD: usize = 1024;
 /// Rows up to which a (non-batched, transposed-B) product runs one invocation per column.
 const FEW_ROWS: usize = 4;
 /// Rows per workgroup of `matmul_tail_rows`.
@@ -1255,6 +1458,33 @@ impl CompiledGraph {
             .collect();
         if !missing.is_empty() {
             return Err(ExecError::MissingWeights(missing));
+        }
+
+        // Lowered before anything is allocated, so a dispatch over the loop bound is refused
+        // with nothing created.
+        let caps = Caps {
+            subgroups_of_8: gpu.has_subgroup_size(8) && !options.portable_kernels,
+        };
+        let mut specs: Vec<(usize, DispatchSpec)> = Vec::new();
+        for &n in &schedule {
+            for s in lower(graph, n, caps) {
+                if let Some(value) = s.params.overflow {
+                    return Err(ExecError::ParameterOverflow {
+                        node: graph.nodes[n].name.clone(),
+                        kernel: s.key.kernel.info().entry,
+                        value,
+                    });
+                }
+                if s.trips > MAX_LOOP_TRIPS {
+                    return Err(ExecError::LoopBound {
+                        node: graph.nodes[n].name.clone(),
+                        kernel: s.key.kernel.info().entry,
+                        trips: s.trips,
+                        limit: MAX_LOOP_TRIPS,
+                    });
+                }
+                specs.push((n, s));
+            }
         }
 
         let limits = gpu.limits();
@@ -1408,15 +1638,6 @@ impl CompiledGraph {
         report.peak_intermediate_bytes = pool.iter().map(|(s, _)| *s).sum();
 
         // Dispatches: pipelines, uniform slots, bind groups.
-        let caps = Caps {
-            subgroups_of_8: gpu.has_subgroup_size(8) && !options.portable_kernels,
-        };
-        let mut specs: Vec<(usize, DispatchSpec)> = Vec::new();
-        for &n in &schedule {
-            for s in lower(graph, n, caps) {
-                specs.push((n, s));
-            }
-        }
         report.dispatches = specs.len();
         let align = (limits.min_uniform_buffer_offset_alignment as u64).max(UNIFORM_SLOT);
         let uniform = new_buffer(
@@ -1428,7 +1649,7 @@ impl CompiledGraph {
         let max_dim = limits.max_compute_workgroups_per_dimension;
         let mut dispatches = Vec::with_capacity(specs.len());
         for (i, (n, spec)) in specs.iter().enumerate() {
-            let bytes: &[u8] = bytemuck::cast_slice(&spec.params.0);
+            let bytes: &[u8] = bytemuck::cast_slice(&spec.params.words);
             let at = i * align as usize;
             uniform_data[at..at + bytes.len()].copy_from_slice(bytes);
             let entry = gpu.pipeline(&spec.key)?;
@@ -1451,10 +1672,10 @@ impl CompiledGraph {
                     size: std::num::NonZeroU64::new(UNIFORM_SLOT),
                 }),
             }];
-            for (bind, &(binding, _)) in spec.binds.iter().zip(layout.iter().skip(1)) {
+            for (bind, &(binding, kind)) in spec.binds.iter().zip(layout.iter().skip(1)) {
                 let buffer = match bind {
                     Bind::Value(v) => buffer_of[root(*v).0].as_ref().expect("every bound value has a buffer"),
-                    Bind::Dummy => gpu.dummy_buffer(),
+                    Bind::Dummy => gpu.dummy_buffer(matches!(kind, BindingKind::Write)),
                 };
                 entries.push(wgpu::BindGroupEntry {
                     binding,

@@ -17,8 +17,8 @@ pub(crate) use convolution::ConvGeometry;
 pub use convolution::ConvOptions;
 pub(crate) use geometry::RotationKind;
 pub use geometry::{gaussian_radius, gaussian_taps, invert_affine, Rot6dLayout, FPS_RESIDENT_POINTS};
-pub use rgbd::VoxelGrid;
 pub(crate) use rgbd::{RgbdSpec, RgbdStage};
+pub use rgbd::{VoxelGrid, ROOT_SEARCH_MAX_RADIUS};
 
 /// Errors raised while building a graph: each names the node and the shapes involved.
 #[derive(Debug, thiserror::Error)]
@@ -1511,7 +1511,19 @@ impl Graph {
         let name = format!("{op:?}").to_lowercase();
         self.require_f32(&name, "x", x)?;
         let (outer, len, inner, out) = self.reduce_layout(&name, x, dim, keepdim)?;
-        self.push_node(&name, Op::Reduce { op, outer, len, inner }, vec![x], out, DType::F32)
+        let mut inputs = vec![x];
+        // Past one invocation's bound the dimension is reduced in chunks, then over them.
+        if len > crate::bounds::REDUCE_CHUNK {
+            let chunks = len.div_ceil(crate::bounds::REDUCE_CHUNK);
+            inputs.push(self.push_node(
+                "reduce_chunks",
+                Op::Scratch,
+                vec![],
+                vec![outer, chunks, inner],
+                DType::F32,
+            )?);
+        }
+        self.push_node(&name, Op::Reduce { op, outer, len, inner }, inputs, out, DType::F32)
     }
 
     /// Mean along `dim`.
@@ -1537,7 +1549,13 @@ impl Graph {
     pub fn argmax(&mut self, x: Value, dim: isize, keepdim: bool) -> Result<Value, GraphError> {
         self.require_f32("argmax", "x", x)?;
         let (outer, len, inner, out) = self.reduce_layout("argmax", x, dim, keepdim)?;
-        self.push_node("argmax", Op::Argmax { outer, len, inner }, vec![x], out, DType::I32)
+        let mut inputs = vec![x];
+        if len > crate::bounds::REDUCE_CHUNK {
+            let partial = vec![outer, len.div_ceil(crate::bounds::REDUCE_CHUNK), inner];
+            inputs.push(self.push_node("argmax_values", Op::Scratch, vec![], partial.clone(), DType::F32)?);
+            inputs.push(self.push_node("argmax_indices", Op::Scratch, vec![], partial, DType::I32)?);
+        }
+        self.push_node("argmax", Op::Argmax { outer, len, inner }, inputs, out, DType::I32)
     }
 
     fn reduce_layout(
@@ -1623,6 +1641,10 @@ impl Graph {
             out.extend_from_slice(&[nq, dv]);
             let mut inputs = vec![q, k, v];
             inputs.extend(mask);
+            // Keys past one dispatch's bound carry (running max, sum) per row between dispatches.
+            if nk > crate::bounds::flash_keys_per_dispatch(d, dv) {
+                inputs.push(self.push_node("attention_state", Op::Scratch, vec![], vec![rows, 2], DType::F32)?);
+            }
             let op = Op::FlashAttention {
                 rows,
                 nq,

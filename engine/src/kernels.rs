@@ -90,6 +90,16 @@ const MATMUL_BINDINGS: &[(u32, BindingKind)] = &[
     (5, Read),
     (6, Read),
 ];
+/// Fused attention: q, k, v, mask, output, then the (max, sum) carried between key ranges.
+const ATTENTION_BINDINGS: &[(u32, BindingKind)] = &[
+    (0, Uniform),
+    (1, Read),
+    (2, Read),
+    (3, Read),
+    (4, Read),
+    (5, Write),
+    (6, Write),
+];
 /// Squeeze-excitation: features, means, fc1 weight and bias, fc2 weight and bias, output.
 const EXCITE_BINDINGS: &[(u32, BindingKind)] = &[
     (0, Uniform),
@@ -104,6 +114,7 @@ const EXCITE_BINDINGS: &[(u32, BindingKind)] = &[
 /// RGB-D stages: depth (or score volumes), keypoints, intrinsics, roots, result.
 const RGBD_BINDINGS: &[(u32, BindingKind)] = &[(0, Uniform), (1, Read), (2, Read), (3, Read), (4, Read), (5, Write)];
 const U_R_W_W: &[(u32, BindingKind)] = &[(0, Uniform), (1, Read), (2, Write), (3, Write)];
+const U_RR_W_W: &[(u32, BindingKind)] = &[(0, Uniform), (1, Read), (2, Read), (3, Write), (4, Write)];
 
 /// Kernel entry points.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -172,7 +183,12 @@ impl KernelId {
         static STRIDED_COPY: Kernel = k("copy.wgsl", "strided_copy", U_R_W, 0);
         static GATHER: Kernel = k("gather.wgsl", "gather", U_RR_W, 0);
         static REDUCE: Kernel = k("reduce.wgsl", "reduce", U_R_W, 0);
-        static ARGMAX: Kernel = k("reduce.wgsl", "argmax", &[(0, Uniform), (1, Read), (3, Write)], 0);
+        static ARGMAX: Kernel = k(
+            "reduce.wgsl",
+            "argmax",
+            &[(0, Uniform), (1, Read), (2, Write), (3, Write), (4, Read)],
+            0,
+        );
         static SOFTMAX: Kernel = k("softmax.wgsl", "softmax", U_RR_W, 64 * 4);
         static SOFTMAX_ROWS: Kernel = k("softmax.wgsl", "softmax_rows", U_RR_W, 64 * 4);
         static LAYER_NORM: Kernel = k("layer_norm.wgsl", "layer_norm", U_RRR_W, 64 * 4);
@@ -180,7 +196,7 @@ impl KernelId {
         static MATMUL_TAIL_ROWS: Kernel = k("matmul.wgsl", "matmul_tail_rows", MATMUL_BINDINGS, 0);
         static MATMUL_SHARED_B: Kernel = k("matmul_subgroups.wgsl", "matmul_shared_b", MATMUL_BINDINGS, 0);
         static IM2COL: Kernel = k("im2col.wgsl", "im2col", U_R_W, 0);
-        static FLASH_ATTENTION: Kernel = k("attention.wgsl", "flash_attention", U_RRRR_W, 0);
+        static FLASH_ATTENTION: Kernel = k("attention.wgsl", "flash_attention", ATTENTION_BINDINGS, 0);
         static MATMUL_FEW_ROWS: Kernel = k("matmul_few_rows.wgsl", "matmul_few_rows", MATMUL_BINDINGS, 0);
         static WARP_AFFINE: Kernel = k("image.wgsl", "warp_affine", U_RRR_W, 0);
         static BLUR_AXIS: Kernel = k("image.wgsl", "blur_axis", U_RR_W, 0);
@@ -189,7 +205,7 @@ impl KernelId {
         static CONVOLUTION_SHARED: Kernel = k("convolution_subgroups.wgsl", "convolution_shared", U_RRR_W, 0);
         static CONV_TRANSPOSE_SHARED: Kernel = k("convolution_subgroups.wgsl", "conv_transpose_shared", U_RRR_W, 0);
         static POOL: Kernel = k("pooling.wgsl", "pool", U_R_W, 0);
-        static ROOT_DEPTH: Kernel = k("rgbd.wgsl", "root_depth", RGBD_BINDINGS, 0);
+        static ROOT_DEPTH: Kernel = k("rgbd.wgsl", "root_depth", RGBD_BINDINGS, 256 * 8);
         static OCCUPANCY_CLEAR: Kernel = k("rgbd.wgsl", "occupancy_clear", RGBD_BINDINGS, 0);
         static OCCUPANCY_SCATTER: Kernel = k("rgbd.wgsl", "occupancy_scatter", RGBD_BINDINGS, 0);
         static KEYPOINT_SCOREMAPS: Kernel = k("rgbd.wgsl", "keypoint_scoremaps", RGBD_BINDINGS, 0);
@@ -206,7 +222,7 @@ impl KernelId {
             U_R_W_W,
             (3072 + 2 * 256) * 4,
         );
-        static BALL_QUERY: Kernel = k("point_cloud.wgsl", "ball_query", U_RR_W, 0);
+        static BALL_QUERY: Kernel = k("point_cloud.wgsl", "ball_query", U_RR_W_W, 0);
         static GROUP_POINTS: Kernel = k("point_cloud.wgsl", "group_points", U_RRRR_W, 0);
         static GROUP_PROJECTED: Kernel = k("point_cloud.wgsl", "group_projected", U_RRRR_W, 0);
         static AXIS_ANGLE: Kernel = k("rotation.wgsl", "axis_angle_to_matrix", U_R_W, 0);
@@ -274,8 +290,7 @@ impl KernelId {
             | KernelId::Convolution
             | KernelId::ConvTranspose
             | KernelId::ConvolutionShared
-            | KernelId::ConvTransposeShared
-            | KernelId::RootDepth => 64,
+            | KernelId::ConvTransposeShared => 64,
             _ => 256,
         }
     }
@@ -306,26 +321,33 @@ impl KernelKey {
     }
 }
 
-/// Builds a kernel's uniform block word by word, in the field order of its WGSL struct.
+/// Builds a kernel's uniform block word by word, in the field order of its WGSL struct. A value
+/// that does not fit its 32-bit field is recorded (the first one), never truncated: compiling
+/// refuses the dispatch.
 #[derive(Default, Clone, Debug)]
-pub(crate) struct Params(pub Vec<u32>);
+pub(crate) struct Params {
+    pub words: Vec<u32>,
+    pub overflow: Option<usize>,
+}
 
 impl Params {
     pub(crate) fn u(mut self, v: usize) -> Self {
-        self.0.push(v as u32);
+        let w = u32::try_from(v).unwrap_or_else(|_| {
+            self.overflow.get_or_insert(v);
+            0
+        });
+        self.words.push(w);
         self
     }
     pub(crate) fn f(mut self, v: f32) -> Self {
-        self.0.push(v.to_bits());
+        self.words.push(v.to_bits());
         self
     }
     /// An `array<vec4<u32>, 2>` field holding up to 8 dimensions or strides.
     pub(crate) fn dims8(mut self, v: &[usize]) -> Self {
-        let mut w = [0u32; 8];
-        for (i, x) in v.iter().enumerate() {
-            w[i] = *x as u32;
+        for i in 0..8 {
+            self = self.u(v.get(i).copied().unwrap_or(0));
         }
-        self.0.extend_from_slice(&w);
         self
     }
 }

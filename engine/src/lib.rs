@@ -32,6 +32,7 @@
 
 #![warn(missing_docs)]
 
+pub mod bounds;
 pub mod device;
 pub mod executor;
 pub mod graph;
@@ -50,9 +51,9 @@ pub use executor::{
 pub use graph::{
     gaussian_radius, gaussian_taps, invert_affine, Activation, AttentionKernel, BinaryOp, ConvOptions, Graph,
     GraphError, ReduceOp, Rot6dLayout, Value, VoxelGrid, FLASH_ATTENTION_MAX_HEAD_DIM, FLASH_ATTENTION_MAX_KEYS_SHORT,
-    FLASH_ATTENTION_THRESHOLD_BYTES, FPS_RESIDENT_POINTS,
+    FLASH_ATTENTION_THRESHOLD_BYTES, FPS_RESIDENT_POINTS, ROOT_SEARCH_MAX_RADIUS,
 };
-pub use tensor::{DType, Shape, Tensor, TensorError, MAX_RANK};
+pub use tensor::{DType, Shape, Tensor, TensorError, MAX_ELEMENTS, MAX_RANK};
 pub use weights::{ShapeMismatch, WeightError, WeightReader, Weights};
 
 /// The engine's errors in one type, for callers that do not need to tell them apart.

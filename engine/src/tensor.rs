@@ -13,6 +13,9 @@ use crate::device::Gpu;
 /// (B, H/p, p, W/p, p, C) need 6; kernels index up to 8.
 pub const MAX_RANK: usize = 8;
 
+/// Most elements one tensor may hold: kernels index elements with 32-bit integers.
+pub const MAX_ELEMENTS: usize = u32::MAX as usize;
+
 /// Errors about tensor shapes, data and transfers.
 #[derive(Debug, thiserror::Error)]
 pub enum TensorError {
@@ -33,6 +36,16 @@ pub enum TensorError {
         what: String,
         /// The shape given.
         shape: Vec<usize>,
+    },
+    /// A shape with more elements than a kernel can index (or than `usize` can count).
+    #[error("{what}: shape {shape:?} has more than {limit} elements")]
+    TooManyElements {
+        /// Which tensor.
+        what: String,
+        /// The shape given.
+        shape: Vec<usize>,
+        /// The most elements a tensor may hold ([`MAX_ELEMENTS`]).
+        limit: usize,
     },
     /// Data length does not match the shape.
     #[error("{what}: shape {shape:?} needs {expected} elements, found {found}")]
@@ -84,6 +97,16 @@ impl Shape {
             return Err(TensorError::Empty {
                 what: what.to_string(),
                 shape: dims.to_vec(),
+            });
+        }
+        // Kernels address elements with u32 indices, so a larger tensor cannot be indexed (and a
+        // product that overflows usize is caught here rather than wrapping to a small size).
+        let numel = dims.iter().try_fold(1usize, |acc, &d| acc.checked_mul(d));
+        if numel.is_none_or(|n| n > MAX_ELEMENTS) {
+            return Err(TensorError::TooManyElements {
+                what: what.to_string(),
+                shape: dims.to_vec(),
+                limit: MAX_ELEMENTS,
             });
         }
         Ok(Self(dims.to_vec()))

@@ -46,15 +46,19 @@ pub struct BoxCrop {
     pub blur_sigma: f64,
 }
 
+/// Largest box coordinate magnitude [`BoxCrop::hmr2`] takes (2^24 pixels).
+pub const MAX_COORDINATE: f64 = 16_777_216.0;
+
 impl BoxCrop {
     /// HMR2's crop of `bbox = [x0, y0, x1, y1]` (frame pixels; the box may leave the frame).
     pub fn hmr2(bbox: [f64; 4]) -> Result<BoxCrop, ModelError> {
         let [x0, y0, x1, y1] = bbox;
-        if bbox.iter().any(|v| !v.is_finite()) || x1 <= x0 || y1 <= y0 {
+        // Beyond 2^24 f32 pixel coordinates (the patch transform's) are no longer exact.
+        if bbox.iter().any(|v| !v.is_finite() || v.abs() > MAX_COORDINATE) || x1 <= x0 || y1 <= y0 {
             return Err(ModelError::Input {
                 model: "hmr2 crop",
                 name: "bbox".into(),
-                expected: "finite x0,y0,x1,y1 with x1 > x0 and y1 > y0".into(),
+                expected: format!("x0,y0,x1,y1 with x1 > x0, y1 > y0, all within ±{MAX_COORDINATE}"),
                 found: format!("{bbox:?}"),
             });
         }
@@ -92,7 +96,18 @@ impl BoxCrop {
         gaussian_radius(self.blur_sigma)
     }
 
-    /// The `blur_taps` input of a [`crop_graph`] built for `radius` (≥ [`blur_radius`](Self::blur_radius)).
+    /// The blur radius a [`crop_graph`] for a `height × width` frame needs: [`blur_radius`]
+    /// capped at the frame's longer side − 1, since taps beyond it read only the border pixel
+    /// and [`blur_taps`](Self::blur_taps) folds them in (a huge box costs no more than the frame).
+    ///
+    /// [`blur_radius`]: Self::blur_radius
+    pub fn frame_blur_radius(&self, height: usize, width: usize) -> usize {
+        self.blur_radius().min(height.max(width).saturating_sub(1))
+    }
+
+    /// The `blur_taps` input of a [`crop_graph`] built for `radius`: zero-padded when `radius`
+    /// exceeds [`blur_radius`](Self::blur_radius), folded at ±`radius` when below (exact for
+    /// [`frame_blur_radius`](Self::frame_blur_radius)).
     pub fn blur_taps(&self, radius: usize) -> Vec<f32> {
         gaussian_taps(self.blur_sigma, radius)
     }

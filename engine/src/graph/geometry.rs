@@ -66,7 +66,8 @@ impl Graph {
     /// squared Euclidean distance to the chosen set is largest, ties to the lowest index.
     /// Unlike pointnet2_ops it does not skip points near the origin. Once every distinct
     /// point is chosen all distances are 0 and index 0 repeats (so `npoint > N` is allowed).
-    /// One dispatch: a workgroup per batch element runs all `npoint` steps.
+    /// A workgroup per batch element runs the steps, as many per dispatch as the loop bound
+    /// allows ([`fps_steps_per_dispatch`](crate::bounds::fps_steps_per_dispatch)).
     ///
     /// # Shapes
     /// `points (B, N, 3)` → i32 `(B, npoint)`.
@@ -75,7 +76,9 @@ impl Graph {
         if npoint == 0 {
             return Err(self.shape_err("farthest_point_sample", "npoint", "at least 1", "0"));
         }
-        let resident = n <= FPS_RESIDENT_POINTS;
+        // Workgroup memory does not survive a dispatch: resident only where one dispatch runs
+        // every step.
+        let resident = n <= FPS_RESIDENT_POINTS && npoint - 1 <= crate::bounds::fps_steps_per_dispatch(n);
         let mut inputs = vec![points];
         if !resident {
             let scratch = self.push_node("fps_distances", Op::Scratch, vec![], vec![batch, n], DType::F32)?;
@@ -118,6 +121,11 @@ impl Graph {
                 format!("{radius}, {nsample}"),
             ));
         }
+        let mut inputs = vec![points, centroids];
+        // Clouds past one dispatch's scan carry each ball's count between dispatches.
+        if n > crate::bounds::BALL_QUERY_CHUNK {
+            inputs.push(self.push_node("ball_found", Op::Scratch, vec![], vec![batch, s], DType::I32)?);
+        }
         self.push_node(
             "ball_query",
             Op::BallQuery {
@@ -126,7 +134,7 @@ impl Graph {
                 nsample,
                 radius_squared: radius * radius,
             },
-            vec![points, centroids],
+            inputs,
             vec![batch, s, nsample],
             DType::I32,
         )
@@ -534,7 +542,10 @@ impl Graph {
 
 /// Normalised Gaussian taps of σ as scipy's `gaussian_filter1d` makes them (radius
 /// [`gaussian_radius`]), centred in a `2 radius + 1` array and zero beyond; σ ≤ 0 gives the
-/// identity. A `radius` below the needed one truncates the kernel (renormalised).
+/// identity. A `radius` below the needed one folds the kernel's tails into the end taps: with
+/// [`Graph::gaussian_blur`]'s nearest border that is exact once `radius` ≥ the image's longer
+/// side − 1 (every tap that far out reads the border pixel), so a blur never needs more taps
+/// than the image is long.
 pub fn gaussian_taps(sigma: f64, radius: usize) -> Vec<f32> {
     let needed = gaussian_radius(sigma);
     let mut taps = vec![0f32; 2 * radius + 1];
@@ -542,20 +553,25 @@ pub fn gaussian_taps(sigma: f64, radius: usize) -> Vec<f32> {
         taps[radius] = 1.0;
         return taps;
     }
-    let r = needed.min(radius) as i64;
+    let r = needed as i64;
     let w: Vec<f64> = (-r..=r)
         .map(|d| (-0.5 * (d * d) as f64 / (sigma * sigma)).exp())
         .collect();
     let total: f64 = w.iter().sum();
+    let mut folded = vec![0f64; 2 * radius + 1];
     for (i, v) in w.iter().enumerate() {
-        taps[radius - r as usize + i] = (v / total) as f32;
+        let d = (i as i64 - r).clamp(-(radius as i64), radius as i64);
+        folded[(d + radius as i64) as usize] += v / total;
+    }
+    for (t, v) in taps.iter_mut().zip(folded) {
+        *t = v as f32;
     }
     taps
 }
 
-/// scipy's Gaussian radius for σ: `int(4 σ + 0.5)` (truncate 4).
+/// scipy's Gaussian radius for σ: `int(4 σ + 0.5)` (truncate 4); 0 for σ ≤ 0 or not finite.
 pub fn gaussian_radius(sigma: f64) -> usize {
-    if sigma > 0.0 {
+    if sigma > 0.0 && sigma.is_finite() {
         (4.0 * sigma + 0.5) as usize
     } else {
         0

@@ -4,6 +4,10 @@
 use super::{dims_string, Graph, GraphError, Op, Value};
 use crate::tensor::DType;
 
+/// Largest root-search radius [`Graph::root_depth`] takes: squared pixel distances stay exact in
+/// 32 bits.
+pub const ROOT_SEARCH_MAX_RADIUS: usize = 32_767;
+
 /// Which stage an [`Op::Rgbd`] node runs.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub(crate) enum RgbdStage {
@@ -97,7 +101,8 @@ impl Graph {
         Ok(())
     }
 
-    /// Per person, the root joint and its depth: the first of `root_joints` (up to three
+    /// Per person, the root joint and its depth (`radius` ≤ [`ROOT_SEARCH_MAX_RADIUS`]; the
+    /// window is clamped to the image): the first of `root_joints` (up to three
     /// keypoint indices, e.g. neck, right hip, left hip) whose confidence is ≥
     /// `threshold`, and the depth of the nearest pixel with a valid depth (> 0, finite)
     /// within `radius` pixels (Euclidean) of its rounded 2-D location; ties go to the first
@@ -120,6 +125,14 @@ impl Graph {
     ) -> Result<Value, GraphError> {
         let op = "root_depth";
         let (h, w, p, k) = self.rgbd_common(op, depth, keypoints, intrinsics)?;
+        if radius > ROOT_SEARCH_MAX_RADIUS {
+            return Err(self.shape_err(
+                op,
+                "radius",
+                format!("at most {ROOT_SEARCH_MAX_RADIUS} pixels"),
+                radius.to_string(),
+            ));
+        }
         if root_joints.is_empty() || root_joints.len() > 3 {
             return Err(self.shape_err(op, "root_joints", "1 to 3 keypoint indices", format!("{root_joints:?}")));
         }

@@ -35,6 +35,18 @@ pub enum GraphError {
         /// What it got.
         found: String,
     },
+    /// A parameter value is out of its domain (a non-positive epsilon, a non-finite scale).
+    #[error("node {node}: {what}: expected {expected}, found {found}")]
+    Value {
+        /// The node (scope path and op).
+        node: String,
+        /// The parameter.
+        what: String,
+        /// Its domain.
+        expected: String,
+        /// What it got.
+        found: String,
+    },
     /// An operand has the wrong element type.
     #[error("node {node}: operand {operand} must be {expected:?}, found {found:?}")]
     DType {
@@ -585,6 +597,20 @@ impl Graph {
             expected: expected.into(),
             found: found.into(),
         }
+    }
+
+    /// Refuses an epsilon that is not a positive finite number (a negative one takes a square
+    /// root of a negative variance).
+    pub(crate) fn require_eps(&self, op: &str, eps: f32) -> Result<(), GraphError> {
+        if eps.is_finite() && eps > 0.0 {
+            return Ok(());
+        }
+        Err(GraphError::Value {
+            node: self.node_name(op),
+            what: "eps".into(),
+            expected: "a positive finite number".into(),
+            found: eps.to_string(),
+        })
     }
 
     fn new_shape(&self, op: &str, dims: Vec<usize>) -> Result<Shape, GraphError> {
@@ -1466,6 +1492,7 @@ impl Graph {
         eps: f32,
     ) -> Result<Value, GraphError> {
         self.require_f32("layer_norm", "x", x)?;
+        self.require_eps("layer_norm", eps)?;
         let dims = self.shape(x).to_vec();
         let len = *dims.last().unwrap_or(&1);
         let rows = dims.iter().product::<usize>() / len;

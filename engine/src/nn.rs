@@ -435,6 +435,7 @@ impl Conv {
         options: ConvOptions,
         eps: f32,
     ) -> Result<Self, GraphError> {
+        g.require_eps(&key(bn_prefix, "batch_norm"), eps)?;
         let dims = conv_weight_dims(out_channels, in_channels / options.groups.max(1), kernel);
         let w = r.read(&key(prefix, "weight"), &dims);
         let mut bn = ["weight", "bias", "running_mean", "running_var"]
@@ -452,6 +453,14 @@ impl Conv {
                 let per = w.len() / out_channels;
                 let mut fw = w;
                 let mut fb = vec![0f32; out_channels];
+                if let Some(o) = (0..out_channels).find(|&o| !(var[o] >= 0.0)) {
+                    return Err(GraphError::Value {
+                        node: key(bn_prefix, "running_var"),
+                        what: format!("channel {o}"),
+                        expected: "a variance ≥ 0".into(),
+                        found: var[o].to_string(),
+                    });
+                }
                 for o in 0..out_channels {
                     let scale = gamma[o] as f64 / (var[o] as f64 + eps as f64).sqrt();
                     for v in &mut fw[o * per..(o + 1) * per] {

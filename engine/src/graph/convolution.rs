@@ -523,6 +523,7 @@ impl Graph {
     ) -> Result<Value, GraphError> {
         let op = "batch_norm";
         self.require_f32(op, "x", x)?;
+        self.require_eps(op, eps)?;
         let d = self.shape(x).to_vec();
         if d.len() < 2 {
             return Err(self.shape_err(op, "x", "(B, C, ...)", dims_string(&d)));

@@ -6,12 +6,16 @@
 //! encoder; [`mesh`] writes skinned meshes; [`metrics`] computes MPJPE and PA-MPJPE;
 //! [`pose`] runs LIF-Net from a frame, a box and a cloud to a body, frame after frame;
 //! [`rgbd`] runs VoxelPoseNet-SE from a depth map and 2-D keypoints to 3-D keypoints.
+//! [`output`] writes files atomically and refuses to overwrite an input; [`json`] reads JSON
+//! with duplicate keys refused.
 
 pub use posefuse_engine as engine;
 pub use posefuse_models as models;
 
+pub mod json;
 pub mod lidar;
 pub mod mesh;
 pub mod metrics;
+pub mod output;
 pub mod pose;
 pub mod rgbd;

@@ -7,6 +7,10 @@
 //!
 //! [`preprocess`] maps sensor points to what the PointNet++ encoder takes: transform by a 4×4
 //! extrinsic, centre on a root point, then sample or pad to exactly `num_points`.
+//!
+//! Sizes a file claims (a PLY vertex count, an `.npy` shape) are checked, with overflow-checked
+//! arithmetic, against the bytes actually present before anything is allocated; the points
+//! out are capped at [`MAX_POINTS`]; the extrinsic must be rigid ([`check_extrinsic`]).
 
 use std::path::{Path, PathBuf};
 
@@ -161,22 +165,34 @@ pub fn read_npy(path: impl AsRef<Path>) -> Result<PointCloud, PointCloudError> {
         .strip_prefix('(')
         .and_then(|s| s.split(')').next())
         .unwrap_or("");
-    let dims: Vec<usize> = inner
+    let dims: Option<Vec<usize>> = inner
         .split(',')
         .map(str::trim)
         .filter(|s| !s.is_empty())
-        .map(|s| s.parse().unwrap_or(usize::MAX))
+        .map(|s| s.parse().ok())
         .collect();
-    let (n, cols) = match dims[..] {
-        [n, c] if c == 3 || c == 4 => (n, c),
-        _ => return Err(format_error(path, "shape", "(N, 3) or (N, 4)", format!("({inner})"))),
+    let (n, cols) = match dims.as_deref() {
+        Some(&[n, c]) if c == 3 || c == 4 => (n, c),
+        _ => {
+            return Err(format_error(
+                path,
+                "shape",
+                "(N, 3) or (N, 4) with N a non-negative integer",
+                format!("({inner})"),
+            ))
+        }
     };
     let data = &bytes[start + header_len..];
-    if data.len() != n * cols * size {
+    // n comes from the file: the byte count may not fit in usize.
+    let want = n.checked_mul(cols).and_then(|v| v.checked_mul(size));
+    if want != Some(data.len()) {
         return Err(format_error(
             path,
             "data",
-            &format!("{} bytes for shape ({n}, {cols})", n * cols * size),
+            &match want {
+                Some(w) => format!("{w} bytes for shape ({n}, {cols})"),
+                None => format!("shape ({n}, {cols}) × {size} bytes, which overflows the address space"),
+            },
             format!("{} bytes", data.len()),
         ));
     }
@@ -316,20 +332,34 @@ pub fn read_ply(path: impl AsRef<Path>) -> Result<PointCloud, PointCloudError> {
         }
     };
     let ii = find(&["intensity", "reflectance", "scalar_intensity"]);
+    let data = &bytes[body.min(bytes.len())..];
+    // The count is the file's claim: check it against the bytes present before allocating.
+    // Binary: `stride` bytes per vertex. ASCII: at least one character and one separator per
+    // value.
+    let stride: usize = props.iter().map(|(_, t)| t.size()).sum();
+    let per_vertex = if binary { stride } else { 2 * props.len() };
+    let need = count.checked_mul(per_vertex);
+    let have = if binary { data.len() } else { data.len() + 1 };
+    if need.is_none_or(|n| n > have) {
+        let expected = match (binary, need) {
+            (true, Some(n)) => format!("{n} bytes for {count} vertices of {stride} bytes"),
+            (false, Some(n)) => format!(
+                "at least {n} bytes of text for {count} vertices of {} values",
+                props.len()
+            ),
+            (_, None) => format!("{count} vertices × {per_vertex} bytes, which overflows the address space"),
+        };
+        return Err(format_error(
+            path,
+            "vertex data",
+            &expected,
+            format!("{} bytes after the header", data.len()),
+        ));
+    }
     let mut points = Vec::with_capacity(count);
     let mut intensity = ii.map(|_| Vec::with_capacity(count));
     let mut row = vec![0f64; props.len()];
     if binary {
-        let stride: usize = props.iter().map(|(_, t)| t.size()).sum();
-        let data = &bytes[body..];
-        if data.len() < stride * count {
-            return Err(format_error(
-                path,
-                "vertex data",
-                &format!("{} bytes for {count} vertices", stride * count),
-                format!("{} bytes", data.len()),
-            ));
-        }
         for rec in data.chunks_exact(stride).take(count) {
             let mut o = 0;
             for (slot, (_, t)) in row.iter_mut().zip(&props) {
@@ -342,8 +372,7 @@ pub fn read_ply(path: impl AsRef<Path>) -> Result<PointCloud, PointCloudError> {
             }
         }
     } else {
-        let text = std::str::from_utf8(&bytes[body..])
-            .map_err(|_| format_error(path, "ASCII body", "text", "binary bytes"))?;
+        let text = std::str::from_utf8(data).map_err(|_| format_error(path, "ASCII body", "text", "binary bytes"))?;
         let mut rows = text.lines().filter(|l| !l.trim().is_empty());
         for v in 0..count {
             let line = rows
@@ -372,6 +401,51 @@ pub fn read_ply(path: impl AsRef<Path>) -> Result<PointCloud, PointCloudError> {
     Ok(PointCloud { points, intensity })
 }
 
+/// The most points [`preprocess`] returns: `(1, N, 3)` f32 then fits in 128 MiB, the
+/// storage-buffer binding size every WebGPU adapter supports (wgpu's default limit), so the
+/// result can be bound by `run pointnet2` on any adapter. LIF-Net takes 512.
+pub const MAX_POINTS: usize = (128 << 20) / 12;
+
+/// Tolerance of [`check_extrinsic`]: per entry of `RᵀR − I` and of the bottom row.
+pub const RIGID_TOLERANCE: f64 = 1e-3;
+
+/// Checks that a row-major 4×4 extrinsic is a rigid transform: finite, bottom row
+/// `(0, 0, 0, 1)`, rotation block `R` orthonormal (every entry of `RᵀR` within
+/// [`RIGID_TOLERANCE`] of the identity's, so a rotation printed to 4 decimals passes) and
+/// proper (`det R > 0`, no mirror). An all-zero, scaled, sheared or singular matrix is refused.
+pub fn check_extrinsic(m: &[[f32; 4]; 4]) -> Result<(), PointCloudError> {
+    let bad = |found: String| {
+        PointCloudError::Preprocess {
+        what: "extrinsic".into(),
+        expected: format!(
+            "a rigid transform: finite, bottom row (0, 0, 0, 1), rotation block R with |RᵀR − I| ≤ {RIGID_TOLERANCE} per entry and det R > 0"
+        ),
+        found,
+    }
+    };
+    if let Some(i) = m.iter().flatten().position(|x| !x.is_finite()) {
+        return Err(bad(format!("{} at row {}, column {}", m[i / 4][i % 4], i / 4, i % 4)));
+    }
+    let bottom = [0.0, 0.0, 0.0, 1.0];
+    if (0..4).any(|c| (m[3][c] as f64 - bottom[c]).abs() > RIGID_TOLERANCE) {
+        return Err(bad(format!("bottom row {:?}", m[3])));
+    }
+    let r = |i: usize, j: usize| m[i][j] as f64;
+    let mut deviation = 0f64;
+    for i in 0..3 {
+        for j in 0..3 {
+            let dot: f64 = (0..3).map(|k| r(k, i) * r(k, j)).sum();
+            deviation = deviation.max((dot - if i == j { 1.0 } else { 0.0 }).abs());
+        }
+    }
+    let det = r(0, 0) * (r(1, 1) * r(2, 2) - r(1, 2) * r(2, 1)) - r(0, 1) * (r(1, 0) * r(2, 2) - r(1, 2) * r(2, 0))
+        + r(0, 2) * (r(1, 0) * r(2, 1) - r(1, 1) * r(2, 0));
+    if deviation > RIGID_TOLERANCE || det <= 0.0 {
+        return Err(bad(format!("max |RᵀR − I| = {deviation:.3e}, det R = {det:.3e}")));
+    }
+    Ok(())
+}
+
 /// LIF-Net's point preprocessing settings.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Preprocess {
@@ -379,7 +453,7 @@ pub struct Preprocess {
     pub extrinsic: [[f32; 4]; 4],
     /// Subtracted after the transform (e.g. the person's pelvis or box centre).
     pub root: [f32; 3],
-    /// Points out (`N_P`, 512 in LIF-Net).
+    /// Points out (`N_P`, 512 in LIF-Net), 1 to [`MAX_POINTS`].
     pub num_points: usize,
     /// σ of the Gaussian noise added to duplicated points when padding (metres).
     pub noise_sigma: f32,
@@ -446,6 +520,7 @@ impl SplitMix64 {
 
 /// Transforms, centres and samples or pads a cloud to exactly `num_points` (LIF-Net III-B).
 ///
+/// `num_points` must be 1 to [`MAX_POINTS`] and the extrinsic rigid ([`check_extrinsic`]).
 /// Non-finite points are dropped first (and counted). With more points than wanted, a
 /// uniformly random subset (partial Fisher–Yates on a splitmix64 stream seeded by `seed`) is
 /// kept in its original order; with fewer, points picked uniformly at random (with
@@ -457,15 +532,20 @@ pub fn preprocess(points: &[[f32; 3]], settings: &Preprocess) -> Result<Preproce
         expected: expected.into(),
         found,
     };
-    if settings.num_points == 0 {
-        return Err(bad("num_points", "at least 1", "0".into()));
+    if settings.num_points == 0 || settings.num_points > MAX_POINTS {
+        return Err(bad(
+            "num_points",
+            &format!("1 to {MAX_POINTS} (MAX_POINTS: (1, N, 3) f32 within the 128 MiB binding every adapter supports)"),
+            settings.num_points.to_string(),
+        ));
     }
     if !(settings.noise_sigma.is_finite() && settings.noise_sigma >= 0.0) {
         return Err(bad("noise_sigma", "a finite σ ≥ 0", settings.noise_sigma.to_string()));
     }
-    if settings.extrinsic.iter().flatten().any(|x| !x.is_finite()) || settings.root.iter().any(|x| !x.is_finite()) {
-        return Err(bad("extrinsic / root", "finite numbers", "NaN or infinity".into()));
+    if settings.root.iter().any(|x| !x.is_finite()) {
+        return Err(bad("root", "finite numbers", format!("{:?}", settings.root)));
     }
+    check_extrinsic(&settings.extrinsic)?;
     let m = &settings.extrinsic;
     let r = settings.root;
     let mut dropped = 0;

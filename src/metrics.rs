@@ -23,6 +23,18 @@ pub enum MetricsError {
         /// Found.
         found: String,
     },
+    /// A coordinate is NaN or infinite (the metrics would be NaN).
+    #[error("metrics: {what}: expected finite coordinates, found {value} at joint {joint}, coordinate {axis}")]
+    NonFinite {
+        /// `predictions` or `ground truth`.
+        what: &'static str,
+        /// The joint's index.
+        joint: usize,
+        /// 0, 1, 2 for x, y, z.
+        axis: usize,
+        /// The value.
+        value: f32,
+    },
 }
 
 type Mat3 = [[f64; 3]; 3];
@@ -35,10 +47,21 @@ fn check(pred: &[[f32; 3]], gt: &[[f32; 3]]) -> Result<(), MetricsError> {
             found: pred.len().to_string(),
         });
     }
+    for (what, set) in [("predictions", pred), ("ground truth", gt)] {
+        if let Some(i) = set.iter().flatten().position(|v| !v.is_finite()) {
+            return Err(MetricsError::NonFinite {
+                what,
+                joint: i / 3,
+                axis: i % 3,
+                value: set[i / 3][i % 3],
+            });
+        }
+    }
     Ok(())
 }
 
-/// Mean per-joint position error: the mean Euclidean distance (input units).
+/// Mean per-joint position error: the mean Euclidean distance (input units). Non-finite
+/// coordinates are an error, not a NaN result.
 pub fn mpjpe(pred: &[[f32; 3]], gt: &[[f32; 3]]) -> Result<f64, MetricsError> {
     check(pred, gt)?;
     let total: f64 = pred

@@ -55,10 +55,14 @@ pub struct Frame {
 impl Frame {
     /// A frame from 8-bit RGB pixels.
     pub fn from_rgb8(width: usize, height: usize, rgb: &[u8]) -> Result<Frame, PoseError> {
-        if width == 0 || height == 0 || rgb.len() != width * height * 3 {
+        let want = width.checked_mul(height).and_then(|n| n.checked_mul(3));
+        if width == 0 || height == 0 || want != Some(rgb.len()) {
             return Err(PoseError::Input {
                 what: "frame".into(),
-                expected: format!("{width} × {height} × 3 = {} bytes, W, H ≥ 1", width * height * 3),
+                expected: match want {
+                    Some(n) => format!("{width} × {height} × 3 = {n} bytes, W, H ≥ 1"),
+                    None => format!("{width} × {height} × 3 bytes (overflows)"),
+                },
                 found: format!("{} bytes", rgb.len()),
             });
         }
@@ -68,6 +72,25 @@ impl Frame {
             rgb: rgb.iter().map(|&v| f32::from(v)).collect(),
         })
     }
+}
+
+/// Checks that a person box `[x0, y0, x1, y1]` (frame pixels) overlaps the `width × height`
+/// frame: a box entirely outside it (or only touching its edge) crops nothing of the frame.
+pub fn check_box(bbox: [f64; 4], width: usize, height: usize) -> Result<(), PoseError> {
+    let [x0, y0, x1, y1] = bbox;
+    let (w, h) = (width as f64, height as f64);
+    if x1 > 0.0 && y1 > 0.0 && x0 < w && y0 < h {
+        return Ok(());
+    }
+    Err(PoseError::Input {
+        what: format!("bbox {x0},{y0},{x1},{y1}"),
+        expected: format!("a box overlapping the {width} × {height} frame (x in [0, {width}], y in [0, {height}])"),
+        found: if bbox.iter().all(|v| v.is_finite()) {
+            "a box entirely outside it".into()
+        } else {
+            "non-finite coordinates".into()
+        },
+    })
 }
 
 /// One model output read back: shape and values.
@@ -204,8 +227,10 @@ pub struct PoseEstimator {
 
 impl PoseEstimator {
     /// Compiles LIF-Net (the `lifnet` runner's JSON config) for batch 1 and `num_points`
-    /// LiDAR points on `gpu`. An SMPL model file among `weights` adds the body.
+    /// LiDAR points (1 to [`lidar::MAX_POINTS`]) on `gpu`. An SMPL model file among `weights`
+    /// adds the body.
     pub fn new(gpu: &Gpu, config: &serde_json::Value, weights: &Weights, num_points: usize) -> Result<Self, PoseError> {
+        check_num_points(num_points)?;
         let cfg = lifnet::Config::from_json(config)?;
         let modality = cfg.fusion.modality;
         let mut shapes = HashMap::new();
@@ -237,8 +262,9 @@ impl PoseEstimator {
         &mut self.model
     }
 
-    /// One person: `frame` and `bbox = [x0, y0, x1, y1]` (frame pixels) unless the modality
-    /// is `lidar`, `points` (sensor frame; NaN points are dropped) unless it is `image`.
+    /// One person: `frame` and `bbox = [x0, y0, x1, y1]` (frame pixels, overlapping the frame:
+    /// [`check_box`]) unless the modality is `lidar`, `points` (sensor frame; NaN points are
+    /// dropped) unless it is `image`.
     pub fn estimate(
         &mut self,
         frame: Option<(&Frame, [f64; 4])>,
@@ -255,6 +281,7 @@ impl PoseEstimator {
         if self.modality != Modality::Lidar {
             let (frame, bbox) = frame.ok_or_else(|| missing("frame and box", self.modality))?;
             let crop = BoxCrop::hmr2(bbox)?;
+            check_box(bbox, frame.width, frame.height)?;
             let image = self.crop(frame, &crop)?;
             self.model.set_input("image", &image)?;
             estimate.focal_length = Some(frame_focal_length([frame.width, frame.height]));
@@ -299,7 +326,10 @@ impl PoseEstimator {
 
     /// The backbone input `(1, 3, 256, 192)` of one box, cropped on the GPU.
     pub fn crop(&mut self, frame: &Frame, crop: &BoxCrop) -> Result<Vec<f32>, PoseError> {
-        if frame.width == 0 || frame.height == 0 || frame.rgb.len() != frame.width * frame.height * 3 {
+        if frame.width == 0
+            || frame.height == 0
+            || frame.width.checked_mul(frame.height).and_then(|n| n.checked_mul(3)) != Some(frame.rgb.len())
+        {
             return Err(PoseError::Input {
                 what: "frame".into(),
                 expected: "width · height · 3 values".into(),
@@ -328,6 +358,21 @@ impl PoseEstimator {
         c.run()?;
         Ok(c.read_output("image")?)
     }
+}
+
+/// Checks a LiDAR point count: 1 to [`lidar::MAX_POINTS`].
+pub fn check_num_points(num_points: usize) -> Result<(), PoseError> {
+    if (1..=lidar::MAX_POINTS).contains(&num_points) {
+        return Ok(());
+    }
+    Err(PoseError::Input {
+        what: "num_points".into(),
+        expected: format!(
+            "1 to {} (lidar::MAX_POINTS: (1, N, 3) f32 within the 128 MiB binding every adapter supports)",
+            lidar::MAX_POINTS
+        ),
+        found: num_points.to_string(),
+    })
 }
 
 fn missing(what: &str, modality: Modality) -> PoseError {

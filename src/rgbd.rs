@@ -55,7 +55,7 @@ pub struct DepthMap {
 impl DepthMap {
     /// From a 16-bit depth image in millimetres (0 = no depth).
     pub fn from_millimetres(width: usize, height: usize, mm: &[u16]) -> Result<Self, RgbdError> {
-        if width == 0 || height == 0 || mm.len() != width * height {
+        if width == 0 || height == 0 || width.checked_mul(height) != Some(mm.len()) {
             return Err(RgbdError::Input {
                 what: "depth".into(),
                 expected: "a non-empty width × height image".into(),
@@ -141,7 +141,7 @@ impl VoxelPoseEstimator {
     ) -> Result<Vec<Person>, RgbdError> {
         let k = self.cfg.num_keypoints;
         let (h, w) = (depth.height, depth.width);
-        if w == 0 || h == 0 || depth.metres.len() != w * h {
+        if w == 0 || h == 0 || w.checked_mul(h) != Some(depth.metres.len()) {
             return Err(RgbdError::Input {
                 what: "depth".into(),
                 expected: "a non-empty width × height map".into(),

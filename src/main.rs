@@ -7,7 +7,9 @@ use std::time::Instant;
 
 use clap::{Parser, Subcommand};
 use posefuse::engine::{CompileOptions, CompiledGraph, DType, Gpu, Weights};
+use posefuse::mesh::MeshFormat;
 use posefuse::models;
+use posefuse::output::{FilesRead, OutputSet};
 
 #[derive(Parser)]
 #[command(
@@ -135,9 +137,30 @@ enum Command {
 
 type Result<T> = std::result::Result<T, String>;
 
+/// Reads a JSON file strictly: a duplicate key is an error (`posefuse::json`).
 fn read_json(path: &Path) -> Result<serde_json::Value> {
     let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    serde_json::from_str(&text).map_err(|e| format!("{}: invalid JSON: {e}", path.display()))
+    posefuse::json::from_str(&text).map_err(|e| format!("{}: invalid JSON: {e}", path.display()))
+}
+
+/// A short description of a JSON value for errors.
+fn describe(v: &serde_json::Value) -> String {
+    let text = v.to_string();
+    if text.chars().count() > 40 {
+        format!("{}…", text.chars().take(40).collect::<String>())
+    } else {
+        text
+    }
+}
+
+/// A JSON number as a finite f32 (`None` for anything else, or a number beyond f32's range).
+fn finite_f32(v: &serde_json::Value) -> Option<f32> {
+    let x = v.as_f64()? as f32;
+    x.is_finite().then_some(x)
+}
+
+fn out_err(e: impl std::fmt::Display) -> String {
+    e.to_string()
 }
 
 fn median(xs: &mut [f64]) -> f64 {
@@ -240,7 +263,8 @@ fn bytemuck_bytes(v: &[f32]) -> Vec<u8> {
     v.iter().flat_map(|x| x.to_le_bytes()).collect()
 }
 
-fn write_safetensors(path: &Path, tensors: &[HostTensor]) -> Result<()> {
+/// The safetensors file of `tensors`, in memory (staged and renamed into place by the caller).
+fn safetensors_bytes(tensors: &[HostTensor]) -> Result<Vec<u8>> {
     let mut views = Vec::new();
     for (name, shape, dtype, bytes) in tensors {
         let dt = match dtype {
@@ -252,7 +276,7 @@ fn write_safetensors(path: &Path, tensors: &[HostTensor]) -> Result<()> {
             safetensors::tensor::TensorView::new(dt, shape.clone(), bytes).map_err(|e| e.to_string())?,
         ));
     }
-    safetensors::serialize_to_file(views, None, path).map_err(|e| format!("{}: {e}", path.display()))
+    safetensors::serialize(views, None).map_err(|e| format!("serialising the outputs: {e}"))
 }
 
 /// Joint sets: one list of (x, y, z) per pose.
@@ -267,6 +291,17 @@ fn joint_sets(path: &Path, key: &str) -> Result<(Vec<usize>, Poses)> {
             path.display()
         ));
     }
+    if let Some(i) = data.iter().position(|v| !v.is_finite()) {
+        let per = shape[1] * 3;
+        return Err(format!(
+            "{}: {key}: expected finite joints, found {} at pose {}, joint {}, coordinate {}",
+            path.display(),
+            data[i],
+            i / per,
+            i % per / 3,
+            i % 3
+        ));
+    }
     let poses = data
         .chunks(shape[1] * 3)
         .map(|p| p.chunks(3).map(|c| [c[0], c[1], c[2]]).collect())
@@ -275,6 +310,9 @@ fn joint_sets(path: &Path, key: &str) -> Result<(Vec<usize>, Poses)> {
 }
 
 fn eval(pred: &Path, gt: &Path, key: &str, mm_per_unit: f64) -> Result<()> {
+    if !(mm_per_unit.is_finite() && mm_per_unit > 0.0) {
+        return Err(format!("--mm-per-unit {mm_per_unit}: expected a finite number > 0"));
+    }
     let (ps, p) = joint_sets(pred, key)?;
     let (gs, g) = joint_sets(gt, key)?;
     if ps != gs {
@@ -283,12 +321,15 @@ fn eval(pred: &Path, gt: &Path, key: &str, mm_per_unit: f64) -> Result<()> {
         ));
     }
     let (m, pa) = posefuse::metrics::evaluate(&p, &g).map_err(|e| e.to_string())?;
+    let (m, pa) = (m * mm_per_unit, pa * mm_per_unit);
+    if !(m.is_finite() && pa.is_finite()) {
+        return Err(format!(
+            "{key}: MPJPE {m} mm, PA-MPJPE {pa} mm: not finite (coordinates too large for --mm-per-unit {mm_per_unit})"
+        ));
+    }
     println!(
         "{} poses x {} joints: MPJPE {:.2} mm, PA-MPJPE {:.2} mm",
-        ps[0],
-        ps[1],
-        m * mm_per_unit,
-        pa * mm_per_unit
+        ps[0], ps[1], m, pa
     );
     Ok(())
 }
@@ -314,6 +355,16 @@ fn lidar(
     noise: f32,
     seed: u64,
 ) -> Result<()> {
+    use posefuse::lidar::MAX_POINTS;
+    if points == 0 || points > MAX_POINTS {
+        return Err(format!(
+            "--points {points}: expected 1 to {MAX_POINTS} (the (1, N, 3) f32 output within 128 MiB, the storage binding every adapter supports)"
+        ));
+    }
+    let mut reads = FilesRead::new();
+    reads.add("the input cloud", cloud);
+    let mut outputs = OutputSet::new(reads);
+    outputs.plan(output).map_err(out_err)?;
     let mut settings = posefuse::lidar::Preprocess {
         num_points: points,
         noise_sigma: noise,
@@ -325,6 +376,7 @@ fn lidar(
         for (i, row) in settings.extrinsic.iter_mut().enumerate() {
             row.copy_from_slice(&v[i * 4..i * 4 + 4]);
         }
+        posefuse::lidar::check_extrinsic(&settings.extrinsic).map_err(|e| format!("--extrinsic: {e}"))?;
     }
     if let Some(r) = root {
         settings.root.copy_from_slice(&numbers("root", r, 3)?);
@@ -332,7 +384,9 @@ fn lidar(
     let pc = posefuse::lidar::read_point_cloud(cloud).map_err(|e| e.to_string())?;
     let out = posefuse::lidar::preprocess(&pc.points, &settings).map_err(|e| e.to_string())?;
     let bytes: Vec<u8> = out.points.iter().flatten().flat_map(|x| x.to_le_bytes()).collect();
-    write_safetensors(output, &[("points".into(), vec![1, points, 3], DType::F32, bytes)])?;
+    let file = safetensors_bytes(&[("points".into(), vec![1, points, 3], DType::F32, bytes)])?;
+    outputs.stage(output, &file).map_err(out_err)?;
+    outputs.commit().map_err(out_err)?;
     println!(
         "{}: {} points read, {} non-finite dropped, {} padded -> {} points in {}",
         cloud.display(),
@@ -411,6 +465,15 @@ struct PoseRgbdArgs {
     out: Option<PathBuf>,
 }
 
+/// A keypoint value: a finite number, or `null` for a missing keypoint (NaN, i.e. confidence 0).
+fn keypoint_value(v: &serde_json::Value) -> Option<f32> {
+    if v.is_null() {
+        Some(f32::NAN)
+    } else {
+        finite_f32(v)
+    }
+}
+
 fn read_people(path: &Path, k: usize) -> Result<Vec<Vec<[f32; 3]>>> {
     let v = read_json(path)?;
     let bad = |what: String| format!("{}: {what}", path.display());
@@ -418,19 +481,55 @@ fn read_people(path: &Path, k: usize) -> Result<Vec<Vec<[f32; 3]>>> {
         .get("people")
         .and_then(|p| p.as_array())
         .ok_or_else(|| bad("expected {\"people\": [...]}".into()))?;
+    let not_a_number = |i: usize, at: String, x: &serde_json::Value| {
+        bad(format!(
+            "person {i}: {at}: expected a finite number (or null for a missing keypoint), found {}",
+            describe(x)
+        ))
+    };
     let mut out = Vec::new();
     for (i, person) in people.iter().enumerate() {
-        let numbers: Vec<f32> = if let Some(flat) = person.get("pose_keypoints_2d").and_then(|f| f.as_array()) {
-            flat.iter().map(|x| x.as_f64().map_or(f32::NAN, |x| x as f32)).collect()
-        } else if let Some(rows) = person.get("keypoints").and_then(|f| f.as_array()) {
-            rows.iter()
-                .flat_map(|r| r.as_array().cloned().unwrap_or_default())
-                .map(|x| x.as_f64().map_or(f32::NAN, |x| x as f32))
-                .collect()
+        let numbers: Vec<f32> = if let Some(flat) = person.get("pose_keypoints_2d") {
+            let flat = flat.as_array().ok_or_else(|| {
+                bad(format!(
+                    "person {i}: pose_keypoints_2d: expected an array of numbers, found {}",
+                    describe(flat)
+                ))
+            })?;
+            flat.iter()
+                .enumerate()
+                .map(|(j, x)| keypoint_value(x).ok_or_else(|| not_a_number(i, format!("pose_keypoints_2d[{j}]"), x)))
+                .collect::<Result<_>>()?
+        } else if let Some(rows) = person.get("keypoints") {
+            let rows = rows.as_array().ok_or_else(|| {
+                bad(format!(
+                    "person {i}: keypoints: expected an array of [u, v, confidence] rows, found {}",
+                    describe(rows)
+                ))
+            })?;
+            let mut flat = Vec::with_capacity(rows.len().min(1 << 20) * 3);
+            for (r, row) in rows.iter().enumerate() {
+                match row.as_array() {
+                    Some(values) if values.len() == 3 => {
+                        for (c, x) in values.iter().enumerate() {
+                            flat.push(
+                                keypoint_value(x).ok_or_else(|| not_a_number(i, format!("keypoints[{r}][{c}]"), x))?,
+                            );
+                        }
+                    }
+                    _ => {
+                        return Err(bad(format!(
+                            "person {i}: keypoints row {r}: expected [u, v, confidence] (3 numbers), found {}",
+                            describe(row)
+                        )))
+                    }
+                }
+            }
+            flat
         } else {
             return Err(bad(format!("person {i}: expected pose_keypoints_2d or keypoints")));
         };
-        if numbers.len() != 3 * k {
+        if Some(numbers.len()) != k.checked_mul(3) {
             return Err(bad(format!(
                 "person {i}: expected {k} keypoints (u, v, confidence), found {} numbers",
                 numbers.len()
@@ -467,11 +566,25 @@ fn people_json(people: &[posefuse::rgbd::Person]) -> serde_json::Value {
 }
 
 fn pose_rgbd(a: PoseRgbdArgs) -> Result<()> {
+    let mut reads = FilesRead::new();
+    reads.add("--depth", &a.depth).add("--keypoints", &a.keypoints);
+    a.weights.iter().for_each(|w| {
+        reads.add("--weights", w);
+    });
+    if let Some(c) = &a.config {
+        reads.add("--config", c);
+    }
+    let mut outputs = OutputSet::new(reads);
+    if let Some(p) = &a.out {
+        outputs.plan(p).map_err(out_err)?;
+    }
     let config = match &a.config {
         Some(p) => read_json(p)?,
         None => serde_json::json!({}),
     };
-    let k = config["num_keypoints"].as_u64().unwrap_or(18) as usize;
+    let k = models::voxelposenet::Config::from_json(&config)
+        .map_err(|e| e.to_string())?
+        .num_keypoints;
     let i = numbers("intrinsics", &a.intrinsics, 4)?;
     let depth = read_depth_png(&a.depth)?;
     let people = read_people(&a.keypoints, k)?;
@@ -484,7 +597,8 @@ fn pose_rgbd(a: PoseRgbdArgs) -> Result<()> {
     let text = serde_json::to_string_pretty(&people_json(&out)).map_err(|e| e.to_string())?;
     match &a.out {
         Some(p) => {
-            std::fs::write(p, text + "\n").map_err(|e| format!("{}: {e}", p.display()))?;
+            outputs.stage(p, (text + "\n").as_bytes()).map_err(out_err)?;
+            outputs.commit().map_err(out_err)?;
             println!(
                 "{} of {} people found; json: {}",
                 out.iter().filter(|p| p.found).count(),
@@ -498,7 +612,13 @@ fn pose_rgbd(a: PoseRgbdArgs) -> Result<()> {
 }
 
 /// `run voxelposenet`: the two-stage RGB-D pipeline on tensors.
-fn run_voxelposenet(config: &Path, weights: &[PathBuf], input: &Path, output: &Path) -> Result<()> {
+fn run_voxelposenet(
+    config: &Path,
+    weights: &[PathBuf],
+    input: &Path,
+    mut outputs: OutputSet,
+    output: &Path,
+) -> Result<()> {
     let config = read_json(config)?;
     let file = Weights::open(input).map_err(|e| format!("input: {e}"))?;
     let tensor = |name: &str| file.f32(name).map_err(|e| format!("input: {e}"));
@@ -556,7 +676,8 @@ fn run_voxelposenet(config: &Path, weights: &[PathBuf], input: &Path, output: &P
             floats(out.iter().map(|q| if q.found { 1.0 } else { 0.0 }).collect()),
         ),
     ];
-    write_safetensors(output, &tensors)?;
+    outputs.stage(output, &safetensors_bytes(&tensors)?).map_err(out_err)?;
+    outputs.commit().map_err(out_err)?;
     println!(
         "voxelposenet: {} of {p} people found; outputs keypoints3d [{p}, {k}, 3], confidence3d [{p}, {k}], found [{p}]",
         out.iter().filter(|q| q.found).count()
@@ -564,39 +685,85 @@ fn run_voxelposenet(config: &Path, weights: &[PathBuf], input: &Path, output: &P
     Ok(())
 }
 
+/// A JSON 4x4 sensor → camera transform: 4 rows of 4 numbers, or 16 numbers, row-major;
+/// numbers only, and rigid (`posefuse::lidar::check_extrinsic`).
 fn read_extrinsics(path: &Path) -> Result<[[f32; 4]; 4]> {
     let v = read_json(path)?;
-    let flat: Vec<f64> = match &v {
-        serde_json::Value::Array(rows) if rows.iter().all(|r| r.is_array()) => rows
-            .iter()
-            .flat_map(|r| r.as_array().cloned().unwrap_or_default())
-            .filter_map(|x| x.as_f64())
-            .collect(),
-        serde_json::Value::Array(xs) => xs.iter().filter_map(|x| x.as_f64()).collect(),
-        _ => Vec::new(),
+    let bad = |found: String| {
+        format!(
+            "{}: expected a 4x4 matrix (4 rows of 4 numbers, or 16 numbers, row-major), found {found}",
+            path.display()
+        )
     };
-    let is_4x4 = match &v {
-        serde_json::Value::Array(rows) if rows.iter().all(|r| r.is_array()) => {
-            rows.len() == 4 && rows.iter().all(|r| r.as_array().is_some_and(|r| r.len() == 4))
+    let items = v.as_array().ok_or_else(|| bad(describe(&v)))?;
+    let mut values: Vec<(String, &serde_json::Value)> = Vec::with_capacity(16);
+    if items.iter().any(|r| r.is_array()) {
+        if items.len() != 4 {
+            return Err(bad(format!("{} rows", items.len())));
         }
-        _ => true,
-    };
-    if flat.len() != 16 || !is_4x4 || flat.iter().any(|x| !x.is_finite()) {
-        return Err(format!(
-            "{}: expected a 4x4 matrix (4 rows of 4 numbers, or 16 numbers, row-major), found {}",
-            path.display(),
-            v.to_string().chars().take(80).collect::<String>()
-        ));
+        for (r, row) in items.iter().enumerate() {
+            match row.as_array() {
+                Some(row) if row.len() == 4 => {
+                    values.extend(row.iter().enumerate().map(|(c, x)| (format!("[{r}][{c}]"), x)))
+                }
+                Some(row) => return Err(bad(format!("row {r} with {} values", row.len()))),
+                None => return Err(bad(format!("row {r} = {}", describe(row)))),
+            }
+        }
+    } else if items.len() == 16 {
+        values.extend(items.iter().enumerate().map(|(i, x)| (format!("[{i}]"), x)));
+    } else {
+        return Err(bad(format!("{} values", items.len())));
     }
     let mut m = [[0f32; 4]; 4];
-    for (i, x) in flat.iter().enumerate() {
-        m[i / 4][i % 4] = *x as f32;
+    for (i, (at, x)) in values.iter().enumerate() {
+        m[i / 4][i % 4] = finite_f32(x).ok_or_else(|| {
+            format!(
+                "{}: {at}: expected a finite number, found {}",
+                path.display(),
+                describe(x)
+            )
+        })?;
     }
+    posefuse::lidar::check_extrinsic(&m).map_err(|e| format!("{}: {e}", path.display()))?;
     Ok(m)
 }
 
 fn pose(a: PoseArgs) -> Result<()> {
     use posefuse::pose::{Frame, LidarSettings, PoseEstimator};
+    posefuse::pose::check_num_points(a.num_points).map_err(|e| format!("--num-points {}: {e}", a.num_points))?;
+    // Every file this command may read, then every file it writes: checked before any work.
+    let mut reads = FilesRead::new();
+    for (role, path) in [
+        ("--image", &a.image),
+        ("--points", &a.points),
+        ("--extrinsics", &a.extrinsics),
+        ("--config", &a.config),
+        ("--smpl", &a.smpl),
+    ] {
+        if let Some(p) = path {
+            reads.add(role, p);
+        }
+    }
+    for w in &a.weights {
+        reads.add("--weights", w);
+    }
+    let mut outputs = OutputSet::new(reads);
+    let json_path = a
+        .json
+        .clone()
+        .or_else(|| a.out.as_ref().map(|p| p.with_extension("json")));
+    let mesh_format = match &a.out {
+        Some(p) => {
+            let f = MeshFormat::from_path(p).map_err(|e| format!("--out {e}"))?;
+            outputs.plan(p).map_err(out_err)?;
+            Some(f)
+        }
+        None => None,
+    };
+    if let Some(p) = &json_path {
+        outputs.plan(p).map_err(out_err)?;
+    }
     let mut config = match &a.config {
         Some(p) => read_json(p)?,
         None => serde_json::json!({"vit": "huge"}),
@@ -633,7 +800,10 @@ fn pose(a: PoseArgs) -> Result<()> {
             .to_rgb8();
         let (w, h) = img.dimensions();
         let frame = Frame::from_rgb8(w as usize, h as usize, img.as_raw()).map_err(|e| e.to_string())?;
-        Some((frame, [b[0] as f64, b[1] as f64, b[2] as f64, b[3] as f64]))
+        let bbox = [b[0] as f64, b[1] as f64, b[2] as f64, b[3] as f64];
+        models::box_crop::BoxCrop::hmr2(bbox).map_err(|e| e.to_string())?;
+        posefuse::pose::check_box(bbox, frame.width, frame.height).map_err(|e| format!("--{e}"))?;
+        Some((frame, bbox))
     } else {
         None
     };
@@ -692,16 +862,18 @@ fn pose(a: PoseArgs) -> Result<()> {
                 .ok_or("--out: the model produced no vertices (is --smpl an SMPL model file?)")?
                 .to_vec(),
         };
-        posefuse::mesh::write_mesh(path, &vertices, &faces).map_err(|e| e.to_string())?;
+        let format = mesh_format.expect("checked with --out");
+        let bytes = format.encode(&vertices, &faces).map_err(|e| e.to_string())?;
+        outputs.stage(path, &bytes).map_err(out_err)?;
         json["mesh"] = path.display().to_string().into();
     }
     let text = serde_json::to_string_pretty(&json).map_err(|e| e.to_string())?;
-    let json_path = a
-        .json
-        .clone()
-        .or_else(|| a.out.as_ref().map(|p| p.with_extension("json")));
     match &json_path {
-        Some(p) => std::fs::write(p, text + "\n").map_err(|e| format!("{}: {e}", p.display()))?,
+        // The mesh and the JSON replace their previous files together, or neither does.
+        Some(p) => {
+            outputs.stage(p, (text + "\n").as_bytes()).map_err(out_err)?;
+            outputs.commit().map_err(out_err)?;
+        }
         None => println!("{text}"),
     }
     if let Some(json_path) = &json_path {
@@ -718,7 +890,14 @@ fn pose(a: PoseArgs) -> Result<()> {
     Ok(())
 }
 
-fn write_meshes(path: &Path, weights: &Weights, outputs: &[HostTensor]) -> Result<()> {
+/// Stages the `--mesh` file(s): `path` for batch 1, else `stem_{b}.ext` per element.
+fn stage_meshes(
+    set: &mut OutputSet,
+    path: &Path,
+    format: MeshFormat,
+    weights: &Weights,
+    outputs: &[HostTensor],
+) -> Result<Vec<PathBuf>> {
     let (_, faces) = weights
         .i32("faces")
         .map_err(|e| format!("--mesh needs the model file's faces: {e}"))?;
@@ -731,6 +910,7 @@ fn write_meshes(path: &Path, weights: &Weights, outputs: &[HostTensor]) -> Resul
         .chunks_exact(4)
         .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
         .collect();
+    let mut staged = Vec::new();
     for b in 0..shape[0] {
         let target = if shape[0] == 1 {
             path.to_path_buf()
@@ -739,10 +919,13 @@ fn write_meshes(path: &Path, weights: &Weights, outputs: &[HostTensor]) -> Resul
             let ext = path.extension().and_then(|s| s.to_str()).unwrap_or("obj");
             path.with_file_name(format!("{stem}_{b}.{ext}"))
         };
-        posefuse::mesh::write_mesh(&target, &all[b * per..(b + 1) * per], &faces).map_err(|e| e.to_string())?;
-        println!("mesh: {}", target.display());
+        let bytes = format
+            .encode(&all[b * per..(b + 1) * per], &faces)
+            .map_err(|e| e.to_string())?;
+        set.stage(&target, &bytes).map_err(out_err)?;
+        staged.push(target);
     }
-    Ok(())
+    Ok(staged)
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -750,14 +933,37 @@ fn run_model(
     model: &str,
     config: &Path,
     weights: &[PathBuf],
+    smpl: Option<&Path>,
     input: &Path,
     output: &Path,
     profile: bool,
     bench: Option<usize>,
     mesh: Option<&Path>,
 ) -> Result<()> {
+    // Every file read, then every file written: checked before any work.
+    let mut reads = FilesRead::new();
+    reads.add("--config", config).add("--input", input);
+    for w in weights {
+        reads.add("--weights", w);
+    }
+    if let Some(p) = smpl {
+        reads.add("--smpl", p);
+    }
+    let mut files = OutputSet::new(reads);
+    files.plan(output).map_err(out_err)?;
+    let mesh = match mesh {
+        Some(p) => {
+            let format = MeshFormat::from_path(p).map_err(|e| format!("--mesh {e}"))?;
+            files.plan(p).map_err(out_err)?;
+            Some((p, format))
+        }
+        None => None,
+    };
+    let mut weights = weights.to_vec();
+    weights.extend(smpl.map(Path::to_path_buf));
+    let weights = weights.as_slice();
     if model == "voxelposenet" {
-        return run_voxelposenet(config, weights, input, output);
+        return run_voxelposenet(config, weights, input, files, output);
     }
     let t_cold = Instant::now();
     let config = read_json(config)?;
@@ -789,9 +995,15 @@ fn run_model(
     c.run().map_err(|e| e.to_string())?;
     let outputs = read_outputs(&mut c)?;
     let cold = t_cold.elapsed().as_secs_f64();
-    write_safetensors(output, &outputs)?;
-    if let Some(path) = mesh {
-        write_meshes(path, &weights, &outputs)?;
+    // The outputs and the meshes replace their previous files together, or none does.
+    files.stage(output, &safetensors_bytes(&outputs)?).map_err(out_err)?;
+    let meshes = match mesh {
+        Some((path, format)) => stage_meshes(&mut files, path, format, &weights, &outputs)?,
+        None => Vec::new(),
+    };
+    files.commit().map_err(out_err)?;
+    for m in &meshes {
+        println!("mesh: {}", m.display());
     }
     println!("adapter: {} ({})", gpu.adapter().name, gpu.adapter().backend);
     for (name, shape, _, _) in &outputs {
@@ -953,6 +1165,13 @@ fn keys(model: &str, config: &Path, input_shapes: &[String], weights: Option<&Pa
 
 fn main() -> ExitCode {
     env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("warn")).init();
+    // A write past `ulimit -f` must fail with EFBIG (a one-line error, the temporary file
+    // removed), not kill the process with SIGXFSZ.
+    #[cfg(unix)]
+    // SAFETY: setting a signal's disposition to SIG_IGN installs no handler code.
+    unsafe {
+        libc::signal(libc::SIGXFSZ, libc::SIG_IGN);
+    }
     // A bug must still end in one line, not a backtrace.
     std::panic::set_hook(Box::new(|info| {
         let msg = info
@@ -999,20 +1218,17 @@ fn main() -> ExitCode {
             bench,
             smpl,
             mesh,
-        } => {
-            let mut weights = weights;
-            weights.extend(smpl);
-            run_model(
-                &model,
-                &config,
-                &weights,
-                &input,
-                &output,
-                profile,
-                bench,
-                mesh.as_deref(),
-            )
-        }
+        } => run_model(
+            &model,
+            &config,
+            &weights,
+            smpl.as_deref(),
+            &input,
+            &output,
+            profile,
+            bench,
+            mesh.as_deref(),
+        ),
         Command::Pose(args) => pose(args),
         Command::PoseRgbd(args) => pose_rgbd(args),
         Command::Eval {

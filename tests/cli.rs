@@ -713,3 +713,705 @@ fn voxelposenet_runner_and_pose_rgbd() {
         "{stderr}"
     );
 }
+
+// ---- Write guarantees (issue 10, section 2) and input checks (sections 3 and 4). ----
+
+/// Runs `cmd`: (exit code, None when a signal ended it; stdout; stderr without the loader's
+/// XDG_RUNTIME_DIR lines).
+fn run_cmd(cmd: &mut Command) -> (Option<i32>, String, String) {
+    let out = cmd.output().unwrap();
+    let stderr: String = String::from_utf8_lossy(&out.stderr)
+        .lines()
+        .filter(|l| !l.contains("XDG_RUNTIME_DIR"))
+        .map(|l| format!("{l}\n"))
+        .collect();
+    (
+        out.status.code(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        stderr,
+    )
+}
+
+/// A fresh directory for one test.
+fn test_dir(name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("posefuse-cli-{name}-{}", std::process::id()));
+    std::fs::remove_dir_all(&dir).ok();
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// The names in `dir`, sorted (a temporary file left behind shows up here).
+fn names_in(dir: &Path) -> Vec<String> {
+    let mut names: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    names
+}
+
+/// Asserts a failed run: exit code 1 (not a signal or a panic), one line on stderr that
+/// contains every one of `needles`.
+fn assert_one_line_error(what: &str, code: Option<i32>, stderr: &str, needles: &[&str]) {
+    assert_eq!(code, Some(1), "{what}: exit code {code:?}, stderr {stderr:?}");
+    assert_eq!(stderr.lines().count(), 1, "{what}: {stderr:?}");
+    assert!(
+        stderr.starts_with("error: ") && !stderr.contains("internal error"),
+        "{what}: {stderr:?}"
+    );
+    for n in needles {
+        assert!(stderr.contains(n), "{what}: expected {n:?} in {stderr:?}");
+    }
+}
+
+/// `run smpl` inputs from the smplx fixture: (config, model file, input tensors).
+fn smpl_case(dir: &Path) -> (std::path::PathBuf, std::path::PathBuf, std::path::PathBuf) {
+    let fx = common::fixture("smpl.safetensors");
+    let case = "full_axis_angle_b1";
+    let meta: serde_json::Value = serde_json::from_str(&fx.metadata()[case]).unwrap();
+    let model = dir.join("smpl_model.safetensors");
+    save_synthetic_smpl(&model, meta["seed"].as_u64().unwrap());
+    let inputs: Vec<_> = ["betas", "global_orient", "body_pose", "transl"]
+        .iter()
+        .map(|n| {
+            let (s, d) = fx.f32(&format!("{case}.{n}")).unwrap();
+            (n.to_string(), s, d)
+        })
+        .collect();
+    let input = dir.join("pose.safetensors");
+    save(&input, &inputs);
+    let cfg = dir.join("smpl.json");
+    std::fs::write(&cfg, meta["config"].to_string()).unwrap();
+    (cfg, model, input)
+}
+
+/// A small ASCII PLY cloud.
+fn small_cloud(dir: &Path) -> std::path::PathBuf {
+    let cloud = dir.join("cloud.ply");
+    save_ply(&cloud, &seeded_tensor("cloud", &[40, 3], 9));
+    cloud
+}
+
+fn p(path: &Path) -> &str {
+    path.to_str().unwrap()
+}
+
+/// An output that is a file the command reads (also through a hard or symbolic link) is a
+/// one-line error naming both paths, and the input stays byte for byte what it was. Before:
+/// `run smpl --output` onto its own model file died of SIGBUS with the file truncated, and
+/// `lidar` overwrote its cloud.
+#[test]
+fn an_output_that_is_an_input_is_refused_and_the_input_is_unchanged() {
+    let dir = test_dir("same-file");
+    let (cfg, model, input) = smpl_case(&dir);
+    let cloud = small_cloud(&dir);
+    let hard = dir.join("hard.ply");
+    std::fs::hard_link(&cloud, &hard).unwrap();
+    let smpl_copy = dir.join("smpl_copy.safetensors");
+    std::fs::copy(&model, &smpl_copy).unwrap();
+    let soft = dir.join("soft.safetensors");
+    #[cfg(unix)]
+    std::os::unix::fs::symlink(&model, &soft).unwrap();
+    let keypoints = dir.join("kp.json");
+    std::fs::write(&keypoints, r#"{"people": []}"#).unwrap();
+    let depth = dir.join("depth.png");
+    image::ImageBuffer::<image::Luma<u16>, _>::from_raw(4, 4, vec![1000u16; 16])
+        .unwrap()
+        .save(&depth)
+        .unwrap();
+    let frame = dir.join("frame.png");
+    image::RgbImage::new(32, 24).save(&frame).unwrap();
+    let run_smpl = |output: &Path, extra: &[&str]| -> Vec<String> {
+        let mut a: Vec<String> = [
+            "run",
+            "smpl",
+            "--config",
+            p(&cfg),
+            "--weights",
+            p(&model),
+            "--input",
+            p(&input),
+            "--output",
+            p(output),
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+        a.extend(extra.iter().map(|s| s.to_string()));
+        a
+    };
+    let strings = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+    let mut cases: Vec<(&Path, Vec<String>)> = vec![
+        (&model, run_smpl(&model, &[])),
+        (&input, run_smpl(&input, &[])),
+        (&cfg, run_smpl(&cfg, &[])),
+        (&smpl_copy, run_smpl(&smpl_copy, &["--smpl", p(&smpl_copy)])),
+        (&cloud, strings(&["lidar", p(&cloud), "--output", p(&cloud)])),
+        (&cloud, strings(&["lidar", p(&cloud), "--output", p(&hard)])),
+        (
+            &keypoints,
+            strings(&[
+                "pose-rgbd",
+                "--depth",
+                p(&depth),
+                "--keypoints",
+                p(&keypoints),
+                "--intrinsics",
+                "100,100,2,2",
+                "--weights",
+                p(&model),
+                "--out",
+                p(&keypoints),
+            ]),
+        ),
+        (
+            &frame,
+            strings(&[
+                "pose",
+                "--modality",
+                "image",
+                "--image",
+                p(&frame),
+                "--bbox",
+                "1,1,20,20",
+                "--weights",
+                p(&model),
+                "--json",
+                p(&frame),
+            ]),
+        ),
+    ];
+    #[cfg(unix)]
+    cases.push((&model, run_smpl(&soft, &[])));
+    for (victim, args) in &cases {
+        let before = std::fs::read(victim).unwrap();
+        let (code, _, stderr) = run_cmd(Command::new(env!("CARGO_BIN_EXE_posefuse")).args(args));
+        assert_one_line_error(&format!("{args:?}"), code, &stderr, &["same file", p(victim)]);
+        assert!(
+            std::fs::read(victim).unwrap() == before,
+            "{args:?}: {} changed",
+            victim.display()
+        );
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// Is process `pid` part way through writing a file in `dir`: an fd open for writing there
+/// whose offset is past 0 and short of `total` bytes?
+#[cfg(target_os = "linux")]
+fn writing_in(pid: u32, dir: &Path, total: u64) -> bool {
+    let Ok(fds) = std::fs::read_dir(format!("/proc/{pid}/fd")) else {
+        return false;
+    };
+    for fd in fds.flatten() {
+        let Ok(target) = std::fs::read_link(fd.path()) else {
+            continue;
+        };
+        if !target.starts_with(dir) {
+            continue;
+        }
+        let Ok(info) = std::fs::read_to_string(format!("/proc/{pid}/fdinfo/{}", fd.file_name().to_string_lossy()))
+        else {
+            continue;
+        };
+        let field = |name: &str| {
+            info.lines()
+                .find_map(|l| l.strip_prefix(name))
+                .map(|v| v.trim().to_string())
+        };
+        let pos: u64 = field("pos:").and_then(|v| v.parse().ok()).unwrap_or(0);
+        let flags = field("flags:")
+            .and_then(|v| u64::from_str_radix(&v, 8).ok())
+            .unwrap_or(0);
+        if flags & 3 != 0 && pos > 0 && pos < total {
+            return true;
+        }
+    }
+    false
+}
+
+/// SIGKILL while the output is being written (caught through /proc: a file open for writing
+/// in the directory, part written) leaves the previous file byte for byte and nothing else
+/// in the directory. Before: the output was truncated when opened, so the kill left a partial
+/// file under the final name.
+#[cfg(target_os = "linux")]
+#[test]
+fn a_run_killed_while_writing_leaves_the_previous_file_intact() {
+    let dir = test_dir("kill");
+    let dir = std::fs::canonicalize(&dir).unwrap();
+    let cloud = small_cloud(&dir);
+    let out = dir.join("points.safetensors");
+    let (ok, _, stderr) = posefuse(&["lidar", p(&cloud), "--output", p(&out), "--points", "64"]);
+    assert!(ok, "{stderr}");
+    let previous = std::fs::read(&out).unwrap();
+    let names = names_in(&dir);
+    // 4 M points: a 48 MB file, written in tens of milliseconds.
+    let n: u64 = 4_000_000;
+    let mut caught = 0;
+    for _attempt in 0..8 {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_posefuse"))
+            .args(["lidar", p(&cloud), "--output", p(&out), "--points", &n.to_string()])
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap();
+        let start = std::time::Instant::now();
+        let killed = loop {
+            if child.try_wait().unwrap().is_some() {
+                break false;
+            }
+            if writing_in(child.id(), &dir, 12 * n) {
+                child.kill().unwrap();
+                break true;
+            }
+            assert!(start.elapsed().as_secs() < 120, "the writer never finished");
+        };
+        child.wait().unwrap();
+        if killed {
+            caught += 1;
+            assert!(
+                std::fs::read(&out).unwrap() == previous,
+                "killed while writing: the previous file changed"
+            );
+            assert_eq!(names_in(&dir), names, "killed while writing: files left behind");
+            if caught == 3 {
+                break;
+            }
+        } else {
+            // Finished before it was caught: a complete new file, then the old one again.
+            assert_eq!(
+                Weights::open(&out).unwrap().shape("points").unwrap(),
+                [1, n as usize, 3]
+            );
+            std::fs::write(&out, &previous).unwrap();
+        }
+    }
+    assert!(caught > 0, "no run was caught while writing");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// Runs the binary under `sh -c 'ulimit -f BLOCKS; exec ...'` (512-byte blocks).
+fn under_ulimit_f(blocks: usize, args: &[&str]) -> (Option<i32>, String, String) {
+    run_cmd(
+        Command::new("sh")
+            .arg("-c")
+            .arg(format!("ulimit -f {blocks}; exec \"$0\" \"$@\""))
+            .arg(env!("CARGO_BIN_EXE_posefuse"))
+            .args(args)
+            .env("MESA_SHADER_CACHE_DISABLE", "true"),
+    )
+}
+
+/// A write past `ulimit -f` (SIGXFSZ) is a one-line "File too large" error; the previous
+/// file is intact and no temporary file remains. Before: SIGXFSZ killed the process with the
+/// output truncated at the limit.
+#[test]
+fn a_write_past_ulimit_f_keeps_the_previous_file() {
+    let dir = test_dir("ulimit");
+    let cloud = small_cloud(&dir);
+    let out = dir.join("points.safetensors");
+    let (ok, _, stderr) = posefuse(&["lidar", p(&cloud), "--output", p(&out), "--points", "64"]);
+    assert!(ok, "{stderr}");
+    let previous = std::fs::read(&out).unwrap();
+    let names = names_in(&dir);
+    // 100 000 points: 1.2 MB against a 32 KiB limit.
+    let (code, _, stderr) = under_ulimit_f(64, &["lidar", p(&cloud), "--output", p(&out), "--points", "100000"]);
+    assert_one_line_error("ulimit -f", code, &stderr, &[p(&out), "File too large"]);
+    assert!(std::fs::read(&out).unwrap() == previous, "the previous file changed");
+    assert_eq!(names_in(&dir), names, "files left behind");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// A command writing several files replaces none when one fails: a bad `--mesh` extension or
+/// directory is refused before any work, and a mesh that fails while being written (past
+/// `ulimit -f`, after the outputs were staged) leaves the existing `--output` untouched.
+/// Before: the outputs were written first, then the mesh failed.
+#[test]
+fn a_failing_mesh_leaves_the_existing_output_untouched() {
+    let _ = common::gpu();
+    let dir = test_dir("mesh-fail");
+    let (cfg, model, input) = smpl_case(&dir);
+    let out = dir.join("body.safetensors");
+    std::fs::write(&out, b"the previous output").unwrap();
+    let args = |mesh: &Path| {
+        vec![
+            "run".to_string(),
+            "smpl".into(),
+            "--config".into(),
+            p(&cfg).into(),
+            "--weights".into(),
+            p(&model).into(),
+            "--input".into(),
+            p(&input).into(),
+            "--output".into(),
+            p(&out).into(),
+            "--mesh".into(),
+            p(mesh).into(),
+        ]
+    };
+    let names = names_in(&dir);
+    for (mesh, needle) in [
+        (dir.join("body.stl"), "expected .obj or .ply"),
+        (dir.join("missing").join("body.obj"), "does not exist"),
+    ] {
+        let (code, _, stderr) = run_cmd(Command::new(env!("CARGO_BIN_EXE_posefuse")).args(args(&mesh)));
+        assert_one_line_error(&mesh.display().to_string(), code, &stderr, &[p(&mesh), needle]);
+        assert_eq!(std::fs::read(&out).unwrap(), b"the previous output");
+        assert_eq!(names_in(&dir), names);
+    }
+    // The safetensors output (about 84 KB) fits under 200 KiB, the OBJ (about 470 KB) does not.
+    let mesh = dir.join("body.obj");
+    let a = args(&mesh);
+    let (code, _, stderr) = under_ulimit_f(400, &a.iter().map(String::as_str).collect::<Vec<_>>());
+    assert_one_line_error("ulimit -f mesh", code, &stderr, &[p(&mesh), "File too large"]);
+    assert_eq!(std::fs::read(&out).unwrap(), b"the previous output");
+    assert_eq!(names_in(&dir), names, "files left behind");
+    // Without the limit both are written.
+    let (code, _, stderr) = run_cmd(Command::new(env!("CARGO_BIN_EXE_posefuse")).args(&a));
+    assert_eq!(code, Some(0), "{stderr}");
+    assert!(Weights::open(&out).unwrap().shape("vertices").is_some());
+    assert!(std::fs::read_to_string(&mesh).unwrap().starts_with("v "));
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// Sizes a cloud file claims are checked against the bytes present before allocating: a PLY
+/// header claiming 10^12 vertices (binary and ASCII) or 2^62 (the byte count overflows), an
+/// `.npy` shape whose byte count wraps to the (empty) data's 0 bytes. Before: a 12 TB
+/// allocation aborted the process, or the wrapped size passed and a huge `Vec` was allocated.
+#[test]
+fn claimed_cloud_sizes_are_checked_against_the_file() {
+    let dir = test_dir("claims");
+    let out = dir.join("points.safetensors");
+    let header = |format: &str, count: &str| {
+        format!("ply\nformat {format} 1.0\nelement vertex {count}\nproperty float x\nproperty float y\nproperty float z\nend_header\n")
+    };
+    let mut cases: Vec<(std::path::PathBuf, &str)> = Vec::new();
+    for (name, format, count) in [
+        ("binary_1e12.ply", "binary_little_endian", "1000000000000"),
+        ("binary_2e62.ply", "binary_little_endian", "4611686018427387904"),
+        ("ascii_1e12.ply", "ascii", "1000000000000"),
+    ] {
+        let path = dir.join(name);
+        let mut bytes = header(format, count).into_bytes();
+        if format == "ascii" {
+            bytes.extend_from_slice(b"0 0 0\n1 1 1\n");
+        } else {
+            bytes.extend(std::iter::repeat_n(0u8, 24));
+        }
+        std::fs::write(&path, bytes).unwrap();
+        cases.push((path, "vertex data"));
+    }
+    for (name, shape) in [
+        ("wraps.npy", "(4611686018427387904, 4)"),
+        ("huge.npy", "(1000000000000, 3)"),
+    ] {
+        let path = dir.join(name);
+        let mut text = format!("{{'descr': '<f8', 'fortran_order': False, 'shape': {shape}, }}");
+        while (10 + text.len() + 1) % 64 != 0 {
+            text.push(' ');
+        }
+        text.push('\n');
+        let mut bytes = b"\x93NUMPY\x01\x00".to_vec();
+        bytes.extend_from_slice(&(text.len() as u16).to_le_bytes());
+        bytes.extend_from_slice(text.as_bytes());
+        std::fs::write(&path, bytes).unwrap();
+        cases.push((path, "data"));
+    }
+    for (path, needle) in &cases {
+        // A bounded address space, so that the old behaviour fails fast instead of swapping.
+        let (code, _, stderr) = run_cmd(
+            Command::new("sh")
+                .arg("-c")
+                .arg("ulimit -v 4000000; exec \"$0\" \"$@\"")
+                .arg(env!("CARGO_BIN_EXE_posefuse"))
+                .args(["lidar", p(path), "--output", p(&out)]),
+        );
+        assert_one_line_error(
+            &path.display().to_string(),
+            code,
+            &stderr,
+            &[p(path), needle, "expected"],
+        );
+    }
+    assert!(!out.exists());
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// `lidar --points` and `pose --num-points` above the cap are refused with the limit, before
+/// anything is read. Before: `lidar --points 1000000000` tried to build 12 GB of points.
+#[test]
+fn point_counts_above_the_cap_are_refused_with_the_limit() {
+    let dir = test_dir("points-cap");
+    let cloud = small_cloud(&dir);
+    let out = dir.join("points.safetensors");
+    let limit = posefuse::lidar::MAX_POINTS.to_string();
+    for args in [
+        vec!["lidar", p(&cloud), "--output", p(&out), "--points", "1000000000"],
+        vec![
+            "pose",
+            "--modality",
+            "lidar",
+            "--points",
+            p(&cloud),
+            "--weights",
+            "missing.safetensors",
+            "--num-points",
+            "1000000000",
+        ],
+    ] {
+        let (code, _, stderr) = run_cmd(
+            Command::new("sh")
+                .arg("-c")
+                .arg("ulimit -v 4000000; exec \"$0\" \"$@\"")
+                .arg(env!("CARGO_BIN_EXE_posefuse"))
+                .args(&args),
+        );
+        assert_one_line_error(&format!("{args:?}"), code, &stderr, &["1000000000", &limit]);
+    }
+    assert!(!out.exists());
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// pose-rgbd keypoints must be numbers (or null for a missing keypoint): strings, booleans,
+/// numbers beyond f32 and ragged rows are errors naming the person and the entry. Before:
+/// strings read as NaN, and ragged rows were regrouped into other keypoints.
+#[test]
+fn keypoint_json_must_be_numbers_in_rows_of_three() {
+    let dir = test_dir("keypoints");
+    let depth = dir.join("depth.png");
+    image::ImageBuffer::<image::Luma<u16>, _>::from_raw(8, 8, vec![1500u16; 64])
+        .unwrap()
+        .save(&depth)
+        .unwrap();
+    let cfg = dir.join("vpn.json");
+    std::fs::write(&cfg, r#"{"num_keypoints": 2, "grid_size": 16}"#).unwrap();
+    let kp = dir.join("kp.json");
+    for (json, needles) in [
+        (
+            r#"{"people": [{"pose_keypoints_2d": [1, 2, 0.5, 3, "4", 0.5]}]}"#,
+            vec!["person 0", "pose_keypoints_2d[4]", "\"4\""],
+        ),
+        (
+            r#"{"people": [{"pose_keypoints_2d": [1, 2, 0.5, 3, 4, 0.5]}, {"pose_keypoints_2d": [1, 2, 0.5, 3, 4, true]}]}"#,
+            vec!["person 1", "pose_keypoints_2d[5]", "true"],
+        ),
+        (
+            r#"{"people": [{"pose_keypoints_2d": [1, 2, 0.5, 3, 1e39, 0.5]}]}"#,
+            vec!["person 0", "pose_keypoints_2d[4]", "finite"],
+        ),
+        (
+            r#"{"people": [{"keypoints": [[1, 2], [0.5, 3, 4, 0.5]]}]}"#,
+            vec!["person 0", "keypoints row 0", "3 numbers"],
+        ),
+        (
+            r#"{"people": [{"keypoints": [[1, 2, 0.5], [3, "x", 0.5]]}]}"#,
+            vec!["person 0", "keypoints[1][1]", "\"x\""],
+        ),
+    ] {
+        std::fs::write(&kp, json).unwrap();
+        let (code, _, stderr) = run_cmd(Command::new(env!("CARGO_BIN_EXE_posefuse")).args([
+            "pose-rgbd",
+            "--depth",
+            p(&depth),
+            "--keypoints",
+            p(&kp),
+            "--intrinsics",
+            "100,100,4,4",
+            "--config",
+            p(&cfg),
+            "--weights",
+            "missing.safetensors",
+        ]));
+        let mut n = vec![p(&kp)];
+        n.extend(needles);
+        assert_one_line_error(json, code, &stderr, &n);
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// Extrinsics must be 16 finite numbers (4 rows of 4, or flat) forming a rigid transform:
+/// strings, numbers beyond f32, ragged rows, an all-zero, scaled or mirroring matrix and a
+/// bad bottom row are errors. Before: a string was dropped (17 entries read as 16 numbers),
+/// and an all-zero matrix collapsed the cloud onto one point with exit 0.
+#[test]
+fn extrinsics_must_be_numbers_and_rigid() {
+    let dir = test_dir("extrinsics");
+    let cloud = small_cloud(&dir);
+    let t = dir.join("T.json");
+    let identity = "[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]";
+    for (json, needles) in [
+        (
+            "[\"a\", 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1]".to_string(),
+            vec!["17 values"],
+        ),
+        (
+            "[[1, 0, 0, \"0.5\"], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]".into(),
+            vec!["[0][3]", "\"0.5\""],
+        ),
+        (
+            "[[1, 0, 0, 1e39], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]".into(),
+            vec!["[0][3]", "finite"],
+        ),
+        (
+            "[[1, 0, 0], [0, 1, 0, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]".into(),
+            vec!["row 0 with 3 values"],
+        ),
+        (format!("[{identity}, [0, 0, 0, 1]]"), vec!["5 rows"]),
+        (
+            "[[0, 0, 0, 0], [0, 0, 0, 0], [0, 0, 0, 0], [0, 0, 0, 0]]".into(),
+            vec!["rigid"],
+        ),
+        (
+            "[[0, 0, 0, 0], [0, 0, 0, 0], [0, 0, 0, 0], [0, 0, 0, 1]]".into(),
+            vec!["rigid", "det R = 0"],
+        ),
+        (
+            "[[2, 0, 0, 0], [0, 2, 0, 0], [0, 0, 2, 0], [0, 0, 0, 1]]".into(),
+            vec!["rigid"],
+        ),
+        (
+            "[[-1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]".into(),
+            vec!["rigid"],
+        ),
+        (
+            "[[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 1, 1]]".into(),
+            vec!["bottom row"],
+        ),
+    ] {
+        std::fs::write(&t, &json).unwrap();
+        let (code, _, stderr) = run_cmd(Command::new(env!("CARGO_BIN_EXE_posefuse")).args([
+            "pose",
+            "--modality",
+            "lidar",
+            "--points",
+            p(&cloud),
+            "--extrinsics",
+            p(&t),
+            "--weights",
+            "missing.safetensors",
+        ]));
+        let mut n = vec![p(&t)];
+        n.extend(needles);
+        assert_one_line_error(&json, code, &stderr, &n);
+    }
+    // The same checks on `lidar --extrinsic`, and a rotation printed to 4 decimals passes.
+    let out = dir.join("points.safetensors");
+    let (code, _, stderr) = run_cmd(Command::new(env!("CARGO_BIN_EXE_posefuse")).args([
+        "lidar",
+        p(&cloud),
+        "--output",
+        p(&out),
+        "--extrinsic",
+        "0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,1",
+    ]));
+    assert_one_line_error("lidar --extrinsic zero", code, &stderr, &["--extrinsic", "rigid"]);
+    assert!(!out.exists());
+    let (code, _, stderr) = run_cmd(Command::new(env!("CARGO_BIN_EXE_posefuse")).args([
+        "lidar",
+        p(&cloud),
+        "--output",
+        p(&out),
+        "--extrinsic",
+        "0.9553,0,0.2955,0.1,0,1,0,-0.2,-0.2955,0,0.9553,0.5,0,0,0,1",
+    ]));
+    assert_eq!(code, Some(0), "{stderr}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// A duplicate key in a JSON config or JSON input is an error naming the key, not "the last
+/// one wins". Before: `{"num_betas": 300, "num_betas": 10}` read as 10.
+#[test]
+fn json_with_duplicate_keys_is_refused() {
+    let dir = test_dir("dup-keys");
+    let cfg = dir.join("vit.json");
+    std::fs::write(
+        &cfg,
+        r#"{"img_size": [32, 32], "patch_size": 16, "embed_dim": 8, "depth": 1, "num_heads": 2, "mlp_ratio": 2, "depth": 2}"#,
+    )
+    .unwrap();
+    let (code, _, stderr) = run_cmd(Command::new(env!("CARGO_BIN_EXE_posefuse")).args([
+        "keys",
+        "vit",
+        "--config",
+        p(&cfg),
+        "--input-shape",
+        "image=1,3,32,32",
+    ]));
+    assert_one_line_error("config", code, &stderr, &[p(&cfg), "duplicate key \"depth\"", "line 1"]);
+    let depth = dir.join("depth.png");
+    image::ImageBuffer::<image::Luma<u16>, _>::from_raw(8, 8, vec![1500u16; 64])
+        .unwrap()
+        .save(&depth)
+        .unwrap();
+    let kp = dir.join("kp.json");
+    std::fs::write(&kp, "{\"people\": [],\n \"people\": [{\"pose_keypoints_2d\": []}]}").unwrap();
+    let (code, _, stderr) = run_cmd(Command::new(env!("CARGO_BIN_EXE_posefuse")).args([
+        "pose-rgbd",
+        "--depth",
+        p(&depth),
+        "--keypoints",
+        p(&kp),
+        "--intrinsics",
+        "100,100,4,4",
+        "--weights",
+        "missing.safetensors",
+    ]));
+    assert_one_line_error(
+        "keypoints",
+        code,
+        &stderr,
+        &[p(&kp), "duplicate key \"people\"", "line 2"],
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// `eval` with a NaN or infinite joint is an error naming the file, pose, joint and
+/// coordinate, not a printed NaN.
+#[test]
+fn eval_refuses_non_finite_joints() {
+    let dir = test_dir("eval-nan");
+    let gt: Vec<f32> = seeded_tensor("gt", &[2, 17, 3], 1);
+    let (pred_path, gt_path) = (dir.join("pred.safetensors"), dir.join("gt.safetensors"));
+    save(&gt_path, &[("joints".into(), vec![2, 17, 3], gt.clone())]);
+    for (index, value, needle) in [
+        (17 * 3 + 5 * 3 + 1, f32::NAN, "pose 1, joint 5, coordinate 1"),
+        (2, f32::INFINITY, "pose 0, joint 0, coordinate 2"),
+    ] {
+        let mut pred = gt.clone();
+        pred[index] = value;
+        save(&pred_path, &[("joints".into(), vec![2, 17, 3], pred)]);
+        let (code, stdout, stderr) = run_cmd(Command::new(env!("CARGO_BIN_EXE_posefuse")).args([
+            "eval",
+            "--pred",
+            p(&pred_path),
+            "--gt",
+            p(&gt_path),
+        ]));
+        assert_one_line_error("eval", code, &stderr, &[p(&pred_path), "finite", needle]);
+        assert!(!stdout.contains("NaN"), "{stdout}");
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// A person box entirely outside the frame is an error naming the box and the frame size.
+/// Before: it was cropped (to nothing) and run.
+#[test]
+fn a_box_outside_the_frame_is_an_error() {
+    let dir = test_dir("bbox");
+    let frame = dir.join("frame.png");
+    image::RgbImage::new(64, 48).save(&frame).unwrap();
+    for bbox in ["100,10,140,40", "-50,-60,-10,-20", "10,48,40,90"] {
+        let (code, _, stderr) = run_cmd(Command::new(env!("CARGO_BIN_EXE_posefuse")).args([
+            "pose",
+            "--modality",
+            "image",
+            "--image",
+            p(&frame),
+            &format!("--bbox={bbox}"),
+            "--weights",
+            "missing.safetensors",
+        ]));
+        assert_one_line_error(bbox, code, &stderr, &[bbox, "64 × 48", "outside"]);
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}

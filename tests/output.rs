@@ -58,10 +58,15 @@ fn bad_output_paths_are_refused_before_anything_is_written() {
     let input = d.join("in.safetensors");
     std::fs::write(&input, b"input").unwrap();
     let mut reads = FilesRead::new();
-    reads.add("--input", &input).add("--weights", d.join("missing.safetensors"));
+    reads
+        .add("--input", &input)
+        .add("--weights", d.join("missing.safetensors"));
     let mut set = OutputSet::new(reads);
     let e = set.plan(&input).unwrap_err();
-    assert!(matches!(e, OutputError::SameFile { ref role, .. } if role == "--input"), "{e}");
+    assert!(
+        matches!(e, OutputError::SameFile { ref role, .. } if role == "--input"),
+        "{e}"
+    );
     #[cfg(unix)]
     {
         let hard = d.join("hard.safetensors");

@@ -246,7 +246,17 @@ fn read_outputs(c: &mut CompiledGraph) -> Result<Vec<HostTensor>> {
     let mut result = Vec::new();
     for (name, shape, dtype) in outs {
         let bytes = match dtype {
-            DType::F32 => bytemuck_bytes(&c.read_output(&name).map_err(|e| e.to_string())?),
+            DType::F32 => {
+                let data = c.read_output(&name).map_err(|e| e.to_string())?;
+                // Finite inputs and weights can still leave f32's range; never write NaN as a result.
+                if let Some(i) = data.iter().position(|v| !v.is_finite()) {
+                    return Err(format!(
+                        "output {name}: element {i} is {}: the computation left the range of f32 (inputs of an unusual magnitude?)",
+                        data[i]
+                    ));
+                }
+                bytemuck_bytes(&data)
+            }
             DType::I32 => c
                 .read_output_i32(&name)
                 .map_err(|e| e.to_string())?

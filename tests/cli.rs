@@ -1415,3 +1415,45 @@ fn a_box_outside_the_frame_is_an_error() {
     }
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// Finite inputs whose computation leaves f32's range are an error naming the output, not a
+/// file of NaN written with exit 0. Before: `run smpl` with betas of 3e38 and a translation of
+/// 3.4e38 wrote infinite vertices with exit 0.
+#[test]
+fn a_computation_that_overflows_f32_is_reported() {
+    let dir = test_dir("overflow");
+    let (cfg, model, _) = smpl_case(&dir);
+    let fx = common::fixture("smpl.safetensors");
+    let case = "full_axis_angle_b1";
+    let inputs: Vec<_> = ["betas", "global_orient", "body_pose", "transl"]
+        .iter()
+        .map(|n| {
+            let (s, mut d) = fx.f32(&format!("{case}.{n}")).unwrap();
+            // Each finite; their sum (vertices + translation) is not.
+            match *n {
+                "betas" => d.iter_mut().for_each(|v| *v = 3e38),
+                "transl" => d.iter_mut().for_each(|v| *v = 3.4e38),
+                _ => {}
+            }
+            (n.to_string(), s, d)
+        })
+        .collect();
+    let input = dir.join("huge.safetensors");
+    save(&input, &inputs);
+    let out = dir.join("out.safetensors");
+    let (code, _, stderr) = run_cmd(Command::new(env!("CARGO_BIN_EXE_posefuse")).args([
+        "run",
+        "smpl",
+        "--config",
+        p(&cfg),
+        "--weights",
+        p(&model),
+        "--input",
+        p(&input),
+        "--output",
+        p(&out),
+    ]));
+    assert_one_line_error("overflow", code, &stderr, &["output", "range of f32"]);
+    assert!(!out.exists(), "no output file may be written");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -12,6 +12,8 @@ use std::sync::Arc;
 
 use safetensors::tensor::Dtype;
 
+mod header;
+
 /// One expected-versus-found shape disagreement.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct ShapeMismatch {
@@ -77,6 +79,15 @@ pub enum WeightError {
         /// The value.
         value: i64,
     },
+    /// Parameters holding NaN or infinity (every output would be NaN): each tensor with its
+    /// first bad element.
+    #[error("{}", non_finite_message(.model, .tensors))]
+    NonFinite {
+        /// Which model was being loaded.
+        model: String,
+        /// (key, element index, value) of each tensor's first non-finite element.
+        tensors: Vec<(String, usize, f32)>,
+    },
     /// The checkpoint does not match the model: every problem at once.
     #[error("{}", mismatch_message(.model, .missing, .unexpected, .shapes))]
     Mismatch {
@@ -91,22 +102,81 @@ pub enum WeightError {
     },
 }
 
+/// Items an error message lists before it summarises (the error's fields keep them all).
+const LISTED: usize = 6;
+
+/// `items` for one line: all of them when few, else the count by group (the key up to its
+/// last `.`, digits folded: `blocks.N.attn`) and the first few.
+fn summary(items: &[String]) -> String {
+    if items.len() <= LISTED {
+        return items.join(", ");
+    }
+    let mut groups: Vec<(String, usize)> = Vec::new();
+    for k in items {
+        let group: String = k
+            .rsplit_once('.')
+            .map_or("", |(g, _)| g)
+            .split('.')
+            .map(|part| {
+                if part.bytes().all(|b| b.is_ascii_digit()) {
+                    "N"
+                } else {
+                    part
+                }
+            })
+            .collect::<Vec<_>>()
+            .join(".");
+        match groups.iter_mut().find(|(g, _)| *g == group) {
+            Some(e) => e.1 += 1,
+            None => groups.push((group, 1)),
+        }
+    }
+    let shown: Vec<String> = groups
+        .iter()
+        .take(LISTED)
+        .map(|(g, n)| format!("{} × {n}", if g.is_empty() { "(top level)" } else { g }))
+        .collect();
+    let more = groups.len().saturating_sub(LISTED);
+    format!(
+        "first {}, …; by group: {}{}",
+        items[..3].join(", "),
+        shown.join(", "),
+        if more > 0 {
+            format!(" and {more} more groups")
+        } else {
+            String::new()
+        }
+    )
+}
+
 fn mismatch_message(model: &str, missing: &[String], unexpected: &[String], shapes: &[ShapeMismatch]) -> String {
     let mut parts = Vec::new();
     if !missing.is_empty() {
-        parts.push(format!("{} missing: {}", missing.len(), missing.join(", ")));
+        parts.push(format!("{} missing: {}", missing.len(), summary(missing)));
     }
     if !unexpected.is_empty() {
-        parts.push(format!("{} unexpected: {}", unexpected.len(), unexpected.join(", ")));
+        parts.push(format!("{} unexpected: {}", unexpected.len(), summary(unexpected)));
     }
     if !shapes.is_empty() {
         let s: Vec<String> = shapes
             .iter()
             .map(|m| format!("{} expected {:?} found {:?}", m.name, m.expected, m.found))
             .collect();
-        parts.push(format!("{} shape mismatches: {}", shapes.len(), s.join(", ")));
+        parts.push(format!("{} shape mismatches: {}", shapes.len(), summary(&s)));
     }
     format!("weights do not match {model}: {}", parts.join("; "))
+}
+
+fn non_finite_message(model: &str, tensors: &[(String, usize, f32)]) -> String {
+    let listed: Vec<String> = tensors
+        .iter()
+        .map(|(k, i, v)| format!("{k} (element {i} is {v})"))
+        .collect();
+    format!(
+        "weights of {model}: {} tensors hold NaN or infinity, expected finite values: {}",
+        tensors.len(),
+        summary(&listed)
+    )
 }
 
 #[derive(Debug, Clone)]
@@ -159,6 +229,12 @@ fn index_file(path: &Path, bytes: &[u8], file: usize) -> Result<FileIndex, Weigh
         path: path.to_path_buf(),
         reason: e.to_string(),
     };
+    if let Some(key) = header::duplicate_key(bytes) {
+        return Err(WeightError::Parse {
+            path: path.to_path_buf(),
+            reason: format!("the header names {key:?} twice"),
+        });
+    }
     let st = safetensors::SafeTensors::deserialize(bytes).map_err(parse)?;
     let (_, meta) = safetensors::SafeTensors::read_metadata(bytes).map_err(parse)?;
     let base = bytes.as_ptr() as usize;
@@ -378,6 +454,7 @@ pub struct WeightReader<'a> {
     used: BTreeSet<String>,
     missing: Vec<(String, Vec<usize>)>,
     shapes: Vec<ShapeMismatch>,
+    non_finite: Vec<(String, usize, f32)>,
     other: Option<WeightError>,
 }
 
@@ -390,6 +467,7 @@ impl<'a> WeightReader<'a> {
             used: BTreeSet::new(),
             missing: Vec::new(),
             shapes: Vec::new(),
+            non_finite: Vec::new(),
             other: None,
         }
     }
@@ -401,7 +479,13 @@ impl<'a> WeightReader<'a> {
             return None;
         }
         match self.weights.f32(name) {
-            Ok((_, data)) => Some(data),
+            Ok((_, data)) => {
+                if let Some(i) = data.iter().position(|v| !v.is_finite()) {
+                    self.non_finite.push((name.to_string(), i, data[i]));
+                    return None;
+                }
+                Some(data)
+            }
             Err(e) => {
                 self.other.get_or_insert(e);
                 None
@@ -472,6 +556,12 @@ impl<'a> WeightReader<'a> {
     pub fn finish(self) -> Result<(), WeightError> {
         if let Some(e) = self.other {
             return Err(e);
+        }
+        if !self.non_finite.is_empty() {
+            return Err(WeightError::NonFinite {
+                model: self.model,
+                tensors: self.non_finite,
+            });
         }
         let unexpected: Vec<String> = self
             .weights
@@ -664,6 +754,68 @@ mod tests {
                     }]
                 );
             }
+            other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
+    fn non_finite_parameters_are_refused_by_name() {
+        let mut bad = vec![0.5f32; 6];
+        bad[4] = f32::NAN;
+        let w = Weights::from_f32(vec![
+            ("ok".into(), vec![2], vec![1.0, 2.0]),
+            ("nan".into(), vec![6], bad),
+            ("inf".into(), vec![1], vec![f32::NEG_INFINITY]),
+        ])
+        .unwrap();
+        let mut r = WeightReader::new(&w, "m");
+        assert!(r.read("ok", &[2]).is_some());
+        assert!(r.read("nan", &[6]).is_none());
+        assert!(r.read("inf", &[1]).is_none());
+        match r.finish() {
+            Err(WeightError::NonFinite { model, tensors }) => {
+                assert_eq!(model, "m");
+                assert_eq!(tensors.len(), 2);
+                assert_eq!((tensors[0].0.as_str(), tensors[0].1), ("nan", 4));
+                assert_eq!((tensors[1].0.as_str(), tensors[1].1), ("inf", 0));
+            }
+            other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
+    fn a_header_naming_a_key_twice_is_refused() {
+        let header = r#"{"a":{"dtype":"F32","shape":[1],"data_offsets":[0,4]},"a":{"dtype":"F32","shape":[1],"data_offsets":[4,8]}}"#;
+        let mut bytes = (header.len() as u64).to_le_bytes().to_vec();
+        bytes.extend_from_slice(header.as_bytes());
+        bytes.extend_from_slice(&[0u8; 8]);
+        match Weights::from_bytes(bytes, "dup.safetensors") {
+            Err(WeightError::Parse { reason, .. }) => assert!(reason.contains("\"a\" twice"), "{reason}"),
+            other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
+    fn long_key_lists_are_summarised_by_group() {
+        let keys: Vec<(String, Vec<usize>)> = (0..400)
+            .map(|i| (format!("backbone.blocks.{}.mlp.fc{}.weight", i / 2, i % 2), vec![1]))
+            .chain([("head.weight".to_string(), vec![1])])
+            .collect();
+        let w = Weights::seeded(&[], 0).unwrap();
+        let mut r = WeightReader::new(&w, "vit");
+        for (k, s) in &keys {
+            r.read(k, s);
+        }
+        let err = r.finish().unwrap_err();
+        let text = err.to_string();
+        assert!(text.len() < 400, "{} bytes: {text}", text.len());
+        assert!(text.contains("401 missing"), "{text}");
+        assert!(
+            text.contains("backbone.blocks.N.mlp.fc0 × 200") && text.contains("head × 1"),
+            "{text}"
+        );
+        match err {
+            WeightError::Mismatch { missing, .. } => assert_eq!(missing.len(), 401),
             other => panic!("{other:?}"),
         }
     }

@@ -2,7 +2,7 @@
 // broadcasting (a broadcast dimension has stride 0).
 // requires: activation.wgsl
 
-struct Params {
+struct ElementwiseParams {
     shape: array<vec4<u32>, 2>,
     a_strides: array<vec4<u32>, 2>,
     b_strides: array<vec4<u32>, 2>,
@@ -22,7 +22,7 @@ override OP: u32 = 0u;
 // run a uniform-skipped loop anyway under an all-off mask, and its divisions cost 8x.
 override CONTIGUOUS: bool = false;
 
-@group(0) @binding(0) var<uniform> params: Params;
+@group(0) @binding(0) var<uniform> params: ElementwiseParams;
 @group(0) @binding(1) var<storage, read> a: array<f32>;
 @group(0) @binding(2) var<storage, read> b: array<f32>;
 @group(0) @binding(3) var<storage, read_write> out: array<f32>;

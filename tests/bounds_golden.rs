@@ -26,6 +26,22 @@ fn dims(v: &serde_json::Value) -> Vec<usize> {
         .collect()
 }
 
+/// The rows of numbers under `key` (`null` read as NaN: JSON has none).
+fn rows(m: &serde_json::Value, key: &str) -> Vec<Vec<f64>> {
+    m[key]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| {
+            r.as_array()
+                .unwrap()
+                .iter()
+                .map(|v| v.as_f64().unwrap_or(f64::NAN))
+                .collect()
+        })
+        .collect()
+}
+
 /// gen_bounds.py's `seeded`: the shared seeded tensor times `scale`, in f32.
 fn seeded(key: &str, shape: &[usize], scale: f32) -> Vec<f32> {
     seeded_tensor(key, shape, SEED).into_iter().map(|v| v * scale).collect()
@@ -64,8 +80,7 @@ fn ball_query_past_the_limit() {
     let m = meta(&fx, "ball");
     let shape = dims(&m["shape"]);
     let mut points = seeded(m["key"].as_str().unwrap(), &shape, m["scale"].as_f64().unwrap() as f32);
-    for plant in m["plants"].as_array().unwrap() {
-        let p: Vec<f64> = plant.as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+    for p in rows(&m, "plants") {
         let i = p[0] as usize;
         for a in 0..3 {
             points[i * 3 + a] = p[1 + a] as f32;
@@ -97,13 +112,7 @@ fn reductions_past_the_limit() {
     let m = meta(&fx, "reduce");
     let shape = dims(&m["shape"]);
     let mut x = seeded(m["key"].as_str().unwrap(), &shape, 1.0);
-    for plant in m["plants"].as_array().unwrap() {
-        let p: Vec<f64> = plant
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|v| v.as_f64().unwrap_or(f64::NAN))
-            .collect();
+    for p in rows(&m, "plants") {
         let (b, n, c) = (p[0] as usize, p[1] as usize, p[2] as usize);
         x[(b * shape[1] + n) * shape[2] + c] = p[3] as f32;
     }
@@ -252,13 +261,7 @@ fn root_search_with_a_large_radius() {
     let m = meta(&fx, "root");
     let [h, w] = dims(&m["size"])[..] else { panic!() };
     let mut depth = vec![0f32; h * w];
-    for plant in m["depth_plants"].as_array().unwrap() {
-        let p: Vec<f64> = plant
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|v| v.as_f64().unwrap_or(f64::NAN))
-            .collect();
+    for p in rows(&m, "depth_plants") {
         depth[p[0] as usize * w + p[1] as usize] = p[2] as f32;
     }
     let (ks, keypoints) = fx.f32("root.keypoints").unwrap();

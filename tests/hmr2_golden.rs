@@ -6,8 +6,8 @@ mod common;
 
 use std::collections::HashMap;
 
-use posefuse::engine::{CompiledGraph, Weights};
-use posefuse::models;
+use posefuse::engine::{CompiledGraph, WeightError, Weights};
+use posefuse::models::{self, ModelError};
 
 fn run_case(file: &str) {
     let fx = common::fixture(file);
@@ -80,7 +80,11 @@ fn hmr2_config_and_input_errors_are_clear() {
     let w = Weights::seeded(&backbone_only, 1).unwrap();
     let shapes = HashMap::from([("image".to_string(), vec![1, 3, 256, 192])]);
     let err = models::build("hmr2", &cfg, &w, &shapes).expect_err("the head is missing");
-    assert!(err.to_string().contains("smpl_head.decpose.weight"), "{err}");
+    assert!(
+        matches!(&err, ModelError::Weights(WeightError::Mismatch { missing, .. })
+            if missing.iter().any(|k| k == "smpl_head.decpose.weight")),
+        "{err}"
+    );
 }
 
 #[test]

@@ -1,0 +1,92 @@
+//! Elementwise kernels (`shaders/elementwise.wgsl`): activations and broadcasting binary ops.
+
+use super::{
+    groups_for, misrouted, params, Bind, DispatchSpec, Kernel, KernelId, KernelKey, Lowering, ParamBlock, U_RR_W,
+};
+use crate::bounds::looped;
+use crate::graph::Op;
+
+params! {
+    /// `unary` and `binary`: shapes and strides of the broadcast (binary only).
+    ElementwiseParams {
+        shape: [u32; 8],
+        a_strides: [u32; 8],
+        b_strides: [u32; 8],
+        rank: u32,
+        count: u32,
+        a_offset: u32,
+        b_offset: u32,
+        out_offset: u32,
+        param: f32,
+        _pad0: u32,
+        _pad1: u32,
+    }
+}
+
+const fn kernel(entry: &'static str) -> Kernel {
+    Kernel {
+        file: "elementwise.wgsl",
+        entry,
+        bindings: U_RR_W,
+        workgroup_size: 256,
+        workgroup_bytes: 0,
+        params: ElementwiseParams::layout,
+    }
+}
+pub(super) static UNARY: Kernel = kernel("unary");
+pub(super) static BINARY: Kernel = kernel("binary");
+
+pub(super) fn lower(cx: &Lowering, op: &Op) -> Vec<DispatchSpec> {
+    let out = cx.out();
+    let count = cx.numel(out);
+    match op {
+        Op::Unary { act } => {
+            let (code, param) = act.code();
+            let x = cx.input(0);
+            let params = ElementwiseParams {
+                count: cx.u(count),
+                a_offset: cx.off(x),
+                out_offset: cx.off(out),
+                param,
+                ..Default::default()
+            };
+            vec![cx.spec(
+                KernelKey::new(KernelId::Unary).with("OP", code),
+                params,
+                vec![Bind::Value(x), Bind::Dummy, Bind::Value(out)],
+                groups_for(count, KernelId::Unary),
+                0,
+            )]
+        }
+        Op::Binary {
+            op,
+            shape,
+            a_strides,
+            b_strides,
+            contiguous,
+        } => {
+            let (a, b) = (cx.input(0), cx.input(1));
+            let params = ElementwiseParams {
+                shape: cx.dims8(shape),
+                a_strides: cx.dims8(a_strides),
+                b_strides: cx.dims8(b_strides),
+                rank: cx.u(shape.len()),
+                count: cx.u(count),
+                a_offset: cx.off(a),
+                b_offset: cx.off(b),
+                out_offset: cx.off(out),
+                ..Default::default()
+            };
+            vec![cx.spec(
+                KernelKey::new(KernelId::Binary)
+                    .with("OP", *op as u32)
+                    .with("CONTIGUOUS", *contiguous as u32),
+                params,
+                vec![Bind::Value(a), Bind::Value(b), Bind::Value(out)],
+                groups_for(count, KernelId::Binary),
+                looped(shape.len() as u64, 0),
+            )]
+        }
+        other => misrouted("elementwise", other),
+    }
+}

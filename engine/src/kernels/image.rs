@@ -1,0 +1,125 @@
+//! Image kernels (`shaders/image.wgsl`): the affine warp of a person crop and the separable
+//! Gaussian blur against aliasing.
+
+use super::{
+    groups_for, misrouted, params, Bind, DispatchSpec, Kernel, KernelId, KernelKey, Lowering, ParamBlock, U_RRR_W,
+    U_RR_W,
+};
+use crate::bounds::looped;
+use crate::graph::Op;
+
+params! {
+    /// `warp_affine`: (H, W, C) frame → (C, out_h, out_w) patch, normalised.
+    WarpParams {
+        height: u32,
+        width: u32,
+        channels: u32,
+        out_h: u32,
+        out_w: u32,
+        x_shift: u32,
+        image_offset: u32,
+        transform_offset: u32,
+        norm_offset: u32,
+        out_offset: u32,
+        count: u32,
+        _pad: u32,
+    }
+    /// `blur_axis`: one axis of a nearest-border Gaussian of `2 radius + 1` taps.
+    BlurParams {
+        height: u32,
+        width: u32,
+        channels: u32,
+        radius: u32,
+        image_offset: u32,
+        taps_offset: u32,
+        out_offset: u32,
+        count: u32,
+    }
+}
+
+pub(super) static WARP_AFFINE: Kernel = Kernel {
+    file: "image.wgsl",
+    entry: "warp_affine",
+    bindings: U_RRR_W,
+    workgroup_size: 256,
+    workgroup_bytes: 0,
+    params: WarpParams::layout,
+};
+pub(super) static BLUR_AXIS: Kernel = Kernel {
+    file: "image.wgsl",
+    entry: "blur_axis",
+    bindings: U_RR_W,
+    workgroup_size: 256,
+    workgroup_bytes: 0,
+    params: BlurParams::layout,
+};
+
+pub(super) fn lower(cx: &Lowering, op: &Op) -> Vec<DispatchSpec> {
+    let out = cx.out();
+    let count = cx.numel(out);
+    match op {
+        Op::WarpAffine {
+            height,
+            width,
+            channels,
+            out_h,
+            out_w,
+            x_shift,
+        } => {
+            let (image, transform, norm) = (cx.input(0), cx.input(1), cx.input(2));
+            let params = WarpParams {
+                height: cx.u(*height),
+                width: cx.u(*width),
+                channels: cx.u(*channels),
+                out_h: cx.u(*out_h),
+                out_w: cx.u(*out_w),
+                x_shift: cx.u(*x_shift),
+                image_offset: cx.off(image),
+                transform_offset: cx.off(transform),
+                norm_offset: cx.off(norm),
+                out_offset: cx.off(out),
+                count: cx.u(count),
+                _pad: 0,
+            };
+            vec![cx.spec(
+                KernelKey::new(KernelId::WarpAffine),
+                params,
+                vec![
+                    Bind::Value(image),
+                    Bind::Value(transform),
+                    Bind::Value(norm),
+                    Bind::Value(out),
+                ],
+                groups_for(count, KernelId::WarpAffine),
+                0,
+            )]
+        }
+        Op::BlurAxis {
+            height,
+            width,
+            channels,
+            radius,
+            axis,
+        } => {
+            let (image, taps) = (cx.input(0), cx.input(1));
+            let params = BlurParams {
+                height: cx.u(*height),
+                width: cx.u(*width),
+                channels: cx.u(*channels),
+                radius: cx.u(*radius),
+                image_offset: cx.off(image),
+                taps_offset: cx.off(taps),
+                out_offset: cx.off(out),
+                count: cx.u(count),
+            };
+            vec![cx.spec(
+                KernelKey::new(KernelId::BlurAxis).with("AXIS", *axis),
+                params,
+                vec![Bind::Value(image), Bind::Value(taps), Bind::Value(out)],
+                groups_for(count, KernelId::BlurAxis),
+                looped(2 * *radius as u64 + 1, 0),
+            )]
+        }
+        other => misrouted("image", other),
+    }
+}

@@ -6,6 +6,7 @@
 // A dispatch covers keys [key_begin, key_end): long key sequences take several dispatches
 // (an invocation's loop iterations are bounded; engine/src/bounds.rs), which carry the
 // running maximum and sum in `state` and the unnormalised accumulator in `out`.
+// requires: common.wgsl
 
 struct AttentionParams {
     rows: u32,          // batch·heads·Nq
@@ -20,7 +21,7 @@ struct AttentionParams {
     scale: f32,
     has_mask: u32,
     mask_offset: u32,
-    // Mask broadcasting as in softmax.wgsl: row = (i0 * dim1 + i1) * dim2 + i2.
+    // Mask broadcasting as in norm_softmax.wgsl: row = (i0 * dim1 + i1) * dim2 + i2.
     dim1: u32,
     dim2: u32,
     mask_stride0: u32,
@@ -63,7 +64,7 @@ fn score(q_row: ptr<function, array<vec4<f32>, 64>>, k_base: u32, d4: u32, tail:
 fn flash_attention(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                    @builtin(local_invocation_index) lid: u32) {
     let tiles_per_head = (params.nq + 63u) / 64u;
-    let group = wid.x + wid.y * nwg.x;
+    let group = workgroup_index(wid, nwg);
     let bh = group / tiles_per_head;
     let qi = (group % tiles_per_head) * 64u + lid;
     if (bh * params.nq >= params.rows || qi >= params.nq) {

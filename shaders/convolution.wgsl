@@ -10,6 +10,7 @@
 // conv_transpose splits the output into stride phases (o = q·s + phase per axis) and gives
 // each workgroup one phase, so the kernel taps a lane needs are uniform too:
 // k ≡ (phase + padding) mod s, input i = q + (phase + padding − k) / s.
+// requires: common.wgsl
 
 struct ConvParams {
     batch: u32,
@@ -118,7 +119,7 @@ fn input_index(n: u32, c: u32, z: i32, y: i32, x: i32) -> u32 {
 @compute @workgroup_size(64)
 fn convolution(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                @builtin(local_invocation_index) lid: u32) {
-    let wg = wid.x + wid.y * nwg.x;
+    let wg = workgroup_index(wid, nwg);
     let pos_block = wg % conv.pos_blocks;
     let rest = wg / conv.pos_blocks;
     let co_block = rest % conv.co_blocks;
@@ -163,7 +164,7 @@ fn convolution(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) n
 @compute @workgroup_size(64)
 fn conv_transpose(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                   @builtin(local_invocation_index) lid: u32) {
-    let wg = wid.x + wid.y * nwg.x;
+    let wg = workgroup_index(wid, nwg);
     let pos_block = wg % conv.pos_blocks;
     var rest = wg / conv.pos_blocks;
     let phase = rest % conv.phases;

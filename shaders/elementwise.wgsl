@@ -1,6 +1,6 @@
 // Elementwise kernels: `unary` applies an activation, `binary` combines two tensors with NumPy
 // broadcasting (a broadcast dimension has stride 0).
-// requires: activation.wgsl
+// requires: elementwise_activation.wgsl, common.wgsl
 
 struct ElementwiseParams {
     shape: array<vec4<u32>, 2>,
@@ -16,7 +16,7 @@ struct ElementwiseParams {
     _pad1: u32,
 }
 
-// Unary: activation code (see activation.wgsl). Binary: 0 add, 1 sub, 2 mul, 3 div, 4 max, 5 min, 6 pow.
+// Unary: activation code (see elementwise_activation.wgsl). Binary: 0 add, 1 sub, 2 mul, 3 div, 4 max, 5 min, 6 pow.
 override OP: u32 = 0u;
 // Both operands have the output's shape. A specialisation, not a uniform: SIMD CPU drivers
 // run a uniform-skipped loop anyway under an all-off mask, and its divisions cost 8x.
@@ -27,19 +27,10 @@ override CONTIGUOUS: bool = false;
 @group(0) @binding(2) var<storage, read> b: array<f32>;
 @group(0) @binding(3) var<storage, read_write> out: array<f32>;
 
-fn dim_of(v: array<vec4<u32>, 2>, i: u32) -> u32 {
-    return v[i / 4u][i % 4u];
-}
-
-fn flat_index(wid: vec3<u32>, nwg: vec3<u32>, lid: u32) -> u32 {
-    // Dispatches over 65535 workgroups are folded into a 2-D grid.
-    return (wid.x + wid.y * nwg.x) * 256u + lid;
-}
-
 @compute @workgroup_size(256)
 fn unary(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
          @builtin(local_invocation_index) lid: u32) {
-    let i = flat_index(wid, nwg, lid);
+    let i = invocation_index(wid, nwg, lid, 256u);
     if (i >= params.count) {
         return;
     }
@@ -61,7 +52,7 @@ fn combine(x: f32, y: f32) -> f32 {
 @compute @workgroup_size(256)
 fn binary(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
           @builtin(local_invocation_index) lid: u32) {
-    let i = flat_index(wid, nwg, lid);
+    let i = invocation_index(wid, nwg, lid, 256u);
     if (i >= params.count) {
         return;
     }

@@ -1,6 +1,7 @@
 // PointNet++ sampling and grouping on channels-last point clouds (B, N, 3).
 // Squared distances are (dx*dx + dy*dy) + dz*dz everywhere so that the three kernels agree
 // with each other and with the reference on which point is nearer or inside a ball.
+// requires: common.wgsl
 
 struct SampleParams {
     batch: u32,
@@ -47,7 +48,7 @@ fn squared_distance(ax: f32, ay: f32, az: f32, bx: f32, by: f32, bz: f32) -> f32
 @compute @workgroup_size(WG)
 fn farthest_point_sample(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                          @builtin(local_invocation_index) lid: u32) {
-    let b = wid.x + wid.y * nwg.x;
+    let b = workgroup_index(wid, nwg);
     if (b >= sample_params.batch) {
         return;
     }
@@ -147,7 +148,7 @@ struct BallQueryParams {
 @compute @workgroup_size(64)
 fn ball_query(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
               @builtin(local_invocation_index) lid: u32) {
-    let c = (wid.x + wid.y * nwg.x) * 64u + lid;
+    let c = invocation_index(wid, nwg, lid, 64u);
     if (c >= ball_params.count) {
         return;
     }
@@ -211,7 +212,7 @@ struct GroupParams {
 @compute @workgroup_size(256)
 fn group_points(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                 @builtin(local_invocation_index) lid: u32) {
-    let i = (wid.x + wid.y * nwg.x) * 256u + lid;
+    let i = invocation_index(wid, nwg, lid, 256u);
     if (i >= group_params.count) {
         return;
     }
@@ -271,7 +272,7 @@ struct ProjectedParams {
 @compute @workgroup_size(64)
 fn group_projected(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                    @builtin(local_invocation_index) lid: u32) {
-    let centroid = wid.x + wid.y * nwg.x;
+    let centroid = workgroup_index(wid, nwg);
     if (centroid >= projected_params.count) {
         return;
     }
@@ -292,4 +293,39 @@ fn group_projected(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroup
             projected_out[out_base + k * channels + o] = v;
         }
     }
+}
+
+struct GatherRowsParams {
+    n: u32,
+    rows: u32,
+    channels: u32,
+    count: u32,
+    src_offset: u32,
+    index_offset: u32,
+    dst_offset: u32,
+    _pad: u32,
+}
+
+@group(0) @binding(0) var<uniform> rows_params: GatherRowsParams;
+@group(0) @binding(1) var<storage, read> rows_src: array<f32>;
+@group(0) @binding(2) var<storage, read> rows_index: array<i32>;
+@group(0) @binding(3) var<storage, read_write> rows_dst: array<f32>;
+
+// Batched: out[b, s, c] = src[b, index[b, s], c], the index read per batch element.
+@compute @workgroup_size(256)
+fn gather_rows(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+               @builtin(local_invocation_index) lid: u32) {
+    let i = invocation_index(wid, nwg, lid, 256u);
+    if (i >= rows_params.count) {
+        return;
+    }
+    let c = i % rows_params.channels;
+    let row = i / rows_params.channels;
+    let b = row / rows_params.rows;
+    let k = rows_index[rows_params.index_offset + row];
+    var v = 0.0;
+    if (k >= 0 && u32(k) < rows_params.n) {
+        v = rows_src[rows_params.src_offset + (b * rows_params.n + u32(k)) * rows_params.channels + c];
+    }
+    rows_dst[rows_params.dst_offset + i] = v;
 }

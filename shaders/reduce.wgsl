@@ -3,6 +3,7 @@
 // An invocation combines at most `chunk` elements (an invocation's loop iterations are
 // bounded; engine/src/bounds.rs): a longer dimension is first reduced chunk by chunk into an
 // (outer, chunks, inner) scratch, which a second dispatch reduces (chunks = 1 there).
+// requires: common.wgsl
 
 struct ReduceParams {
     outer: u32,
@@ -33,11 +34,6 @@ override STAGE: u32 = 0u;
 @group(0) @binding(3) var<storage, read_write> dst_index: array<i32>;
 @group(0) @binding(4) var<storage, read> src_index: array<i32>;
 
-fn is_nan(x: f32) -> bool {
-    // Bit test: `x != x` may be folded away by fast-math drivers.
-    return (bitcast<u32>(x) & 0x7fffffffu) > 0x7f800000u;
-}
-
 // The chunk invocation i covers: (first element's address, its index along len, length).
 fn chunk_of(i: u32) -> vec3<u32> {
     let inner_i = i % params.inner;
@@ -55,7 +51,7 @@ fn chunk_of(i: u32) -> vec3<u32> {
 @compute @workgroup_size(256)
 fn reduce(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
           @builtin(local_invocation_index) lid: u32) {
-    let i = (wid.x + wid.y * nwg.x) * 256u + lid;
+    let i = invocation_index(wid, nwg, lid, 256u);
     if (i >= params.count) {
         return;
     }
@@ -81,7 +77,7 @@ fn reduce(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: v
 @compute @workgroup_size(256)
 fn argmax(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
           @builtin(local_invocation_index) lid: u32) {
-    let i = (wid.x + wid.y * nwg.x) * 256u + lid;
+    let i = invocation_index(wid, nwg, lid, 256u);
     if (i >= params.count) {
         return;
     }

@@ -3,6 +3,7 @@
 // pinhole model: X = (x − cx) / fx · Z. Volumes are (D, H, W) = camera (z, y, x); voxel
 // (k, j, i) of a person covers root + ((i, j, k) − S/2 + 0.5) · voxel. Non-finite keypoint
 // coordinates or confidences count as confidence 0.
+// requires: common.wgsl
 
 struct RgbdParams {
     height: u32,
@@ -32,22 +33,17 @@ struct RgbdParams {
 @group(0) @binding(4) var<storage, read> roots: array<f32>;
 @group(0) @binding(5) var<storage, read_write> result: array<f32>;
 
-fn finite(x: f32) -> bool {
-    // A bit test: `x != x` may be folded away.
-    return (bitcast<u32>(x) & 0x7f800000u) != 0x7f800000u;
-}
-
 fn keypoint(person: u32, k: u32) -> vec3<f32> {
     let at = rgbd.keypoints_offset + (person * rgbd.keypoints + k) * 3u;
     let kp = vec3(keypoints[at], keypoints[at + 1u], keypoints[at + 2u]);
-    if (!(finite(kp.x) && finite(kp.y) && finite(kp.z))) {
+    if (!(is_finite(kp.x) && is_finite(kp.y) && is_finite(kp.z))) {
         return vec3(0.0, 0.0, 0.0);
     }
     return kp;
 }
 
 fn valid_depth(d: f32) -> bool {
-    return finite(d) && d > 0.0;
+    return is_finite(d) && d > 0.0;
 }
 
 // (fx, fy, cx, cy)
@@ -77,7 +73,7 @@ var<workgroup> root_d2: array<u32, 256>;
 @compute @workgroup_size(256)
 fn root_depth(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
               @builtin(local_invocation_index) lid: u32) {
-    let p = wid.x + wid.y * nwg.x;
+    let p = workgroup_index(wid, nwg);
     if (p >= rgbd.people) {
         return;
     }
@@ -170,7 +166,7 @@ fn volume_len() -> u32 {
 @compute @workgroup_size(256)
 fn occupancy_clear(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                    @builtin(local_invocation_index) lid: u32) {
-    let i = (wid.x + wid.y * nwg.x) * 256u + lid;
+    let i = invocation_index(wid, nwg, lid, 256u);
     if (i >= rgbd.count) {
         return;
     }
@@ -183,7 +179,7 @@ fn occupancy_clear(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroup
 @compute @workgroup_size(256)
 fn occupancy_scatter(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                      @builtin(local_invocation_index) lid: u32) {
-    let i = (wid.x + wid.y * nwg.x) * 256u + lid;
+    let i = invocation_index(wid, nwg, lid, 256u);
     if (i >= rgbd.count) {
         return;
     }
@@ -212,7 +208,7 @@ fn occupancy_scatter(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgro
 @compute @workgroup_size(256)
 fn keypoint_scoremaps(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                       @builtin(local_invocation_index) lid: u32) {
-    let i = (wid.x + wid.y * nwg.x) * 256u + lid;
+    let i = invocation_index(wid, nwg, lid, 256u);
     if (i >= rgbd.count) {
         return;
     }
@@ -243,14 +239,14 @@ var<workgroup> best_index: array<u32, 256>;
 @compute @workgroup_size(256)
 fn decode_keypoints(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                     @builtin(local_invocation_index) lid: u32) {
-    let row = min(wid.x + wid.y * nwg.x, rgbd.count - 1u);
+    let row = min(workgroup_index(wid, nwg), rgbd.count - 1u);
     let n = volume_len();
     let base = rgbd.depth_offset + row * n;
     var v_best = -3.4028235e38;
     var i_best = 0xffffffffu;
     for (var j = lid; j < n; j += 256u) {
         let v = depth[base + j];
-        if (finite(v) && (v > v_best || i_best == 0xffffffffu)) {
+        if (is_finite(v) && (v > v_best || i_best == 0xffffffffu)) {
             v_best = v;
             i_best = j;
         }

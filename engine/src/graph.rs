@@ -131,7 +131,7 @@ pub enum Activation {
 }
 
 impl Activation {
-    /// (code in activation.wgsl, parameter).
+    /// (code in elementwise_activation.wgsl, parameter).
     pub(crate) fn code(self) -> (u32, f32) {
         match self {
             Activation::None => (0, 0.0),

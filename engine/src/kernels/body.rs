@@ -1,4 +1,4 @@
-//! Body-model kernels (`shaders/rotation.wgsl`, `shaders/skinning.wgsl`): rotation
+//! Body-model kernels (`shaders/body_rotation.wgsl`, `shaders/body_skinning.wgsl`): rotation
 //! parameterisations, the blend-shape input row, the kinematic chain and skinning.
 
 use super::{
@@ -53,7 +53,7 @@ params! {
 
 const fn rotation(entry: &'static str) -> Kernel {
     Kernel {
-        file: "rotation.wgsl",
+        file: "body_rotation.wgsl",
         entry,
         bindings: U_R_W,
         workgroup_size: 256,
@@ -64,7 +64,7 @@ const fn rotation(entry: &'static str) -> Kernel {
 pub(super) static AXIS_ANGLE_TO_MATRIX: Kernel = rotation("axis_angle_to_matrix");
 pub(super) static ROT6D_TO_MATRIX: Kernel = rotation("rot6d_to_matrix");
 pub(super) static BLEND_SHAPE_INPUT: Kernel = Kernel {
-    file: "rotation.wgsl",
+    file: "body_rotation.wgsl",
     entry: "blend_shape_input",
     bindings: U_RR_W,
     workgroup_size: 256,
@@ -72,7 +72,7 @@ pub(super) static BLEND_SHAPE_INPUT: Kernel = Kernel {
     params: BlendInputParams::layout,
 };
 pub(super) static RIGID_TRANSFORM: Kernel = Kernel {
-    file: "skinning.wgsl",
+    file: "body_skinning.wgsl",
     entry: "rigid_transform",
     bindings: U_RRR_W,
     workgroup_size: 64,
@@ -80,7 +80,7 @@ pub(super) static RIGID_TRANSFORM: Kernel = Kernel {
     params: RigidParams::layout,
 };
 pub(super) static APPLY_BLENDED_TRANSFORMS: Kernel = Kernel {
-    file: "skinning.wgsl",
+    file: "body_skinning.wgsl",
     entry: "apply_blended_transforms",
     bindings: U_RRR_W,
     workgroup_size: 256,

@@ -1,4 +1,4 @@
-//! Layout kernels (`shaders/copy.wgsl`, `shaders/gather.wgsl`): strided copies (permute, narrow,
+//! Layout kernels (`shaders/layout_copy.wgsl`, `shaders/layout_gather.wgsl`): strided copies (permute, narrow,
 //! expand, concat pieces) and index_select.
 
 use super::{
@@ -36,7 +36,7 @@ params! {
 }
 
 pub(super) static STRIDED_COPY: Kernel = Kernel {
-    file: "copy.wgsl",
+    file: "layout_copy.wgsl",
     entry: "strided_copy",
     bindings: U_R_W,
     workgroup_size: 256,
@@ -44,7 +44,7 @@ pub(super) static STRIDED_COPY: Kernel = Kernel {
     params: CopyParams::layout,
 };
 pub(super) static GATHER: Kernel = Kernel {
-    file: "gather.wgsl",
+    file: "layout_gather.wgsl",
     entry: "gather",
     bindings: U_RR_W,
     workgroup_size: 256,

@@ -22,41 +22,38 @@ mod point_cloud;
 mod reduce;
 mod rgbd;
 
-/// Every `.wgsl` file of the engine, as written (library files included).
+/// `(name, source)` of a file in `shaders/`.
+macro_rules! shader {
+    ($name:literal) => {
+        ($name, include_str!(concat!("../../../shaders/", $name)))
+    };
+}
+
+/// Every `.wgsl` file of the engine, as written (library files included), by family.
 pub const SHADER_FILES: &[(&str, &str)] = &[
-    ("activation.wgsl", include_str!("../../../shaders/activation.wgsl")),
-    ("attention.wgsl", include_str!("../../../shaders/attention.wgsl")),
-    ("copy.wgsl", include_str!("../../../shaders/copy.wgsl")),
-    ("elementwise.wgsl", include_str!("../../../shaders/elementwise.wgsl")),
-    ("gather.wgsl", include_str!("../../../shaders/gather.wgsl")),
-    ("im2col.wgsl", include_str!("../../../shaders/im2col.wgsl")),
-    ("layer_norm.wgsl", include_str!("../../../shaders/layer_norm.wgsl")),
-    ("matmul.wgsl", include_str!("../../../shaders/matmul.wgsl")),
-    (
-        "matmul_common.wgsl",
-        include_str!("../../../shaders/matmul_common.wgsl"),
-    ),
-    (
-        "matmul_few_rows.wgsl",
-        include_str!("../../../shaders/matmul_few_rows.wgsl"),
-    ),
-    (
-        "matmul_subgroups.wgsl",
-        include_str!("../../../shaders/matmul_subgroups.wgsl"),
-    ),
-    ("point_cloud.wgsl", include_str!("../../../shaders/point_cloud.wgsl")),
-    ("reduce.wgsl", include_str!("../../../shaders/reduce.wgsl")),
-    ("rotation.wgsl", include_str!("../../../shaders/rotation.wgsl")),
-    ("skinning.wgsl", include_str!("../../../shaders/skinning.wgsl")),
-    ("softmax.wgsl", include_str!("../../../shaders/softmax.wgsl")),
-    ("image.wgsl", include_str!("../../../shaders/image.wgsl")),
-    ("convolution.wgsl", include_str!("../../../shaders/convolution.wgsl")),
-    (
-        "convolution_subgroups.wgsl",
-        include_str!("../../../shaders/convolution_subgroups.wgsl"),
-    ),
-    ("pooling.wgsl", include_str!("../../../shaders/pooling.wgsl")),
-    ("rgbd.wgsl", include_str!("../../../shaders/rgbd.wgsl")),
+    shader!("common.wgsl"),
+    shader!("elementwise.wgsl"),
+    shader!("elementwise_activation.wgsl"),
+    shader!("layout_copy.wgsl"),
+    shader!("layout_gather.wgsl"),
+    shader!("reduce.wgsl"),
+    shader!("norm_softmax.wgsl"),
+    shader!("norm_layer_norm.wgsl"),
+    shader!("linalg_matmul.wgsl"),
+    shader!("linalg_matmul_common.wgsl"),
+    shader!("linalg_matmul_few_rows.wgsl"),
+    shader!("linalg_matmul_subgroups.wgsl"),
+    shader!("attention.wgsl"),
+    shader!("convolution.wgsl"),
+    shader!("convolution_subgroups.wgsl"),
+    shader!("convolution_im2col.wgsl"),
+    shader!("convolution_pooling.wgsl"),
+    shader!("convolution_upsample.wgsl"),
+    shader!("point_cloud.wgsl"),
+    shader!("body_rotation.wgsl"),
+    shader!("body_skinning.wgsl"),
+    shader!("image.wgsl"),
+    shader!("rgbd.wgsl"),
 ];
 
 /// The source the engine compiles for `file`: the file itself with the libraries named on its

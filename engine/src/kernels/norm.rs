@@ -1,4 +1,4 @@
-//! Normalisation kernels (`shaders/softmax.wgsl`, `shaders/layer_norm.wgsl`): masked scaled
+//! Normalisation kernels (`shaders/norm_softmax.wgsl`, `shaders/norm_layer_norm.wgsl`): masked scaled
 //! softmax and layer norm over the last dimension.
 
 use super::{
@@ -45,7 +45,7 @@ params! {
 const SOFTMAX_ROWS_PER_INVOCATION_FROM: usize = 512;
 
 pub(super) static SOFTMAX: Kernel = Kernel {
-    file: "softmax.wgsl",
+    file: "norm_softmax.wgsl",
     entry: "softmax",
     bindings: U_RR_W,
     workgroup_size: 64,
@@ -53,7 +53,7 @@ pub(super) static SOFTMAX: Kernel = Kernel {
     params: SoftmaxParams::layout,
 };
 pub(super) static SOFTMAX_ROWS: Kernel = Kernel {
-    file: "softmax.wgsl",
+    file: "norm_softmax.wgsl",
     entry: "softmax_rows",
     bindings: U_RR_W,
     workgroup_size: 64,
@@ -61,7 +61,7 @@ pub(super) static SOFTMAX_ROWS: Kernel = Kernel {
     params: SoftmaxParams::layout,
 };
 pub(super) static LAYER_NORM: Kernel = Kernel {
-    file: "layer_norm.wgsl",
+    file: "norm_layer_norm.wgsl",
     entry: "layer_norm",
     bindings: U_RRR_W,
     workgroup_size: 64,
@@ -69,7 +69,7 @@ pub(super) static LAYER_NORM: Kernel = Kernel {
     params: LayerNormParams::layout,
 };
 
-/// The mask fields softmax.wgsl and attention.wgsl share: has_mask, offset, the broadcast
+/// The mask fields norm_softmax.wgsl and attention.wgsl share: has_mask, offset, the broadcast
 /// row decomposition (`row = (i0 · dim1 + i1) · dim2 + i2`) and strides.
 pub(super) struct MaskFields {
     pub has_mask: u32,

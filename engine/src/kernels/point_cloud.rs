@@ -1,4 +1,4 @@
-//! PointNet++ sampling and grouping (`shaders/point_cloud.wgsl`, `gather.wgsl`'s rows):
+//! PointNet++ sampling and grouping (`shaders/point_cloud.wgsl`):
 //! farthest-point sampling and ball query split over dispatches past the loop bound,
 //! grouping, grouping through a projected first layer, and rows gathered by index.
 
@@ -131,7 +131,7 @@ pub(super) static GROUP_PROJECTED: Kernel = Kernel {
     params: ProjectedParams::layout,
 };
 pub(super) static GATHER_ROWS: Kernel = Kernel {
-    file: "gather.wgsl",
+    file: "point_cloud.wgsl",
     entry: "gather_rows",
     bindings: U_RR_W,
     workgroup_size: 256,

@@ -1,5 +1,6 @@
 // index_select: out[o, j, i] = src[o, index[j], i]. An index outside [0, len) yields 0 rather
 // than reading out of bounds (PyTorch raises; a shader cannot).
+// requires: common.wgsl
 
 struct GatherParams {
     outer: u32,
@@ -20,7 +21,7 @@ struct GatherParams {
 @compute @workgroup_size(256)
 fn gather(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
           @builtin(local_invocation_index) lid: u32) {
-    let i = (wid.x + wid.y * nwg.x) * 256u + lid;
+    let i = invocation_index(wid, nwg, lid, 256u);
     if (i >= params.count) {
         return;
     }
@@ -33,36 +34,4 @@ fn gather(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: v
         v = src[params.src_offset + (o * params.src_len + u32(k)) * params.inner + inner_i];
     }
     dst[params.dst_offset + i] = v;
-}
-
-struct GatherRowsParams {
-    n: u32,
-    rows: u32,
-    channels: u32,
-    count: u32,
-    src_offset: u32,
-    index_offset: u32,
-    dst_offset: u32,
-    _pad: u32,
-}
-
-@group(0) @binding(0) var<uniform> rows_params: GatherRowsParams;
-
-// Batched: out[b, s, c] = src[b, index[b, s], c], the index read per batch element.
-@compute @workgroup_size(256)
-fn gather_rows(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-               @builtin(local_invocation_index) lid: u32) {
-    let i = (wid.x + wid.y * nwg.x) * 256u + lid;
-    if (i >= rows_params.count) {
-        return;
-    }
-    let c = i % rows_params.channels;
-    let row = i / rows_params.channels;
-    let b = row / rows_params.rows;
-    let k = index[rows_params.index_offset + row];
-    var v = 0.0;
-    if (k >= 0 && u32(k) < rows_params.n) {
-        v = src[rows_params.src_offset + (b * rows_params.n + u32(k)) * rows_params.channels + c];
-    }
-    dst[rows_params.dst_offset + i] = v;
 }

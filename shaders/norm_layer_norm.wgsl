@@ -1,5 +1,6 @@
 // LayerNorm over the last dimension, one workgroup per row. Variance is computed from the
 // mean-subtracted values (two passes) rather than E[x^2] - E[x]^2, which cancels badly.
+// requires: common.wgsl
 
 struct LayerNormParams {
     rows: u32,
@@ -39,7 +40,7 @@ fn workgroup_sum(v: f32, lid: u32) -> f32 {
 @compute @workgroup_size(64)
 fn layer_norm(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
               @builtin(local_invocation_index) lid: u32) {
-    let row = wid.x + wid.y * nwg.x;
+    let row = workgroup_index(wid, nwg);
     let in_range = row < params.rows;
     let r = min(row, params.rows - 1u);
     let base = params.src_offset + r * params.len;

@@ -1,4 +1,5 @@
 // Pooling over NC(D)HW tensors (2-D runs as 3-D with D = 1) and squeeze-and-excitation.
+// requires: common.wgsl
 
 struct PoolParams {
     planes: u32,  // B · C
@@ -19,16 +20,11 @@ override MODE: u32 = 0u;
 @group(0) @binding(1) var<storage, read> source: array<f32>;
 @group(0) @binding(2) var<storage, read_write> pooled: array<f32>;
 
-fn is_nan(x: f32) -> bool {
-    // A bit test: `x != x` may be folded away.
-    return (bitcast<u32>(x) & 0x7fffffffu) > 0x7f800000u;
-}
-
 // One invocation per output element; padding is -inf for max, 0 (counted) for average.
 @compute @workgroup_size(256)
 fn pool(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
         @builtin(local_invocation_index) lid: u32) {
-    let i = (wid.x + wid.y * nwg.x) * 256u + lid;
+    let i = invocation_index(wid, nwg, lid, 256u);
     let total = pooling.planes * pooling.count;
     let e = min(i, total - 1u);
     let plane = e / pooling.count;
@@ -74,7 +70,7 @@ var<workgroup> partial: array<f32, 256>;
 @compute @workgroup_size(256)
 fn channel_mean(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                 @builtin(local_invocation_index) lid: u32) {
-    let plane = min(wid.x + wid.y * nwg.x, pooling.planes - 1u);
+    let plane = min(workgroup_index(wid, nwg), pooling.planes - 1u);
     let len = pooling.in_size.x * pooling.in_size.y * pooling.in_size.z;
     let base = pooling.x_offset + plane * len;
     var s = 0.0;
@@ -125,7 +121,7 @@ var<workgroup> hidden_units: array<f32, 256>;
 @compute @workgroup_size(256)
 fn excite_scale(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                 @builtin(local_invocation_index) lid: u32) {
-    let plane = min(wid.x + wid.y * nwg.x, excite.planes - 1u);
+    let plane = min(workgroup_index(wid, nwg), excite.planes - 1u);
     let b = plane / excite.channels;
     let c = plane % excite.channels;
     let means = excite.mean_offset + b * excite.channels;

@@ -1,5 +1,6 @@
 // Linear blend skinning over a kinematic tree (smplx's batch_rigid_transform and lbs).
 // Transforms are 4×4 row-major; only the top 3×4 is computed, the last row is (0, 0, 0, 1).
+// requires: common.wgsl
 
 struct RigidParams {
     batch: u32,
@@ -36,7 +37,7 @@ fn rest_joint(b: u32, j: u32) -> vec3<f32> {
 @compute @workgroup_size(64)
 fn rigid_transform(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                    @builtin(local_invocation_index) lid: u32) {
-    let t = (wid.x + wid.y * nwg.x) * 64u + lid;
+    let t = invocation_index(wid, nwg, lid, 64u);
     if (t >= rigid.batch * rigid.joints) {
         return;
     }
@@ -117,7 +118,7 @@ fn apply_blended_transforms(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_
                             @builtin(local_invocation_index) lid: u32) {
     // The batch element comes from the workgroup (one scalar division), not from a per-lane
     // division of the flat index, which CPU drivers emulate lane by lane.
-    let g = wid.x + wid.y * nwg.x;
+    let g = workgroup_index(wid, nwg);
     let b = g / apply.groups_per_batch;
     let v = (g - b * apply.groups_per_batch) * 256u + lid;
     if (b >= apply.batch || v >= apply.vertices) {

@@ -1,4 +1,5 @@
 // Rotation parameterisations → row-major 3×3 matrices, one invocation per rotation.
+// requires: common.wgsl
 
 struct RotationParams {
     count: u32,
@@ -30,7 +31,7 @@ fn store(r: u32, m: mat3x3<f32>) {
 @compute @workgroup_size(256)
 fn axis_angle_to_matrix(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                         @builtin(local_invocation_index) lid: u32) {
-    let r = (wid.x + wid.y * nwg.x) * 256u + lid;
+    let r = invocation_index(wid, nwg, lid, 256u);
     if (r >= params.count) {
         return;
     }
@@ -56,7 +57,7 @@ fn normalized(a: vec3<f32>) -> vec3<f32> {
 @compute @workgroup_size(256)
 fn rot6d_to_matrix(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                    @builtin(local_invocation_index) lid: u32) {
-    let r = (wid.x + wid.y * nwg.x) * 256u + lid;
+    let r = invocation_index(wid, nwg, lid, 256u);
     if (r >= params.count) {
         return;
     }
@@ -97,7 +98,7 @@ struct BlendInputParams {
 @compute @workgroup_size(256)
 fn blend_shape_input(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                      @builtin(local_invocation_index) lid: u32) {
-    let i = (wid.x + wid.y * nwg.x) * 256u + lid;
+    let i = invocation_index(wid, nwg, lid, 256u);
     if (i >= blend.batch * blend.width) {
         return;
     }

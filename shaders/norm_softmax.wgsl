@@ -1,5 +1,6 @@
 // Row softmax over the last dimension: y = softmax(scale * x + mask). One workgroup per row;
 // the max is subtracted first so large logits cannot overflow exp.
+// requires: common.wgsl
 
 struct SoftmaxParams {
     rows: u32,
@@ -41,7 +42,7 @@ fn logit(row_base: u32, mask_base: u32, c: u32) -> f32 {
 @compute @workgroup_size(64)
 fn softmax(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
            @builtin(local_invocation_index) lid: u32) {
-    let row = wid.x + wid.y * nwg.x;
+    let row = workgroup_index(wid, nwg);
     // Uniform across the workgroup, so the barriers below stay in uniform control flow.
     let in_range = row < params.rows;
     let r = min(row, params.rows - 1u);
@@ -96,7 +97,7 @@ fn softmax(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: 
 @compute @workgroup_size(64)
 fn softmax_rows(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                 @builtin(local_invocation_index) lid: u32) {
-    let r = (wid.x + wid.y * nwg.x) * WG + lid;
+    let r = invocation_index(wid, nwg, lid, WG);
     if (r >= params.rows) {
         return;
     }

@@ -1,4 +1,4 @@
-// Activation library appended to kernels that declare `// requires: activation.wgsl`.
+// Activation library appended to kernels that declare `// requires: elementwise_activation.wgsl`.
 // Codes match `posefuse_engine::Activation::code`.
 
 // WGSL has no erf. |x| < 0.5: Maclaurin series to x^11 (truncation < 3e-8 relative);

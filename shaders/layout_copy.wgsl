@@ -3,6 +3,7 @@
 // lane by lane) is paid once per run rather than once per element. A run longer than
 // `part_len` is split into `parts` invocations (an invocation's loop iterations are bounded;
 // engine/src/bounds.rs).
+// requires: common.wgsl
 
 struct CopyParams {
     shape: array<vec4<u32>, 2>,
@@ -23,14 +24,10 @@ struct CopyParams {
 @group(0) @binding(1) var<storage, read> src: array<f32>;
 @group(0) @binding(2) var<storage, read_write> dst: array<f32>;
 
-fn dim_of(v: array<vec4<u32>, 2>, i: u32) -> u32 {
-    return v[i / 4u][i % 4u];
-}
-
 @compute @workgroup_size(256)
 fn strided_copy(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                 @builtin(local_invocation_index) lid: u32) {
-    let i = (wid.x + wid.y * nwg.x) * 256u + lid;
+    let i = invocation_index(wid, nwg, lid, 256u);
     if (i >= params.count) {
         return;
     }

@@ -1,6 +1,7 @@
 // im2col for 2-D convolution: (B, C, H, W) -> rows (B, OH, OW) x columns (C, KH, KW), the
 // column order of `weight.reshape(O, C*KH*KW)`, so convolution becomes one matmul.
 // Padding reads as zero.
+// requires: common.wgsl
 
 struct Im2colParams {
     channels: u32,
@@ -28,7 +29,7 @@ struct Im2colParams {
 @compute @workgroup_size(256)
 fn im2col(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
           @builtin(local_invocation_index) lid: u32) {
-    let i = (wid.x + wid.y * nwg.x) * 256u + lid;
+    let i = invocation_index(wid, nwg, lid, 256u);
     if (i >= params.count) {
         return;
     }

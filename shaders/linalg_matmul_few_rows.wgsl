@@ -1,7 +1,7 @@
 // C = act(alpha * A · Bᵀ + bias) for at most 4 rows of A (a single pose, a few crops): one
 // invocation per output column walks its row of B (the nn.Linear weight) once for all rows.
 // The general kernels' row tiles would recompute or idle on the missing rows.
-// requires: matmul_common.wgsl, activation.wgsl
+// requires: linalg_matmul_common.wgsl, elementwise_activation.wgsl, common.wgsl
 
 // Rows of A (1 to 4): rows past it are neither loaded nor multiplied.
 override ROWS: u32 = 4u;
@@ -9,7 +9,7 @@ override ROWS: u32 = 4u;
 @compute @workgroup_size(64)
 fn matmul_few_rows(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                    @builtin(local_invocation_index) lid: u32) {
-    let col_unclamped = (wid.x + wid.y * nwg.x) * 64u + lid;
+    let col_unclamped = invocation_index(wid, nwg, lid, 64u);
     let col = min(col_unclamped, params.n - 1u);
     let m1 = params.m - 1u;
     let rb = params.b_offset + col * params.b_ld;

@@ -107,6 +107,81 @@ impl ConvGeometry {
 type Spatial = (usize, usize, [usize; 3], usize);
 
 impl Graph {
+    /// 2-D convolution with stride and padding: [`Graph::convolution`] with
+    /// [`ConvOptions::conv2d`] (dilation and groups there).
+    ///
+    /// # Shapes
+    /// `x (B, C, H, W)`, `weight (O, C, KH, KW)`, `bias (O,)` → `(B, O, OH, OW)` with
+    /// `OH = (H + 2·pad_h − KH) / stride_h + 1`.
+    pub fn conv2d(
+        &mut self,
+        x: Value,
+        weight: Value,
+        bias: Option<Value>,
+        stride: [usize; 2],
+        padding: [usize; 2],
+    ) -> Result<Value, GraphError> {
+        self.convolution(x, weight, bias, &ConvOptions::conv2d(stride, padding), Activation::None)
+    }
+
+    /// The convolution of [`Graph::conv2d`] laid out channels-last, `(B, OH, OW, O)`: the token
+    /// layout a ViT patch embedding wants (`flatten(2).transpose(1, 2)` without the copy).
+    ///
+    /// # Shapes
+    /// `x (B, C, H, W)`, `weight (O, C, KH, KW)`, `bias (O,)` → `(B, OH, OW, O)`.
+    pub fn conv2d_tokens(
+        &mut self,
+        x: Value,
+        weight: Value,
+        bias: Option<Value>,
+        stride: [usize; 2],
+        padding: [usize; 2],
+    ) -> Result<Value, GraphError> {
+        self.require_f32("conv2d", "x", x)?;
+        let sx = self.check(x)?.shape.dims().to_vec();
+        let sw = self.check(weight)?.shape.dims().to_vec();
+        if sx.len() != 4 || sw.len() != 4 || sx[1] != sw[1] {
+            return Err(self.shape_err(
+                "conv2d",
+                "input and weight",
+                "x (B, C, H, W) and weight (O, C, KH, KW)",
+                format!("{sx:?} and {sw:?}"),
+            ));
+        }
+        if stride.contains(&0) {
+            return Err(self.shape_err("conv2d", "stride", "non-zero", format!("{stride:?}")));
+        }
+        let (b, c, h, w) = (sx[0], sx[1], sx[2], sx[3]);
+        let (o, kh, kw) = (sw[0], sw[2], sw[3]);
+        if h + 2 * padding[0] < kh || w + 2 * padding[1] < kw {
+            return Err(self.shape_err(
+                "conv2d",
+                "padded input",
+                format!("at least the kernel {kh}x{kw}"),
+                format!("{sx:?} with padding {padding:?}"),
+            ));
+        }
+        let oh = (h + 2 * padding[0] - kh) / stride[0] + 1;
+        let ow = (w + 2 * padding[1] - kw) / stride[1] + 1;
+        let cols = self.push_node(
+            "im2col",
+            Op::Im2col {
+                channels: c,
+                height: h,
+                width: w,
+                kernel: [kh, kw],
+                stride,
+                padding,
+                out_hw: [oh, ow],
+            },
+            vec![x],
+            vec![b, oh, ow, c * kh * kw],
+            DType::F32,
+        )?;
+        let w2 = self.reshape(weight, &[o as isize, (c * kh * kw) as isize])?;
+        self.linear(cols, w2, bias, Activation::None)
+    }
+
     fn spatial(&self, op: &str, x: Value) -> Result<Spatial, GraphError> {
         self.require_f32(op, "x", x)?;
         let d = self.check(x)?.shape.dims().to_vec();

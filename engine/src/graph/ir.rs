@@ -1,0 +1,294 @@
+//! The graph's intermediate representation: values, op nodes and what each op carries for
+//! its lowering (`kernels::lower`).
+
+use std::sync::Arc;
+
+use crate::tensor::{DType, Shape};
+
+use super::{Activation, BinaryOp, ConvGeometry, ReduceOp, RgbdSpec, RgbdStage, RotationKind};
+
+/// Handle to a tensor value in a [`Graph`](super::Graph).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct Value(pub(crate) usize);
+
+/// One operand of a matmul as the kernel reads it: element offset, row stride and two
+/// batch strides (0 broadcasts).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) struct MatOperand {
+    pub value: Value,
+    pub offset: usize,
+    pub ld: usize,
+    pub stride0: usize,
+    pub stride1: usize,
+}
+
+#[derive(Clone, Debug)]
+pub(crate) struct CopyPiece {
+    /// Index into the node's inputs.
+    pub input: usize,
+    pub shape: Vec<usize>,
+    pub src_offset: usize,
+    pub src_strides: Vec<usize>,
+    pub dst_offset: usize,
+    pub dst_strides: Vec<usize>,
+}
+
+#[derive(Clone, Debug)]
+pub(crate) enum Op {
+    Unary {
+        act: Activation,
+    },
+    Binary {
+        op: BinaryOp,
+        shape: Vec<usize>,
+        a_strides: Vec<usize>,
+        b_strides: Vec<usize>,
+        contiguous: bool,
+    },
+    Matmul {
+        m: usize,
+        n: usize,
+        k: usize,
+        batch0: usize,
+        batch1: usize,
+        a: MatOperand,
+        b: MatOperand,
+        c_ld: usize,
+        c_stride0: usize,
+        c_stride1: usize,
+        trans_b: bool,
+        alpha: f32,
+        act: Activation,
+        bias: Option<Value>,
+    },
+    Softmax {
+        rows: usize,
+        len: usize,
+        scale: f32,
+        mask: Option<MaskLayout>,
+    },
+    LayerNorm {
+        rows: usize,
+        len: usize,
+        eps: f32,
+        affine: Option<(Value, Value)>,
+    },
+    Copy {
+        pieces: Vec<CopyPiece>,
+    },
+    Gather {
+        outer: usize,
+        src_len: usize,
+        index_count: usize,
+        inner: usize,
+    },
+    Reduce {
+        op: ReduceOp,
+        outer: usize,
+        len: usize,
+        inner: usize,
+    },
+    Argmax {
+        outer: usize,
+        len: usize,
+        inner: usize,
+    },
+    Im2col {
+        channels: usize,
+        height: usize,
+        width: usize,
+        kernel: [usize; 2],
+        stride: [usize; 2],
+        padding: [usize; 2],
+        out_hw: [usize; 2],
+    },
+    FlashAttention {
+        rows: usize,
+        nq: usize,
+        nk: usize,
+        head_dim: usize,
+        value_dim: usize,
+        scale: f32,
+        mask: Option<MaskLayout>,
+    },
+    /// Uninitialised memory a later node of the same op uses as a work area.
+    Scratch,
+    FarthestPointSample {
+        batch: usize,
+        n: usize,
+        npoint: usize,
+        resident: bool,
+    },
+    BallQuery {
+        n: usize,
+        npoint: usize,
+        nsample: usize,
+        radius_squared: f32,
+    },
+    GroupPoints {
+        n: usize,
+        npoint: usize,
+        nsample: usize,
+        feature_channels: usize,
+        xyz_first: bool,
+    },
+    GroupProjected {
+        n: usize,
+        npoint: usize,
+        nsample: usize,
+        channels: usize,
+        relu: bool,
+    },
+    GatherRows {
+        n: usize,
+        rows: usize,
+        channels: usize,
+    },
+    Rotation {
+        kind: RotationKind,
+        count: usize,
+    },
+    RigidTransform {
+        batch: usize,
+        joints: usize,
+        /// 0: (J, B, 12) skinning-transform rows; 1: posed joints (B, J, 3).
+        mode: u32,
+    },
+    WarpAffine {
+        height: usize,
+        width: usize,
+        channels: usize,
+        out_h: usize,
+        out_w: usize,
+        x_shift: usize,
+    },
+    Convolution {
+        geometry: ConvGeometry,
+        transpose: bool,
+        relu: bool,
+    },
+    Pool {
+        geometry: ConvGeometry,
+        average: bool,
+    },
+    UpsampleBilinear {
+        planes: usize,
+        in_size: [usize; 2],
+        out_size: [usize; 2],
+        align_corners: bool,
+    },
+    Rgbd {
+        spec: RgbdSpec,
+    },
+    ChannelMean {
+        planes: usize,
+        plane_len: usize,
+    },
+    ExciteScale {
+        batch: usize,
+        channels: usize,
+        hidden: usize,
+        plane_len: usize,
+    },
+    BlurAxis {
+        height: usize,
+        width: usize,
+        channels: usize,
+        radius: usize,
+        /// 0: along rows (H), 1: along columns (W).
+        axis: u32,
+    },
+    BlendShapeInput {
+        batch: usize,
+        betas: usize,
+        joints: usize,
+        width: usize,
+    },
+    ApplyBlendedTransforms {
+        batch: usize,
+        vertices: usize,
+        translation: bool,
+    },
+}
+
+impl Op {
+    pub(crate) fn kind(&self) -> &'static str {
+        match self {
+            Op::Unary { .. } => "unary",
+            Op::Binary { .. } => "binary",
+            Op::Matmul { .. } => "matmul",
+            Op::Softmax { .. } => "softmax",
+            Op::LayerNorm { .. } => "layer_norm",
+            Op::Copy { .. } => "copy",
+            Op::Gather { .. } => "index_select",
+            Op::Reduce { .. } => "reduce",
+            Op::Argmax { .. } => "argmax",
+            Op::Im2col { .. } => "im2col",
+            Op::FlashAttention { .. } => "attention",
+            Op::Scratch => "scratch",
+            Op::FarthestPointSample { .. } => "farthest_point_sample",
+            Op::BallQuery { .. } => "ball_query",
+            Op::GroupPoints { .. } => "group_points",
+            Op::GatherRows { .. } => "gather_rows",
+            Op::GroupProjected { .. } => "group_projected",
+            Op::Rotation { .. } => "rotation",
+            Op::RigidTransform { .. } => "rigid_transform",
+            Op::ApplyBlendedTransforms { .. } => "skin_vertices",
+            Op::BlendShapeInput { .. } => "blend_shape_input",
+            Op::WarpAffine { .. } => "warp_affine",
+            Op::BlurAxis { .. } => "gaussian_blur",
+            Op::Convolution { transpose: false, .. } => "convolution",
+            Op::Convolution { transpose: true, .. } => "conv_transpose",
+            Op::Pool { average: false, .. } => "max_pool",
+            Op::Pool { average: true, .. } => "avg_pool",
+            Op::ChannelMean { .. } => "channel_mean",
+            Op::Rgbd { spec } => match spec.stage {
+                RgbdStage::RootDepth => "root_depth",
+                RgbdStage::Voxelize => "voxelize",
+                RgbdStage::Decode => "decode_keypoints",
+            },
+            Op::UpsampleBilinear { .. } => "upsample_bilinear",
+            Op::ExciteScale { .. } => "squeeze_excitation",
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct MaskLayout {
+    pub value: Value,
+    pub dim1: usize,
+    pub dim2: usize,
+    pub strides: [usize; 3],
+    pub col_stride: usize,
+}
+
+#[derive(Clone, Debug)]
+pub(crate) struct Node {
+    pub name: String,
+    pub op: Op,
+    /// Every value the node reads (bound read-only).
+    pub inputs: Vec<Value>,
+    pub output: Value,
+}
+
+#[derive(Clone, Debug)]
+pub(crate) enum ValueKind {
+    Input(String),
+    Weight(Arc<Vec<u32>>),
+    /// A weight whose key was missing or mis-shaped; compiling a graph holding one fails.
+    MissingWeight(String),
+    Node(usize),
+    /// Shares the storage of `base` (never itself a view) starting `offset` elements in.
+    View {
+        base: Value,
+        offset: usize,
+    },
+}
+
+#[derive(Clone, Debug)]
+pub(crate) struct ValueInfo {
+    pub shape: Shape,
+    pub dtype: DType,
+    pub kind: ValueKind,
+    pub name: String,
+}

@@ -6,7 +6,7 @@
 //! It does so silently: the kernel writes whatever it has. So no kernel lets one invocation's
 //! iterations grow with the data: work that grows is split across lanes, workgroups or
 //! successive dispatches, and each lowering computes its dispatch's worst case from the
-//! dispatch's own parameters ([`looped`]). Compiling refuses any dispatch whose worst case
+//! dispatch's own parameters (`looped`). Compiling refuses any dispatch whose worst case
 //! exceeds [`MAX_LOOP_TRIPS`] with [`ExecError::LoopBound`](crate::ExecError::LoopBound), on
 //! every adapter, so a graph that compiles on a GPU also compiles (and is right) on lavapipe.
 //!

@@ -453,7 +453,7 @@ impl Conv {
                 let per = w.len() / out_channels;
                 let mut fw = w;
                 let mut fb = vec![0f32; out_channels];
-                if let Some(o) = (0..out_channels).find(|&o| !(var[o] >= 0.0)) {
+                if let Some(o) = (0..out_channels).find(|&o| var[o].is_nan() || var[o] < 0.0) {
                     return Err(GraphError::Value {
                         node: key(bn_prefix, "running_var"),
                         what: format!("channel {o}"),

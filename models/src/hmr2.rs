@@ -26,7 +26,7 @@ use posefuse_engine::{Activation, Graph, Rot6dLayout, Value, WeightReader, Weigh
 use serde::Deserialize;
 
 use crate::vit::{self, VisionTransformer};
-use crate::{input_shape, ModelError};
+use crate::{check_size, checked_product, input_shape, ModelError, MAX_CONFIG_COUNT, MAX_CONFIG_DEPTH};
 
 fn d_dim() -> usize {
     1024
@@ -110,6 +110,43 @@ impl HeadConfig {
 
     fn inner(&self) -> usize {
         self.heads * self.dim_head
+    }
+
+    /// Checks every value ([`Config::from_json`] and [`SmplHead::new`] call it): `dim`,
+    /// `heads`, `dim_head`, `mlp_dim`, `context_dim` and the inner width `heads · dim_head` 1
+    /// to [`MAX_CONFIG_COUNT`]; `depth` at most [`MAX_CONFIG_DEPTH`]; `joints` 2 (the root and
+    /// one body joint) to [`MAX_CONFIG_COUNT`] / 6; `focal_length` and `crop_size` normal
+    /// positive numbers (`pred_cam_t` divides by them).
+    pub fn validate(&self) -> Result<(), ModelError> {
+        let m = "hmr2";
+        check_size(m, "head.dim", self.dim, 1, MAX_CONFIG_COUNT)?;
+        check_size(m, "head.heads", self.heads, 1, MAX_CONFIG_COUNT)?;
+        check_size(m, "head.dim_head", self.dim_head, 1, MAX_CONFIG_COUNT)?;
+        check_size(m, "head.mlp_dim", self.mlp_dim, 1, MAX_CONFIG_COUNT)?;
+        check_size(m, "head.context_dim", self.context_dim, 1, MAX_CONFIG_COUNT)?;
+        check_size(m, "head.depth", self.depth, 0, MAX_CONFIG_DEPTH)?;
+        check_size(m, "head.joints", self.joints, 2, MAX_CONFIG_COUNT / 6)?;
+        checked_product(
+            m,
+            "head inner width (heads · dim_head)",
+            &[self.heads, self.dim_head],
+            MAX_CONFIG_COUNT,
+            "the attention's projections",
+        )?;
+        for (what, v) in [
+            ("head.focal_length", self.focal_length),
+            ("head.crop_size", self.crop_size),
+        ] {
+            if !(v.is_normal() && v > 0.0) {
+                return Err(ModelError::Config {
+                    model: m,
+                    what: what.into(),
+                    expected: "a normal positive number of pixels".into(),
+                    found: v.to_string(),
+                });
+            }
+        }
+        Ok(())
     }
 }
 
@@ -268,6 +305,7 @@ pub struct SmplHead {
 impl SmplHead {
     /// Loads the head's keys under `prefix` (`"smpl_head"` in an HMR2 checkpoint).
     pub fn new(r: &mut WeightReader, g: &mut Graph, prefix: &str, cfg: &HeadConfig) -> Result<Self, ModelError> {
+        cfg.validate()?;
         let d = cfg.dim;
         let t = format!("{prefix}.transformer");
         // to_token_embedding(zeros (B, 1, 1)) is its bias exactly; + pos_embedding.
@@ -463,9 +501,7 @@ impl Config {
                 head.context_dim.to_string(),
             ));
         }
-        if head.heads == 0 || head.dim_head == 0 || head.joints == 0 {
-            return Err(err("head", "heads, dim_head and joints ≥ 1", format!("{head:?}")));
-        }
+        head.validate()?;
         Ok(Config { vit, head })
     }
 }

@@ -134,6 +134,65 @@ pub fn expected_weights(
     }
 }
 
+/// The largest count or width a config may give: centroids, neighbours, keypoints, channels,
+/// widths, image sides, heads (2^24 = 16 777 216). Every tensor a model builds must also stay
+/// within [`posefuse_engine::MAX_ELEMENTS`] (u32 indices), which the graph checks with the
+/// tensor's name; this cap refuses absurd numbers in the config itself, before anything is
+/// derived from them.
+pub const MAX_CONFIG_COUNT: usize = 1 << 24;
+
+/// The most layers a config may stack in one place (transformer blocks, decoder layers, basic
+/// blocks per ResNet stage): each is a few graph nodes and weights built at load, so this
+/// bounds the memory a config alone can ask for (ViT-H has 32 blocks).
+pub const MAX_CONFIG_DEPTH: usize = 1024;
+
+/// Checks one size from a config: `min ..= max`, else [`ModelError::Config`] naming the key
+/// and the range.
+pub(crate) fn check_size(
+    model: &'static str,
+    what: impl Into<String>,
+    value: usize,
+    min: usize,
+    max: usize,
+) -> Result<usize, ModelError> {
+    if (min..=max).contains(&value) {
+        return Ok(value);
+    }
+    Err(ModelError::Config {
+        model,
+        what: what.into(),
+        expected: format!("{min} to {max}"),
+        found: value.to_string(),
+    })
+}
+
+/// The product of sizes derived from a config, overflow-checked and at most `max`, else
+/// [`ModelError::Config`] naming what the product is (`what`) and the limit (`why`).
+pub(crate) fn checked_product(
+    model: &'static str,
+    what: impl Into<String>,
+    factors: &[usize],
+    max: usize,
+    why: &str,
+) -> Result<usize, ModelError> {
+    match factors.iter().try_fold(1usize, |acc, &f| acc.checked_mul(f)) {
+        Some(n) if n <= max => Ok(n),
+        product => Err(ModelError::Config {
+            model,
+            what: what.into(),
+            expected: format!("at most {max} ({why})"),
+            found: match product {
+                Some(n) => format!("{} = {n}", dims(factors)),
+                None => format!("{} (overflows)", dims(factors)),
+            },
+        }),
+    }
+}
+
+fn dims(factors: &[usize]) -> String {
+    factors.iter().map(usize::to_string).collect::<Vec<_>>().join(" × ")
+}
+
 pub(crate) fn input_shape<'a>(
     model: &'static str,
     inputs: &'a HashMap<String, Vec<usize>>,

@@ -21,7 +21,12 @@ use std::collections::HashMap;
 use posefuse_engine::{Activation, Graph, ReduceOp, Value, WeightReader, Weights};
 use serde::Deserialize;
 
-use crate::{input_shape, ModelError};
+use crate::{check_size, input_shape, ModelError, MAX_CONFIG_COUNT};
+
+/// The most chunks one level may be split into (see [`Config::chunk_bytes`]): each chunk is a
+/// few graph nodes, so this bounds the graph a config can ask for (4096 chunks of the default
+/// 128 MiB are 512 GiB of grouped activations).
+pub const MAX_CHUNKS: usize = 4096;
 
 /// WebGPU's default `max_storage_buffer_binding_size`, which every adapter supports: the
 /// default budget for one chunk of grouped rows (see [`Config::chunk_bytes`]).
@@ -125,6 +130,9 @@ fn check_mlp(level: usize, mlp: &[usize]) -> Result<(), ModelError> {
             format!("{mlp:?}"),
         ));
     }
+    for (j, &w) in mlp.iter().enumerate() {
+        check_size("pointnet2", format!("sa[{level}] mlp[{j}]"), w, 1, MAX_CONFIG_COUNT)?;
+    }
     Ok(())
 }
 
@@ -136,7 +144,44 @@ fn check_ball(level: usize, radius: f32, nsample: usize) -> Result<(), ModelErro
             format!("{radius} / {nsample}"),
         ));
     }
+    check_size(
+        "pointnet2",
+        format!("sa[{level}].nsample"),
+        nsample,
+        1,
+        MAX_CONFIG_COUNT,
+    )?;
     Ok(())
+}
+
+/// Channels of a level's grouped rows: its input features + 3 coordinates, padded to a
+/// multiple of 4 (see [`SharedMlp`]), and the widest row its MLP writes.
+fn row_widths(in_channels: usize, mlp: &[usize]) -> (usize, usize) {
+    let padded = (in_channels + 3).next_multiple_of(4);
+    (padded, mlp.iter().copied().chain([padded]).max().unwrap_or(padded))
+}
+
+/// Checks that one centroid's grouped rows (`nsample` rows of the MLP's widest width, f32)
+/// fit `chunk_bytes`: chunks split clouds and centroids, never one neighbourhood.
+fn check_neighbourhood(
+    level: usize,
+    key: &str,
+    nsample: usize,
+    widest: usize,
+    chunk_bytes: u64,
+) -> Result<(), ModelError> {
+    let row = widest as u64 * 4;
+    if (nsample as u64).saturating_mul(row) <= chunk_bytes {
+        return Ok(());
+    }
+    Err(config_error(
+        format!("sa[{level}].{key}"),
+        format!(
+            "at most {} (one centroid's grouped rows, {key} × {widest} channels × 4 bytes, must fit chunk_bytes {chunk_bytes})",
+            chunk_bytes / row
+        ),
+        nsample.to_string(),
+    ))
 }
 
 impl Config {
@@ -166,13 +211,10 @@ impl Config {
         }
     }
 
-    /// Parses and validates the runner's JSON config.
+    /// Parses and validates ([`validate`](Self::validate)) the runner's JSON config.
     pub fn from_json(v: &serde_json::Value) -> Result<Self, ModelError> {
         let raw: ConfigJson = serde_json::from_value(v.clone())
             .map_err(|e| config_error("JSON", "the pointnet2 config", e.to_string()))?;
-        if raw.sa.is_empty() {
-            return Err(config_error("sa", "at least one level", "[]"));
-        }
         let mut sa = Vec::new();
         for (i, l) in raw.sa.into_iter().enumerate() {
             let level = if l.group_all {
@@ -186,43 +228,24 @@ impl Config {
                 let mlp = l
                     .mlp
                     .ok_or_else(|| config_error(format!("sa[{i}].mlp"), "a list", "missing"))?;
-                check_mlp(i, &mlp)?;
                 Level::GroupAll { mlp }
             } else {
                 let npoint = l
                     .npoint
-                    .filter(|&n| n > 0)
-                    .ok_or_else(|| config_error(format!("sa[{i}].npoint"), "a positive count", "missing or 0"))?;
+                    .ok_or_else(|| config_error(format!("sa[{i}].npoint"), "a positive count", "missing"))?;
                 match (l.radius, l.nsample, l.mlp, l.radii, l.nsamples, l.mlps) {
-                    (Some(radius), Some(nsample), Some(mlp), None, None, None) => {
-                        check_ball(i, radius, nsample)?;
-                        check_mlp(i, &mlp)?;
-                        Level::SingleScale {
-                            npoint,
-                            radius,
-                            nsample,
-                            mlp,
-                        }
-                    }
-                    (None, None, None, Some(radii), Some(nsamples), Some(mlps)) => {
-                        if radii.is_empty() || radii.len() != nsamples.len() || radii.len() != mlps.len() {
-                            return Err(config_error(
-                                format!("sa[{i}] radii / nsamples / mlps"),
-                                "three non-empty lists of one length",
-                                format!("lengths {} / {} / {}", radii.len(), nsamples.len(), mlps.len()),
-                            ));
-                        }
-                        for s in 0..radii.len() {
-                            check_ball(i, radii[s], nsamples[s])?;
-                            check_mlp(i, &mlps[s])?;
-                        }
-                        Level::MultiScale {
-                            npoint,
-                            radii,
-                            nsamples,
-                            mlps,
-                        }
-                    }
+                    (Some(radius), Some(nsample), Some(mlp), None, None, None) => Level::SingleScale {
+                        npoint,
+                        radius,
+                        nsample,
+                        mlp,
+                    },
+                    (None, None, None, Some(radii), Some(nsamples), Some(mlps)) => Level::MultiScale {
+                        npoint,
+                        radii,
+                        nsamples,
+                        mlps,
+                    },
                     _ => {
                         return Err(config_error(
                             format!("sa[{i}]"),
@@ -234,20 +257,108 @@ impl Config {
             };
             sa.push(level);
         }
-        let bn_eps = raw.bn_eps.unwrap_or(1e-5);
-        if !(bn_eps.is_finite() && bn_eps > 0.0) {
-            return Err(config_error("bn_eps", "a positive number", bn_eps.to_string()));
-        }
-        let chunk_bytes = raw.chunk_bytes.unwrap_or(DEFAULT_CHUNK_BYTES);
-        if chunk_bytes < 4096 {
-            return Err(config_error("chunk_bytes", "at least 4096", chunk_bytes.to_string()));
-        }
-        Ok(Config {
+        let cfg = Config {
             sa,
             in_channels: raw.in_channels,
-            bn_eps,
-            chunk_bytes,
-        })
+            bn_eps: raw.bn_eps.unwrap_or(1e-5),
+            chunk_bytes: raw.chunk_bytes.unwrap_or(DEFAULT_CHUNK_BYTES),
+        };
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// Checks every value ([`from_json`](Self::from_json) and [`PointNet2::new`] call it):
+    /// at least one level; counts and widths (`npoint`, `nsample`, MLP widths, `in_channels`,
+    /// a level's output channels) within [`MAX_CONFIG_COUNT`]; radii positive and finite;
+    /// `bn_eps` positive; `chunk_bytes` ≥ 4096 and large enough for one centroid's grouped
+    /// rows (`nsample` × the widest channel count × 4 bytes; one point's row for group-all),
+    /// since chunks split clouds and centroids, never a neighbourhood. `npoint` and `nsample`
+    /// are also checked against each level's point count when the graph is built.
+    pub fn validate(&self) -> Result<(), ModelError> {
+        if self.sa.is_empty() {
+            return Err(config_error("sa", "at least one level", "[]"));
+        }
+        for (i, level) in self.sa.iter().enumerate() {
+            match level {
+                Level::GroupAll { mlp } => check_mlp(i, mlp)?,
+                Level::SingleScale {
+                    npoint,
+                    radius,
+                    nsample,
+                    mlp,
+                } => {
+                    check_size("pointnet2", format!("sa[{i}].npoint"), *npoint, 1, MAX_CONFIG_COUNT)?;
+                    check_ball(i, *radius, *nsample)?;
+                    check_mlp(i, mlp)?;
+                }
+                Level::MultiScale {
+                    npoint,
+                    radii,
+                    nsamples,
+                    mlps,
+                } => {
+                    check_size("pointnet2", format!("sa[{i}].npoint"), *npoint, 1, MAX_CONFIG_COUNT)?;
+                    if radii.is_empty() || radii.len() != nsamples.len() || radii.len() != mlps.len() {
+                        return Err(config_error(
+                            format!("sa[{i}] radii / nsamples / mlps"),
+                            "three non-empty lists of one length",
+                            format!("lengths {} / {} / {}", radii.len(), nsamples.len(), mlps.len()),
+                        ));
+                    }
+                    for s in 0..radii.len() {
+                        check_ball(i, radii[s], nsamples[s])?;
+                        check_mlp(i, &mlps[s])?;
+                    }
+                }
+            }
+        }
+        if !(self.bn_eps.is_finite() && self.bn_eps > 0.0) {
+            return Err(config_error("bn_eps", "a positive number", self.bn_eps.to_string()));
+        }
+        if self.chunk_bytes < 4096 {
+            return Err(config_error(
+                "chunk_bytes",
+                "at least 4096",
+                self.chunk_bytes.to_string(),
+            ));
+        }
+        check_size("pointnet2", "in_channels", self.in_channels, 0, MAX_CONFIG_COUNT)?;
+        self.check_widths()
+    }
+
+    /// Every level's widths: the concatenated multi-scale output stays within
+    /// [`MAX_CONFIG_COUNT`] channels, and one centroid's grouped rows (one point's, for
+    /// group-all) fit `chunk_bytes`.
+    fn check_widths(&self) -> Result<(), ModelError> {
+        let mut c = self.in_channels;
+        for (i, level) in self.sa.iter().enumerate() {
+            let last_widths: Vec<usize> = match level {
+                Level::SingleScale { nsample, mlp, .. } => {
+                    check_neighbourhood(i, "nsample", *nsample, row_widths(c, mlp).1, self.chunk_bytes)?;
+                    vec![*mlp.last().unwrap_or(&0)]
+                }
+                Level::MultiScale { nsamples, mlps, .. } => {
+                    for (s, (&k, mlp)) in nsamples.iter().zip(mlps).enumerate() {
+                        let key = format!("nsamples[{s}]");
+                        check_neighbourhood(i, &key, k, row_widths(c, mlp).1, self.chunk_bytes)?;
+                    }
+                    mlps.iter().map(|m| m.last().copied().unwrap_or(0)).collect()
+                }
+                Level::GroupAll { mlp } => {
+                    check_neighbourhood(i, "mlp (one point's row)", 1, row_widths(c, mlp).1, self.chunk_bytes)?;
+                    vec![*mlp.last().unwrap_or(&0)]
+                }
+            };
+            let total = last_widths.iter().try_fold(0usize, |a, &w| a.checked_add(w));
+            c = check_size(
+                "pointnet2",
+                format!("sa[{i}] output channels (the scales' last widths summed)"),
+                total.unwrap_or(usize::MAX),
+                1,
+                MAX_CONFIG_COUNT,
+            )?;
+        }
+        Ok(())
     }
 
     /// Width of the final feature.
@@ -420,12 +531,28 @@ struct Chunk {
     ns: usize,
 }
 
-/// Splits `(batch, centroids)` so that `row_bytes × rows` of each chunk stays within budget.
+/// How many chunks [`chunks`] makes of `(batch, centroids)`: whole clouds per chunk when one
+/// cloud fits the budget, else runs of centroids (at least one) per cloud.
+fn chunk_count(batch: usize, centroids: usize, bytes_per_centroid: u64, budget: u64) -> u64 {
+    let per_batch = bytes_per_centroid.saturating_mul(centroids as u64);
+    if per_batch <= budget {
+        let step = (budget / per_batch.max(1)).clamp(1, batch.max(1) as u64);
+        (batch as u64).div_ceil(step)
+    } else {
+        let step = (budget / bytes_per_centroid.max(1)).max(1);
+        (batch as u64).saturating_mul((centroids as u64).div_ceil(step))
+    }
+}
+
+/// Splits `(batch, centroids)` so that `row_bytes × rows` of each chunk stays within budget
+/// (call [`chunk_count`] first: this allocates one entry per chunk).
 fn chunks(batch: usize, centroids: usize, bytes_per_centroid: u64, budget: u64) -> Vec<Chunk> {
-    let per_batch = bytes_per_centroid * centroids as u64;
+    let per_batch = bytes_per_centroid.saturating_mul(centroids as u64);
     let mut out = Vec::new();
     if per_batch <= budget {
-        let step = ((budget / per_batch.max(1)) as usize).clamp(1, batch);
+        let step = usize::try_from(budget / per_batch.max(1))
+            .unwrap_or(usize::MAX)
+            .clamp(1, batch.max(1));
         for b0 in (0..batch).step_by(step) {
             out.push(Chunk {
                 b0,
@@ -435,7 +562,9 @@ fn chunks(batch: usize, centroids: usize, bytes_per_centroid: u64, budget: u64) 
             });
         }
     } else {
-        let step = ((budget / bytes_per_centroid.max(1)) as usize).max(1);
+        let step = usize::try_from(budget / bytes_per_centroid.max(1))
+            .unwrap_or(usize::MAX)
+            .max(1);
         for b0 in 0..batch {
             for s0 in (0..centroids).step_by(step) {
                 out.push(Chunk {
@@ -448,6 +577,28 @@ fn chunks(batch: usize, centroids: usize, bytes_per_centroid: u64, budget: u64) 
         }
     }
     out
+}
+
+/// [`chunks`], refused with [`ModelError::Config`] past [`MAX_CHUNKS`].
+fn checked_chunks(
+    level: usize,
+    what: &str,
+    (batch, centroids): (usize, usize),
+    bytes_per_centroid: u64,
+    budget: u64,
+) -> Result<Vec<Chunk>, ModelError> {
+    let count = chunk_count(batch, centroids, bytes_per_centroid, budget);
+    if count > MAX_CHUNKS as u64 {
+        let total = bytes_per_centroid
+            .saturating_mul(centroids as u64)
+            .saturating_mul(batch as u64);
+        return Err(config_error(
+            format!("sa[{level}] {what}"),
+            format!("at most {MAX_CHUNKS} chunks of chunk_bytes {budget} per level"),
+            format!("{batch} × {centroids} × {bytes_per_centroid} bytes = {total} bytes, {count} chunks"),
+        ));
+    }
+    Ok(chunks(batch, centroids, bytes_per_centroid, budget))
 }
 
 /// Runs `per_chunk` on every chunk and stitches the `(nb, ns, C)` results into `(B, S, C)`.
@@ -510,6 +661,7 @@ pub struct PointNet2 {
 impl PointNet2 {
     /// Loads the parameters of every level (keys `{prefix}sa{i}.…`).
     pub fn new(r: &mut WeightReader, g: &mut Graph, prefix: &str, cfg: &Config) -> Result<Self, ModelError> {
+        cfg.validate()?;
         r.ignore_suffix("num_batches_tracked");
         let mut blocks = Vec::new();
         let mut c = cfg.in_channels;
@@ -599,7 +751,7 @@ impl PointNet2 {
         let mut outs = Vec::new();
         for (i, block) in self.blocks.iter().enumerate() {
             g.push_scope(&format!("sa{}", i + 1));
-            let out = self.level(g, block, xyz, feats);
+            let out = self.level(g, i, block, xyz, feats);
             g.pop_scope();
             let out = out?;
             xyz = out.xyz;
@@ -609,7 +761,14 @@ impl PointNet2 {
         Ok(outs)
     }
 
-    fn level(&self, g: &mut Graph, block: &Block, xyz: Value, feats: Option<Value>) -> Result<LevelOutput, ModelError> {
+    fn level(
+        &self,
+        g: &mut Graph,
+        level: usize,
+        block: &Block,
+        xyz: Value,
+        feats: Option<Value>,
+    ) -> Result<LevelOutput, ModelError> {
         let (batch, n) = (g.shape(xyz)[0], g.shape(xyz)[1]);
         let feat_ch = feats.map_or(0, |f| g.shape(f)[2]);
         match block {
@@ -618,6 +777,23 @@ impl PointNet2 {
                 scales,
                 xyz_first,
             } => {
+                // Sampling more centroids than there are points only repeats them, and a ball
+                // cannot hold more distinct points than the cloud has (yanx27's
+                // query_ball_point fails on such a config): both are refused.
+                let within = |what: String, value: usize| {
+                    if value <= n {
+                        return Ok(());
+                    }
+                    Err(config_error(
+                        what,
+                        format!("at most the {n} points this level receives"),
+                        value.to_string(),
+                    ))
+                };
+                within(format!("sa[{level}].npoint"), *npoint)?;
+                for sc in scales {
+                    within(format!("sa[{level}].nsample"), sc.nsample)?;
+                }
                 let indices = g.farthest_point_sample(xyz, *npoint)?;
                 let centroids = g.gather_rows(xyz, indices)?;
                 // Per-point rows in the grouped order ([xyz, f] or [f, xyz]), zero-padded.
@@ -640,8 +816,8 @@ impl PointNet2 {
                     let index = g.ball_query(xyz, centroids, sc.radius, sc.nsample)?;
                     let (projected_points, projected_centroids) = sc.mlp.project(g, point_rows, centroids)?;
                     let bias = sc.mlp.layers[0].bias;
-                    let bytes = (sc.nsample * sc.mlp.widest * 4) as u64;
-                    let parts = chunks(batch, *npoint, bytes, self.chunk_bytes);
+                    let bytes = (sc.nsample as u64).saturating_mul(sc.mlp.widest as u64 * 4);
+                    let parts = checked_chunks(level, "grouped rows", (batch, *npoint), bytes, self.chunk_bytes)?;
                     let f = chunked(g, &parts, |g, c| {
                         let p = g.narrow(projected_points, 0, c.b0, c.nb)?;
                         let cv = g.narrow(projected_centroids, 0, c.b0, c.nb)?;
@@ -675,8 +851,9 @@ impl PointNet2 {
                 let grouped = g.reshape(grouped, &[batch as isize, 1, n as isize, mlp.padded_input as isize])?;
                 // Chunks of whole clouds; a cloud too large on its own is split into runs of
                 // points whose maxima are maxed again.
-                let bytes = (n * mlp.widest * 4) as u64;
-                let parts = chunks(batch, n, (mlp.widest * 4) as u64, self.chunk_bytes);
+                let row = mlp.widest as u64 * 4;
+                let bytes = (n as u64).saturating_mul(row);
+                let parts = checked_chunks(level, "group-all rows", (batch, n), row, self.chunk_bytes)?;
                 let features = chunked(g, &parts, |g, c| {
                     let v = g.narrow(grouped, 0, c.b0, c.nb)?;
                     let v = g.narrow(v, 2, c.s0, c.ns)?;
@@ -761,7 +938,11 @@ pub fn build_graph(cfg: &Config, weights: &Weights, inputs: &HashMap<String, Vec
             g.output(&format!("sa{}_indices", i + 1), idx)?;
         }
     }
-    let last = outs.last().expect("config has at least one level").features;
+    // validate() (through PointNet2::new) refuses a config without levels.
+    let last = outs
+        .last()
+        .ok_or_else(|| config_error("sa", "at least one level", "[]"))?
+        .features;
     let global = g.reduce(ReduceOp::Max, last, 1, false)?;
     g.output("global_feature", global)?;
     Ok(g)

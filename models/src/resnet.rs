@@ -10,7 +10,7 @@ use posefuse_engine::nn::{Conv, Linear};
 use posefuse_engine::{Activation, ConvOptions, Graph, Value, WeightReader, Weights};
 use serde::Deserialize;
 
-use crate::{input_shape, ModelError};
+use crate::{check_size, checked_product, input_shape, ModelError, MAX_CONFIG_COUNT, MAX_CONFIG_DEPTH};
 
 fn d_classes() -> usize {
     1000
@@ -52,15 +52,27 @@ impl Config {
             expected: "num_classes, layers, width, bn_eps".into(),
             found: e.to_string(),
         })?;
-        if cfg.num_classes == 0 || cfg.width == 0 || cfg.layers.contains(&0) {
-            return Err(ModelError::Config {
-                model: "resnet18",
-                what: "num_classes, width, layers".into(),
-                expected: "all ≥ 1".into(),
-                found: format!("{cfg:?}"),
-            });
-        }
+        cfg.validate()?;
         Ok(cfg)
+    }
+
+    /// Checks every value ([`from_json`](Self::from_json) and [`ResNet::new`] call it):
+    /// `num_classes` and the last stage's width (8 · `width`) 1 to [`MAX_CONFIG_COUNT`], each
+    /// stage 1 to [`MAX_CONFIG_DEPTH`] blocks.
+    pub fn validate(&self) -> Result<(), ModelError> {
+        check_size("resnet18", "num_classes", self.num_classes, 1, MAX_CONFIG_COUNT)?;
+        check_size("resnet18", "width", self.width, 1, MAX_CONFIG_COUNT)?;
+        checked_product(
+            "resnet18",
+            "width of the last stage (8 · width)",
+            &[8, self.width],
+            MAX_CONFIG_COUNT,
+            "widths double per stage",
+        )?;
+        for (i, &n) in self.layers.iter().enumerate() {
+            check_size("resnet18", format!("layers[{i}]"), n, 1, MAX_CONFIG_DEPTH)?;
+        }
+        Ok(())
     }
 }
 
@@ -155,6 +167,7 @@ pub struct ResNetOutput {
 impl ResNet {
     /// Loads every key.
     pub fn new(r: &mut WeightReader, g: &mut Graph, cfg: &Config) -> Result<Self, ModelError> {
+        cfg.validate()?;
         let w = cfg.width;
         let stem = Conv::load_with_batch_norm(
             r,

@@ -15,7 +15,7 @@ use posefuse_engine::nn::{self, FusedQkvAttention, LayerNorm, Mlp};
 use posefuse_engine::{Activation, Graph, Value, WeightReader, Weights};
 use serde::Deserialize;
 
-use crate::{input_shape, ModelError};
+use crate::{check_size, checked_product, input_shape, ModelError, MAX_CONFIG_COUNT, MAX_CONFIG_DEPTH};
 
 fn default_eps() -> f32 {
     1e-6
@@ -133,7 +133,13 @@ impl Config {
         }
     }
 
-    fn validate(&self) -> Result<(), ModelError> {
+    /// Checks every value ([`from_json`](Self::from_json) and [`VisionTransformer::new`] call
+    /// it): image sides, `patch_size`, `embed_dim`, `num_heads` 1 to [`MAX_CONFIG_COUNT`];
+    /// `depth` at most [`MAX_CONFIG_DEPTH`]; the sides multiples of the patch; the patch grid at
+    /// most [`MAX_CONFIG_COUNT`] tokens; `embed_dim` divisible by `num_heads`; and the MLP's
+    /// hidden width `⌊embed_dim · mlp_ratio⌋` (timm's `int(D · ratio)`) a whole number of
+    /// units from 1 to [`MAX_CONFIG_COUNT`].
+    pub fn validate(&self) -> Result<(), ModelError> {
         let err = |what: &str, expected: String, found: String| {
             Err(ModelError::Config {
                 model: "vit",
@@ -142,6 +148,13 @@ impl Config {
                 found,
             })
         };
+        for (i, &side) in self.img_size.iter().enumerate() {
+            check_size("vit", format!("img_size[{i}]"), side, 1, MAX_CONFIG_COUNT)?;
+        }
+        check_size("vit", "patch_size", self.patch_size, 1, MAX_CONFIG_COUNT)?;
+        check_size("vit", "embed_dim", self.embed_dim, 1, MAX_CONFIG_COUNT)?;
+        check_size("vit", "num_heads", self.num_heads, 1, MAX_CONFIG_COUNT)?;
+        check_size("vit", "depth", self.depth, 0, MAX_CONFIG_DEPTH)?;
         if self.patch_size == 0 || self.img_size.iter().any(|&s| s == 0 || s % self.patch_size != 0) {
             return err(
                 "img_size",
@@ -156,8 +169,29 @@ impl Config {
                 self.embed_dim.to_string(),
             );
         }
+        let (gh, gw) = self.grid();
+        checked_product(
+            "vit",
+            "patch grid (tokens)",
+            &[gh, gw],
+            MAX_CONFIG_COUNT,
+            "img_size / patch_size",
+        )?;
         if self.mlp_ratio.is_nan() || self.mlp_ratio <= 0.0 {
             return err("mlp_ratio", "positive".into(), self.mlp_ratio.to_string());
+        }
+        if !(1.0..=MAX_CONFIG_COUNT as f64).contains(&self.hidden_f32()) {
+            return err(
+                "mlp_ratio",
+                format!("a ratio giving an MLP hidden width ⌊embed_dim · mlp_ratio⌋ from 1 to {MAX_CONFIG_COUNT}"),
+                format!(
+                    "{} (embed_dim {} · {} = {:e})",
+                    self.mlp_ratio,
+                    self.embed_dim,
+                    self.mlp_ratio,
+                    self.hidden_f32()
+                ),
+            );
         }
         if self.variant == Variant::VitPose && self.class_token {
             return err(
@@ -180,8 +214,14 @@ impl Config {
         h * w + self.class_token as usize
     }
 
+    /// `embed_dim · mlp_ratio` as the f32 product the hidden width is truncated from.
+    fn hidden_f32(&self) -> f64 {
+        (self.embed_dim as f32 * self.mlp_ratio) as f64
+    }
+
+    /// The MLP's hidden width, `⌊embed_dim · mlp_ratio⌋` ([`validate`](Self::validate) bounds it).
     fn hidden(&self) -> usize {
-        (self.embed_dim as f32 * self.mlp_ratio) as usize
+        self.hidden_f32().floor() as usize
     }
 }
 
@@ -240,6 +280,7 @@ fn key(prefix: &str, name: &str) -> String {
 impl VisionTransformer {
     /// Reads the parameters under `prefix` (`""` for a bare timm checkpoint).
     pub fn new(r: &mut WeightReader<'_>, g: &mut Graph, prefix: &str, cfg: &Config) -> Result<Self, ModelError> {
+        cfg.validate()?;
         let d = cfg.embed_dim;
         let p = cfg.patch_size;
         g.push_scope(if prefix.is_empty() { "vit" } else { prefix });

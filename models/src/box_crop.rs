@@ -75,7 +75,21 @@ impl BoxCrop {
         let p = PATCH as f64;
         let k = p / size;
         let transform = [k, 0.0, p / 2.0 - k * center[0], 0.0, k, p / 2.0 - k * center[1]];
-        let inverse = invert_affine(transform).expect("a positive scale is invertible");
+        // A box so small that 256 / size overflows (sides below ~1e-306 pixels) has no
+        // finite transform.
+        let inverse = invert_affine(transform)
+            .filter(|m| {
+                transform
+                    .iter()
+                    .chain(m)
+                    .all(|v| v.is_finite() && (*v as f32).is_finite())
+            })
+            .ok_or_else(|| ModelError::Input {
+                model: "hmr2 crop",
+                name: "bbox".into(),
+                expected: "a box whose crop transform (256 / side) is finite and invertible".into(),
+                found: format!("{bbox:?} (crop side {size:e} pixels)"),
+            })?;
         let downsampling = size / p / 2.0;
         let blur_sigma = if downsampling > 1.1 {
             (downsampling - 1.0) / 2.0
@@ -201,6 +215,12 @@ mod tests {
             assert!(matches!(BoxCrop::hmr2(b), Err(ModelError::Input { .. })), "{b:?}");
         }
         assert!(crop_graph(0, 10, 0).is_err());
+        // A box so small its transform overflows (this panicked: "a positive scale is invertible").
+        let tiny = 5e-324;
+        assert!(matches!(
+            BoxCrop::hmr2([0.0, 0.0, tiny, tiny]),
+            Err(ModelError::Input { .. })
+        ));
     }
 
     #[test]

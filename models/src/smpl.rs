@@ -21,7 +21,7 @@ use std::collections::HashMap;
 use posefuse_engine::{Graph, Rot6dLayout, Value, WeightReader, Weights};
 use serde::Deserialize;
 
-use crate::{input_shape, ModelError};
+use crate::{check_size, input_shape, ModelError, MAX_CONFIG_COUNT};
 
 /// smplx's `vertex_ids['smplh']` in `VertexJointSelector` order: nose, right eye, left eye,
 /// right ear, left ear; left big toe, small toe, heel; right big toe, small toe, heel;
@@ -151,9 +151,7 @@ impl Config {
             }
         };
         let num_betas = raw.num_betas.unwrap_or(10);
-        if num_betas == 0 {
-            return Err(config_error("num_betas", "at least 1", "0"));
-        }
+        check_size("smpl", "num_betas", num_betas, 1, MAX_CONFIG_COUNT)?;
         let chunk_bytes = raw.chunk_bytes.unwrap_or(crate::pointnet2::DEFAULT_CHUNK_BYTES);
         Ok(Config {
             num_betas,
@@ -202,6 +200,18 @@ pub fn model_size(weights: &Weights) -> Result<(ModelSize, Vec<i32>), ModelError
         joints: jr[0],
         shape_components: sd[2],
     };
+    // The pose feature has 9 (J − 1) numbers and `body_pose` J − 1 rotations: a model needs a
+    // root and at least one body joint (a one-joint file panicked on the empty pose basis).
+    if size.vertices == 0 || size.joints < 2 || size.shape_components == 0 {
+        return Err(weights_error(
+            "v_template / J_regressor / shapedirs",
+            "V ≥ 1 vertices, J ≥ 2 joints (a root and at least one body joint), Bs ≥ 1 shape components",
+            format!(
+                "V = {}, J = {}, Bs = {} ({vt:?} / {jr:?} / {sd:?})",
+                size.vertices, size.joints, size.shape_components
+            ),
+        ));
+    }
     let (ps, parents) = weights.i32("parents")?;
     if ps != [size.joints] {
         return Err(weights_error(
@@ -337,7 +347,14 @@ impl Smpl {
             .transpose()?;
         let extra_regressor = match r.shape_of("J_regressor_extra").map(<[usize]>::to_vec) {
             Some(s) => {
-                let rows = s.first().copied().unwrap_or(0);
+                if s.len() != 2 || s[0] == 0 {
+                    return Err(weights_error(
+                        "J_regressor_extra",
+                        format!("(J' ≥ 1, {v})"),
+                        format!("{s:?}"),
+                    ));
+                }
+                let rows = s[0];
                 let data = r.read("J_regressor_extra", &[rows, v]);
                 Some((
                     g.weight_or_placeholder("J_regressor_extra", &[rows.max(1), v], data)?,
@@ -400,8 +417,10 @@ impl Smpl {
         let posed = g.linear(blend_input, self.blend_basis, Some(self.template), none)?;
         let posed = g.reshape(posed, &[b, vi, 3])?;
         // Skinned in batch chunks whose blended transforms (V, 12 nb) fit the budget.
-        let per_element = (v * 12 * 4) as u64;
-        let step = ((self.chunk_bytes / per_element.max(1)) as usize).clamp(1, batch);
+        let per_element = (v as u64).saturating_mul(12 * 4);
+        let step = usize::try_from(self.chunk_bytes / per_element.max(1))
+            .unwrap_or(usize::MAX)
+            .clamp(1, batch.max(1));
         let mut parts = Vec::new();
         for b0 in (0..batch).step_by(step) {
             let nb = step.min(batch - b0);
@@ -634,6 +653,20 @@ mod tests {
             vec![("parents".into(), vec![j], parents)],
         )
         .unwrap()
+    }
+
+    #[test]
+    fn a_model_needs_a_root_and_a_body_joint() {
+        // One joint: the pose basis is empty (9 (J − 1) = 0 columns); this panicked.
+        let err = model_size(&tiny_model(vec![-1])).unwrap_err();
+        assert!(err.to_string().contains("J ≥ 2 joints"), "{err}");
+        let mut g = Graph::new();
+        let w = tiny_model(vec![-1]);
+        let mut r = WeightReader::new(&w, "smpl");
+        assert!(matches!(
+            Smpl::new(&mut r, &mut g, &w, &Config::default()),
+            Err(ModelError::Config { .. })
+        ));
     }
 
     #[test]

@@ -111,7 +111,8 @@ fn missing_groups_and_empty_clouds_are_clear_errors() {
     let err = models::build("lifnet", &config, &hmr2_only, &shapes).expect_err("groups are missing");
     let text = err.to_string();
     assert!(
-        text.contains("backbone. smpl_head. present") && text.contains("lidar_encoder. fusion. absent"),
+        text.contains("backbone. smpl_head. present")
+            && text.contains("lidar_encoder. fusion.lidar_proj. fusion.attn. absent"),
         "{text}"
     );
     // ... but the image-only modality runs HMR2 from exactly those weights.

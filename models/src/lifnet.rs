@@ -8,7 +8,9 @@
 //! `nn.MultiheadAttention(D, heads, batch_first=True)`, and `f_fusion = f_img + attn(f_img, l, l)`.
 //! `modality: "image"` feeds the head `f_img` alone (HMR2 itself, the paper's image-only
 //! ablation; only `backbone.` and `smpl_head.` weights are read), `"lidar"` the projected
-//! LiDAR tokens alone.
+//! LiDAR tokens alone. One full checkpoint runs in every modality: the groups a modality
+//! does not read are ignored ([`Config::unused_weight_groups`]), a missing group it reads is
+//! an error naming it.
 //!
 //! Keys: `backbone.*` and `smpl_head.*` (an HMR2 checkpoint), `lidar_encoder.sa{i}.*`
 //! (yanx27's PointNet++), `fusion.{lidar_proj,lidar_token_proj,attn}.*`.
@@ -143,7 +145,32 @@ impl Config {
         self.fusion.modality != Modality::Lidar
     }
 
-    /// Weight groups (key prefixes) the modality reads.
+    /// Key prefixes of a full LIF-Net checkpoint that this modality and token choice do not
+    /// read, so loading ignores them: `backbone.` for `lidar`; `lidar_encoder.` and `fusion.`
+    /// for `image`; `fusion.attn.` unless `fusion`; the projection of the other
+    /// `lidar_tokens` choice.
+    pub fn unused_weight_groups(&self) -> Vec<&'static str> {
+        let mut v = Vec::new();
+        if !self.uses_image() {
+            v.push("backbone.");
+        }
+        if !self.uses_lidar() {
+            v.extend(["lidar_encoder.", "fusion."]);
+            return v;
+        }
+        if self.fusion.modality != Modality::Fusion {
+            v.push("fusion.attn.");
+        }
+        v.push(match self.fusion.lidar_tokens {
+            LidarTokens::Global => "fusion.lidar_token_proj.",
+            LidarTokens::Sa2 => "fusion.lidar_proj.",
+        });
+        v
+    }
+
+    /// Weight groups (key prefixes, see [`WEIGHT_GROUPS`]) the modality reads: `backbone.`
+    /// unless `lidar`; `smpl_head.`; unless `image`, `lidar_encoder.` and the projection of
+    /// the `lidar_tokens` choice; `fusion.attn.` for `fusion`.
     pub fn weight_groups(&self) -> Vec<&'static str> {
         let mut v = Vec::new();
         if self.uses_image() {
@@ -151,7 +178,14 @@ impl Config {
         }
         v.push("smpl_head.");
         if self.uses_lidar() {
-            v.extend(["lidar_encoder.", "fusion."]);
+            v.push("lidar_encoder.");
+            v.push(match self.fusion.lidar_tokens {
+                LidarTokens::Global => "fusion.lidar_proj.",
+                LidarTokens::Sa2 => "fusion.lidar_token_proj.",
+            });
+        }
+        if self.fusion.modality == Modality::Fusion {
+            v.push("fusion.attn.");
         }
         v
     }
@@ -178,7 +212,6 @@ impl LifNet {
         let backbone = if cfg.uses_image() {
             Some(VisionTransformer::new(r, g, &cfg.hmr2.vit.prefix, &cfg.hmr2.vit)?)
         } else {
-            r.ignore_prefix("backbone.");
             None
         };
         let lidar = if cfg.uses_lidar() {
@@ -186,7 +219,17 @@ impl LifNet {
             let lidar_proj = match cfg.fusion.lidar_tokens {
                 LidarTokens::Global => Linear::load(r, g, "fusion.lidar_proj", cfg.pointnet2.out_channels(), d, true)?,
                 LidarTokens::Sa2 => {
-                    let c = cfg.pointnet2.sa[1].out_channels();
+                    let c = cfg
+                        .pointnet2
+                        .sa
+                        .get(1)
+                        .map(pointnet2::Level::out_channels)
+                        .ok_or_else(|| ModelError::Config {
+                            model: "lifnet",
+                            what: "fusion.lidar_tokens".into(),
+                            expected: "\"global\" with a PointNet++ of fewer than two levels".into(),
+                            found: "\"sa2\"".into(),
+                        })?;
                     Linear::load(r, g, "fusion.lidar_token_proj", c, d, true)?
                 }
             };
@@ -206,10 +249,11 @@ impl LifNet {
         let head = SmplHead::new(r, g, "smpl_head", &cfg.hmr2.head)?;
         r.ignore_prefix("discriminator.");
         r.ignore_prefix("smpl.");
-        if !cfg.uses_lidar() {
-            // HMR2 alone: a LIF-Net file's other groups are simply not needed.
-            r.ignore_prefix("lidar_encoder.");
-            r.ignore_prefix("fusion.");
+        // One full checkpoint serves every modality (a sensor dropout needs no other file):
+        // the groups this modality does not read are ignored, the ones it reads must be
+        // complete.
+        for group in cfg.unused_weight_groups() {
+            r.ignore_prefix(group);
         }
         Ok(LifNet {
             cfg: cfg.clone(),
@@ -258,7 +302,16 @@ impl LifNet {
                         let global = g.reduce(posefuse_engine::ReduceOp::Max, last, 1, true)?;
                         fusion.lidar_proj.forward(g, global)?
                     }
-                    LidarTokens::Sa2 => fusion.lidar_proj.forward(g, levels[1].features)?,
+                    LidarTokens::Sa2 => {
+                        // LifNet::new already refused "sa2" with fewer than two levels.
+                        let sa2 = levels.get(1).ok_or_else(|| ModelError::Config {
+                            model: "lifnet",
+                            what: "fusion.lidar_tokens".into(),
+                            expected: "a PointNet++ of at least two levels for \"sa2\"".into(),
+                            found: format!("{} levels", levels.len()),
+                        })?;
+                        fusion.lidar_proj.forward(g, sa2.features)?
+                    }
                 };
                 let out = match (&fusion.attn, f_img) {
                     (Some(attn), Some(f_img)) => {
@@ -291,9 +344,20 @@ pub(crate) fn expected_weights(cfg: &Config) -> Result<Vec<(String, Vec<usize>)>
     Ok(r.missing().to_vec())
 }
 
-/// Prefix groups of a weights file, to say which parts of LIF-Net it holds.
+/// The weight groups (key prefixes) of a full LIF-Net checkpoint; each modality reads some
+/// ([`Config::weight_groups`]) and ignores the others ([`Config::unused_weight_groups`]).
+pub const WEIGHT_GROUPS: [&str; 6] = [
+    "backbone.",
+    "smpl_head.",
+    "lidar_encoder.",
+    "fusion.lidar_proj.",
+    "fusion.lidar_token_proj.",
+    "fusion.attn.",
+];
+
+/// The [`WEIGHT_GROUPS`] a weights file holds, to say which parts of LIF-Net it has.
 pub fn weight_groups(weights: &Weights) -> Vec<&'static str> {
-    ["backbone.", "smpl_head.", "lidar_encoder.", "fusion."]
+    WEIGHT_GROUPS
         .into_iter()
         .filter(|p| weights.keys().any(|k| k.starts_with(p)))
         .collect()

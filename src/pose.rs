@@ -233,6 +233,15 @@ impl PoseEstimator {
         check_num_points(num_points)?;
         let cfg = lifnet::Config::from_json(config)?;
         let modality = cfg.fusion.modality;
+        // The LiDAR encoder's chunks are bindings of up to chunk_bytes on this device.
+        let limit = gpu.limits().max_storage_buffer_binding_size;
+        if modality != Modality::Image && cfg.pointnet2.chunk_bytes > limit {
+            return Err(PoseError::Input {
+                what: "config pointnet2.chunk_bytes".into(),
+                expected: format!("at most this device's max_storage_buffer_binding_size, {limit} bytes"),
+                found: cfg.pointnet2.chunk_bytes.to_string(),
+            });
+        }
         let mut shapes = HashMap::new();
         if modality != Modality::Lidar {
             let [h, w] = cfg.hmr2.vit.img_size;

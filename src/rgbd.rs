@@ -11,8 +11,9 @@
 //!    is p3D if C3D ≥ its 2-D confidence, else the 2-D keypoint back-projected to p3D's depth.
 //!
 //! [`VoxelPoseEstimator`] runs steps 1–2 for all people, reads back which were found, and
-//! batches only those through steps 3–5 (graphs are compiled per frame size and people count,
-//! then reused).
+//! batches only those through steps 3–5, in passes of at most [`Config::max_batch`] people
+//! (the network's input and score volumes are whole tensors that must fit one binding: 6 at
+//! S = 64, K = 18). Graphs are compiled per frame size and people count, then reused.
 
 use std::collections::HashMap;
 
@@ -70,6 +71,30 @@ impl DepthMap {
     }
 }
 
+/// The people of a `keypoints2d (P, K, 3)` tensor (`posefuse run voxelposenet`'s input):
+/// P people of K `(u, v, confidence)` rows. The shape must be `(P, K ≥ 1, 3)` and hold
+/// `data.len()` values; P = 0 gives no people.
+pub fn people_from_tensor(shape: &[usize], data: &[f32]) -> Result<Vec<Vec<[f32; 3]>>, RgbdError> {
+    let bad = |found: String| RgbdError::Input {
+        what: "keypoints2d".into(),
+        expected: "(P, K, 3) with K ≥ 1 keypoints of (u, v, confidence) per person".into(),
+        found,
+    };
+    let &[people, k, 3] = shape else {
+        return Err(bad(format!("shape {shape:?}")));
+    };
+    if k == 0 {
+        return Err(bad(format!("shape {shape:?}: no keypoints")));
+    }
+    if people.checked_mul(k).and_then(|n| n.checked_mul(3)) != Some(data.len()) {
+        return Err(bad(format!("{} values for shape {shape:?}", data.len())));
+    }
+    Ok(data
+        .chunks_exact(k * 3)
+        .map(|p| p.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect())
+        .collect())
+}
+
 /// One person's result.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Person {
@@ -99,6 +124,15 @@ impl VoxelPoseEstimator {
     /// The pipeline for `config` (the `voxelposenet` runner's JSON) and the network weights.
     pub fn new(gpu: &Gpu, config: &serde_json::Value, weights: Weights) -> Result<Self, RgbdError> {
         let cfg = Config::from_json(config)?;
+        // chunk_bytes sizes every binding of a pass; the device must bind that much.
+        let limit = gpu.limits().max_storage_buffer_binding_size;
+        if cfg.chunk_bytes as u64 > limit {
+            return Err(RgbdError::Input {
+                what: "config chunk_bytes".into(),
+                expected: format!("at most this device's max_storage_buffer_binding_size, {limit} bytes"),
+                found: cfg.chunk_bytes.to_string(),
+            });
+        }
         // Check the weights now (keys and shapes, no data), not at the first found person.
         let mut r = posefuse_engine::WeightReader::new(&weights, "voxelposenet");
         for (k, s) in &voxelposenet::expected_weights(&cfg)? {
@@ -148,13 +182,7 @@ impl VoxelPoseEstimator {
                 found: format!("{} values for {w} × {h}", depth.metres.len()),
             });
         }
-        if intrinsics.iter().any(|v| !v.is_finite()) || intrinsics[0] <= 0.0 || intrinsics[1] <= 0.0 {
-            return Err(RgbdError::Input {
-                what: "intrinsics".into(),
-                expected: "finite fx, fy > 0, cx, cy".into(),
-                found: format!("{intrinsics:?}"),
-            });
-        }
+        voxelposenet::check_intrinsics(&intrinsics)?;
         if let Some((p, person)) = keypoints.iter().enumerate().find(|(_, p)| p.len() != k) {
             return Err(RgbdError::Input {
                 what: format!("keypoints of person {p}"),
@@ -191,18 +219,47 @@ impl VoxelPoseEstimator {
         if found.is_empty() {
             return Ok(out);
         }
-        let f = found.len();
+        // Passes of at most max_batch people: the volume (F, 1 + K, S³) and the score volumes
+        // are whole tensors within chunk_bytes.
+        let per_pass = self.cfg.max_batch();
+        let mut volumes = self.keep_volumes.then(Vec::new);
+        for pass in found.chunks(per_pass) {
+            let done = self.estimate_pass(depth, &flat, &roots, intrinsics, pass)?;
+            for (&p, person) in pass.iter().zip(done.people) {
+                out[p] = person;
+            }
+            if let (Some(all), Some(v)) = (volumes.as_mut(), done.volume) {
+                all.extend(v);
+            }
+        }
+        self.volumes = volumes;
+        Ok(out)
+    }
+
+    /// Steps 3–5 for one pass: `pass` holds the indices of found people (at most
+    /// [`Config::max_batch`]).
+    fn estimate_pass(
+        &mut self,
+        depth: &DepthMap,
+        flat: &[f32],
+        roots: &[f32],
+        intrinsics: [f32; 4],
+        pass: &[usize],
+    ) -> Result<Pass, RgbdError> {
+        let k = self.cfg.num_keypoints;
+        let (h, w) = (depth.height, depth.width);
+        let f = pass.len();
         let key = (h, w, f);
         if !self.nets.contains_key(&key) {
             let g = voxelposenet::keypoints_graph(&self.cfg, &self.weights, h, w, f, self.keep_volumes)?;
             self.nets.insert(key, CompiledGraph::compile(&self.gpu, &g)?);
         }
         let c = self.nets.get_mut(&key).expect("inserted above");
-        let kp: Vec<f32> = found
+        let kp: Vec<f32> = pass
             .iter()
             .flat_map(|&p| flat[p * k * 3..(p + 1) * k * 3].to_vec())
             .collect();
-        let rows: Vec<f32> = found.iter().flat_map(|&p| roots[p * 5..p * 5 + 5].to_vec()).collect();
+        let rows: Vec<f32> = pass.iter().flat_map(|&p| roots[p * 5..p * 5 + 5].to_vec()).collect();
         c.set_input("depth", &depth.metres)?;
         c.set_input("keypoints2d", &kp)?;
         c.set_input("intrinsics", &intrinsics)?;
@@ -210,11 +267,14 @@ impl VoxelPoseEstimator {
         c.run()?;
         let xyz = c.read_output("keypoints3d")?;
         let conf = c.read_output("confidence3d")?;
-        if c.outputs().any(|(n, _, _)| n == "volume") {
-            self.volumes = Some(c.read_output("volume")?);
-        }
-        for (i, &p) in found.iter().enumerate() {
-            out[p] = Person {
+        let volume = if c.outputs().any(|(n, _, _)| n == "volume") {
+            Some(c.read_output("volume")?)
+        } else {
+            None
+        };
+        let mut people = Vec::with_capacity(f);
+        for (i, &p) in pass.iter().enumerate() {
+            let person = Person {
                 found: true,
                 keypoints3d: (0..k)
                     .map(|j| {
@@ -225,7 +285,32 @@ impl VoxelPoseEstimator {
                 confidence3d: conf[i * k..(i + 1) * k].to_vec(),
                 root: Some([roots[p * 5 + 1], roots[p * 5 + 2], roots[p * 5 + 3], roots[p * 5 + 4]]),
             };
+            // A found person's numbers are finite unless the depth or the intrinsics overflow
+            // f32 in the back-projection: report that instead of returning NaN or infinity.
+            let finite = |v: &[f32]| v.iter().all(|x| x.is_finite());
+            if !(finite(person.keypoints3d.as_flattened())
+                && finite(&person.confidence3d)
+                && person.root.is_some_and(|r| finite(&r)))
+            {
+                return Err(RgbdError::Input {
+                    what: format!("person {p}"),
+                    expected: "finite 3-D keypoints (depth and intrinsics whose back-projection fits f32)".into(),
+                    found: format!(
+                        "root {:?}, intrinsics {intrinsics:?}: the computation overflows f32",
+                        person.root.unwrap_or_default()
+                    ),
+                });
+            }
+            people.push(person);
         }
-        Ok(out)
+        Ok(Pass { people, volume })
     }
+}
+
+/// What one pass of steps 3–5 returns.
+struct Pass {
+    /// The pass's people, in order.
+    people: Vec<Person>,
+    /// The network input of the pass, with `keep_volumes`.
+    volume: Option<Vec<f32>>,
 }

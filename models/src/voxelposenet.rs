@@ -22,10 +22,10 @@
 use std::collections::HashMap;
 
 use posefuse_engine::nn::{Conv, ConvTranspose, SqueezeExcitation};
-use posefuse_engine::{Activation, ConvOptions, Graph, Value, WeightReader, Weights};
+use posefuse_engine::{Activation, ConvOptions, Graph, Value, WeightReader, Weights, ROOT_SEARCH_MAX_RADIUS};
 use serde::Deserialize;
 
-use crate::{input_shape, ModelError};
+use crate::{check_size, input_shape, ModelError, MAX_CONFIG_COUNT};
 
 fn d_keypoints() -> usize {
     18
@@ -86,69 +86,111 @@ impl Config {
             expected: "num_keypoints, grid_size, voxel_size, root_search_radius, channels, chunk_bytes".into(),
             found: e.to_string(),
         })?;
-        let err = |what: &str, expected: &str, found: String| ModelError::Config {
-            model: "voxelposenet",
-            what: what.into(),
-            expected: expected.into(),
-            found,
-        };
-        if cfg.num_keypoints == 0 {
-            return Err(err("num_keypoints", "≥ 1", "0".into()));
-        }
-        if cfg.grid_size < 8 || !cfg.grid_size.is_multiple_of(8) {
-            return Err(err(
-                "grid_size",
-                "a multiple of 8, at least 8",
-                cfg.grid_size.to_string(),
-            ));
-        }
-        if !(cfg.voxel_size.is_finite() && cfg.voxel_size > 0.0) {
-            return Err(err(
-                "voxel_size",
-                "a positive length in metres",
-                cfg.voxel_size.to_string(),
-            ));
-        }
-        if cfg.channels.contains(&0) {
-            return Err(err("channels", "three positive widths", format!("{:?}", cfg.channels)));
-        }
-        let per = cfg.element_bytes();
-        if per > cfg.chunk_bytes {
-            return Err(err(
-                "grid_size",
-                &format!(
-                    "at most {} for chunk_bytes {} (one volume's largest activation must fit)",
-                    cfg.largest_grid(),
-                    cfg.chunk_bytes
-                ),
-                format!("{} ({per} bytes per volume)", cfg.grid_size),
-            ));
-        }
+        cfg.validate()?;
         Ok(cfg)
     }
 
-    /// The largest activation of one volume: the first block's concatenation, (1 + K + c1) · S³
-    /// floats (every later tensor is smaller).
-    pub fn element_bytes(&self) -> usize {
-        let s = self.grid_size;
-        (1 + self.num_keypoints + self.channels[0]) * s * s * s * 4
+    /// Checks every value ([`from_json`](Self::from_json), the runner and the RGB-D pipeline
+    /// call it): `num_keypoints` and `channels` 1 to [`MAX_CONFIG_COUNT`];
+    /// `root_search_radius` at most [`ROOT_SEARCH_MAX_RADIUS`]; `voxel_size` a normal
+    /// positive length; `grid_size` a multiple of 8 from 8 to [`largest_grid`](Self::largest_grid)
+    /// (one volume's largest activation within `chunk_bytes` and within
+    /// [`MAX_ELEMENTS`](posefuse_engine::MAX_ELEMENTS) elements). All arithmetic is
+    /// overflow-checked.
+    pub fn validate(&self) -> Result<(), ModelError> {
+        let err = |what: &str, expected: String, found: String| ModelError::Config {
+            model: "voxelposenet",
+            what: what.into(),
+            expected,
+            found,
+        };
+        check_size("voxelposenet", "num_keypoints", self.num_keypoints, 1, MAX_CONFIG_COUNT)?;
+        for (i, &c) in self.channels.iter().enumerate() {
+            check_size("voxelposenet", format!("channels[{i}]"), c, 1, MAX_CONFIG_COUNT)?;
+        }
+        if self.root_search_radius > ROOT_SEARCH_MAX_RADIUS {
+            return Err(err(
+                "root_search_radius",
+                format!("at most {ROOT_SEARCH_MAX_RADIUS} pixels (squared distances exact in 32 bits)"),
+                self.root_search_radius.to_string(),
+            ));
+        }
+        if !(self.voxel_size.is_normal() && self.voxel_size > 0.0) {
+            return Err(err(
+                "voxel_size",
+                "a normal positive length in metres".into(),
+                self.voxel_size.to_string(),
+            ));
+        }
+        let largest = self.largest_grid();
+        if self.grid_size < 8 || !self.grid_size.is_multiple_of(8) || self.grid_size > largest {
+            let found = match self.volume_floats() {
+                Some(n) => format!("{} ({} floats per volume)", self.grid_size, n),
+                None => format!("{} (the volume's size overflows)", self.grid_size),
+            };
+            return Err(err(
+                "grid_size",
+                match largest {
+                    0 => format!(
+                        "a multiple of 8; but even S = 8 does not fit chunk_bytes {} with K = {} and c1 = {}",
+                        self.chunk_bytes, self.num_keypoints, self.channels[0]
+                    ),
+                    _ => format!(
+                        "a multiple of 8, at least 8 and at most {largest} for chunk_bytes {} (one volume's largest activation, (1 + K + c1) · S³ floats, must fit it and stay within {} elements)",
+                        self.chunk_bytes,
+                        posefuse_engine::MAX_ELEMENTS
+                    ),
+                },
+                found,
+            ));
+        }
+        Ok(())
     }
 
-    /// The largest S (a multiple of 8) whose volume fits `chunk_bytes`.
+    /// Floats of one volume's largest activation, (1 + K + c1) · S³ (the first block's
+    /// concatenation); `None` when that overflows.
+    fn volume_floats_at(&self, grid_size: usize) -> Option<usize> {
+        [1usize, self.num_keypoints, self.channels[0]]
+            .iter()
+            .try_fold(0usize, |a, &b| a.checked_add(b))
+            .and_then(|c| c.checked_mul(grid_size)?.checked_mul(grid_size)?.checked_mul(grid_size))
+    }
+
+    fn volume_floats(&self) -> Option<usize> {
+        self.volume_floats_at(self.grid_size)
+    }
+
+    /// Whether one volume at `grid_size` fits: its largest activation within `chunk_bytes` and
+    /// [`MAX_ELEMENTS`](posefuse_engine::MAX_ELEMENTS).
+    fn fits(&self, grid_size: usize) -> bool {
+        self.volume_floats_at(grid_size).is_some_and(|n| {
+            n <= posefuse_engine::MAX_ELEMENTS && n.checked_mul(4).is_some_and(|b| b <= self.chunk_bytes)
+        })
+    }
+
+    /// The largest activation of one volume: the first block's concatenation, (1 + K + c1) · S³
+    /// floats (every later tensor is smaller), in bytes; `usize::MAX` when that overflows
+    /// (a config [`validate`](Self::validate) accepts never does).
+    pub fn element_bytes(&self) -> usize {
+        self.volume_floats()
+            .and_then(|n| n.checked_mul(4))
+            .unwrap_or(usize::MAX)
+    }
+
+    /// The largest S (a multiple of 8) whose volume fits `chunk_bytes` (and
+    /// [`MAX_ELEMENTS`](posefuse_engine::MAX_ELEMENTS)); 0 when not even S = 8 does.
     pub fn largest_grid(&self) -> usize {
-        let fits = |grid_size: usize| {
-            Config {
-                grid_size,
-                ..self.clone()
+        // fits() is monotonic in S: bisect over multiples of 8 (S³ ≤ MAX_ELEMENTS bounds S by 1625).
+        let (mut lo, mut hi) = (0usize, 1625 / 8 + 1);
+        while hi - lo > 1 {
+            let mid = (lo + hi) / 2;
+            if self.fits(mid * 8) {
+                lo = mid;
+            } else {
+                hi = mid;
             }
-            .element_bytes()
-                <= self.chunk_bytes
-        };
-        let mut s = 8;
-        while fits(s + 8) {
-            s += 8;
         }
-        s
+        lo * 8
     }
 
     /// Volumes per chunk of the batch.
@@ -158,10 +200,14 @@ impl Config {
 
     /// The most volumes one pass takes: the input `(B, 1 + K, S³)` and the outputs
     /// `(B, K, S³)` are whole tensors, so `B (1 + K) S³ · 4` must fit `chunk_bytes` (6 at
-    /// S = 64, K = 18 with 128 MiB).
+    /// S = 64, K = 18 with 128 MiB); at least 1 (a config that [`validate`](Self::validate)
+    /// accepts fits one volume).
     pub fn max_batch(&self) -> usize {
         let s = self.grid_size;
-        (self.chunk_bytes / ((1 + self.num_keypoints) * s * s * s * 4).max(1)).max(1)
+        let per = [self.num_keypoints.saturating_add(1), s, s, s, 4]
+            .iter()
+            .try_fold(1usize, |a, &b| a.checked_mul(b));
+        (self.chunk_bytes / per.unwrap_or(usize::MAX).max(1)).max(1)
     }
 }
 
@@ -239,6 +285,7 @@ pub struct Scoremaps {
 impl VoxelPoseNetSe {
     /// Loads every key of the network.
     pub fn new(r: &mut WeightReader, g: &mut Graph, cfg: &Config) -> Result<Self, ModelError> {
+        cfg.validate()?;
         let k = cfg.num_keypoints;
         let [c1, c2, c3] = cfg.channels;
         let one = ConvOptions::default();
@@ -419,10 +466,37 @@ fn frame_inputs(
     ])
 }
 
+/// Checks camera intrinsics `[fx, fy, cx, cy]` (pixels): the focal lengths normal positive
+/// numbers (a zero, subnormal, negative or non-finite focal length makes back-projection
+/// divide by nothing or overflow), the principal point finite.
+pub fn check_intrinsics(intrinsics: &[f32]) -> Result<(), ModelError> {
+    let bad = |found: String| {
+        ModelError::Input {
+        model: "voxelposenet",
+        name: "intrinsics".into(),
+        expected: "(4,) = fx, fy, cx, cy: fx and fy normal positive numbers (not zero, subnormal, negative or non-finite), cx and cy finite".into(),
+        found,
+    }
+    };
+    let [fx, fy, cx, cy] = <[f32; 4]>::try_from(intrinsics).map_err(|_| bad(format!("{} values", intrinsics.len())))?;
+    for (name, f) in [("fx", fx), ("fy", fy)] {
+        if !(f.is_normal() && f > 0.0) {
+            return Err(bad(format!("{name} = {f:e}")));
+        }
+    }
+    for (name, c) in [("cx", cx), ("cy", cy)] {
+        if !c.is_finite() {
+            return Err(bad(format!("{name} = {c}")));
+        }
+    }
+    Ok(())
+}
+
 /// Steps 1–2 of the pipeline for `people ≥ 1` people: inputs `depth (H, W)` (metres, 0 = no
 /// depth), `keypoints2d (P, K, 3)` (u, v, confidence), `intrinsics (4,)` (fx, fy, cx, cy);
 /// output `roots (P, 5)` = found, root depth, root (x, y, z) (see `Graph::root_depth`).
 pub fn roots_graph(cfg: &Config, height: usize, width: usize, people: usize) -> Result<Graph, ModelError> {
+    cfg.validate()?;
     let mut g = Graph::new();
     let [depth, keypoints, intrinsics] = frame_inputs(&mut g, cfg, height, width, people)?;
     let roots = g.root_depth(
@@ -440,7 +514,9 @@ pub fn roots_graph(cfg: &Config, height: usize, width: usize, people: usize) -> 
 /// Steps 3–5 for `found ≥ 1` people whose roots were found: inputs `depth`, `keypoints2d (F,
 /// K, 3)`, `intrinsics` and `roots (F, 5)` (the found rows of [`roots_graph`]'s output);
 /// outputs `keypoints3d (F, K, 3)` (metres, camera frame), `confidence3d (F, K)` and, with
-/// `with_volume`, the network input `volume (F, 1 + K, S, S, S)`.
+/// `with_volume`, the network input `volume (F, 1 + K, S, S, S)`. `F` is at most
+/// [`Config::max_batch`] (the volume and score volumes are whole tensors): more people take
+/// several passes (`posefuse::rgbd` splits them).
 pub fn keypoints_graph(
     cfg: &Config,
     weights: &Weights,
@@ -449,6 +525,21 @@ pub fn keypoints_graph(
     found: usize,
     with_volume: bool,
 ) -> Result<Graph, ModelError> {
+    cfg.validate()?;
+    if found > cfg.max_batch() {
+        let s = cfg.grid_size;
+        return Err(ModelError::Input {
+            model: "voxelposenet",
+            name: "keypoints2d".into(),
+            expected: format!(
+                "at most {} people per pass at S = {s}, K = {} (the network's input (F, 1 + K, S³) must fit chunk_bytes {}); split them into passes",
+                cfg.max_batch(),
+                cfg.num_keypoints,
+                cfg.chunk_bytes
+            ),
+            found: format!("{found} people"),
+        });
+    }
     let mut g = Graph::new();
     let [depth, keypoints, intrinsics] = frame_inputs(&mut g, cfg, height, width, found)?;
     let roots = g.input("roots", &[found, 5])?;

@@ -488,8 +488,8 @@ fn pose_input(
     canonical: &str,
 ) -> Result<(), ModelError> {
     let s = input_shape("smpl", inputs, name, canonical)?;
-    let per: usize = s.iter().skip(1).product();
-    if s.len() < 2 || s[0] != batch || per != rows * format.width() {
+    let per = s.iter().skip(1).try_fold(1usize, |a, &d| a.checked_mul(d));
+    if s.len() < 2 || s[0] != batch || per != rows.checked_mul(format.width()) {
         return Err(ModelError::Input {
             model: "smpl",
             name: name.into(),

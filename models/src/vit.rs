@@ -205,7 +205,9 @@ impl Config {
 
     /// Patch grid (rows, columns).
     pub fn grid(&self) -> (usize, usize) {
-        (self.img_size[0] / self.patch_size, self.img_size[1] / self.patch_size)
+        // validate() refuses patch_size 0; this keeps grid() total for a Config built in Rust.
+        let p = self.patch_size.max(1);
+        (self.img_size[0] / p, self.img_size[1] / p)
     }
 
     /// Tokens out: patches plus the class token.

@@ -641,13 +641,7 @@ fn run_voxelposenet(
         ));
     }
     models::check_finite("voxelposenet", "intrinsics", &intr).map_err(|e| e.to_string())?;
-    let people: Vec<Vec<[f32; 3]>> = if ks[0] == 0 {
-        Vec::new()
-    } else {
-        kp.chunks(ks[1] * 3)
-            .map(|p| p.chunks(3).map(|c| [c[0], c[1], c[2]]).collect())
-            .collect()
-    };
+    let people = posefuse::rgbd::people_from_tensor(&ks, &kp).map_err(|e| format!("input: {e}"))?;
     let depth = posefuse::rgbd::DepthMap {
         width: ds[1],
         height: ds[0],

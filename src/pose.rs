@@ -318,6 +318,14 @@ impl PoseEstimator {
             .collect();
         for (name, shape) in names {
             let data = self.model.read_output(&name)?;
+            // Finite inputs can still leave f32's range; a NaN body is an error, not a result.
+            if let Some(i) = data.iter().position(|v| !v.is_finite()) {
+                return Err(PoseError::Input {
+                    what: format!("output {name}"),
+                    expected: "finite values (inputs of a usual magnitude)".into(),
+                    found: format!("{} at element {i}", data[i]),
+                });
+            }
             estimate.outputs.insert(name, (shape, data));
         }
         let frame_size = frame.map(|(fr, _)| [fr.width, fr.height]);

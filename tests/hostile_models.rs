@@ -459,7 +459,6 @@ fn a_keypoint_tensor_without_keypoints_is_an_error() {
 /// splits the tensor itself: this passes once `run_voxelposenet` calls
 /// `posefuse::rgbd::people_from_tensor(&ks, &kp)`.
 #[test]
-#[ignore = "needs src/main.rs's run_voxelposenet to call posefuse::rgbd::people_from_tensor"]
 fn cli_run_voxelposenet_with_zero_keypoints_is_a_one_line_error() {
     let _ = common::gpu();
     let dir = test_dir("k0");

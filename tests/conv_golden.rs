@@ -7,7 +7,7 @@
 
 mod common;
 
-use posefuse::engine::{Activation, CompileOptions, CompiledGraph, ConvOptions, Graph, Value, Weights};
+use posefuse::engine::{CompileOptions, CompiledGraph, ConvOptions, Graph, UnaryOp, Value, Weights};
 
 fn axes(v: &serde_json::Value, rank: usize, fill: usize) -> [usize; 3] {
     let list: Vec<usize> = match v {
@@ -56,9 +56,9 @@ fn run_case(fx: &Weights, case: &str, p: &serde_json::Value) {
                 output_padding: axes(p.get("output_padding").unwrap_or(&serde_json::json!(0)), rank, 0),
             };
             let act = if p["relu"].as_bool().unwrap_or(false) {
-                Activation::Relu
+                UnaryOp::Relu
             } else {
-                Activation::None
+                UnaryOp::None
             };
             let bias = v.get("bias").copied();
             if op == "conv" {
@@ -137,16 +137,16 @@ fn bad_convolutions_are_shape_errors() {
     let x = g.input("x", &[1, 4, 8, 8]).unwrap();
     let w = g.input("w", &[6, 3, 3, 3]).unwrap();
     let err = g
-        .convolution(x, w, None, &ConvOptions::conv2d([1, 1], [1, 1]), Activation::None)
+        .convolution(x, w, None, &ConvOptions::conv2d([1, 1], [1, 1]), UnaryOp::None)
         .unwrap_err();
     assert!(err.to_string().contains("C/groups"), "{err}");
     let w = g.input("w2", &[6, 4, 9, 9]).unwrap();
     assert!(g
-        .convolution(x, w, None, &ConvOptions::default(), Activation::None)
+        .convolution(x, w, None, &ConvOptions::default(), UnaryOp::None)
         .is_err());
     let w = g.input("w3", &[4, 2, 4, 4]).unwrap();
     let bad = ConvOptions::conv2d([2, 2], [1, 1]).output_padding2d([2, 0]);
-    assert!(g.conv_transpose(x, w, None, &bad, Activation::None).is_err());
+    assert!(g.conv_transpose(x, w, None, &bad, UnaryOp::None).is_err());
     assert!(g.max_pool(x, &[2, 2, 2], &[2, 2, 2], &[0, 0, 0]).is_err());
     assert!(
         g.max_pool(x, &[3, 3], &[1, 1], &[2, 2]).is_err(),

@@ -138,7 +138,7 @@ fn dispatches_beyond_65535_workgroups_are_folded() {
     let n = 65535 * 256 + 1000;
     let mut g = Graph::new();
     let x = g.input("x", &[n]).unwrap();
-    let y = g.activation(x, posefuse::engine::Activation::Neg).unwrap();
+    let y = g.activation(x, posefuse::engine::UnaryOp::Neg).unwrap();
     g.output("y", y).unwrap();
     let mut c = CompiledGraph::compile(&gpu, &g).unwrap();
     let data: Vec<f32> = (0..n).map(|i| (i % 977) as f32).collect();
@@ -236,7 +236,7 @@ fn missing_weights_cannot_be_compiled() {
     let mut g = Graph::new();
     let x = g.input("x", &[2, 3]).unwrap();
     let w = g.weight_or_placeholder("fc.weight", &[4, 3], None).unwrap();
-    let y = g.linear(x, w, None, posefuse::engine::Activation::None).unwrap();
+    let y = g.linear(x, w, None, posefuse::engine::UnaryOp::None).unwrap();
     g.output("y", y).unwrap();
     match CompiledGraph::compile(&gpu, &g) {
         Err(ExecError::MissingWeights(names)) => assert_eq!(names, vec!["fc.weight".to_string()]),
@@ -262,7 +262,11 @@ fn profiling_reports_a_time_per_node() {
     if gpu.supports_timestamps() {
         let t = timings.expect("timestamps supported but none recorded");
         assert_eq!(t.len(), c.report().nodes);
-        assert!(t.iter().all(|n| n.micros >= 0.0 && !n.name.is_empty()));
+        assert!(t.iter().all(|n| !n.name.is_empty() && !n.op.is_empty()), "{t:?}");
+        // Timestamps that advance: a run of a ViT block takes GPU time (a saturating
+        // difference of broken timestamps would give 0 everywhere).
+        let total: f64 = t.iter().map(|n| n.micros).sum();
+        assert!(total > 0.0, "{t:?}");
     } else {
         assert!(timings.is_none());
     }

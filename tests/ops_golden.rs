@@ -8,7 +8,7 @@ use std::collections::{BTreeMap, BTreeSet};
 
 use posefuse::engine::nn::{FusedQkvAttention, MultiheadAttention, MultiheadAttentionConfig};
 use posefuse::engine::{
-    Activation, AttentionKernel, CompileOptions, CompiledGraph, Graph, Value, WeightReader, Weights,
+    AttentionKernel, BinaryOp, CompileOptions, CompiledGraph, Graph, ReduceOp, UnaryOp, Value, WeightReader, Weights,
 };
 use serde_json::Value as Json;
 
@@ -93,8 +93,8 @@ fn build(g: &mut Graph, w: &Weights, case: &Case) -> Value {
     match op {
         "linear" => {
             let act = match p["act"].as_str().unwrap() {
-                "gelu" => Activation::Gelu,
-                _ => Activation::None,
+                "gelu" => UnaryOp::Gelu,
+                _ => UnaryOp::None,
             };
             g.linear(xs[0], xs[1], xs.get(2).copied(), act).unwrap()
         }
@@ -103,6 +103,23 @@ fn build(g: &mut Graph, w: &Weights, case: &Case) -> Value {
         "sub" => g.sub(xs[0], xs[1]).unwrap(),
         "mul" => g.mul(xs[0], xs[1]).unwrap(),
         "div" => g.div(xs[0], xs[1]).unwrap(),
+        "maximum" => g.binary(BinaryOp::Maximum, xs[0], xs[1]).unwrap(),
+        "minimum" => g.binary(BinaryOp::Minimum, xs[0], xs[1]).unwrap(),
+        "pow" => g.binary(BinaryOp::Pow, xs[0], xs[1]).unwrap(),
+        "unary" => {
+            let c = p["c"].as_f64().unwrap_or(0.0) as f32;
+            let act = match p["act"].as_str().unwrap() {
+                "exp" => UnaryOp::Exp,
+                "neg" => UnaryOp::Neg,
+                "abs" => UnaryOp::Abs,
+                "sqrt" => UnaryOp::Sqrt,
+                "rsqrt" => UnaryOp::Rsqrt,
+                "scale" => UnaryOp::Scale(c),
+                "add_scalar" => UnaryOp::AddScalar(c),
+                other => panic!("case {}: unknown activation {other}", case.name),
+            };
+            g.activation(xs[0], act).unwrap()
+        }
         "relu" => g.relu(xs[0]).unwrap(),
         "gelu" => g.gelu(xs[0]).unwrap(),
         "gelu_tanh" => g.gelu_tanh(xs[0]).unwrap(),
@@ -140,6 +157,12 @@ fn build(g: &mut Graph, w: &Weights, case: &Case) -> Value {
             .unwrap(),
         "index_select" => g.index_select(xs[0], dim("dim"), xs[1]).unwrap(),
         "mean" => g.mean(xs[0], dim("dim"), p["keepdim"].as_bool().unwrap()).unwrap(),
+        "sum" => g
+            .reduce(ReduceOp::Sum, xs[0], dim("dim"), p["keepdim"].as_bool().unwrap())
+            .unwrap(),
+        "min" => g
+            .reduce(ReduceOp::Min, xs[0], dim("dim"), p["keepdim"].as_bool().unwrap())
+            .unwrap(),
         "max" => g.max(xs[0], dim("dim"), p["keepdim"].as_bool().unwrap()).unwrap(),
         "argmax" => g.argmax(xs[0], dim("dim"), p["keepdim"].as_bool().unwrap()).unwrap(),
         "sdpa" => g
@@ -277,6 +300,10 @@ fn every_op_matches_pytorch() {
         "sub",
         "mul",
         "div",
+        "maximum",
+        "minimum",
+        "pow",
+        "unary",
         "relu",
         "gelu",
         "gelu_tanh",
@@ -293,6 +320,8 @@ fn every_op_matches_pytorch() {
         "narrow",
         "index_select",
         "mean",
+        "sum",
+        "min",
         "max",
         "argmax",
         "sdpa",

@@ -16,13 +16,13 @@
 //! - Models build graphs through [`Graph`] and [`nn`] layers; they never touch wgpu.
 //!
 //! ```
-//! use posefuse_engine::{Activation, CompiledGraph, Gpu, Graph};
+//! use posefuse_engine::{UnaryOp, CompiledGraph, Gpu, Graph};
 //!
 //! let gpu = Gpu::new()?; // or Gpu::from_device(device, queue) inside an application
 //! let mut g = Graph::new();
 //! let x = g.input("x", &[2, 3])?;
 //! let w = g.weight("fc.weight", &[4, 3], vec![0.5; 12])?;
-//! let y = g.linear(x, w, None, Activation::Relu)?;
+//! let y = g.linear(x, w, None, UnaryOp::Relu)?;
 //! g.output("y", y)?;
 //! let mut compiled = CompiledGraph::compile(&gpu, &g)?;
 //! compiled.run_with(&[("x", &[1.0, 2.0, 3.0, -1.0, -2.0, -3.0])])?;
@@ -49,8 +49,8 @@ pub use executor::{
     stage_times, CompileOptions, CompiledGraph, ExecError, MemoryReport, NodeTiming, PendingRun, RunOutputs,
 };
 pub use graph::{
-    gaussian_radius, gaussian_taps, invert_affine, Activation, AttentionKernel, BinaryOp, ConvOptions, Graph,
-    GraphError, ReduceOp, Rot6dLayout, Value, VoxelGrid, FLASH_ATTENTION_MAX_HEAD_DIM, FLASH_ATTENTION_MAX_KEYS_SHORT,
+    gaussian_radius, gaussian_taps, invert_affine, AttentionKernel, BinaryOp, ConvOptions, Graph, GraphError, ReduceOp,
+    Rot6dLayout, UnaryOp, Value, VoxelGrid, FLASH_ATTENTION_MAX_HEAD_DIM, FLASH_ATTENTION_MAX_KEYS_SHORT,
     FLASH_ATTENTION_THRESHOLD_BYTES, FPS_RESIDENT_POINTS, ROOT_SEARCH_MAX_RADIUS,
 };
 pub use tensor::{DType, Shape, Tensor, TensorError, MAX_ELEMENTS, MAX_RANK};

@@ -2,7 +2,7 @@
 //! [`WeightReader`]. Each layer has `load` (reads its keys under a prefix) and `forward`
 //! (adds nodes to a graph).
 
-use crate::graph::{Activation, ConvOptions, Graph, GraphError, Value};
+use crate::graph::{ConvOptions, Graph, GraphError, UnaryOp, Value};
 use crate::weights::WeightReader;
 
 fn key(prefix: &str, name: &str) -> String {
@@ -69,14 +69,14 @@ impl Linear {
     /// # Shapes
     /// `(..., in)` → `(..., out)`.
     pub fn forward(&self, g: &mut Graph, x: Value) -> Result<Value, GraphError> {
-        self.forward_act(g, x, Activation::None)
+        self.forward_act(g, x, UnaryOp::None)
     }
 
     /// `act(x Wᵀ + b)` with the activation fused into the matmul.
     ///
     /// # Shapes
     /// `(..., in)` → `(..., out)`.
-    pub fn forward_act(&self, g: &mut Graph, x: Value, act: Activation) -> Result<Value, GraphError> {
+    pub fn forward_act(&self, g: &mut Graph, x: Value, act: UnaryOp) -> Result<Value, GraphError> {
         g.push_scope(&self.scope);
         let y = g.linear(x, self.weight, self.bias, act);
         g.pop_scope();
@@ -122,7 +122,7 @@ impl LayerNorm {
 pub struct Mlp {
     fc1: Linear,
     fc2: Linear,
-    act: Activation,
+    act: UnaryOp,
 }
 
 impl Mlp {
@@ -133,7 +133,7 @@ impl Mlp {
         prefix: &str,
         dim: usize,
         hidden: usize,
-        act: Activation,
+        act: UnaryOp,
     ) -> Result<Self, GraphError> {
         Ok(Self {
             fc1: Linear::load(r, g, &key(prefix, "fc1"), dim, hidden, true)?,
@@ -485,7 +485,7 @@ impl Conv {
     ///
     /// # Shapes
     /// See [`Graph::convolution`].
-    pub fn forward(&self, g: &mut Graph, x: Value, act: Activation) -> Result<Value, GraphError> {
+    pub fn forward(&self, g: &mut Graph, x: Value, act: UnaryOp) -> Result<Value, GraphError> {
         g.push_scope(&self.scope);
         let y = g.convolution(x, self.weight, self.bias, &self.options, act);
         g.pop_scope();
@@ -529,7 +529,7 @@ impl ConvTranspose {
     ///
     /// # Shapes
     /// See [`Graph::conv_transpose`].
-    pub fn forward(&self, g: &mut Graph, x: Value, act: Activation) -> Result<Value, GraphError> {
+    pub fn forward(&self, g: &mut Graph, x: Value, act: UnaryOp) -> Result<Value, GraphError> {
         g.push_scope(&self.scope);
         let y = g.conv_transpose(x, self.weight, self.bias, &self.options, act);
         g.pop_scope();

@@ -22,7 +22,7 @@
 use std::collections::HashMap;
 
 use posefuse_engine::nn::{self, merge_heads, split_heads, LayerNorm, Linear};
-use posefuse_engine::{Activation, Graph, Rot6dLayout, Value, WeightReader, Weights};
+use posefuse_engine::{Graph, Rot6dLayout, UnaryOp, Value, WeightReader, Weights};
 use serde::Deserialize;
 
 use crate::vit::{self, VisionTransformer};
@@ -269,7 +269,7 @@ impl DecoderLayer {
         g.pop_scope();
         let x = g.add(h?, x)?;
         let h = self.norm_ff.forward(g, x)?;
-        let h = self.ff_in.forward_act(g, h, Activation::Gelu)?;
+        let h = self.ff_in.forward_act(g, h, UnaryOp::Gelu)?;
         let h = self.ff_out.forward(g, h)?;
         Ok(g.add(h, x)?)
     }
@@ -422,7 +422,7 @@ fn smpl_outputs_in_scope(
     let xy = g.narrow(moved, 2, 0, 2)?;
     let z = g.narrow(moved, 2, 2, 1)?;
     let projected = g.div(xy, z)?;
-    let keypoints = g.activation(projected, Activation::Scale(head.focal_length / head.crop_size))?;
+    let keypoints = g.activation(projected, UnaryOp::Scale(head.focal_length / head.crop_size))?;
     g.output("vertices", body.vertices)?;
     g.output("joints", body.joints)?;
     if let Some(c) = body.coco17 {
@@ -436,8 +436,8 @@ fn smpl_outputs_in_scope(
 fn camera_translation(g: &mut Graph, cam: Value, focal: f32, crop: f32) -> Result<Value, ModelError> {
     let s = g.narrow(cam, 1, 0, 1)?;
     let txy = g.narrow(cam, 1, 1, 2)?;
-    let denom = g.activation(s, Activation::Scale(crop))?;
-    let denom = g.activation(denom, Activation::AddScalar(1e-9))?;
+    let denom = g.activation(s, UnaryOp::Scale(crop))?;
+    let denom = g.activation(denom, UnaryOp::AddScalar(1e-9))?;
     let b = g.shape(cam)[0];
     let numerator = g.weight("2f", &[1, 1], vec![2.0 * focal])?;
     let numerator = g.expand(numerator, &[b, 1])?;

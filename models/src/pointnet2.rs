@@ -18,7 +18,7 @@
 
 use std::collections::HashMap;
 
-use posefuse_engine::{Activation, Graph, ReduceOp, Value, WeightReader, Weights};
+use posefuse_engine::{Graph, ReduceOp, UnaryOp, Value, WeightReader, Weights};
 use serde::Deserialize;
 
 use crate::{check_size, input_shape, ModelError, MAX_CONFIG_COUNT};
@@ -490,12 +490,7 @@ impl SharedMlp {
 
     /// `grouped (b, s, k, c_in)` → `(b, s, c_out)`.
     fn forward(&self, g: &mut Graph, grouped: Value) -> Result<Value, ModelError> {
-        let first = g.linear(
-            grouped,
-            self.layers[0].weight,
-            Some(self.layers[0].bias),
-            Activation::Relu,
-        )?;
+        let first = g.linear(grouped, self.layers[0].weight, Some(self.layers[0].bias), UnaryOp::Relu)?;
         self.forward_from_first(g, first)
     }
 
@@ -503,7 +498,7 @@ impl SharedMlp {
     fn forward_from_first(&self, g: &mut Graph, first: Value) -> Result<Value, ModelError> {
         let mut x = first;
         for l in &self.layers[1..] {
-            x = g.linear(x, l.weight, Some(l.bias), Activation::Relu)?;
+            x = g.linear(x, l.weight, Some(l.bias), UnaryOp::Relu)?;
         }
         Ok(g.reduce(ReduceOp::Max, x, 2, false)?)
     }
@@ -513,7 +508,7 @@ impl SharedMlp {
     fn project(&self, g: &mut Graph, point_rows: Value, centroids: Value) -> Result<(Value, Value), ModelError> {
         let first = &self.layers[0];
         let xyz_weight = first.xyz_weight.expect("sampled levels keep the xyz columns");
-        let none = Activation::None;
+        let none = UnaryOp::None;
         Ok((
             g.linear(point_rows, first.weight, None, none)?,
             g.linear(centroids, xyz_weight, None, none)?,

@@ -7,7 +7,7 @@
 use std::collections::HashMap;
 
 use posefuse_engine::nn::{Conv, Linear};
-use posefuse_engine::{Activation, ConvOptions, Graph, Value, WeightReader, Weights};
+use posefuse_engine::{ConvOptions, Graph, UnaryOp, Value, WeightReader, Weights};
 use serde::Deserialize;
 
 use crate::{check_size, checked_product, input_shape, ModelError, MAX_CONFIG_COUNT, MAX_CONFIG_DEPTH};
@@ -138,10 +138,10 @@ impl BasicBlock {
     }
 
     fn forward(&self, g: &mut Graph, x: Value) -> Result<Value, ModelError> {
-        let y = self.conv1.forward(g, x, Activation::Relu)?;
-        let y = self.conv2.forward(g, y, Activation::None)?;
+        let y = self.conv1.forward(g, x, UnaryOp::Relu)?;
+        let y = self.conv2.forward(g, y, UnaryOp::None)?;
         let identity = match &self.downsample {
-            Some(d) => d.forward(g, x, Activation::None)?,
+            Some(d) => d.forward(g, x, UnaryOp::None)?,
             None => x,
         };
         let y = g.add(y, identity)?;
@@ -207,7 +207,7 @@ impl ResNet {
     /// `image (B, 3, H, W)` → features and logits.
     pub fn forward(&self, g: &mut Graph, image: Value) -> Result<ResNetOutput, ModelError> {
         g.push_scope("stem");
-        let x = self.stem.forward(g, image, Activation::Relu);
+        let x = self.stem.forward(g, image, UnaryOp::Relu);
         let x = x.and_then(|x| g.max_pool(x, &[3, 3], &[2, 2], &[1, 1]));
         g.pop_scope();
         let mut x = x?;

@@ -404,7 +404,7 @@ impl Smpl {
         } = self.size;
         let batch = g.shape(betas)[0];
         let (b, vi, ji) = (batch as isize, v as isize, j as isize);
-        let none = posefuse_engine::Activation::None;
+        let none = posefuse_engine::UnaryOp::None;
         let rest_joints = g.linear(betas, self.joint_shape_basis, Some(self.joint_template), none)?;
         let rest_joints = g.reshape(rest_joints, &[b, ji, 3])?;
         let rot = match format {

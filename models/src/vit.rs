@@ -12,7 +12,7 @@
 use std::collections::HashMap;
 
 use posefuse_engine::nn::{self, FusedQkvAttention, LayerNorm, Mlp};
-use posefuse_engine::{Activation, Graph, Value, WeightReader, Weights};
+use posefuse_engine::{Graph, UnaryOp, Value, WeightReader, Weights};
 use serde::Deserialize;
 
 use crate::{check_size, checked_product, input_shape, ModelError, MAX_CONFIG_COUNT, MAX_CONFIG_DEPTH};
@@ -242,7 +242,7 @@ impl Block {
             norm1: LayerNorm::load(r, g, &format!("{prefix}.norm1"), d, cfg.ln_eps)?,
             attn: FusedQkvAttention::load(r, g, &format!("{prefix}.attn"), d, cfg.num_heads, cfg.qkv_bias)?,
             norm2: LayerNorm::load(r, g, &format!("{prefix}.norm2"), d, cfg.ln_eps)?,
-            mlp: Mlp::load(r, g, &format!("{prefix}.mlp"), d, cfg.hidden(), Activation::Gelu)?,
+            mlp: Mlp::load(r, g, &format!("{prefix}.mlp"), d, cfg.hidden(), UnaryOp::Gelu)?,
         })
     }
 

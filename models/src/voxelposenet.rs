@@ -22,7 +22,7 @@
 use std::collections::HashMap;
 
 use posefuse_engine::nn::{Conv, ConvTranspose, SqueezeExcitation};
-use posefuse_engine::{Activation, ConvOptions, Graph, Value, WeightReader, Weights, ROOT_SEARCH_MAX_RADIUS};
+use posefuse_engine::{ConvOptions, Graph, UnaryOp, Value, WeightReader, Weights, ROOT_SEARCH_MAX_RADIUS};
 use serde::Deserialize;
 
 use crate::{check_size, input_shape, ModelError, MAX_CONFIG_COUNT};
@@ -243,10 +243,10 @@ impl EncBlock {
     }
 
     fn forward(&self, g: &mut Graph, x: Value) -> Result<Value, ModelError> {
-        let y = self.conv1.forward(g, x, Activation::Relu)?;
+        let y = self.conv1.forward(g, x, UnaryOp::Relu)?;
         let y = g.concat(&[x, y], 1)?;
         let y = self.se1.forward(g, y)?;
-        let y = self.conv2.forward(g, y, Activation::Relu)?;
+        let y = self.conv2.forward(g, y, UnaryOp::Relu)?;
         let y = self.se2.forward(g, y)?;
         Ok(g.max_pool(y, &[2, 2, 2], &[2, 2, 2], &[0, 0, 0])?)
     }
@@ -326,25 +326,25 @@ impl VoxelPoseNetSe {
         let p2 = scoped(g, "enc2", &|g| self.enc[1].forward(g, p1))?;
         let p3 = scoped(g, "enc3", &|g| self.enc[2].forward(g, p2))?;
         let d1 = scoped(g, "dec1", &|g| {
-            let u = self.up1.forward(g, p3, Activation::None)?;
+            let u = self.up1.forward(g, p3, UnaryOp::None)?;
             let y = g.concat(&[u, p2], 1)?;
-            let y = self.conv4.forward(g, y, Activation::Relu)?;
+            let y = self.conv4.forward(g, y, UnaryOp::Relu)?;
             self.se4.forward(g, y).map_err(ModelError::from)
         })?;
         let d2 = scoped(g, "dec2", &|g| {
-            let u = self.up2.forward(g, d1, Activation::None)?;
+            let u = self.up2.forward(g, d1, UnaryOp::None)?;
             let y = g.concat(&[u, p1], 1)?;
-            let y = self.conv5.forward(g, y, Activation::Relu)?;
+            let y = self.conv5.forward(g, y, UnaryOp::Relu)?;
             self.se5.forward(g, y).map_err(ModelError::from)
         })?;
         let s = scoped(g, "final", &|g| {
-            let u = self.up_fin.forward(g, d2, Activation::None)?;
-            let y = self.conv_fin.forward(g, u, Activation::Relu)?;
+            let u = self.up_fin.forward(g, d2, UnaryOp::None)?;
+            let y = self.conv_fin.forward(g, u, UnaryOp::Relu)?;
             self.se_fin.forward(g, y).map_err(ModelError::from)
         })?;
         let side = |g: &mut Graph, i: usize, x: Value| -> Result<Value, ModelError> {
-            let y = self.sides[i].conv.forward(g, x, Activation::None)?;
-            Ok(self.sides[i].up.forward(g, y, Activation::None)?)
+            let y = self.sides[i].conv.forward(g, x, UnaryOp::None)?;
+            Ok(self.sides[i].up.forward(g, y, UnaryOp::None)?)
         };
         let side1 = scoped(g, "side1", &|g| side(g, 0, p3))?;
         let side2 = scoped(g, "side2", &|g| side(g, 1, d1))?;

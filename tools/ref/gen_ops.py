@@ -188,6 +188,27 @@ case("conv2d_patch", "conv2d", [x, w, b], F.conv2d(x, w, b, stride=16), stride=[
 x, w, b = r(1, 3, 20, 12), r(8, 3, 4, 4), r(8)
 case("conv2d_patch_pad", "conv2d", [x, w, b], F.conv2d(x, w, b, stride=4, padding=2), stride=[4, 4], padding=[2, 2])
 
+# The remaining public variants (appended last so the cases above keep their random draws):
+# broadcasting maximum, minimum and pow; every unary activation code; sum and min.
+a, b = r(2, 3, 5, 7), r(3, 1, 7)
+case("maximum_broadcast", "maximum", [a, b], torch.maximum(a, b))
+case("minimum_broadcast", "minimum", [a, b], torch.minimum(a, b))
+base, ex = r(2, 3, 5, 7).abs() + 0.1, r(3, 1, 7)
+case("pow_broadcast", "pow", [base, ex], torch.pow(base, ex))
+x = torch.linspace(-12, 12, 1001) + 0.01 * r(1001)
+pos = x.abs() + 0.05
+case("exp", "unary", [x], torch.exp(x), act="exp")
+case("neg", "unary", [x], -x, act="neg")
+case("abs", "unary", [x], x.abs(), act="abs")
+case("sqrt", "unary", [pos], pos.sqrt(), act="sqrt")
+case("rsqrt", "unary", [pos], pos.rsqrt(), act="rsqrt")
+case("scale", "unary", [x], x * -0.37, act="scale", c=-0.37)
+case("add_scalar", "unary", [x], x + 2.5, act="add_scalar", c=2.5)
+x = r(3, 17, 5)
+case("sum_mid", "sum", [x], x.sum(dim=1), dim=1, keepdim=False)
+case("sum_last_keep", "sum", [x], x.sum(dim=-1, keepdim=True), dim=-1, keepdim=True)
+case("min_mid", "min", [x], x.min(dim=1).values, dim=1, keepdim=False)
+
 out_dir = os.path.join(os.path.dirname(__file__), "..", "..", "tests", "fixtures")
 os.makedirs(out_dir, exist_ok=True)
 path = os.path.join(out_dir, "ops.safetensors")

@@ -130,12 +130,12 @@ pub(crate) fn plan(graph: &Graph, bind_limit: u64, limit_name: &'static str) -> 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::graph::Activation;
+    use crate::graph::UnaryOp;
 
     const LIMIT: u64 = 1 << 20;
 
     fn chain(g: &mut Graph, x: Value, n: usize) -> Value {
-        (0..n).fold(x, |v, _| g.activation(v, Activation::Relu).unwrap())
+        (0..n).fold(x, |v, _| g.activation(v, UnaryOp::Relu).unwrap())
     }
 
     #[test]

@@ -1,7 +1,7 @@
 //! Body-model ops: rotation parameterisations, the kinematic chain, the blend-shape input
 //! and linear blend skinning (`kernels/body.rs`, `shaders/body_*.wgsl`).
 
-use super::{dims_string, Graph, GraphError, Op, Value};
+use super::{dims_string, ChainOutput, Graph, GraphError, Op, Value};
 use crate::tensor::DType;
 
 /// How a 6-D rotation's six numbers map to the two Gram–Schmidt columns.
@@ -57,7 +57,7 @@ impl Graph {
         rotations: Value,
         joints: Value,
         parents: Value,
-        mode: u32,
+        output: ChainOutput,
     ) -> Result<Value, GraphError> {
         self.require_f32(op, "rotations", rotations)?;
         let [batch, count, _] = self.require_rows(op, "joints", joints, None, Some(3))?;
@@ -69,7 +69,7 @@ impl Graph {
         if self.shape(parents) != [count] {
             return Err(self.shape_err(op, "parents", format!("({count},)"), dims_string(self.shape(parents))));
         }
-        let out = if mode == 1 {
+        let out = if output == ChainOutput::PosedJoints {
             vec![batch, count, 3]
         } else {
             vec![count, batch, 12]
@@ -79,7 +79,7 @@ impl Graph {
             Op::RigidTransform {
                 batch,
                 joints: count,
-                mode,
+                output,
             },
             vec![rotations, joints, parents],
             out,
@@ -94,7 +94,7 @@ impl Graph {
     /// # Shapes
     /// `rotations (B, J, 3, 3)`, `joints (B, J, 3)`, i32 `parents (J,)` → `(B, J, 3)`.
     pub fn posed_joints(&mut self, rotations: Value, joints: Value, parents: Value) -> Result<Value, GraphError> {
-        self.chain("posed_joints", rotations, joints, parents, 1)
+        self.chain("posed_joints", rotations, joints, parents, ChainOutput::PosedJoints)
     }
 
     /// The skinning transforms of the same chain, `A_i = [R_Gi | t_Gi − R_Gi J_i]`, as the input
@@ -108,7 +108,13 @@ impl Graph {
         joints: Value,
         parents: Value,
     ) -> Result<Value, GraphError> {
-        self.chain("skinning_transforms", rotations, joints, parents, 0)
+        self.chain(
+            "skinning_transforms",
+            rotations,
+            joints,
+            parents,
+            ChainOutput::SkinningTransforms,
+        )
     }
 
     /// The input row of SMPL's fused blend-shape product: `[betas | (R_1 − I) … (R_{J−1} − I) |

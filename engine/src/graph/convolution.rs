@@ -1,7 +1,7 @@
 //! Convolutions, pooling and squeeze-and-excitation over `NC(D)HW` tensors, with PyTorch's
 //! semantics. 2-D ops are the 3-D kernels with D = 1.
 
-use super::{dims_string, Activation, BinaryOp, Graph, GraphError, Op, Value};
+use super::{dims_string, BinaryOp, Graph, GraphError, Op, UnaryOp, Value};
 use crate::tensor::DType;
 
 /// Convolution geometry, per spatial axis in the order (D, H, W). The 2-D constructors take
@@ -121,7 +121,7 @@ impl Graph {
         stride: [usize; 2],
         padding: [usize; 2],
     ) -> Result<Value, GraphError> {
-        self.convolution(x, weight, bias, &ConvOptions::conv2d(stride, padding), Activation::None)
+        self.convolution(x, weight, bias, &ConvOptions::conv2d(stride, padding), UnaryOp::None)
     }
 
     /// The convolution of [`Graph::conv2d`] laid out channels-last, `(B, OH, OW, O)`: the token
@@ -179,7 +179,7 @@ impl Graph {
             DType::F32,
         )?;
         let w2 = self.reshape(weight, &[o as isize, (c * kh * kw) as isize])?;
-        self.linear(cols, w2, bias, Activation::None)
+        self.linear(cols, w2, bias, UnaryOp::None)
     }
 
     fn spatial(&self, op: &str, x: Value) -> Result<Spatial, GraphError> {
@@ -259,7 +259,7 @@ impl Graph {
         weight: Value,
         bias: Option<Value>,
         options: &ConvOptions,
-        act: Activation,
+        act: UnaryOp,
     ) -> Result<Value, GraphError> {
         let op = "convolution";
         let (b, c, size, rank) = self.spatial(op, x)?;
@@ -310,7 +310,7 @@ impl Graph {
         weight: Value,
         bias: Option<Value>,
         options: &ConvOptions,
-        act: Activation,
+        act: UnaryOp,
     ) -> Result<Value, GraphError> {
         let op = "conv_transpose";
         let (b, c, size, rank) = self.spatial(op, x)?;
@@ -364,11 +364,11 @@ impl Graph {
         x: Value,
         weight: Value,
         bias: Option<Value>,
-        act: Activation,
+        act: UnaryOp,
         rank: usize,
     ) -> Result<Value, GraphError> {
         let out = self.output_dims(geometry.batch, geometry.out_channels, geometry.out_size, rank);
-        let relu = matches!(act, Activation::Relu);
+        let relu = matches!(act, UnaryOp::Relu);
         let mut inputs = vec![x, weight];
         inputs.extend(bias);
         let y = self.push_node(
@@ -383,7 +383,7 @@ impl Graph {
             DType::F32,
         )?;
         match act {
-            Activation::None | Activation::Relu => Ok(y),
+            UnaryOp::None | UnaryOp::Relu => Ok(y),
             other => self.activation(y, other),
         }
     }
@@ -611,8 +611,8 @@ impl Graph {
         }
         let mut view = vec![c as isize];
         view.extend(std::iter::repeat_n(1, d.len() - 2));
-        let inv = self.activation(var, Activation::AddScalar(eps))?;
-        let inv = self.activation(inv, Activation::Rsqrt)?;
+        let inv = self.activation(var, UnaryOp::AddScalar(eps))?;
+        let inv = self.activation(inv, UnaryOp::Rsqrt)?;
         let scale = self.binary(BinaryOp::Mul, weight, inv)?;
         let shifted = self.binary(BinaryOp::Mul, mean, scale)?;
         let shift = self.binary(BinaryOp::Sub, bias, shifted)?;

@@ -4,9 +4,10 @@
 use super::{broadcast, dims_string, Graph, GraphError, Op, Value};
 use crate::tensor::DType;
 
-/// Activation functions, applied elementwise or fused into a matmul epilogue.
+/// Unary elementwise operations (activations, negation, roots, scalar affine), applied on their
+/// own ([`Graph::activation`]) or fused into a matmul or convolution epilogue.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub enum Activation {
+pub enum UnaryOp {
     /// Identity.
     None,
     /// `max(x, 0)`.
@@ -39,25 +40,25 @@ pub enum Activation {
     AddScalar(f32),
 }
 
-impl Activation {
+impl UnaryOp {
     /// (code in elementwise_activation.wgsl, parameter).
     pub(crate) fn code(self) -> (u32, f32) {
         match self {
-            Activation::None => (0, 0.0),
-            Activation::Relu => (1, 0.0),
-            Activation::Gelu => (2, 0.0),
-            Activation::GeluTanh => (3, 0.0),
-            Activation::Silu => (4, 0.0),
-            Activation::LeakyRelu(s) => (5, s),
-            Activation::Sigmoid => (6, 0.0),
-            Activation::Tanh => (7, 0.0),
-            Activation::Exp => (8, 0.0),
-            Activation::Neg => (9, 0.0),
-            Activation::Sqrt => (10, 0.0),
-            Activation::Rsqrt => (11, 0.0),
-            Activation::Abs => (12, 0.0),
-            Activation::Scale(c) => (13, c),
-            Activation::AddScalar(c) => (14, c),
+            UnaryOp::None => (0, 0.0),
+            UnaryOp::Relu => (1, 0.0),
+            UnaryOp::Gelu => (2, 0.0),
+            UnaryOp::GeluTanh => (3, 0.0),
+            UnaryOp::Silu => (4, 0.0),
+            UnaryOp::LeakyRelu(s) => (5, s),
+            UnaryOp::Sigmoid => (6, 0.0),
+            UnaryOp::Tanh => (7, 0.0),
+            UnaryOp::Exp => (8, 0.0),
+            UnaryOp::Neg => (9, 0.0),
+            UnaryOp::Sqrt => (10, 0.0),
+            UnaryOp::Rsqrt => (11, 0.0),
+            UnaryOp::Abs => (12, 0.0),
+            UnaryOp::Scale(c) => (13, c),
+            UnaryOp::AddScalar(c) => (14, c),
         }
     }
 }
@@ -86,7 +87,7 @@ impl Graph {
     ///
     /// # Shapes
     /// Output shape equals input shape.
-    pub fn activation(&mut self, x: Value, act: Activation) -> Result<Value, GraphError> {
+    pub fn activation(&mut self, x: Value, act: UnaryOp) -> Result<Value, GraphError> {
         self.require_f32("activation", "x", x)?;
         let dims = self.shape(x).to_vec();
         self.push_node(
@@ -103,7 +104,7 @@ impl Graph {
     /// # Shapes
     /// Unchanged.
     pub fn relu(&mut self, x: Value) -> Result<Value, GraphError> {
-        self.activation(x, Activation::Relu)
+        self.activation(x, UnaryOp::Relu)
     }
 
     /// Exact (erf) GELU.
@@ -111,7 +112,7 @@ impl Graph {
     /// # Shapes
     /// Unchanged.
     pub fn gelu(&mut self, x: Value) -> Result<Value, GraphError> {
-        self.activation(x, Activation::Gelu)
+        self.activation(x, UnaryOp::Gelu)
     }
 
     /// Tanh-approximated GELU.
@@ -119,7 +120,7 @@ impl Graph {
     /// # Shapes
     /// Unchanged.
     pub fn gelu_tanh(&mut self, x: Value) -> Result<Value, GraphError> {
-        self.activation(x, Activation::GeluTanh)
+        self.activation(x, UnaryOp::GeluTanh)
     }
 
     /// SiLU.
@@ -127,7 +128,7 @@ impl Graph {
     /// # Shapes
     /// Unchanged.
     pub fn silu(&mut self, x: Value) -> Result<Value, GraphError> {
-        self.activation(x, Activation::Silu)
+        self.activation(x, UnaryOp::Silu)
     }
 
     /// LeakyReLU with the given negative slope.
@@ -135,7 +136,7 @@ impl Graph {
     /// # Shapes
     /// Unchanged.
     pub fn leaky_relu(&mut self, x: Value, slope: f32) -> Result<Value, GraphError> {
-        self.activation(x, Activation::LeakyRelu(slope))
+        self.activation(x, UnaryOp::LeakyRelu(slope))
     }
 
     /// Sigmoid.
@@ -143,7 +144,7 @@ impl Graph {
     /// # Shapes
     /// Unchanged.
     pub fn sigmoid(&mut self, x: Value) -> Result<Value, GraphError> {
-        self.activation(x, Activation::Sigmoid)
+        self.activation(x, UnaryOp::Sigmoid)
     }
 
     /// Tanh.
@@ -151,7 +152,7 @@ impl Graph {
     /// # Shapes
     /// Unchanged.
     pub fn tanh(&mut self, x: Value) -> Result<Value, GraphError> {
-        self.activation(x, Activation::Tanh)
+        self.activation(x, UnaryOp::Tanh)
     }
 
     /// Elementwise binary op with NumPy broadcasting.

@@ -1,7 +1,7 @@
 //! Image ops on channels-last frames: the affine warp of a person crop and the separable
 //! Gaussian blur with its taps (`kernels/image.rs`, `shaders/image.wgsl`).
 
-use super::{dims_string, Graph, GraphError, Op, Value};
+use super::{dims_string, Graph, GraphError, ImageAxis, Op, Value};
 use crate::tensor::DType;
 
 impl Graph {
@@ -91,7 +91,7 @@ impl Graph {
             return Err(self.shape_err(op, "taps", "(2R + 1,)", dims_string(&dt)));
         }
         let mut x = image;
-        for axis in 0..2 {
+        for axis in [ImageAxis::Rows, ImageAxis::Columns] {
             x = self.push_node(
                 op,
                 Op::BlurAxis {

@@ -5,7 +5,7 @@ use std::sync::Arc;
 
 use crate::tensor::{DType, Shape};
 
-use super::{Activation, BinaryOp, ConvGeometry, ReduceOp, RgbdSpec, RgbdStage, RotationKind};
+use super::{BinaryOp, ConvGeometry, ReduceOp, RgbdSpec, RgbdStage, RotationKind, UnaryOp};
 
 /// Handle to a tensor value in a [`Graph`](super::Graph).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -36,7 +36,7 @@ pub(crate) struct CopyPiece {
 #[derive(Clone, Debug)]
 pub(crate) enum Op {
     Unary {
-        act: Activation,
+        act: UnaryOp,
     },
     Binary {
         op: BinaryOp,
@@ -58,7 +58,7 @@ pub(crate) enum Op {
         c_stride1: usize,
         trans_b: bool,
         alpha: f32,
-        act: Activation,
+        act: UnaryOp,
         bias: Option<Value>,
     },
     Softmax {
@@ -151,8 +151,7 @@ pub(crate) enum Op {
     RigidTransform {
         batch: usize,
         joints: usize,
-        /// 0: (J, B, 12) skinning-transform rows; 1: posed joints (B, J, 3).
-        mode: u32,
+        output: ChainOutput,
     },
     WarpAffine {
         height: usize,
@@ -195,8 +194,7 @@ pub(crate) enum Op {
         width: usize,
         channels: usize,
         radius: usize,
-        /// 0: along rows (H), 1: along columns (W).
-        axis: u32,
+        axis: ImageAxis,
     },
     BlendShapeInput {
         batch: usize,
@@ -291,4 +289,40 @@ pub(crate) struct ValueInfo {
     pub dtype: DType,
     pub kind: ValueKind,
     pub name: String,
+}
+
+/// What the kinematic-chain kernel writes (its `MODE` specialisation).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum ChainOutput {
+    /// The (J, B, 12) skinning-transform rows.
+    SkinningTransforms,
+    /// The posed joints (B, J, 3).
+    PosedJoints,
+}
+
+impl ChainOutput {
+    pub(crate) fn code(self) -> u32 {
+        match self {
+            ChainOutput::SkinningTransforms => 0,
+            ChainOutput::PosedJoints => 1,
+        }
+    }
+}
+
+/// The image axis a separable filter pass runs along (the blur kernel's `AXIS`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum ImageAxis {
+    /// Down the rows (H).
+    Rows,
+    /// Across the columns (W).
+    Columns,
+}
+
+impl ImageAxis {
+    pub(crate) fn code(self) -> u32 {
+        match self {
+            ImageAxis::Rows => 0,
+            ImageAxis::Columns => 1,
+        }
+    }
 }

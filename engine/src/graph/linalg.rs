@@ -1,7 +1,7 @@
 //! Matrix products: matmul (batched, broadcast batch dims), matmul with a transposed B, and
 //! linear with a fused bias and activation (`kernels/linalg.rs`, `shaders/linalg_*.wgsl`).
 
-use super::{broadcast, dims_string, Activation, Graph, GraphError, MatOperand, Op, Value};
+use super::{broadcast, dims_string, Graph, GraphError, MatOperand, Op, UnaryOp, Value};
 use crate::tensor::{DType, Shape};
 
 impl Graph {
@@ -107,7 +107,7 @@ impl Graph {
             c_stride1: g1.3,
             trans_b,
             alpha,
-            act: Activation::None,
+            act: UnaryOp::None,
             bias: None,
         };
         self.push_node(op, op_desc, vec![a, b], out, DType::F32)
@@ -117,13 +117,7 @@ impl Graph {
     ///
     /// # Shapes
     /// `x (..., K)`, `weight (N, K)`, `bias (N,)` → `(..., N)`.
-    pub fn linear(
-        &mut self,
-        x: Value,
-        weight: Value,
-        bias: Option<Value>,
-        act: Activation,
-    ) -> Result<Value, GraphError> {
+    pub fn linear(&mut self, x: Value, weight: Value, bias: Option<Value>, act: UnaryOp) -> Result<Value, GraphError> {
         self.require_f32("linear", "x", x)?;
         self.require_f32("linear", "weight", weight)?;
         let (sx, sw) = (self.shape(x).to_vec(), self.shape(weight).to_vec());

@@ -113,7 +113,7 @@ pub(super) fn lower(cx: &Lowering, op: &Op) -> Vec<DispatchSpec> {
                 looped(3, looped(3, 0)),
             )]
         }
-        Op::RigidTransform { batch, joints, mode } => {
+        Op::RigidTransform { batch, joints, output } => {
             let (rotations, rest, parents) = (cx.input(0), cx.input(1), cx.input(2));
             let params = RigidParams {
                 batch: cx.u(*batch),
@@ -127,7 +127,7 @@ pub(super) fn lower(cx: &Lowering, op: &Op) -> Vec<DispatchSpec> {
             // The walk to the root, then per level the walk to that ancestor.
             let j = *joints as u64;
             vec![cx.spec(
-                KernelKey::new(KernelId::RigidTransform).with("MODE", *mode),
+                KernelKey::new(KernelId::RigidTransform).with("MODE", output.code()),
                 params,
                 vec![
                     Bind::Value(rotations),

@@ -113,7 +113,7 @@ pub(super) fn lower(cx: &Lowering, op: &Op) -> Vec<DispatchSpec> {
                 count: cx.u(count),
             };
             vec![cx.spec(
-                KernelKey::new(KernelId::BlurAxis).with("AXIS", *axis),
+                KernelKey::new(KernelId::BlurAxis).with("AXIS", axis.code()),
                 params,
                 vec![Bind::Value(image), Bind::Value(taps), Bind::Value(out)],
                 groups_for(count, KernelId::BlurAxis),

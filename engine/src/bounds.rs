@@ -14,7 +14,7 @@
 //! constant-count loops), and each entry into a loop costs one more iteration (llvmpipe's loops
 //! test their condition at the end, so an entered loop runs its masked body at least once).
 //!
-//! The per-kernel bounds (also in the README):
+//! The per-kernel bounds (also in the README, "Kernel bounds"):
 //!
 //! | kernel | one invocation runs | split |
 //! |---|---|---|

@@ -33,7 +33,7 @@ pub enum ExecError {
     },
     /// One invocation of a dispatch would run more loop iterations than any adapter is trusted
     /// with (llvmpipe silently ends loops past 65 535; see [`crate::bounds`]).
-    #[error("node {node} ({kernel}) needs up to {trips} loop iterations per invocation, more than the bound of {limit}; reduce the size that grows it (see the README's kernel bounds)")]
+    #[error("node {node} ({kernel}) needs up to {trips} loop iterations per invocation, more than the bound of {limit}; reduce the size that grows it (the README's Kernel bounds lists each kernel's bound)")]
     LoopBound {
         /// The node.
         node: String,

@@ -26,7 +26,8 @@ struct Cli {
 enum Command {
     /// Run a model on tensors: safetensors in, safetensors out.
     Run {
-        /// Model name (see the README's runner table).
+        /// Model name (the registry's: see the README's runner table).
+        #[arg(value_parser = clap::builder::PossibleValuesParser::new(models::registry::names()))]
         model: String,
         /// JSON config of the model.
         #[arg(long)]
@@ -122,6 +123,7 @@ enum Command {
     /// List the weight keys and shapes a model expects for a config (for converters).
     Keys {
         /// Model name.
+        #[arg(value_parser = clap::builder::PossibleValuesParser::new(models::registry::names()))]
         model: String,
         /// JSON config.
         #[arg(long)]
@@ -966,7 +968,9 @@ fn run_model(
     let mut weights = weights.to_vec();
     weights.extend(smpl.map(Path::to_path_buf));
     let weights = weights.as_slice();
-    if model == "voxelposenet" {
+    let entry = models::registry::find(model).map_err(|e| e.to_string())?;
+    if entry.runs == models::Runs::Pipeline {
+        // The registry's one pipeline so far; another would be dispatched here by name.
         return run_voxelposenet(config, weights, input, files, output);
     }
     let t_cold = Instant::now();
@@ -976,7 +980,7 @@ fn run_model(
         .keys()
         .filter_map(|k| file.shape(k).map(|s| (k.to_string(), s.to_vec())))
         .collect();
-    let model_name = models::MODELS.iter().copied().find(|m| *m == model).unwrap_or("model");
+    let model_name = entry.name;
     let inputs = Inputs {
         model: model_name,
         shapes,

@@ -578,3 +578,22 @@ pub(crate) fn add_head_outputs(g: &mut Graph, out: &HeadOutput, joints: usize) -
     g.output("pred_pose_6d", out.pose_6d)?;
     Ok(())
 }
+
+/// The `hmr2` runner.
+pub struct Hmr2;
+
+impl crate::Model for Hmr2 {
+    const NAME: &'static str = "hmr2";
+    const SUMMARY: &'static str =
+        "HMR2.0 (ViTPose backbone + SMPL head): person crop → SMPL parameters (+ body with an SMPL file)";
+    type Config = Config;
+    fn config(json: &serde_json::Value) -> Result<Config, ModelError> {
+        Config::from_json(json)
+    }
+    fn build(cfg: &Config, weights: &Weights, inputs: &crate::InputShapes) -> Result<Graph, ModelError> {
+        build_graph(cfg, weights, inputs)
+    }
+    fn weights(cfg: &Config, _: &crate::InputShapes, _: Option<&Weights>) -> Result<crate::WeightList, ModelError> {
+        expected_weights(cfg)
+    }
+}

@@ -4,8 +4,8 @@
 //! parameters by their PyTorch `state_dict` keys through a [`WeightReader`], and builds an
 //! engine [`Graph`]; models never touch wgpu.
 //!
-//! [`build`] is the registry the `posefuse run` command drives: model name, JSON config,
-//! weights and input shapes in, a graph with named inputs and outputs out.
+//! The [`registry`] is the one list of models: each implements [`Model`] in its file, and
+//! `posefuse run`, `keys`, [`build`] and [`expected_weights`] go through it by name.
 
 #![warn(missing_docs)]
 
@@ -17,12 +17,14 @@ pub mod box_crop;
 pub mod hmr2;
 pub mod lifnet;
 pub mod pointnet2;
+pub mod registry;
 pub mod resnet;
 pub mod smpl;
 pub mod vit;
 pub mod voxelposenet;
 
 pub use posefuse_engine::WeightReader;
+pub use registry::{InputShapes, Model, Runs, WeightList, REGISTRY};
 
 /// Errors from configuring or building a model.
 #[derive(Debug, thiserror::Error)]
@@ -51,6 +53,13 @@ pub enum ModelError {
         /// What was given.
         found: String,
     },
+    /// A registered pipeline (several graphs with host steps between them) was asked for as
+    /// one graph.
+    #[error("{name} is a pipeline of several graphs, not one graph: run it through the posefuse facade (posefuse run {name})")]
+    Pipeline {
+        /// The pipeline.
+        name: &'static str,
+    },
     /// No model of that name.
     #[error("unknown model {name:?}; known models: {known}")]
     UnknownModel {
@@ -67,38 +76,15 @@ pub enum ModelError {
     Graph(#[from] GraphError),
 }
 
-/// Names of the models the runner knows.
-pub const MODELS: &[&str] = &[
-    "hmr2",
-    "lifnet",
-    "pointnet2",
-    "resnet18",
-    "smpl",
-    "vit",
-    "voxelposenet-net",
-];
-
 /// Builds the graph of `model` from its JSON config, weights and the shapes of the given
-/// input tensors (the batch size comes from the inputs).
+/// input tensors (the batch size comes from the inputs), through the [`registry`].
 pub fn build(
     model: &str,
     config: &serde_json::Value,
     weights: &Weights,
     inputs: &HashMap<String, Vec<usize>>,
 ) -> Result<Graph, ModelError> {
-    match model {
-        "vit" => vit::build_graph(&vit::Config::from_json(config)?, weights, inputs),
-        "pointnet2" => pointnet2::build_graph(&pointnet2::Config::from_json(config)?, weights, inputs),
-        "hmr2" => hmr2::build_graph(&hmr2::Config::from_json(config)?, weights, inputs),
-        "lifnet" => lifnet::build_graph(&lifnet::Config::from_json(config)?, weights, inputs),
-        "smpl" => smpl::build_graph(&smpl::Config::from_json(config)?, weights, inputs),
-        "resnet18" => resnet::build_graph(&resnet::Config::from_json(config)?, weights, inputs),
-        "voxelposenet-net" => voxelposenet::build_net_graph(&voxelposenet::Config::from_json(config)?, weights, inputs),
-        _ => Err(ModelError::UnknownModel {
-            name: model.to_string(),
-            known: MODELS.join(", "),
-        }),
-    }
+    registry::find(model)?.build(config, weights, inputs)
 }
 
 /// Every parameter `model` reads for this config, with its shape, in load order (the model
@@ -110,28 +96,7 @@ pub fn expected_weights(
     inputs: &HashMap<String, Vec<usize>>,
     model_file: Option<&Weights>,
 ) -> Result<Vec<(String, Vec<usize>)>, ModelError> {
-    let empty = Weights::from_f32(Vec::new())?;
-    match model {
-        "vit" => vit::expected_weights(&vit::Config::from_json(config)?, &empty, inputs),
-        "pointnet2" => pointnet2::expected_weights(&pointnet2::Config::from_json(config)?, &empty, inputs),
-        "hmr2" => hmr2::expected_weights(&hmr2::Config::from_json(config)?),
-        "lifnet" => lifnet::expected_weights(&lifnet::Config::from_json(config)?),
-        "resnet18" => resnet::expected_weights(&resnet::Config::from_json(config)?),
-        "voxelposenet-net" => voxelposenet::expected_weights(&voxelposenet::Config::from_json(config)?),
-        "smpl" => match model_file {
-            Some(w) => smpl::expected_weights(w, &smpl::Config::from_json(config)?),
-            None => Err(ModelError::Config {
-                model: "smpl",
-                what: "weights".into(),
-                expected: "the converted SMPL model file (its sizes define the parameter set)".into(),
-                found: "none".into(),
-            }),
-        },
-        _ => Err(ModelError::UnknownModel {
-            name: model.to_string(),
-            known: MODELS.join(", "),
-        }),
-    }
+    registry::find(model)?.weights(config, inputs, model_file)
 }
 
 /// The largest count or width a config may give: centroids, neighbours, keypoints, channels,

@@ -417,3 +417,19 @@ pub fn build_graph(cfg: &Config, weights: &Weights, inputs: &HashMap<String, Vec
     hmr2::add_head_outputs(&mut g, &out, cfg.hmr2.head.joints)?;
     Ok(g)
 }
+
+/// The `lifnet` runner: the model built by this file.
+impl crate::Model for LifNet {
+    const NAME: &'static str = "lifnet";
+    const SUMMARY: &'static str = "LIF-Net: crop + LiDAR points → SMPL parameters, fused by cross-attention";
+    type Config = Config;
+    fn config(json: &serde_json::Value) -> Result<Config, ModelError> {
+        Config::from_json(json)
+    }
+    fn build(cfg: &Config, weights: &Weights, inputs: &crate::InputShapes) -> Result<Graph, ModelError> {
+        build_graph(cfg, weights, inputs)
+    }
+    fn weights(cfg: &Config, _: &crate::InputShapes, _: Option<&Weights>) -> Result<crate::WeightList, ModelError> {
+        expected_weights(cfg)
+    }
+}

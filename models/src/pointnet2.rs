@@ -943,6 +943,26 @@ pub fn build_graph(cfg: &Config, weights: &Weights, inputs: &HashMap<String, Vec
     Ok(g)
 }
 
+/// The `pointnet2` runner: the model built by this file.
+impl crate::Model for PointNet2 {
+    const NAME: &'static str = "pointnet2";
+    const SUMMARY: &'static str = "PointNet++ encoder (single- or multi-scale): points → global and per-level features";
+    type Config = Config;
+    fn config(json: &serde_json::Value) -> Result<Config, ModelError> {
+        Config::from_json(json)
+    }
+    fn build(cfg: &Config, weights: &Weights, inputs: &crate::InputShapes) -> Result<Graph, ModelError> {
+        build_graph(cfg, weights, inputs)
+    }
+    fn weights(
+        cfg: &Config,
+        inputs: &crate::InputShapes,
+        _: Option<&Weights>,
+    ) -> Result<crate::WeightList, ModelError> {
+        expected_weights(cfg, &Weights::from_f32(Vec::new())?, inputs)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -256,3 +256,21 @@ pub fn build_graph(cfg: &Config, weights: &Weights, inputs: &HashMap<String, Vec
     g.output("logits", out.logits)?;
     Ok(g)
 }
+
+/// The `resnet18` runner.
+pub struct Resnet18;
+
+impl crate::Model for Resnet18 {
+    const NAME: &'static str = "resnet18";
+    const SUMMARY: &'static str = "torchvision ResNet-18/34: image → features and logits";
+    type Config = Config;
+    fn config(json: &serde_json::Value) -> Result<Config, ModelError> {
+        Config::from_json(json)
+    }
+    fn build(cfg: &Config, weights: &Weights, inputs: &crate::InputShapes) -> Result<Graph, ModelError> {
+        build_graph(cfg, weights, inputs)
+    }
+    fn weights(cfg: &Config, _: &crate::InputShapes, _: Option<&Weights>) -> Result<crate::WeightList, ModelError> {
+        expected_weights(cfg)
+    }
+}

@@ -617,6 +617,34 @@ pub fn synthetic_model(
     Ok(Weights::from_f32_i32(floats, ints)?)
 }
 
+/// The `smpl` runner: the model built by this file.
+impl crate::Model for Smpl {
+    const NAME: &'static str = "smpl";
+    const SUMMARY: &'static str = "SMPL body (smplx.lbs): shape and pose → vertices, joints, COCO-17 keypoints";
+    type Config = Config;
+    fn config(json: &serde_json::Value) -> Result<Config, ModelError> {
+        Config::from_json(json)
+    }
+    fn build(cfg: &Config, weights: &Weights, inputs: &crate::InputShapes) -> Result<Graph, ModelError> {
+        build_graph(cfg, weights, inputs)
+    }
+    fn weights(
+        cfg: &Config,
+        _: &crate::InputShapes,
+        model_file: Option<&Weights>,
+    ) -> Result<crate::WeightList, ModelError> {
+        match model_file {
+            Some(w) => expected_weights(w, cfg),
+            None => Err(ModelError::Config {
+                model: "smpl",
+                what: "weights".into(),
+                expected: "the converted SMPL model file (its sizes define the parameter set)".into(),
+                found: "none".into(),
+            }),
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -394,6 +394,28 @@ pub fn build_graph(cfg: &Config, weights: &Weights, inputs: &HashMap<String, Vec
     Ok(g)
 }
 
+/// The `vit` runner: timm's `VisionTransformer.forward_features` (or HMR2's ViTPose backbone).
+pub struct Vit;
+
+impl crate::Model for Vit {
+    const NAME: &'static str = "vit";
+    const SUMMARY: &'static str = "ViT encoder (timm VisionTransformer, ViTPose): image → tokens";
+    type Config = Config;
+    fn config(json: &serde_json::Value) -> Result<Config, ModelError> {
+        Config::from_json(json)
+    }
+    fn build(cfg: &Config, weights: &Weights, inputs: &crate::InputShapes) -> Result<Graph, ModelError> {
+        build_graph(cfg, weights, inputs)
+    }
+    fn weights(
+        cfg: &Config,
+        inputs: &crate::InputShapes,
+        _: Option<&Weights>,
+    ) -> Result<crate::WeightList, ModelError> {
+        expected_weights(cfg, &Weights::from_f32(Vec::new())?, inputs)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -570,3 +570,40 @@ pub fn keypoints_graph(
     }
     Ok(g)
 }
+
+/// The `voxelposenet-net` runner: the network alone, on voxel volumes.
+pub struct VoxelPoseNetNet;
+
+impl crate::Model for VoxelPoseNetNet {
+    const NAME: &'static str = "voxelposenet-net";
+    const SUMMARY: &'static str = "VoxelPoseNet-SE network: occupancy + keypoint volumes → 3-D score maps";
+    type Config = Config;
+    fn config(json: &serde_json::Value) -> Result<Config, ModelError> {
+        Config::from_json(json)
+    }
+    fn build(cfg: &Config, weights: &Weights, inputs: &crate::InputShapes) -> Result<Graph, ModelError> {
+        build_net_graph(cfg, weights, inputs)
+    }
+    fn weights(cfg: &Config, _: &crate::InputShapes, _: Option<&Weights>) -> Result<crate::WeightList, ModelError> {
+        expected_weights(cfg)
+    }
+}
+
+/// The `voxelposenet` pipeline: depth + 2-D keypoints → 3-D keypoints ([`roots_graph`], the
+/// host's pass planning, [`keypoints_graph`]; run by `posefuse::rgbd`).
+pub struct VoxelPoseNet;
+
+impl crate::Model for VoxelPoseNet {
+    const NAME: &'static str = "voxelposenet";
+    const SUMMARY: &'static str = "VoxelPoseNet-SE RGB-D pipeline: depth + 2-D keypoints → 3-D keypoints";
+    type Config = Config;
+    fn config(json: &serde_json::Value) -> Result<Config, ModelError> {
+        Config::from_json(json)
+    }
+    fn build(cfg: &Config, weights: &Weights, inputs: &crate::InputShapes) -> Result<Graph, ModelError> {
+        build_net_graph(cfg, weights, inputs)
+    }
+    fn weights(cfg: &Config, _: &crate::InputShapes, _: Option<&Weights>) -> Result<crate::WeightList, ModelError> {
+        expected_weights(cfg)
+    }
+}

@@ -1,0 +1,167 @@
+//! The one list of models the runner knows. A model implements [`Model`] in its own file
+//! (name, one-line summary, config, graph, parameter list) and takes one line in
+//! [`REGISTRY`]; the CLI's `run`, `keys` and `--help`, [`build`](crate::build) and
+//! [`expected_weights`](crate::expected_weights) all go through it.
+
+use std::collections::HashMap;
+
+use posefuse_engine::{Graph, Weights};
+
+use crate::{hmr2, lifnet, pointnet2, resnet, smpl, vit, voxelposenet, ModelError};
+
+/// The shapes of a model's input tensors, by name (the batch size comes from them).
+pub type InputShapes = HashMap<String, Vec<usize>>;
+
+/// A model's parameters as (checkpoint key, shape), in load order.
+pub type WeightList = Vec<(String, Vec<usize>)>;
+
+/// A model the runner can build.
+pub trait Model {
+    /// The runner name (`posefuse run NAME`).
+    const NAME: &'static str;
+    /// One line for `--help` and the README's runner table.
+    const SUMMARY: &'static str;
+    /// The parsed and validated config.
+    type Config;
+    /// Parses and validates the runner's JSON config.
+    fn config(json: &serde_json::Value) -> Result<Self::Config, ModelError>;
+    /// Builds the graph for these weights and input shapes.
+    fn build(cfg: &Self::Config, weights: &Weights, inputs: &InputShapes) -> Result<Graph, ModelError>;
+    /// Every parameter the model reads, with its shape, in load order; `model_file` is the
+    /// file whose sizes define the parameter set, for models that have one (SMPL).
+    fn weights(
+        cfg: &Self::Config,
+        inputs: &InputShapes,
+        model_file: Option<&Weights>,
+    ) -> Result<WeightList, ModelError>;
+}
+
+/// How the runner executes a registered model.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Runs {
+    /// One graph: config + weights + input tensors → output tensors.
+    Graph,
+    /// Several graphs with host steps between them, driven by the `posefuse` facade
+    /// (`voxelposenet`: `posefuse::rgbd`); the parameters are those of the network.
+    Pipeline,
+}
+
+/// A registry entry: a [`Model`] behind name-based calls.
+pub struct Registered {
+    /// The runner name.
+    pub name: &'static str,
+    /// One line of description.
+    pub summary: &'static str,
+    /// Graph or pipeline.
+    pub runs: Runs,
+    build: fn(&serde_json::Value, &Weights, &InputShapes) -> Result<Graph, ModelError>,
+    weights: fn(&serde_json::Value, &InputShapes, Option<&Weights>) -> Result<WeightList, ModelError>,
+}
+
+fn build_json<M: Model>(
+    json: &serde_json::Value,
+    weights: &Weights,
+    inputs: &InputShapes,
+) -> Result<Graph, ModelError> {
+    M::build(&M::config(json)?, weights, inputs)
+}
+
+fn weights_json<M: Model>(
+    json: &serde_json::Value,
+    inputs: &InputShapes,
+    model_file: Option<&Weights>,
+) -> Result<WeightList, ModelError> {
+    M::weights(&M::config(json)?, inputs, model_file)
+}
+
+const fn entry<M: Model>(runs: Runs) -> Registered {
+    Registered {
+        name: M::NAME,
+        summary: M::SUMMARY,
+        runs,
+        build: build_json::<M>,
+        weights: weights_json::<M>,
+    }
+}
+
+/// Every model, by name.
+pub static REGISTRY: &[Registered] = &[
+    entry::<hmr2::Hmr2>(Runs::Graph),
+    entry::<lifnet::LifNet>(Runs::Graph),
+    entry::<pointnet2::PointNet2>(Runs::Graph),
+    entry::<resnet::Resnet18>(Runs::Graph),
+    entry::<smpl::Smpl>(Runs::Graph),
+    entry::<vit::Vit>(Runs::Graph),
+    entry::<voxelposenet::VoxelPoseNetNet>(Runs::Graph),
+    entry::<voxelposenet::VoxelPoseNet>(Runs::Pipeline),
+];
+
+impl Registered {
+    /// Builds this model's graph from its JSON config (a pipeline has no single graph:
+    /// [`ModelError::Pipeline`]).
+    pub fn build(
+        &self,
+        json: &serde_json::Value,
+        weights: &Weights,
+        inputs: &InputShapes,
+    ) -> Result<Graph, ModelError> {
+        if self.runs == Runs::Pipeline {
+            return Err(ModelError::Pipeline { name: self.name });
+        }
+        (self.build)(json, weights, inputs)
+    }
+
+    /// Every parameter this model reads for the JSON config (see [`Model::weights`]).
+    pub fn weights(
+        &self,
+        json: &serde_json::Value,
+        inputs: &InputShapes,
+        model_file: Option<&Weights>,
+    ) -> Result<WeightList, ModelError> {
+        (self.weights)(json, inputs, model_file)
+    }
+}
+
+/// The registered model called `name`.
+pub fn find(name: &str) -> Result<&'static Registered, ModelError> {
+    REGISTRY
+        .iter()
+        .find(|m| m.name == name)
+        .ok_or_else(|| ModelError::UnknownModel {
+            name: name.to_string(),
+            known: names().collect::<Vec<_>>().join(", "),
+        })
+}
+
+/// The registered names, in registry order.
+pub fn names() -> impl Iterator<Item = &'static str> {
+    REGISTRY.iter().map(|m| m.name)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_are_unique_and_unknown_names_list_them() {
+        let mut all: Vec<&str> = names().collect();
+        let n = all.len();
+        all.sort();
+        all.dedup();
+        assert_eq!(all.len(), n, "a name registered twice");
+        match find("nope") {
+            Err(ModelError::UnknownModel { name, known }) => {
+                assert_eq!(name, "nope");
+                assert!(known.contains("vit") && known.contains("voxelposenet"), "{known}");
+            }
+            other => panic!("{:?}", other.map(|m| m.name)),
+        }
+        let vpn = find("voxelposenet").unwrap();
+        assert_eq!(vpn.runs, Runs::Pipeline);
+        let empty = Weights::from_f32(Vec::new()).unwrap();
+        assert!(matches!(
+            vpn.build(&serde_json::json!({}), &empty, &InputShapes::new()),
+            Err(ModelError::Pipeline { name: "voxelposenet" })
+        ));
+    }
+}

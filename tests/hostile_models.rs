@@ -882,15 +882,24 @@ fn one_lifnet_checkpoint_runs_in_every_modality() {
     let err = models::build("lifnet", &config, &without("fusion.attn."), &shapes)
         .err()
         .unwrap();
-    assert!(err.to_string().contains("fusion.attn. absent"), "{err}");
+    assert!(
+        matches!(&err, ModelError::MissingGroups { missing, .. } if missing == &["fusion.attn."]),
+        "{err}"
+    );
     let err = models::build("lifnet", &lidar_cfg, &without("lidar_encoder."), &shapes)
         .err()
         .unwrap();
-    assert!(err.to_string().contains("lidar_encoder. absent"), "{err}");
+    assert!(
+        matches!(&err, ModelError::MissingGroups { missing, .. } if missing == &["lidar_encoder."]),
+        "{err}"
+    );
     let mut sa2 = lidar_cfg.clone();
     sa2["fusion"]["lidar_tokens"] = "sa2".into();
     let err = models::build("lifnet", &sa2, &without("fusion.lidar_token_proj."), &shapes)
         .err()
         .unwrap();
-    assert!(err.to_string().contains("fusion.lidar_token_proj. absent"), "{err}");
+    assert!(
+        matches!(&err, ModelError::MissingGroups { missing, .. } if missing == &["fusion.lidar_token_proj."]),
+        "{err}"
+    );
 }

@@ -109,11 +109,11 @@ fn missing_groups_and_empty_clouds_are_clear_errors() {
         .collect();
     let hmr2_only = Weights::from_f32(hmr2_only).unwrap();
     let err = models::build("lifnet", &config, &hmr2_only, &shapes).expect_err("groups are missing");
-    let text = err.to_string();
     assert!(
-        text.contains("backbone. smpl_head. present")
-            && text.contains("lidar_encoder. fusion.lidar_proj. fusion.attn. absent"),
-        "{text}"
+        matches!(&err, ModelError::MissingGroups { missing, present, .. }
+            if missing == &["lidar_encoder.", "fusion.lidar_proj.", "fusion.attn."]
+                && present == &["backbone.", "smpl_head."]),
+        "{err}"
     );
     // ... but the image-only modality runs HMR2 from exactly those weights.
     let mut image_cfg = config.clone();

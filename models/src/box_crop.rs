@@ -55,12 +55,12 @@ impl BoxCrop {
         let [x0, y0, x1, y1] = bbox;
         // Beyond 2^24 f32 pixel coordinates (the patch transform's) are no longer exact.
         if bbox.iter().any(|v| !v.is_finite() || v.abs() > MAX_COORDINATE) || x1 <= x0 || y1 <= y0 {
-            return Err(ModelError::Input {
-                model: "hmr2 crop",
-                name: "bbox".into(),
-                expected: format!("x0,y0,x1,y1 with x1 > x0, y1 > y0, all within ±{MAX_COORDINATE}"),
-                found: format!("{bbox:?}"),
-            });
+            return Err(ModelError::input(
+                "hmr2 crop",
+                "bbox",
+                format!("x0,y0,x1,y1 with x1 > x0, y1 > y0, all within ±{MAX_COORDINATE}"),
+                format!("{bbox:?}"),
+            ));
         }
         let center = [(x0 + x1) / 2.0, (y0 + y1) / 2.0];
         let (w, h) = (x1 - x0, y1 - y0);
@@ -84,11 +84,13 @@ impl BoxCrop {
                     .chain(m)
                     .all(|v| v.is_finite() && (*v as f32).is_finite())
             })
-            .ok_or_else(|| ModelError::Input {
-                model: "hmr2 crop",
-                name: "bbox".into(),
-                expected: "a box whose crop transform (256 / side) is finite and invertible".into(),
-                found: format!("{bbox:?} (crop side {size:e} pixels)"),
+            .ok_or_else(|| {
+                ModelError::input(
+                    "hmr2 crop",
+                    "bbox",
+                    "a box whose crop transform (256 / side) is finite and invertible",
+                    format!("{bbox:?} (crop side {size:e} pixels)"),
+                )
             })?;
         let downsampling = size / p / 2.0;
         let blur_sigma = if downsampling > 1.1 {
@@ -161,12 +163,12 @@ pub fn frame_focal_length(frame_size: [usize; 2]) -> f64 {
 /// `frame (H, W, 3)` → `image (1, 3, 256, 192)`.
 pub fn crop_graph(height: usize, width: usize, blur_radius: usize) -> Result<Graph, ModelError> {
     if height == 0 || width == 0 {
-        return Err(ModelError::Input {
-            model: "hmr2 crop",
-            name: "frame".into(),
-            expected: "(H ≥ 1, W ≥ 1, 3)".into(),
-            found: format!("({height}, {width}, 3)"),
-        });
+        return Err(ModelError::input(
+            "hmr2 crop",
+            "frame",
+            "(H ≥ 1, W ≥ 1, 3)",
+            format!("({height}, {width}, 3)"),
+        ));
     }
     let mut g = Graph::new();
     let frame = g.input("frame", &[height, width, 3])?;

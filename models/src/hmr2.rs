@@ -138,12 +138,12 @@ impl HeadConfig {
             ("head.crop_size", self.crop_size),
         ] {
             if !(v.is_normal() && v > 0.0) {
-                return Err(ModelError::Config {
-                    model: m,
-                    what: what.into(),
-                    expected: "a normal positive number of pixels".into(),
-                    found: v.to_string(),
-                });
+                return Err(ModelError::config(
+                    m,
+                    what,
+                    "a normal positive number of pixels",
+                    v.to_string(),
+                ));
             }
         }
         Ok(())
@@ -408,12 +408,12 @@ fn smpl_outputs_in_scope(
 ) -> Result<(), ModelError> {
     let model = crate::smpl::Smpl::new(r, g, weights, cfg)?;
     if model.size().joints != head.joints {
-        return Err(ModelError::Config {
-            model: "hmr2",
-            what: "SMPL model joints".into(),
-            expected: format!("the head's {}", head.joints),
-            found: model.size().joints.to_string(),
-        });
+        return Err(ModelError::config(
+            "hmr2",
+            "SMPL model joints",
+            format!("the head's {}", head.joints),
+            model.size().joints.to_string(),
+        ));
     }
     let body = model.forward(g, out.betas, out.rotations, cfg.pose_format, None)?;
     let b = g.shape(out.cam_t)[0] as isize;
@@ -465,12 +465,7 @@ impl Config {
     /// `{"vit": "huge" | {vit config}, "head": {head config}}`: a size name gives HMR2's
     /// ViTPose preset; the head defaults to HMR2's with `context_dim` = the backbone width.
     pub fn from_json(v: &serde_json::Value) -> Result<Self, ModelError> {
-        let err = |what: &str, expected: &str, found: String| ModelError::Config {
-            model: "hmr2",
-            what: what.into(),
-            expected: expected.into(),
-            found,
-        };
+        let err = |what: &str, expected: &str, found: String| ModelError::config("hmr2", what, expected, found);
         let raw: ConfigJson =
             serde_json::from_value(v.clone()).map_err(|e| err("JSON", "{\"vit\": .., \"head\": ..}", e.to_string()))?;
         let vit = match &raw.vit {
@@ -555,12 +550,7 @@ pub(crate) fn image_shape(
     let expected = format!("(B, 3, {h}, {w})");
     let shape = input_shape(model, inputs, "image", &expected)?;
     if shape.len() != 4 || shape[0] == 0 || shape[1..] != [3, h, w] {
-        return Err(ModelError::Input {
-            model,
-            name: "image".into(),
-            expected,
-            found: format!("{shape:?}"),
-        });
+        return Err(ModelError::input(model, "image", expected, format!("{shape:?}")));
     }
     Ok(shape.to_vec())
 }

@@ -60,6 +60,30 @@ pub enum ModelError {
         /// The pipeline.
         name: &'static str,
     },
+    /// The model file (SMPL's converted file, whose sizes define the model) is inconsistent.
+    #[error("model file of {model}: {what}: expected {expected}, found {found}")]
+    ModelFile {
+        /// The model.
+        model: &'static str,
+        /// The tensor or rule.
+        what: String,
+        /// What is accepted.
+        expected: String,
+        /// What the file holds.
+        found: String,
+    },
+    /// Weight groups the configured modality reads are absent from the weights.
+    #[error("weights of {model} for {needed_by}: missing weight groups {}; present: {}", .missing.join(" "), if .present.is_empty() { "none".to_string() } else { .present.join(" ") })]
+    MissingGroups {
+        /// The model.
+        model: &'static str,
+        /// What needs them (the modality).
+        needed_by: String,
+        /// Key prefixes of the absent groups.
+        missing: Vec<String>,
+        /// Key prefixes of the groups present.
+        present: Vec<String>,
+    },
     /// No model of that name.
     #[error("unknown model {name:?}; known models: {known}")]
     UnknownModel {
@@ -74,6 +98,53 @@ pub enum ModelError {
     /// Graph construction failed (a shape error names the node).
     #[error(transparent)]
     Graph(#[from] GraphError),
+}
+
+impl ModelError {
+    /// A config key or rule broken: what, what is accepted, what was given.
+    pub fn config(
+        model: &'static str,
+        what: impl Into<String>,
+        expected: impl Into<String>,
+        found: impl Into<String>,
+    ) -> Self {
+        ModelError::Config {
+            model,
+            what: what.into(),
+            expected: expected.into(),
+            found: found.into(),
+        }
+    }
+
+    /// An input tensor missing or of the wrong shape or value.
+    pub fn input(
+        model: &'static str,
+        name: impl Into<String>,
+        expected: impl Into<String>,
+        found: impl Into<String>,
+    ) -> Self {
+        ModelError::Input {
+            model,
+            name: name.into(),
+            expected: expected.into(),
+            found: found.into(),
+        }
+    }
+
+    /// A model file inconsistent with itself or the config.
+    pub fn model_file(
+        model: &'static str,
+        what: impl Into<String>,
+        expected: impl Into<String>,
+        found: impl Into<String>,
+    ) -> Self {
+        ModelError::ModelFile {
+            model,
+            what: what.into(),
+            expected: expected.into(),
+            found: found.into(),
+        }
+    }
 }
 
 /// Builds the graph of `model` from its JSON config, weights and the shapes of the given
@@ -123,12 +194,12 @@ pub(crate) fn check_size(
     if (min..=max).contains(&value) {
         return Ok(value);
     }
-    Err(ModelError::Config {
+    Err(ModelError::config(
         model,
-        what: what.into(),
-        expected: format!("{min} to {max}"),
-        found: value.to_string(),
-    })
+        what,
+        format!("{min} to {max}"),
+        value.to_string(),
+    ))
 }
 
 /// The product of sizes derived from a config, overflow-checked and at most `max`, else
@@ -164,12 +235,10 @@ pub(crate) fn input_shape<'a>(
     name: &str,
     expected: &str,
 ) -> Result<&'a [usize], ModelError> {
-    inputs.get(name).map(Vec::as_slice).ok_or_else(|| ModelError::Input {
-        model,
-        name: name.into(),
-        expected: expected.into(),
-        found: "no such tensor in the input file".into(),
-    })
+    inputs
+        .get(name)
+        .map(Vec::as_slice)
+        .ok_or_else(|| ModelError::input(model, name, expected, "no such tensor in the input file"))
 }
 
 /// Rejects NaN and infinite values in an input tensor (sampling, ball queries and skinning
@@ -177,11 +246,11 @@ pub(crate) fn input_shape<'a>(
 pub fn check_finite(model: &'static str, name: &str, data: &[f32]) -> Result<(), ModelError> {
     match data.iter().position(|x| !x.is_finite()) {
         None => Ok(()),
-        Some(i) => Err(ModelError::Input {
+        Some(i) => Err(ModelError::input(
             model,
-            name: name.into(),
-            expected: "finite values".into(),
-            found: format!("{} at element {i}", data[i]),
-        }),
+            name,
+            "finite values",
+            format!("{} at element {i}", data[i]),
+        )),
     }
 }

@@ -94,11 +94,13 @@ impl Config {
     /// "heads"}}`; `vit` and `head` as for `hmr2`, `pointnet2` defaults to LIF-Net's SSG
     /// encoder.
     pub fn from_json(v: &serde_json::Value) -> Result<Self, ModelError> {
-        let raw: ConfigJson = serde_json::from_value(v.clone()).map_err(|e| ModelError::Config {
-            model: "lifnet",
-            what: "JSON".into(),
-            expected: "{\"vit\", \"head\", \"pointnet2\", \"fusion\"}".into(),
-            found: e.to_string(),
+        let raw: ConfigJson = serde_json::from_value(v.clone()).map_err(|e| {
+            ModelError::config(
+                "lifnet",
+                "JSON",
+                "{\"vit\", \"head\", \"pointnet2\", \"fusion\"}",
+                e.to_string(),
+            )
         })?;
         let mut h = serde_json::json!({ "vit": raw.vit });
         if let Some(head) = raw.head {
@@ -115,20 +117,20 @@ impl Config {
             heads: d_heads(),
         });
         if fusion.heads == 0 || !hmr2.vit.embed_dim.is_multiple_of(fusion.heads) {
-            return Err(ModelError::Config {
-                model: "lifnet",
-                what: "fusion.heads".into(),
-                expected: format!("a divisor of the image width {}", hmr2.vit.embed_dim),
-                found: fusion.heads.to_string(),
-            });
+            return Err(ModelError::config(
+                "lifnet",
+                "fusion.heads",
+                format!("a divisor of the image width {}", hmr2.vit.embed_dim),
+                fusion.heads.to_string(),
+            ));
         }
         if fusion.lidar_tokens == LidarTokens::Sa2 && pointnet2.sa.len() < 2 {
-            return Err(ModelError::Config {
-                model: "lifnet",
-                what: "fusion.lidar_tokens".into(),
-                expected: "\"global\" with a PointNet++ of fewer than two levels".into(),
-                found: "\"sa2\"".into(),
-            });
+            return Err(ModelError::config(
+                "lifnet",
+                "fusion.lidar_tokens",
+                "\"global\" with a PointNet++ of fewer than two levels",
+                "\"sa2\"",
+            ));
         }
         Ok(Config {
             hmr2,
@@ -224,11 +226,13 @@ impl LifNet {
                         .sa
                         .get(1)
                         .map(pointnet2::Level::out_channels)
-                        .ok_or_else(|| ModelError::Config {
-                            model: "lifnet",
-                            what: "fusion.lidar_tokens".into(),
-                            expected: "\"global\" with a PointNet++ of fewer than two levels".into(),
-                            found: "\"sa2\"".into(),
+                        .ok_or_else(|| {
+                            ModelError::config(
+                                "lifnet",
+                                "fusion.lidar_tokens",
+                                "\"global\" with a PointNet++ of fewer than two levels",
+                                "\"sa2\"",
+                            )
                         })?;
                     Linear::load(r, g, "fusion.lidar_token_proj", c, d, true)?
                 }
@@ -279,12 +283,12 @@ impl LifNet {
                 Some(f?)
             }
             (Some(_), None) => {
-                return Err(ModelError::Input {
-                    model: "lifnet",
-                    name: "image".into(),
-                    expected: "(B, 3, 256, 192) for modality fusion or image".into(),
-                    found: "no such input".into(),
-                })
+                return Err(ModelError::input(
+                    "lifnet",
+                    "image",
+                    "(B, 3, 256, 192) for modality fusion or image",
+                    "no such input",
+                ))
             }
             (None, _) => None,
         };
@@ -304,11 +308,13 @@ impl LifNet {
                     }
                     LidarTokens::Sa2 => {
                         // LifNet::new already refused "sa2" with fewer than two levels.
-                        let sa2 = levels.get(1).ok_or_else(|| ModelError::Config {
-                            model: "lifnet",
-                            what: "fusion.lidar_tokens".into(),
-                            expected: "a PointNet++ of at least two levels for \"sa2\"".into(),
-                            found: format!("{} levels", levels.len()),
+                        let sa2 = levels.get(1).ok_or_else(|| {
+                            ModelError::config(
+                                "lifnet",
+                                "fusion.lidar_tokens",
+                                "a PointNet++ of at least two levels for \"sa2\"",
+                                format!("{} levels", levels.len()),
+                            )
                         })?;
                         fusion.lidar_proj.forward(g, sa2.features)?
                     }
@@ -324,12 +330,12 @@ impl LifNet {
                 out
             }
             (Some(_), None) => {
-                return Err(ModelError::Input {
-                    model: "lifnet",
-                    name: "points".into(),
-                    expected: "(B, N, 3) for modality fusion or lidar".into(),
-                    found: "no such input".into(),
-                })
+                return Err(ModelError::input(
+                    "lifnet",
+                    "points",
+                    "(B, N, 3) for modality fusion or lidar",
+                    "no such input",
+                ))
             }
         };
         self.head.forward(g, context)
@@ -376,12 +382,12 @@ pub fn build_graph(cfg: &Config, weights: &Weights, inputs: &HashMap<String, Vec
         let b = batch.map_or("B".to_string(), |b| b.to_string());
         let p = input_shape("lifnet", inputs, "points", &format!("({b}, N, 3)"))?.to_vec();
         if p.len() != 3 || batch.is_some_and(|b| p[0] != b) || p[0] == 0 || p[2] != 3 || p[1] == 0 {
-            return Err(ModelError::Input {
-                model: "lifnet",
-                name: "points".into(),
-                expected: format!("({b}, N ≥ 1, 3): an empty cloud cannot be fused"),
-                found: format!("{p:?}"),
-            });
+            return Err(ModelError::input(
+                "lifnet",
+                "points",
+                format!("({b}, N ≥ 1, 3): an empty cloud cannot be fused"),
+                format!("{p:?}"),
+            ));
         }
         Some(p)
     } else {
@@ -391,19 +397,11 @@ pub fn build_graph(cfg: &Config, weights: &Weights, inputs: &HashMap<String, Vec
     let present = weight_groups(weights);
     let absent: Vec<&str> = needed.iter().copied().filter(|p| !present.contains(p)).collect();
     if !absent.is_empty() {
-        return Err(ModelError::Config {
+        return Err(ModelError::MissingGroups {
             model: "lifnet",
-            what: "weight groups".into(),
-            expected: format!("{} for modality {:?}", needed.join(" "), cfg.fusion.modality),
-            found: format!(
-                "{} present, {} absent",
-                if present.is_empty() {
-                    "none".to_string()
-                } else {
-                    present.join(" ")
-                },
-                absent.join(" ")
-            ),
+            needed_by: format!("modality {:?}", cfg.fusion.modality),
+            missing: absent.iter().map(|g| g.to_string()).collect(),
+            present: present.iter().map(|g| g.to_string()).collect(),
         });
     }
     let mut g = Graph::new();

@@ -114,12 +114,7 @@ struct ConfigJson {
 }
 
 fn config_error(what: impl Into<String>, expected: impl Into<String>, found: impl Into<String>) -> ModelError {
-    ModelError::Config {
-        model: "pointnet2",
-        what: what.into(),
-        expected: expected.into(),
-        found: found.into(),
-    }
+    ModelError::config("pointnet2", what, expected, found)
 }
 
 fn check_mlp(level: usize, mlp: &[usize]) -> Result<(), ModelError> {
@@ -877,23 +872,18 @@ fn input_shapes(
 ) -> Result<(Vec<usize>, Option<Vec<usize>>), ModelError> {
     let p = input_shape("pointnet2", inputs, "points", "(B, N, 3)")?.to_vec();
     if p.len() != 3 || p[2] != 3 || p[0] == 0 || p[1] == 0 {
-        return Err(ModelError::Input {
-            model: "pointnet2",
-            name: "points".into(),
-            expected: "(B, N, 3) with B, N ≥ 1".into(),
-            found: format!("{p:?}"),
-        });
+        return Err(ModelError::input(
+            "pointnet2",
+            "points",
+            "(B, N, 3) with B, N ≥ 1",
+            format!("{p:?}"),
+        ));
     }
     let f = if cfg.in_channels > 0 {
         let expected = format!("({}, {}, {})", p[0], p[1], cfg.in_channels);
         let f = input_shape("pointnet2", inputs, "features", &expected)?.to_vec();
         if f != [p[0], p[1], cfg.in_channels] {
-            return Err(ModelError::Input {
-                model: "pointnet2",
-                name: "features".into(),
-                expected,
-                found: format!("{f:?}"),
-            });
+            return Err(ModelError::input("pointnet2", "features", expected, format!("{f:?}")));
         }
         Some(f)
     } else {

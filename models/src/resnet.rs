@@ -46,12 +46,8 @@ pub struct Config {
 impl Config {
     /// From the runner's JSON (every key optional).
     pub fn from_json(v: &serde_json::Value) -> Result<Self, ModelError> {
-        let cfg: Config = serde_json::from_value(v.clone()).map_err(|e| ModelError::Config {
-            model: "resnet18",
-            what: "JSON".into(),
-            expected: "num_classes, layers, width, bn_eps".into(),
-            found: e.to_string(),
-        })?;
+        let cfg: Config = serde_json::from_value(v.clone())
+            .map_err(|e| ModelError::config("resnet18", "JSON", "num_classes, layers, width, bn_eps", e.to_string()))?;
         cfg.validate()?;
         Ok(cfg)
     }
@@ -239,12 +235,12 @@ pub(crate) fn expected_weights(cfg: &Config) -> Result<Vec<(String, Vec<usize>)>
 pub fn build_graph(cfg: &Config, weights: &Weights, inputs: &HashMap<String, Vec<usize>>) -> Result<Graph, ModelError> {
     let shape = input_shape("resnet18", inputs, "image", "(B, 3, H, W)")?.to_vec();
     if shape.len() != 4 || shape[0] == 0 || shape[1] != 3 || shape[2] < 32 || shape[3] < 32 {
-        return Err(ModelError::Input {
-            model: "resnet18",
-            name: "image".into(),
-            expected: "(B ≥ 1, 3, H ≥ 32, W ≥ 32)".into(),
-            found: format!("{shape:?}"),
-        });
+        return Err(ModelError::input(
+            "resnet18",
+            "image",
+            "(B ≥ 1, 3, H ≥ 32, W ≥ 32)",
+            format!("{shape:?}"),
+        ));
     }
     let mut g = Graph::new();
     let image = g.input("image", &shape)?;

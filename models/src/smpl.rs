@@ -103,12 +103,7 @@ struct ConfigJson {
 }
 
 fn config_error(what: &str, expected: &str, found: impl Into<String>) -> ModelError {
-    ModelError::Config {
-        model: "smpl",
-        what: what.into(),
-        expected: expected.into(),
-        found: found.into(),
-    }
+    ModelError::config("smpl", what, expected, found)
 }
 
 impl Config {
@@ -174,7 +169,7 @@ pub struct ModelSize {
 }
 
 fn weights_error(what: &str, expected: impl Into<String>, found: impl Into<String>) -> ModelError {
-    config_error(what, &expected.into(), found)
+    ModelError::model_file("smpl", what, expected, found)
 }
 
 /// Reads and checks the model file's sizes and kinematic tree.
@@ -490,12 +485,7 @@ fn pose_input(
     let s = input_shape("smpl", inputs, name, canonical)?;
     let per = s.iter().skip(1).try_fold(1usize, |a, &d| a.checked_mul(d));
     if s.len() < 2 || s[0] != batch || per != rows.checked_mul(format.width()) {
-        return Err(ModelError::Input {
-            model: "smpl",
-            name: name.into(),
-            expected: canonical.into(),
-            found: format!("{s:?}"),
-        });
+        return Err(ModelError::input("smpl", name, canonical, format!("{s:?}")));
     }
     Ok(())
 }
@@ -529,12 +519,12 @@ pub fn build_graph(cfg: &Config, weights: &Weights, inputs: &HashMap<String, Vec
     let nb = cfg.num_betas;
     let bs = input_shape("smpl", inputs, "betas", &format!("(B, {nb})"))?.to_vec();
     if bs.len() != 2 || bs[1] != nb || bs[0] == 0 {
-        return Err(ModelError::Input {
-            model: "smpl",
-            name: "betas".into(),
-            expected: format!("(B, {nb}) with B ≥ 1"),
-            found: format!("{bs:?}"),
-        });
+        return Err(ModelError::input(
+            "smpl",
+            "betas",
+            format!("(B, {nb}) with B ≥ 1"),
+            format!("{bs:?}"),
+        ));
     }
     let batch = bs[0];
     let (go, bp) = canonical_shapes(cfg.pose_format, batch, size.joints);
@@ -546,12 +536,12 @@ pub fn build_graph(cfg: &Config, weights: &Weights, inputs: &HashMap<String, Vec
     let translation = match inputs.get("transl") {
         Some(t) if t[..] == [batch, 3] => Some(g.input("transl", t)?),
         Some(t) => {
-            return Err(ModelError::Input {
-                model: "smpl",
-                name: "transl".into(),
-                expected: format!("({batch}, 3)"),
-                found: format!("{t:?}"),
-            })
+            return Err(ModelError::input(
+                "smpl",
+                "transl",
+                format!("({batch}, 3)"),
+                format!("{t:?}"),
+            ))
         }
         None => None,
     };
@@ -635,12 +625,12 @@ impl crate::Model for Smpl {
     ) -> Result<crate::WeightList, ModelError> {
         match model_file {
             Some(w) => expected_weights(w, cfg),
-            None => Err(ModelError::Config {
-                model: "smpl",
-                what: "weights".into(),
-                expected: "the converted SMPL model file (its sizes define the parameter set)".into(),
-                found: "none".into(),
-            }),
+            None => Err(ModelError::config(
+                "smpl",
+                "weights",
+                "the converted SMPL model file (its sizes define the parameter set)",
+                "none",
+            )),
         }
     }
 }
@@ -693,7 +683,7 @@ mod tests {
         let mut r = WeightReader::new(&w, "smpl");
         assert!(matches!(
             Smpl::new(&mut r, &mut g, &w, &Config::default()),
-            Err(ModelError::Config { .. })
+            Err(ModelError::ModelFile { model: "smpl", .. })
         ));
     }
 
@@ -701,7 +691,10 @@ mod tests {
     fn rejects_bad_trees() {
         assert!(model_size(&tiny_model(vec![-1, 0, 1])).is_ok());
         for bad in [vec![0, 0, 1], vec![-1, 2, 0], vec![-1, -1, 0]] {
-            assert!(matches!(model_size(&tiny_model(bad)), Err(ModelError::Config { .. })));
+            assert!(matches!(
+                model_size(&tiny_model(bad)),
+                Err(ModelError::ModelFile { model: "smpl", .. })
+            ));
         }
     }
 }

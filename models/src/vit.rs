@@ -75,12 +75,8 @@ pub struct Config {
 impl Config {
     /// Parses the runner's JSON.
     pub fn from_json(v: &serde_json::Value) -> Result<Self, ModelError> {
-        let mut cfg: Self = serde_json::from_value(v.clone()).map_err(|e| ModelError::Config {
-            model: "vit",
-            what: "JSON".into(),
-            expected: "the keys in the README's runner table".into(),
-            found: e.to_string(),
-        })?;
+        let mut cfg: Self = serde_json::from_value(v.clone())
+            .map_err(|e| ModelError::config("vit", "JSON", "the keys in the README's runner table", e.to_string()))?;
         // ViTPose has no class token: the default follows the variant.
         if cfg.variant == Variant::VitPose && v.get("class_token").is_none() {
             cfg.class_token = false;
@@ -140,14 +136,7 @@ impl Config {
     /// hidden width `⌊embed_dim · mlp_ratio⌋` (timm's `int(D · ratio)`) a whole number of
     /// units from 1 to [`MAX_CONFIG_COUNT`].
     pub fn validate(&self) -> Result<(), ModelError> {
-        let err = |what: &str, expected: String, found: String| {
-            Err(ModelError::Config {
-                model: "vit",
-                what: what.into(),
-                expected,
-                found,
-            })
-        };
+        let err = |what: &str, expected: String, found: String| Err(ModelError::config("vit", what, expected, found));
         for (i, &side) in self.img_size.iter().enumerate() {
             check_size("vit", format!("img_size[{i}]"), side, 1, MAX_CONFIG_COUNT)?;
         }
@@ -377,12 +366,12 @@ pub fn build_graph(cfg: &Config, weights: &Weights, inputs: &HashMap<String, Vec
     let [h, w] = cfg.img_size;
     let shape = input_shape("vit", inputs, "image", &format!("(B, 3, {h}, {w})"))?;
     if shape.len() != 4 || shape[1] != 3 || shape[2] != h || shape[3] != w {
-        return Err(ModelError::Input {
-            model: "vit",
-            name: "image".into(),
-            expected: format!("(B, 3, {h}, {w})"),
-            found: format!("{shape:?}"),
-        });
+        return Err(ModelError::input(
+            "vit",
+            "image",
+            format!("(B, 3, {h}, {w})"),
+            format!("{shape:?}"),
+        ));
     }
     let mut g = Graph::new();
     let image = g.input("image", shape)?;

@@ -80,11 +80,13 @@ impl Default for Config {
 impl Config {
     /// From the runner's JSON (every key optional).
     pub fn from_json(v: &serde_json::Value) -> Result<Self, ModelError> {
-        let cfg: Config = serde_json::from_value(v.clone()).map_err(|e| ModelError::Config {
-            model: "voxelposenet",
-            what: "JSON".into(),
-            expected: "num_keypoints, grid_size, voxel_size, root_search_radius, channels, chunk_bytes".into(),
-            found: e.to_string(),
+        let cfg: Config = serde_json::from_value(v.clone()).map_err(|e| {
+            ModelError::config(
+                "voxelposenet",
+                "JSON",
+                "num_keypoints, grid_size, voxel_size, root_search_radius, channels, chunk_bytes",
+                e.to_string(),
+            )
         })?;
         cfg.validate()?;
         Ok(cfg)
@@ -98,12 +100,8 @@ impl Config {
     /// [`MAX_ELEMENTS`](posefuse_engine::MAX_ELEMENTS) elements). All arithmetic is
     /// overflow-checked.
     pub fn validate(&self) -> Result<(), ModelError> {
-        let err = |what: &str, expected: String, found: String| ModelError::Config {
-            model: "voxelposenet",
-            what: what.into(),
-            expected,
-            found,
-        };
+        let err =
+            |what: &str, expected: String, found: String| ModelError::config("voxelposenet", what, expected, found);
         check_size("voxelposenet", "num_keypoints", self.num_keypoints, 1, MAX_CONFIG_COUNT)?;
         for (i, &c) in self.channels.iter().enumerate() {
             check_size("voxelposenet", format!("channels[{i}]"), c, 1, MAX_CONFIG_COUNT)?;
@@ -386,12 +384,12 @@ pub(crate) fn volume_shape(cfg: &Config, inputs: &HashMap<String, Vec<usize>>) -
     let expected = format!("(B, {}, {s}, {s}, {s})", 1 + k);
     let shape = input_shape("voxelposenet-net", inputs, "volume", &expected)?;
     if shape.len() != 5 || shape[0] == 0 || shape[1..] != [1 + k, s, s, s] {
-        return Err(ModelError::Input {
-            model: "voxelposenet-net",
-            name: "volume".into(),
+        return Err(ModelError::input(
+            "voxelposenet-net",
+            "volume",
             expected,
-            found: format!("{shape:?}"),
-        });
+            format!("{shape:?}"),
+        ));
     }
     if shape[0] > cfg.max_batch() {
         return Err(ModelError::Input {
@@ -452,12 +450,12 @@ fn frame_inputs(
     people: usize,
 ) -> Result<[Value; 3], ModelError> {
     if height == 0 || width == 0 {
-        return Err(ModelError::Input {
-            model: "voxelposenet",
-            name: "depth".into(),
-            expected: "(H ≥ 1, W ≥ 1) in metres".into(),
-            found: format!("({height}, {width})"),
-        });
+        return Err(ModelError::input(
+            "voxelposenet",
+            "depth",
+            "(H ≥ 1, W ≥ 1) in metres",
+            format!("({height}, {width})"),
+        ));
     }
     Ok([
         g.input("depth", &[height, width])?,
@@ -471,12 +469,7 @@ fn frame_inputs(
 /// divide by nothing or overflow), the principal point finite.
 pub fn check_intrinsics(intrinsics: &[f32]) -> Result<(), ModelError> {
     let bad = |found: String| {
-        ModelError::Input {
-        model: "voxelposenet",
-        name: "intrinsics".into(),
-        expected: "(4,) = fx, fy, cx, cy: fx and fy normal positive numbers (not zero, subnormal, negative or non-finite), cx and cy finite".into(),
-        found,
-    }
+        ModelError::input("voxelposenet", "intrinsics", "(4,) = fx, fy, cx, cy: fx and fy normal positive numbers (not zero, subnormal, negative or non-finite), cx and cy finite", found)
     };
     let [fx, fy, cx, cy] = <[f32; 4]>::try_from(intrinsics).map_err(|_| bad(format!("{} values", intrinsics.len())))?;
     for (name, f) in [("fx", fx), ("fy", fy)] {

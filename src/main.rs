@@ -1072,12 +1072,11 @@ fn load_image(path: &Path, h: u32, w: u32) -> Result<Vec<f32>> {
         .map_err(|e| format!("{}: {e}", path.display()))?
         .to_rgb8();
     let img = image::imageops::resize(&img, w, h, image::imageops::FilterType::Triangle);
-    // ImageNet mean/std, CHW.
-    let mean = [0.485f32, 0.456, 0.406];
-    let std = [0.229f32, 0.224, 0.225];
+    let (mean, std) = (models::IMAGENET_MEAN, models::IMAGENET_STD);
     let mut out = vec![0f32; (3 * h * w) as usize];
     for (x, y, p) in img.enumerate_pixels() {
         for c in 0..3 {
+            // CHW.
             out[(c as u32 * h * w + y * w + x) as usize] = (p[c] as f32 / 255.0 - mean[c]) / std[c];
         }
     }

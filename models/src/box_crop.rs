@@ -26,10 +26,6 @@ pub const PATCH: usize = 256;
 pub const WIDTH: usize = 192;
 /// Columns cut on each side of the patch.
 pub const CUT: usize = 32;
-/// ImageNet mean (RGB, 0..1).
-pub const MEAN: [f32; 3] = [0.485, 0.456, 0.406];
-/// ImageNet standard deviation (RGB, 0..1).
-pub const STD: [f32; 3] = [0.229, 0.224, 0.225];
 
 /// The crop of one detection box.
 #[derive(Clone, Debug, PartialEq)]
@@ -179,7 +175,11 @@ pub fn crop_graph(height: usize, width: usize, blur_radius: usize) -> Result<Gra
     } else {
         frame
     };
-    let mean_std = MEAN.iter().chain(&STD).map(|v| 255.0 * v).collect();
+    let mean_std = crate::IMAGENET_MEAN
+        .iter()
+        .chain(&crate::IMAGENET_STD)
+        .map(|v| 255.0 * v)
+        .collect();
     let norm = g.weight("mean_std", &[6], mean_std)?;
     let patch = g.warp_affine(frame, inverse, norm, [PATCH, WIDTH], CUT)?;
     let image = g.reshape(patch, &[1, 3, PATCH as isize, WIDTH as isize])?;

@@ -170,6 +170,12 @@ pub fn expected_weights(
     registry::find(model)?.weights(config, inputs, model_file)
 }
 
+/// ImageNet mean (RGB, 0..1): the normalisation of every image model here (HMR2's crop, the
+/// ViT demo, ResNet).
+pub const IMAGENET_MEAN: [f32; 3] = [0.485, 0.456, 0.406];
+/// ImageNet standard deviation (RGB, 0..1).
+pub const IMAGENET_STD: [f32; 3] = [0.229, 0.224, 0.225];
+
 /// The largest count or width a config may give: centroids, neighbours, keypoints, channels,
 /// widths, image sides, heads (2^24 = 16 777 216). Every tensor a model builds must also stay
 /// within [`posefuse_engine::MAX_ELEMENTS`] (u32 indices), which the graph checks with the

@@ -6,7 +6,9 @@ mod common;
 use std::collections::HashMap;
 use std::sync::Arc;
 
-use posefuse::engine::{CompileOptions, CompiledGraph, ExecError, Gpu, Graph, GraphError, Tensor, Weights};
+use posefuse::engine::{
+    CompileOptions, CompiledGraph, ExecError, Gpu, Graph, GraphError, Tensor, TensorError, Weights,
+};
 use posefuse::models;
 
 fn vit_graph(depth: usize) -> Graph {
@@ -225,9 +227,28 @@ fn shape_errors_name_the_node_and_both_shapes() {
     );
     let err = g.add(a, b).unwrap_err().to_string();
     assert!(err.contains("[2, 3]") && err.contains("[4, 5]"), "{err}");
-    assert!(g.input("a", &[1]).is_err());
-    assert!(g.input("z", &[1, 0]).is_err());
-    assert!(g.input("z", &[1; 9]).is_err());
+    assert!(matches!(g.input("a", &[1]), Err(GraphError::DuplicateName { name, .. }) if name == "a"));
+    assert!(matches!(
+        g.input("z", &[1, 0]),
+        Err(GraphError::Tensor {
+            source: TensorError::Empty { .. },
+            ..
+        })
+    ));
+    assert!(matches!(
+        g.input("z", &[1; 9]),
+        Err(GraphError::Tensor {
+            source: TensorError::Rank { found: 9, .. },
+            ..
+        })
+    ));
+    assert!(matches!(
+        g.input("z", &[1 << 20, 1 << 20]),
+        Err(GraphError::Tensor {
+            source: TensorError::TooManyElements { .. },
+            ..
+        })
+    ));
 }
 
 #[test]

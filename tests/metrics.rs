@@ -49,6 +49,12 @@ fn alignment_properties() {
     // PA-MPJPE never exceeds MPJPE.
     let (m, pa) = metrics::evaluate(&pred, &gt).unwrap();
     assert!(pa <= m, "{pa} > {m}");
-    assert!(metrics::mpjpe(&pred[0], &gt[0][..5]).is_err());
-    assert!(metrics::evaluate(&[], &[]).is_err());
+    assert!(matches!(
+        metrics::mpjpe(&pred[0], &gt[0][..5]),
+        Err(metrics::MetricsError::Shape { .. })
+    ));
+    assert!(matches!(
+        metrics::evaluate(&[], &[]),
+        Err(metrics::MetricsError::Shape { .. })
+    ));
 }

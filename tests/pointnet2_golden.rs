@@ -218,5 +218,8 @@ fn bad_inputs_are_clear_errors() {
         assert!(matches!(err, ModelError::Input { .. }), "{shape:?}: {err}");
     }
     let err = models::check_finite("pointnet2", "points", &[0.0, f32::NAN, 1.0]).unwrap_err();
-    assert!(err.to_string().contains("NaN at element 1"), "{err}");
+    assert!(
+        matches!(&err, ModelError::Input { name, found, .. } if name == "points" && found == "NaN at element 1"),
+        "{err}"
+    );
 }

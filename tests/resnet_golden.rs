@@ -8,7 +8,7 @@ mod common;
 use std::collections::HashMap;
 
 use posefuse::engine::{CompiledGraph, Weights};
-use posefuse::models;
+use posefuse::models::{self, ModelError};
 
 #[test]
 fn resnet18_matches_torchvision() {
@@ -44,5 +44,8 @@ fn resnet18_matches_torchvision() {
     let specs = models::expected_weights("resnet18", &config, &shapes, None).unwrap();
     let weights = Weights::seeded(&specs, 1).unwrap();
     let err = models::build("resnet18", &config, &weights, &shapes).err().unwrap();
-    assert!(err.to_string().contains("H ≥ 32"), "{err}");
+    assert!(
+        matches!(&err, ModelError::Input { name, expected, .. } if name == "image" && expected.contains("H ≥ 32")),
+        "{err}"
+    );
 }

@@ -10,7 +10,7 @@ mod common;
 use std::collections::HashMap;
 
 use posefuse::engine::Weights;
-use posefuse::models;
+use posefuse::models::{self, ModelError};
 use posefuse::rgbd::{DepthMap, RgbdError, VoxelPoseEstimator};
 
 fn estimator(fx: &Weights) -> VoxelPoseEstimator {
@@ -140,6 +140,12 @@ fn bad_frames_give_clear_results_or_errors() {
     let short = vec![people[0][..5].to_vec()];
     let err = est.estimate(&depth, &short, intrinsics).unwrap_err();
     assert!(err.to_string().contains("18 keypoints"), "{err}");
-    assert!(est.estimate(&depth, &people, [f32::NAN, 1.0, 0.0, 0.0]).is_err());
-    assert!(DepthMap::from_millimetres(2, 2, &[1, 2, 3]).is_err());
+    assert!(matches!(
+        est.estimate(&depth, &people, [f32::NAN, 1.0, 0.0, 0.0]),
+        Err(RgbdError::Model(ModelError::Input { name, .. })) if name == "intrinsics"
+    ));
+    assert!(matches!(
+        DepthMap::from_millimetres(2, 2, &[1, 2, 3]),
+        Err(RgbdError::Input { .. })
+    ));
 }

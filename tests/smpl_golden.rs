@@ -179,8 +179,14 @@ fn bad_model_files_and_inputs_are_clear_errors() {
         assert!(matches!(err, ModelError::Input { .. }), "{name}: {err}");
     }
     let err = models::build("smpl", &serde_json::json!({"num_betas": 11}), &model, &good).expect_err("must fail");
-    assert!(err.to_string().contains("num_betas"), "{err}");
+    assert!(
+        matches!(&err, ModelError::Config { what, .. } if what == "num_betas"),
+        "{err}"
+    );
     let not_smpl = Weights::from_f32(vec![("x".into(), vec![1], vec![0.0])]).unwrap();
     let err = models::build("smpl", &cfg, &not_smpl, &good).expect_err("must fail");
-    assert!(err.to_string().contains("v_template"), "{err}");
+    assert!(
+        matches!(&err, ModelError::ModelFile { what, .. } if what == "v_template"),
+        "{err}"
+    );
 }

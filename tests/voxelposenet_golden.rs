@@ -8,7 +8,7 @@ mod common;
 use std::collections::HashMap;
 
 use posefuse::engine::{CompiledGraph, Weights};
-use posefuse::models;
+use posefuse::models::{self, ModelError};
 
 fn seeded(fx: &Weights, config: &serde_json::Value, shapes: &HashMap<String, Vec<usize>>) -> Weights {
     let meta = fx.metadata();
@@ -80,12 +80,18 @@ fn chunked_batch_matches_the_whole_batch() {
     let err = models::build("voxelposenet-net", &serde_json::json!({}), &weights, &too_many)
         .err()
         .unwrap();
-    assert!(err.to_string().contains("at most 6 volumes"), "{err}");
+    assert!(
+        matches!(&err, ModelError::Input { name, expected, .. } if name == "volume" && expected.contains("at most 6 volumes")),
+        "{err}"
+    );
     // A grid whose one volume exceeds chunk_bytes is a config error naming the largest S.
     config["grid_size"] = 64.into();
     config["chunk_bytes"] = (1 << 20).into();
     let err = models::voxelposenet::Config::from_json(&config).unwrap_err();
-    assert!(err.to_string().contains("at most"), "{err}");
+    assert!(
+        matches!(&err, ModelError::Config { what, expected, .. } if what == "grid_size" && expected.contains("at most")),
+        "{err}"
+    );
 }
 
 #[test]

@@ -1,5 +1,5 @@
 // Peak f32 FMA throughput of the adapter: the ceiling benches/engine.rs compares matmul GFLOPS
-// with. Not an engine kernel (it is not in kernels.rs); only the benchmark builds it.
+// with. Not an engine kernel (it is not in engine/src/kernels/); only the benchmark builds it.
 //
 // Eight independent accumulators per invocation, because one dependent chain would measure FMA
 // latency, not throughput: lavapipe runs 8 invocations per 256-bit vector, so each vec4 is four

@@ -12,7 +12,8 @@
 pub use posefuse_engine as engine;
 pub use posefuse_models as models;
 
-pub mod json;
+/// JSON with duplicate keys refused (the engine's, which also checks safetensors headers).
+pub use posefuse_engine::strict_json as json;
 pub mod lidar;
 pub mod mesh;
 pub mod metrics;

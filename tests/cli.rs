@@ -10,6 +10,8 @@ use std::process::Command;
 use posefuse::engine::{weights::seeded_tensor, Weights};
 use posefuse::models;
 
+use common::{assert_one_line_error, p, run_cmd, save_mixed, test_dir};
+
 fn save(path: &Path, tensors: &[(String, Vec<usize>, Vec<f32>)]) {
     save_mixed(path, tensors, &[]);
 }
@@ -149,39 +151,6 @@ fn info_prints_adapter_and_limits() {
     ] {
         assert!(stdout.contains(field), "missing {field}: {stdout}");
     }
-}
-
-/// Writes f32 and i32 tensors to one safetensors file.
-fn save_mixed(path: &Path, floats: &[(String, Vec<usize>, Vec<f32>)], ints: &[(String, Vec<usize>, Vec<i32>)]) {
-    let mut bytes: Vec<(String, Vec<usize>, safetensors::Dtype, Vec<u8>)> = floats
-        .iter()
-        .map(|(n, s, d)| {
-            (
-                n.clone(),
-                s.clone(),
-                safetensors::Dtype::F32,
-                bytemuck::cast_slice(d).to_vec(),
-            )
-        })
-        .collect();
-    bytes.extend(ints.iter().map(|(n, s, d)| {
-        (
-            n.clone(),
-            s.clone(),
-            safetensors::Dtype::I32,
-            bytemuck::cast_slice(d).to_vec(),
-        )
-    }));
-    let views: Vec<(String, safetensors::tensor::TensorView<'_>)> = bytes
-        .iter()
-        .map(|(n, s, t, b)| {
-            (
-                n.clone(),
-                safetensors::tensor::TensorView::new(*t, s.clone(), b).unwrap(),
-            )
-        })
-        .collect();
-    safetensors::serialize_to_file(views, None, path).unwrap();
 }
 
 /// Writes the 6890-vertex synthetic SMPL-format model file (as tools/convert_smpl.py would).
@@ -716,30 +685,6 @@ fn voxelposenet_runner_and_pose_rgbd() {
 
 // ---- Write guarantees (issue 10, section 2) and input checks (sections 3 and 4). ----
 
-/// Runs `cmd`: (exit code, None when a signal ended it; stdout; stderr without the loader's
-/// XDG_RUNTIME_DIR lines).
-fn run_cmd(cmd: &mut Command) -> (Option<i32>, String, String) {
-    let out = cmd.output().unwrap();
-    let stderr: String = String::from_utf8_lossy(&out.stderr)
-        .lines()
-        .filter(|l| !l.contains("XDG_RUNTIME_DIR"))
-        .map(|l| format!("{l}\n"))
-        .collect();
-    (
-        out.status.code(),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        stderr,
-    )
-}
-
-/// A fresh directory for one test.
-fn test_dir(name: &str) -> std::path::PathBuf {
-    let dir = std::env::temp_dir().join(format!("posefuse-cli-{name}-{}", std::process::id()));
-    std::fs::remove_dir_all(&dir).ok();
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
 /// The names in `dir`, sorted (a temporary file left behind shows up here).
 fn names_in(dir: &Path) -> Vec<String> {
     let mut names: Vec<String> = std::fs::read_dir(dir)
@@ -748,20 +693,6 @@ fn names_in(dir: &Path) -> Vec<String> {
         .collect();
     names.sort();
     names
-}
-
-/// Asserts a failed run: exit code 1 (not a signal or a panic), one line on stderr that
-/// contains every one of `needles`.
-fn assert_one_line_error(what: &str, code: Option<i32>, stderr: &str, needles: &[&str]) {
-    assert_eq!(code, Some(1), "{what}: exit code {code:?}, stderr {stderr:?}");
-    assert_eq!(stderr.lines().count(), 1, "{what}: {stderr:?}");
-    assert!(
-        stderr.starts_with("error: ") && !stderr.contains("internal error"),
-        "{what}: {stderr:?}"
-    );
-    for n in needles {
-        assert!(stderr.contains(n), "{what}: expected {n:?} in {stderr:?}");
-    }
 }
 
 /// `run smpl` inputs from the smplx fixture: (config, model file, input tensors).
@@ -792,17 +723,13 @@ fn small_cloud(dir: &Path) -> std::path::PathBuf {
     cloud
 }
 
-fn p(path: &Path) -> &str {
-    path.to_str().unwrap()
-}
-
 /// An output that is a file the command reads (also through a hard or symbolic link) is a
 /// one-line error naming both paths, and the input stays byte for byte what it was. Before:
 /// `run smpl --output` onto its own model file died of SIGBUS with the file truncated, and
 /// `lidar` overwrote its cloud.
 #[test]
 fn an_output_that_is_an_input_is_refused_and_the_input_is_unchanged() {
-    let dir = test_dir("same-file");
+    let dir = test_dir("cli", "same-file");
     let (cfg, model, input) = smpl_case(&dir);
     let cloud = small_cloud(&dir);
     let hard = dir.join("hard.ply");
@@ -937,7 +864,7 @@ fn writing_in(pid: u32, dir: &Path, total: u64) -> bool {
 #[cfg(target_os = "linux")]
 #[test]
 fn a_run_killed_while_writing_leaves_the_previous_file_intact() {
-    let dir = test_dir("kill");
+    let dir = test_dir("cli", "kill");
     let dir = std::fs::canonicalize(&dir).unwrap();
     let cloud = small_cloud(&dir);
     let out = dir.join("points.safetensors");
@@ -1007,7 +934,7 @@ fn under_ulimit_f(blocks: usize, args: &[&str]) -> (Option<i32>, String, String)
 /// output truncated at the limit.
 #[test]
 fn a_write_past_ulimit_f_keeps_the_previous_file() {
-    let dir = test_dir("ulimit");
+    let dir = test_dir("cli", "ulimit");
     let cloud = small_cloud(&dir);
     let out = dir.join("points.safetensors");
     let (ok, _, stderr) = posefuse(&["lidar", p(&cloud), "--output", p(&out), "--points", "64"]);
@@ -1029,7 +956,7 @@ fn a_write_past_ulimit_f_keeps_the_previous_file() {
 #[test]
 fn a_failing_mesh_leaves_the_existing_output_untouched() {
     let _ = common::gpu();
-    let dir = test_dir("mesh-fail");
+    let dir = test_dir("cli", "mesh-fail");
     let (cfg, model, input) = smpl_case(&dir);
     let out = dir.join("body.safetensors");
     std::fs::write(&out, b"the previous output").unwrap();
@@ -1080,7 +1007,7 @@ fn a_failing_mesh_leaves_the_existing_output_untouched() {
 /// allocation aborted the process, or the wrapped size passed and a huge `Vec` was allocated.
 #[test]
 fn claimed_cloud_sizes_are_checked_against_the_file() {
-    let dir = test_dir("claims");
+    let dir = test_dir("cli", "claims");
     let out = dir.join("points.safetensors");
     let header = |format: &str, count: &str| {
         format!("ply\nformat {format} 1.0\nelement vertex {count}\nproperty float x\nproperty float y\nproperty float z\nend_header\n")
@@ -1141,7 +1068,7 @@ fn claimed_cloud_sizes_are_checked_against_the_file() {
 /// anything is read. Before: `lidar --points 1000000000` tried to build 12 GB of points.
 #[test]
 fn point_counts_above_the_cap_are_refused_with_the_limit() {
-    let dir = test_dir("points-cap");
+    let dir = test_dir("cli", "points-cap");
     let cloud = small_cloud(&dir);
     let out = dir.join("points.safetensors");
     let limit = posefuse::lidar::MAX_POINTS.to_string();
@@ -1177,7 +1104,7 @@ fn point_counts_above_the_cap_are_refused_with_the_limit() {
 /// strings read as NaN, and ragged rows were regrouped into other keypoints.
 #[test]
 fn keypoint_json_must_be_numbers_in_rows_of_three() {
-    let dir = test_dir("keypoints");
+    let dir = test_dir("cli", "keypoints");
     let depth = dir.join("depth.png");
     image::ImageBuffer::<image::Luma<u16>, _>::from_raw(8, 8, vec![1500u16; 64])
         .unwrap()
@@ -1235,7 +1162,7 @@ fn keypoint_json_must_be_numbers_in_rows_of_three() {
 /// and an all-zero matrix collapsed the cloud onto one point with exit 0.
 #[test]
 fn extrinsics_must_be_numbers_and_rigid() {
-    let dir = test_dir("extrinsics");
+    let dir = test_dir("cli", "extrinsics");
     let cloud = small_cloud(&dir);
     let t = dir.join("T.json");
     let identity = "[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]";
@@ -1322,7 +1249,7 @@ fn extrinsics_must_be_numbers_and_rigid() {
 /// one wins". Before: `{"num_betas": 300, "num_betas": 10}` read as 10.
 #[test]
 fn json_with_duplicate_keys_is_refused() {
-    let dir = test_dir("dup-keys");
+    let dir = test_dir("cli", "dup-keys");
     let cfg = dir.join("vit.json");
     std::fs::write(
         &cfg,
@@ -1369,7 +1296,7 @@ fn json_with_duplicate_keys_is_refused() {
 /// coordinate, not a printed NaN.
 #[test]
 fn eval_refuses_non_finite_joints() {
-    let dir = test_dir("eval-nan");
+    let dir = test_dir("cli", "eval-nan");
     let gt: Vec<f32> = seeded_tensor("gt", &[2, 17, 3], 1);
     let (pred_path, gt_path) = (dir.join("pred.safetensors"), dir.join("gt.safetensors"));
     save(&gt_path, &[("joints".into(), vec![2, 17, 3], gt.clone())]);
@@ -1397,7 +1324,7 @@ fn eval_refuses_non_finite_joints() {
 /// Before: it was cropped (to nothing) and run.
 #[test]
 fn a_box_outside_the_frame_is_an_error() {
-    let dir = test_dir("bbox");
+    let dir = test_dir("cli", "bbox");
     let frame = dir.join("frame.png");
     image::RgbImage::new(64, 48).save(&frame).unwrap();
     for bbox in ["100,10,140,40", "-50,-60,-10,-20", "10,48,40,90"] {
@@ -1421,7 +1348,7 @@ fn a_box_outside_the_frame_is_an_error() {
 /// 3.4e38 wrote infinite vertices with exit 0.
 #[test]
 fn a_computation_that_overflows_f32_is_reported() {
-    let dir = test_dir("overflow");
+    let dir = test_dir("cli", "overflow");
     let (cfg, model, _) = smpl_case(&dir);
     let fx = common::fixture("smpl.safetensors");
     let case = "full_axis_angle_b1";

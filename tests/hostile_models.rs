@@ -18,79 +18,11 @@ use posefuse::rgbd::{DepthMap, Person, VoxelPoseEstimator};
 
 // ---- helpers ---------------------------------------------------------------------------------
 
-fn save(path: &Path, floats: &[(String, Vec<usize>, Vec<f32>)], ints: &[(String, Vec<usize>, Vec<i32>)]) {
-    let mut bytes: Vec<(String, Vec<usize>, safetensors::Dtype, Vec<u8>)> = floats
-        .iter()
-        .map(|(n, s, d)| {
-            (
-                n.clone(),
-                s.clone(),
-                safetensors::Dtype::F32,
-                bytemuck::cast_slice(d).to_vec(),
-            )
-        })
-        .collect();
-    bytes.extend(ints.iter().map(|(n, s, d)| {
-        (
-            n.clone(),
-            s.clone(),
-            safetensors::Dtype::I32,
-            bytemuck::cast_slice(d).to_vec(),
-        )
-    }));
-    let views: Vec<(String, safetensors::tensor::TensorView<'_>)> = bytes
-        .iter()
-        .map(|(n, s, t, b)| {
-            (
-                n.clone(),
-                safetensors::tensor::TensorView::new(*t, s.clone(), b).unwrap(),
-            )
-        })
-        .collect();
-    safetensors::serialize_to_file(views, None, path).unwrap();
-}
+use common::{assert_one_line_error, p, run_cmd, save_mixed, test_dir};
 
-fn test_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("posefuse-hostile-{name}-{}", std::process::id()));
-    std::fs::remove_dir_all(&dir).ok();
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
-fn p(path: &Path) -> &str {
-    path.to_str().unwrap()
-}
-
-/// Runs the binary: (exit code, None for a signal; stdout; stderr without the Vulkan loader's
-/// XDG_RUNTIME_DIR lines).
+/// Runs the binary.
 fn posefuse(args: &[&str]) -> (Option<i32>, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_posefuse"))
-        .args(args)
-        .output()
-        .unwrap();
-    let stderr: String = String::from_utf8_lossy(&out.stderr)
-        .lines()
-        .filter(|l| !l.contains("XDG_RUNTIME_DIR"))
-        .map(|l| format!("{l}\n"))
-        .collect();
-    (
-        out.status.code(),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        stderr,
-    )
-}
-
-/// Exit code 1 (not a panic's 101, not a signal), one line on stderr containing `needles`.
-fn assert_one_line_error(what: &str, (code, _, stderr): &(Option<i32>, String, String), needles: &[&str]) {
-    assert_eq!(*code, Some(1), "{what}: exit code {code:?}, stderr {stderr:?}");
-    assert_eq!(stderr.lines().count(), 1, "{what}: {stderr:?}");
-    assert!(
-        stderr.starts_with("error: ") && !stderr.contains("internal error"),
-        "{what}: {stderr:?}"
-    );
-    for n in needles {
-        assert!(stderr.contains(n), "{what}: expected {n:?} in {stderr:?}");
-    }
+    run_cmd(Command::new(env!("CARGO_BIN_EXE_posefuse")).args(args))
 }
 
 fn config_error_text(what: &str, result: Result<impl std::fmt::Debug, ModelError>) -> String {
@@ -344,8 +276,8 @@ fn pointnet2_files(dir: &Path, mlp: &[usize]) -> (PathBuf, PathBuf) {
         dir.join(format!("w{}.safetensors", mlp[0])),
         dir.join("points.safetensors"),
     );
-    save(&w, &floats, &[]);
-    save(
+    save_mixed(&w, &floats, &[]);
+    save_mixed(
         &input,
         &[("points".into(), vec![1, 64, 3], seeded_tensor("points", &[1, 64, 3], 6))],
         &[],
@@ -361,7 +293,7 @@ fn pointnet2_files(dir: &Path, mlp: &[usize]) -> (PathBuf, PathBuf) {
 #[test]
 fn cli_pointnet2_hostile_configs_are_one_line_errors() {
     let _ = common::gpu();
-    let dir = test_dir("pn");
+    let dir = test_dir("hostile", "pn");
     let out = dir.join("out.safetensors");
     for (what, mlp, level, needle) in [
         (
@@ -412,7 +344,7 @@ fn cli_pointnet2_hostile_configs_are_one_line_errors() {
             "--output",
             p(&out),
         ]);
-        assert_one_line_error(what, &r, &[needle]);
+        assert_one_line_error(what, r.0, &r.2, &[needle]);
         assert!(t.elapsed().as_secs_f64() < 30.0, "{what}: {:?}", t.elapsed());
         assert!(!out.exists(), "{what}: an output was written");
     }
@@ -422,7 +354,7 @@ fn cli_pointnet2_hostile_configs_are_one_line_errors() {
 /// 2^64 − 1 rows; now a one-line error naming the ratio and the hidden width it gives.
 #[test]
 fn cli_keys_refuse_a_hidden_width_that_is_not_a_sane_integer() {
-    let dir = test_dir("keys");
+    let dir = test_dir("hostile", "keys");
     let cfg = dir.join("vit.json");
     std::fs::write(
         &cfg,
@@ -430,7 +362,7 @@ fn cli_keys_refuse_a_hidden_width_that_is_not_a_sane_integer() {
     )
     .unwrap();
     let r = posefuse(&["keys", "vit", "--config", p(&cfg), "--input-shape", "image=1,3,32,32"]);
-    assert_one_line_error("keys vit", &r, &["mlp_ratio", "hidden width"]);
+    assert_one_line_error("keys vit", r.0, &r.2, &["mlp_ratio", "hidden width"]);
     assert!(!r.1.contains("18446744073709551615"), "{}", r.1);
 }
 
@@ -461,13 +393,13 @@ fn a_keypoint_tensor_without_keypoints_is_an_error() {
 #[test]
 fn cli_run_voxelposenet_with_zero_keypoints_is_a_one_line_error() {
     let _ = common::gpu();
-    let dir = test_dir("k0");
+    let dir = test_dir("hostile", "k0");
     let cfg = dir.join("vpn.json");
     let config = serde_json::json!({"grid_size": 8, "channels": [4, 4, 4]});
     std::fs::write(&cfg, config.to_string()).unwrap();
     let specs = models::expected_weights("voxelposenet-net", &config, &HashMap::new(), None).unwrap();
     let w = dir.join("w.safetensors");
-    save(
+    save_mixed(
         &w,
         &specs
             .iter()
@@ -476,7 +408,7 @@ fn cli_run_voxelposenet_with_zero_keypoints_is_a_one_line_error() {
         &[],
     );
     let input = dir.join("in.safetensors");
-    save(
+    save_mixed(
         &input,
         &[
             ("depth".into(), vec![8, 8], vec![1.0; 64]),
@@ -498,14 +430,14 @@ fn cli_run_voxelposenet_with_zero_keypoints_is_a_one_line_error() {
         "--output",
         p(&out),
     ]);
-    assert_one_line_error("run voxelposenet K = 0", &r, &["keypoints2d"]);
+    assert_one_line_error("run voxelposenet K = 0", r.0, &r.2, &["keypoints2d"]);
 }
 
 /// A converted SMPL file with one joint (a root and no body): `posedirs` is (V, 3, 0).
 fn save_one_joint_smpl(path: &Path) {
     let v = 8;
     let t = |k: &str, s: &[usize]| (k.to_string(), s.to_vec(), seeded_tensor(k, s, 2));
-    save(
+    save_mixed(
         path,
         &[
             t("v_template", &[v, 3]),
@@ -526,13 +458,13 @@ fn save_one_joint_smpl(path: &Path) {
 #[test]
 fn cli_an_smpl_file_with_one_joint_is_a_one_line_error() {
     let _ = common::gpu();
-    let dir = test_dir("smpl1");
+    let dir = test_dir("hostile", "smpl1");
     let model = dir.join("one_joint.safetensors");
     save_one_joint_smpl(&model);
     let cfg = dir.join("smpl.json");
     std::fs::write(&cfg, r#"{"vertex_joints": "none"}"#).unwrap();
     let input = dir.join("pose.safetensors");
-    save(
+    save_mixed(
         &input,
         &[
             ("betas".into(), vec![1, 10], vec![0.0; 10]),
@@ -554,7 +486,7 @@ fn cli_an_smpl_file_with_one_joint_is_a_one_line_error() {
         "--output",
         p(&out),
     ]);
-    assert_one_line_error("run smpl", &r, &["J ≥ 2 joints", "J = 1"]);
+    assert_one_line_error("run smpl", r.0, &r.2, &["J ≥ 2 joints", "J = 1"]);
 
     // pose --smpl: HMR2 alone (modality image) from the lifnet_pose fixture's seeded weights.
     let fx = common::fixture("lifnet_pose.safetensors");
@@ -569,7 +501,7 @@ fn cli_an_smpl_file_with_one_joint_is_a_one_line_error() {
         &models::expected_weights("lifnet", &config, &shapes, None).unwrap(),
     );
     let weights = dir.join("lifnet.safetensors");
-    save(&weights, &lifnet, &[]);
+    save_mixed(&weights, &lifnet, &[]);
     let lifnet_cfg = dir.join("lifnet.json");
     std::fs::write(&lifnet_cfg, config.to_string()).unwrap();
     let frame = dir.join("frame.png");
@@ -592,7 +524,7 @@ fn cli_an_smpl_file_with_one_joint_is_a_one_line_error() {
         "--smpl",
         p(&model),
     ]);
-    assert_one_line_error("pose --smpl", &r, &["J ≥ 2 joints", "J = 1"]);
+    assert_one_line_error("pose --smpl", r.0, &r.2, &["J ≥ 2 joints", "J = 1"]);
 }
 
 // ---- 3. values: intrinsics, passes, one checkpoint ------------------------------------------

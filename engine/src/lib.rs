@@ -38,6 +38,7 @@ pub mod executor;
 pub mod graph;
 pub mod kernels;
 pub mod nn;
+pub mod strict_json;
 pub mod tensor;
 pub mod weights;
 

@@ -1,7 +1,8 @@
 //! Shared helpers of the GPU integration tests.
 #![allow(dead_code)]
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+use std::process::Command;
 use std::sync::OnceLock;
 
 use posefuse::engine::{weights::seeded_tensor, Gpu, Weights};
@@ -127,4 +128,79 @@ pub fn synthetic_volume(k: usize, s: usize) -> Vec<f32> {
         }
     }
     v
+}
+
+/// Writes f32 and i32 tensors to one safetensors file.
+pub fn save_mixed(path: &Path, floats: &[(String, Vec<usize>, Vec<f32>)], ints: &[(String, Vec<usize>, Vec<i32>)]) {
+    let mut bytes: Vec<(String, Vec<usize>, safetensors::Dtype, Vec<u8>)> = floats
+        .iter()
+        .map(|(n, s, d)| {
+            (
+                n.clone(),
+                s.clone(),
+                safetensors::Dtype::F32,
+                bytemuck::cast_slice(d).to_vec(),
+            )
+        })
+        .collect();
+    bytes.extend(ints.iter().map(|(n, s, d)| {
+        (
+            n.clone(),
+            s.clone(),
+            safetensors::Dtype::I32,
+            bytemuck::cast_slice(d).to_vec(),
+        )
+    }));
+    let views: Vec<(String, safetensors::tensor::TensorView<'_>)> = bytes
+        .iter()
+        .map(|(n, s, t, b)| {
+            (
+                n.clone(),
+                safetensors::tensor::TensorView::new(*t, s.clone(), b).unwrap(),
+            )
+        })
+        .collect();
+    safetensors::serialize_to_file(views, None, path).unwrap();
+}
+
+/// A fresh directory for one test (`suite` keeps test files apart).
+pub fn test_dir(suite: &str, name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("posefuse-{suite}-{name}-{}", std::process::id()));
+    std::fs::remove_dir_all(&dir).ok();
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// A path as a command-line argument.
+pub fn p(path: &Path) -> &str {
+    path.to_str().unwrap()
+}
+
+/// Runs a command: (exit code, None for a signal; stdout; stderr without the Vulkan loader's
+/// XDG_RUNTIME_DIR lines).
+pub fn run_cmd(cmd: &mut Command) -> (Option<i32>, String, String) {
+    let out = cmd.output().unwrap();
+    let stderr: String = String::from_utf8_lossy(&out.stderr)
+        .lines()
+        .filter(|l| !l.contains("XDG_RUNTIME_DIR"))
+        .map(|l| format!("{l}\n"))
+        .collect();
+    (
+        out.status.code(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        stderr,
+    )
+}
+
+/// Exit code 1 (not a panic's 101, not a signal), one line on stderr containing `needles`.
+pub fn assert_one_line_error(what: &str, code: Option<i32>, stderr: &str, needles: &[&str]) {
+    assert_eq!(code, Some(1), "{what}: exit code {code:?}, stderr {stderr:?}");
+    assert_eq!(stderr.lines().count(), 1, "{what}: {stderr:?}");
+    assert!(
+        stderr.starts_with("error: ") && !stderr.contains("internal error"),
+        "{what}: {stderr:?}"
+    );
+    for n in needles {
+        assert!(stderr.contains(n), "{what}: expected {n:?} in {stderr:?}");
+    }
 }

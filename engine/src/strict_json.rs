@@ -1,6 +1,7 @@
-//! Strict JSON for configs and inputs: [`serde_json::Value`] silently keeps the last of two
-//! equal keys in an object (`{"grid_size": 16, "grid_size": 64}` reads as 64); [`from_str`]
-//! refuses the document instead, naming the key with its line and column. Everything else is
+//! Strict JSON for safetensors headers, configs and inputs: [`serde_json::Value`] silently
+//! keeps the last of two equal keys in an object (`{"grid_size": 16, "grid_size": 64}` reads as
+//! 64); [`from_str`] and [`from_slice`] refuse the document instead, naming the key with its
+//! line and column ([`duplicate_key`] returns just the key). Everything else is
 //! serde_json's own grammar and limits (nesting depth 128, numbers as `u64`, `i64` or `f64`).
 
 use serde::de::{self, Deserialize, Deserializer, MapAccess, SeqAccess, Visitor};
@@ -9,6 +10,22 @@ use serde_json::{Map, Number, Value};
 /// Parses `text` as one JSON value, refusing an object with a duplicate key.
 pub fn from_str(text: &str) -> Result<Value, serde_json::Error> {
     serde_json::from_str::<Strict>(text).map(|s| s.0)
+}
+
+/// [`from_str`] on bytes.
+pub fn from_slice(bytes: &[u8]) -> Result<Value, serde_json::Error> {
+    serde_json::from_slice::<Strict>(bytes).map(|s| s.0)
+}
+
+const DUPLICATE: &str = "duplicate key ";
+
+/// The first key that appears twice in one object of the JSON `bytes`, at any depth (`None`
+/// when every key is unique or when the bytes are not JSON at all: the caller's parser reports
+/// that).
+pub fn duplicate_key(bytes: &[u8]) -> Option<String> {
+    let message = from_slice(bytes).err()?.to_string();
+    let quoted = message.strip_prefix(DUPLICATE)?.split(" at line").next()?;
+    serde_json::from_str(quoted).ok()
 }
 
 /// A [`Value`] deserialised with duplicate keys refused.
@@ -79,7 +96,8 @@ impl<'de> Visitor<'de> for StrictVisitor {
         let mut out = Map::new();
         while let Some(key) = map.next_key::<String>()? {
             if out.contains_key(&key) {
-                return Err(de::Error::custom(format!("duplicate key {key:?}")));
+                // A JSON string literal, so duplicate_key can read it back.
+                return Err(de::Error::custom(format!("{DUPLICATE}{}", Value::String(key))));
             }
             let Strict(v) = map.next_value()?;
             out.insert(key, v);

@@ -1,4 +1,4 @@
-// Elementwise kernels: `unary` applies an activation, `binary` combines two tensors with NumPy
+// Elementwise kernels: `fill` writes a constant, `unary` applies an activation, `binary` combines two tensors with NumPy
 // broadcasting (a broadcast dimension has stride 0).
 // requires: elementwise_activation.wgsl, common.wgsl
 
@@ -26,6 +26,16 @@ override CONTIGUOUS: bool = false;
 @group(0) @binding(1) var<storage, read> a: array<f32>;
 @group(0) @binding(2) var<storage, read> b: array<f32>;
 @group(0) @binding(3) var<storage, read_write> out: array<f32>;
+
+@compute @workgroup_size(256)
+fn fill(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+        @builtin(local_invocation_index) lid: u32) {
+    let i = invocation_index(wid, nwg, lid, 256u);
+    if (i >= params.count) {
+        return;
+    }
+    out[params.out_offset + i] = params.param;
+}
 
 @compute @workgroup_size(256)
 fn unary(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,

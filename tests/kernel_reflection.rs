@@ -1,5 +1,6 @@
-//! Every kernel's Rust side against its WGSL, read by naga: the entry point exists, its
-//! workgroup size is the one the engine dispatches with, every binding the entry point uses is
+//! Every kernel's Rust side against its WGSL, read by naga: the entry point exists, the
+//! workgroup size and memory the engine reads from the WGSL (`kernels/reflect.rs`, the one
+//! place they are stated) are what this independent reading finds, every binding the entry point uses is
 //! declared with the same kind (uniform / read-only / read-write storage) and every other
 //! declared binding exists in the module with that kind, and the parameter block (binding 0) has the
 //! Rust struct's name, size and field names, offsets and sizes. A mismatch fails here rather
@@ -62,9 +63,22 @@ fn check(spec: &KernelSpec) -> Vec<String> {
         ));
     }
 
+    let uses = info.get_entry_point(index);
+    let wg_bytes: u32 = module
+        .global_variables
+        .iter()
+        .filter(|(h, v)| v.space == AddressSpace::WorkGroup && !uses[*h].is_empty())
+        .map(|(_, v)| module.types[v.ty].inner.size(module.to_ctx()))
+        .sum();
+    if wg_bytes != spec.workgroup_bytes {
+        problems.push(format!(
+            "{who}: uses {wg_bytes} bytes of workgroup memory, the engine checks {}",
+            spec.workgroup_bytes
+        ));
+    }
+
     // Bindings. Entry points of one module may reuse a binding index for different globals,
     // so the globals that matter are the ones this entry point uses.
-    let uses = info.get_entry_point(index);
     let mut params_ty = None;
     let mut used_bindings = Vec::new();
     for (handle, var) in module.global_variables.iter() {

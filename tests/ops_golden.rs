@@ -77,10 +77,23 @@ fn build(g: &mut Graph, w: &Weights, case: &Case) -> Value {
         "timm_attention" => 1,
         _ => case.inputs.len(),
     };
+    // Inputs listed in `as_weights` are build-time weights (folded and padded by the graph).
+    let as_weight = |i: usize| {
+        p.get("as_weights")
+            .and_then(Json::as_array)
+            .is_some_and(|l| l.iter().any(|v| v.as_u64() == Some(i as u64)))
+    };
     let xs: Vec<Value> = case.inputs[..n_act]
         .iter()
         .enumerate()
-        .map(|(i, k)| input(g, w, k, i))
+        .map(|(i, k)| {
+            if as_weight(i) {
+                let (shape, data) = w.f32(k).unwrap();
+                g.weight(&format!("w{i}"), &shape, data).unwrap()
+            } else {
+                input(g, w, k, i)
+            }
+        })
         .collect();
     let dim = |k: &str| p[k].as_i64().unwrap() as isize;
     let usize_list = |k: &str| {
@@ -147,6 +160,43 @@ fn build(g: &mut Graph, w: &Weights, case: &Case) -> Value {
             g.reshape(xs[0], &s).unwrap()
         }
         "concat" => g.concat(&xs, dim("dim")).unwrap(),
+        "full_add" => {
+            let value = p["value"].as_f64().unwrap() as f32;
+            let full = g.full(&usize_list("shape"), value).unwrap();
+            g.add(xs[0], full).unwrap()
+        }
+        "pad" | "pad_concat" => {
+            let x = if op == "pad" { xs[0] } else { g.concat(&xs, -1).unwrap() };
+            let (before, after) = (
+                p["before"].as_u64().unwrap() as usize,
+                p["after"].as_u64().unwrap() as usize,
+            );
+            g.pad(x, dim("dim"), before, after, p["value"].as_f64().unwrap() as f32)
+                .unwrap()
+        }
+        "pad_reshaped_concat" => {
+            let cat = g.concat(&xs, -1).unwrap();
+            let s = g.shape(cat).to_vec();
+            let x = g
+                .reshape(cat, &[s[0] as isize, 1, s[1] as isize, s[2] as isize])
+                .unwrap();
+            let (before, after) = (
+                p["before"].as_u64().unwrap() as usize,
+                p["after"].as_u64().unwrap() as usize,
+            );
+            g.pad(x, -1, before, after, 0.0).unwrap()
+        }
+        "narrow_add" => {
+            let start = p["start"].as_u64().unwrap() as usize;
+            let cut = g
+                .narrow(xs[1], dim("dim"), start, p["length"].as_u64().unwrap() as usize)
+                .unwrap();
+            g.add(xs[0], cut).unwrap()
+        }
+        "concat_linear" => {
+            let cat = g.concat(&xs[..2], -1).unwrap();
+            g.linear(cat, xs[2], Some(xs[3]), UnaryOp::Relu).unwrap()
+        }
         "narrow" => g
             .narrow(
                 xs[0],
@@ -225,7 +275,10 @@ fn every_op_matches_pytorch() {
             &[AttentionKernel::Auto]
         };
         // Matmul-based cases also run with the portable kernels where subgroup ones exist.
-        let portable: &[bool] = if matches!(op, "linear" | "matmul" | "sdpa" | "mha" | "timm_attention" | "conv2d") {
+        let portable: &[bool] = if matches!(
+            op,
+            "linear" | "concat_linear" | "matmul" | "sdpa" | "mha" | "timm_attention" | "conv2d"
+        ) {
             &[false, true]
         } else {
             &[false]
@@ -318,6 +371,12 @@ fn every_op_matches_pytorch() {
         "reshape",
         "concat",
         "narrow",
+        "full_add",
+        "pad",
+        "pad_concat",
+        "pad_reshaped_concat",
+        "narrow_add",
+        "concat_linear",
         "index_select",
         "mean",
         "sum",

@@ -283,10 +283,11 @@ impl Gpu {
         }
         let kernel: &Kernel = key.kernel.info();
         let limit = self.limits().max_compute_workgroup_storage_size;
-        if kernel.workgroup_bytes > limit {
+        let needed = kernel.workgroup_bytes();
+        if needed > limit {
             return Err(DeviceError::WorkgroupMemory {
                 kernel: kernel.entry,
-                needed: kernel.workgroup_bytes,
+                needed,
                 limit,
             });
         }

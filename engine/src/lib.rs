@@ -33,6 +33,7 @@
 #![warn(missing_docs)]
 
 pub mod bounds;
+pub mod budget;
 pub mod device;
 pub mod executor;
 pub mod graph;
@@ -45,6 +46,7 @@ pub mod weights;
 /// The wgpu the engine is built on (an embedding app must use this same version).
 pub use wgpu;
 
+pub use budget::{Chunk, ChunkError, MemoryBudget};
 pub use device::{AdapterSummary, DeviceError, Gpu};
 pub use executor::{
     stage_times, CompileOptions, CompiledGraph, ExecError, MemoryReport, NodeTiming, PendingRun, RunOutputs,

@@ -439,8 +439,7 @@ fn camera_translation(g: &mut Graph, cam: Value, focal: f32, crop: f32) -> Resul
     let denom = g.activation(s, UnaryOp::Scale(crop))?;
     let denom = g.activation(denom, UnaryOp::AddScalar(1e-9))?;
     let b = g.shape(cam)[0];
-    let numerator = g.weight("2f", &[1, 1], vec![2.0 * focal])?;
-    let numerator = g.expand(numerator, &[b, 1])?;
+    let numerator = g.full(&[b, 1], 2.0 * focal)?;
     let z = g.div(numerator, denom)?;
     Ok(g.concat(&[txy, z], 1)?)
 }

@@ -209,6 +209,26 @@ case("sum_mid", "sum", [x], x.sum(dim=1), dim=1, keepdim=False)
 case("sum_last_keep", "sum", [x], x.sum(dim=-1, keepdim=True), dim=-1, keepdim=True)
 case("min_mid", "min", [x], x.min(dim=1).values, dim=1, keepdim=False)
 
+# Layout policy the engine owns (appended last, same reason): constants written on the device,
+# padding (of a plain input, of a concat, of a reshaped concat), weights cut and padded at build
+# time (`as_weights` lists the inputs the test passes as graph weights), and linears whose K is
+# not a multiple of 4, which the engine pads for the vector kernels.
+x = r(2, 3, 5)
+case("full_add", "full_add", [x], x + torch.full((3, 5), -1.25), shape=[3, 5], value=-1.25)
+x = r(2, 6, 5)
+case("pad_mid", "pad", [x], F.pad(x, (0, 0, 1, 2), value=0.5), dim=1, before=1, after=2, value=0.5)
+a, b = r(2, 9, 3), r(2, 9, 4)
+case("pad_concat", "pad_concat", [a, b], F.pad(torch.cat([a, b], -1), (0, 1)), dim=-1, before=0, after=1, value=0.0)
+a, b = r(2, 9, 3), r(2, 9, 6)
+cat = torch.cat([a, b], -1).reshape(2, 1, 9, 9)
+case("pad_reshaped_concat", "pad_reshaped_concat", [a, b], F.pad(cat, (2, 3)), before=2, after=3, value=0.0)
+x, w = r(3, 7), r(3, 9)
+case("narrow_weight", "narrow_add", [x, w], x + w[:, 2:9], dim=1, start=2, length=7, as_weights=[1])
+x, w, b = r(2, 5, 7), r(19, 7), r(19)
+case("linear_k7_weight", "linear", [x, w, b], F.linear(x, w, b), bias=True, act="none", as_weights=[1, 2])
+a, c, w, b = r(3, 11, 10), r(3, 11, 207), r(33, 217), r(33)
+case("linear_k217_concat", "concat_linear", [a, c, w, b], F.relu(F.linear(torch.cat([a, c], -1), w, b)), as_weights=[2, 3])
+
 out_dir = os.path.join(os.path.dirname(__file__), "..", "..", "tests", "fixtures")
 os.makedirs(out_dir, exist_ok=True)
 path = os.path.join(out_dir, "ops.safetensors")

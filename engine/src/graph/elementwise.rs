@@ -83,6 +83,16 @@ pub enum BinaryOp {
 }
 
 impl Graph {
+    /// A tensor of `dims` filled with `value` on the device (`torch.full`). Constants and
+    /// padding are written by a dispatch, not uploaded as weights.
+    ///
+    /// # Shapes
+    /// Exactly `dims`.
+    pub fn full(&mut self, dims: &[usize], value: f32) -> Result<Value, GraphError> {
+        self.require_finite("full", value)?;
+        self.push_node("full", Op::Fill { value }, vec![], dims.to_vec(), DType::F32)
+    }
+
     /// Applies an activation elementwise.
     ///
     /// # Shapes

@@ -35,6 +35,10 @@ pub(crate) struct CopyPiece {
 
 #[derive(Clone, Debug)]
 pub(crate) enum Op {
+    /// Every element `value` (`Graph::full`).
+    Fill {
+        value: f32,
+    },
     Unary {
         act: UnaryOp,
     },
@@ -212,6 +216,7 @@ pub(crate) enum Op {
 impl Op {
     pub(crate) fn kind(&self) -> &'static str {
         match self {
+            Op::Fill { .. } => "full",
             Op::Unary { .. } => "unary",
             Op::Binary { .. } => "binary",
             Op::Matmul { .. } => "matmul",

@@ -125,6 +125,16 @@ impl Graph {
         if sw.len() != 2 || sw[1] != k {
             return Err(self.shape_err("linear", "weight", format!("(N, {k})"), dims_string(&sw)));
         }
+        // The tile kernels load rows as vec4s when K is a multiple of 4 (3 + C point rows and
+        // SMPL's 217-wide blend rows are not): zero columns are appended to a constant weight
+        // at build time and to x by a copy (merged into the copy that produced x, if any).
+        // Short rows (K < 4) gain nothing from it.
+        let pad = k.next_multiple_of(4) - k;
+        if pad > 0 && k > 4 && self.constant_of(weight).is_some() {
+            let weight = self.pad(weight, 1, 0, pad, 0.0)?;
+            let x = self.pad(x, -1, 0, pad, 0.0)?;
+            return self.linear(x, weight, bias, act);
+        }
         let n = sw[0];
         if let Some(bv) = bias {
             let sbias = self.check(bv)?.shape.dims().to_vec();

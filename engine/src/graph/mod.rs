@@ -200,6 +200,19 @@ impl Graph {
         Ok(output)
     }
 
+    /// A constant an op writes (a fill or padding value) must be finite.
+    fn require_finite(&self, op: &str, value: f32) -> Result<(), GraphError> {
+        if value.is_finite() {
+            return Ok(());
+        }
+        Err(GraphError::Value {
+            node: self.node_name(op),
+            what: "value".into(),
+            expected: "a finite number".into(),
+            found: value.to_string(),
+        })
+    }
+
     fn require_f32(&self, op: &str, operand: &str, v: Value) -> Result<(), GraphError> {
         let found = self.check(v)?.dtype;
         if found != DType::F32 {

@@ -2,7 +2,9 @@
 //! ranges of at most [`bounds::flash_keys_per_dispatch`] keys per dispatch.
 
 use super::norm::mask_fields;
-use super::{misrouted, params, Bind, BindingKind, DispatchSpec, Kernel, KernelId, KernelKey, Lowering, ParamBlock};
+use super::{
+    lanes, misrouted, params, Bind, BindingKind, DispatchSpec, Kernel, KernelId, KernelKey, Lowering, ParamBlock,
+};
 use crate::bounds;
 use crate::graph::Op;
 
@@ -48,8 +50,6 @@ pub(super) static FLASH_ATTENTION: Kernel = Kernel {
         (5, BindingKind::Write),
         (6, BindingKind::Write),
     ],
-    workgroup_size: 64,
-    workgroup_bytes: 0,
     params: AttentionParams::layout,
 };
 
@@ -69,7 +69,7 @@ pub(super) fn lower(cx: &Lowering, op: &Op) -> Vec<DispatchSpec> {
     let (q, k, v, out) = (cx.input(0), cx.input(1), cx.input(2), cx.out());
     let state = cx.node.inputs.get(3 + mask.is_some() as usize).copied();
     let (m, mask_bind) = mask_fields(cx, mask);
-    let groups = (rows / nq) * nq.div_ceil(64);
+    let groups = (rows / nq) * nq.div_ceil(lanes(KernelId::FlashAttention));
     // Without a state scratch (short sequences) one dispatch takes every key.
     let per_dispatch = if state.is_some() {
         bounds::flash_keys_per_dispatch(*head_dim, *value_dim).max(4)

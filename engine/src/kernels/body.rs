@@ -2,8 +2,8 @@
 //! parameterisations, the blend-shape input row, the kinematic chain and skinning.
 
 use super::{
-    groups_for, misrouted, params, Bind, DispatchSpec, Kernel, KernelId, KernelKey, Lowering, ParamBlock, U_RRR_W,
-    U_RR_W, U_R_W,
+    groups_for, lanes, misrouted, params, Bind, DispatchSpec, Kernel, KernelId, KernelKey, Lowering, ParamBlock,
+    U_RRR_W, U_RR_W, U_R_W,
 };
 use crate::bounds::{looped, EPILOGUE_TRIPS};
 use crate::graph::{Op, Rot6dLayout, RotationKind};
@@ -56,8 +56,6 @@ const fn rotation(entry: &'static str) -> Kernel {
         file: "body_rotation.wgsl",
         entry,
         bindings: U_R_W,
-        workgroup_size: 256,
-        workgroup_bytes: 0,
         params: RotationParams::layout,
     }
 }
@@ -67,24 +65,18 @@ pub(super) static BLEND_SHAPE_INPUT: Kernel = Kernel {
     file: "body_rotation.wgsl",
     entry: "blend_shape_input",
     bindings: U_RR_W,
-    workgroup_size: 256,
-    workgroup_bytes: 0,
     params: BlendInputParams::layout,
 };
 pub(super) static RIGID_TRANSFORM: Kernel = Kernel {
     file: "body_skinning.wgsl",
     entry: "rigid_transform",
     bindings: U_RRR_W,
-    workgroup_size: 64,
-    workgroup_bytes: 0,
     params: RigidParams::layout,
 };
 pub(super) static APPLY_BLENDED_TRANSFORMS: Kernel = Kernel {
     file: "body_skinning.wgsl",
     entry: "apply_blended_transforms",
     bindings: U_RRR_W,
-    workgroup_size: 256,
-    workgroup_bytes: 0,
     params: ApplyParams::layout,
 };
 
@@ -171,7 +163,7 @@ pub(super) fn lower(cx: &Lowering, op: &Op) -> Vec<DispatchSpec> {
         } => {
             let (posed, blended) = (cx.input(0), cx.input(1));
             let transl = translation.then(|| cx.input(2));
-            let groups_per_batch = vertices.div_ceil(256);
+            let groups_per_batch = vertices.div_ceil(lanes(KernelId::ApplyBlendedTransforms));
             let params = ApplyParams {
                 batch: cx.u(*batch),
                 vertices: cx.u(*vertices),

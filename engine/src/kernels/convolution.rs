@@ -4,8 +4,8 @@
 //! pooling, squeeze-excitation, bilinear upsampling and the ViT's im2col.
 
 use super::{
-    groups_for, misrouted, params, Bind, BindingKind, DispatchSpec, Kernel, KernelId, KernelKey, Lowering, ParamBlock,
-    U_RRR_W, U_R_W,
+    groups_for, lanes, misrouted, params, Bind, BindingKind, DispatchSpec, Kernel, KernelId, KernelKey, Lowering,
+    ParamBlock, U_RRR_W, U_R_W,
 };
 use crate::bounds::{ceil_div, looped, EPILOGUE_TRIPS};
 use crate::graph::{ConvGeometry, Op};
@@ -97,8 +97,6 @@ const fn conv(file: &'static str, entry: &'static str) -> Kernel {
         file,
         entry,
         bindings: U_RRR_W,
-        workgroup_size: 64,
-        workgroup_bytes: 0,
         params: ConvParams::layout,
     }
 }
@@ -110,16 +108,12 @@ pub(super) static POOL: Kernel = Kernel {
     file: "convolution_pooling.wgsl",
     entry: "pool",
     bindings: U_R_W,
-    workgroup_size: 256,
-    workgroup_bytes: 0,
     params: PoolParams::layout,
 };
 pub(super) static CHANNEL_MEAN: Kernel = Kernel {
     file: "convolution_pooling.wgsl",
     entry: "channel_mean",
     bindings: U_R_W,
-    workgroup_size: 256,
-    workgroup_bytes: 256 * 4,
     params: PoolParams::layout,
 };
 /// Features, means, fc1 weight and bias, fc2 weight and bias, output.
@@ -136,24 +130,18 @@ pub(super) static EXCITE_SCALE: Kernel = Kernel {
         (6, BindingKind::Read),
         (7, BindingKind::Write),
     ],
-    workgroup_size: 256,
-    workgroup_bytes: 256 * 4,
     params: ExciteParams::layout,
 };
 pub(super) static UPSAMPLE_BILINEAR: Kernel = Kernel {
     file: "convolution_upsample.wgsl",
     entry: "upsample_bilinear",
     bindings: U_R_W,
-    workgroup_size: 256,
-    workgroup_bytes: 0,
     params: UpsampleParams::layout,
 };
 pub(super) static IM2COL: Kernel = Kernel {
     file: "convolution_im2col.wgsl",
     entry: "im2col",
     bindings: U_R_W,
-    workgroup_size: 256,
-    workgroup_bytes: 0,
     params: Im2colParams::layout,
 };
 
@@ -243,7 +231,10 @@ pub(super) fn lower(cx: &Lowering, op: &Op) -> Vec<DispatchSpec> {
                 params,
                 vec![Bind::Value(x), Bind::Value(out)],
                 *planes as u64,
-                looped(ceil_div(*plane_len, 256), 0) + looped(8, 0),
+                {
+                    let lanes = lanes(KernelId::ChannelMean);
+                    looped(ceil_div(*plane_len, lanes), 0) + looped(lanes.ilog2() as u64, 0)
+                },
             )]
         }
         Op::ExciteScale {
@@ -269,9 +260,10 @@ pub(super) fn lower(cx: &Lowering, op: &Op) -> Vec<DispatchSpec> {
             };
             let mut binds: Vec<Bind> = i.iter().map(|v| Bind::Value(*v)).collect();
             binds.push(Bind::Value(out));
-            let trips = looped(ceil_div(*hidden, 256), looped(*channels as u64, 0))
-                + looped((*hidden).min(256) as u64, 0)
-                + looped(ceil_div(*plane_len, 256), 0)
+            let lanes = lanes(KernelId::ExciteScale);
+            let trips = looped(ceil_div(*hidden, lanes), looped(*channels as u64, 0))
+                + looped((*hidden).min(lanes) as u64, 0)
+                + looped(ceil_div(*plane_len, lanes), 0)
                 + EPILOGUE_TRIPS;
             vec![cx.spec(
                 KernelKey::new(KernelId::ExciteScale),

@@ -1,4 +1,5 @@
-//! Elementwise kernels (`shaders/elementwise.wgsl`): activations and broadcasting binary ops.
+//! Elementwise kernels (`shaders/elementwise.wgsl`): constants, activations and broadcasting
+//! binary ops.
 
 use super::{
     groups_for, misrouted, params, Bind, DispatchSpec, Kernel, KernelId, KernelKey, Lowering, ParamBlock, U_RR_W,
@@ -28,11 +29,10 @@ const fn kernel(entry: &'static str) -> Kernel {
         file: "elementwise.wgsl",
         entry,
         bindings: U_RR_W,
-        workgroup_size: 256,
-        workgroup_bytes: 0,
         params: ElementwiseParams::layout,
     }
 }
+pub(super) static FILL: Kernel = kernel("fill");
 pub(super) static UNARY: Kernel = kernel("unary");
 pub(super) static BINARY: Kernel = kernel("binary");
 
@@ -40,6 +40,21 @@ pub(super) fn lower(cx: &Lowering, op: &Op) -> Vec<DispatchSpec> {
     let out = cx.out();
     let count = cx.numel(out);
     match op {
+        Op::Fill { value } => {
+            let params = ElementwiseParams {
+                count: cx.u(count),
+                out_offset: cx.off(out),
+                param: *value,
+                ..Default::default()
+            };
+            vec![cx.spec(
+                KernelKey::new(KernelId::Fill),
+                params,
+                vec![Bind::Dummy, Bind::Dummy, Bind::Value(out)],
+                groups_for(count, KernelId::Fill),
+                0,
+            )]
+        }
         Op::Unary { act } => {
             let (code, param) = act.code();
             let x = cx.input(0);

@@ -41,16 +41,12 @@ pub(super) static WARP_AFFINE: Kernel = Kernel {
     file: "image.wgsl",
     entry: "warp_affine",
     bindings: U_RRR_W,
-    workgroup_size: 256,
-    workgroup_bytes: 0,
     params: WarpParams::layout,
 };
 pub(super) static BLUR_AXIS: Kernel = Kernel {
     file: "image.wgsl",
     entry: "blur_axis",
     bindings: U_RR_W,
-    workgroup_size: 256,
-    workgroup_bytes: 0,
     params: BlurParams::layout,
 };
 

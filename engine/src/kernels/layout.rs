@@ -39,16 +39,12 @@ pub(super) static STRIDED_COPY: Kernel = Kernel {
     file: "layout_copy.wgsl",
     entry: "strided_copy",
     bindings: U_R_W,
-    workgroup_size: 256,
-    workgroup_bytes: 0,
     params: CopyParams::layout,
 };
 pub(super) static GATHER: Kernel = Kernel {
     file: "layout_gather.wgsl",
     entry: "gather",
     bindings: U_RR_W,
-    workgroup_size: 256,
-    workgroup_bytes: 0,
     params: GatherParams::layout,
 };
 

@@ -53,8 +53,6 @@ const fn kernel(file: &'static str, entry: &'static str) -> Kernel {
         file,
         entry,
         bindings: MATMUL_BINDINGS,
-        workgroup_size: 64,
-        workgroup_bytes: 0,
         params: MatmulParams::layout,
     }
 }

@@ -1,6 +1,6 @@
 //! The WGSL kernels, one file per family (`kernels/<family>.rs` beside `graph/<family>.rs` and
 //! `shaders/<family>*.wgsl`): each family file declares its kernels (file, entry point,
-//! bindings, workgroup size and memory), a `#[repr(C)]` parameter block per kernel that
+//! bindings; the workgroup size and memory are read from the WGSL by `reflect.rs`), a `#[repr(C)]` parameter block per kernel that
 //! mirrors the WGSL `struct` field by field (checked by `tests/kernel_reflection.rs`), and the
 //! lowering of the family's graph ops into dispatches. This module holds the registry
 //! ([`KernelId`]), the pipeline cache key and the lowering context.
@@ -20,6 +20,7 @@ mod linalg;
 mod norm;
 mod point_cloud;
 mod reduce;
+mod reflect;
 mod rgbd;
 
 /// `(name, source)` of a file in `shaders/`.
@@ -151,12 +152,21 @@ pub(crate) struct Kernel {
     pub entry: &'static str,
     /// (binding index, kind); binding 0 is always the uniform parameter block.
     pub bindings: &'static [(u32, BindingKind)],
-    /// Invocations per workgroup along x (every kernel is 1-D).
-    pub workgroup_size: u32,
-    /// Workgroup memory the entry point declares, checked against the device limit.
-    pub workgroup_bytes: u32,
     /// Its parameter block.
     pub params: fn() -> ParamLayout,
+}
+
+impl Kernel {
+    /// Invocations per workgroup along x (every kernel is 1-D), as the WGSL states it.
+    pub fn workgroup_size(&self) -> u32 {
+        reflect::entry_facts(self.file, self.entry).workgroup_size
+    }
+
+    /// Workgroup memory the entry point uses (checked against the device limit), as the WGSL
+    /// declares it.
+    pub fn workgroup_bytes(&self) -> u32 {
+        reflect::entry_facts(self.file, self.entry).workgroup_bytes
+    }
 }
 
 use BindingKind::{Read, Uniform, Write};
@@ -184,6 +194,8 @@ macro_rules! kernel_ids {
 }
 
 kernel_ids! {
+    /// `elementwise`: a constant in every element.
+    Fill,
     /// `elementwise`: one activation per element.
     Unary,
     /// `elementwise`: a broadcasting binary op.
@@ -272,6 +284,7 @@ impl KernelId {
     pub(crate) fn info(self) -> &'static Kernel {
         use KernelId as K;
         match self {
+            K::Fill => &elementwise::FILL,
             K::Unary => &elementwise::UNARY,
             K::Binary => &elementwise::BINARY,
             K::StridedCopy => &layout::STRIDED_COPY,
@@ -328,8 +341,10 @@ pub struct KernelSpec {
     pub entry: &'static str,
     /// (binding, kind), binding 0 the parameters.
     pub bindings: &'static [(u32, BindingKind)],
-    /// Invocations per workgroup.
+    /// Invocations per workgroup (read from the WGSL).
     pub workgroup_size: u32,
+    /// Workgroup memory the entry point uses, in bytes (read from the WGSL).
+    pub workgroup_bytes: u32,
     /// The parameter block.
     pub params: ParamLayout,
 }
@@ -345,7 +360,8 @@ pub fn kernel_specs() -> Vec<KernelSpec> {
                 file: k.file,
                 entry: k.entry,
                 bindings: k.bindings,
-                workgroup_size: k.workgroup_size,
+                workgroup_size: k.workgroup_size(),
+                workgroup_bytes: k.workgroup_bytes(),
                 params: (k.params)(),
             }
         })
@@ -496,9 +512,14 @@ impl Lowering<'_> {
     }
 }
 
+/// Invocations per workgroup of `kernel`, as its WGSL states it.
+pub(crate) fn lanes(kernel: KernelId) -> usize {
+    kernel.info().workgroup_size() as usize
+}
+
 /// Workgroups covering `count` invocations of `kernel`.
 pub(crate) fn groups_for(count: usize, kernel: KernelId) -> u64 {
-    count.div_ceil(kernel.info().workgroup_size as usize) as u64
+    count.div_ceil(kernel.info().workgroup_size() as usize) as u64
 }
 
 /// Translates one node into kernel dispatches (offsets in elements, relative to each value's
@@ -513,7 +534,7 @@ pub(crate) fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Result<Vec<
     };
     let op = &cx.node.op;
     let specs = match op {
-        Op::Unary { .. } | Op::Binary { .. } => elementwise::lower(&cx, op),
+        Op::Fill { .. } | Op::Unary { .. } | Op::Binary { .. } => elementwise::lower(&cx, op),
         Op::Copy { .. } | Op::Gather { .. } => layout::lower(&cx, op),
         Op::Reduce { .. } | Op::Argmax { .. } => reduce::lower(&cx, op),
         Op::Softmax { .. } | Op::LayerNorm { .. } => norm::lower(&cx, op),

@@ -2,8 +2,8 @@
 //! softmax and layer norm over the last dimension.
 
 use super::{
-    groups_for, misrouted, params, Bind, DispatchSpec, Kernel, KernelId, KernelKey, Lowering, ParamBlock, U_RRR_W,
-    U_RR_W,
+    groups_for, lanes, misrouted, params, Bind, DispatchSpec, Kernel, KernelId, KernelKey, Lowering, ParamBlock,
+    U_RRR_W, U_RR_W,
 };
 use crate::bounds::{self, ceil_div, looped};
 use crate::graph::{MaskLayout, Op};
@@ -48,24 +48,18 @@ pub(super) static SOFTMAX: Kernel = Kernel {
     file: "norm_softmax.wgsl",
     entry: "softmax",
     bindings: U_RR_W,
-    workgroup_size: 64,
-    workgroup_bytes: 64 * 4,
     params: SoftmaxParams::layout,
 };
 pub(super) static SOFTMAX_ROWS: Kernel = Kernel {
     file: "norm_softmax.wgsl",
     entry: "softmax_rows",
     bindings: U_RR_W,
-    workgroup_size: 64,
-    workgroup_bytes: 64 * 4,
     params: SoftmaxParams::layout,
 };
 pub(super) static LAYER_NORM: Kernel = Kernel {
     file: "norm_layer_norm.wgsl",
     entry: "layer_norm",
     bindings: U_RRR_W,
-    workgroup_size: 64,
-    workgroup_bytes: 64 * 4,
     params: LayerNormParams::layout,
 };
 
@@ -137,7 +131,8 @@ pub(super) fn lower(cx: &Lowering, op: &Op) -> Vec<DispatchSpec> {
                     let trips = 3 * looped(*len as u64, 0);
                     (KernelId::SoftmaxRows, groups_for(*rows, KernelId::SoftmaxRows), trips)
                 } else {
-                    let trips = 3 * looped(ceil_div(*len, 64), 0) + 2 * looped(6, 0);
+                    let lanes = lanes(KernelId::Softmax);
+                    let trips = 3 * looped(ceil_div(*len, lanes), 0) + 2 * looped(lanes.ilog2() as u64, 0);
                     (KernelId::Softmax, *rows as u64, trips)
                 };
             vec![cx.spec(
@@ -169,7 +164,10 @@ pub(super) fn lower(cx: &Lowering, op: &Op) -> Vec<DispatchSpec> {
                 params,
                 vec![Bind::Value(x), wb, bb, Bind::Value(out)],
                 *rows as u64,
-                3 * looped(ceil_div(*len, 64), 0) + 2 * looped(6, 0),
+                {
+                    let lanes = lanes(KernelId::LayerNorm);
+                    3 * looped(ceil_div(*len, lanes), 0) + 2 * looped(lanes.ilog2() as u64, 0)
+                },
             )]
         }
         other => misrouted("norm", other),

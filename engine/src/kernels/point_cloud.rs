@@ -93,10 +93,6 @@ pub(super) static FARTHEST_POINT_SAMPLE: Kernel = Kernel {
         (2, BindingKind::Write),
         (3, BindingKind::Write),
     ],
-    // The override WG's default; the dispatch is one workgroup per cloud whatever WG is.
-    workgroup_size: 256,
-    // Resident distances + the (distance, index) reduction arrays.
-    workgroup_bytes: (3072 + 2 * 256) * 4,
     params: SampleParams::layout,
 };
 pub(super) static BALL_QUERY: Kernel = Kernel {
@@ -110,32 +106,24 @@ pub(super) static BALL_QUERY: Kernel = Kernel {
         (3, BindingKind::Write),
         (4, BindingKind::Write),
     ],
-    workgroup_size: 64,
-    workgroup_bytes: 0,
     params: BallQueryParams::layout,
 };
 pub(super) static GROUP_POINTS: Kernel = Kernel {
     file: "point_cloud.wgsl",
     entry: "group_points",
     bindings: U_RRRR_W,
-    workgroup_size: 256,
-    workgroup_bytes: 0,
     params: GroupParams::layout,
 };
 pub(super) static GROUP_PROJECTED: Kernel = Kernel {
     file: "point_cloud.wgsl",
     entry: "group_projected",
     bindings: U_RRRR_W,
-    workgroup_size: 64,
-    workgroup_bytes: 0,
     params: ProjectedParams::layout,
 };
 pub(super) static GATHER_ROWS: Kernel = Kernel {
     file: "point_cloud.wgsl",
     entry: "gather_rows",
     bindings: U_RR_W,
-    workgroup_size: 256,
-    workgroup_bytes: 0,
     params: GatherRowsParams::layout,
 };
 

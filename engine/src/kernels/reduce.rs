@@ -30,8 +30,6 @@ pub(super) static REDUCE: Kernel = Kernel {
     file: "reduce.wgsl",
     entry: "reduce",
     bindings: U_R_W,
-    workgroup_size: 256,
-    workgroup_bytes: 0,
     params: ReduceParams::layout,
 };
 pub(super) static ARGMAX: Kernel = Kernel {
@@ -44,8 +42,6 @@ pub(super) static ARGMAX: Kernel = Kernel {
         (3, BindingKind::Write),
         (4, BindingKind::Read),
     ],
-    workgroup_size: 256,
-    workgroup_bytes: 0,
     params: ReduceParams::layout,
 };
 

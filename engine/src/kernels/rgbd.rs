@@ -40,22 +40,19 @@ const RGBD_BINDINGS: &[(u32, BindingKind)] = &[
     (5, BindingKind::Write),
 ];
 
-const fn kernel(entry: &'static str, workgroup_bytes: u32) -> Kernel {
+const fn kernel(entry: &'static str) -> Kernel {
     Kernel {
         file: "rgbd.wgsl",
         entry,
         bindings: RGBD_BINDINGS,
-        workgroup_size: 256,
-        workgroup_bytes,
         params: RgbdParams::layout,
     }
 }
-/// The nearest (squared distance, pixel) pairs of a workgroup's lanes.
-pub(super) static ROOT_DEPTH: Kernel = kernel("root_depth", 256 * 8);
-pub(super) static OCCUPANCY_CLEAR: Kernel = kernel("occupancy_clear", 0);
-pub(super) static OCCUPANCY_SCATTER: Kernel = kernel("occupancy_scatter", 0);
-pub(super) static KEYPOINT_SCOREMAPS: Kernel = kernel("keypoint_scoremaps", 0);
-pub(super) static DECODE_KEYPOINTS: Kernel = kernel("decode_keypoints", 256 * 8);
+pub(super) static ROOT_DEPTH: Kernel = kernel("root_depth");
+pub(super) static OCCUPANCY_CLEAR: Kernel = kernel("occupancy_clear");
+pub(super) static OCCUPANCY_SCATTER: Kernel = kernel("occupancy_scatter");
+pub(super) static KEYPOINT_SCOREMAPS: Kernel = kernel("keypoint_scoremaps");
+pub(super) static DECODE_KEYPOINTS: Kernel = kernel("decode_keypoints");
 
 pub(super) fn lower(cx: &Lowering, op: &Op) -> Vec<DispatchSpec> {
     let Op::Rgbd { spec } = op else { misrouted("rgbd", op) };

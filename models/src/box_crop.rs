@@ -216,7 +216,10 @@ mod tests {
         for b in [[0.0, 0.0, 0.0, 10.0], [5.0, 5.0, 1.0, 10.0], [f64::NAN, 0.0, 1.0, 1.0]] {
             assert!(matches!(BoxCrop::hmr2(b), Err(ModelError::Input { .. })), "{b:?}");
         }
-        assert!(crop_graph(0, 10, 0).is_err());
+        assert!(matches!(
+            crop_graph(0, 10, 0),
+            Err(ModelError::Input { name, found, .. }) if name == "frame" && found == "(0, 10, 3)"
+        ));
         // A box so small its transform overflows (this panicked: "a positive scale is invertible").
         let tiny = 5e-324;
         assert!(matches!(

@@ -28,83 +28,59 @@ use serde::Deserialize;
 use crate::vit::{self, VisionTransformer};
 use crate::{check_size, checked_product, input_shape, ModelError, MAX_CONFIG_COUNT, MAX_CONFIG_DEPTH};
 
-fn d_dim() -> usize {
-    1024
-}
-fn d_depth() -> usize {
-    6
-}
-fn d_heads() -> usize {
-    8
-}
-fn d_dim_head() -> usize {
-    64
-}
-fn d_mlp() -> usize {
-    1024
-}
-fn d_eps() -> f32 {
-    1e-5
-}
-fn d_joints() -> usize {
-    24
-}
-fn d_focal() -> f32 {
-    5000.0
-}
-fn d_crop() -> f32 {
-    256.0
-}
-
-/// Head configuration (HMR2's `MODEL.SMPL_HEAD.TRANSFORMER_DECODER`); defaults are HMR2's.
+/// Head configuration (HMR2's `MODEL.SMPL_HEAD.TRANSFORMER_DECODER`); every key optional,
+/// defaults are HMR2's ([`HeadConfig::default`]) except `context_dim`, which
+/// [`Config::from_json`] sets to the backbone's width.
 #[derive(Clone, Debug, Deserialize, PartialEq)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, default)]
 pub struct HeadConfig {
     /// Token width.
-    #[serde(default = "d_dim")]
     pub dim: usize,
     /// Decoder layers.
-    #[serde(default = "d_depth")]
     pub depth: usize,
     /// Attention heads.
-    #[serde(default = "d_heads")]
     pub heads: usize,
     /// Width per head (inner width = heads · dim_head).
-    #[serde(default = "d_dim_head")]
     pub dim_head: usize,
     /// Feed-forward hidden width.
-    #[serde(default = "d_mlp")]
     pub mlp_dim: usize,
     /// Width of the context tokens (the backbone's D).
     pub context_dim: usize,
     /// LayerNorm epsilon (PyTorch's default).
-    #[serde(default = "d_eps")]
     pub ln_eps: f32,
     /// Body joints + 1 (the 6-D pose has `6 · joints` numbers).
-    #[serde(default = "d_joints")]
     pub joints: usize,
     /// Focal length (pixels) for `pred_cam_t`.
-    #[serde(default = "d_focal")]
     pub focal_length: f32,
     /// Crop size (pixels) for `pred_cam_t`.
-    #[serde(default = "d_crop")]
     pub crop_size: f32,
+}
+
+impl Default for HeadConfig {
+    /// HMR2's head on its ViT-H backbone: width 1024, 6 layers of 8 heads × 64, feed-forward
+    /// 1024, context 1280, LayerNorm ε 1e-5, 24 joints, focal length 5000 on a 256-pixel crop.
+    fn default() -> Self {
+        HeadConfig {
+            dim: 1024,
+            depth: 6,
+            heads: 8,
+            dim_head: 64,
+            mlp_dim: 1024,
+            context_dim: 1280,
+            ln_eps: 1e-5,
+            joints: 24,
+            focal_length: 5000.0,
+            crop_size: 256.0,
+        }
+    }
 }
 
 impl HeadConfig {
     /// HMR2's head for a backbone of width `context_dim`.
     pub fn hmr2(context_dim: usize) -> Self {
         HeadConfig {
-            dim: d_dim(),
-            depth: d_depth(),
-            heads: d_heads(),
-            dim_head: d_dim_head(),
-            mlp_dim: d_mlp(),
             context_dim,
-            ln_eps: d_eps(),
-            joints: d_joints(),
-            focal_length: d_focal(),
-            crop_size: d_crop(),
+            ..Self::default()
         }
     }
 
@@ -112,7 +88,7 @@ impl HeadConfig {
         self.heads * self.dim_head
     }
 
-    /// Checks every value ([`Config::from_json`] and [`SmplHead::new`] call it): `dim`,
+    /// Checks every value ([`Config::validate`] and [`SmplHead::new`] call it): `dim`,
     /// `heads`, `dim_head`, `mlp_dim`, `context_dim` and the inner width `heads · dim_head` 1
     /// to [`MAX_CONFIG_COUNT`]; `depth` at most [`MAX_CONFIG_DEPTH`]; `joints` 2 (the root and
     /// one body joint) to [`MAX_CONFIG_COUNT`] / 6; `focal_length` and `crop_size` normal
@@ -454,6 +430,10 @@ pub struct Config {
     pub head: HeadConfig,
 }
 
+/// The JSON form: `vit` is a size name (HMR2's ViTPose preset) or a vit config whose
+/// `variant` and `prefix` default to `"vitpose"` and `"backbone"`, and `head` (optional)
+/// takes the backbone's width as its `context_dim` default, so both are read as JSON and
+/// converted by [`Config::from_json`].
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct ConfigJson {
@@ -464,13 +444,13 @@ struct ConfigJson {
 impl Config {
     /// `{"vit": "huge" | {vit config}, "head": {head config}}`: a size name gives HMR2's
     /// ViTPose preset; the head defaults to HMR2's with `context_dim` = the backbone width.
+    /// [Validated](Self::validate).
     pub fn from_json(v: &serde_json::Value) -> Result<Self, ModelError> {
-        let err = |what: &str, expected: &str, found: String| ModelError::config("hmr2", what, expected, found);
-        let raw: ConfigJson =
-            serde_json::from_value(v.clone()).map_err(|e| err("JSON", "{\"vit\": .., \"head\": ..}", e.to_string()))?;
+        let raw: ConfigJson = crate::deserialize("hmr2", "JSON", "{\"vit\": .., \"head\": ..}", v)?;
         let vit = match &raw.vit {
-            serde_json::Value::String(size) => vit::Config::vitpose_preset(size)
-                .ok_or_else(|| err("vit", "small, base, large, huge or a vit config", size.clone()))?,
+            serde_json::Value::String(size) => vit::Config::vitpose_preset(size).ok_or_else(|| {
+                ModelError::config("hmr2", "vit", "small, base, large, huge or a vit config", size.clone())
+            })?,
             other => {
                 let mut o = other.clone();
                 if let Some(m) = o.as_object_mut() {
@@ -486,18 +466,28 @@ impl Config {
                 if let Some(m) = h.as_object_mut() {
                     m.entry("context_dim").or_insert(vit.embed_dim.into());
                 }
-                serde_json::from_value(h).map_err(|e| err("head", "the head keys in the README", e.to_string()))?
+                crate::deserialize("hmr2", "head", "the head keys in the README", &h)?
             }
         };
-        if head.context_dim != vit.embed_dim {
-            return Err(err(
+        let cfg = Config { vit, head };
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// Checks every value ([`from_json`](Self::from_json) calls it): the backbone
+    /// ([`vit::Config::validate`]), the head ([`HeadConfig::validate`]) and the head's
+    /// `context_dim` equal to the backbone's width.
+    pub fn validate(&self) -> Result<(), ModelError> {
+        self.vit.validate()?;
+        if self.head.context_dim != self.vit.embed_dim {
+            return Err(ModelError::config(
+                "hmr2",
                 "head.context_dim",
-                &format!("the backbone width {}", vit.embed_dim),
-                head.context_dim.to_string(),
+                format!("the backbone width {}", self.vit.embed_dim),
+                self.head.context_dim.to_string(),
             ));
         }
-        head.validate()?;
-        Ok(Config { vit, head })
+        self.head.validate()
     }
 }
 

@@ -188,6 +188,21 @@ pub const MAX_CONFIG_COUNT: usize = 1 << 24;
 /// bounds the memory a config alone can ask for (ViT-H has 32 blocks).
 pub const MAX_CONFIG_DEPTH: usize = 1024;
 
+/// Deserialises a model's config, or the raw JSON form of one, from the runner's JSON.
+/// Configs are `#[serde(deny_unknown_fields, default)]`, so a key left out takes its value
+/// from the config's `Default`; serde's errors (an unknown key, a value of the wrong type, a
+/// required key missing) become [`ModelError::Config`] naming `what` ("JSON" for the whole
+/// config), what is accepted, and serde's message as what was found. Values are checked
+/// afterwards, by each config's `validate`.
+pub(crate) fn deserialize<T: serde::de::DeserializeOwned>(
+    model: &'static str,
+    what: &str,
+    expected: &str,
+    json: &serde_json::Value,
+) -> Result<T, ModelError> {
+    T::deserialize(json).map_err(|e| ModelError::config(model, what, expected, e.to_string()))
+}
+
 /// Checks one size from a config: `min ..= max`, else [`ModelError::Config`] naming the key
 /// and the range.
 pub(crate) fn check_size(

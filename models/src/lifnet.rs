@@ -50,23 +50,27 @@ pub enum LidarTokens {
     Sa2,
 }
 
-fn d_heads() -> usize {
-    8
-}
-
-/// Fusion settings.
+/// Fusion settings (every key optional, defaults in [`FusionConfig::default`]).
 #[derive(Clone, Debug, Deserialize, PartialEq)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, default)]
 pub struct FusionConfig {
     /// `"fusion"` (default), `"image"` or `"lidar"`.
-    #[serde(default)]
     pub modality: Modality,
     /// `"global"` (default) or `"sa2"`.
-    #[serde(default)]
     pub lidar_tokens: LidarTokens,
     /// Heads of `fusion.attn`.
-    #[serde(default = "d_heads")]
     pub heads: usize,
+}
+
+impl Default for FusionConfig {
+    /// LIF-Net as published: image tokens attending to the one global LiDAR token, 8 heads.
+    fn default() -> Self {
+        FusionConfig {
+            modality: Modality::Fusion,
+            lidar_tokens: LidarTokens::Global,
+            heads: 8,
+        }
+    }
 }
 
 /// LIF-Net configuration.
@@ -80,6 +84,9 @@ pub struct Config {
     pub fusion: FusionConfig,
 }
 
+/// The JSON form: `vit` and `head` are read as the `hmr2` model reads them, and `pointnet2`
+/// (optional) as the `pointnet2` model does, so those stay JSON and are converted by
+/// [`Config::from_json`]; `fusion` is a [`FusionConfig`] (left out or `null`: the default).
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct ConfigJson {
@@ -92,39 +99,43 @@ struct ConfigJson {
 impl Config {
     /// `{"vit": .., "head": .., "pointnet2": .., "fusion": {"modality", "lidar_tokens",
     /// "heads"}}`; `vit` and `head` as for `hmr2`, `pointnet2` defaults to LIF-Net's SSG
-    /// encoder.
+    /// encoder. [Validated](Self::validate).
     pub fn from_json(v: &serde_json::Value) -> Result<Self, ModelError> {
-        let raw: ConfigJson = serde_json::from_value(v.clone()).map_err(|e| {
-            ModelError::config(
-                "lifnet",
-                "JSON",
-                "{\"vit\", \"head\", \"pointnet2\", \"fusion\"}",
-                e.to_string(),
-            )
-        })?;
+        let raw: ConfigJson =
+            crate::deserialize("lifnet", "JSON", "{\"vit\", \"head\", \"pointnet2\", \"fusion\"}", v)?;
         let mut h = serde_json::json!({ "vit": raw.vit });
         if let Some(head) = raw.head {
             h["head"] = head;
         }
-        let hmr2 = hmr2::Config::from_json(&h)?;
-        let pointnet2 = match raw.pointnet2 {
-            Some(p) => pointnet2::Config::from_json(&p)?,
-            None => pointnet2::Config::lifnet(),
+        let cfg = Config {
+            hmr2: hmr2::Config::from_json(&h)?,
+            pointnet2: match raw.pointnet2 {
+                Some(p) => pointnet2::Config::from_json(&p)?,
+                None => pointnet2::Config::lifnet(),
+            },
+            fusion: raw.fusion.unwrap_or_default(),
         };
-        let fusion = raw.fusion.unwrap_or(FusionConfig {
-            modality: Modality::Fusion,
-            lidar_tokens: LidarTokens::Global,
-            heads: d_heads(),
-        });
-        if fusion.heads == 0 || !hmr2.vit.embed_dim.is_multiple_of(fusion.heads) {
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// Checks every value ([`from_json`](Self::from_json) calls it): the image model
+    /// ([`hmr2::Config::validate`]) and the encoder ([`pointnet2::Config::validate`]);
+    /// `fusion.heads` a divisor of the image width; `"sa2"` tokens only from a PointNet++ of
+    /// at least two levels.
+    pub fn validate(&self) -> Result<(), ModelError> {
+        self.hmr2.validate()?;
+        self.pointnet2.validate()?;
+        let (width, heads) = (self.hmr2.vit.embed_dim, self.fusion.heads);
+        if heads == 0 || !width.is_multiple_of(heads) {
             return Err(ModelError::config(
                 "lifnet",
                 "fusion.heads",
-                format!("a divisor of the image width {}", hmr2.vit.embed_dim),
-                fusion.heads.to_string(),
+                format!("a divisor of the image width {width}"),
+                heads.to_string(),
             ));
         }
-        if fusion.lidar_tokens == LidarTokens::Sa2 && pointnet2.sa.len() < 2 {
+        if self.fusion.lidar_tokens == LidarTokens::Sa2 && self.pointnet2.sa.len() < 2 {
             return Err(ModelError::config(
                 "lifnet",
                 "fusion.lidar_tokens",
@@ -132,11 +143,7 @@ impl Config {
                 "\"sa2\"",
             ));
         }
-        Ok(Config {
-            hmr2,
-            pointnet2,
-            fusion,
-        })
+        Ok(())
     }
 
     fn uses_lidar(&self) -> bool {

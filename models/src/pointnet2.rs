@@ -89,6 +89,9 @@ pub struct Config {
     pub chunk_bytes: u64,
 }
 
+/// One level as the JSON writes it: which keys it gives decides its kind (`group_all`, single
+/// or multi scale), which a derived `Deserialize` of [`Level`] cannot express with errors
+/// naming the level, so the keys are read as written and [`LevelJson::level`] converts them.
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct LevelJson {
@@ -103,12 +106,62 @@ struct LevelJson {
     group_all: bool,
 }
 
+impl LevelJson {
+    /// Level `i` (`sa[i]`): `group_all` with `mlp` only, `npoint` with either `radius` +
+    /// `nsample` + `mlp` or `radii` + `nsamples` + `mlps`.
+    fn level(self, i: usize) -> Result<Level, ModelError> {
+        let LevelJson {
+            npoint,
+            radius,
+            nsample,
+            mlp,
+            radii,
+            nsamples,
+            mlps,
+            group_all,
+        } = self;
+        if group_all {
+            if npoint.is_some() || radius.is_some() || radii.is_some() {
+                return Err(config_error(
+                    format!("sa[{i}]"),
+                    "group_all without npoint/radius",
+                    "both",
+                ));
+            }
+            let mlp = mlp.ok_or_else(|| config_error(format!("sa[{i}].mlp"), "a list", "missing"))?;
+            return Ok(Level::GroupAll { mlp });
+        }
+        let npoint = npoint.ok_or_else(|| config_error(format!("sa[{i}].npoint"), "a positive count", "missing"))?;
+        match (radius, nsample, mlp, radii, nsamples, mlps) {
+            (Some(radius), Some(nsample), Some(mlp), None, None, None) => Ok(Level::SingleScale {
+                npoint,
+                radius,
+                nsample,
+                mlp,
+            }),
+            (None, None, None, Some(radii), Some(nsamples), Some(mlps)) => Ok(Level::MultiScale {
+                npoint,
+                radii,
+                nsamples,
+                mlps,
+            }),
+            _ => Err(config_error(
+                format!("sa[{i}]"),
+                "either radius + nsample + mlp (single scale) or radii + nsamples + mlps (multi scale)",
+                "a mix or neither",
+            )),
+        }
+    }
+}
+
+/// The JSON form of [`Config`]: the levels (`sa`, required) are read as [`LevelJson`]s and
+/// converted with their index; any other key left out (or `null`) takes its value from
+/// [`Config::default`].
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct ConfigJson {
     sa: Vec<LevelJson>,
-    #[serde(default)]
-    in_channels: usize,
+    in_channels: Option<usize>,
     bn_eps: Option<f32>,
     chunk_bytes: Option<u64>,
 }
@@ -179,6 +232,14 @@ fn check_neighbourhood(
     ))
 }
 
+impl Default for Config {
+    /// LIF-Net's encoder ([`Config::lifnet`]): xyz only, batch-norm ε 1e-5, chunks of
+    /// [`DEFAULT_CHUNK_BYTES`].
+    fn default() -> Self {
+        Config::lifnet()
+    }
+}
+
 impl Config {
     /// LIF-Net's single-scale encoder: 512 → 128 centroids → group-all, 1024-d.
     pub fn lifnet() -> Self {
@@ -206,57 +267,21 @@ impl Config {
         }
     }
 
-    /// Parses and validates ([`validate`](Self::validate)) the runner's JSON config.
+    /// Parses the runner's JSON (`sa` required, the rest defaulting as in [`Config::default`])
+    /// and [validates](Self::validate) it.
     pub fn from_json(v: &serde_json::Value) -> Result<Self, ModelError> {
-        let raw: ConfigJson = serde_json::from_value(v.clone())
-            .map_err(|e| config_error("JSON", "the pointnet2 config", e.to_string()))?;
-        let mut sa = Vec::new();
-        for (i, l) in raw.sa.into_iter().enumerate() {
-            let level = if l.group_all {
-                if l.npoint.is_some() || l.radius.is_some() || l.radii.is_some() {
-                    return Err(config_error(
-                        format!("sa[{i}]"),
-                        "group_all without npoint/radius",
-                        "both",
-                    ));
-                }
-                let mlp = l
-                    .mlp
-                    .ok_or_else(|| config_error(format!("sa[{i}].mlp"), "a list", "missing"))?;
-                Level::GroupAll { mlp }
-            } else {
-                let npoint = l
-                    .npoint
-                    .ok_or_else(|| config_error(format!("sa[{i}].npoint"), "a positive count", "missing"))?;
-                match (l.radius, l.nsample, l.mlp, l.radii, l.nsamples, l.mlps) {
-                    (Some(radius), Some(nsample), Some(mlp), None, None, None) => Level::SingleScale {
-                        npoint,
-                        radius,
-                        nsample,
-                        mlp,
-                    },
-                    (None, None, None, Some(radii), Some(nsamples), Some(mlps)) => Level::MultiScale {
-                        npoint,
-                        radii,
-                        nsamples,
-                        mlps,
-                    },
-                    _ => {
-                        return Err(config_error(
-                            format!("sa[{i}]"),
-                            "either radius + nsample + mlp (single scale) or radii + nsamples + mlps (multi scale)",
-                            "a mix or neither",
-                        ))
-                    }
-                }
-            };
-            sa.push(level);
-        }
+        let raw: ConfigJson = crate::deserialize("pointnet2", "JSON", "the pointnet2 config", v)?;
+        let default = Config::default();
         let cfg = Config {
-            sa,
-            in_channels: raw.in_channels,
-            bn_eps: raw.bn_eps.unwrap_or(1e-5),
-            chunk_bytes: raw.chunk_bytes.unwrap_or(DEFAULT_CHUNK_BYTES),
+            sa: raw
+                .sa
+                .into_iter()
+                .enumerate()
+                .map(|(i, level)| level.level(i))
+                .collect::<Result<_, _>>()?,
+            in_channels: raw.in_channels.unwrap_or(default.in_channels),
+            bn_eps: raw.bn_eps.unwrap_or(default.bn_eps),
+            chunk_bytes: raw.chunk_bytes.unwrap_or(default.chunk_bytes),
         };
         cfg.validate()?;
         Ok(cfg)
@@ -964,21 +989,45 @@ mod tests {
             {"npoint": 128, "radius": 0.4, "nsample": 64, "mlp": [128, 128, 256]},
             {"group_all": true, "mlp": [256, 512, 1024]}], "in_channels": 0});
         assert_eq!(Config::from_json(&v).unwrap(), Config::lifnet());
+        // Every key but `sa` defaults as in Config::default.
+        let v = serde_json::json!({"sa": [{"group_all": true, "mlp": [8]}]});
+        let want = Config {
+            sa: vec![Level::GroupAll { mlp: vec![8] }],
+            ..Config::default()
+        };
+        assert_eq!(Config::from_json(&v).unwrap(), want);
     }
 
     #[test]
     fn rejects_bad_levels() {
-        for bad in [
-            serde_json::json!({"sa": []}),
-            serde_json::json!({"sa": [{"npoint": 4, "radius": 0.2, "nsample": 4}]}),
-            serde_json::json!({"sa": [{"npoint": 4, "radius": -1.0, "nsample": 4, "mlp": [8]}]}),
-            serde_json::json!({"sa": [{"npoint": 4, "radii": [0.1], "nsamples": [4, 8], "mlps": [[8]]}]}),
-            serde_json::json!({"sa": [{"group_all": true, "npoint": 3, "mlp": [8]}]}),
-            serde_json::json!({"sa": [{"group_all": true, "mlp": [8]}], "typo": 1}),
+        use serde_json::json;
+        let ga = json!({"group_all": true, "mlp": [8]});
+        for (bad, key) in [
+            (json!({"sa": []}), "sa"),
+            (json!({}), "JSON"),
+            (json!({"sa": [{"npoint": 4, "radius": 0.2, "nsample": 4}]}), "sa[0]"),
+            (
+                json!({"sa": [ga, {"radius": 0.2, "nsample": 4, "mlp": [8]}]}),
+                "sa[1].npoint",
+            ),
+            (json!({"sa": [{"group_all": true}]}), "sa[0].mlp"),
+            (
+                json!({"sa": [{"npoint": 4, "radius": -1.0, "nsample": 4, "mlp": [8]}]}),
+                "sa[0] radius / nsample",
+            ),
+            (
+                json!({"sa": [{"npoint": 4, "radii": [0.1], "nsamples": [4, 8], "mlps": [[8]]}]}),
+                "sa[0] radii / nsamples / mlps",
+            ),
+            (json!({"sa": [{"group_all": true, "npoint": 3, "mlp": [8]}]}), "sa[0]"),
+            (json!({"sa": [ga], "typo": 1}), "JSON"),
+            (json!({"sa": [ga], "bn_eps": 0.0}), "bn_eps"),
+            (json!({"sa": [ga], "chunk_bytes": 4095}), "chunk_bytes"),
         ] {
             assert!(
-                matches!(Config::from_json(&bad), Err(ModelError::Config { .. })),
-                "{bad}"
+                matches!(Config::from_json(&bad), Err(ModelError::Config { model: "pointnet2", what, .. }) if what == key),
+                "{bad}: {:?}",
+                Config::from_json(&bad)
             );
         }
     }

@@ -164,4 +164,30 @@ mod tests {
             Err(ModelError::Pipeline { name: "voxelposenet" })
         ));
     }
+
+    #[test]
+    fn every_config_refuses_unknown_keys_and_defaults_from_its_default() {
+        for m in REGISTRY {
+            let err = m.weights(&serde_json::json!({"typo": 1}), &InputShapes::new(), None);
+            assert!(
+                matches!(&err, Err(ModelError::Config { what, found, .. })
+                    if what == "JSON" && found.starts_with("unknown field `typo`")),
+                "{}: {err:?}",
+                m.name
+            );
+        }
+        let empty = serde_json::json!({});
+        assert_eq!(resnet::Config::from_json(&empty).unwrap(), resnet::Config::default());
+        assert_eq!(smpl::Config::from_json(&empty).unwrap(), smpl::Config::default());
+        assert_eq!(
+            voxelposenet::Config::from_json(&empty).unwrap(),
+            voxelposenet::Config::default()
+        );
+        // LIF-Net as published: HMR2's ViT-H and head, LIF-Net's encoder, global fusion.
+        let lif = lifnet::Config::from_json(&serde_json::json!({"vit": "huge"})).unwrap();
+        assert_eq!(lif.hmr2.vit, vit::Config::vitpose_preset("huge").unwrap());
+        assert_eq!(lif.hmr2.head, hmr2::HeadConfig::default());
+        assert_eq!(lif.pointnet2, pointnet2::Config::default());
+        assert_eq!(lif.fusion, lifnet::FusionConfig::default());
+    }
 }

@@ -12,42 +12,36 @@ use serde::Deserialize;
 
 use crate::{check_size, checked_product, input_shape, ModelError, MAX_CONFIG_COUNT, MAX_CONFIG_DEPTH};
 
-fn d_classes() -> usize {
-    1000
-}
-fn d_layers() -> [usize; 4] {
-    [2, 2, 2, 2]
-}
-fn d_width() -> usize {
-    64
-}
-fn d_eps() -> f32 {
-    1e-5
-}
-
-/// ResNet configuration (defaults: resnet18).
+/// ResNet configuration (every key optional; defaults: resnet18, [`Config::default`]).
 #[derive(Clone, Debug, Deserialize, PartialEq)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, default)]
 pub struct Config {
     /// Classes of `fc`.
-    #[serde(default = "d_classes")]
     pub num_classes: usize,
     /// Basic blocks per stage.
-    #[serde(default = "d_layers")]
     pub layers: [usize; 4],
     /// Channels of the stem and first stage (doubled per stage).
-    #[serde(default = "d_width")]
     pub width: usize,
     /// Batch-norm ε.
-    #[serde(default = "d_eps")]
     pub bn_eps: f32,
 }
 
+impl Default for Config {
+    /// torchvision's `resnet18()`: 1000 classes, 2 blocks per stage, width 64, ε 1e-5.
+    fn default() -> Self {
+        Config {
+            num_classes: 1000,
+            layers: [2, 2, 2, 2],
+            width: 64,
+            bn_eps: 1e-5,
+        }
+    }
+}
+
 impl Config {
-    /// From the runner's JSON (every key optional).
+    /// Parses the runner's JSON and [validates](Self::validate) it.
     pub fn from_json(v: &serde_json::Value) -> Result<Self, ModelError> {
-        let cfg: Config = serde_json::from_value(v.clone())
-            .map_err(|e| ModelError::config("resnet18", "JSON", "num_classes, layers, width, bn_eps", e.to_string()))?;
+        let cfg: Self = crate::deserialize("resnet18", "JSON", "num_classes, layers, width, bn_eps", v)?;
         cfg.validate()?;
         Ok(cfg)
     }

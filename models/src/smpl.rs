@@ -67,7 +67,8 @@ pub enum VertexJoints {
     Custom(Vec<i32>),
 }
 
-/// SMPL configuration (the runner's JSON).
+/// SMPL configuration (the runner's JSON; every key optional, defaults in
+/// [`Config::default`]).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Config {
     /// Shape coefficients used (at most the file's).
@@ -82,6 +83,8 @@ pub struct Config {
 }
 
 impl Default for Config {
+    /// smplx's `SMPL`: 10 betas, axis-angle poses, the smplh vertex joints when they fit, and
+    /// chunks of [`DEFAULT_CHUNK_BYTES`](crate::pointnet2::DEFAULT_CHUNK_BYTES).
     fn default() -> Self {
         Config {
             num_betas: 10,
@@ -92,6 +95,10 @@ impl Default for Config {
     }
 }
 
+/// The JSON form, read as written and converted by [`Config::from_json`]: `pose_format` and
+/// `rot6d_layout` are two keys for one [`PoseFormat`], and `vertex_joints` is a name or a
+/// list, so a bad value is an error on its own key rather than serde's message. A key left
+/// out (or `null`) takes its value from [`Config::default`].
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct ConfigJson {
@@ -108,17 +115,19 @@ fn config_error(what: &str, expected: &str, found: impl Into<String>) -> ModelEr
 
 impl Config {
     /// Parses `{"num_betas": 10, "pose_format": "axis_angle" | "rotmat" | "rot6d",
-    /// "rot6d_layout": "hmr2" | "spin", "vertex_joints": "smplh" | "none" | [ids]}`.
+    /// "rot6d_layout": "hmr2" | "spin", "vertex_joints": "smplh" | "none" | [ids],
+    /// "chunk_bytes": n}` and [validates](Self::validate) it.
     pub fn from_json(v: &serde_json::Value) -> Result<Self, ModelError> {
-        let raw: ConfigJson =
-            serde_json::from_value(v.clone()).map_err(|e| config_error("JSON", "the smpl config", e.to_string()))?;
+        let raw: ConfigJson = crate::deserialize("smpl", "JSON", "the smpl config", v)?;
+        let default = Config::default();
         let layout = match raw.rot6d_layout.as_deref() {
             None | Some("hmr2") => Rot6dLayout::Hmr2,
             Some("spin") => Rot6dLayout::Spin,
             Some(other) => return Err(config_error("rot6d_layout", "\"hmr2\" or \"spin\"", other)),
         };
         let pose_format = match raw.pose_format.as_deref() {
-            None | Some("axis_angle") => PoseFormat::AxisAngle,
+            None => default.pose_format,
+            Some("axis_angle") => PoseFormat::AxisAngle,
             Some("rotmat") => PoseFormat::RotationMatrix,
             Some("rot6d") => PoseFormat::Rot6d(layout),
             Some(other) => {
@@ -130,13 +139,15 @@ impl Config {
             }
         };
         let vertex_joints = match &raw.vertex_joints {
-            None => VertexJoints::SmplhIfFits,
+            None => default.vertex_joints,
             Some(serde_json::Value::String(s)) if s == "smplh" => VertexJoints::SmplhIfFits,
             Some(serde_json::Value::String(s)) if s == "none" => VertexJoints::None,
-            Some(v @ serde_json::Value::Array(_)) => VertexJoints::Custom(
-                serde_json::from_value::<Vec<i32>>(v.clone())
-                    .map_err(|e| config_error("vertex_joints", "a list of vertex indices", e.to_string()))?,
-            ),
+            Some(v @ serde_json::Value::Array(_)) => VertexJoints::Custom(crate::deserialize(
+                "smpl",
+                "vertex_joints",
+                "a list of vertex indices",
+                v,
+            )?),
             Some(other) => {
                 return Err(config_error(
                     "vertex_joints",
@@ -145,15 +156,21 @@ impl Config {
                 ))
             }
         };
-        let num_betas = raw.num_betas.unwrap_or(10);
-        check_size("smpl", "num_betas", num_betas, 1, MAX_CONFIG_COUNT)?;
-        let chunk_bytes = raw.chunk_bytes.unwrap_or(crate::pointnet2::DEFAULT_CHUNK_BYTES);
-        Ok(Config {
-            num_betas,
+        let cfg = Config {
+            num_betas: raw.num_betas.unwrap_or(default.num_betas),
             pose_format,
             vertex_joints,
-            chunk_bytes,
-        })
+            chunk_bytes: raw.chunk_bytes.unwrap_or(default.chunk_bytes),
+        };
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// Checks every value ([`from_json`](Self::from_json) calls it): `num_betas` 1 to
+    /// [`MAX_CONFIG_COUNT`] (and at most the model file's, checked when the model is loaded).
+    pub fn validate(&self) -> Result<(), ModelError> {
+        check_size("smpl", "num_betas", self.num_betas, 1, MAX_CONFIG_COUNT)?;
+        Ok(())
     }
 }
 
@@ -644,14 +661,16 @@ mod tests {
         assert_eq!(Config::from_json(&serde_json::json!({})).unwrap(), Config::default());
         let c = Config::from_json(&serde_json::json!({"pose_format": "rot6d", "rot6d_layout": "spin"})).unwrap();
         assert_eq!(c.pose_format, PoseFormat::Rot6d(Rot6dLayout::Spin));
-        for bad in [
-            serde_json::json!({"pose_format": "quaternion"}),
-            serde_json::json!({"num_betas": 0}),
-            serde_json::json!({"vertex_joints": 3}),
-            serde_json::json!({"typo": 1}),
+        for (bad, key) in [
+            (serde_json::json!({"pose_format": "quaternion"}), "pose_format"),
+            (serde_json::json!({"rot6d_layout": "x"}), "rot6d_layout"),
+            (serde_json::json!({"num_betas": 0}), "num_betas"),
+            (serde_json::json!({"vertex_joints": 3}), "vertex_joints"),
+            (serde_json::json!({"vertex_joints": [1.5]}), "vertex_joints"),
+            (serde_json::json!({"typo": 1}), "JSON"),
         ] {
             assert!(
-                matches!(Config::from_json(&bad), Err(ModelError::Config { .. })),
+                matches!(Config::from_json(&bad), Err(ModelError::Config { model: "smpl", what, .. }) if what == key),
                 "{bad}"
             );
         }
@@ -677,7 +696,11 @@ mod tests {
     fn a_model_needs_a_root_and_a_body_joint() {
         // One joint: the pose basis is empty (9 (J − 1) = 0 columns); this panicked.
         let err = model_size(&tiny_model(vec![-1])).unwrap_err();
-        assert!(err.to_string().contains("J ≥ 2 joints"), "{err}");
+        assert!(
+            matches!(&err, ModelError::ModelFile { what, found, .. }
+                if what == "v_template / J_regressor / shapedirs" && found.starts_with("V = 5, J = 1, Bs = 2")),
+            "{err}"
+        );
         let mut g = Graph::new();
         let w = tiny_model(vec![-1]);
         let mut r = WeightReader::new(&w, "smpl");

@@ -17,13 +17,6 @@ use serde::Deserialize;
 
 use crate::{check_size, checked_product, input_shape, ModelError, MAX_CONFIG_COUNT, MAX_CONFIG_DEPTH};
 
-fn default_eps() -> f32 {
-    1e-6
-}
-fn default_true() -> bool {
-    true
-}
-
 /// Which ViT family's embedding and key layout.
 #[derive(Clone, Copy, Debug, Deserialize, PartialEq, Eq, Default)]
 #[serde(rename_all = "lowercase")]
@@ -36,9 +29,11 @@ pub enum Variant {
     VitPose,
 }
 
-/// ViT configuration (the runner's JSON keys).
+/// ViT configuration (the runner's JSON keys). The sizes `img_size`, `patch_size`,
+/// `embed_dim`, `depth`, `num_heads` and `mlp_ratio` are required; the others default as in
+/// [`Config::default`].
 #[derive(Clone, Debug, Deserialize, PartialEq)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, default)]
 pub struct Config {
     /// Input `[H, W]` (non-square allowed, e.g. `[256, 192]`).
     pub img_size: [usize; 2],
@@ -53,30 +48,65 @@ pub struct Config {
     /// MLP hidden width = `mlp_ratio · D`.
     pub mlp_ratio: f32,
     /// Bias on the fused qkv projection.
-    #[serde(default = "default_true")]
     pub qkv_bias: bool,
-    /// Prepend a class token.
-    #[serde(default = "default_true")]
+    /// Prepend a class token (default: true, false with variant `"vitpose"`).
     pub class_token: bool,
     /// LayerNorm epsilon (timm uses 1e-6).
-    #[serde(default = "default_eps")]
     pub ln_eps: f32,
     /// Apply the final `norm` (timm: off when `global_pool='avg'` moves it to `fc_norm`).
-    #[serde(default = "default_true")]
     pub final_norm: bool,
     /// `"timm"` (default) or `"vitpose"` (HMR2's backbone; implies no class token).
-    #[serde(default)]
     pub variant: Variant,
     /// Key prefix of the parameters (`"backbone"` for an HMR2 checkpoint), without the dot.
-    #[serde(default)]
     pub prefix: String,
 }
 
+/// The keys a JSON config must give: the sizes, which were always required (serde has no
+/// required field under a container `default`, so `from_json` checks these by name, with
+/// serde's own message).
+const REQUIRED_KEYS: [&str; 6] = ["img_size", "patch_size", "embed_dim", "depth", "num_heads", "mlp_ratio"];
+
+impl Default for Config {
+    /// timm's `VisionTransformer()`: ViT-B/16 at 224 × 224 (768 wide, 12 blocks, 12 heads, MLP
+    /// ratio 4), qkv bias, a class token, LayerNorm ε 1e-6, the final norm, no key prefix.
+    fn default() -> Self {
+        Config {
+            img_size: [224, 224],
+            patch_size: 16,
+            embed_dim: 768,
+            depth: 12,
+            num_heads: 12,
+            mlp_ratio: 4.0,
+            qkv_bias: true,
+            class_token: true,
+            ln_eps: 1e-6,
+            final_norm: true,
+            variant: Variant::Timm,
+            prefix: String::new(),
+        }
+    }
+}
+
 impl Config {
-    /// Parses the runner's JSON.
+    /// Parses the runner's JSON (the sizes required, the rest defaulting as in
+    /// [`Config::default`]) and [validates](Self::validate) it.
     pub fn from_json(v: &serde_json::Value) -> Result<Self, ModelError> {
-        let mut cfg: Self = serde_json::from_value(v.clone())
-            .map_err(|e| ModelError::config("vit", "JSON", "the keys in the README's runner table", e.to_string()))?;
+        let expected = "the keys in the README's runner table";
+        let mut cfg: Self = crate::deserialize("vit", "JSON", expected, v)?;
+        // The sizes are given by key, or as the first six values of serde's positional form.
+        let missing = match v {
+            serde_json::Value::Object(keys) => REQUIRED_KEYS.iter().find(|&&k| !keys.contains_key(k)),
+            serde_json::Value::Array(values) => REQUIRED_KEYS.get(values.len()),
+            _ => None,
+        };
+        if let Some(key) = missing {
+            return Err(ModelError::config(
+                "vit",
+                "JSON",
+                expected,
+                format!("missing field `{key}`"),
+            ));
+        }
         // ViTPose has no class token: the default follows the variant.
         if cfg.variant == Variant::VitPose && v.get("class_token").is_none() {
             cfg.class_token = false;
@@ -101,13 +131,7 @@ impl Config {
             embed_dim,
             depth,
             num_heads,
-            mlp_ratio: 4.0,
-            qkv_bias: true,
-            class_token: true,
-            ln_eps: 1e-6,
-            final_norm: true,
-            variant: Variant::Timm,
-            prefix: String::new(),
+            ..Self::default()
         })
     }
 
@@ -409,14 +433,45 @@ impl crate::Model for Vit {
 mod tests {
     use super::*;
 
+    fn config_error(v: serde_json::Value) -> (String, String) {
+        match Config::from_json(&v) {
+            Err(ModelError::Config {
+                model: "vit",
+                what,
+                found,
+                ..
+            }) => (what, found),
+            other => panic!("{v}: expected a vit config error, got {other:?}"),
+        }
+    }
+
     #[test]
     fn config_rejects_bad_sizes() {
         let bad = serde_json::json!({"img_size": [250, 192], "patch_size": 16, "embed_dim": 64, "depth": 1, "num_heads": 4, "mlp_ratio": 4.0});
-        assert!(matches!(Config::from_json(&bad), Err(ModelError::Config { .. })));
+        assert_eq!(config_error(bad), ("img_size".into(), "[250, 192]".into()));
         let bad = serde_json::json!({"img_size": [256, 192], "patch_size": 16, "embed_dim": 65, "depth": 1, "num_heads": 4, "mlp_ratio": 4.0});
-        assert!(matches!(Config::from_json(&bad), Err(ModelError::Config { .. })));
+        assert_eq!(config_error(bad), ("embed_dim".into(), "65".into()));
         let unknown = serde_json::json!({"img_size": [256, 192], "patch_size": 16, "embed_dim": 64, "depth": 1, "num_heads": 4, "mlp_ratio": 4.0, "typo": 1});
-        assert!(Config::from_json(&unknown).is_err());
+        let (what, found) = config_error(unknown);
+        assert!(what == "JSON" && found.starts_with("unknown field `typo`"), "{found}");
+    }
+
+    #[test]
+    fn sizes_are_required_and_the_rest_default() {
+        let sizes = serde_json::json!({"img_size": [32, 32], "patch_size": 16, "embed_dim": 64, "depth": 1, "num_heads": 2, "mlp_ratio": 4.0});
+        let want = Config {
+            img_size: [32, 32],
+            embed_dim: 64,
+            depth: 1,
+            num_heads: 2,
+            ..Config::default()
+        };
+        assert_eq!(Config::from_json(&sizes).unwrap(), want);
+        for key in REQUIRED_KEYS {
+            let mut v = sizes.clone();
+            v.as_object_mut().unwrap().remove(key);
+            assert_eq!(config_error(v), ("JSON".into(), format!("missing field `{key}`")));
+        }
     }
 
     #[test]
@@ -447,7 +502,7 @@ mod tests {
         assert_eq!((h.embed_dim, h.depth, h.num_heads, h.hidden()), (1280, 32, 16, 5120));
         let with_cls = serde_json::json!({"img_size": [256, 192], "patch_size": 16, "embed_dim": 64, "depth": 1,
                                           "num_heads": 2, "mlp_ratio": 4.0, "variant": "vitpose", "class_token": true});
-        assert!(Config::from_json(&with_cls).is_err());
+        assert_eq!(config_error(with_cls), ("class_token".into(), "true".into()));
     }
 
     #[test]

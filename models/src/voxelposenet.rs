@@ -27,67 +27,50 @@ use serde::Deserialize;
 
 use crate::{check_size, input_shape, ModelError, MAX_CONFIG_COUNT};
 
-fn d_keypoints() -> usize {
-    18
-}
-fn d_grid() -> usize {
-    64
-}
-fn d_voxel() -> f32 {
-    0.034375
-}
-fn d_radius() -> usize {
-    5
-}
-fn d_channels() -> [usize; 3] {
-    [64, 128, 256]
-}
-fn d_chunk() -> usize {
-    128 << 20
-}
-
-/// VoxelPoseNet-SE configuration (defaults: the paper's S = 64, K = 18).
+/// VoxelPoseNet-SE configuration (every key optional; defaults: the paper's S = 64, K = 18,
+/// [`Config::default`]).
 #[derive(Clone, Debug, Deserialize, PartialEq)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, default)]
 pub struct Config {
     /// K: keypoints (18 = OpenPose COCO-18; 14 keeps indices 0–13).
-    #[serde(default = "d_keypoints")]
     pub num_keypoints: usize,
     /// S: voxels per axis (a multiple of 8).
-    #[serde(default = "d_grid")]
     pub grid_size: usize,
     /// Voxel edge in metres.
-    #[serde(default = "d_voxel")]
     pub voxel_size: f32,
     /// Pixels searched around the root joint for a valid depth.
-    #[serde(default = "d_radius")]
     pub root_search_radius: usize,
     /// Encoder widths (c1, c2, c3); (64, 128, 256) in the paper.
-    #[serde(default = "d_channels")]
     pub channels: [usize; 3],
     /// The largest activation one chunk of the batch may hold (bytes); larger batches run
     /// element groups one after another.
-    #[serde(default = "d_chunk")]
     pub chunk_bytes: usize,
 }
 
 impl Default for Config {
+    /// The paper's network: K = 18 keypoints, S = 64 voxels of 3.4375 cm (a 2.2 m cube), a
+    /// root search radius of 5 pixels, widths (64, 128, 256), chunks of 128 MiB.
     fn default() -> Self {
-        serde_json::from_value(serde_json::json!({})).expect("defaults")
+        Config {
+            num_keypoints: 18,
+            grid_size: 64,
+            voxel_size: 0.034375,
+            root_search_radius: 5,
+            channels: [64, 128, 256],
+            chunk_bytes: 128 << 20,
+        }
     }
 }
 
 impl Config {
-    /// From the runner's JSON (every key optional).
+    /// Parses the runner's JSON and [validates](Self::validate) it.
     pub fn from_json(v: &serde_json::Value) -> Result<Self, ModelError> {
-        let cfg: Config = serde_json::from_value(v.clone()).map_err(|e| {
-            ModelError::config(
-                "voxelposenet",
-                "JSON",
-                "num_keypoints, grid_size, voxel_size, root_search_radius, channels, chunk_bytes",
-                e.to_string(),
-            )
-        })?;
+        let cfg: Self = crate::deserialize(
+            "voxelposenet",
+            "JSON",
+            "num_keypoints, grid_size, voxel_size, root_search_radius, channels, chunk_bytes",
+            v,
+        )?;
         cfg.validate()?;
         Ok(cfg)
     }

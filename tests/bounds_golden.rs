@@ -7,8 +7,8 @@ mod common;
 
 use posefuse::engine::bounds::{self, MAX_LOOP_TRIPS};
 use posefuse::engine::{
-    gaussian_radius, gaussian_taps, weights::seeded_tensor, AttentionKernel, CompiledGraph, ExecError, Graph, ReduceOp,
-    Weights,
+    gaussian_radius, gaussian_taps, weights::seeded_tensor, AttentionKernel, CompiledGraph, ExecError, Graph,
+    GraphError, ReduceOp, Weights,
 };
 
 const FIXTURE: &str = "bounds.safetensors";
@@ -296,7 +296,11 @@ fn root_search_with_a_large_radius() {
             posefuse::engine::ROOT_SEARCH_MAX_RADIUS + 1,
         )
         .unwrap_err();
-    assert!(err.to_string().contains("radius"), "{err}");
+    assert!(
+        matches!(&err, GraphError::Shape { what, found, .. }
+            if what == "radius" && *found == (posefuse::engine::ROOT_SEARCH_MAX_RADIUS + 1).to_string()),
+        "{err}"
+    );
 }
 
 #[test]

@@ -10,28 +10,15 @@ use std::process::Command;
 use posefuse::engine::{weights::seeded_tensor, Weights};
 use posefuse::models;
 
-use common::{assert_one_line_error, p, run_cmd, save_mixed, test_dir};
+use common::{assert_one_line_error, assert_one_line_usage_error, p, run_cmd, save_mixed, test_dir};
 
 fn save(path: &Path, tensors: &[(String, Vec<usize>, Vec<f32>)]) {
     save_mixed(path, tensors, &[]);
 }
 
-fn posefuse(args: &[&str]) -> (bool, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_posefuse"))
-        .args(args)
-        .output()
-        .unwrap();
-    // The Vulkan loader may print XDG_RUNTIME_DIR warnings of its own; they are not ours.
-    let stderr: String = String::from_utf8_lossy(&out.stderr)
-        .lines()
-        .filter(|l| !l.contains("XDG_RUNTIME_DIR"))
-        .map(|l| format!("{l}\n"))
-        .collect();
-    (
-        out.status.success(),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        stderr,
-    )
+/// Runs the binary: (exit code, stdout, stderr).
+fn posefuse(args: &[&str]) -> (Option<i32>, String, String) {
+    run_cmd(Command::new(env!("CARGO_BIN_EXE_posefuse")).args(args))
 }
 
 #[test]
@@ -60,7 +47,7 @@ fn run_vit_from_files_matches_timm_and_bad_input_fails_in_one_line() {
     save(&w, &weights);
     save(&inp, &[("image".into(), shape.clone(), image)]);
     let s = |p: &Path| p.to_str().unwrap().to_string();
-    let (ok, stdout, stderr) = posefuse(&[
+    let (code, stdout, stderr) = posefuse(&[
         "run",
         "vit",
         "--config",
@@ -75,7 +62,7 @@ fn run_vit_from_files_matches_timm_and_bad_input_fails_in_one_line() {
         "2",
         "--profile",
     ]);
-    assert!(ok, "run failed: {stderr}");
+    assert_eq!(code, Some(0), "run failed: {stderr}");
     assert!(
         stdout.contains("bench: 2 runs, median") && stdout.contains("profile:") && stdout.contains("memory:"),
         "{stdout}"
@@ -85,7 +72,7 @@ fn run_vit_from_files_matches_timm_and_bad_input_fails_in_one_line() {
 
     // Wrong image shape: one line, non-zero exit.
     save(&inp, &[("image".into(), vec![1, 3, 80, 40], vec![0.0; 3 * 80 * 40])]);
-    let (ok, _, stderr) = posefuse(&[
+    let (code, _, stderr) = posefuse(&[
         "run",
         "vit",
         "--config",
@@ -97,15 +84,13 @@ fn run_vit_from_files_matches_timm_and_bad_input_fails_in_one_line() {
         "--output",
         &s(&out),
     ]);
-    assert!(!ok);
-    assert_eq!(stderr.lines().count(), 1, "{stderr}");
-    assert!(stderr.starts_with("error: ") && stderr.contains("image"), "{stderr}");
-    // Truncated weights, unknown model, unknown flag.
+    assert_one_line_error("wrong image shape", code, &stderr, &["\"image\"", "[1, 3, 80, 40]"]);
+    // Truncated weights: an error of the command; an unknown model or flag: a usage error.
     std::fs::write(&w, b"\x10\x00\x00\x00\x00\x00\x00\x00{\"a\":").unwrap();
-    for args in [
-        vec![
+    let run = |model: &str| {
+        posefuse(&[
             "run",
-            "vit",
+            model,
             "--config",
             &s(&cfg),
             "--weights",
@@ -114,33 +99,21 @@ fn run_vit_from_files_matches_timm_and_bad_input_fails_in_one_line() {
             &s(&inp),
             "--output",
             &s(&out),
-        ],
-        vec![
-            "run",
-            "nosuchmodel",
-            "--config",
-            &s(&cfg),
-            "--weights",
-            &s(&w),
-            "--input",
-            &s(&inp),
-            "--output",
-            &s(&out),
-        ],
-        vec!["run", "vit", "--bogus"],
-    ] {
-        let (ok, _, stderr) = posefuse(&args.iter().map(|a| a.as_ref()).collect::<Vec<&str>>());
-        assert!(!ok, "{args:?} succeeded");
-        assert_eq!(stderr.lines().count(), 1, "{args:?}: {stderr}");
-        assert!(!stderr.contains("panicked"), "{stderr}");
-    }
+        ])
+    };
+    let (code, _, stderr) = run("vit");
+    assert_one_line_error("truncated weights", code, &stderr, &[&s(&w)]);
+    let (code, _, stderr) = run("nosuchmodel");
+    assert_one_line_usage_error("unknown model", code, &stderr, &["'nosuchmodel'", "vit"]);
+    let (code, _, stderr) = posefuse(&["run", "vit", "--bogus"]);
+    assert_one_line_usage_error("--bogus", code, &stderr, &["--bogus"]);
     std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
 fn info_prints_adapter_and_limits() {
-    let (ok, stdout, stderr) = posefuse(&["info"]);
-    assert!(ok, "{stderr}");
+    let (code, stdout, stderr) = posefuse(&["info"]);
+    assert_eq!(code, Some(0), "{stderr}");
     for field in [
         "adapter:",
         "driver:",
@@ -189,7 +162,7 @@ fn lidar_preprocessing_feeds_run_pointnet2() {
     let cloud = dir.join("person.ply");
     std::fs::write(&cloud, ply).unwrap();
     let points = dir.join("points.safetensors");
-    let (ok, stdout, stderr) = posefuse(&[
+    let (code, stdout, stderr) = posefuse(&[
         "lidar",
         cloud.to_str().unwrap(),
         "--output",
@@ -199,7 +172,7 @@ fn lidar_preprocessing_feeds_run_pointnet2() {
         "--seed",
         "3",
     ]);
-    assert!(ok, "{stderr}");
+    assert_eq!(code, Some(0), "{stderr}");
     assert!(
         stdout.contains("300 points read, 0 non-finite dropped, 212 padded"),
         "{stdout}"
@@ -220,7 +193,7 @@ fn lidar_preprocessing_feeds_run_pointnet2() {
     let w_path = dir.join("pointnet2.safetensors");
     save(&w_path, &tensors);
     let out = dir.join("features.safetensors");
-    let (ok, _, stderr) = posefuse(&[
+    let (code, _, stderr) = posefuse(&[
         "run",
         "pointnet2",
         "--config",
@@ -232,7 +205,7 @@ fn lidar_preprocessing_feeds_run_pointnet2() {
         "--output",
         out.to_str().unwrap(),
     ]);
-    assert!(ok, "{stderr}");
+    assert_eq!(code, Some(0), "{stderr}");
     // The same points through the library give the same feature.
     let (_, p) = Weights::open(&points).unwrap().f32("points").unwrap();
     let graph = models::build("pointnet2", &config, &weights, &inputs).unwrap();
@@ -249,7 +222,7 @@ fn lidar_preprocessing_feeds_run_pointnet2() {
     let mut q = p.clone();
     q[7] = f32::NAN;
     save(&bad, &[("points".into(), vec![1, 512, 3], q)]);
-    let (ok, _, stderr) = posefuse(&[
+    let (code, _, stderr) = posefuse(&[
         "run",
         "pointnet2",
         "--config",
@@ -261,9 +234,7 @@ fn lidar_preprocessing_feeds_run_pointnet2() {
         "--output",
         out.to_str().unwrap(),
     ]);
-    assert!(!ok);
-    assert_eq!(stderr.lines().count(), 1, "{stderr}");
-    assert!(stderr.contains("NaN at element 7"), "{stderr}");
+    assert_one_line_error("NaN input", code, &stderr, &["NaN at element 7"]);
 }
 
 #[test]
@@ -289,7 +260,7 @@ fn run_smpl_writes_vertices_and_a_mesh() {
     std::fs::write(&cfg, meta["config"].to_string()).unwrap();
     let out = dir.join("body.safetensors");
     let obj = dir.join("body.obj");
-    let (ok, stdout, stderr) = posefuse(&[
+    let (code, stdout, stderr) = posefuse(&[
         "run",
         "smpl",
         "--config",
@@ -303,7 +274,7 @@ fn run_smpl_writes_vertices_and_a_mesh() {
         "--mesh",
         obj.to_str().unwrap(),
     ]);
-    assert!(ok, "{stderr}");
+    assert_eq!(code, Some(0), "{stderr}");
     assert!(stdout.contains("output keypoints_coco17: [1, 17, 3]"), "{stdout}");
     let (_, got) = Weights::open(&out).unwrap().f32("vertices").unwrap();
     let (_, want) = fx.f32(&format!("{case}.vertices")).unwrap();
@@ -327,13 +298,13 @@ fn eval_prints_mpjpe_and_pa_mpjpe_in_millimetres() {
     let (p, g) = (dir.join("pred.safetensors"), dir.join("gt.safetensors"));
     save(&p, &[("joints".into(), vec![2, 17, 3], pred)]);
     save(&g, &[("joints".into(), vec![2, 17, 3], gt)]);
-    let (ok, stdout, stderr) = posefuse(&["eval", "--pred", p.to_str().unwrap(), "--gt", g.to_str().unwrap()]);
-    assert!(ok, "{stderr}");
+    let (code, stdout, stderr) = posefuse(&["eval", "--pred", p.to_str().unwrap(), "--gt", g.to_str().unwrap()]);
+    assert_eq!(code, Some(0), "{stderr}");
     assert!(
         stdout.contains("2 poses x 17 joints: MPJPE 10.00 mm, PA-MPJPE 0.00 mm"),
         "{stdout}"
     );
-    let (ok, _, stderr) = posefuse(&[
+    let (code, _, stderr) = posefuse(&[
         "eval",
         "--pred",
         p.to_str().unwrap(),
@@ -342,7 +313,7 @@ fn eval_prints_mpjpe_and_pa_mpjpe_in_millimetres() {
         "--key",
         "nope",
     ]);
-    assert!(!ok && stderr.lines().count() == 1, "{stderr}");
+    assert_one_line_error("eval --key nope", code, &stderr, &["nope"]);
 }
 
 #[test]
@@ -366,7 +337,7 @@ fn run_hmr2_with_smpl_writes_keypoints_and_meshes() {
     std::fs::write(&cfg, config.to_string()).unwrap();
     let out = dir.join("pred.safetensors");
     let mesh = dir.join("body.ply");
-    let (ok, stdout, stderr) = posefuse(&[
+    let (code, stdout, stderr) = posefuse(&[
         "run",
         "hmr2",
         "--config",
@@ -382,7 +353,7 @@ fn run_hmr2_with_smpl_writes_keypoints_and_meshes() {
         "--mesh",
         mesh.to_str().unwrap(),
     ]);
-    assert!(ok, "{stderr}");
+    assert_eq!(code, Some(0), "{stderr}");
     assert!(stdout.contains("output keypoints2d: [2, 45, 2]"), "{stdout}");
     let (_, got) = Weights::open(&out).unwrap().f32("keypoints2d").unwrap();
     let (_, want) = fx.f32("keypoints2d").unwrap();
@@ -468,8 +439,8 @@ fn pose_from_files_matches_the_reference_pipeline() {
     ];
     let mut args = base.to_vec();
     args.extend(["--smpl", smpl.to_str().unwrap(), "--out", mesh.to_str().unwrap()]);
-    let (ok, stdout, stderr) = posefuse(&args);
-    assert!(ok, "{stderr}");
+    let (code, stdout, stderr) = posefuse(&args);
+    assert_eq!(code, Some(0), "{stderr}");
     assert!(stdout.contains("mesh: ") && stdout.contains("person.json"), "{stdout}");
     let json: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("person.json")).unwrap()).unwrap();
@@ -511,24 +482,18 @@ fn pose_from_files_matches_the_reference_pipeline() {
     save_ply(&empty, &[]);
     let mut args = base.to_vec();
     args[6] = empty.to_str().unwrap();
-    let (ok, _, stderr) = posefuse(&args);
-    assert!(
-        !ok && stderr.contains("point cloud is empty") && stderr.lines().count() == 1,
-        "{stderr}"
-    );
+    let (code, _, stderr) = posefuse(&args);
+    assert_one_line_error("empty cloud", code, &stderr, &["point cloud is empty"]);
     let mut args = base.to_vec();
     args[4] = "10,10,5,40";
-    let (ok, _, stderr) = posefuse(&args);
-    assert!(
-        !ok && stderr.contains("bbox") && stderr.lines().count() == 1,
-        "{stderr}"
-    );
+    let (code, _, stderr) = posefuse(&args);
+    assert_one_line_error("bbox x1 < x0", code, &stderr, &["bbox"]);
     let mut args = base.to_vec();
     args.extend(["--out", mesh.to_str().unwrap()]);
-    let (ok, _, stderr) = posefuse(&args);
-    assert!(!ok && stderr.contains("--smpl"), "{stderr}");
+    let (code, _, stderr) = posefuse(&args);
+    assert_one_line_error("--out without --smpl", code, &stderr, &["--smpl"]);
     // HMR2 alone (--modality image) from the same weights needs no points.
-    let (ok, stdout, stderr) = posefuse(&[
+    let (code, stdout, stderr) = posefuse(&[
         "pose",
         "--image",
         frame.to_str().unwrap(),
@@ -541,7 +506,7 @@ fn pose_from_files_matches_the_reference_pipeline() {
         "--weights",
         weights.to_str().unwrap(),
     ]);
-    assert!(ok, "{stderr}");
+    assert_eq!(code, Some(0), "{stderr}");
     let json: serde_json::Value = serde_json::from_str(&stdout).unwrap();
     assert_eq!(json["modality"], "image");
     assert!(json["lidar"].is_null() && json["joints"].is_null());
@@ -592,8 +557,8 @@ fn voxelposenet_runner_and_pose_rgbd() {
         "--output",
         out.to_str().unwrap(),
     ];
-    let (ok, stdout, stderr) = posefuse(&args);
-    assert!(ok, "{stderr}");
+    let (code, stdout, stderr) = posefuse(&args);
+    assert_eq!(code, Some(0), "{stderr}");
     assert!(stdout.contains("3 of 4 people found"), "{stdout}");
     let result = Weights::open(&out).unwrap();
     for name in ["keypoints3d", "found"] {
@@ -647,8 +612,8 @@ fn voxelposenet_runner_and_pose_rgbd() {
         "--out",
         json_out.to_str().unwrap(),
     ];
-    let (ok, stdout, stderr) = posefuse(&rgbd_args);
-    assert!(ok, "{stderr}");
+    let (code, stdout, stderr) = posefuse(&rgbd_args);
+    assert_eq!(code, Some(0), "{stderr}");
     assert!(stdout.contains("of 4 people found"), "{stdout}");
     let json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json_out).unwrap()).unwrap();
     // The library on the same millimetre depth.
@@ -673,14 +638,11 @@ fn voxelposenet_runner_and_pose_rgbd() {
     image::RgbImage::new(4, 4).save(&colour).unwrap();
     let mut bad = rgbd_args.to_vec();
     bad[2] = colour.to_str().unwrap();
-    let (ok, _, stderr) = posefuse(&bad);
-    assert!(!ok && stderr.contains("16-bit"), "{stderr}");
+    let (code, _, stderr) = posefuse(&bad);
+    assert_one_line_error("colour PNG", code, &stderr, &["16-bit"]);
     std::fs::write(&kp_path, r#"{"people": [{"pose_keypoints_2d": [1, 2, 0.5]}]}"#).unwrap();
-    let (ok, _, stderr) = posefuse(&rgbd_args);
-    assert!(
-        !ok && stderr.contains("expected 18 keypoints") && stderr.lines().count() == 1,
-        "{stderr}"
-    );
+    let (code, _, stderr) = posefuse(&rgbd_args);
+    assert_one_line_error("1 keypoint", code, &stderr, &["expected 18 keypoints"]);
 }
 
 // ---- Write guarantees (issue 10, section 2) and input checks (sections 3 and 4). ----
@@ -868,8 +830,8 @@ fn a_run_killed_while_writing_leaves_the_previous_file_intact() {
     let dir = std::fs::canonicalize(&dir).unwrap();
     let cloud = small_cloud(&dir);
     let out = dir.join("points.safetensors");
-    let (ok, _, stderr) = posefuse(&["lidar", p(&cloud), "--output", p(&out), "--points", "64"]);
-    assert!(ok, "{stderr}");
+    let (code, _, stderr) = posefuse(&["lidar", p(&cloud), "--output", p(&out), "--points", "64"]);
+    assert_eq!(code, Some(0), "{stderr}");
     let previous = std::fs::read(&out).unwrap();
     let names = names_in(&dir);
     // 4 M points: a 48 MB file, written in tens of milliseconds.
@@ -937,8 +899,8 @@ fn a_write_past_ulimit_f_keeps_the_previous_file() {
     let dir = test_dir("cli", "ulimit");
     let cloud = small_cloud(&dir);
     let out = dir.join("points.safetensors");
-    let (ok, _, stderr) = posefuse(&["lidar", p(&cloud), "--output", p(&out), "--points", "64"]);
-    assert!(ok, "{stderr}");
+    let (code, _, stderr) = posefuse(&["lidar", p(&cloud), "--output", p(&out), "--points", "64"]);
+    assert_eq!(code, Some(0), "{stderr}");
     let previous = std::fs::read(&out).unwrap();
     let names = names_in(&dir);
     // 100 000 points: 1.2 MB against a 32 KiB limit.

@@ -7,7 +7,7 @@
 
 mod common;
 
-use posefuse::engine::{CompileOptions, CompiledGraph, ConvOptions, Graph, UnaryOp, Value, Weights};
+use posefuse::engine::{CompileOptions, CompiledGraph, ConvOptions, Graph, GraphError, UnaryOp, Value, Weights};
 
 fn axes(v: &serde_json::Value, rank: usize, fill: usize) -> [usize; 3] {
     let list: Vec<usize> = match v {
@@ -139,17 +139,35 @@ fn bad_convolutions_are_shape_errors() {
     let err = g
         .convolution(x, w, None, &ConvOptions::conv2d([1, 1], [1, 1]), UnaryOp::None)
         .unwrap_err();
-    assert!(err.to_string().contains("C/groups"), "{err}");
+    assert!(
+        matches!(&err, GraphError::Shape { what, expected, found, .. }
+            if what == "weight" && expected.starts_with("(O, C/groups = 4, ..)") && found == "[6, 3, 3, 3]"),
+        "{err:?}"
+    );
     let w = g.input("w2", &[6, 4, 9, 9]).unwrap();
-    assert!(g
+    let err = g
         .convolution(x, w, None, &ConvOptions::default(), UnaryOp::None)
-        .is_err());
+        .unwrap_err();
+    assert!(
+        matches!(&err, GraphError::Shape { what, found, .. } if what == "padded input" && found == "8 with padding 0"),
+        "kernel larger than the input: {err:?}"
+    );
     let w = g.input("w3", &[4, 2, 4, 4]).unwrap();
     let bad = ConvOptions::conv2d([2, 2], [1, 1]).output_padding2d([2, 0]);
-    assert!(g.conv_transpose(x, w, None, &bad, UnaryOp::None).is_err());
-    assert!(g.max_pool(x, &[2, 2, 2], &[2, 2, 2], &[0, 0, 0]).is_err());
+    let err = g.conv_transpose(x, w, None, &bad, UnaryOp::None).unwrap_err();
     assert!(
-        g.max_pool(x, &[3, 3], &[1, 1], &[2, 2]).is_err(),
-        "padding above half the kernel"
+        matches!(&err, GraphError::Shape { what, found, .. } if what == "output_padding" && found == "[0, 2, 0]"),
+        "{err:?}"
+    );
+    let err = g.max_pool(x, &[2, 2, 2], &[2, 2, 2], &[0, 0, 0]).unwrap_err();
+    assert!(
+        matches!(&err, GraphError::Shape { what, .. } if what == "kernel, stride, padding"),
+        "a 3-D window on a 2-D input: {err:?}"
+    );
+    let err = g.max_pool(x, &[3, 3], &[1, 1], &[2, 2]).unwrap_err();
+    assert!(
+        matches!(&err, GraphError::Shape { what, found, .. }
+            if what == "kernel" && found == "kernel [1, 3, 3], stride [1, 1, 1], padding [0, 2, 2] on [1, 8, 8]"),
+        "padding above half the kernel: {err:?}"
     );
 }

@@ -219,14 +219,18 @@ fn shape_errors_name_the_node_and_both_shapes() {
     let b = g.input("b", &[4, 5]).unwrap();
     g.push_scope("blocks.0.mlp");
     let err = g.matmul(a, b).unwrap_err();
-    let msg = err.to_string();
-    assert!(matches!(err, GraphError::Shape { .. }));
     assert!(
-        msg.contains("blocks.0.mlp.matmul") && msg.contains("[2, 3]") && msg.contains("[4, 5]"),
-        "{msg}"
+        matches!(&err, GraphError::Shape { node, what, expected, found }
+            if node == "blocks.0.mlp.matmul" && what == "inner dimensions"
+                && expected == "[2, 3] and a matching K" && found == "[4, 5]"),
+        "{err:?}"
     );
-    let err = g.add(a, b).unwrap_err().to_string();
-    assert!(err.contains("[2, 3]") && err.contains("[4, 5]"), "{err}");
+    let err = g.add(a, b).unwrap_err();
+    assert!(
+        matches!(&err, GraphError::Shape { node, what, expected, found }
+            if node == "blocks.0.mlp.add" && what == "broadcast" && expected == "[2, 3]" && found == "[4, 5]"),
+        "{err:?}"
+    );
     assert!(matches!(g.input("a", &[1]), Err(GraphError::DuplicateName { name, .. }) if name == "a"));
     assert!(matches!(
         g.input("z", &[1, 0]),

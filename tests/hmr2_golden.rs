@@ -63,14 +63,21 @@ fn hmr2_reduced_batch_1_matches_reference() {
 #[test]
 fn hmr2_config_and_input_errors_are_clear() {
     let bad = serde_json::json!({"vit": "giant"});
-    assert!(models::build("hmr2", &bad, &Weights::from_f32(vec![]).unwrap(), &HashMap::new()).is_err());
+    assert!(matches!(
+        models::build("hmr2", &bad, &Weights::from_f32(vec![]).unwrap(), &HashMap::new()),
+        Err(ModelError::Config { model: "hmr2", what, found, .. }) if what == "vit" && found == "giant"
+    ));
     let cfg = serde_json::json!({"vit": {"img_size": [256, 192], "patch_size": 16, "embed_dim": 64, "depth": 1, "num_heads": 2, "mlp_ratio": 4.0},
                                  "head": {"dim": 32, "depth": 1, "heads": 2, "dim_head": 16, "mlp_dim": 32}});
     let shapes = HashMap::from([("image".to_string(), vec![1, 3, 256, 256])]);
     let specs = models::expected_weights("hmr2", &cfg, &shapes, None).unwrap();
     let w = Weights::seeded(&specs, 1).unwrap();
     let err = models::build("hmr2", &cfg, &w, &shapes).expect_err("a 256x256 crop must be cut to 256x192 first");
-    assert!(err.to_string().contains("(B, 3, 256, 192)"), "{err}");
+    assert!(
+        matches!(&err, ModelError::Input { model: "hmr2", name, expected, found }
+            if name == "image" && expected == "(B, 3, 256, 192)" && found == "[1, 3, 256, 256]"),
+        "{err}"
+    );
     // A checkpoint without the head: the missing keys are reported.
     let backbone_only: Vec<_> = specs
         .iter()

@@ -14,7 +14,7 @@ use std::time::Instant;
 
 use posefuse::engine::{weights::seeded_tensor, CompiledGraph, Weights};
 use posefuse::models::{self, ModelError};
-use posefuse::rgbd::{DepthMap, Person, VoxelPoseEstimator};
+use posefuse::rgbd::{DepthMap, Person, RgbdError, VoxelPoseEstimator};
 
 // ---- helpers ---------------------------------------------------------------------------------
 
@@ -25,10 +25,19 @@ fn posefuse(args: &[&str]) -> (Option<i32>, String, String) {
     run_cmd(Command::new(env!("CARGO_BIN_EXE_posefuse")).args(args))
 }
 
-fn config_error_text(what: &str, result: Result<impl std::fmt::Debug, ModelError>) -> String {
+/// The fields of a config error: (model, key or rule, what is accepted, what was given).
+fn config_error(
+    case: &str,
+    result: Result<impl std::fmt::Debug, ModelError>,
+) -> (&'static str, String, String, String) {
     match result {
-        Err(e @ ModelError::Config { .. }) => e.to_string(),
-        other => panic!("{what}: expected a config error, got {other:?}"),
+        Err(ModelError::Config {
+            model,
+            what,
+            expected,
+            found,
+        }) => (model, what, expected, found),
+        other => panic!("{case}: expected a config error, got {other:?}"),
     }
 }
 
@@ -54,182 +63,209 @@ fn config_sizes_are_refused_with_their_limits() {
     };
     let two_58 = 1u64 << 58;
     let two_40 = 1u64 << 40;
-    let cases: Vec<(&str, &str, serde_json::Value, Vec<&str>)> = vec![
+    // (case, runner, config, (the error's model, key, a part of what is accepted: the limit,
+    // the value given)).
+    type Want = (&'static str, &'static str, &'static str, &'static str);
+    let cases: Vec<(&str, &str, serde_json::Value, Want)> = vec![
         (
             "pointnet2 nsample 2^58",
             "pointnet2",
             pn(json!({"npoint": 16, "radius": 0.2, "nsample": two_58, "mlp": [16]})),
-            vec!["sa[0].nsample", "16777216", "288230376151711744"],
+            ("pointnet2", "sa[0].nsample", "1 to 16777216", "288230376151711744"),
         ),
         (
             "pointnet2 npoint 2^40",
             "pointnet2",
             pn(json!({"npoint": two_40, "radius": 0.2, "nsample": 8, "mlp": [16]})),
-            vec!["sa[0].npoint", "16777216"],
+            ("pointnet2", "sa[0].npoint", "1 to 16777216", "1099511627776"),
         ),
         (
             "pointnet2 nsample past one chunk",
             "pointnet2",
             pn(json!({"npoint": 16, "radius": 0.2, "nsample": 1 << 20, "mlp": [64]})),
-            vec!["sa[0].nsample", "at most 524288", "chunk_bytes 134217728"],
+            ("pointnet2", "sa[0].nsample", "at most 524288 (", "1048576"),
         ),
         (
             "pointnet2 multi-scale nsamples 2^58",
             "pointnet2",
             pn(json!({"npoint": 16, "radii": [0.1, 0.2], "nsamples": [4, two_58], "mlps": [[8], [8]]})),
-            vec!["sa[0].nsample", "16777216"],
+            ("pointnet2", "sa[0].nsample", "1 to 16777216", "288230376151711744"),
         ),
         (
             "pointnet2 mlp width 2^40",
             "pointnet2",
             pn(json!({"npoint": 16, "radius": 0.2, "nsample": 8, "mlp": [two_40]})),
-            vec!["sa[0] mlp[0]", "16777216"],
+            ("pointnet2", "sa[0] mlp[0]", "1 to 16777216", "1099511627776"),
         ),
         (
             "pointnet2 in_channels 2^40",
             "pointnet2",
             json!({"sa": [{"group_all": true, "mlp": [8]}], "in_channels": two_40}),
-            vec!["in_channels", "16777216"],
+            ("pointnet2", "in_channels", "0 to 16777216", "1099511627776"),
         ),
         (
             "voxelposenet root_search_radius 2^32 + 5",
             "voxelposenet-net",
             json!({"root_search_radius": (1u64 << 32) + 5}),
-            vec!["root_search_radius", "32767"],
+            ("voxelposenet", "root_search_radius", "at most 32767 pixels", "4294967301"),
         ),
         (
             "voxelposenet grid_size 2^21",
             "voxelposenet-net",
             json!({"grid_size": 1u64 << 21}),
-            vec!["grid_size", "at most 72", "2097152"],
+            (
+                "voxelposenet",
+                "grid_size",
+                "at most 72 for chunk_bytes 134217728",
+                "2097152 (the volume's size overflows)",
+            ),
         ),
         (
             "voxelposenet num_keypoints 2^46 (wrapped the old size check to 68 MB)",
             "voxelposenet-net",
             json!({"num_keypoints": 1u64 << 46}),
-            vec!["num_keypoints", "16777216"],
+            ("voxelposenet", "num_keypoints", "1 to 16777216", "70368744177664"),
         ),
         (
             "voxelposenet channels 2^62",
             "voxelposenet-net",
             json!({"channels": [1u64 << 62, 8, 8]}),
-            vec!["channels[0]", "16777216"],
+            ("voxelposenet", "channels[0]", "1 to 16777216", "4611686018427387904"),
         ),
         (
             "vit mlp_ratio 1e30",
             "vit",
             vit(json!({"mlp_ratio": 1e30})),
-            vec!["mlp_ratio", "hidden width", "16777216"],
+            (
+                "vit",
+                "mlp_ratio",
+                "hidden width ⌊embed_dim · mlp_ratio⌋ from 1 to 16777216",
+                "1000000000000000000000000000000 (embed_dim 64 · 1000000000000000000000000000000 = 6.400000096303784e31)",
+            ),
         ),
         (
             "vit mlp_ratio giving a hidden width of 0",
             "vit",
             vit(json!({"mlp_ratio": 0.001})),
-            vec!["mlp_ratio", "hidden width"],
+            (
+                "vit",
+                "mlp_ratio",
+                "hidden width ⌊embed_dim · mlp_ratio⌋ from 1 to 16777216",
+                "0.001 (embed_dim 64 · 0.001 = 6.400000303983688e-2)",
+            ),
         ),
         (
             "vit depth 2^40",
             "vit",
             vit(json!({"depth": two_40})),
-            vec!["depth", "1024"],
+            ("vit", "depth", "0 to 1024", "1099511627776"),
         ),
         (
             "vit embed_dim 2^40",
             "vit",
             vit(json!({"embed_dim": two_40, "num_heads": 1})),
-            vec!["embed_dim", "16777216"],
+            ("vit", "embed_dim", "1 to 16777216", "1099511627776"),
         ),
         (
             "vit img_size 2^40",
             "vit",
             vit(json!({"img_size": [two_40, 16], "patch_size": 16})),
-            vec!["img_size[0]", "16777216"],
+            ("vit", "img_size[0]", "1 to 16777216", "1099511627776"),
         ),
         (
             "vit patch grid beyond the token cap",
             "vit",
             vit(json!({"img_size": [1 << 13, 1 << 13], "patch_size": 1})),
-            vec!["patch grid", "16777216"],
+            ("vit", "patch grid (tokens)", "at most 16777216", "8192 × 8192 = 67108864"),
         ),
         (
             "resnet18 width 2^61",
             "resnet18",
             json!({"width": 1u64 << 61}),
-            vec!["width", "16777216"],
+            ("resnet18", "width", "1 to 16777216", "2305843009213693952"),
         ),
         (
             "resnet18 layers 2^40",
             "resnet18",
             json!({"layers": [two_40, 2, 2, 2]}),
-            vec!["layers[0]", "1024"],
+            ("resnet18", "layers[0]", "1 to 1024", "1099511627776"),
         ),
         (
             "resnet18 num_classes 2^40",
             "resnet18",
             json!({"num_classes": two_40}),
-            vec!["num_classes", "16777216"],
+            ("resnet18", "num_classes", "1 to 16777216", "1099511627776"),
         ),
         (
             "hmr2 head with one joint",
             "hmr2",
             json!({"vit": vit(json!({})), "head": {"joints": 1}}),
-            vec!["head.joints", "2 to"],
+            ("hmr2", "head.joints", "2 to 2796202", "1"),
         ),
         (
             "hmr2 head depth 2^40",
             "hmr2",
             json!({"vit": vit(json!({})), "head": {"depth": two_40}}),
-            vec!["head.depth", "1024"],
+            ("hmr2", "head.depth", "0 to 1024", "1099511627776"),
         ),
         (
             "hmr2 head inner width 2^48",
             "hmr2",
             json!({"vit": vit(json!({})), "head": {"heads": 1 << 24, "dim_head": 1 << 24}}),
-            vec!["heads · dim_head", "16777216"],
+            (
+                "hmr2",
+                "head inner width (heads · dim_head)",
+                "at most 16777216",
+                "16777216 × 16777216 = 281474976710656",
+            ),
         ),
         (
             "hmr2 head subnormal focal length",
             "hmr2",
             json!({"vit": vit(json!({})), "head": {"focal_length": 1e-40}}),
-            vec!["head.focal_length", "normal positive"],
+            (
+                "hmr2",
+                "head.focal_length",
+                "a normal positive number",
+                "0.0000000000000000000000000000000000000001",
+            ),
         ),
         (
             "hmr2 head crop size 0",
             "hmr2",
             json!({"vit": vit(json!({})), "head": {"crop_size": 0.0}}),
-            vec!["head.crop_size"],
+            ("hmr2", "head.crop_size", "a normal positive number", "0"),
         ),
         (
             "lifnet with a hostile pointnet2",
             "lifnet",
             json!({"vit": vit(json!({})), "pointnet2": pn(json!({"npoint": 16, "radius": 0.2, "nsample": two_58, "mlp": [16]}))}),
-            vec!["sa[0].nsample"],
+            ("pointnet2", "sa[0].nsample", "1 to 16777216", "288230376151711744"),
         ),
         (
             "smpl num_betas 2^40",
             "smpl",
             json!({"num_betas": two_40}),
-            vec!["num_betas", "16777216"],
+            ("smpl", "num_betas", "1 to 16777216", "1099511627776"),
         ),
     ];
     let inputs = HashMap::from([("image".to_string(), vec![1, 3, 32, 32])]);
     let empty = Weights::from_f32(Vec::new()).unwrap();
-    for (what, model, config, needles) in cases {
+    for (case, model, config, (want_model, key, limit, value)) in cases {
         let t = Instant::now();
         // What `posefuse keys` and `posefuse run` do first.
-        let text = if model == "smpl" {
-            config_error_text(what, models::smpl::Config::from_json(&config))
+        let (m, what, expected, found) = if model == "smpl" {
+            config_error(case, models::smpl::Config::from_json(&config))
         } else {
-            let keys = config_error_text(what, models::expected_weights(model, &config, &inputs, None));
-            let built = config_error_text(what, models::build(model, &config, &empty, &inputs).map(|_| ()));
-            assert_eq!(keys, built, "{what}");
+            let keys = config_error(case, models::expected_weights(model, &config, &inputs, None));
+            let built = config_error(case, models::build(model, &config, &empty, &inputs).map(|_| ()));
+            assert_eq!(keys, built, "{case}");
             keys
         };
-        for n in needles {
-            assert!(text.contains(n), "{what}: expected {n:?} in {text:?}");
-        }
-        assert!(!text.contains("18446744073709551615"), "{what}: {text}");
-        assert!(t.elapsed().as_secs_f64() < 1.0, "{what}: took {:?}", t.elapsed());
+        assert_eq!((m, what.as_str(), found.as_str()), (want_model, key, value), "{case}");
+        assert!(expected.contains(limit), "{case}: expected {limit:?} in {expected:?}");
+        assert!(!expected.contains("18446744073709551615"), "{case}: {expected}");
+        assert!(t.elapsed().as_secs_f64() < 1.0, "{case}: took {:?}", t.elapsed());
     }
 }
 
@@ -249,14 +285,14 @@ fn pointnet2_counts_beyond_the_cloud_are_refused() {
     )
     .unwrap();
     assert!(models::build("pointnet2", &cfg(32, 32), &weights, &points).is_ok());
-    for (npoint, nsample, needle) in [(33, 8, "sa[0].npoint"), (16, 33, "sa[0].nsample")] {
-        let text = config_error_text(
-            needle,
+    for (npoint, nsample, key) in [(33, 8, "sa[0].npoint"), (16, 33, "sa[0].nsample")] {
+        let (model, what, expected, found) = config_error(
+            key,
             models::build("pointnet2", &cfg(npoint, nsample), &weights, &points).map(|_| ()),
         );
-        assert!(
-            text.contains(needle) && text.contains("at most the 32 points this level receives"),
-            "{text}"
+        assert_eq!(
+            (model, what.as_str(), expected.as_str(), found.as_str()),
+            ("pointnet2", key, "at most the 32 points this level receives", "33")
         );
     }
 }
@@ -380,7 +416,10 @@ fn a_keypoint_tensor_without_keypoints_is_an_error() {
         (vec![2, 18, 3], 100),
     ] {
         let err = people_from_tensor(&shape, &vec![0.0; len]).unwrap_err();
-        assert!(err.to_string().contains("keypoints2d"), "{shape:?}: {err}");
+        assert!(
+            matches!(&err, RgbdError::Input { what, .. } if what == "keypoints2d"),
+            "{shape:?}: {err}"
+        );
     }
     assert!(people_from_tensor(&[0, 18, 3], &[]).unwrap().is_empty());
     let people = people_from_tensor(&[2, 1, 3], &[1.0, 2.0, 3.0, 4.0, 5.0, 6.0]).unwrap();
@@ -561,25 +600,30 @@ fn intrinsics_must_be_normal_positive_focal_lengths() {
         .unwrap()
         .iter()
         .any(|p| p.found));
-    for bad in [
-        [1e-40, g, cx, cy],
-        [f, 1e-42, cx, cy],
-        [0.0, g, cx, cy],
-        [-f, g, cx, cy],
-        [f32::INFINITY, g, cx, cy],
-        [f, f32::NAN, cx, cy],
-        [f, g, f32::NAN, cy],
-        [f, g, cx, f32::NEG_INFINITY],
+    for (bad, key) in [
+        ([1e-40, g, cx, cy], "fx = "),
+        ([f, 1e-42, cx, cy], "fy = "),
+        ([0.0, g, cx, cy], "fx = "),
+        ([-f, g, cx, cy], "fx = "),
+        ([f32::INFINITY, g, cx, cy], "fx = "),
+        ([f, f32::NAN, cx, cy], "fy = "),
+        ([f, g, f32::NAN, cy], "cx = "),
+        ([f, g, cx, f32::NEG_INFINITY], "cy = "),
     ] {
         let err = est.estimate(&depth, &people, bad).unwrap_err();
         assert!(
-            err.to_string().contains("intrinsics") && err.to_string().contains("normal positive"),
+            matches!(&err, RgbdError::Model(ModelError::Input { name, expected, found, .. })
+                if name == "intrinsics" && expected.contains("normal positive") && found.starts_with(key)),
             "{bad:?}: {err}"
         );
     }
     // Normal, but so small that (u − cx) · z / fx overflows: an error, or finite results.
     match est.estimate(&depth, &people, [f32::MIN_POSITIVE, f32::MIN_POSITIVE, cx, cy]) {
-        Err(e) => assert!(e.to_string().contains("overflows f32"), "{e}"),
+        Err(e) => assert!(
+            matches!(&e, RgbdError::Input { what, found, .. }
+                if what.starts_with("person ") && found.ends_with("the computation overflows f32")),
+            "{e}"
+        ),
         Ok(out) => {
             for person in out.iter().filter(|p| p.found) {
                 assert!(person.keypoints3d.iter().flatten().all(|v| v.is_finite()), "{person:?}");
@@ -679,7 +723,8 @@ fn rgbd_splits_found_people_into_passes() {
         .err()
         .unwrap();
     assert!(
-        matches!(err, ModelError::Input { .. }) && err.to_string().contains("at most 3 people per pass"),
+        matches!(&err, ModelError::Input { name, expected, found, .. }
+            if name == "keypoints2d" && expected.starts_with("at most 3 people per pass") && found == "4 people"),
         "{err}"
     );
 }

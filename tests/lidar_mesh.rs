@@ -3,7 +3,20 @@
 use std::path::PathBuf;
 
 use posefuse::lidar::{self, PointCloudError, Preprocess};
-use posefuse::mesh;
+use posefuse::mesh::{self, MeshError};
+
+/// The (what, found) of a format error in `path`.
+fn format_error(path: &std::path::Path) -> (String, String) {
+    match lidar::read_point_cloud(path) {
+        Err(PointCloudError::Format {
+            path: p, what, found, ..
+        }) if p == path => (what, found),
+        other => panic!(
+            "{}: expected a format error naming the file, got {other:?}",
+            path.display()
+        ),
+    }
+}
 
 fn temp(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("posefuse-lidar-{}", std::process::id()));
@@ -28,8 +41,7 @@ fn reads_kitti_bin() {
     assert_eq!(pc.points, POINTS);
     assert_eq!(pc.intensity.unwrap(), INTENSITY);
     std::fs::write(&p, &bytes[..30]).unwrap();
-    let err = lidar::read_point_cloud(&p).unwrap_err().to_string();
-    assert!(err.contains("cloud.bin") && err.contains("multiple of 16"), "{err}");
+    assert_eq!(format_error(&p), ("size".into(), "30 bytes".into()));
 }
 
 #[test]
@@ -60,18 +72,18 @@ fn reads_ply_ascii_and_binary_with_extra_properties() {
     assert!(pc.intensity.is_none());
     // Truncated body, missing z, big-endian: each a clear error naming the file.
     std::fs::write(&p, &bytes[..bytes.len() - 5]).unwrap();
-    let err = lidar::read_point_cloud(&p).unwrap_err().to_string();
-    assert!(err.contains("binary.ply") && err.contains("vertex data"), "{err}");
+    assert_eq!(
+        format_error(&p),
+        ("vertex data".into(), "73 bytes after the header".into())
+    );
     std::fs::write(
         &p,
         b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\nend_header\n1 2\n",
     )
     .unwrap();
-    let err = lidar::read_point_cloud(&p).unwrap_err().to_string();
-    assert!(err.contains("x, y and z"), "{err}");
+    assert_eq!(format_error(&p), ("vertex properties".into(), "x y".into()));
     std::fs::write(&p, b"ply\nformat binary_big_endian 1.0\nelement vertex 0\nend_header\n").unwrap();
-    let err = lidar::read_point_cloud(&p).unwrap_err().to_string();
-    assert!(err.contains("binary_big_endian"), "{err}");
+    assert_eq!(format_error(&p), ("format".into(), "binary_big_endian".into()));
 }
 
 fn npy(descr: &str, shape: &str, data: &[u8]) -> Vec<u8> {
@@ -104,14 +116,14 @@ fn reads_npy_f32_and_f64() {
     assert_eq!(pc.points, POINTS);
     assert_eq!(pc.intensity.unwrap(), INTENSITY);
     std::fs::write(&p, npy("<i4", "(3, 3)", &f32s)).unwrap();
-    assert!(lidar::read_point_cloud(&p).unwrap_err().to_string().contains("dtype"));
+    assert_eq!(format_error(&p), ("dtype".into(), "'<i4'".into()));
     std::fs::write(&p, npy("<f4", "(9,)", &f32s)).unwrap();
-    assert!(lidar::read_point_cloud(&p).unwrap_err().to_string().contains("shape"));
+    assert_eq!(format_error(&p), ("shape".into(), "(9,)".into()));
     let err = lidar::read_point_cloud(temp("cloud.xyz")).unwrap_err();
     assert!(matches!(err, PointCloudError::Format { .. }), "{err}");
     let err = lidar::read_point_cloud(temp("missing.ply")).unwrap_err();
     assert!(
-        matches!(err, PointCloudError::Io { .. }) && err.to_string().contains("missing.ply"),
+        matches!(&err, PointCloudError::Io { path, source } if path == &temp("missing.ply") && source.kind() == std::io::ErrorKind::NotFound),
         "{err}"
     );
 }
@@ -185,7 +197,11 @@ fn preprocessing_pads_with_noisy_copies_and_drops_non_finite_points() {
     assert!(mean.abs() < 0.002 && (sd - 0.01).abs() < 0.0015, "mean {mean}, sd {sd}");
 
     let err = lidar::preprocess(&[[f32::NAN; 3]], &Preprocess::default()).unwrap_err();
-    assert!(err.to_string().contains("at least one finite point"), "{err}");
+    assert!(
+        matches!(&err, PointCloudError::Preprocess { what, expected, found }
+            if what == "points" && expected == "at least one finite point" && found == "1 points, 1 of them non-finite"),
+        "{err:?}"
+    );
     let err = lidar::preprocess(
         &cloud(3),
         &Preprocess {
@@ -194,7 +210,10 @@ fn preprocessing_pads_with_noisy_copies_and_drops_non_finite_points() {
         },
     )
     .unwrap_err();
-    assert!(err.to_string().contains("num_points"), "{err}");
+    assert!(
+        matches!(&err, PointCloudError::Preprocess { what, found, .. } if what == "num_points" && found == "0"),
+        "{err:?}"
+    );
 }
 
 fn dist(a: &[f32; 3], b: &[f32; 3]) -> f32 {
@@ -217,6 +236,13 @@ fn meshes_export_as_obj_and_ply() {
     let bytes = std::fs::read(&ply).unwrap();
     assert_eq!(&bytes[bytes.len() - 13..], &[3, 0, 0, 0, 0, 1, 0, 0, 0, 2, 0, 0, 0]);
     let err = mesh::write_mesh(&obj, &vertices, &[0, 1, 3]).unwrap_err();
-    assert!(err.to_string().contains("[0, 3)"), "{err}");
-    assert!(mesh::write_mesh(temp("tri.stl"), &vertices, &faces).is_err());
+    assert!(
+        matches!(&err, MeshError::Invalid { what: "faces", expected, found }
+            if expected == "vertex indices in [0, 3)" && found == "3 at index 2"),
+        "{err}"
+    );
+    assert!(matches!(
+        mesh::write_mesh(temp("tri.stl"), &vertices, &faces),
+        Err(MeshError::Extension { path }) if path == temp("tri.stl")
+    ));
 }

@@ -123,13 +123,18 @@ fn missing_groups_and_empty_clouds_are_clear_errors() {
     let mut wrong = shapes.clone();
     wrong.insert("image".into(), vec![3, 3, 224, 224]);
     let err = models::build("lifnet", &config, &weights, &wrong).expect_err("wrong image size");
-    assert!(err.to_string().contains("(B, 3, 256, 192)"), "{err}");
+    assert!(
+        matches!(&err, ModelError::Input { model: "lifnet", name, expected, found }
+            if name == "image" && expected == "(B, 3, 256, 192)" && found == "[3, 3, 224, 224]"),
+        "{err}"
+    );
     // An empty cloud cannot be fused.
     let mut empty = shapes.clone();
     empty.insert("points".into(), vec![3, 0, 3]);
     let err = models::build("lifnet", &config, &weights, &empty).expect_err("empty cloud");
     assert!(
-        matches!(err, ModelError::Input { .. }) && err.to_string().contains("empty cloud"),
+        matches!(&err, ModelError::Input { model: "lifnet", name, expected, found }
+            if name == "points" && expected == "(3, N ≥ 1, 3): an empty cloud cannot be fused" && found == "[3, 0, 3]"),
         "{err}"
     );
 }

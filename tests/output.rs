@@ -75,9 +75,15 @@ fn bad_output_paths_are_refused_before_anything_is_written() {
     }
     assert!(matches!(set.plan(&d), Err(OutputError::NotAFile { .. })));
     let e = set.plan(d.join("no").join("out.json")).unwrap_err();
-    assert!(e.to_string().contains("does not exist"), "{e}");
+    assert!(
+        matches!(&e, OutputError::Directory { dir, problem, .. } if dir == &d.join("no") && problem == "does not exist"),
+        "{e}"
+    );
     let e = set.plan(input.join("out.json")).unwrap_err();
-    assert!(e.to_string().contains("is not a directory"), "{e}");
+    assert!(
+        matches!(&e, OutputError::Directory { dir, problem, .. } if dir == &input && problem == "is not a directory"),
+        "{e}"
+    );
     // One file named twice, by two spellings.
     set.plan(d.join("out.json")).unwrap();
     set.plan(d.join("out.json")).unwrap();
@@ -110,7 +116,11 @@ fn a_set_commits_all_files_or_none() {
     set.plan(sub.join("c.json")).unwrap();
     set.stage(&a, b"new a").unwrap();
     std::fs::remove_dir(&sub).unwrap();
-    assert!(set.stage(sub.join("c.json"), b"c").is_err());
+    let e = set.stage(sub.join("c.json"), b"c").unwrap_err();
+    assert!(
+        matches!(&e, OutputError::Io { output, .. } if output == &sub.join("c.json")),
+        "{e}"
+    );
     drop(set);
     assert_eq!(std::fs::read(&a).unwrap(), b"old a");
     // Committed: both.

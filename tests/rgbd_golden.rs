@@ -139,7 +139,11 @@ fn bad_frames_give_clear_results_or_errors() {
     ));
     let short = vec![people[0][..5].to_vec()];
     let err = est.estimate(&depth, &short, intrinsics).unwrap_err();
-    assert!(err.to_string().contains("18 keypoints"), "{err}");
+    assert!(
+        matches!(&err, RgbdError::Input { what, expected, found }
+            if what == "keypoints of person 0" && expected == "18 keypoints (u, v, confidence)" && found == "5"),
+        "{err}"
+    );
     assert!(matches!(
         est.estimate(&depth, &people, [f32::NAN, 1.0, 0.0, 0.0]),
         Err(RgbdError::Model(ModelError::Input { name, .. })) if name == "intrinsics"

@@ -192,9 +192,20 @@ pub fn run_cmd(cmd: &mut Command) -> (Option<i32>, String, String) {
     )
 }
 
-/// Exit code 1 (not a panic's 101, not a signal), one line on stderr containing `needles`.
+/// Exit code 1 (an error of the command; not a panic's 101, not a signal), one line on stderr
+/// containing `needles`.
 pub fn assert_one_line_error(what: &str, code: Option<i32>, stderr: &str, needles: &[&str]) {
-    assert_eq!(code, Some(1), "{what}: exit code {code:?}, stderr {stderr:?}");
+    assert_one_line_exit(what, 1, code, stderr, needles);
+}
+
+/// Exit code 2 (a command-line usage error: unknown flag, missing argument), one line on
+/// stderr containing `needles`.
+pub fn assert_one_line_usage_error(what: &str, code: Option<i32>, stderr: &str, needles: &[&str]) {
+    assert_one_line_exit(what, 2, code, stderr, needles);
+}
+
+fn assert_one_line_exit(what: &str, want: i32, code: Option<i32>, stderr: &str, needles: &[&str]) {
+    assert_eq!(code, Some(want), "{what}: exit code {code:?}, stderr {stderr:?}");
     assert_eq!(stderr.lines().count(), 1, "{what}: {stderr:?}");
     assert!(
         stderr.starts_with("error: ") && !stderr.contains("internal error"),

@@ -6,7 +6,7 @@ mod common;
 
 use std::collections::{BTreeMap, BTreeSet};
 
-use posefuse::engine::nn::{FusedQkvAttention, MultiheadAttention, MultiheadAttentionConfig};
+use posefuse::engine::nn::{FusedQkvAttention, MultiheadAttention, MultiheadAttentionConfig, WeightScope};
 use posefuse::engine::{
     AttentionKernel, BinaryOp, CompileOptions, CompiledGraph, Graph, ReduceOp, UnaryOp, Value, WeightReader, Weights,
 };
@@ -187,7 +187,7 @@ fn build(g: &mut Graph, w: &Weights, case: &Case) -> Value {
                 vdim: vd,
                 ..MultiheadAttentionConfig::new(e, heads)
             };
-            let m = MultiheadAttention::load(&mut r, g, "", cfg).unwrap();
+            let m = MultiheadAttention::load(WeightScope::new(&mut r, g), cfg).unwrap();
             r.finish().unwrap();
             m.forward(g, xs[0], xs[1], xs[2], None).unwrap()
         }
@@ -195,9 +195,7 @@ fn build(g: &mut Graph, w: &Weights, case: &Case) -> Value {
             let sd = state_dict(w, case, 1);
             let mut r = WeightReader::new(&sd, "Attention");
             let a = FusedQkvAttention::load(
-                &mut r,
-                g,
-                "",
+                WeightScope::new(&mut r, g),
                 p["dim"].as_u64().unwrap() as usize,
                 p["heads"].as_u64().unwrap() as usize,
                 true,

@@ -1,30 +1,14 @@
 //! PyTorch-compatible layers built from graph ops, loading `state_dict` keys through a
-//! [`WeightReader`]. Each layer has `load` (reads its keys under a prefix) and `forward`
-//! (adds nodes to a graph).
+//! [`WeightScope`] (a [`crate::WeightReader`] and the graph, positioned at one module of the
+//! checkpoint). Each layer has `load`, which takes the scope already positioned at the layer
+//! (`Linear::load(w.pp("qkv"), ..)` reads `….qkv.weight`), and `forward` (adds nodes to a
+//! graph, named under the last component of the layer's key, e.g. `qkv.linear`).
+
+mod scope;
+
+pub use scope::WeightScope;
 
 use crate::graph::{ConvOptions, Graph, GraphError, UnaryOp, Value};
-use crate::weights::WeightReader;
-
-fn key(prefix: &str, name: &str) -> String {
-    if prefix.is_empty() {
-        name.to_string()
-    } else {
-        format!("{prefix}.{name}")
-    }
-}
-
-/// Reads `prefix.name` with the given shape into a graph weight (a placeholder if absent).
-pub fn param(
-    r: &mut WeightReader<'_>,
-    g: &mut Graph,
-    prefix: &str,
-    name: &str,
-    dims: &[usize],
-) -> Result<Value, GraphError> {
-    let k = key(prefix, name);
-    let data = r.read(&k, dims);
-    g.weight_or_placeholder(&k, dims, data)
-}
 
 /// `nn.Linear` (keys `weight` (out, in), `bias` (out)).
 #[derive(Clone, Debug)]
@@ -36,23 +20,20 @@ pub struct Linear {
 }
 
 impl Linear {
-    /// Loads `prefix.weight` and, if `bias`, `prefix.bias`.
+    /// Loads `weight` and, if `bias`, `bias` of the module `w` is at.
     pub fn load(
-        r: &mut WeightReader<'_>,
-        g: &mut Graph,
-        prefix: &str,
+        mut w: WeightScope<'_, '_>,
         in_features: usize,
         out_features: usize,
         bias: bool,
     ) -> Result<Self, GraphError> {
-        let weight = param(r, g, prefix, "weight", &[out_features, in_features])?;
-        let bias = if bias {
-            Some(param(r, g, prefix, "bias", &[out_features])?)
-        } else {
-            None
-        };
-        let scope = prefix.rsplit('.').next().unwrap_or("").to_string();
-        Ok(Self { weight, bias, scope })
+        let weight = w.get("weight", &[out_features, in_features])?;
+        let bias = bias.then(|| w.get("bias", &[out_features])).transpose()?;
+        Ok(Self {
+            weight,
+            bias,
+            scope: w.name().to_string(),
+        })
     }
 
     /// From existing weight values.
@@ -77,10 +58,7 @@ impl Linear {
     /// # Shapes
     /// `(..., in)` → `(..., out)`.
     pub fn forward_act(&self, g: &mut Graph, x: Value, act: UnaryOp) -> Result<Value, GraphError> {
-        g.push_scope(&self.scope);
-        let y = g.linear(x, self.weight, self.bias, act);
-        g.pop_scope();
-        y
+        g.scoped(&self.scope, |g| g.linear(x, self.weight, self.bias, act))
     }
 }
 
@@ -93,17 +71,11 @@ pub struct LayerNorm {
 }
 
 impl LayerNorm {
-    /// Loads `prefix.weight` and `prefix.bias` of size `dim`.
-    pub fn load(
-        r: &mut WeightReader<'_>,
-        g: &mut Graph,
-        prefix: &str,
-        dim: usize,
-        eps: f32,
-    ) -> Result<Self, GraphError> {
+    /// Loads `weight` and `bias` of size `dim` of the module `w` is at.
+    pub fn load(mut w: WeightScope<'_, '_>, dim: usize, eps: f32) -> Result<Self, GraphError> {
         Ok(Self {
-            weight: param(r, g, prefix, "weight", &[dim])?,
-            bias: param(r, g, prefix, "bias", &[dim])?,
+            weight: w.get("weight", &[dim])?,
+            bias: w.get("bias", &[dim])?,
             eps,
         })
     }
@@ -126,18 +98,11 @@ pub struct Mlp {
 }
 
 impl Mlp {
-    /// Loads `prefix.fc1` (dim → hidden) and `prefix.fc2` (hidden → dim).
-    pub fn load(
-        r: &mut WeightReader<'_>,
-        g: &mut Graph,
-        prefix: &str,
-        dim: usize,
-        hidden: usize,
-        act: UnaryOp,
-    ) -> Result<Self, GraphError> {
+    /// Loads `fc1` (dim → hidden) and `fc2` (hidden → dim) of the module `w` is at.
+    pub fn load(mut w: WeightScope<'_, '_>, dim: usize, hidden: usize, act: UnaryOp) -> Result<Self, GraphError> {
         Ok(Self {
-            fc1: Linear::load(r, g, &key(prefix, "fc1"), dim, hidden, true)?,
-            fc2: Linear::load(r, g, &key(prefix, "fc2"), hidden, dim, true)?,
+            fc1: Linear::load(w.pp("fc1"), dim, hidden, true)?,
+            fc2: Linear::load(w.pp("fc2"), hidden, dim, true)?,
             act,
         })
     }
@@ -208,13 +173,8 @@ pub struct MultiheadAttention {
 }
 
 impl MultiheadAttention {
-    /// Loads the keys under `prefix`.
-    pub fn load(
-        r: &mut WeightReader<'_>,
-        g: &mut Graph,
-        prefix: &str,
-        cfg: MultiheadAttentionConfig,
-    ) -> Result<Self, GraphError> {
+    /// Loads the keys of the module `w` is at.
+    pub fn load(mut w: WeightScope<'_, '_>, cfg: MultiheadAttentionConfig) -> Result<Self, GraphError> {
         let MultiheadAttentionConfig {
             embed_dim,
             num_heads: heads,
@@ -225,53 +185,57 @@ impl MultiheadAttention {
         let e = embed_dim;
         if heads == 0 || !e.is_multiple_of(heads) {
             return Err(GraphError::Shape {
-                node: key(prefix, "MultiheadAttention"),
+                node: w.key("MultiheadAttention"),
                 what: "embed_dim".into(),
                 expected: format!("divisible by num_heads = {heads}"),
                 found: e.to_string(),
             });
         }
         let (wq, wk, wv) = if kdim == e && vdim == e {
-            let k = key(prefix, "in_proj_weight");
-            match r.read(&k, &[3 * e, e]) {
-                Some(w) => {
+            let k = w.key("in_proj_weight");
+            match w.read("in_proj_weight", &[3 * e, e]) {
+                Some(data) => {
                     let n = e * e;
+                    let g = w.graph();
                     (
-                        g.weight(&format!("{k}[q]"), &[e, e], w[..n].to_vec())?,
-                        g.weight(&format!("{k}[k]"), &[e, e], w[n..2 * n].to_vec())?,
-                        g.weight(&format!("{k}[v]"), &[e, e], w[2 * n..].to_vec())?,
+                        g.weight(&format!("{k}[q]"), &[e, e], data[..n].to_vec())?,
+                        g.weight(&format!("{k}[k]"), &[e, e], data[n..2 * n].to_vec())?,
+                        g.weight(&format!("{k}[v]"), &[e, e], data[2 * n..].to_vec())?,
                     )
                 }
                 None => (
-                    g.weight_or_placeholder(&k, &[e, e], None)?,
-                    g.weight_or_placeholder(&k, &[e, e], None)?,
-                    g.weight_or_placeholder(&k, &[e, e], None)?,
+                    w.weight_or_placeholder("in_proj_weight", &[e, e], None)?,
+                    w.weight_or_placeholder("in_proj_weight", &[e, e], None)?,
+                    w.weight_or_placeholder("in_proj_weight", &[e, e], None)?,
                 ),
             }
         } else {
             (
-                param(r, g, prefix, "q_proj_weight", &[e, e])?,
-                param(r, g, prefix, "k_proj_weight", &[e, kdim])?,
-                param(r, g, prefix, "v_proj_weight", &[e, vdim])?,
+                w.get("q_proj_weight", &[e, e])?,
+                w.get("k_proj_weight", &[e, kdim])?,
+                w.get("v_proj_weight", &[e, vdim])?,
             )
         };
         let (bq, bk, bv) = if bias {
-            let k = key(prefix, "in_proj_bias");
-            match r.read(&k, &[3 * e]) {
-                Some(b) => (
-                    Some(g.weight(&format!("{k}[q]"), &[e], b[..e].to_vec())?),
-                    Some(g.weight(&format!("{k}[k]"), &[e], b[e..2 * e].to_vec())?),
-                    Some(g.weight(&format!("{k}[v]"), &[e], b[2 * e..].to_vec())?),
-                ),
+            let k = w.key("in_proj_bias");
+            match w.read("in_proj_bias", &[3 * e]) {
+                Some(b) => {
+                    let g = w.graph();
+                    (
+                        Some(g.weight(&format!("{k}[q]"), &[e], b[..e].to_vec())?),
+                        Some(g.weight(&format!("{k}[k]"), &[e], b[e..2 * e].to_vec())?),
+                        Some(g.weight(&format!("{k}[v]"), &[e], b[2 * e..].to_vec())?),
+                    )
+                }
                 None => {
-                    let p = g.weight_or_placeholder(&k, &[e], None)?;
+                    let p = w.weight_or_placeholder("in_proj_bias", &[e], None)?;
                     (Some(p), Some(p), Some(p))
                 }
             }
         } else {
             (None, None, None)
         };
-        let out = Linear::load(r, g, &key(prefix, "out_proj"), e, e, bias)?;
+        let out = Linear::load(w.pp("out_proj"), e, e, bias)?;
         Ok(Self {
             heads,
             q: Linear::from_values(wq, bq, "q_proj"),
@@ -317,18 +281,11 @@ pub struct FusedQkvAttention {
 }
 
 impl FusedQkvAttention {
-    /// Loads `prefix.qkv.{weight,bias}` and `prefix.proj.{weight,bias}`.
-    pub fn load(
-        r: &mut WeightReader<'_>,
-        g: &mut Graph,
-        prefix: &str,
-        dim: usize,
-        heads: usize,
-        qkv_bias: bool,
-    ) -> Result<Self, GraphError> {
+    /// Loads `qkv.{weight,bias}` and `proj.{weight,bias}` of the module `w` is at.
+    pub fn load(mut w: WeightScope<'_, '_>, dim: usize, heads: usize, qkv_bias: bool) -> Result<Self, GraphError> {
         if heads == 0 || !dim.is_multiple_of(heads) {
             return Err(GraphError::Shape {
-                node: key(prefix, "Attention"),
+                node: w.key("Attention"),
                 what: "dim".into(),
                 expected: format!("divisible by num_heads = {heads}"),
                 found: dim.to_string(),
@@ -336,8 +293,8 @@ impl FusedQkvAttention {
         }
         Ok(Self {
             heads,
-            qkv: Linear::load(r, g, &key(prefix, "qkv"), dim, 3 * dim, qkv_bias)?,
-            proj: Linear::load(r, g, &key(prefix, "proj"), dim, dim, true)?,
+            qkv: Linear::load(w.pp("qkv"), dim, 3 * dim, qkv_bias)?,
+            proj: Linear::load(w.pp("proj"), dim, dim, true)?,
         })
     }
 
@@ -380,31 +337,23 @@ fn conv_weight_dims(out_ch: usize, in_per_group: usize, kernel: &[usize]) -> Vec
     dims
 }
 
+/// The `weight` of `dims` and, if `bias`, the `bias` of `out_channels` of the module `w` is at.
 fn weight_and_bias(
-    r: &mut WeightReader<'_>,
-    g: &mut Graph,
-    prefix: &str,
+    w: &mut WeightScope<'_, '_>,
     dims: &[usize],
     out_channels: usize,
     bias: bool,
 ) -> Result<(Value, Option<Value>), GraphError> {
-    let weight = param(r, g, prefix, "weight", dims)?;
-    let bias = bias.then(|| param(r, g, prefix, "bias", &[out_channels])).transpose()?;
+    let weight = w.get("weight", dims)?;
+    let bias = bias.then(|| w.get("bias", &[out_channels])).transpose()?;
     Ok((weight, bias))
 }
 
-fn scope_of(prefix: &str) -> String {
-    prefix.rsplit('.').next().unwrap_or("").to_string()
-}
-
 impl Conv {
-    /// Loads `prefix.weight` `(out, in / groups, kernel…)` (kernel of 2 or 3 axes) and, if
-    /// `bias`, `prefix.bias`.
-    #[allow(clippy::too_many_arguments)]
+    /// Loads `weight` `(out, in / groups, kernel…)` (kernel of 2 or 3 axes) and, if `bias`,
+    /// `bias` of the module `w` is at.
     pub fn load(
-        r: &mut WeightReader<'_>,
-        g: &mut Graph,
-        prefix: &str,
+        mut w: WeightScope<'_, '_>,
         in_channels: usize,
         out_channels: usize,
         kernel: &[usize],
@@ -412,50 +361,55 @@ impl Conv {
         bias: bool,
     ) -> Result<Self, GraphError> {
         let dims = conv_weight_dims(out_channels, in_channels / options.groups.max(1), kernel);
-        let (weight, bias) = weight_and_bias(r, g, prefix, &dims, out_channels, bias)?;
+        let (weight, bias) = weight_and_bias(&mut w, &dims, out_channels, bias)?;
         Ok(Conv {
             weight,
             bias,
             options,
-            scope: scope_of(prefix),
+            scope: w.name().to_string(),
         })
     }
 
-    /// A convolution without bias followed by `bn_prefix`'s batch norm (`weight`, `bias`,
-    /// `running_mean`, `running_var`), folded into one convolution with bias.
+    /// A convolution without bias (module `conv` of `w`: `conv.weight`) followed by the batch
+    /// norm `bn` of `w` (`bn.weight`, `bn.bias`, `bn.running_mean`, `bn.running_var`), folded
+    /// into one convolution with bias (`conv.weight`, `conv.bias` in the graph), e.g.
+    /// `Conv::load_with_batch_norm(w.pp("layer1.0"), "conv1", "bn1", ..)` or
+    /// `(.., "downsample.0", "downsample.1", ..)`. The forward scope is `conv`'s last component.
     #[allow(clippy::too_many_arguments)]
     pub fn load_with_batch_norm(
-        r: &mut WeightReader<'_>,
-        g: &mut Graph,
-        prefix: &str,
-        bn_prefix: &str,
+        mut w: WeightScope<'_, '_>,
+        conv: &str,
+        bn: &str,
         in_channels: usize,
         out_channels: usize,
         kernel: &[usize],
         options: ConvOptions,
         eps: f32,
     ) -> Result<Self, GraphError> {
-        g.require_eps(&key(bn_prefix, "batch_norm"), eps)?;
+        w.graph().require_eps(&scope::join(bn, "batch_norm"), eps)?;
         let dims = conv_weight_dims(out_channels, in_channels / options.groups.max(1), kernel);
-        let w = r.read(&key(prefix, "weight"), &dims);
-        let mut bn = ["weight", "bias", "running_mean", "running_var"]
-            .map(|n| r.read(&key(bn_prefix, n), &[out_channels]))
+        let weight = w.pp(conv).read("weight", &dims);
+        let mut norm = w.pp(bn);
+        let mut stats = ["weight", "bias", "running_mean", "running_var"]
+            .map(|n| norm.read(n, &[out_channels]))
             .into_iter();
-        r.ignore_suffix("num_batches_tracked");
+        let running_var_key = norm.key("running_var");
+        drop(norm);
+        w.ignore_suffix("num_batches_tracked");
         let (gamma, beta, mean, var) = (
-            bn.next().flatten(),
-            bn.next().flatten(),
-            bn.next().flatten(),
-            bn.next().flatten(),
+            stats.next().flatten(),
+            stats.next().flatten(),
+            stats.next().flatten(),
+            stats.next().flatten(),
         );
-        let folded = match (w, gamma, beta, mean, var) {
-            (Some(w), Some(gamma), Some(beta), Some(mean), Some(var)) => {
-                let per = w.len() / out_channels;
-                let mut fw = w;
+        let folded = match (weight, gamma, beta, mean, var) {
+            (Some(weight), Some(gamma), Some(beta), Some(mean), Some(var)) => {
+                let per = weight.len() / out_channels;
+                let mut fw = weight;
                 let mut fb = vec![0f32; out_channels];
                 if let Some(o) = (0..out_channels).find(|&o| var[o].is_nan() || var[o] < 0.0) {
                     return Err(GraphError::Value {
-                        node: key(bn_prefix, "running_var"),
+                        node: running_var_key,
                         what: format!("channel {o}"),
                         expected: "a variance ≥ 0".into(),
                         found: var[o].to_string(),
@@ -473,11 +427,12 @@ impl Conv {
             _ => None,
         };
         let (fw, fb) = folded.unzip();
+        let mut c = w.pp(conv);
         Ok(Conv {
-            weight: g.weight_or_placeholder(&key(prefix, "weight"), &dims, fw)?,
-            bias: Some(g.weight_or_placeholder(&key(prefix, "bias"), &[out_channels], fb)?),
+            weight: c.weight_or_placeholder("weight", &dims, fw)?,
+            bias: Some(c.weight_or_placeholder("bias", &[out_channels], fb)?),
             options,
-            scope: scope_of(prefix),
+            scope: c.name().to_string(),
         })
     }
 
@@ -486,10 +441,9 @@ impl Conv {
     /// # Shapes
     /// See [`Graph::convolution`].
     pub fn forward(&self, g: &mut Graph, x: Value, act: UnaryOp) -> Result<Value, GraphError> {
-        g.push_scope(&self.scope);
-        let y = g.convolution(x, self.weight, self.bias, &self.options, act);
-        g.pop_scope();
-        y
+        g.scoped(&self.scope, |g| {
+            g.convolution(x, self.weight, self.bias, &self.options, act)
+        })
     }
 }
 
@@ -503,12 +457,10 @@ pub struct ConvTranspose {
 }
 
 impl ConvTranspose {
-    /// Loads `prefix.weight` `(in, out / groups, kernel…)` and, if `bias`, `prefix.bias`.
-    #[allow(clippy::too_many_arguments)]
+    /// Loads `weight` `(in, out / groups, kernel…)` and, if `bias`, `bias` of the module `w`
+    /// is at.
     pub fn load(
-        r: &mut WeightReader<'_>,
-        g: &mut Graph,
-        prefix: &str,
+        mut w: WeightScope<'_, '_>,
         in_channels: usize,
         out_channels: usize,
         kernel: &[usize],
@@ -516,12 +468,12 @@ impl ConvTranspose {
         bias: bool,
     ) -> Result<Self, GraphError> {
         let dims = conv_weight_dims(in_channels, out_channels / options.groups.max(1), kernel);
-        let (weight, bias) = weight_and_bias(r, g, prefix, &dims, out_channels, bias)?;
+        let (weight, bias) = weight_and_bias(&mut w, &dims, out_channels, bias)?;
         Ok(ConvTranspose {
             weight,
             bias,
             options,
-            scope: scope_of(prefix),
+            scope: w.name().to_string(),
         })
     }
 
@@ -530,10 +482,9 @@ impl ConvTranspose {
     /// # Shapes
     /// See [`Graph::conv_transpose`].
     pub fn forward(&self, g: &mut Graph, x: Value, act: UnaryOp) -> Result<Value, GraphError> {
-        g.push_scope(&self.scope);
-        let y = g.conv_transpose(x, self.weight, self.bias, &self.options, act);
-        g.pop_scope();
-        y
+        g.scoped(&self.scope, |g| {
+            g.conv_transpose(x, self.weight, self.bias, &self.options, act)
+        })
     }
 }
 
@@ -547,35 +498,28 @@ pub struct SqueezeExcitation {
 }
 
 impl SqueezeExcitation {
-    /// Loads `prefix.fc1.{weight,bias}` and `prefix.fc2.{weight,bias}`.
-    pub fn load(
-        r: &mut WeightReader<'_>,
-        g: &mut Graph,
-        prefix: &str,
-        channels: usize,
-        hidden: usize,
-    ) -> Result<Self, GraphError> {
-        let fc1 = key(prefix, "fc1");
-        let fc2 = key(prefix, "fc2");
+    /// Loads `fc1.{weight,bias}` and `fc2.{weight,bias}` of the module `w` is at.
+    pub fn load(mut w: WeightScope<'_, '_>, channels: usize, hidden: usize) -> Result<Self, GraphError> {
+        let fc1 = {
+            let mut fc1 = w.pp("fc1");
+            (fc1.get("weight", &[hidden, channels])?, fc1.get("bias", &[hidden])?)
+        };
+        let fc2 = {
+            let mut fc2 = w.pp("fc2");
+            (fc2.get("weight", &[channels, hidden])?, fc2.get("bias", &[channels])?)
+        };
         Ok(SqueezeExcitation {
-            fc1: (
-                param(r, g, &fc1, "weight", &[hidden, channels])?,
-                param(r, g, &fc1, "bias", &[hidden])?,
-            ),
-            fc2: (
-                param(r, g, &fc2, "weight", &[channels, hidden])?,
-                param(r, g, &fc2, "bias", &[channels])?,
-            ),
-            scope: scope_of(prefix),
+            fc1,
+            fc2,
+            scope: w.name().to_string(),
         })
     }
 
     /// # Shapes
     /// `(B, C, ...)` → unchanged.
     pub fn forward(&self, g: &mut Graph, x: Value) -> Result<Value, GraphError> {
-        g.push_scope(&self.scope);
-        let y = g.squeeze_excitation(x, self.fc1.0, self.fc1.1, self.fc2.0, self.fc2.1);
-        g.pop_scope();
-        y
+        g.scoped(&self.scope, |g| {
+            g.squeeze_excitation(x, self.fc1.0, self.fc1.1, self.fc2.0, self.fc2.1)
+        })
     }
 }

@@ -21,7 +21,7 @@
 
 use std::collections::HashMap;
 
-use posefuse_engine::nn::{self, merge_heads, split_heads, LayerNorm, Linear};
+use posefuse_engine::nn::{merge_heads, split_heads, LayerNorm, Linear, WeightScope};
 use posefuse_engine::{Graph, Rot6dLayout, UnaryOp, Value, WeightReader, Weights};
 use serde::Deserialize;
 
@@ -161,39 +161,19 @@ struct HeadAttention {
 }
 
 impl HeadAttention {
-    fn load(
-        r: &mut WeightReader,
-        g: &mut Graph,
-        prefix: &str,
-        cfg: &HeadConfig,
-        cross: bool,
-    ) -> Result<Self, ModelError> {
+    fn load(mut w: WeightScope, cfg: &HeadConfig, cross: bool) -> Result<Self, ModelError> {
         let inner = cfg.inner();
         let (to_q, to_kv, to_qkv) = if cross {
             (
-                Some(Linear::load(r, g, &format!("{prefix}.to_q"), cfg.dim, inner, false)?),
-                Some(Linear::load(
-                    r,
-                    g,
-                    &format!("{prefix}.to_kv"),
-                    cfg.context_dim,
-                    2 * inner,
-                    false,
-                )?),
+                Some(Linear::load(w.pp("to_q"), cfg.dim, inner, false)?),
+                Some(Linear::load(w.pp("to_kv"), cfg.context_dim, 2 * inner, false)?),
                 None,
             )
         } else {
             (
                 None,
                 None,
-                Some(Linear::load(
-                    r,
-                    g,
-                    &format!("{prefix}.to_qkv"),
-                    cfg.dim,
-                    3 * inner,
-                    false,
-                )?),
+                Some(Linear::load(w.pp("to_qkv"), cfg.dim, 3 * inner, false)?),
             )
         };
         Ok(HeadAttention {
@@ -201,7 +181,7 @@ impl HeadAttention {
             to_q,
             to_kv,
             to_qkv,
-            to_out: Linear::load(r, g, &format!("{prefix}.to_out.0"), inner, cfg.dim, true)?,
+            to_out: Linear::load(w.pp("to_out.0"), inner, cfg.dim, true)?,
         })
     }
 
@@ -244,30 +224,28 @@ struct DecoderLayer {
 }
 
 impl DecoderLayer {
-    fn load(r: &mut WeightReader, g: &mut Graph, prefix: &str, cfg: &HeadConfig) -> Result<Self, ModelError> {
+    /// Loads layer `w` (`….layers.{i}`): `0` self-attention, `1` cross-attention, `2`
+    /// feed-forward, each `norm` + `fn`.
+    fn load(mut w: WeightScope, cfg: &HeadConfig) -> Result<Self, ModelError> {
         let d = cfg.dim;
         Ok(DecoderLayer {
-            norm_self: LayerNorm::load(r, g, &format!("{prefix}.0.norm"), d, cfg.ln_eps)?,
-            self_attn: HeadAttention::load(r, g, &format!("{prefix}.0.fn"), cfg, false)?,
-            norm_cross: LayerNorm::load(r, g, &format!("{prefix}.1.norm"), d, cfg.ln_eps)?,
-            cross_attn: HeadAttention::load(r, g, &format!("{prefix}.1.fn"), cfg, true)?,
-            norm_ff: LayerNorm::load(r, g, &format!("{prefix}.2.norm"), d, cfg.ln_eps)?,
-            ff_in: Linear::load(r, g, &format!("{prefix}.2.fn.net.0"), d, cfg.mlp_dim, true)?,
-            ff_out: Linear::load(r, g, &format!("{prefix}.2.fn.net.3"), cfg.mlp_dim, d, true)?,
+            norm_self: LayerNorm::load(w.pp("0.norm"), d, cfg.ln_eps)?,
+            self_attn: HeadAttention::load(w.pp("0.fn"), cfg, false)?,
+            norm_cross: LayerNorm::load(w.pp("1.norm"), d, cfg.ln_eps)?,
+            cross_attn: HeadAttention::load(w.pp("1.fn"), cfg, true)?,
+            norm_ff: LayerNorm::load(w.pp("2.norm"), d, cfg.ln_eps)?,
+            ff_in: Linear::load(w.pp("2.fn.net.0"), d, cfg.mlp_dim, true)?,
+            ff_out: Linear::load(w.pp("2.fn.net.3"), cfg.mlp_dim, d, true)?,
         })
     }
 
     fn forward(&self, g: &mut Graph, x: Value, context: Value) -> Result<Value, ModelError> {
         let h = self.norm_self.forward(g, x)?;
-        g.push_scope("self_attn");
-        let h = self.self_attn.forward(g, h, None);
-        g.pop_scope();
-        let x = g.add(h?, x)?;
+        let h = g.scoped("self_attn", |g| self.self_attn.forward(g, h, None))?;
+        let x = g.add(h, x)?;
         let h = self.norm_cross.forward(g, x)?;
-        g.push_scope("cross_attn");
-        let h = self.cross_attn.forward(g, h, Some(context));
-        g.pop_scope();
-        let x = g.add(h?, x)?;
+        let h = g.scoped("cross_attn", |g| self.cross_attn.forward(g, h, Some(context)))?;
+        let x = g.add(h, x)?;
         let h = self.norm_ff.forward(g, x)?;
         let h = self.ff_in.forward_act(g, h, UnaryOp::Gelu)?;
         let h = self.ff_out.forward(g, h)?;
@@ -303,72 +281,66 @@ pub struct SmplHead {
 }
 
 impl SmplHead {
-    /// Loads the head's keys under `prefix` (`"smpl_head"` in an HMR2 checkpoint).
-    pub fn new(r: &mut WeightReader, g: &mut Graph, prefix: &str, cfg: &HeadConfig) -> Result<Self, ModelError> {
+    /// Loads the head's keys in the module `w` is at (`smpl_head` in an HMR2 checkpoint).
+    pub fn new(mut w: WeightScope, cfg: &HeadConfig) -> Result<Self, ModelError> {
         cfg.validate()?;
         let d = cfg.dim;
-        let t = format!("{prefix}.transformer");
-        // to_token_embedding(zeros (B, 1, 1)) is its bias exactly; + pos_embedding.
-        let _ = nn::param(r, g, &format!("{t}.to_token_embedding"), "weight", &[d, 1])?;
-        let bias = r.read(&format!("{t}.to_token_embedding.bias"), &[d]);
-        let pos = r.read(&format!("{t}.pos_embedding"), &[1, 1, d]);
-        let token = bias
-            .zip(pos)
-            .map(|(b, p)| b.iter().zip(&p).map(|(x, y)| x + y).collect());
-        let token =
-            g.weight_or_placeholder(&format!("{t}.to_token_embedding.bias+pos_embedding"), &[1, 1, d], token)?;
-        let layers = (0..cfg.depth)
-            .map(|i| DecoderLayer::load(r, g, &format!("{t}.transformer.layers.{i}"), cfg))
-            .collect::<Result<Vec<_>, _>>()?;
+        let (token, layers) = {
+            let mut t = w.pp("transformer");
+            // to_token_embedding(zeros (B, 1, 1)) is its bias exactly; + pos_embedding.
+            let _ = t.get("to_token_embedding.weight", &[d, 1])?;
+            let bias = t.read("to_token_embedding.bias", &[d]);
+            let pos = t.read("pos_embedding", &[1, 1, d]);
+            let token = bias
+                .zip(pos)
+                .map(|(b, p)| b.iter().zip(&p).map(|(x, y)| x + y).collect());
+            let token = t.weight_or_placeholder("to_token_embedding.bias+pos_embedding", &[1, 1, d], token)?;
+            let layers = (0..cfg.depth)
+                .map(|i| DecoderLayer::load(t.pp(format_args!("transformer.layers.{i}")), cfg))
+                .collect::<Result<Vec<_>, _>>()?;
+            (token, layers)
+        };
         let np = 6 * cfg.joints;
         Ok(SmplHead {
             cfg: cfg.clone(),
             token,
             layers,
-            decpose: Linear::load(r, g, &format!("{prefix}.decpose"), d, np, true)?,
-            decshape: Linear::load(r, g, &format!("{prefix}.decshape"), d, 10, true)?,
-            deccam: Linear::load(r, g, &format!("{prefix}.deccam"), d, 3, true)?,
-            init_pose: nn::param(r, g, prefix, "init_body_pose", &[1, np])?,
-            init_betas: nn::param(r, g, prefix, "init_betas", &[1, 10])?,
-            init_cam: nn::param(r, g, prefix, "init_cam", &[1, 3])?,
+            decpose: Linear::load(w.pp("decpose"), d, np, true)?,
+            decshape: Linear::load(w.pp("decshape"), d, 10, true)?,
+            deccam: Linear::load(w.pp("deccam"), d, 3, true)?,
+            init_pose: w.get("init_body_pose", &[1, np])?,
+            init_betas: w.get("init_betas", &[1, 10])?,
+            init_cam: w.get("init_cam", &[1, 3])?,
         })
     }
 
     /// `context (B, M, context_dim)` (the backbone's tokens in row-major grid order). Nodes
     /// are named under `head.`.
     pub fn forward(&self, g: &mut Graph, context: Value) -> Result<HeadOutput, ModelError> {
-        g.push_scope("head");
-        let out = self.forward_in_scope(g, context);
-        g.pop_scope();
-        out
-    }
-
-    fn forward_in_scope(&self, g: &mut Graph, context: Value) -> Result<HeadOutput, ModelError> {
-        let b = g.shape(context)[0];
-        let mut x = g.expand(self.token, &[b, 1, self.cfg.dim])?;
-        for (i, layer) in self.layers.iter().enumerate() {
-            g.push_scope(&format!("layers.{i}"));
-            let y = layer.forward(g, x, context);
-            g.pop_scope();
-            x = y?;
-        }
-        let token = g.reshape(x, &[b as isize, self.cfg.dim as isize])?;
-        let pose = self.decpose.forward(g, token)?;
-        let pose_6d = g.add(pose, self.init_pose)?;
-        let betas = self.decshape.forward(g, token)?;
-        let betas = g.add(betas, self.init_betas)?;
-        let cam = self.deccam.forward(g, token)?;
-        let cam = g.add(cam, self.init_cam)?;
-        let j = self.cfg.joints as isize;
-        let r6 = g.reshape(pose_6d, &[b as isize, j, 6])?;
-        let rotations = g.rot6d_to_matrix(r6, Rot6dLayout::Hmr2)?;
-        let cam_t = camera_translation(g, cam, self.cfg.focal_length, self.cfg.crop_size)?;
-        Ok(HeadOutput {
-            pose_6d,
-            rotations,
-            betas,
-            cam,
-            cam_t,
+        g.scoped("head", |g| {
+            let b = g.shape(context)[0];
+            let mut x = g.expand(self.token, &[b, 1, self.cfg.dim])?;
+            for (i, layer) in self.layers.iter().enumerate() {
+                x = g.scoped(format_args!("layers.{i}"), |g| layer.forward(g, x, context))?;
+            }
+            let token = g.reshape(x, &[b as isize, self.cfg.dim as isize])?;
+            let pose = self.decpose.forward(g, token)?;
+            let pose_6d = g.add(pose, self.init_pose)?;
+            let betas = self.decshape.forward(g, token)?;
+            let betas = g.add(betas, self.init_betas)?;
+            let cam = self.deccam.forward(g, token)?;
+            let cam = g.add(cam, self.init_cam)?;
+            let j = self.cfg.joints as isize;
+            let r6 = g.reshape(pose_6d, &[b as isize, j, 6])?;
+            let rotations = g.rot6d_to_matrix(r6, Rot6dLayout::Hmr2)?;
+            let cam_t = camera_translation(g, cam, self.cfg.focal_length, self.cfg.crop_size)?;
+            Ok(HeadOutput {
+                pose_6d,
+                rotations,
+                betas,
+                cam,
+                cam_t,
+            })
         })
     }
 }
@@ -392,44 +364,33 @@ pub(crate) fn add_smpl_outputs(
         pose_format: crate::smpl::PoseFormat::RotationMatrix,
         ..Default::default()
     };
-    g.push_scope("smpl");
-    let result = smpl_outputs_in_scope(g, r, weights, out, head, &cfg);
-    g.pop_scope();
-    result
-}
-
-fn smpl_outputs_in_scope(
-    g: &mut Graph,
-    r: &mut WeightReader,
-    weights: &Weights,
-    out: &HeadOutput,
-    head: &HeadConfig,
-    cfg: &crate::smpl::Config,
-) -> Result<(), ModelError> {
-    let model = crate::smpl::Smpl::new(r, g, weights, cfg)?;
-    if model.size().joints != head.joints {
-        return Err(ModelError::config(
-            "hmr2",
-            "SMPL model joints",
-            format!("the head's {}", head.joints),
-            model.size().joints.to_string(),
-        ));
-    }
-    let body = model.forward(g, out.betas, out.rotations, cfg.pose_format, None)?;
-    let b = g.shape(out.cam_t)[0] as isize;
-    let t = g.reshape(out.cam_t, &[b, 1, 3])?;
-    let moved = g.add(body.joints, t)?;
-    let xy = g.narrow(moved, 2, 0, 2)?;
-    let z = g.narrow(moved, 2, 2, 1)?;
-    let projected = g.div(xy, z)?;
-    let keypoints = g.activation(projected, UnaryOp::Scale(head.focal_length / head.crop_size))?;
-    g.output("vertices", body.vertices)?;
-    g.output("joints", body.joints)?;
-    if let Some(c) = body.coco17 {
-        g.output("keypoints_coco17", c)?;
-    }
-    g.output("keypoints2d", keypoints)?;
-    Ok(())
+    // The model file's keys are not under a prefix; its nodes are named under `smpl.`.
+    g.scoped("smpl", |g| {
+        let model = crate::smpl::Smpl::new(WeightScope::new(r, g), weights, &cfg)?;
+        if model.size().joints != head.joints {
+            return Err(ModelError::config(
+                "hmr2",
+                "SMPL model joints",
+                format!("the head's {}", head.joints),
+                model.size().joints.to_string(),
+            ));
+        }
+        let body = model.forward(g, out.betas, out.rotations, cfg.pose_format, None)?;
+        let b = g.shape(out.cam_t)[0] as isize;
+        let t = g.reshape(out.cam_t, &[b, 1, 3])?;
+        let moved = g.add(body.joints, t)?;
+        let xy = g.narrow(moved, 2, 0, 2)?;
+        let z = g.narrow(moved, 2, 2, 1)?;
+        let projected = g.div(xy, z)?;
+        let keypoints = g.activation(projected, UnaryOp::Scale(head.focal_length / head.crop_size))?;
+        g.output("vertices", body.vertices)?;
+        g.output("joints", body.joints)?;
+        if let Some(c) = body.coco17 {
+            g.output("keypoints_coco17", c)?;
+        }
+        g.output("keypoints2d", keypoints)?;
+        Ok(())
+    })
 }
 
 /// `[c1, c2, 2f / (S·c0 + 1e-9)]` from `cam (B, 3)`.
@@ -501,12 +462,12 @@ impl Config {
     }
 }
 
-fn load(r: &mut WeightReader, g: &mut Graph, cfg: &Config) -> Result<(VisionTransformer, SmplHead), ModelError> {
-    let backbone = VisionTransformer::new(r, g, &cfg.vit.prefix, &cfg.vit)?;
-    let head = SmplHead::new(r, g, "smpl_head", &cfg.head)?;
+fn load(mut w: WeightScope, cfg: &Config) -> Result<(VisionTransformer, SmplHead), ModelError> {
+    let backbone = VisionTransformer::new(w.by_ref(), &cfg.vit)?;
+    let head = SmplHead::new(w.pp("smpl_head"), &cfg.head)?;
     // The rest of a Lightning checkpoint: the discriminator and SMPL's own buffers.
-    r.ignore_prefix("discriminator.");
-    r.ignore_prefix("smpl.");
+    w.ignore_prefix("discriminator.");
+    w.ignore_prefix("smpl.");
     Ok((backbone, head))
 }
 
@@ -514,7 +475,7 @@ pub(crate) fn expected_weights(cfg: &Config) -> Result<Vec<(String, Vec<usize>)>
     let empty = Weights::from_f32(Vec::new())?;
     let mut g = Graph::new();
     let mut r = WeightReader::new(&empty, "hmr2");
-    load(&mut r, &mut g, cfg)?;
+    load(WeightScope::new(&mut r, &mut g), cfg)?;
     Ok(r.missing().to_vec())
 }
 
@@ -527,11 +488,8 @@ pub fn build_graph(cfg: &Config, weights: &Weights, inputs: &HashMap<String, Vec
     let mut g = Graph::new();
     let image = g.input("image", &shape)?;
     let mut r = WeightReader::new(weights, "hmr2");
-    let (backbone, head) = load(&mut r, &mut g, cfg)?;
-    g.push_scope("backbone");
-    let tokens = backbone.forward(&mut g, image);
-    g.pop_scope();
-    let tokens = tokens?;
+    let (backbone, head) = load(WeightScope::new(&mut r, &mut g), cfg)?;
+    let tokens = g.scoped("backbone", |g| backbone.forward(g, image))?;
     let out = head.forward(&mut g, tokens)?;
     add_smpl_outputs(&mut g, &mut r, weights, &out, &cfg.head)?;
     r.finish()?;

@@ -1,8 +1,9 @@
 //! # posefuse-models
 //!
 //! One module per model. Each has a `Config` (deserialised from the runner's JSON), loads its
-//! parameters by their PyTorch `state_dict` keys through a [`WeightReader`], and builds an
-//! engine [`Graph`]; models never touch wgpu.
+//! parameters by their PyTorch `state_dict` keys through a [`WeightScope`] (a
+//! [`WeightReader`] positioned at the model's module, entered block by block with
+//! [`WeightScope::pp`]), and builds an engine [`Graph`]; models never touch wgpu.
 //!
 //! The [`registry`] is the one list of models: each implements [`Model`] in its file, and
 //! `posefuse run`, `keys`, [`build`] and [`expected_weights`] go through it by name.
@@ -23,6 +24,7 @@ pub mod smpl;
 pub mod vit;
 pub mod voxelposenet;
 
+pub use posefuse_engine::nn::WeightScope;
 pub use posefuse_engine::WeightReader;
 pub use registry::{InputShapes, Model, Runs, WeightList, REGISTRY};
 

@@ -17,7 +17,7 @@
 
 use std::collections::HashMap;
 
-use posefuse_engine::nn::{Linear, MultiheadAttention, MultiheadAttentionConfig};
+use posefuse_engine::nn::{Linear, MultiheadAttention, MultiheadAttentionConfig, WeightScope};
 use posefuse_engine::{Graph, Value, WeightReader, Weights};
 use serde::Deserialize;
 
@@ -208,18 +208,19 @@ pub struct LifNet {
 }
 
 impl LifNet {
-    /// Loads every part the modality needs.
-    pub fn new(r: &mut WeightReader, g: &mut Graph, cfg: &Config) -> Result<Self, ModelError> {
+    /// Loads every part the modality needs from the module `w` is at.
+    pub fn new(mut w: WeightScope, cfg: &Config) -> Result<Self, ModelError> {
         let d = cfg.hmr2.vit.embed_dim;
         let backbone = if cfg.uses_image() {
-            Some(VisionTransformer::new(r, g, &cfg.hmr2.vit.prefix, &cfg.hmr2.vit)?)
+            Some(VisionTransformer::new(w.by_ref(), &cfg.hmr2.vit)?)
         } else {
             None
         };
         let lidar = if cfg.uses_lidar() {
-            let encoder = PointNet2::new(r, g, "lidar_encoder.", &cfg.pointnet2)?;
+            let encoder = PointNet2::new(w.pp("lidar_encoder"), &cfg.pointnet2)?;
+            let mut fusion = w.pp("fusion");
             let lidar_proj = match cfg.fusion.lidar_tokens {
-                LidarTokens::Global => Linear::load(r, g, "fusion.lidar_proj", cfg.pointnet2.out_channels(), d, true)?,
+                LidarTokens::Global => Linear::load(fusion.pp("lidar_proj"), cfg.pointnet2.out_channels(), d, true)?,
                 LidarTokens::Sa2 => {
                     let c = cfg
                         .pointnet2
@@ -234,14 +235,12 @@ impl LifNet {
                                 "\"sa2\"",
                             )
                         })?;
-                    Linear::load(r, g, "fusion.lidar_token_proj", c, d, true)?
+                    Linear::load(fusion.pp("lidar_token_proj"), c, d, true)?
                 }
             };
             let attn = match cfg.fusion.modality {
                 Modality::Fusion => Some(MultiheadAttention::load(
-                    r,
-                    g,
-                    "fusion.attn",
+                    fusion.pp("attn"),
                     MultiheadAttentionConfig::new(d, cfg.fusion.heads),
                 )?),
                 _ => None,
@@ -250,14 +249,14 @@ impl LifNet {
         } else {
             None
         };
-        let head = SmplHead::new(r, g, "smpl_head", &cfg.hmr2.head)?;
-        r.ignore_prefix("discriminator.");
-        r.ignore_prefix("smpl.");
+        let head = SmplHead::new(w.pp("smpl_head"), &cfg.hmr2.head)?;
+        w.ignore_prefix("discriminator.");
+        w.ignore_prefix("smpl.");
         // One full checkpoint serves every modality (a sensor dropout needs no other file):
         // the groups this modality does not read are ignored, the ones it reads must be
         // complete.
         for group in cfg.unused_weight_groups() {
-            r.ignore_prefix(group);
+            w.ignore_prefix(group);
         }
         Ok(LifNet {
             cfg: cfg.clone(),
@@ -276,12 +275,7 @@ impl LifNet {
         points: Option<Value>,
     ) -> Result<hmr2::HeadOutput, ModelError> {
         let f_img = match (&self.backbone, image) {
-            (Some(backbone), Some(image)) => {
-                g.push_scope("backbone");
-                let f = backbone.forward(g, image);
-                g.pop_scope();
-                Some(f?)
-            }
+            (Some(backbone), Some(image)) => Some(g.scoped("backbone", |g| backbone.forward(g, image))?),
             (Some(_), None) => {
                 return Err(ModelError::input(
                     "lifnet",
@@ -295,39 +289,8 @@ impl LifNet {
         let context = match (&self.lidar, points) {
             (None, _) => f_img.expect("image-only models have a backbone"),
             (Some((encoder, fusion)), Some(points)) => {
-                g.push_scope("lidar_encoder");
-                let levels = encoder.forward(g, points, None);
-                g.pop_scope();
-                let levels = levels?;
-                g.push_scope("fusion");
-                let tokens = match self.cfg.fusion.lidar_tokens {
-                    LidarTokens::Global => {
-                        let last = levels.last().expect("at least one level").features;
-                        let global = g.reduce(posefuse_engine::ReduceOp::Max, last, 1, true)?;
-                        fusion.lidar_proj.forward(g, global)?
-                    }
-                    LidarTokens::Sa2 => {
-                        // LifNet::new already refused "sa2" with fewer than two levels.
-                        let sa2 = levels.get(1).ok_or_else(|| {
-                            ModelError::config(
-                                "lifnet",
-                                "fusion.lidar_tokens",
-                                "a PointNet++ of at least two levels for \"sa2\"",
-                                format!("{} levels", levels.len()),
-                            )
-                        })?;
-                        fusion.lidar_proj.forward(g, sa2.features)?
-                    }
-                };
-                let out = match (&fusion.attn, f_img) {
-                    (Some(attn), Some(f_img)) => {
-                        let a = attn.forward(g, f_img, tokens, tokens, None)?;
-                        g.add(f_img, a)?
-                    }
-                    _ => tokens,
-                };
-                g.pop_scope();
-                out
+                let levels = g.scoped("lidar_encoder", |g| encoder.forward(g, points, None))?;
+                g.scoped("fusion", |g| self.fuse(g, fusion, &levels, f_img))?
             }
             (Some(_), None) => {
                 return Err(ModelError::input(
@@ -340,13 +303,50 @@ impl LifNet {
         };
         self.head.forward(g, context)
     }
+
+    /// The fusion step (nodes under `fusion.`): the LiDAR tokens projected to the image width,
+    /// and with `modality: fusion`, `f_img + attn(f_img, tokens, tokens)`.
+    fn fuse(
+        &self,
+        g: &mut Graph,
+        fusion: &Fusion,
+        levels: &[pointnet2::LevelOutput],
+        f_img: Option<Value>,
+    ) -> Result<Value, ModelError> {
+        let tokens = match self.cfg.fusion.lidar_tokens {
+            LidarTokens::Global => {
+                let last = levels.last().expect("at least one level").features;
+                let global = g.reduce(posefuse_engine::ReduceOp::Max, last, 1, true)?;
+                fusion.lidar_proj.forward(g, global)?
+            }
+            LidarTokens::Sa2 => {
+                // LifNet::new already refused "sa2" with fewer than two levels.
+                let sa2 = levels.get(1).ok_or_else(|| {
+                    ModelError::config(
+                        "lifnet",
+                        "fusion.lidar_tokens",
+                        "a PointNet++ of at least two levels for \"sa2\"",
+                        format!("{} levels", levels.len()),
+                    )
+                })?;
+                fusion.lidar_proj.forward(g, sa2.features)?
+            }
+        };
+        Ok(match (&fusion.attn, f_img) {
+            (Some(attn), Some(f_img)) => {
+                let a = attn.forward(g, f_img, tokens, tokens, None)?;
+                g.add(f_img, a)?
+            }
+            _ => tokens,
+        })
+    }
 }
 
 pub(crate) fn expected_weights(cfg: &Config) -> Result<Vec<(String, Vec<usize>)>, ModelError> {
     let empty = Weights::from_f32(Vec::new())?;
     let mut g = Graph::new();
     let mut r = WeightReader::new(&empty, "lifnet");
-    LifNet::new(&mut r, &mut g, cfg)?;
+    LifNet::new(WeightScope::new(&mut r, &mut g), cfg)?;
     Ok(r.missing().to_vec())
 }
 
@@ -408,7 +408,7 @@ pub fn build_graph(cfg: &Config, weights: &Weights, inputs: &HashMap<String, Vec
     let image = image_shape.map(|s| g.input("image", &s)).transpose()?;
     let points = points_shape.map(|p| g.input("points", &p)).transpose()?;
     let mut r = WeightReader::new(weights, "lifnet");
-    let model = LifNet::new(&mut r, &mut g, cfg)?;
+    let model = LifNet::new(WeightScope::new(&mut r, &mut g), cfg)?;
     let out = model.forward(&mut g, image, points)?;
     hmr2::add_smpl_outputs(&mut g, &mut r, weights, &out, &cfg.hmr2.head)?;
     r.finish()?;

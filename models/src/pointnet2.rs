@@ -18,6 +18,7 @@
 
 use std::collections::HashMap;
 
+use posefuse_engine::nn::WeightScope;
 use posefuse_engine::{Graph, ReduceOp, UnaryOp, Value, WeightReader, Weights};
 use serde::Deserialize;
 
@@ -648,15 +649,29 @@ pub struct PointNet2 {
     chunk_bytes: u64,
 }
 
+/// A level's [`SharedMlp`] from its modules `conv` and `bn` in `w` (the level, `sa{i}`).
+fn load_mlp(
+    w: &mut WeightScope,
+    (conv, bn): (&str, &str),
+    in_ch: usize,
+    xyz_column: Option<usize>,
+    widths: &[usize],
+    eps: f32,
+) -> Result<SharedMlp, ModelError> {
+    let (conv, bn) = (w.key(conv), w.key(bn));
+    let (r, g) = w.parts();
+    SharedMlp::new(r, g, (&conv, &bn), in_ch, xyz_column, widths, eps)
+}
+
 impl PointNet2 {
-    /// Loads the parameters of every level (keys `{prefix}sa{i}.…`).
-    pub fn new(r: &mut WeightReader, g: &mut Graph, prefix: &str, cfg: &Config) -> Result<Self, ModelError> {
+    /// Loads the parameters of every level (keys `sa{i}.…` in the module `w` is at).
+    pub fn new(mut w: WeightScope, cfg: &Config) -> Result<Self, ModelError> {
         cfg.validate()?;
-        r.ignore_suffix("num_batches_tracked");
+        w.ignore_suffix("num_batches_tracked");
         let mut blocks = Vec::new();
         let mut c = cfg.in_channels;
         for (i, level) in cfg.sa.iter().enumerate() {
-            let p = format!("{prefix}sa{}", i + 1);
+            let mut p = w.pp(format_args!("sa{}", i + 1));
             let block = match level {
                 Level::SingleScale {
                     npoint,
@@ -668,15 +683,7 @@ impl PointNet2 {
                     scales: vec![Scale {
                         radius: *radius,
                         nsample: *nsample,
-                        mlp: SharedMlp::new(
-                            r,
-                            g,
-                            (&format!("{p}.mlp_convs"), &format!("{p}.mlp_bns")),
-                            c + 3,
-                            Some(0),
-                            mlp,
-                            cfg.bn_eps,
-                        )?,
+                        mlp: load_mlp(&mut p, ("mlp_convs", "mlp_bns"), c + 3, Some(0), mlp, cfg.bn_eps)?,
                     }],
                     xyz_first: true,
                 },
@@ -691,10 +698,9 @@ impl PointNet2 {
                         scales.push(Scale {
                             radius: radii[s],
                             nsample: nsamples[s],
-                            mlp: SharedMlp::new(
-                                r,
-                                g,
-                                (&format!("{p}.conv_blocks.{s}"), &format!("{p}.bn_blocks.{s}")),
+                            mlp: load_mlp(
+                                &mut p,
+                                (&format!("conv_blocks.{s}"), &format!("bn_blocks.{s}")),
                                 c + 3,
                                 Some(c),
                                 &mlps[s],
@@ -709,15 +715,7 @@ impl PointNet2 {
                     }
                 }
                 Level::GroupAll { mlp } => Block::GroupAll {
-                    mlp: SharedMlp::new(
-                        r,
-                        g,
-                        (&format!("{p}.mlp_convs"), &format!("{p}.mlp_bns")),
-                        c + 3,
-                        None,
-                        mlp,
-                        cfg.bn_eps,
-                    )?,
+                    mlp: load_mlp(&mut p, ("mlp_convs", "mlp_bns"), c + 3, None, mlp, cfg.bn_eps)?,
                 },
             };
             blocks.push(block);
@@ -740,10 +738,7 @@ impl PointNet2 {
         let mut feats = features;
         let mut outs = Vec::new();
         for (i, block) in self.blocks.iter().enumerate() {
-            g.push_scope(&format!("sa{}", i + 1));
-            let out = self.level(g, i, block, xyz, feats);
-            g.pop_scope();
-            let out = out?;
+            let out = g.scoped(format_args!("sa{}", i + 1), |g| self.level(g, i, block, xyz, feats))?;
             xyz = out.xyz;
             feats = Some(out.features);
             outs.push(out);
@@ -899,7 +894,7 @@ pub(crate) fn expected_weights(
 ) -> Result<Vec<(String, Vec<usize>)>, ModelError> {
     let mut g = Graph::new();
     let mut r = WeightReader::new(empty, "pointnet2");
-    PointNet2::new(&mut r, &mut g, "", cfg)?;
+    PointNet2::new(WeightScope::new(&mut r, &mut g), cfg)?;
     Ok(r.missing().to_vec())
 }
 
@@ -913,7 +908,7 @@ pub fn build_graph(cfg: &Config, weights: &Weights, inputs: &HashMap<String, Vec
     let points = g.input("points", &ps)?;
     let features = fs.map(|f| g.input("features", &f)).transpose()?;
     let mut r = WeightReader::new(weights, "pointnet2");
-    let net = PointNet2::new(&mut r, &mut g, "", cfg)?;
+    let net = PointNet2::new(WeightScope::new(&mut r, &mut g), cfg)?;
     r.finish()?;
     let outs = net.forward(&mut g, points, features)?;
     for (i, o) in outs.iter().enumerate() {

@@ -6,7 +6,7 @@
 
 use std::collections::HashMap;
 
-use posefuse_engine::nn::{Conv, Linear};
+use posefuse_engine::nn::{Conv, Linear, WeightScope};
 use posefuse_engine::{ConvOptions, Graph, UnaryOp, Value, WeightReader, Weights};
 use serde::Deserialize;
 
@@ -79,48 +79,21 @@ struct BasicBlock {
 }
 
 impl BasicBlock {
-    fn new(
-        r: &mut WeightReader,
-        g: &mut Graph,
-        prefix: &str,
-        cin: usize,
-        c: usize,
-        stride: usize,
-        eps: f32,
-    ) -> Result<Self, ModelError> {
+    /// Loads block `w` (`layer{i}.{j}`).
+    fn new(mut w: WeightScope, cin: usize, c: usize, stride: usize, eps: f32) -> Result<Self, ModelError> {
         let k3 = |s: usize| ConvOptions::conv2d([s, s], [1, 1]);
-        let conv1 = Conv::load_with_batch_norm(
-            r,
-            g,
-            &format!("{prefix}.conv1"),
-            &format!("{prefix}.bn1"),
-            cin,
-            c,
-            &[3, 3],
-            k3(stride),
-            eps,
-        )?;
-        let conv2 = Conv::load_with_batch_norm(
-            r,
-            g,
-            &format!("{prefix}.conv2"),
-            &format!("{prefix}.bn2"),
-            c,
-            c,
-            &[3, 3],
-            k3(1),
-            eps,
-        )?;
+        let conv1 = Conv::load_with_batch_norm(w.by_ref(), "conv1", "bn1", cin, c, &[3, 3], k3(stride), eps)?;
+        let conv2 = Conv::load_with_batch_norm(w.by_ref(), "conv2", "bn2", c, c, &[3, 3], k3(1), eps)?;
         let downsample = if stride != 1 || cin != c {
+            let options = ConvOptions::conv2d([stride, stride], [0, 0]);
             Some(Conv::load_with_batch_norm(
-                r,
-                g,
-                &format!("{prefix}.downsample.0"),
-                &format!("{prefix}.downsample.1"),
+                w.pp("downsample"),
+                "0",
+                "1",
                 cin,
                 c,
                 &[1, 1],
-                ConvOptions::conv2d([stride, stride], [0, 0]),
+                options,
                 eps,
             )?)
         } else {
@@ -161,60 +134,39 @@ pub struct ResNetOutput {
 }
 
 impl ResNet {
-    /// Loads every key.
-    pub fn new(r: &mut WeightReader, g: &mut Graph, cfg: &Config) -> Result<Self, ModelError> {
+    /// Loads every key of the module `w` is at.
+    pub fn new(mut w: WeightScope, cfg: &Config) -> Result<Self, ModelError> {
         cfg.validate()?;
-        let w = cfg.width;
-        let stem = Conv::load_with_batch_norm(
-            r,
-            g,
-            "conv1",
-            "bn1",
-            3,
-            w,
-            &[7, 7],
-            ConvOptions::conv2d([2, 2], [3, 3]),
-            cfg.bn_eps,
-        )?;
+        let width = cfg.width;
+        let stem_options = ConvOptions::conv2d([2, 2], [3, 3]);
+        let stem = Conv::load_with_batch_norm(w.by_ref(), "conv1", "bn1", 3, width, &[7, 7], stem_options, cfg.bn_eps)?;
         let mut stages = Vec::new();
-        let mut cin = w;
+        let mut cin = width;
         for (i, &blocks) in cfg.layers.iter().enumerate() {
-            let c = w << i;
+            let c = width << i;
+            let mut layer = w.pp(format_args!("layer{}", i + 1));
             let mut stage = Vec::new();
             for j in 0..blocks {
                 let stride = if i > 0 && j == 0 { 2 } else { 1 };
-                stage.push(BasicBlock::new(
-                    r,
-                    g,
-                    &format!("layer{}.{j}", i + 1),
-                    cin,
-                    c,
-                    stride,
-                    cfg.bn_eps,
-                )?);
+                stage.push(BasicBlock::new(layer.pp(j), cin, c, stride, cfg.bn_eps)?);
                 cin = c;
             }
             stages.push(stage);
         }
-        let fc = Linear::load(r, g, "fc", cin, cfg.num_classes, true)?;
+        let fc = Linear::load(w.pp("fc"), cin, cfg.num_classes, true)?;
         Ok(ResNet { stem, stages, fc })
     }
 
     /// `image (B, 3, H, W)` → features and logits.
     pub fn forward(&self, g: &mut Graph, image: Value) -> Result<ResNetOutput, ModelError> {
-        g.push_scope("stem");
-        let x = self.stem.forward(g, image, UnaryOp::Relu);
-        let x = x.and_then(|x| g.max_pool(x, &[3, 3], &[2, 2], &[1, 1]));
-        g.pop_scope();
-        let mut x = x?;
+        let mut x = g.scoped("stem", |g| {
+            let x = self.stem.forward(g, image, UnaryOp::Relu)?;
+            g.max_pool(x, &[3, 3], &[2, 2], &[1, 1])
+        })?;
         for (i, stage) in self.stages.iter().enumerate() {
-            g.push_scope(&format!("layer{}", i + 1));
-            let mut y = Ok(x);
-            for block in stage {
-                y = y.and_then(|v| block.forward(g, v));
-            }
-            g.pop_scope();
-            x = y?;
+            x = g.scoped(format_args!("layer{}", i + 1), |g| {
+                stage.iter().try_fold(x, |v, block| block.forward(g, v))
+            })?;
         }
         let pooled = g.global_avg_pool(x)?;
         let logits = self.fc.forward(g, pooled)?;
@@ -226,7 +178,7 @@ pub(crate) fn expected_weights(cfg: &Config) -> Result<Vec<(String, Vec<usize>)>
     let empty = Weights::from_f32(Vec::new())?;
     let mut g = Graph::new();
     let mut r = WeightReader::new(&empty, "resnet18");
-    ResNet::new(&mut r, &mut g, cfg)?;
+    ResNet::new(WeightScope::new(&mut r, &mut g), cfg)?;
     Ok(r.missing().to_vec())
 }
 
@@ -245,7 +197,7 @@ pub fn build_graph(cfg: &Config, weights: &Weights, inputs: &HashMap<String, Vec
     let mut g = Graph::new();
     let image = g.input("image", &shape)?;
     let mut r = WeightReader::new(weights, "resnet18");
-    let net = ResNet::new(&mut r, &mut g, cfg)?;
+    let net = ResNet::new(WeightScope::new(&mut r, &mut g), cfg)?;
     r.finish()?;
     let out = net.forward(&mut g, image)?;
     g.output("features", out.features)?;

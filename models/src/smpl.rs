@@ -18,6 +18,7 @@
 
 use std::collections::HashMap;
 
+use posefuse_engine::nn::WeightScope;
 use posefuse_engine::{Graph, Rot6dLayout, Value, WeightReader, Weights};
 use serde::Deserialize;
 
@@ -245,8 +246,9 @@ pub struct Smpl {
 }
 
 impl Smpl {
-    /// Loads the model's tensors (`weights` is the converted model file).
-    pub fn new(r: &mut WeightReader, g: &mut Graph, weights: &Weights, cfg: &Config) -> Result<Self, ModelError> {
+    /// Loads the model's tensors from the module `w` is at (the root of the converted model
+    /// file, which `weights` is).
+    pub fn new(mut w: WeightScope, weights: &Weights, cfg: &Config) -> Result<Self, ModelError> {
         let (size, parents) = model_size(weights)?;
         let ModelSize {
             vertices: v,
@@ -261,13 +263,13 @@ impl Smpl {
             ));
         }
         let nb = cfg.num_betas;
-        r.ignore_prefix("faces");
-        r.ignore_prefix("parents");
+        w.ignore_prefix("faces");
+        w.ignore_prefix("parents");
         let p = 9 * (j - 1);
-        let shapedirs = r.read("shapedirs", &[v, 3, bs]);
-        let template = r.read("v_template", &[v, 3]);
-        let regressor = r.read("J_regressor", &[j, v]);
-        let posedirs = r.read("posedirs", &[v, 3, p]);
+        let shapedirs = w.read("shapedirs", &[v, 3, bs]);
+        let template = w.read("v_template", &[v, 3]);
+        let regressor = w.read("J_regressor", &[j, v]);
+        let posedirs = w.read("posedirs", &[v, 3, p]);
         // One linear for both blend shapes: rows [shapedirs[.., :nb] | posedirs] against
         // [betas | pose feature], the template as its bias.
         // Zero columns pad the rows to a multiple of 4 (vector loads; see blend_shape_input).
@@ -284,7 +286,7 @@ impl Smpl {
             }
             _ => None,
         };
-        let blend_basis = g.weight_or_placeholder("shapedirs|posedirs", &[v * 3, width], blend)?;
+        let blend_basis = w.weight_or_placeholder("shapedirs|posedirs", &[v * 3, width], blend)?;
         // Joints are linear in the shaped mesh, so J_regressor folds into the template and
         // shape basis at load: J = (R·T) + (R·S)·β, in f64 (a (J, V) × (V, 3) product per
         // batch element would dominate the forward pass otherwise).
@@ -313,12 +315,12 @@ impl Smpl {
             _ => None,
         };
         let (jt, js) = folded.unzip();
-        let joint_template = g.weight_or_placeholder("J_regressor·v_template", &[j * 3], jt)?;
-        let joint_shape_basis = g.weight_or_placeholder("J_regressor·shapedirs", &[j * 3, nb], js)?;
-        let template = g.weight_or_placeholder("v_template", &[v * 3], template)?;
-        let w = r.read("weights", &[v, j]);
-        let skin_weights = g.weight_or_placeholder("weights", &[v, j], w)?;
-        let parents = g.constant_i32("parents", &[j], parents)?;
+        let joint_template = w.weight_or_placeholder("J_regressor·v_template", &[j * 3], jt)?;
+        let joint_shape_basis = w.weight_or_placeholder("J_regressor·shapedirs", &[j * 3, nb], js)?;
+        let template = w.weight_or_placeholder("v_template", &[v * 3], template)?;
+        let skin = w.read("weights", &[v, j]);
+        let skin_weights = w.weight_or_placeholder("weights", &[v, j], skin)?;
+        let parents = w.graph().constant_i32("parents", &[j], parents)?;
 
         let ids: Vec<i32> = match &cfg.vertex_joints {
             VertexJoints::SmplhIfFits if v == 6890 => SMPLH_VERTEX_JOINTS.to_vec(),
@@ -334,13 +336,15 @@ impl Smpl {
         }
         let smplh = v == 6890 && ids == SMPLH_VERTEX_JOINTS;
         let vertex_joint_count = ids.len();
+        let g = w.graph();
         let vertex_joints = (!ids.is_empty())
             .then(|| g.constant_i32("vertex_joints", &[ids.len()], ids))
             .transpose()?;
         let coco = (smplh && j == 24)
             .then(|| g.constant_i32("coco17", &[17], COCO17_FROM_SMPL45.to_vec()))
             .transpose()?;
-        let extra_regressor = match r.shape_of("J_regressor_extra").map(<[usize]>::to_vec) {
+        let extra_key = w.key("J_regressor_extra");
+        let extra_regressor = match w.reader().shape_of(&extra_key).map(<[usize]>::to_vec) {
             Some(s) => {
                 if s.len() != 2 || s[0] == 0 {
                     return Err(weights_error(
@@ -350,9 +354,9 @@ impl Smpl {
                     ));
                 }
                 let rows = s[0];
-                let data = r.read("J_regressor_extra", &[rows, v]);
+                let data = w.read("J_regressor_extra", &[rows, v]);
                 Some((
-                    g.weight_or_placeholder("J_regressor_extra", &[rows.max(1), v], data)?,
+                    w.weight_or_placeholder("J_regressor_extra", &[rows.max(1), v], data)?,
                     rows,
                 ))
             }
@@ -503,7 +507,7 @@ pub(crate) fn expected_weights(weights: &Weights, cfg: &Config) -> Result<Vec<(S
     let mut g = Graph::new();
     let empty = Weights::from_f32(Vec::new())?;
     let mut r = WeightReader::new(&empty, "smpl");
-    Smpl::new(&mut r, &mut g, weights, cfg)?;
+    Smpl::new(WeightScope::new(&mut r, &mut g), weights, cfg)?;
     Ok(r.missing().to_vec())
 }
 
@@ -513,7 +517,7 @@ pub fn build_graph(cfg: &Config, weights: &Weights, inputs: &HashMap<String, Vec
     // The model first: its file and the config are checked before the inputs.
     let mut g = Graph::new();
     let mut r = WeightReader::new(weights, "smpl");
-    let model = Smpl::new(&mut r, &mut g, weights, cfg)?;
+    let model = Smpl::new(WeightScope::new(&mut r, &mut g), weights, cfg)?;
     r.finish()?;
     let size = model.size();
     let nb = cfg.num_betas;
@@ -682,7 +686,7 @@ mod tests {
         let w = tiny_model(vec![-1]);
         let mut r = WeightReader::new(&w, "smpl");
         assert!(matches!(
-            Smpl::new(&mut r, &mut g, &w, &Config::default()),
+            Smpl::new(WeightScope::new(&mut r, &mut g), &w, &Config::default()),
             Err(ModelError::ModelFile { model: "smpl", .. })
         ));
     }

@@ -11,7 +11,7 @@
 
 use std::collections::HashMap;
 
-use posefuse_engine::nn::{self, FusedQkvAttention, LayerNorm, Mlp};
+use posefuse_engine::nn::{FusedQkvAttention, LayerNorm, Mlp, WeightScope};
 use posefuse_engine::{Graph, UnaryOp, Value, WeightReader, Weights};
 use serde::Deserialize;
 
@@ -225,27 +225,23 @@ struct Block {
 }
 
 impl Block {
-    fn new(r: &mut WeightReader<'_>, g: &mut Graph, prefix: &str, cfg: &Config) -> Result<Self, ModelError> {
+    fn new(mut w: WeightScope, cfg: &Config) -> Result<Self, ModelError> {
         let d = cfg.embed_dim;
         Ok(Self {
-            norm1: LayerNorm::load(r, g, &format!("{prefix}.norm1"), d, cfg.ln_eps)?,
-            attn: FusedQkvAttention::load(r, g, &format!("{prefix}.attn"), d, cfg.num_heads, cfg.qkv_bias)?,
-            norm2: LayerNorm::load(r, g, &format!("{prefix}.norm2"), d, cfg.ln_eps)?,
-            mlp: Mlp::load(r, g, &format!("{prefix}.mlp"), d, cfg.hidden(), UnaryOp::Gelu)?,
+            norm1: LayerNorm::load(w.pp("norm1"), d, cfg.ln_eps)?,
+            attn: FusedQkvAttention::load(w.pp("attn"), d, cfg.num_heads, cfg.qkv_bias)?,
+            norm2: LayerNorm::load(w.pp("norm2"), d, cfg.ln_eps)?,
+            mlp: Mlp::load(w.pp("mlp"), d, cfg.hidden(), UnaryOp::Gelu)?,
         })
     }
 
     fn forward(&self, g: &mut Graph, x: Value) -> Result<Value, ModelError> {
         let h = self.norm1.forward(g, x)?;
-        g.push_scope("attn");
-        let h = self.attn.forward(g, h);
-        g.pop_scope();
-        let x = g.add(x, h?)?;
+        let h = g.scoped("attn", |g| self.attn.forward(g, h))?;
+        let x = g.add(x, h)?;
         let h = self.norm2.forward(g, x)?;
-        g.push_scope("mlp");
-        let h = self.mlp.forward(g, h);
-        g.pop_scope();
-        Ok(g.add(x, h?)?)
+        let h = g.scoped("mlp", |g| self.mlp.forward(g, h))?;
+        Ok(g.add(x, h)?)
     }
 }
 
@@ -260,54 +256,43 @@ pub struct VisionTransformer {
     norm: Option<LayerNorm>,
 }
 
-fn key(prefix: &str, name: &str) -> String {
-    if prefix.is_empty() {
-        name.to_string()
-    } else {
-        format!("{prefix}.{name}")
-    }
-}
-
 impl VisionTransformer {
-    /// Reads the parameters under `prefix` (`""` for a bare timm checkpoint).
-    pub fn new(r: &mut WeightReader<'_>, g: &mut Graph, prefix: &str, cfg: &Config) -> Result<Self, ModelError> {
+    /// Reads the parameters under `cfg.prefix` (`""` for a bare timm checkpoint) in the
+    /// module `w` is at.
+    pub fn new(mut w: WeightScope, cfg: &Config) -> Result<Self, ModelError> {
         cfg.validate()?;
         let d = cfg.embed_dim;
         let p = cfg.patch_size;
-        g.push_scope(if prefix.is_empty() { "vit" } else { prefix });
-        let patch_weight = nn::param(r, g, &key(prefix, "patch_embed.proj"), "weight", &[d, 3, p, p])?;
-        let patch_bias = nn::param(r, g, &key(prefix, "patch_embed.proj"), "bias", &[d])?;
-        let cls_token = if cfg.class_token {
-            Some(nn::param(r, g, prefix, "cls_token", &[1, 1, d])?)
-        } else {
-            None
+        let mut w = w.pp(&cfg.prefix);
+        let (patch_weight, patch_bias) = {
+            let mut proj = w.pp("patch_embed.proj");
+            (proj.get("weight", &[d, 3, p, p])?, proj.get("bias", &[d])?)
         };
+        let cls_token = cfg.class_token.then(|| w.get("cls_token", &[1, 1, d])).transpose()?;
         let pos_embed = match cfg.variant {
-            Variant::Timm => nn::param(r, g, prefix, "pos_embed", &[1, cfg.tokens(), d])?,
+            Variant::Timm => w.get("pos_embed", &[1, cfg.tokens(), d])?,
             // x + pos[:, 1:] + pos[:, :1]: the class slot is folded into every patch row at load.
             Variant::VitPose => {
                 let n = cfg.tokens();
-                let data = r
-                    .read(&key(prefix, "pos_embed"), &[1, n + 1, d])
+                let data = w
+                    .read("pos_embed", &[1, n + 1, d])
                     .map(|pos| (0..n * d).map(|i| pos[d + i] + pos[i % d]).collect::<Vec<f32>>());
-                g.weight_or_placeholder(&key(prefix, "pos_embed"), &[1, n, d], data)?
+                w.weight_or_placeholder("pos_embed", &[1, n, d], data)?
             }
         };
         let blocks = (0..cfg.depth)
-            .map(|i| Block::new(r, g, &key(prefix, &format!("blocks.{i}")), cfg))
+            .map(|i| Block::new(w.pp(format_args!("blocks.{i}")), cfg))
             .collect::<Result<Vec<_>, _>>()?;
         let norm_key = match cfg.variant {
             Variant::Timm => "norm",
             Variant::VitPose => "last_norm",
         };
-        let norm = if cfg.final_norm {
-            Some(LayerNorm::load(r, g, &key(prefix, norm_key), d, cfg.ln_eps)?)
-        } else {
-            None
-        };
-        r.ignore_prefix(&key(prefix, "head."));
-        r.ignore_prefix(&key(prefix, "fc_norm."));
-        g.pop_scope();
+        let norm = cfg
+            .final_norm
+            .then(|| LayerNorm::load(w.pp(norm_key), d, cfg.ln_eps))
+            .transpose()?;
+        w.ignore_prefix("head.");
+        w.ignore_prefix("fc_norm.");
         Ok(Self {
             cfg: cfg.clone(),
             patch_weight,
@@ -337,10 +322,7 @@ impl VisionTransformer {
         }
         x = g.add(x, self.pos_embed)?;
         for (i, block) in self.blocks.iter().enumerate() {
-            g.push_scope(&format!("blocks.{i}"));
-            let y = block.forward(g, x);
-            g.pop_scope();
-            x = y?;
+            x = g.scoped(format_args!("blocks.{i}"), |g| block.forward(g, x))?;
         }
         if let Some(norm) = &self.norm {
             x = norm.forward(g, x)?;
@@ -357,7 +339,7 @@ pub(crate) fn expected_weights(
     let _ = input_shape("vit", inputs, "image", "(B, 3, H, W)")?;
     let mut g = Graph::new();
     let mut r = WeightReader::new(empty, "vit");
-    VisionTransformer::new(&mut r, &mut g, &cfg.prefix, cfg)?;
+    VisionTransformer::new(WeightScope::new(&mut r, &mut g), cfg)?;
     Ok(r.missing().to_vec())
 }
 
@@ -376,7 +358,7 @@ pub fn build_graph(cfg: &Config, weights: &Weights, inputs: &HashMap<String, Vec
     let mut g = Graph::new();
     let image = g.input("image", shape)?;
     let mut r = WeightReader::new(weights, "vit");
-    let vit = VisionTransformer::new(&mut r, &mut g, &cfg.prefix, cfg)?;
+    let vit = VisionTransformer::new(WeightScope::new(&mut r, &mut g), cfg)?;
     r.finish()?;
     let tokens = vit.forward(&mut g, image)?;
     g.output("tokens", tokens)?;

@@ -21,7 +21,7 @@
 
 use std::collections::HashMap;
 
-use posefuse_engine::nn::{Conv, ConvTranspose, SqueezeExcitation};
+use posefuse_engine::nn::{Conv, ConvTranspose, SqueezeExcitation, WeightScope};
 use posefuse_engine::{ConvOptions, Graph, UnaryOp, Value, WeightReader, Weights, ROOT_SEARCH_MAX_RADIUS};
 use serde::Deserialize;
 
@@ -209,18 +209,18 @@ impl Config {
     }
 }
 
-fn se(r: &mut WeightReader, g: &mut Graph, prefix: &str, c: usize) -> Result<SqueezeExcitation, ModelError> {
-    Ok(SqueezeExcitation::load(r, g, prefix, c, (c / 4).max(1))?)
+fn se(w: WeightScope, c: usize) -> Result<SqueezeExcitation, ModelError> {
+    Ok(SqueezeExcitation::load(w, c, (c / 4).max(1))?)
 }
 
-fn conv3(r: &mut WeightReader, g: &mut Graph, prefix: &str, cin: usize, cout: usize) -> Result<Conv, ModelError> {
+fn conv3(w: WeightScope, cin: usize, cout: usize) -> Result<Conv, ModelError> {
     let o = ConvOptions::conv3d([1; 3], [1; 3]);
-    Ok(Conv::load(r, g, prefix, cin, cout, &[3, 3, 3], o, true)?)
+    Ok(Conv::load(w, cin, cout, &[3, 3, 3], o, true)?)
 }
 
-fn up(r: &mut WeightReader, g: &mut Graph, prefix: &str, c: usize, factor: usize) -> Result<ConvTranspose, ModelError> {
+fn up(w: WeightScope, c: usize, factor: usize) -> Result<ConvTranspose, ModelError> {
     let o = ConvOptions::conv3d([factor; 3], [factor / 2; 3]);
-    Ok(ConvTranspose::load(r, g, prefix, c, c, &[2 * factor; 3], o, true)?)
+    Ok(ConvTranspose::load(w, c, c, &[2 * factor; 3], o, true)?)
 }
 
 struct EncBlock {
@@ -231,12 +231,12 @@ struct EncBlock {
 }
 
 impl EncBlock {
-    fn new(r: &mut WeightReader, g: &mut Graph, prefix: &str, cin: usize, c: usize) -> Result<Self, ModelError> {
+    fn new(mut w: WeightScope, cin: usize, c: usize) -> Result<Self, ModelError> {
         Ok(EncBlock {
-            conv1: conv3(r, g, &format!("{prefix}.conv1"), cin, c)?,
-            se1: se(r, g, &format!("{prefix}.se1"), cin + c)?,
-            conv2: conv3(r, g, &format!("{prefix}.conv2"), cin + c, c)?,
-            se2: se(r, g, &format!("{prefix}.se2"), c)?,
+            conv1: conv3(w.pp("conv1"), cin, c)?,
+            se1: se(w.pp("se1"), cin + c)?,
+            conv2: conv3(w.pp("conv2"), cin + c, c)?,
+            se2: se(w.pp("se2"), c)?,
         })
     }
 
@@ -281,71 +281,65 @@ pub struct Scoremaps {
 }
 
 impl VoxelPoseNetSe {
-    /// Loads every key of the network.
-    pub fn new(r: &mut WeightReader, g: &mut Graph, cfg: &Config) -> Result<Self, ModelError> {
+    /// Loads every key of the network in the module `w` is at.
+    pub fn new(mut w: WeightScope, cfg: &Config) -> Result<Self, ModelError> {
         cfg.validate()?;
         let k = cfg.num_keypoints;
         let [c1, c2, c3] = cfg.channels;
         let one = ConvOptions::default();
-        let side = |r: &mut WeightReader, g: &mut Graph, i: usize, c: usize, f: usize| -> Result<Side, ModelError> {
+        let side = |mut w: WeightScope, c: usize, f: usize| -> Result<Side, ModelError> {
             Ok(Side {
-                conv: Conv::load(r, g, &format!("side{i}.conv"), c, k, &[1, 1, 1], one, true)?,
-                up: up(r, g, &format!("side{i}.up"), k, f)?,
+                conv: Conv::load(w.pp("conv"), c, k, &[1, 1, 1], one, true)?,
+                up: up(w.pp("up"), k, f)?,
             })
         };
         Ok(VoxelPoseNetSe {
             enc: [
-                EncBlock::new(r, g, "enc1", 1 + k, c1)?,
-                EncBlock::new(r, g, "enc2", c1, c2)?,
-                EncBlock::new(r, g, "enc3", c2, c3)?,
+                EncBlock::new(w.pp("enc1"), 1 + k, c1)?,
+                EncBlock::new(w.pp("enc2"), c1, c2)?,
+                EncBlock::new(w.pp("enc3"), c2, c3)?,
             ],
-            up1: up(r, g, "up1", c3, 2)?,
-            conv4: conv3(r, g, "conv4", c3 + c2, c2)?,
-            se4: se(r, g, "se4", c2)?,
-            up2: up(r, g, "up2", c2, 2)?,
-            conv5: conv3(r, g, "conv5", c2 + c1, c1)?,
-            se5: se(r, g, "se5", c1)?,
-            up_fin: up(r, g, "up_fin", c1, 2)?,
-            conv_fin: Conv::load(r, g, "conv_fin", c1, k, &[1, 1, 1], one, true)?,
-            se_fin: se(r, g, "se_fin", k)?,
-            sides: [side(r, g, 1, c3, 8)?, side(r, g, 2, c2, 4)?],
+            up1: up(w.pp("up1"), c3, 2)?,
+            conv4: conv3(w.pp("conv4"), c3 + c2, c2)?,
+            se4: se(w.pp("se4"), c2)?,
+            up2: up(w.pp("up2"), c2, 2)?,
+            conv5: conv3(w.pp("conv5"), c2 + c1, c1)?,
+            se5: se(w.pp("se5"), c1)?,
+            up_fin: up(w.pp("up_fin"), c1, 2)?,
+            conv_fin: Conv::load(w.pp("conv_fin"), c1, k, &[1, 1, 1], one, true)?,
+            se_fin: se(w.pp("se_fin"), k)?,
+            sides: [side(w.pp("side1"), c3, 8)?, side(w.pp("side2"), c2, 4)?],
         })
     }
 
     /// `volume (B, 1 + K, S, S, S)` → score volumes.
     pub fn forward(&self, g: &mut Graph, volume: Value) -> Result<Scoremaps, ModelError> {
-        let scoped = |g: &mut Graph, name: &str, f: &dyn Fn(&mut Graph) -> Result<Value, ModelError>| {
-            g.push_scope(name);
-            let y = f(g);
-            g.pop_scope();
-            y
-        };
-        let p1 = scoped(g, "enc1", &|g| self.enc[0].forward(g, volume))?;
-        let p2 = scoped(g, "enc2", &|g| self.enc[1].forward(g, p1))?;
-        let p3 = scoped(g, "enc3", &|g| self.enc[2].forward(g, p2))?;
-        let d1 = scoped(g, "dec1", &|g| {
+        let p1 = g.scoped("enc1", |g| self.enc[0].forward(g, volume))?;
+        let p2 = g.scoped("enc2", |g| self.enc[1].forward(g, p1))?;
+        let p3 = g.scoped("enc3", |g| self.enc[2].forward(g, p2))?;
+        let d1 = g.scoped("dec1", |g| {
             let u = self.up1.forward(g, p3, UnaryOp::None)?;
             let y = g.concat(&[u, p2], 1)?;
             let y = self.conv4.forward(g, y, UnaryOp::Relu)?;
-            self.se4.forward(g, y).map_err(ModelError::from)
+            self.se4.forward(g, y)
         })?;
-        let d2 = scoped(g, "dec2", &|g| {
+        let d2 = g.scoped("dec2", |g| {
             let u = self.up2.forward(g, d1, UnaryOp::None)?;
             let y = g.concat(&[u, p1], 1)?;
             let y = self.conv5.forward(g, y, UnaryOp::Relu)?;
-            self.se5.forward(g, y).map_err(ModelError::from)
+            self.se5.forward(g, y)
         })?;
-        let s = scoped(g, "final", &|g| {
+        let s = g.scoped("final", |g| {
             let u = self.up_fin.forward(g, d2, UnaryOp::None)?;
             let y = self.conv_fin.forward(g, u, UnaryOp::Relu)?;
-            self.se_fin.forward(g, y).map_err(ModelError::from)
+            self.se_fin.forward(g, y)
         })?;
         let side = |g: &mut Graph, i: usize, x: Value| -> Result<Value, ModelError> {
             let y = self.sides[i].conv.forward(g, x, UnaryOp::None)?;
             Ok(self.sides[i].up.forward(g, y, UnaryOp::None)?)
         };
-        let side1 = scoped(g, "side1", &|g| side(g, 0, p3))?;
-        let side2 = scoped(g, "side2", &|g| side(g, 1, d1))?;
+        let side1 = g.scoped("side1", |g| side(g, 0, p3))?;
+        let side2 = g.scoped("side2", |g| side(g, 1, d1))?;
         let sum = g.add(s, side1)?;
         let scoremaps = g.add(sum, side2)?;
         Ok(Scoremaps {
@@ -411,7 +405,7 @@ pub fn expected_weights(cfg: &Config) -> Result<Vec<(String, Vec<usize>)>, Model
     let empty = Weights::from_f32(Vec::new())?;
     let mut g = Graph::new();
     let mut r = WeightReader::new(&empty, "voxelposenet");
-    VoxelPoseNetSe::new(&mut r, &mut g, cfg)?;
+    VoxelPoseNetSe::new(WeightScope::new(&mut r, &mut g), cfg)?;
     Ok(r.missing().to_vec())
 }
 
@@ -426,7 +420,7 @@ pub fn build_net_graph(
     let mut g = Graph::new();
     let volume = g.input("volume", &shape)?;
     let mut r = WeightReader::new(weights, "voxelposenet");
-    let net = VoxelPoseNetSe::new(&mut r, &mut g, cfg)?;
+    let net = VoxelPoseNetSe::new(WeightScope::new(&mut r, &mut g), cfg)?;
     r.finish()?;
     let out = net.forward_chunked(&mut g, volume, cfg)?;
     g.output("scoremaps", out.scoremaps)?;
@@ -537,22 +531,18 @@ pub fn keypoints_graph(
     let [depth, keypoints, intrinsics] = frame_inputs(&mut g, cfg, height, width, found)?;
     let roots = g.input("roots", &[found, 5])?;
     let mut r = WeightReader::new(weights, "voxelposenet");
-    let net = VoxelPoseNetSe::new(&mut r, &mut g, cfg)?;
+    let net = VoxelPoseNetSe::new(WeightScope::new(&mut r, &mut g), cfg)?;
     r.finish()?;
-    g.push_scope("voxelize");
     let grid = posefuse_engine::VoxelGrid {
         size: cfg.grid_size,
         voxel: cfg.voxel_size,
         sigma: SCOREMAP_SIGMA,
     };
-    let volume = g.voxelize(depth, keypoints, roots, intrinsics, grid);
-    g.pop_scope();
-    let volume = volume?;
+    let volume = g.scoped("voxelize", |g| g.voxelize(depth, keypoints, roots, intrinsics, grid))?;
     let out = net.forward_chunked(&mut g, volume, cfg)?;
-    g.push_scope("decode");
-    let decoded = g.decode_keypoints(out.scoremaps, keypoints, roots, intrinsics, cfg.voxel_size);
-    g.pop_scope();
-    let decoded = decoded?;
+    let decoded = g.scoped("decode", |g| {
+        g.decode_keypoints(out.scoremaps, keypoints, roots, intrinsics, cfg.voxel_size)
+    })?;
     let xyz = g.narrow(decoded, 2, 0, 3)?;
     let c3d = g.narrow(decoded, 2, 3, 1)?;
     let c3d = g.reshape(c3d, &[found as isize, cfg.num_keypoints as isize])?;

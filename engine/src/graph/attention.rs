@@ -104,13 +104,10 @@ impl Graph {
             };
             return self.push_node("attention", op, inputs, out, DType::F32);
         }
-        self.push_scope("attention");
-        let result = (|| {
-            let scores = self.matmul_transposed(q, k, 1.0)?;
-            let probs = self.softmax_scaled(scores, scale, mask)?;
-            self.matmul(probs, v)
-        })();
-        self.pop_scope();
-        result
+        self.scoped("attention", |g| {
+            let scores = g.matmul_transposed(q, k, 1.0)?;
+            let probs = g.softmax_scaled(scores, scale, mask)?;
+            g.matmul(probs, v)
+        })
     }
 }

@@ -102,7 +102,8 @@ impl Graph {
     }
 
     /// Enters a naming scope (e.g. `blocks.3.attn`): node names in errors and profiles are
-    /// prefixed with the scope path. Pair with [`Graph::pop_scope`].
+    /// prefixed with the scope path. Pair with [`Graph::pop_scope`]; [`Graph::scoped`] (and
+    /// [`crate::nn::WeightScope`] while loading) pair them on every path.
     pub fn push_scope(&mut self, name: &str) {
         self.scope.push(name.to_string());
     }
@@ -112,11 +113,65 @@ impl Graph {
         self.scope.pop();
     }
 
+    /// Runs `f` inside the naming scope `name` (see [`Graph::push_scope`]; an empty name adds
+    /// none) and leaves it afterwards on every path, an error returned by `?` inside `f`
+    /// included: the scope is as it was before the call, whatever `f` pushed and left.
+    ///
+    /// ```
+    /// use posefuse_engine::Graph;
+    ///
+    /// let mut g = Graph::new();
+    /// let a = g.input("a", &[2, 3])?;
+    /// let b = g.input("b", &[4, 5])?;
+    /// let err = g.scoped("blocks.0", |g| g.scoped("mlp", |g| g.matmul(a, b))).unwrap_err();
+    /// assert!(err.to_string().contains("node blocks.0.mlp.matmul"), "{err}");
+    /// // The scope is left: a later node is named without it.
+    /// let err = g.matmul(a, b).unwrap_err();
+    /// assert!(err.to_string().starts_with("node matmul"), "{err}");
+    /// # Ok::<(), posefuse_engine::GraphError>(())
+    /// ```
+    pub fn scoped<R>(&mut self, name: impl std::fmt::Display, f: impl FnOnce(&mut Graph) -> R) -> R {
+        let depth = self.scope_depth();
+        let name = name.to_string();
+        if !name.is_empty() {
+            self.push_scope(&name);
+        }
+        let result = f(self);
+        self.truncate_scope(depth);
+        result
+    }
+
+    /// How many naming scopes are entered.
+    pub(crate) fn scope_depth(&self) -> usize {
+        self.scope.len()
+    }
+
+    /// Leaves every naming scope entered past `depth`.
+    pub(crate) fn truncate_scope(&mut self, depth: usize) {
+        self.scope.truncate(depth);
+    }
+
     fn node_name(&self, op: &str) -> String {
         if self.scope.is_empty() {
             op.to_string()
         } else {
             format!("{}.{}", self.scope.join("."), op)
+        }
+    }
+
+    /// How errors name a tensor being added (an input, weight or constant): its name under
+    /// the scope path, except that a name already starting with the path is not prefixed
+    /// again (a checkpoint key read inside the matching [`crate::nn::WeightScope`] is named
+    /// by the key alone).
+    fn tensor_name(&self, name: &str) -> String {
+        let path = self.scope.join(".");
+        let carries_path = name
+            .strip_prefix(path.as_str())
+            .is_some_and(|rest| rest.starts_with('.'));
+        if path.is_empty() || carries_path {
+            name.to_string()
+        } else {
+            format!("{path}.{name}")
         }
     }
 
@@ -165,6 +220,14 @@ impl Graph {
     fn new_shape(&self, op: &str, dims: Vec<usize>) -> Result<Shape, GraphError> {
         Shape::new(&dims, op).map_err(|source| GraphError::Tensor {
             node: self.node_name(op),
+            source,
+        })
+    }
+
+    /// [`Graph::new_shape`] for a named tensor (input, weight, constant): see [`Graph::tensor_name`].
+    fn new_tensor_shape(&self, name: &str, dims: Vec<usize>) -> Result<Shape, GraphError> {
+        Shape::new(&dims, name).map_err(|source| GraphError::Tensor {
+            node: self.tensor_name(name),
             source,
         })
     }
@@ -258,7 +321,7 @@ impl Graph {
                 name: name.into(),
             });
         }
-        let shape = self.new_shape(name, dims.to_vec())?;
+        let shape = self.new_tensor_shape(name, dims.to_vec())?;
         let v = self.push_value(shape, dtype, ValueKind::Input(name.into()), name.into());
         self.input_names.insert(name.into(), v);
         Ok(v)
@@ -281,7 +344,7 @@ impl Graph {
     }
 
     fn constant(&mut self, name: &str, dims: &[usize], words: Vec<u32>, dtype: DType) -> Result<Value, GraphError> {
-        let shape = self.new_shape(name, dims.to_vec())?;
+        let shape = self.new_tensor_shape(name, dims.to_vec())?;
         if shape.numel() != words.len() {
             let source = TensorError::Length {
                 what: name.into(),
@@ -309,7 +372,7 @@ impl Graph {
         match data {
             Some(d) => self.weight(name, dims, d),
             None => {
-                let shape = self.new_shape(name, dims.to_vec())?;
+                let shape = self.new_tensor_shape(name, dims.to_vec())?;
                 Ok(self.push_value(shape, DType::F32, ValueKind::MissingWeight(name.into()), name.into()))
             }
         }

@@ -6,7 +6,7 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use clap::{Parser, Subcommand};
-use posefuse::engine::{CompileOptions, CompiledGraph, DType, Gpu, Weights};
+use posefuse::engine::{CompileOptions, CompiledGraph, DType, Gpu, MemoryBudget, Weights};
 use posefuse::mesh::MeshFormat;
 use posefuse::models;
 use posefuse::output::{FilesRead, OutputSet};
@@ -987,8 +987,10 @@ fn run_model(
         file,
     };
     let weights = Weights::open_many(weights).map_err(|e| e.to_string())?;
-    let graph = models::build(model, &config, &weights, &inputs.shapes).map_err(|e| e.to_string())?;
     let gpu = Gpu::new().map_err(|e| e.to_string())?;
+    // Chunked to what this device binds (the graph is built for it).
+    let budget = MemoryBudget::of(&gpu);
+    let graph = models::build_for(model, &config, &weights, &inputs.shapes, budget).map_err(|e| e.to_string())?;
     let mut c = CompiledGraph::compile_with(
         &gpu,
         &graph,

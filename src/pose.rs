@@ -10,7 +10,7 @@
 
 use std::collections::HashMap;
 
-use posefuse_engine::{CompiledGraph, ExecError, Gpu, Weights};
+use posefuse_engine::{CompiledGraph, ExecError, Gpu, MemoryBudget, Weights};
 use posefuse_models::box_crop::{crop_graph, frame_focal_length, BoxCrop};
 use posefuse_models::lifnet::{self, Modality};
 use posefuse_models::ModelError;
@@ -233,13 +233,15 @@ impl PoseEstimator {
         check_num_points(num_points)?;
         let cfg = lifnet::Config::from_json(config)?;
         let modality = cfg.fusion.modality;
-        // The LiDAR encoder's chunks are bindings of up to chunk_bytes on this device.
-        let limit = gpu.limits().max_storage_buffer_binding_size;
-        if modality != Modality::Image && cfg.pointnet2.chunk_bytes > limit {
+        // The LiDAR encoder's chunks are bindings of up to chunk_bytes on this device (the
+        // device's own budget when the config gives none).
+        let budget = MemoryBudget::of(gpu);
+        let explicit = cfg.pointnet2.chunk_bytes.filter(|&b| b > budget.bytes());
+        if let (true, Some(bytes)) = (modality != Modality::Image, explicit) {
             return Err(PoseError::Input {
                 what: "config pointnet2.chunk_bytes".into(),
-                expected: format!("at most this device's max_storage_buffer_binding_size, {limit} bytes"),
-                found: cfg.pointnet2.chunk_bytes.to_string(),
+                expected: format!("at most what this device binds at once, {} bytes", budget.bytes()),
+                found: bytes.to_string(),
             });
         }
         let mut shapes = HashMap::new();
@@ -250,7 +252,7 @@ impl PoseEstimator {
         if modality != Modality::Image {
             shapes.insert("points".to_string(), vec![1, num_points, 3]);
         }
-        let graph = lifnet::build_graph(&cfg, weights, &shapes)?;
+        let graph = lifnet::build_graph(&cfg, weights, &shapes, budget)?;
         let model = CompiledGraph::compile(gpu, &graph)?;
         Ok(PoseEstimator {
             gpu: gpu.clone(),

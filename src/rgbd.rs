@@ -17,7 +17,7 @@
 
 use std::collections::HashMap;
 
-use posefuse_engine::{CompiledGraph, ExecError, Gpu, Weights};
+use posefuse_engine::{CompiledGraph, ExecError, Gpu, MemoryBudget, Weights};
 use posefuse_models::voxelposenet::{self, Config};
 use posefuse_models::ModelError;
 
@@ -124,15 +124,18 @@ impl VoxelPoseEstimator {
     /// The pipeline for `config` (the `voxelposenet` runner's JSON) and the network weights.
     pub fn new(gpu: &Gpu, config: &serde_json::Value, weights: Weights) -> Result<Self, RgbdError> {
         let cfg = Config::from_json(config)?;
-        // chunk_bytes sizes every binding of a pass; the device must bind that much.
-        let limit = gpu.limits().max_storage_buffer_binding_size;
-        if cfg.chunk_bytes as u64 > limit {
+        // chunk_bytes sizes every binding of a pass; the device must bind that much. Without
+        // one, passes are as large as the device binds.
+        let budget = MemoryBudget::of(gpu);
+        if let Some(bytes) = cfg.chunk_bytes.filter(|&b| b > budget.bytes()) {
             return Err(RgbdError::Input {
                 what: "config chunk_bytes".into(),
-                expected: format!("at most this device's max_storage_buffer_binding_size, {limit} bytes"),
-                found: cfg.chunk_bytes.to_string(),
+                expected: format!("at most what this device binds at once, {} bytes", budget.bytes()),
+                found: bytes.to_string(),
             });
         }
+        let cfg = cfg.for_budget(budget);
+        cfg.validate()?;
         // Check the weights now (keys and shapes, no data), not at the first found person.
         let mut r = posefuse_engine::WeightReader::new(&weights, "voxelposenet");
         for (k, s) in &voxelposenet::expected_weights(&cfg)? {

@@ -6,7 +6,7 @@ mod common;
 
 use std::collections::HashMap;
 
-use posefuse::engine::{CompiledGraph, DType, Graph, Weights};
+use posefuse::engine::{CompiledGraph, DType, Graph, MemoryBudget, Weights};
 use posefuse::models::{self, ModelError};
 
 const FIXTURE: &str = "pointnet2.safetensors";
@@ -127,6 +127,11 @@ fn grouping_matches_reference_in_both_orders() {
 
 /// Runs one encoder case and returns the graph's node count.
 fn run_encoder(case: &str, chunk_bytes: Option<u64>) -> usize {
+    run_encoder_for(case, chunk_bytes, MemoryBudget::PORTABLE)
+}
+
+/// [`run_encoder`] with the graph built for a device binding `budget` bytes per tensor.
+fn run_encoder_for(case: &str, chunk_bytes: Option<u64>, budget: MemoryBudget) -> usize {
     let fx = common::fixture(FIXTURE);
     let m = case_meta(&fx, case);
     let mut config = m["config"].clone();
@@ -151,7 +156,7 @@ fn run_encoder(case: &str, chunk_bytes: Option<u64>) -> usize {
     );
 
     let weights = Weights::seeded(&expected, seed).unwrap();
-    let graph = models::build("pointnet2", &config, &weights, &shapes).unwrap();
+    let graph = models::build_for("pointnet2", &config, &weights, &shapes, budget).unwrap();
     let nodes = graph.node_count();
     let mut c = CompiledGraph::compile(&common::gpu(), &graph).unwrap();
     c.set_input("points", &points).unwrap();
@@ -188,6 +193,21 @@ fn ssg_encoder_lifnet_size_matches_reference() {
 #[test]
 fn msg_encoder_with_features_matches_reference() {
     run_encoder("msg_reduced", None);
+}
+
+/// Without `chunk_bytes`, chunks follow the budget the graph is built for (the device's, in
+/// the CLI): a 64 KiB device budget splits exactly as `chunk_bytes` 64 KiB does, and the
+/// result still matches the reference.
+#[test]
+fn chunks_follow_the_device_budget_without_chunk_bytes() {
+    let explicit = run_encoder("ssg_lifnet", Some(64 << 10));
+    let device = run_encoder_for("ssg_lifnet", None, MemoryBudget::new(64 << 10));
+    let portable = run_encoder("ssg_lifnet", None);
+    assert_eq!(device, explicit);
+    assert!(
+        device > portable,
+        "{device} nodes with a 64 KiB budget, {portable} with 128 MiB"
+    );
 }
 
 #[test]

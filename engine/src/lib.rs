@@ -52,9 +52,9 @@ pub use executor::{
     stage_times, CompileOptions, CompiledGraph, ExecError, MemoryReport, NodeTiming, PendingRun, RunOutputs,
 };
 pub use graph::{
-    gaussian_radius, gaussian_taps, invert_affine, AttentionKernel, BinaryOp, ConvOptions, Graph, GraphError, ReduceOp,
-    Rot6dLayout, UnaryOp, Value, VoxelGrid, FLASH_ATTENTION_MAX_HEAD_DIM, FLASH_ATTENTION_MAX_KEYS_SHORT,
-    FLASH_ATTENTION_THRESHOLD_BYTES, FPS_RESIDENT_POINTS, ROOT_SEARCH_MAX_RADIUS,
+    gaussian_radius, gaussian_taps, invert_affine, linear_row_width, AttentionKernel, BinaryOp, ConvOptions, Graph,
+    GraphError, ReduceOp, Rot6dLayout, UnaryOp, Value, VoxelGrid, FLASH_ATTENTION_MAX_HEAD_DIM,
+    FLASH_ATTENTION_MAX_KEYS_SHORT, FLASH_ATTENTION_THRESHOLD_BYTES, FPS_RESIDENT_POINTS, ROOT_SEARCH_MAX_RADIUS,
 };
 pub use tensor::{DType, Shape, Tensor, TensorError, MAX_ELEMENTS, MAX_RANK};
 pub use weights::{ShapeMismatch, WeightError, WeightReader, Weights};

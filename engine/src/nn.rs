@@ -36,6 +36,16 @@ impl Linear {
         })
     }
 
+    /// The weight `(out, in)`.
+    pub fn weight(&self) -> Value {
+        self.weight
+    }
+
+    /// The bias `(out,)`, if any.
+    pub fn bias(&self) -> Option<Value> {
+        self.bias
+    }
+
     /// From existing weight values.
     pub fn from_values(weight: Value, bias: Option<Value>, scope: &str) -> Self {
         Self {
@@ -370,9 +380,10 @@ impl Conv {
         })
     }
 
-    /// A convolution without bias (module `conv` of `w`: `conv.weight`) followed by the batch
-    /// norm `bn` of `w` (`bn.weight`, `bn.bias`, `bn.running_mean`, `bn.running_var`), folded
-    /// into one convolution with bias (`conv.weight`, `conv.bias` in the graph), e.g.
+    /// A convolution (module `conv` of `w`: `conv.weight`, and `conv.bias` if `conv_bias`)
+    /// followed by the batch norm `bn` of `w` (`bn.weight`, `bn.bias`, `bn.running_mean`,
+    /// `bn.running_var`), folded into one convolution with bias (`conv.weight`, `conv.bias` in
+    /// the graph): `b' = (b − mean)·γ/√(var + ε) + β` (`b` = 0 without a conv bias), e.g.
     /// `Conv::load_with_batch_norm(w.pp("layer1.0"), "conv1", "bn1", ..)` or
     /// `(.., "downsample.0", "downsample.1", ..)`. The forward scope is `conv`'s last component.
     #[allow(clippy::too_many_arguments)]
@@ -385,10 +396,21 @@ impl Conv {
         kernel: &[usize],
         options: ConvOptions,
         eps: f32,
+        conv_bias: bool,
     ) -> Result<Self, GraphError> {
         w.graph().require_eps(&scope::join(bn, "batch_norm"), eps)?;
         let dims = conv_weight_dims(out_channels, in_channels / options.groups.max(1), kernel);
-        let weight = w.pp(conv).read("weight", &dims);
+        let (weight, bias) = {
+            let mut c = w.pp(conv);
+            let weight = c.read("weight", &dims);
+            // No conv bias reads as zeros; a missing one stays missing (None).
+            let bias = if conv_bias {
+                c.read("bias", &[out_channels])
+            } else {
+                Some(vec![0.0; out_channels])
+            };
+            (weight, bias)
+        };
         let mut norm = w.pp(bn);
         let mut stats = ["weight", "bias", "running_mean", "running_var"]
             .map(|n| norm.read(n, &[out_channels]))
@@ -402,8 +424,8 @@ impl Conv {
             stats.next().flatten(),
             stats.next().flatten(),
         );
-        let folded = match (weight, gamma, beta, mean, var) {
-            (Some(weight), Some(gamma), Some(beta), Some(mean), Some(var)) => {
+        let folded = match (weight, bias, gamma, beta, mean, var) {
+            (Some(weight), Some(bias), Some(gamma), Some(beta), Some(mean), Some(var)) => {
                 let per = weight.len() / out_channels;
                 let mut fw = weight;
                 let mut fb = vec![0f32; out_channels];
@@ -420,7 +442,7 @@ impl Conv {
                     for v in &mut fw[o * per..(o + 1) * per] {
                         *v = (*v as f64 * scale) as f32;
                     }
-                    fb[o] = (beta[o] as f64 - mean[o] as f64 * scale) as f32;
+                    fb[o] = ((bias[o] as f64 - mean[o] as f64) * scale + beta[o] as f64) as f32;
                 }
                 Some((fw, fb))
             }
@@ -444,6 +466,25 @@ impl Conv {
         g.scoped(&self.scope, |g| {
             g.convolution(x, self.weight, self.bias, &self.options, act)
         })
+    }
+
+    /// A 1×1 (×1) convolution as the [`Linear`] over channel rows it is (PointNet++'s shared
+    /// MLPs run on `(.., C)` rows): the weight viewed as `(out, in)`, the same bias and scope.
+    ///
+    /// # Errors
+    /// [`GraphError::Shape`] for a kernel larger than 1 or a grouped convolution.
+    pub fn pointwise(&self, g: &mut Graph) -> Result<Linear, GraphError> {
+        let dims = g.shape(self.weight).to_vec();
+        if self.options.groups > 1 || dims[2..].iter().any(|&k| k != 1) {
+            return Err(GraphError::Shape {
+                node: self.scope.clone(),
+                what: "pointwise convolution weight".into(),
+                expected: "(out, in, 1, 1) or (out, in, 1, 1, 1), ungrouped".into(),
+                found: format!("{dims:?}, groups {}", self.options.groups),
+            });
+        }
+        let weight = g.reshape(self.weight, &[dims[0] as isize, dims[1] as isize])?;
+        Ok(Linear::from_values(weight, self.bias, &self.scope))
     }
 }
 

@@ -22,7 +22,7 @@
 use std::collections::HashMap;
 
 use posefuse_engine::nn::{merge_heads, split_heads, LayerNorm, Linear, WeightScope};
-use posefuse_engine::{Graph, Rot6dLayout, UnaryOp, Value, WeightReader, Weights};
+use posefuse_engine::{Graph, MemoryBudget, Rot6dLayout, UnaryOp, Value, WeightReader, Weights};
 use serde::Deserialize;
 
 use crate::vit::{self, VisionTransformer};
@@ -472,9 +472,9 @@ pub(crate) fn expected_weights(cfg: &Config) -> Result<Vec<(String, Vec<usize>)>
 /// `global_orient (B, 1, 3, 3)`, `body_pose (B, J − 1, 3, 3)`, `betas (B, 10)`,
 /// `pred_cam (B, 3)`, `pred_cam_t (B, 3)`, `pred_pose_6d (B, 6J)` and `tokens (B, N, D)`; with
 /// an SMPL model file among the weights also the body (see `add_smpl_outputs`).
-pub fn build_graph(cfg: &Config, weights: &Weights, inputs: &HashMap<String, Vec<usize>>) -> Result<Graph, ModelError> {
+pub fn build_graph(cfg: &Config, weights: &Weights, inputs: &crate::InputShapes, budget: MemoryBudget) -> crate::Built {
     let shape = image_shape("hmr2", &cfg.vit, inputs)?;
-    let mut g = Graph::new();
+    let mut g = Graph::for_budget(budget);
     let image = g.input("image", &shape)?;
     let mut r = WeightReader::new(weights, "hmr2");
     let (backbone, head) = load(WeightScope::new(&mut r, &mut g), cfg)?;
@@ -527,8 +527,8 @@ impl crate::Model for Hmr2 {
     fn config(json: &serde_json::Value) -> Result<Config, ModelError> {
         Config::from_json(json)
     }
-    fn build(cfg: &Config, weights: &Weights, inputs: &crate::InputShapes) -> Result<Graph, ModelError> {
-        build_graph(cfg, weights, inputs)
+    fn build(cfg: &Config, weights: &Weights, inputs: &crate::InputShapes, budget: MemoryBudget) -> crate::Built {
+        build_graph(cfg, weights, inputs, budget)
     }
     fn weights(cfg: &Config, _: &crate::InputShapes, _: Option<&Weights>) -> Result<crate::WeightList, ModelError> {
         expected_weights(cfg)

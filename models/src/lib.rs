@@ -12,7 +12,7 @@
 
 use std::collections::HashMap;
 
-use posefuse_engine::{Graph, GraphError, WeightError, Weights};
+use posefuse_engine::{Graph, GraphError, MemoryBudget, WeightError, Weights};
 
 pub mod box_crop;
 pub mod hmr2;
@@ -26,7 +26,7 @@ pub mod voxelposenet;
 
 pub use posefuse_engine::nn::WeightScope;
 pub use posefuse_engine::WeightReader;
-pub use registry::{InputShapes, Model, Runs, WeightList, REGISTRY};
+pub use registry::{Built, InputShapes, Model, Runs, WeightList, REGISTRY};
 
 /// Errors from configuring or building a model.
 #[derive(Debug, thiserror::Error)]
@@ -150,14 +150,28 @@ impl ModelError {
 }
 
 /// Builds the graph of `model` from its JSON config, weights and the shapes of the given
-/// input tensors (the batch size comes from the inputs), through the [`registry`].
+/// input tensors (the batch size comes from the inputs), through the [`registry`], for any
+/// device ([`MemoryBudget::PORTABLE`]: every adapter binds it). With a device at hand,
+/// [`build_for`] chunks to what it binds instead.
 pub fn build(
     model: &str,
     config: &serde_json::Value,
     weights: &Weights,
     inputs: &HashMap<String, Vec<usize>>,
 ) -> Result<Graph, ModelError> {
-    registry::find(model)?.build(config, weights, inputs)
+    build_for(model, config, weights, inputs, MemoryBudget::PORTABLE)
+}
+
+/// [`build`] for a device binding `budget` bytes per tensor (`MemoryBudget::of(&gpu)`): work
+/// that would not fit one binding is split into chunks of it.
+pub fn build_for(
+    model: &str,
+    config: &serde_json::Value,
+    weights: &Weights,
+    inputs: &HashMap<String, Vec<usize>>,
+    budget: MemoryBudget,
+) -> Result<Graph, ModelError> {
+    registry::find(model)?.build(config, weights, inputs, budget)
 }
 
 /// Every parameter `model` reads for this config, with its shape, in load order (the model
@@ -184,6 +198,12 @@ pub const IMAGENET_STD: [f32; 3] = [0.229, 0.224, 0.225];
 /// tensor's name; this cap refuses absurd numbers in the config itself, before anything is
 /// derived from them.
 pub const MAX_CONFIG_COUNT: usize = 1 << 24;
+
+/// The most chunks a model splits one piece of work into for its memory budget (a PointNet++
+/// level's grouped rows, SMPL's skinning, VoxelPoseNet-SE's volumes): each chunk is a few
+/// graph nodes, so this bounds the graph a config and a batch can ask for (4096 chunks of
+/// 128 MiB are 512 GiB of activations).
+pub const MAX_CHUNKS: u64 = 4096;
 
 /// The most layers a config may stack in one place (transformer blocks, decoder layers, basic
 /// blocks per ResNet stage): each is a few graph nodes and weights built at load, so this

@@ -15,10 +15,8 @@
 //! Keys: `backbone.*` and `smpl_head.*` (an HMR2 checkpoint), `lidar_encoder.sa{i}.*`
 //! (yanx27's PointNet++), `fusion.{lidar_proj,lidar_token_proj,attn}.*`.
 
-use std::collections::HashMap;
-
 use posefuse_engine::nn::{Linear, MultiheadAttention, MultiheadAttentionConfig, WeightScope};
-use posefuse_engine::{Graph, Value, WeightReader, Weights};
+use posefuse_engine::{Graph, MemoryBudget, Value, WeightReader, Weights};
 use serde::Deserialize;
 
 use crate::hmr2::{self, SmplHead};
@@ -379,7 +377,7 @@ pub fn weight_groups(weights: &Weights) -> Vec<&'static str> {
 /// The runner's graph: inputs `image (B, 3, 256, 192)` (unless `modality: lidar`) and
 /// `points (B, N, 3)` (unless `modality: image`); outputs as the `hmr2` model's
 /// (`global_orient`, `body_pose`, `betas`, `pred_cam`, `pred_cam_t`, `pred_pose_6d`).
-pub fn build_graph(cfg: &Config, weights: &Weights, inputs: &HashMap<String, Vec<usize>>) -> Result<Graph, ModelError> {
+pub fn build_graph(cfg: &Config, weights: &Weights, inputs: &crate::InputShapes, budget: MemoryBudget) -> crate::Built {
     let image_shape = cfg
         .uses_image()
         .then(|| hmr2::image_shape("lifnet", &cfg.hmr2.vit, inputs))
@@ -411,7 +409,7 @@ pub fn build_graph(cfg: &Config, weights: &Weights, inputs: &HashMap<String, Vec
             present: present.iter().map(|g| g.to_string()).collect(),
         });
     }
-    let mut g = Graph::new();
+    let mut g = Graph::for_budget(budget);
     let image = image_shape.map(|s| g.input("image", &s)).transpose()?;
     let points = points_shape.map(|p| g.input("points", &p)).transpose()?;
     let mut r = WeightReader::new(weights, "lifnet");
@@ -431,8 +429,8 @@ impl crate::Model for LifNet {
     fn config(json: &serde_json::Value) -> Result<Config, ModelError> {
         Config::from_json(json)
     }
-    fn build(cfg: &Config, weights: &Weights, inputs: &crate::InputShapes) -> Result<Graph, ModelError> {
-        build_graph(cfg, weights, inputs)
+    fn build(cfg: &Config, weights: &Weights, inputs: &crate::InputShapes, budget: MemoryBudget) -> crate::Built {
+        build_graph(cfg, weights, inputs, budget)
     }
     fn weights(cfg: &Config, _: &crate::InputShapes, _: Option<&Weights>) -> Result<crate::WeightList, ModelError> {
         expected_weights(cfg)

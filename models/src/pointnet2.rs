@@ -18,20 +18,12 @@
 
 use std::collections::HashMap;
 
-use posefuse_engine::nn::WeightScope;
-use posefuse_engine::{Graph, ReduceOp, UnaryOp, Value, WeightReader, Weights};
+use posefuse_engine::budget::{self, Chunk, ChunkError};
+use posefuse_engine::nn::{Conv, Linear, WeightScope};
+use posefuse_engine::{ConvOptions, Graph, MemoryBudget, ReduceOp, UnaryOp, Value, WeightReader, Weights};
 use serde::Deserialize;
 
-use crate::{check_size, input_shape, ModelError, MAX_CONFIG_COUNT};
-
-/// The most chunks one level may be split into (see [`Config::chunk_bytes`]): each chunk is a
-/// few graph nodes, so this bounds the graph a config can ask for (4096 chunks of the default
-/// 128 MiB are 512 GiB of grouped activations).
-pub const MAX_CHUNKS: usize = 4096;
-
-/// WebGPU's default `max_storage_buffer_binding_size`, which every adapter supports: the
-/// default budget for one chunk of grouped rows (see [`Config::chunk_bytes`]).
-pub const DEFAULT_CHUNK_BYTES: u64 = 128 << 20;
+use crate::{check_size, input_shape, ModelError, MAX_CHUNKS, MAX_CONFIG_COUNT};
 
 /// One set-abstraction level.
 #[derive(Clone, Debug, PartialEq)]
@@ -86,8 +78,10 @@ pub struct Config {
     /// Batch-norm epsilon (PyTorch's default 1e-5).
     pub bn_eps: f32,
     /// Most bytes one grouped tensor or MLP activation may take; larger levels are split
-    /// into chunks of batch elements (or of centroids).
-    pub chunk_bytes: u64,
+    /// into chunks of batch elements (or of centroids). `None`: the device's budget
+    /// ([`MemoryBudget::of`](posefuse_engine::MemoryBudget::of)); a config is validated
+    /// against [`MemoryBudget::PORTABLE`] then, which every device binds.
+    pub chunk_bytes: Option<u64>,
 }
 
 /// One level as the JSON writes it: which keys it gives decides its kind (`group_all`, single
@@ -203,11 +197,11 @@ fn check_ball(level: usize, radius: f32, nsample: usize) -> Result<(), ModelErro
     Ok(())
 }
 
-/// Channels of a level's grouped rows: its input features + 3 coordinates, padded to a
-/// multiple of 4 (see [`SharedMlp`]), and the widest row its MLP writes.
-fn row_widths(in_channels: usize, mlp: &[usize]) -> (usize, usize) {
-    let padded = (in_channels + 3).next_multiple_of(4);
-    (padded, mlp.iter().copied().chain([padded]).max().unwrap_or(padded))
+/// The widest row a level's MLP reads or writes: its grouped rows (input features + 3
+/// coordinates, as [`Graph::linear`] lays them out) or one of its layers.
+fn widest_row(in_channels: usize, mlp: &[usize]) -> usize {
+    let rows = posefuse_engine::linear_row_width(in_channels + 3);
+    mlp.iter().copied().chain([rows]).max().unwrap_or(rows)
 }
 
 /// Checks that one centroid's grouped rows (`nsample` rows of the MLP's widest width, f32)
@@ -234,14 +228,19 @@ fn check_neighbourhood(
 }
 
 impl Default for Config {
-    /// LIF-Net's encoder ([`Config::lifnet`]): xyz only, batch-norm ε 1e-5, chunks of
-    /// [`DEFAULT_CHUNK_BYTES`].
+    /// LIF-Net's encoder ([`Config::lifnet`]): xyz only, batch-norm ε 1e-5, chunks of the
+    /// device's budget.
     fn default() -> Self {
         Config::lifnet()
     }
 }
 
 impl Config {
+    /// The budget chunks are cut to: `chunk_bytes` when given, else `device`'s.
+    pub fn budget(&self, device: MemoryBudget) -> MemoryBudget {
+        self.chunk_bytes.map_or(device, MemoryBudget::new)
+    }
+
     /// LIF-Net's single-scale encoder: 512 → 128 centroids → group-all, 1024-d.
     pub fn lifnet() -> Self {
         Config {
@@ -264,7 +263,7 @@ impl Config {
             ],
             in_channels: 0,
             bn_eps: 1e-5,
-            chunk_bytes: DEFAULT_CHUNK_BYTES,
+            chunk_bytes: None,
         }
     }
 
@@ -282,7 +281,7 @@ impl Config {
                 .collect::<Result<_, _>>()?,
             in_channels: raw.in_channels.unwrap_or(default.in_channels),
             bn_eps: raw.bn_eps.unwrap_or(default.bn_eps),
-            chunk_bytes: raw.chunk_bytes.unwrap_or(default.chunk_bytes),
+            chunk_bytes: raw.chunk_bytes.or(default.chunk_bytes),
         };
         cfg.validate()?;
         Ok(cfg)
@@ -336,12 +335,8 @@ impl Config {
         if !(self.bn_eps.is_finite() && self.bn_eps > 0.0) {
             return Err(config_error("bn_eps", "a positive number", self.bn_eps.to_string()));
         }
-        if self.chunk_bytes < 4096 {
-            return Err(config_error(
-                "chunk_bytes",
-                "at least 4096",
-                self.chunk_bytes.to_string(),
-            ));
+        if let Some(bytes) = self.chunk_bytes.filter(|&b| b < 4096) {
+            return Err(config_error("chunk_bytes", "at least 4096", bytes.to_string()));
         }
         check_size("pointnet2", "in_channels", self.in_channels, 0, MAX_CONFIG_COUNT)?;
         self.check_widths()
@@ -351,22 +346,23 @@ impl Config {
     /// [`MAX_CONFIG_COUNT`] channels, and one centroid's grouped rows (one point's, for
     /// group-all) fit `chunk_bytes`.
     fn check_widths(&self) -> Result<(), ModelError> {
+        let budget = self.budget(MemoryBudget::PORTABLE).bytes();
         let mut c = self.in_channels;
         for (i, level) in self.sa.iter().enumerate() {
             let last_widths: Vec<usize> = match level {
                 Level::SingleScale { nsample, mlp, .. } => {
-                    check_neighbourhood(i, "nsample", *nsample, row_widths(c, mlp).1, self.chunk_bytes)?;
+                    check_neighbourhood(i, "nsample", *nsample, widest_row(c, mlp), budget)?;
                     vec![*mlp.last().unwrap_or(&0)]
                 }
                 Level::MultiScale { nsamples, mlps, .. } => {
                     for (s, (&k, mlp)) in nsamples.iter().zip(mlps).enumerate() {
                         let key = format!("nsamples[{s}]");
-                        check_neighbourhood(i, &key, k, row_widths(c, mlp).1, self.chunk_bytes)?;
+                        check_neighbourhood(i, &key, k, widest_row(c, mlp), budget)?;
                     }
                     mlps.iter().map(|m| m.last().copied().unwrap_or(0)).collect()
                 }
                 Level::GroupAll { mlp } => {
-                    check_neighbourhood(i, "mlp (one point's row)", 1, row_widths(c, mlp).1, self.chunk_bytes)?;
+                    check_neighbourhood(i, "mlp (one point's row)", 1, widest_row(c, mlp), budget)?;
                     vec![*mlp.last().unwrap_or(&0)]
                 }
             };
@@ -388,88 +384,22 @@ impl Config {
     }
 }
 
-/// One 1×1 conv with its batch norm folded in: `y = relu(W' x + b')`.
-struct ConvBn {
-    weight: Value,
-    bias: Value,
-    /// The first layer of a sampled level: the columns of W' that multiply the relative
-    /// coordinates, `(C_out, 3)` (see [`Graph::group_projected`]).
-    xyz_weight: Option<Value>,
-}
-
-/// The rows a conv reads: real channels, padded row length, and where xyz sits in them.
-#[derive(Clone, Copy)]
-struct ConvInput {
-    channels: usize,
-    padded: usize,
-    xyz_column: Option<usize>,
-}
-
-impl ConvBn {
-    fn new(
-        r: &mut WeightReader,
-        g: &mut Graph,
-        conv: &str,
-        bn: &str,
-        input: ConvInput,
-        out_ch: usize,
-        eps: f32,
-    ) -> Result<Self, ModelError> {
-        let (in_ch, in_padded) = (input.channels, input.padded);
-        let w = r.read(&format!("{conv}.weight"), &[out_ch, in_ch, 1, 1]);
-        let b = r.read(&format!("{conv}.bias"), &[out_ch]);
-        let gamma = r.read(&format!("{bn}.weight"), &[out_ch]);
-        let beta = r.read(&format!("{bn}.bias"), &[out_ch]);
-        let mean = r.read(&format!("{bn}.running_mean"), &[out_ch]);
-        let var = r.read(&format!("{bn}.running_var"), &[out_ch]);
-        let folded = match (w, b, gamma, beta, mean, var) {
-            (Some(w), Some(b), Some(gamma), Some(beta), Some(mean), Some(var)) => {
-                // Columns past in_ch (padding of the grouped rows) stay zero.
-                let mut fw = vec![0f32; out_ch * in_padded];
-                let mut fb = vec![0f32; out_ch];
-                for o in 0..out_ch {
-                    let scale = gamma[o] as f64 / (var[o] as f64 + eps as f64).sqrt();
-                    for i in 0..in_ch {
-                        fw[o * in_padded + i] = (w[o * in_ch + i] as f64 * scale) as f32;
-                    }
-                    fb[o] = ((b[o] as f64 - mean[o] as f64) * scale + beta[o] as f64) as f32;
-                }
-                Some((fw, fb))
-            }
-            _ => None,
-        };
-        let (fw, fb) = folded.unzip();
-        let xyz_weight = match input.xyz_column {
-            Some(col) => {
-                let data = fw.as_ref().map(|w| {
-                    (0..out_ch)
-                        .flat_map(|o| w[o * in_padded + col..o * in_padded + col + 3].to_vec())
-                        .collect::<Vec<f32>>()
-                });
-                Some(g.weight_or_placeholder(&format!("{conv}.weight[xyz]"), &[out_ch, 3], data)?)
-            }
-            None => None,
-        };
-        Ok(ConvBn {
-            weight: g.weight_or_placeholder(&format!("{conv}.weight"), &[out_ch, in_padded], fw)?,
-            bias: g.weight_or_placeholder(&format!("{conv}.bias"), &[out_ch], fb)?,
-            xyz_weight,
-        })
-    }
-}
-
-/// A shared MLP: 1×1 conv + BN + ReLU layers, then a max over the neighbourhood.
+/// A shared MLP: 1×1 conv + batch norm + ReLU layers, each folded at load into one linear
+/// over channel rows (`y = relu(W' x + b')`), then a max over the neighbourhood.
 struct SharedMlp {
-    layers: Vec<ConvBn>,
+    layers: Vec<Linear>,
+    /// The first layer of a sampled level: the columns of its weight that multiply the
+    /// relative coordinates, `(C_out, 3)` (see [`Graph::group_projected`]).
+    xyz_weight: Option<Value>,
+    /// The widest row it reads or writes (see [`widest_row`]), for chunk budgets.
     widest: usize,
-    /// Channels of the grouped rows it takes (3 + C rounded up to a multiple of 4).
-    padded_input: usize,
 }
 
 impl SharedMlp {
+    /// Layers `conv.{j}` / `bn.{j}` of the level `w` is at, taking rows of `in_ch` channels
+    /// whose coordinates start at `xyz_column` (sampled levels).
     fn new(
-        r: &mut WeightReader,
-        g: &mut Graph,
+        w: &mut WeightScope,
         (conv, bn): (&str, &str),
         in_ch: usize,
         xyz_column: Option<usize>,
@@ -477,41 +407,31 @@ impl SharedMlp {
         eps: f32,
     ) -> Result<Self, ModelError> {
         let mut layers = Vec::new();
-        // The grouped rows are zero-padded to a multiple of 4 channels (3 + C is odd in
-        // every standard config), so the first product loads vec4s like the others.
-        let padded = in_ch.next_multiple_of(4);
-        let mut c = ConvInput {
-            channels: in_ch,
-            padded,
-            xyz_column,
-        };
-        for (j, &w) in widths.iter().enumerate() {
-            layers.push(ConvBn::new(
-                r,
-                g,
-                &format!("{conv}.{j}"),
-                &format!("{bn}.{j}"),
-                c,
-                w,
-                eps,
-            )?);
-            c = ConvInput {
-                channels: w,
-                padded: w,
-                xyz_column: None,
-            };
+        let mut c = in_ch;
+        let pointwise = ConvOptions::conv2d([1, 1], [0, 0]);
+        for (j, &width) in widths.iter().enumerate() {
+            let (conv_j, bn_j) = (format!("{conv}.{j}"), format!("{bn}.{j}"));
+            let layer =
+                Conv::load_with_batch_norm(w.by_ref(), &conv_j, &bn_j, c, width, &[1, 1], pointwise, eps, true)?;
+            layers.push(layer.pointwise(w.graph())?);
+            c = width;
         }
-        let widest = widths.iter().copied().chain([padded]).max().unwrap_or(padded);
+        let first = layers.first().map(Linear::weight);
+        let xyz_weight = match (xyz_column, first) {
+            (Some(col), Some(weight)) => Some(w.graph().narrow(weight, 1, col, 3)?),
+            _ => None,
+        };
         Ok(SharedMlp {
             layers,
-            widest,
-            padded_input: padded,
+            xyz_weight,
+            widest: widest_row(in_ch - 3, widths),
         })
     }
 
     /// `grouped (b, s, k, c_in)` → `(b, s, c_out)`.
     fn forward(&self, g: &mut Graph, grouped: Value) -> Result<Value, ModelError> {
-        let first = g.linear(grouped, self.layers[0].weight, Some(self.layers[0].bias), UnaryOp::Relu)?;
+        let first = &self.layers[0];
+        let first = g.linear(grouped, first.weight(), first.bias(), UnaryOp::Relu)?;
         self.forward_from_first(g, first)
     }
 
@@ -519,7 +439,7 @@ impl SharedMlp {
     fn forward_from_first(&self, g: &mut Graph, first: Value) -> Result<Value, ModelError> {
         let mut x = first;
         for l in &self.layers[1..] {
-            x = g.linear(x, l.weight, Some(l.bias), UnaryOp::Relu)?;
+            x = g.linear(x, l.weight(), l.bias(), UnaryOp::Relu)?;
         }
         Ok(g.reduce(ReduceOp::Max, x, 2, false)?)
     }
@@ -528,106 +448,60 @@ impl SharedMlp {
     /// (padded) point rows and its xyz columns once per centroid.
     fn project(&self, g: &mut Graph, point_rows: Value, centroids: Value) -> Result<(Value, Value), ModelError> {
         let first = &self.layers[0];
-        let xyz_weight = first.xyz_weight.expect("sampled levels keep the xyz columns");
+        let xyz_weight = self.xyz_weight.expect("sampled levels keep the xyz columns");
         let none = UnaryOp::None;
         Ok((
-            g.linear(point_rows, first.weight, None, none)?,
+            g.linear(point_rows, first.weight(), None, none)?,
             g.linear(centroids, xyz_weight, None, none)?,
         ))
     }
 }
 
-/// A contiguous block of centroids processed at once: batch elements `b0..b0+nb`, and
-/// centroids `s0..s0+ns` of each.
-#[derive(Clone, Copy, Debug)]
-struct Chunk {
-    b0: usize,
-    nb: usize,
-    s0: usize,
-    ns: usize,
-}
-
-/// How many chunks [`chunks`] makes of `(batch, centroids)`: whole clouds per chunk when one
-/// cloud fits the budget, else runs of centroids (at least one) per cloud.
-fn chunk_count(batch: usize, centroids: usize, bytes_per_centroid: u64, budget: u64) -> u64 {
-    let per_batch = bytes_per_centroid.saturating_mul(centroids as u64);
-    if per_batch <= budget {
-        let step = (budget / per_batch.max(1)).clamp(1, batch.max(1) as u64);
-        (batch as u64).div_ceil(step)
-    } else {
-        let step = (budget / bytes_per_centroid.max(1)).max(1);
-        (batch as u64).saturating_mul((centroids as u64).div_ceil(step))
-    }
-}
-
-/// Splits `(batch, centroids)` so that `row_bytes × rows` of each chunk stays within budget
-/// (call [`chunk_count`] first: this allocates one entry per chunk).
-fn chunks(batch: usize, centroids: usize, bytes_per_centroid: u64, budget: u64) -> Vec<Chunk> {
-    let per_batch = bytes_per_centroid.saturating_mul(centroids as u64);
-    let mut out = Vec::new();
-    if per_batch <= budget {
-        let step = usize::try_from(budget / per_batch.max(1))
-            .unwrap_or(usize::MAX)
-            .clamp(1, batch.max(1));
-        for b0 in (0..batch).step_by(step) {
-            out.push(Chunk {
-                b0,
-                nb: step.min(batch - b0),
-                s0: 0,
-                ns: centroids,
-            });
-        }
-    } else {
-        let step = usize::try_from(budget / bytes_per_centroid.max(1))
-            .unwrap_or(usize::MAX)
-            .max(1);
-        for b0 in 0..batch {
-            for s0 in (0..centroids).step_by(step) {
-                out.push(Chunk {
-                    b0,
-                    nb: 1,
-                    s0,
-                    ns: step.min(centroids - s0),
-                });
-            }
-        }
-    }
-    out
-}
-
-/// [`chunks`], refused with [`ModelError::Config`] past [`MAX_CHUNKS`].
+/// Splits `(batch, centroids)` with [`budget::chunks`] (whole clouds per chunk when one fits,
+/// else runs of centroids), refused with [`ModelError::Config`] past [`MAX_CHUNKS`] or when one
+/// centroid's rows alone exceed the budget (only possible with a device budget below
+/// [`MemoryBudget::PORTABLE`], which configs are validated against).
 fn checked_chunks(
     level: usize,
     what: &str,
     (batch, centroids): (usize, usize),
     bytes_per_centroid: u64,
-    budget: u64,
+    budget: MemoryBudget,
 ) -> Result<Vec<Chunk>, ModelError> {
-    let count = chunk_count(batch, centroids, bytes_per_centroid, budget);
-    if count > MAX_CHUNKS as u64 {
-        let total = bytes_per_centroid
-            .saturating_mul(centroids as u64)
-            .saturating_mul(batch as u64);
-        return Err(config_error(
+    budget::chunks(batch, centroids, bytes_per_centroid, budget, MAX_CHUNKS).map_err(|e| match e {
+        ChunkError::TooMany { chunks, .. } => {
+            let total = bytes_per_centroid
+                .saturating_mul(centroids as u64)
+                .saturating_mul(batch as u64);
+            config_error(
+                format!("sa[{level}] {what}"),
+                format!(
+                    "at most {MAX_CHUNKS} chunks of chunk_bytes {} per level",
+                    budget.bytes()
+                ),
+                format!("{batch} × {centroids} × {bytes_per_centroid} bytes = {total} bytes, {chunks} chunks"),
+            )
+        }
+        ChunkError::ItemTooLarge { item_bytes, budget } => config_error(
             format!("sa[{level}] {what}"),
-            format!("at most {MAX_CHUNKS} chunks of chunk_bytes {budget} per level"),
-            format!("{batch} × {centroids} × {bytes_per_centroid} bytes = {total} bytes, {count} chunks"),
-        ));
-    }
-    Ok(chunks(batch, centroids, bytes_per_centroid, budget))
+            format!("one centroid's rows within the budget of {budget} bytes"),
+            format!("{item_bytes} bytes"),
+        ),
+    })
 }
 
-/// Runs `per_chunk` on every chunk and stitches the `(nb, ns, C)` results into `(B, S, C)`.
+/// Runs `per_chunk` on every chunk and stitches its `(clouds, centroids, C)` results into
+/// `(B, S, C)`.
 fn chunked(
     g: &mut Graph,
     parts: &[Chunk],
-    mut per_chunk: impl FnMut(&mut Graph, Chunk) -> Result<Value, ModelError>,
+    mut per_chunk: impl FnMut(&mut Graph, &Chunk) -> Result<Value, ModelError>,
 ) -> Result<Value, ModelError> {
     let mut by_batch: Vec<Value> = Vec::new();
     let mut row: Vec<Value> = Vec::new();
-    for (i, &c) in parts.iter().enumerate() {
+    for (i, c) in parts.iter().enumerate() {
         row.push(per_chunk(g, c)?);
-        let row_done = parts.get(i + 1).is_none_or(|n| n.s0 == 0);
+        let row_done = parts.get(i + 1).is_none_or(|n| n.inner.start == 0);
         if row_done {
             let v = if row.len() == 1 { row[0] } else { g.concat(&row, 1)? };
             by_batch.push(v);
@@ -671,21 +545,8 @@ pub struct LevelOutput {
 /// The encoder, with every level's parameters loaded.
 pub struct PointNet2 {
     blocks: Vec<Block>,
-    chunk_bytes: u64,
-}
-
-/// A level's [`SharedMlp`] from its modules `conv` and `bn` in `w` (the level, `sa{i}`).
-fn load_mlp(
-    w: &mut WeightScope,
-    (conv, bn): (&str, &str),
-    in_ch: usize,
-    xyz_column: Option<usize>,
-    widths: &[usize],
-    eps: f32,
-) -> Result<SharedMlp, ModelError> {
-    let (conv, bn) = (w.key(conv), w.key(bn));
-    let (r, g) = w.parts();
-    SharedMlp::new(r, g, (&conv, &bn), in_ch, xyz_column, widths, eps)
+    /// The config's explicit budget; `None`: the graph's ([`Graph::memory_budget`]).
+    chunk_bytes: Option<u64>,
 }
 
 impl PointNet2 {
@@ -708,7 +569,7 @@ impl PointNet2 {
                     scales: vec![Scale {
                         radius: *radius,
                         nsample: *nsample,
-                        mlp: load_mlp(&mut p, ("mlp_convs", "mlp_bns"), c + 3, Some(0), mlp, cfg.bn_eps)?,
+                        mlp: SharedMlp::new(&mut p, ("mlp_convs", "mlp_bns"), c + 3, Some(0), mlp, cfg.bn_eps)?,
                     }],
                     xyz_first: true,
                 },
@@ -723,7 +584,7 @@ impl PointNet2 {
                         scales.push(Scale {
                             radius: radii[s],
                             nsample: nsamples[s],
-                            mlp: load_mlp(
+                            mlp: SharedMlp::new(
                                 &mut p,
                                 (&format!("conv_blocks.{s}"), &format!("bn_blocks.{s}")),
                                 c + 3,
@@ -740,7 +601,7 @@ impl PointNet2 {
                     }
                 }
                 Level::GroupAll { mlp } => Block::GroupAll {
-                    mlp: load_mlp(&mut p, ("mlp_convs", "mlp_bns"), c + 3, None, mlp, cfg.bn_eps)?,
+                    mlp: SharedMlp::new(&mut p, ("mlp_convs", "mlp_bns"), c + 3, None, mlp, cfg.bn_eps)?,
                 },
             };
             blocks.push(block);
@@ -781,6 +642,7 @@ impl PointNet2 {
     ) -> Result<LevelOutput, ModelError> {
         let (batch, n) = (g.shape(xyz)[0], g.shape(xyz)[1]);
         let feat_ch = feats.map_or(0, |f| g.shape(f)[2]);
+        let budget = self.chunk_bytes.map_or(g.memory_budget(), MemoryBudget::new);
         match block {
             Block::Sampled {
                 npoint,
@@ -806,16 +668,12 @@ impl PointNet2 {
                 }
                 let indices = g.farthest_point_sample(xyz, *npoint)?;
                 let centroids = g.gather_rows(xyz, indices)?;
-                // Per-point rows in the grouped order ([xyz, f] or [f, xyz]), zero-padded.
-                let pad = scales[0].mlp.padded_input - (feat_ch + 3);
-                let mut row_parts = match (feats, *xyz_first) {
+                // Per-point rows in the grouped order ([xyz, f] or [f, xyz]).
+                let row_parts = match (feats, *xyz_first) {
                     (Some(f), true) => vec![xyz, f],
                     (Some(f), false) => vec![f, xyz],
                     (None, _) => vec![xyz],
                 };
-                if pad > 0 {
-                    row_parts.push(g.weight("point_row_padding", &[batch, n, pad], vec![0.0; batch * n * pad])?);
-                }
                 let point_rows = if row_parts.len() == 1 {
                     xyz
                 } else {
@@ -825,15 +683,17 @@ impl PointNet2 {
                 for sc in scales {
                     let index = g.ball_query(xyz, centroids, sc.radius, sc.nsample)?;
                     let (projected_points, projected_centroids) = sc.mlp.project(g, point_rows, centroids)?;
-                    let bias = sc.mlp.layers[0].bias;
+                    let bias = sc.mlp.layers[0].bias().expect("a folded batch norm has a bias");
                     let bytes = (sc.nsample as u64).saturating_mul(sc.mlp.widest as u64 * 4);
-                    let parts = checked_chunks(level, "grouped rows", (batch, *npoint), bytes, self.chunk_bytes)?;
+                    let parts = checked_chunks(level, "grouped rows", (batch, *npoint), bytes, budget)?;
                     let f = chunked(g, &parts, |g, c| {
-                        let p = g.narrow(projected_points, 0, c.b0, c.nb)?;
-                        let cv = g.narrow(projected_centroids, 0, c.b0, c.nb)?;
-                        let cv = g.narrow(cv, 1, c.s0, c.ns)?;
-                        let iv = g.narrow(index, 0, c.b0, c.nb)?;
-                        let iv = g.narrow(iv, 1, c.s0, c.ns)?;
+                        let (b0, nb) = (c.outer.start, c.outer.len());
+                        let (s0, ns) = (c.inner.start, c.inner.len());
+                        let p = g.narrow(projected_points, 0, b0, nb)?;
+                        let cv = g.narrow(projected_centroids, 0, b0, nb)?;
+                        let cv = g.narrow(cv, 1, s0, ns)?;
+                        let iv = g.narrow(index, 0, b0, nb)?;
+                        let iv = g.narrow(iv, 1, s0, ns)?;
                         let first = g.group_projected(p, cv, iv, bias, true)?;
                         sc.mlp.forward_from_first(g, first)
                     })?;
@@ -853,28 +713,24 @@ impl PointNet2 {
             Block::GroupAll { mlp } => {
                 let mut parts = vec![xyz];
                 parts.extend(feats);
-                let pad = mlp.padded_input - (feat_ch + 3);
-                if pad > 0 {
-                    parts.push(g.weight("group_all_padding", &[batch, n, pad], vec![0.0; batch * n * pad])?);
-                }
                 let grouped = if parts.len() == 1 { xyz } else { g.concat(&parts, 2)? };
-                let grouped = g.reshape(grouped, &[batch as isize, 1, n as isize, mlp.padded_input as isize])?;
+                let grouped = g.reshape(grouped, &[batch as isize, 1, n as isize, (feat_ch + 3) as isize])?;
                 // Chunks of whole clouds; a cloud too large on its own is split into runs of
                 // points whose maxima are maxed again.
                 let row = mlp.widest as u64 * 4;
                 let bytes = (n as u64).saturating_mul(row);
-                let parts = checked_chunks(level, "group-all rows", (batch, n), row, self.chunk_bytes)?;
+                let parts = checked_chunks(level, "group-all rows", (batch, n), row, budget)?;
                 let features = chunked(g, &parts, |g, c| {
-                    let v = g.narrow(grouped, 0, c.b0, c.nb)?;
-                    let v = g.narrow(v, 2, c.s0, c.ns)?;
+                    let v = g.narrow(grouped, 0, c.outer.start, c.outer.len())?;
+                    let v = g.narrow(v, 2, c.inner.start, c.inner.len())?;
                     mlp.forward(g, v)
                 })?;
-                let features = if bytes > self.chunk_bytes {
+                let features = if bytes > budget.bytes() {
                     g.reduce(ReduceOp::Max, features, 1, true)?
                 } else {
                     features
                 };
-                let zeros = g.weight("sa_xyz_origin", &[batch, 1, 3], vec![0.0; batch * 3])?;
+                let zeros = g.full(&[batch, 1, 3], 0.0)?;
                 Ok(LevelOutput {
                     xyz: zeros,
                     features,
@@ -927,9 +783,9 @@ pub(crate) fn expected_weights(
 /// `features (B, N, C)`; outputs `global_feature (B, C_last)` (the last level's features
 /// max-pooled over its centroids, i.e. the group-all feature itself) and per level `i`
 /// (from 1) `sa{i}_xyz`, `sa{i}_features` and, for sampled levels, `sa{i}_indices`.
-pub fn build_graph(cfg: &Config, weights: &Weights, inputs: &HashMap<String, Vec<usize>>) -> Result<Graph, ModelError> {
+pub fn build_graph(cfg: &Config, weights: &Weights, inputs: &crate::InputShapes, budget: MemoryBudget) -> crate::Built {
     let (ps, fs) = input_shapes(cfg, inputs)?;
-    let mut g = Graph::new();
+    let mut g = Graph::for_budget(budget);
     let points = g.input("points", &ps)?;
     let features = fs.map(|f| g.input("features", &f)).transpose()?;
     let mut r = WeightReader::new(weights, "pointnet2");
@@ -961,8 +817,8 @@ impl crate::Model for PointNet2 {
     fn config(json: &serde_json::Value) -> Result<Config, ModelError> {
         Config::from_json(json)
     }
-    fn build(cfg: &Config, weights: &Weights, inputs: &crate::InputShapes) -> Result<Graph, ModelError> {
-        build_graph(cfg, weights, inputs)
+    fn build(cfg: &Config, weights: &Weights, inputs: &crate::InputShapes, budget: MemoryBudget) -> crate::Built {
+        build_graph(cfg, weights, inputs, budget)
     }
     fn weights(
         cfg: &Config,
@@ -1044,17 +900,5 @@ mod tests {
         let last = keys.iter().find(|(k, _)| k == "sa2.mlp_convs.0.weight").unwrap();
         // 8 + 16 channels from the two scales, + 3 coordinates.
         assert_eq!(last.1, vec![32, 27, 1, 1]);
-    }
-
-    #[test]
-    fn chunks_cover_everything_once() {
-        for (batch, s, per, budget) in [(32, 128, 1000, 1_000_000), (3, 100, 50_000, 1_000_000), (1, 7, 10, 25)] {
-            let parts = chunks(batch, s, per, budget);
-            let total: usize = parts.iter().map(|c| c.nb * c.ns).sum();
-            assert_eq!(total, batch * s);
-            assert!(parts
-                .iter()
-                .all(|c| c.nb * c.ns * per as usize <= budget as usize || c.nb * c.ns == 1));
-        }
     }
 }

@@ -5,7 +5,7 @@
 
 use std::collections::HashMap;
 
-use posefuse_engine::{Graph, Weights};
+use posefuse_engine::{Graph, MemoryBudget, Weights};
 
 use crate::{hmr2, lifnet, pointnet2, resnet, smpl, vit, voxelposenet, ModelError};
 
@@ -14,6 +14,9 @@ pub type InputShapes = HashMap<String, Vec<usize>>;
 
 /// A model's parameters as (checkpoint key, shape), in load order.
 pub type WeightList = Vec<(String, Vec<usize>)>;
+
+/// What building a graph gives.
+pub type Built = Result<Graph, ModelError>;
 
 /// A model the runner can build.
 pub trait Model {
@@ -25,8 +28,14 @@ pub trait Model {
     type Config;
     /// Parses and validates the runner's JSON config.
     fn config(json: &serde_json::Value) -> Result<Self::Config, ModelError>;
-    /// Builds the graph for these weights and input shapes.
-    fn build(cfg: &Self::Config, weights: &Weights, inputs: &InputShapes) -> Result<Graph, ModelError>;
+    /// Builds the graph for these weights and input shapes, for a device that binds `budget`
+    /// bytes per tensor (work that would not fit is chunked; see [`Graph::memory_budget`]).
+    fn build(
+        cfg: &Self::Config,
+        weights: &Weights,
+        inputs: &InputShapes,
+        budget: MemoryBudget,
+    ) -> Result<Graph, ModelError>;
     /// Every parameter the model reads, with its shape, in load order; `model_file` is the
     /// file whose sizes define the parameter set, for models that have one (SMPL).
     fn weights(
@@ -54,7 +63,7 @@ pub struct Registered {
     pub summary: &'static str,
     /// Graph or pipeline.
     pub runs: Runs,
-    build: fn(&serde_json::Value, &Weights, &InputShapes) -> Result<Graph, ModelError>,
+    build: fn(&serde_json::Value, &Weights, &InputShapes, MemoryBudget) -> Result<Graph, ModelError>,
     weights: fn(&serde_json::Value, &InputShapes, Option<&Weights>) -> Result<WeightList, ModelError>,
 }
 
@@ -62,8 +71,9 @@ fn build_json<M: Model>(
     json: &serde_json::Value,
     weights: &Weights,
     inputs: &InputShapes,
+    budget: MemoryBudget,
 ) -> Result<Graph, ModelError> {
-    M::build(&M::config(json)?, weights, inputs)
+    M::build(&M::config(json)?, weights, inputs, budget)
 }
 
 fn weights_json<M: Model>(
@@ -97,18 +107,19 @@ pub static REGISTRY: &[Registered] = &[
 ];
 
 impl Registered {
-    /// Builds this model's graph from its JSON config (a pipeline has no single graph:
-    /// [`ModelError::Pipeline`]).
+    /// Builds this model's graph from its JSON config for a device binding `budget` bytes per
+    /// tensor (a pipeline has no single graph: [`ModelError::Pipeline`]).
     pub fn build(
         &self,
         json: &serde_json::Value,
         weights: &Weights,
         inputs: &InputShapes,
+        budget: MemoryBudget,
     ) -> Result<Graph, ModelError> {
         if self.runs == Runs::Pipeline {
             return Err(ModelError::Pipeline { name: self.name });
         }
-        (self.build)(json, weights, inputs)
+        (self.build)(json, weights, inputs, budget)
     }
 
     /// Every parameter this model reads for the JSON config (see [`Model::weights`]).
@@ -160,7 +171,12 @@ mod tests {
         assert_eq!(vpn.runs, Runs::Pipeline);
         let empty = Weights::from_f32(Vec::new()).unwrap();
         assert!(matches!(
-            vpn.build(&serde_json::json!({}), &empty, &InputShapes::new()),
+            vpn.build(
+                &serde_json::json!({}),
+                &empty,
+                &InputShapes::new(),
+                MemoryBudget::PORTABLE
+            ),
             Err(ModelError::Pipeline { name: "voxelposenet" })
         ));
     }

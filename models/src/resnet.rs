@@ -4,10 +4,8 @@
 //! `layer{i}.{j}.bn{1,2}.*`, `layer{i}.0.downsample.{0,1}.*`, `fc.*`); every batch norm is
 //! folded into its convolution at load (eval statistics), `num_batches_tracked` is ignored.
 
-use std::collections::HashMap;
-
 use posefuse_engine::nn::{Conv, Linear, WeightScope};
-use posefuse_engine::{ConvOptions, Graph, UnaryOp, Value, WeightReader, Weights};
+use posefuse_engine::{ConvOptions, Graph, MemoryBudget, UnaryOp, Value, WeightReader, Weights};
 use serde::Deserialize;
 
 use crate::{check_size, checked_product, input_shape, ModelError, MAX_CONFIG_COUNT, MAX_CONFIG_DEPTH};
@@ -76,8 +74,8 @@ impl BasicBlock {
     /// Loads block `w` (`layer{i}.{j}`).
     fn new(mut w: WeightScope, cin: usize, c: usize, stride: usize, eps: f32) -> Result<Self, ModelError> {
         let k3 = |s: usize| ConvOptions::conv2d([s, s], [1, 1]);
-        let conv1 = Conv::load_with_batch_norm(w.by_ref(), "conv1", "bn1", cin, c, &[3, 3], k3(stride), eps)?;
-        let conv2 = Conv::load_with_batch_norm(w.by_ref(), "conv2", "bn2", c, c, &[3, 3], k3(1), eps)?;
+        let conv1 = Conv::load_with_batch_norm(w.by_ref(), "conv1", "bn1", cin, c, &[3, 3], k3(stride), eps, false)?;
+        let conv2 = Conv::load_with_batch_norm(w.by_ref(), "conv2", "bn2", c, c, &[3, 3], k3(1), eps, false)?;
         let downsample = if stride != 1 || cin != c {
             let options = ConvOptions::conv2d([stride, stride], [0, 0]);
             Some(Conv::load_with_batch_norm(
@@ -89,6 +87,7 @@ impl BasicBlock {
                 &[1, 1],
                 options,
                 eps,
+                false,
             )?)
         } else {
             None
@@ -133,7 +132,17 @@ impl ResNet {
         cfg.validate()?;
         let width = cfg.width;
         let stem_options = ConvOptions::conv2d([2, 2], [3, 3]);
-        let stem = Conv::load_with_batch_norm(w.by_ref(), "conv1", "bn1", 3, width, &[7, 7], stem_options, cfg.bn_eps)?;
+        let stem = Conv::load_with_batch_norm(
+            w.by_ref(),
+            "conv1",
+            "bn1",
+            3,
+            width,
+            &[7, 7],
+            stem_options,
+            cfg.bn_eps,
+            false,
+        )?;
         let mut stages = Vec::new();
         let mut cin = width;
         for (i, &blocks) in cfg.layers.iter().enumerate() {
@@ -178,7 +187,7 @@ pub(crate) fn expected_weights(cfg: &Config) -> Result<Vec<(String, Vec<usize>)>
 
 /// The runner's graph: input `image (B, 3, H, W)` (H, W ≥ 32); outputs `features` (layer4)
 /// and `logits`.
-pub fn build_graph(cfg: &Config, weights: &Weights, inputs: &HashMap<String, Vec<usize>>) -> Result<Graph, ModelError> {
+pub fn build_graph(cfg: &Config, weights: &Weights, inputs: &crate::InputShapes, budget: MemoryBudget) -> crate::Built {
     let shape = input_shape("resnet18", inputs, "image", "(B, 3, H, W)")?.to_vec();
     if shape.len() != 4 || shape[0] == 0 || shape[1] != 3 || shape[2] < 32 || shape[3] < 32 {
         return Err(ModelError::input(
@@ -188,7 +197,7 @@ pub fn build_graph(cfg: &Config, weights: &Weights, inputs: &HashMap<String, Vec
             format!("{shape:?}"),
         ));
     }
-    let mut g = Graph::new();
+    let mut g = Graph::for_budget(budget);
     let image = g.input("image", &shape)?;
     let mut r = WeightReader::new(weights, "resnet18");
     let net = ResNet::new(WeightScope::new(&mut r, &mut g), cfg)?;
@@ -209,8 +218,8 @@ impl crate::Model for Resnet18 {
     fn config(json: &serde_json::Value) -> Result<Config, ModelError> {
         Config::from_json(json)
     }
-    fn build(cfg: &Config, weights: &Weights, inputs: &crate::InputShapes) -> Result<Graph, ModelError> {
-        build_graph(cfg, weights, inputs)
+    fn build(cfg: &Config, weights: &Weights, inputs: &crate::InputShapes, budget: MemoryBudget) -> crate::Built {
+        build_graph(cfg, weights, inputs, budget)
     }
     fn weights(cfg: &Config, _: &crate::InputShapes, _: Option<&Weights>) -> Result<crate::WeightList, ModelError> {
         expected_weights(cfg)

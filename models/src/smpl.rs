@@ -19,10 +19,10 @@
 use std::collections::HashMap;
 
 use posefuse_engine::nn::WeightScope;
-use posefuse_engine::{Graph, Rot6dLayout, Value, WeightReader, Weights};
+use posefuse_engine::{budget, Graph, MemoryBudget, Rot6dLayout, Value, WeightReader, Weights};
 use serde::Deserialize;
 
-use crate::{check_size, input_shape, ModelError, MAX_CONFIG_COUNT};
+use crate::{check_size, input_shape, ModelError, MAX_CHUNKS, MAX_CONFIG_COUNT};
 
 /// smplx's `vertex_ids['smplh']` in `VertexJointSelector` order: nose, right eye, left eye,
 /// right ear, left ear; left big toe, small toe, heel; right big toe, small toe, heel;
@@ -79,19 +79,20 @@ pub struct Config {
     /// Extra vertex joints.
     pub vertex_joints: VertexJoints,
     /// Most bytes of the blended per-vertex transforms (`12 V B` floats) at once; larger
-    /// batches are skinned in chunks.
-    pub chunk_bytes: u64,
+    /// batches are skinned in chunks. `None`: the graph's budget
+    /// ([`Graph::memory_budget`], the device's).
+    pub chunk_bytes: Option<u64>,
 }
 
 impl Default for Config {
     /// smplx's `SMPL`: 10 betas, axis-angle poses, the smplh vertex joints when they fit, and
-    /// chunks of [`DEFAULT_CHUNK_BYTES`](crate::pointnet2::DEFAULT_CHUNK_BYTES).
+    /// chunks of the device's budget.
     fn default() -> Self {
         Config {
             num_betas: 10,
             pose_format: PoseFormat::AxisAngle,
             vertex_joints: VertexJoints::SmplhIfFits,
-            chunk_bytes: crate::pointnet2::DEFAULT_CHUNK_BYTES,
+            chunk_bytes: None,
         }
     }
 }
@@ -161,7 +162,7 @@ impl Config {
             num_betas: raw.num_betas.unwrap_or(default.num_betas),
             pose_format,
             vertex_joints,
-            chunk_bytes: raw.chunk_bytes.unwrap_or(default.chunk_bytes),
+            chunk_bytes: raw.chunk_bytes.or(default.chunk_bytes),
         };
         cfg.validate()?;
         Ok(cfg)
@@ -249,7 +250,7 @@ pub fn model_size(weights: &Weights) -> Result<(ModelSize, Vec<i32>), ModelError
 /// The loaded body model.
 pub struct Smpl {
     size: ModelSize,
-    chunk_bytes: u64,
+    chunk_bytes: Option<u64>,
     blend_basis: Value,
     template: Value,
     joint_template: Value,
@@ -289,15 +290,13 @@ impl Smpl {
         let posedirs = w.read("posedirs", &[v, 3, p]);
         // One linear for both blend shapes: rows [shapedirs[.., :nb] | posedirs] against
         // [betas | pose feature], the template as its bias.
-        // Zero columns pad the rows to a multiple of 4 (vector loads; see blend_shape_input).
-        let width = (nb + p).next_multiple_of(4);
+        let width = nb + p;
         let blend = match (&shapedirs, &posedirs) {
             (Some(sd), Some(pd)) => {
                 let mut out = Vec::with_capacity(v * 3 * width);
                 for (srow, prow) in sd.chunks(bs).zip(pd.chunks(p)) {
                     out.extend_from_slice(&srow[..nb]);
                     out.extend_from_slice(prow);
-                    out.resize(out.len() + width - nb - p, 0.0);
                 }
                 Some(out)
             }
@@ -429,17 +428,23 @@ impl Smpl {
             PoseFormat::RotationMatrix => g.reshape(rotations, &[b, ji, 3, 3])?,
         };
         // v_posed = v_template + shapedirs·β + posedirs·feature, one matmul.
-        let (blend_input, _) = g.blend_shape_input(betas, rot)?;
+        let blend_input = g.blend_shape_input(betas, rot)?;
         let posed = g.linear(blend_input, self.blend_basis, Some(self.template), none)?;
         let posed = g.reshape(posed, &[b, vi, 3])?;
         // Skinned in batch chunks whose blended transforms (V, 12 nb) fit the budget.
         let per_element = (v as u64).saturating_mul(12 * 4);
-        let step = usize::try_from(self.chunk_bytes / per_element.max(1))
-            .unwrap_or(usize::MAX)
-            .clamp(1, batch.max(1));
+        let budget = self.chunk_bytes.map_or(g.memory_budget(), MemoryBudget::new);
+        let chunks = budget::chunks(batch, 1, per_element, budget, MAX_CHUNKS).map_err(|e| {
+            ModelError::input(
+                "smpl",
+                "betas",
+                format!("a batch whose blended transforms ({v} vertices × 48 bytes each) split into at most {MAX_CHUNKS} chunks of {} bytes", budget.bytes()),
+                e.to_string(),
+            )
+        })?;
         let mut parts = Vec::new();
-        for b0 in (0..batch).step_by(step) {
-            let nb = step.min(batch - b0);
+        for c in chunks {
+            let (b0, nb) = (c.outer.start, c.outer.len());
             let r = g.narrow(rot, 0, b0, nb)?;
             let jn = g.narrow(rest_joints, 0, b0, nb)?;
             let p = g.narrow(posed, 0, b0, nb)?;
@@ -530,9 +535,9 @@ pub(crate) fn expected_weights(weights: &Weights, cfg: &Config) -> Result<Vec<(S
 
 /// The runner's graph: inputs `betas (B, nb)`, `global_orient`, `body_pose` (shapes per
 /// format, see [`PoseFormat`]) and optional `transl (B, 3)`; outputs as in the module docs.
-pub fn build_graph(cfg: &Config, weights: &Weights, inputs: &HashMap<String, Vec<usize>>) -> Result<Graph, ModelError> {
+pub fn build_graph(cfg: &Config, weights: &Weights, inputs: &crate::InputShapes, budget: MemoryBudget) -> crate::Built {
     // The model first: its file and the config are checked before the inputs.
-    let mut g = Graph::new();
+    let mut g = Graph::for_budget(budget);
     let mut r = WeightReader::new(weights, "smpl");
     let model = Smpl::new(WeightScope::new(&mut r, &mut g), weights, cfg)?;
     r.finish()?;
@@ -636,8 +641,8 @@ impl crate::Model for Smpl {
     fn config(json: &serde_json::Value) -> Result<Config, ModelError> {
         Config::from_json(json)
     }
-    fn build(cfg: &Config, weights: &Weights, inputs: &crate::InputShapes) -> Result<Graph, ModelError> {
-        build_graph(cfg, weights, inputs)
+    fn build(cfg: &Config, weights: &Weights, inputs: &crate::InputShapes, budget: MemoryBudget) -> crate::Built {
+        build_graph(cfg, weights, inputs, budget)
     }
     fn weights(
         cfg: &Config,

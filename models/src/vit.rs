@@ -12,7 +12,7 @@
 use std::collections::HashMap;
 
 use posefuse_engine::nn::{FusedQkvAttention, LayerNorm, Mlp, WeightScope};
-use posefuse_engine::{Graph, UnaryOp, Value, WeightReader, Weights};
+use posefuse_engine::{Graph, MemoryBudget, UnaryOp, Value, WeightReader, Weights};
 use serde::Deserialize;
 
 use crate::{check_size, checked_product, input_shape, ModelError, MAX_CONFIG_COUNT, MAX_CONFIG_DEPTH};
@@ -368,7 +368,7 @@ pub(crate) fn expected_weights(
 }
 
 /// The runner's graph: input `image (B, 3, H, W)`, output `tokens (B, N, D)`.
-pub fn build_graph(cfg: &Config, weights: &Weights, inputs: &HashMap<String, Vec<usize>>) -> Result<Graph, ModelError> {
+pub fn build_graph(cfg: &Config, weights: &Weights, inputs: &crate::InputShapes, budget: MemoryBudget) -> crate::Built {
     let [h, w] = cfg.img_size;
     let shape = input_shape("vit", inputs, "image", &format!("(B, 3, {h}, {w})"))?;
     if shape.len() != 4 || shape[1] != 3 || shape[2] != h || shape[3] != w {
@@ -379,7 +379,7 @@ pub fn build_graph(cfg: &Config, weights: &Weights, inputs: &HashMap<String, Vec
             format!("{shape:?}"),
         ));
     }
-    let mut g = Graph::new();
+    let mut g = Graph::for_budget(budget);
     let image = g.input("image", shape)?;
     let mut r = WeightReader::new(weights, "vit");
     let vit = VisionTransformer::new(WeightScope::new(&mut r, &mut g), cfg)?;
@@ -399,8 +399,8 @@ impl crate::Model for Vit {
     fn config(json: &serde_json::Value) -> Result<Config, ModelError> {
         Config::from_json(json)
     }
-    fn build(cfg: &Config, weights: &Weights, inputs: &crate::InputShapes) -> Result<Graph, ModelError> {
-        build_graph(cfg, weights, inputs)
+    fn build(cfg: &Config, weights: &Weights, inputs: &crate::InputShapes, budget: MemoryBudget) -> crate::Built {
+        build_graph(cfg, weights, inputs, budget)
     }
     fn weights(
         cfg: &Config,
@@ -511,7 +511,7 @@ mod tests {
         .unwrap();
         let mut inputs = HashMap::new();
         inputs.insert("image".to_string(), vec![1, 3, 32, 32]);
-        match build_graph(&cfg, &w, &inputs) {
+        match build_graph(&cfg, &w, &inputs, MemoryBudget::PORTABLE) {
             Err(ModelError::Weights(posefuse_engine::WeightError::Mismatch {
                 missing,
                 unexpected,

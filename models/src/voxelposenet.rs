@@ -22,10 +22,12 @@
 use std::collections::HashMap;
 
 use posefuse_engine::nn::{Conv, ConvTranspose, SqueezeExcitation, WeightScope};
-use posefuse_engine::{ConvOptions, Graph, UnaryOp, Value, WeightReader, Weights, ROOT_SEARCH_MAX_RADIUS};
+use posefuse_engine::{
+    budget, ConvOptions, Graph, MemoryBudget, UnaryOp, Value, WeightReader, Weights, ROOT_SEARCH_MAX_RADIUS,
+};
 use serde::Deserialize;
 
-use crate::{check_size, input_shape, ModelError, MAX_CONFIG_COUNT};
+use crate::{check_size, input_shape, ModelError, MAX_CHUNKS, MAX_CONFIG_COUNT};
 
 /// VoxelPoseNet-SE configuration (every key optional; defaults: the paper's S = 64, K = 18,
 /// [`Config::default`]).
@@ -43,13 +45,14 @@ pub struct Config {
     /// Encoder widths (c1, c2, c3); (64, 128, 256) in the paper.
     pub channels: [usize; 3],
     /// The largest activation one chunk of the batch may hold (bytes); larger batches run
-    /// element groups one after another.
-    pub chunk_bytes: usize,
+    /// element groups one after another. `None`: the device's budget when the graph is built
+    /// for one ([`Config::for_budget`]), else [`MemoryBudget::PORTABLE`].
+    pub chunk_bytes: Option<u64>,
 }
 
 impl Default for Config {
     /// The paper's network: K = 18 keypoints, S = 64 voxels of 3.4375 cm (a 2.2 m cube), a
-    /// root search radius of 5 pixels, widths (64, 128, 256), chunks of 128 MiB.
+    /// root search radius of 5 pixels, widths (64, 128, 256), chunks of the device's budget.
     fn default() -> Self {
         Config {
             num_keypoints: 18,
@@ -57,12 +60,28 @@ impl Default for Config {
             voxel_size: 0.034375,
             root_search_radius: 5,
             channels: [64, 128, 256],
-            chunk_bytes: 128 << 20,
+            chunk_bytes: None,
         }
     }
 }
 
 impl Config {
+    /// This config for a device binding `budget` bytes per tensor: an absent `chunk_bytes`
+    /// becomes the device's, so passes and chunks grow with what the device binds; validate
+    /// the result (a budget below [`MemoryBudget::PORTABLE`] may not fit the grid).
+    pub fn for_budget(&self, budget: MemoryBudget) -> Config {
+        Config {
+            chunk_bytes: Some(self.chunk_bytes.unwrap_or(budget.bytes())),
+            ..self.clone()
+        }
+    }
+
+    /// The bytes chunks and passes are sized to: `chunk_bytes`, else
+    /// [`MemoryBudget::PORTABLE`]'s.
+    pub fn budget_bytes(&self) -> u64 {
+        self.chunk_bytes.unwrap_or(MemoryBudget::PORTABLE.bytes())
+    }
+
     /// Parses the runner's JSON and [validates](Self::validate) it.
     pub fn from_json(v: &serde_json::Value) -> Result<Self, ModelError> {
         let cfg: Self = crate::deserialize(
@@ -114,11 +133,11 @@ impl Config {
                 match largest {
                     0 => format!(
                         "a multiple of 8; but even S = 8 does not fit chunk_bytes {} with K = {} and c1 = {}",
-                        self.chunk_bytes, self.num_keypoints, self.channels[0]
+                        self.budget_bytes(), self.num_keypoints, self.channels[0]
                     ),
                     _ => format!(
                         "a multiple of 8, at least 8 and at most {largest} for chunk_bytes {} (one volume's largest activation, (1 + K + c1) · S³ floats, must fit it and stay within {} elements)",
-                        self.chunk_bytes,
+                        self.budget_bytes(),
                         posefuse_engine::MAX_ELEMENTS
                     ),
                 },
@@ -145,7 +164,7 @@ impl Config {
     /// [`MAX_ELEMENTS`](posefuse_engine::MAX_ELEMENTS).
     fn fits(&self, grid_size: usize) -> bool {
         self.volume_floats_at(grid_size).is_some_and(|n| {
-            n <= posefuse_engine::MAX_ELEMENTS && n.checked_mul(4).is_some_and(|b| b <= self.chunk_bytes)
+            n <= posefuse_engine::MAX_ELEMENTS && (n as u64).checked_mul(4).is_some_and(|b| b <= self.budget_bytes())
         })
     }
 
@@ -176,7 +195,9 @@ impl Config {
 
     /// Volumes per chunk of the batch.
     pub fn chunk_elements(&self) -> usize {
-        (self.chunk_bytes / self.element_bytes().max(1)).max(1)
+        usize::try_from(self.budget_bytes() / (self.element_bytes() as u64).max(1))
+            .unwrap_or(usize::MAX)
+            .max(1)
     }
 
     /// The most volumes one pass takes: the input `(B, 1 + K, S³)` and the outputs
@@ -187,8 +208,10 @@ impl Config {
         let s = self.grid_size;
         let per = [self.num_keypoints.saturating_add(1), s, s, s, 4]
             .iter()
-            .try_fold(1usize, |a, &b| a.checked_mul(b));
-        (self.chunk_bytes / per.unwrap_or(usize::MAX).max(1)).max(1)
+            .try_fold(1u64, |a, &b| a.checked_mul(b as u64));
+        usize::try_from(self.budget_bytes() / per.unwrap_or(u64::MAX).max(1))
+            .unwrap_or(usize::MAX)
+            .max(1)
     }
 }
 
@@ -335,13 +358,22 @@ impl VoxelPoseNetSe {
     /// The batch in chunks of `cfg.chunk_elements()` volumes, outputs concatenated.
     pub fn forward_chunked(&self, g: &mut Graph, volume: Value, cfg: &Config) -> Result<Scoremaps, ModelError> {
         let b = g.shape(volume)[0];
-        let per = cfg.chunk_elements();
-        if b <= per {
+        let budget = MemoryBudget::new(cfg.budget_bytes());
+        // A validated config fits one volume, and the batch is at most max_batch().
+        let chunks = budget::chunks(b, 1, cfg.element_bytes() as u64, budget, MAX_CHUNKS).map_err(|e| {
+            ModelError::input(
+                "voxelposenet-net",
+                "volume",
+                "volumes within the chunk budget",
+                e.to_string(),
+            )
+        })?;
+        if chunks.len() == 1 {
             return self.forward(g, volume);
         }
         let mut parts = (Vec::new(), Vec::new(), Vec::new());
-        for start in (0..b).step_by(per) {
-            let chunk = g.narrow(volume, 0, start, per.min(b - start))?;
+        for c in chunks {
+            let chunk = g.narrow(volume, 0, c.outer.start, c.outer.len())?;
             let out = self.forward(g, chunk)?;
             parts.0.push(out.scoremaps);
             parts.1.push(out.side1);
@@ -375,7 +407,7 @@ pub(crate) fn volume_shape(cfg: &Config, inputs: &HashMap<String, Vec<usize>>) -
             expected: format!(
                 "at most {} volumes per run at S = {s} (the input must fit one {} MiB binding)",
                 cfg.max_batch(),
-                cfg.chunk_bytes >> 20
+                cfg.budget_bytes() >> 20
             ),
             found: format!("{shape:?}"),
         });
@@ -398,9 +430,12 @@ pub fn build_net_graph(
     cfg: &Config,
     weights: &Weights,
     inputs: &HashMap<String, Vec<usize>>,
+    budget: MemoryBudget,
 ) -> Result<Graph, ModelError> {
+    let cfg = &cfg.for_budget(budget);
+    cfg.validate()?;
     let shape = volume_shape(cfg, inputs)?;
-    let mut g = Graph::new();
+    let mut g = Graph::for_budget(budget);
     let volume = g.input("volume", &shape)?;
     let mut r = WeightReader::new(weights, "voxelposenet");
     let net = VoxelPoseNetSe::new(WeightScope::new(&mut r, &mut g), cfg)?;
@@ -505,7 +540,7 @@ pub fn keypoints_graph(
                 "at most {} people per pass at S = {s}, K = {} (the network's input (F, 1 + K, S³) must fit chunk_bytes {}); split them into passes",
                 cfg.max_batch(),
                 cfg.num_keypoints,
-                cfg.chunk_bytes
+                cfg.budget_bytes()
             ),
             found: format!("{found} people"),
         });
@@ -547,8 +582,8 @@ impl crate::Model for VoxelPoseNetNet {
     fn config(json: &serde_json::Value) -> Result<Config, ModelError> {
         Config::from_json(json)
     }
-    fn build(cfg: &Config, weights: &Weights, inputs: &crate::InputShapes) -> Result<Graph, ModelError> {
-        build_net_graph(cfg, weights, inputs)
+    fn build(cfg: &Config, weights: &Weights, inputs: &crate::InputShapes, budget: MemoryBudget) -> crate::Built {
+        build_net_graph(cfg, weights, inputs, budget)
     }
     fn weights(cfg: &Config, _: &crate::InputShapes, _: Option<&Weights>) -> Result<crate::WeightList, ModelError> {
         expected_weights(cfg)
@@ -566,8 +601,8 @@ impl crate::Model for VoxelPoseNet {
     fn config(json: &serde_json::Value) -> Result<Config, ModelError> {
         Config::from_json(json)
     }
-    fn build(cfg: &Config, weights: &Weights, inputs: &crate::InputShapes) -> Result<Graph, ModelError> {
-        build_net_graph(cfg, weights, inputs)
+    fn build(cfg: &Config, weights: &Weights, inputs: &crate::InputShapes, budget: MemoryBudget) -> crate::Built {
+        build_net_graph(cfg, weights, inputs, budget)
     }
     fn weights(cfg: &Config, _: &crate::InputShapes, _: Option<&Weights>) -> Result<crate::WeightList, ModelError> {
         expected_weights(cfg)

@@ -117,13 +117,12 @@ impl Graph {
         )
     }
 
-    /// The input row of SMPL's fused blend-shape product: `[betas | (R_1 − I) … (R_{J−1} − I) |
-    /// 0 …]`, the rotations flattened row-major without the root (smplx's pose feature), zero
-    /// padded to a multiple of 4 columns (the padded width is returned with the value).
+    /// The input row of SMPL's fused blend-shape product: `[betas | (R_1 − I) … (R_{J−1} − I)]`,
+    /// the rotations flattened row-major without the root (smplx's pose feature).
     ///
     /// # Shapes
-    /// `betas (B, nb)`, `rotations (B, J, 3, 3)` → `(B, ⌈(nb + 9(J − 1)) / 4⌉·4)`.
-    pub fn blend_shape_input(&mut self, betas: Value, rotations: Value) -> Result<(Value, usize), GraphError> {
+    /// `betas (B, nb)`, `rotations (B, J, 3, 3)` → `(B, nb + 9(J − 1))`.
+    pub fn blend_shape_input(&mut self, betas: Value, rotations: Value) -> Result<Value, GraphError> {
         let op = "blend_shape_input";
         self.require_f32(op, "betas", betas)?;
         self.require_f32(op, "rotations", rotations)?;
@@ -137,8 +136,8 @@ impl Graph {
                 format!("{} and {}", dims_string(&db), dims_string(&dr)),
             ));
         }
-        let width = (db[1] + 9 * (dr[1] - 1)).next_multiple_of(4);
-        let v = self.push_node(
+        let width = db[1] + 9 * (dr[1] - 1);
+        self.push_node(
             op,
             Op::BlendShapeInput {
                 batch: db[0],
@@ -149,8 +148,7 @@ impl Graph {
             vec![betas, rotations],
             vec![db[0], width],
             DType::F32,
-        )?;
-        Ok((v, width))
+        )
     }
 
     /// Linear blend skinning: `v' = (Σ_j w_vj A_j) · [v; 1] + translation`. The weighted sum

@@ -317,7 +317,8 @@ impl Graph {
         // rows and reshapes back, so the padding merges into that copy.
         let (base, offset) = self.storage_of(x);
         let base_dims = self.values[base.0].shape.dims().to_vec();
-        let rows_kept = base != x && offset == 0 && base_dims.last() == dims.last();
+        let whole = offset == 0 && base_dims.iter().product::<usize>() == dims.iter().product::<usize>();
+        let rows_kept = base != x && whole && base_dims.last() == dims.last();
         if d + 1 == dims.len() && rows_kept && self.copy_pieces_of(base).is_some() {
             let padded = self.pad(base, -1, before, after, value)?;
             let target: Vec<isize> = out.iter().map(|&n| n as isize).collect();
@@ -442,6 +443,11 @@ mod tests {
         let padded = g.pad(r, -1, 0, 3, 0.0).unwrap();
         assert_eq!(g.shape(padded), [2, 1, 9, 12]);
         assert_eq!(live_copies(&g, padded).len(), 1);
+        // A view of part of a concat is padded on its own (not through the concat).
+        let part = g.narrow(r, 0, 0, 1).unwrap();
+        let part = g.narrow(part, 2, 0, 4).unwrap();
+        let padded = g.pad(part, -1, 0, 3, 0.0).unwrap();
+        assert_eq!(g.shape(padded), [1, 1, 4, 12]);
         // Padding a plain input is one copy too; padding nothing is the value itself.
         let p = g.pad(a, 1, 1, 1, 2.0).unwrap();
         assert_eq!((g.shape(p), live_copies(&g, p).len()), (&[2, 11, 3][..], 1));

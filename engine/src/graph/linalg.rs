@@ -4,6 +4,17 @@
 use super::{broadcast, dims_string, Graph, GraphError, MatOperand, Op, UnaryOp, Value};
 use crate::tensor::{DType, Shape};
 
+/// The row width [`Graph::linear`] gives `x (.., k)` when its weight is a build-time constant:
+/// `k` rounded up to a multiple of 4 for the vector kernels when `k > 4` (shorter rows gain
+/// nothing), else `k`. For memory budgets of models whose rows are large.
+pub fn linear_row_width(k: usize) -> usize {
+    if k > 4 {
+        k.next_multiple_of(4)
+    } else {
+        k
+    }
+}
+
 impl Graph {
     /// `torch.matmul` for operands of rank ≥ 2 with broadcast batch dimensions.
     ///
@@ -129,8 +140,8 @@ impl Graph {
         // SMPL's 217-wide blend rows are not): zero columns are appended to a constant weight
         // at build time and to x by a copy (merged into the copy that produced x, if any).
         // Short rows (K < 4) gain nothing from it.
-        let pad = k.next_multiple_of(4) - k;
-        if pad > 0 && k > 4 && self.constant_of(weight).is_some() {
+        let pad = linear_row_width(k) - k;
+        if pad > 0 && self.constant_of(weight).is_some() {
             let weight = self.pad(weight, 1, 0, pad, 0.0)?;
             let x = self.pad(x, -1, 0, pad, 0.0)?;
             return self.linear(x, weight, bias, act);

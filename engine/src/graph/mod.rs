@@ -8,6 +8,7 @@
 use std::collections::HashMap;
 use std::sync::Arc;
 
+use crate::budget::MemoryBudget;
 use crate::tensor::{DType, Shape, TensorError};
 
 mod attention;
@@ -36,6 +37,7 @@ pub use error::GraphError;
 pub use image::{gaussian_radius, gaussian_taps, invert_affine};
 pub use ir::Value;
 pub(crate) use ir::{ChainOutput, CopyPiece, ImageAxis, MaskLayout, MatOperand, Node, Op, ValueInfo, ValueKind};
+pub use linalg::linear_row_width;
 pub use point_cloud::FPS_RESIDENT_POINTS;
 pub use reduce::ReduceOp;
 pub(crate) use rgbd::{RgbdSpec, RgbdStage};
@@ -53,6 +55,7 @@ pub struct Graph {
     scope: Vec<String>,
     input_names: HashMap<String, Value>,
     attention_kernel: AttentionKernel,
+    budget: MemoryBudget,
 }
 
 /// A shape as errors print it.
@@ -94,6 +97,22 @@ impl Graph {
     /// An empty graph.
     pub fn new() -> Self {
         Self::default()
+    }
+
+    /// A graph built for a device that binds `budget` bytes per tensor (see
+    /// [`Graph::memory_budget`]).
+    pub fn for_budget(budget: MemoryBudget) -> Self {
+        Graph {
+            budget,
+            ..Self::default()
+        }
+    }
+
+    /// The most bytes one tensor of this graph should take: models split work that would not
+    /// fit into chunks of it ([`crate::budget::chunks`]). [`MemoryBudget::PORTABLE`] unless
+    /// the graph was made [`for_budget`](Graph::for_budget) a device's.
+    pub fn memory_budget(&self) -> MemoryBudget {
+        self.budget
     }
 
     /// Chooses the attention implementation for nodes added from now on.

@@ -316,6 +316,15 @@ impl Weights {
                 bytemuck::cast_slice::<i32, u8>(data).to_vec(),
             ));
         }
+        // safetensors' serializer indexes past its end on a repeated name: refuse it first.
+        let mut seen = std::collections::HashSet::new();
+        if let Some((name, ..)) = bytes_store.iter().find(|(name, ..)| !seen.insert(name.as_str())) {
+            return Err(WeightError::DuplicateKey {
+                key: name.clone(),
+                first: PathBuf::from("<memory>"),
+                second: PathBuf::from("<memory>"),
+            });
+        }
         let mut views = Vec::with_capacity(bytes_store.len());
         for (name, shape, dtype, bytes) in &bytes_store {
             let view =
@@ -722,6 +731,20 @@ mod tests {
         let merged = Weights::open_many(&[&p1, &p2]).unwrap();
         assert_eq!(merged.keys().collect::<Vec<_>>(), vec!["x", "y"]);
         std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn tensors_in_memory_with_one_name_twice_are_refused() {
+        let t = |n: &str| (n.to_string(), vec![1], vec![0.0f32]);
+        assert!(matches!(
+            Weights::from_f32(vec![t("a"), t("b"), t("a")]),
+            Err(WeightError::DuplicateKey { key, .. }) if key == "a"
+        ));
+        let ints = vec![("b".to_string(), vec![1], vec![0i32])];
+        assert!(matches!(
+            Weights::from_f32_i32(vec![t("a"), t("b")], ints),
+            Err(WeightError::DuplicateKey { key, .. }) if key == "b"
+        ));
     }
 
     #[test]

@@ -60,6 +60,14 @@ impl Config {
         for (i, &n) in self.layers.iter().enumerate() {
             check_size("resnet18", format!("layers[{i}]"), n, 1, MAX_CONFIG_DEPTH)?;
         }
+        if !(self.bn_eps.is_finite() && self.bn_eps > 0.0) {
+            return Err(ModelError::config(
+                "resnet18",
+                "bn_eps",
+                "a positive number",
+                self.bn_eps.to_string(),
+            ));
+        }
         Ok(())
     }
 }
@@ -223,5 +231,23 @@ impl crate::Model for Resnet18 {
     }
     fn weights(cfg: &Config, _: &crate::InputShapes, _: Option<&Weights>) -> Result<crate::WeightList, ModelError> {
         expected_weights(cfg)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bn_eps_is_checked_with_the_config() {
+        for eps in [0.0, -1e-5] {
+            let err = Config::from_json(&serde_json::json!({ "bn_eps": eps })).expect_err("must fail");
+            assert!(
+                matches!(&err, ModelError::Config { model: "resnet18", what, found, .. }
+                    if what == "bn_eps" && *found == eps.to_string()),
+                "{err}"
+            );
+        }
+        assert!(Config::from_json(&serde_json::json!({ "bn_eps": 1e-3 })).is_ok());
     }
 }

@@ -168,7 +168,7 @@ impl Config {
         Ok(cfg)
     }
 
-    /// Checks every value ([`from_json`](Self::from_json) calls it): `num_betas` 1 to
+    /// Checks every value ([`from_json`](Self::from_json) and [`Smpl::new`] call it): `num_betas` 1 to
     /// [`MAX_CONFIG_COUNT`] (and at most the model file's, checked when the model is loaded).
     pub fn validate(&self) -> Result<(), ModelError> {
         check_size("smpl", "num_betas", self.num_betas, 1, MAX_CONFIG_COUNT)?;
@@ -267,6 +267,7 @@ impl Smpl {
     /// Loads the model's tensors from the module `w` is at (the root of the converted model
     /// file, which `weights` is).
     pub fn new(mut w: WeightScope, weights: &Weights, cfg: &Config) -> Result<Self, ModelError> {
+        cfg.validate()?;
         let (size, parents) = model_size(weights)?;
         let ModelSize {
             vertices: v,

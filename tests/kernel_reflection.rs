@@ -10,11 +10,24 @@ use naga::valid::{Capabilities, ValidationFlags, Validator};
 use naga::{AddressSpace, Expression, Literal, StorageAccess, TypeInner};
 use posefuse::engine::kernels::{kernel_specs, shader_source, BindingKind, KernelSpec, ParamField};
 
-fn kind_of(space: AddressSpace) -> Option<BindingKind> {
-    match space {
+/// The binding kind of a global: its address space, and for handles (textures) its type.
+fn kind_of(module: &naga::Module, var: &naga::GlobalVariable) -> Option<BindingKind> {
+    match var.space {
         AddressSpace::Uniform => Some(BindingKind::Uniform),
         AddressSpace::Storage { access } if access.contains(StorageAccess::STORE) => Some(BindingKind::Write),
         AddressSpace::Storage { .. } => Some(BindingKind::Read),
+        AddressSpace::Handle => match module.types[var.ty].inner {
+            TypeInner::Image {
+                dim: naga::ImageDimension::D2,
+                arrayed: false,
+                class:
+                    naga::ImageClass::Sampled {
+                        kind: naga::ScalarKind::Float,
+                        multi: false,
+                    },
+            } => Some(BindingKind::Texture),
+            _ => None,
+        },
         _ => None,
     }
 }
@@ -87,7 +100,7 @@ fn check(spec: &KernelSpec) -> Vec<String> {
             continue;
         }
         used_bindings.push(binding.binding);
-        let kind = kind_of(var.space);
+        let kind = kind_of(&module, var);
         if binding.binding == 0 {
             params_ty = Some(var.ty);
         }
@@ -108,7 +121,7 @@ fn check(spec: &KernelSpec) -> Vec<String> {
         let present = module
             .global_variables
             .iter()
-            .any(|(_, v)| v.binding.as_ref().is_some_and(|r| r.binding == *b) && kind_of(v.space) == Some(*k));
+            .any(|(_, v)| v.binding.as_ref().is_some_and(|r| r.binding == *b) && kind_of(&module, v) == Some(*k));
         if !present {
             problems.push(format!(
                 "{who}: the engine binds {b} as {k:?}, the module has no such binding"

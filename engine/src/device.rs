@@ -5,16 +5,41 @@ use std::sync::{Arc, Mutex};
 
 use crate::kernels::{Kernel, KernelKey};
 
+mod options;
+
+pub use options::{AdapterChoice, GpuOptions};
+
 /// Errors from creating or querying a [`Gpu`].
 #[derive(Debug, thiserror::Error)]
 pub enum DeviceError {
-    /// No adapter matched the request (none at all, or none for `WGPU_BACKEND`/`WGPU_ADAPTER_NAME`).
-    #[error("no GPU adapter found (backends {backends}, adapter name filter {name_filter:?}); on a machine without a GPU install Mesa lavapipe: apt-get install -y mesa-vulkan-drivers libvulkan1")]
+    /// No adapter matched the request (none at all, or none for the backends, name or index
+    /// asked for in [`GpuOptions`] or `WGPU_BACKEND` / `WGPU_ADAPTER_NAME`).
+    #[error("no GPU adapter found (backends {backends}, adapter {choice}); on a machine without a GPU install Mesa lavapipe: apt-get install -y mesa-vulkan-drivers libvulkan1")]
     NoAdapter {
         /// Backends that were searched.
         backends: String,
-        /// The `WGPU_ADAPTER_NAME` filter, if set.
-        name_filter: Option<String>,
+        /// The adapter asked for: `any`, a name filter or an index.
+        choice: String,
+    },
+    /// The adapter lacks features [`GpuOptions::required_features`] asked for.
+    #[error("adapter {adapter:?} lacks the required features {missing}")]
+    MissingFeatures {
+        /// The adapter's name.
+        adapter: String,
+        /// The missing features.
+        missing: String,
+    },
+    /// A limit [`GpuOptions::required_limits`] asked for is beyond the adapter's.
+    #[error("adapter {adapter:?} grants {limit} = {allowed}, {requested} was required")]
+    LimitTooHigh {
+        /// The adapter's name.
+        adapter: String,
+        /// The first limit out of range.
+        limit: &'static str,
+        /// What was required.
+        requested: u64,
+        /// What the adapter grants.
+        allowed: u64,
     },
     /// The adapter refused to create a device.
     #[error("adapter {adapter:?} refused to create a device: {source}")]
@@ -34,6 +59,17 @@ pub enum DeviceError {
         file: &'static str,
         /// wgpu's validation message.
         message: String,
+    },
+    /// A kernel binds more storage buffers than the device allows per shader stage (a device
+    /// created with downlevel limits: the engine's matmuls bind 6).
+    #[error("kernel {kernel} binds {needed} storage buffers, the device allows {limit} per stage (max_storage_buffers_per_shader_stage; WebGPU's default is 8)")]
+    StorageBindings {
+        /// Kernel entry point.
+        kernel: &'static str,
+        /// Storage buffers it binds.
+        needed: u32,
+        /// `max_storage_buffers_per_shader_stage`.
+        limit: u32,
     },
     /// A kernel needs more workgroup memory than the device grants.
     #[error("kernel {kernel} needs {needed} bytes of workgroup memory, the device allows {limit}")]
@@ -101,83 +137,35 @@ impl std::fmt::Debug for Gpu {
     }
 }
 
-fn backends_from_env() -> wgpu::Backends {
-    wgpu::Backends::from_env().unwrap_or(wgpu::Backends::PRIMARY)
-}
-
 impl Gpu {
-    /// Picks an adapter and creates a device, headless.
-    ///
-    /// Honours `WGPU_BACKEND` (e.g. `vulkan`) and `WGPU_ADAPTER_NAME` (a case-insensitive
-    /// substring of the adapter name) like wgpu's own `util` helpers, and `WGPU_POWER_PREF`.
-    /// Requests the adapter's full limits, timestamp queries and subgroups when available; logs the
-    /// adapter, driver and limits at `info` level.
+    /// Picks an adapter and creates a device, headless, with the default [`GpuOptions`]
+    /// (primary backends, high performance, the adapter's full limits, timestamp queries and
+    /// subgroups when available). Honours `WGPU_BACKEND` (e.g. `vulkan`), `WGPU_ADAPTER_NAME`
+    /// (a case-insensitive substring of the adapter name) and `WGPU_POWER_PREF`, like wgpu's own
+    /// `util` helpers; logs the adapter, driver and limits at `info` level. Blocks until the
+    /// device exists.
     pub fn new() -> Result<Self, DeviceError> {
-        pollster::block_on(Self::new_async())
+        Self::new_with(GpuOptions::default())
     }
 
     /// Async form of [`Gpu::new`].
     pub async fn new_async() -> Result<Self, DeviceError> {
-        let backends = backends_from_env();
-        let instance = wgpu::Instance::new(wgpu::InstanceDescriptor {
-            backends,
-            ..wgpu::InstanceDescriptor::new_without_display_handle_from_env()
-        });
-        let name_filter = std::env::var("WGPU_ADAPTER_NAME").ok().map(|s| s.to_lowercase());
-        let adapter = match &name_filter {
-            Some(filter) => instance
-                .enumerate_adapters(backends)
-                .await
-                .into_iter()
-                .find(|a| a.get_info().name.to_lowercase().contains(filter.as_str())),
-            None => instance
-                .request_adapter(&wgpu::RequestAdapterOptions {
-                    power_preference: wgpu::PowerPreference::from_env()
-                        .unwrap_or(wgpu::PowerPreference::HighPerformance),
-                    force_fallback_adapter: false,
-                    compatible_surface: None,
-                    apply_limit_buckets: false,
-                })
-                .await
-                .ok(),
-        };
-        let adapter = adapter.ok_or_else(|| DeviceError::NoAdapter {
-            backends: format!("{backends:?}"),
-            name_filter: name_filter.clone(),
-        })?;
-        let info = adapter.get_info();
-        let wanted = wgpu::Features::TIMESTAMP_QUERY
-            | wgpu::Features::TIMESTAMP_QUERY_INSIDE_ENCODERS
-            | wgpu::Features::SUBGROUP;
-        let features = adapter.features() & wanted;
-        let (device, queue) = adapter
-            .request_device(&wgpu::DeviceDescriptor {
-                label: Some("posefuse"),
-                required_features: features,
-                required_limits: adapter.limits(),
-                experimental_features: wgpu::ExperimentalFeatures::disabled(),
-                memory_hints: wgpu::MemoryHints::Performance,
-                trace: wgpu::Trace::Off,
-            })
-            .await
-            .map_err(|source| DeviceError::RequestDevice {
-                adapter: info.name.clone(),
-                source,
-            })?;
-        let gpu = Self::build(Arc::new(device), Arc::new(queue), AdapterSummary::from_info(&info));
-        let l = gpu.limits();
+        Self::new_with_async(GpuOptions::default()).await
+    }
+
+    fn log_limits(&self) {
+        let l = self.limits();
         log::info!(
             "adapter {} ({}, {}), driver {}; max storage binding {} B, max buffer {} B, {} workgroups/dim, {} B workgroup memory",
-            gpu.summary.name,
-            gpu.summary.backend,
-            gpu.summary.device_type,
-            gpu.summary.driver,
+            self.summary.name,
+            self.summary.backend,
+            self.summary.device_type,
+            self.summary.driver,
             l.max_storage_buffer_binding_size,
             l.max_buffer_size,
             l.max_compute_workgroups_per_dimension,
             l.max_compute_workgroup_storage_size
         );
-        Ok(gpu)
     }
 
     /// Wraps a device an application already owns (for example the one its renderer uses).
@@ -283,6 +271,24 @@ impl Gpu {
         }
         let kernel: &Kernel = key.kernel.info();
         let limit = self.limits().max_compute_workgroup_storage_size;
+        let storage = kernel
+            .bindings
+            .iter()
+            .filter(|(_, k)| {
+                matches!(
+                    k,
+                    crate::kernels::BindingKind::Read | crate::kernels::BindingKind::Write
+                )
+            })
+            .count() as u32;
+        let storage_limit = self.limits().max_storage_buffers_per_shader_stage;
+        if storage > storage_limit {
+            return Err(DeviceError::StorageBindings {
+                kernel: kernel.entry,
+                needed: storage,
+                limit: storage_limit,
+            });
+        }
         let needed = kernel.workgroup_bytes();
         if needed > limit {
             return Err(DeviceError::WorkgroupMemory {
@@ -319,6 +325,11 @@ impl Gpu {
                         ty: wgpu::BufferBindingType::Storage { read_only: false },
                         has_dynamic_offset: false,
                         min_binding_size: None,
+                    },
+                    crate::kernels::BindingKind::Texture => wgpu::BindingType::Texture {
+                        sample_type: wgpu::TextureSampleType::Float { filterable: false },
+                        view_dimension: wgpu::TextureViewDimension::D2,
+                        multisampled: false,
                     },
                 },
                 count: None,

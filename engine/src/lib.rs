@@ -47,9 +47,10 @@ pub mod weights;
 pub use wgpu;
 
 pub use budget::{Chunk, ChunkError, MemoryBudget};
-pub use device::{AdapterSummary, DeviceError, Gpu};
+pub use device::{AdapterChoice, AdapterSummary, DeviceError, Gpu, GpuOptions};
 pub use executor::{
-    stage_times, CompileOptions, CompiledGraph, ExecError, MemoryReport, NodeTiming, PendingRun, RunOutputs,
+    stage_times, CompileOptions, CompiledGraph, ExecError, MemoryReport, NodeTiming, PendingRun, PixelLayout,
+    RunOutputs, DEFAULT_WAIT_TIMEOUT,
 };
 pub use graph::{
     gaussian_radius, gaussian_taps, invert_affine, linear_row_width, AttentionKernel, BinaryOp, ConvOptions, Graph,

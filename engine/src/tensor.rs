@@ -4,8 +4,9 @@ use std::fmt;
 use std::future::Future;
 use std::pin::Pin;
 use std::sync::atomic::{AtomicU8, Ordering};
-use std::sync::Arc;
-use std::task::{Context, Poll};
+use std::sync::{Arc, Mutex};
+use std::task::{Context, Poll, Waker};
+use std::time::{Duration, Instant};
 
 use crate::device::Gpu;
 
@@ -76,6 +77,15 @@ pub enum TensorError {
         what: String,
         /// Why.
         reason: String,
+    },
+    /// The GPU did not finish within the wait's bound (a hung or lost device, or one kept
+    /// busy by other work).
+    #[error("download of {what}: the GPU did not finish within {seconds} s")]
+    Timeout {
+        /// Which tensor.
+        what: String,
+        /// The bound, in seconds.
+        seconds: f64,
     },
 }
 
@@ -320,6 +330,8 @@ pub(crate) struct PendingDownload {
     staging: Option<wgpu::Buffer>,
     len: u64,
     state: Arc<AtomicU8>,
+    /// Woken by the map callback (which runs inside whichever `device.poll` sees the work done).
+    waker: Arc<Mutex<Option<Waker>>>,
     what: String,
 }
 
@@ -332,17 +344,66 @@ impl PendingDownload {
 
     pub(crate) fn with_len(gpu: Gpu, staging: wgpu::Buffer, len: u64, what: String) -> Self {
         let state = Arc::new(AtomicU8::new(MAP_PENDING));
-        let s = state.clone();
+        let waker: Arc<Mutex<Option<Waker>>> = Arc::default();
+        let (s, w) = (state.clone(), waker.clone());
         staging.slice(..len).map_async(wgpu::MapMode::Read, move |r| {
             s.store(if r.is_ok() { MAP_DONE } else { MAP_FAILED }, Ordering::Release);
+            if let Some(w) = w.lock().unwrap_or_else(|e| e.into_inner()).take() {
+                w.wake();
+            }
         });
         Self {
             gpu,
             staging: Some(staging),
             len,
             state,
+            waker,
             what,
         }
+    }
+
+    /// Registers `waker` to be woken when the data lands (by the map callback).
+    pub(crate) fn set_waker(&self, waker: &Waker) {
+        *self.waker.lock().unwrap_or_else(|e| e.into_inner()) = Some(waker.clone());
+    }
+
+    /// Blocks until the data is ready or `timeout` has passed (`None`: no bound); `Ok(false)`
+    /// on timeout, the download still pending.
+    pub(crate) fn wait_ready(&self, timeout: Option<Duration>) -> Result<bool, TensorError> {
+        let deadline = timeout.map(|t| Instant::now() + t);
+        // Another thread polling the same device may be the one that runs our map callback,
+        // so the work can be done while the flag is not yet set: poll until it is.
+        while self.state.load(Ordering::Acquire) == MAP_PENDING {
+            let left = match deadline {
+                None => None,
+                Some(d) => match d.checked_duration_since(Instant::now()) {
+                    Some(left) if !left.is_zero() => Some(left),
+                    _ => return Ok(false),
+                },
+            };
+            match self.gpu.device().poll(wgpu::PollType::Wait {
+                submission_index: None,
+                timeout: left,
+            }) {
+                Ok(_) | Err(wgpu::PollError::Timeout) => {}
+                Err(e) => return Err(self.fail(e.to_string())),
+            }
+            if self.state.load(Ordering::Acquire) == MAP_PENDING {
+                std::thread::yield_now();
+            }
+        }
+        Ok(true)
+    }
+
+    /// Blocks until the data is ready (at most `timeout`) and returns it.
+    pub(crate) fn wait_for(mut self, timeout: Option<Duration>) -> Result<Vec<u32>, TensorError> {
+        if !self.wait_ready(timeout)? {
+            return Err(TensorError::Timeout {
+                what: self.what.clone(),
+                seconds: timeout.unwrap_or_default().as_secs_f64(),
+            });
+        }
+        self.take()
     }
 
     /// Non-blocking: polls the device once and reports whether the data is ready.
@@ -377,20 +438,10 @@ impl PendingDownload {
         words
     }
 
-    /// Blocks until the data is ready and returns it.
-    pub(crate) fn wait(mut self) -> Result<Vec<u32>, TensorError> {
-        // Another thread polling the same device may be the one that runs our map callback,
-        // so the work can be done while the flag is not yet set: poll until it is.
-        while self.state.load(Ordering::Acquire) == MAP_PENDING {
-            self.gpu
-                .device()
-                .poll(wgpu::PollType::wait_indefinitely())
-                .map_err(|e| self.fail(e.to_string()))?;
-            if self.state.load(Ordering::Acquire) == MAP_PENDING {
-                std::thread::yield_now();
-            }
-        }
-        self.take()
+    /// Blocks until the data is ready and returns it (no bound: for the engine's own
+    /// device; [`PendingDownload::wait_for`] bounds it).
+    pub(crate) fn wait(self) -> Result<Vec<u32>, TensorError> {
+        self.wait_for(None)
     }
 }
 

@@ -92,12 +92,31 @@ pub enum ExecError {
         /// What was given.
         found: String,
     },
+    /// A texture that cannot fill the input (`CompiledGraph::set_input_texture`).
+    #[error("input {name:?} from a texture: {what}: expected {expected}, found {found}")]
+    TextureInput {
+        /// The input.
+        name: String,
+        /// What does not fit (format, usage, dimension, size, scale).
+        what: String,
+        /// What is accepted.
+        expected: String,
+        /// What was given.
+        found: String,
+    },
     /// A non-blocking run of this graph is still pending; wait for or drop its [`PendingRun`](super::PendingRun).
     #[error("a submitted run of this graph is still pending; wait for it or drop it first")]
     Busy,
     /// The GPU did not finish.
     #[error("waiting for the GPU failed: {0}")]
     Poll(String),
+    /// The GPU did not finish within [`CompileOptions::wait_timeout`](super::CompileOptions)
+    /// (a hung or lost device, or one kept busy by other work); the run may still complete.
+    #[error("the GPU did not finish the run within {seconds} s (CompileOptions::wait_timeout)")]
+    Timeout {
+        /// The bound, in seconds.
+        seconds: f64,
+    },
     /// Reading back failed.
     #[error(transparent)]
     Download(#[from] TensorError),

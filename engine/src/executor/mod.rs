@@ -20,10 +20,12 @@ mod error;
 mod plan;
 mod profile;
 mod run;
+mod texture;
 
 pub use error::ExecError;
 pub use profile::{stage_times, NodeTiming};
 pub use run::{PendingRun, RunOutputs};
+pub use texture::PixelLayout;
 
 use profile::Profiler;
 
@@ -67,14 +69,32 @@ impl std::fmt::Display for MemoryReport {
 }
 
 /// Options for [`CompiledGraph::compile_with`].
-#[derive(Clone, Copy, Debug, Default)]
+#[derive(Clone, Copy, Debug)]
 pub struct CompileOptions {
     /// Record GPU timestamps around every node (ignored if the device lacks timestamp queries).
     pub profile: bool,
     /// Use only kernels that need no optional device feature (no subgroup variants), e.g.
     /// to compare against or test the portable kernels on a device that has subgroups.
     pub portable_kernels: bool,
+    /// The longest any blocking call of this graph ([`CompiledGraph::run`], the reads, a
+    /// [`PendingRun::wait`]) waits for the GPU before giving up with [`ExecError::Timeout`]
+    /// (default 10 minutes): a hung or lost device, or one an application keeps busy, never
+    /// blocks the caller forever. `None` waits as long as it takes.
+    pub wait_timeout: Option<std::time::Duration>,
 }
+
+impl Default for CompileOptions {
+    fn default() -> Self {
+        CompileOptions {
+            profile: false,
+            portable_kernels: false,
+            wait_timeout: Some(DEFAULT_WAIT_TIMEOUT),
+        }
+    }
+}
+
+/// [`CompileOptions::wait_timeout`]'s default.
+pub const DEFAULT_WAIT_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(600);
 
 pub(crate) struct Dispatch {
     pipeline: Arc<PipelineEntry>,
@@ -111,6 +131,7 @@ pub struct CompiledGraph {
     report: MemoryReport,
     profiler: Option<Profiler>,
     in_flight: Arc<()>,
+    wait_timeout: Option<std::time::Duration>,
 }
 
 /// Bytes per dispatch in the uniform buffer (at least the device's offset alignment).
@@ -327,6 +348,7 @@ impl CompiledGraph {
             report,
             profiler,
             in_flight: Arc::new(()),
+            wait_timeout: options.wait_timeout,
         })
     }
 

@@ -89,7 +89,8 @@ impl CompiledGraph {
         if !p.recorded {
             return Ok(None);
         }
-        let words = PendingDownload::new(self.gpu.clone(), p.staging.clone(), "timestamps".into()).wait()?;
+        let words = PendingDownload::new(self.gpu.clone(), p.staging.clone(), "timestamps".into())
+            .wait_for(self.wait_timeout)?;
         let ticks: &[u64] = bytemuck::cast_slice(&words);
         let period = self.gpu.queue().get_timestamp_period() as f64;
         Ok(Some(

@@ -2,7 +2,11 @@
 //! once, outputs read back through their staging buffers (blocking or polled).
 
 use std::collections::HashMap;
+use std::future::Future;
+use std::pin::Pin;
 use std::sync::Arc;
+use std::task::{Context, Poll};
+use std::time::{Duration, Instant};
 
 use crate::tensor::{DType, PendingDownload, Tensor};
 
@@ -63,7 +67,33 @@ impl CompiledGraph {
         Ok(())
     }
 
-    fn encode(&mut self, read: &[usize]) -> Result<wgpu::CommandBuffer, ExecError> {
+    /// Records a run into the application's `encoder`: every dispatch of the graph, in order,
+    /// in compute passes of its own. Nothing is submitted and nothing waits: the run happens
+    /// when the application submits the encoder (with its own frame's work, after any inputs
+    /// written since), and its outputs are then in [`CompiledGraph::output`]'s buffers for the
+    /// application's later passes in the same or a later submission. Recording twice before a
+    /// submit runs the graph twice. Read the outputs back afterwards with
+    /// [`CompiledGraph::read_output`] (blocking, bounded) if the host needs them.
+    ///
+    /// # Errors
+    /// [`ExecError::InputNotSet`] before every input was written once; [`ExecError::Busy`]
+    /// while a [`PendingRun`] of this graph is pending.
+    pub fn encode(&mut self, encoder: &mut wgpu::CommandEncoder) -> Result<(), ExecError> {
+        self.record(encoder, &[])
+    }
+
+    fn command_buffer(&mut self, read: &[usize]) -> Result<wgpu::CommandBuffer, ExecError> {
+        let mut enc = self
+            .gpu
+            .device()
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("posefuse run"),
+            });
+        self.record(&mut enc, read)?;
+        Ok(enc.finish())
+    }
+
+    fn record(&mut self, enc: &mut wgpu::CommandEncoder, read: &[usize]) -> Result<(), ExecError> {
         if Arc::strong_count(&self.in_flight) > 1 {
             return Err(ExecError::Busy);
         }
@@ -72,10 +102,6 @@ impl CompiledGraph {
                 name: self.inputs[i].name.clone(),
             });
         }
-        let device = self.gpu.device();
-        let mut enc = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
-            label: Some("posefuse run"),
-        });
         match &mut self.profiler {
             None => {
                 let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
@@ -122,22 +148,28 @@ impl CompiledGraph {
                 (s.slot.shape.numel() * 4) as u64,
             );
         }
-        Ok(enc.finish())
+        Ok(())
     }
 
-    fn wait(&self) -> Result<(), ExecError> {
-        self.gpu
-            .device()
-            .poll(wgpu::PollType::wait_indefinitely())
-            .map(|_| ())
-            .map_err(|e| ExecError::Poll(e.to_string()))
-    }
-
-    /// Runs the graph once and waits for the GPU. Outputs stay on the GPU until read.
+    /// Runs the graph once and waits for the GPU, at most [`CompileOptions::wait_timeout`](super::CompileOptions::wait_timeout)
+    /// (10 minutes by default). Outputs stay on the GPU until read.
+    ///
+    /// # Errors
+    /// [`ExecError::Timeout`] when the GPU did not finish in time (the run may still complete:
+    /// a later call waits for it), [`ExecError::Poll`] when the device was lost.
     pub fn run(&mut self) -> Result<(), ExecError> {
-        let cmd = self.encode(&[])?;
-        self.gpu.queue().submit([cmd]);
-        self.wait()
+        let cmd = self.command_buffer(&[])?;
+        let index = self.gpu.queue().submit([cmd]);
+        match self.gpu.device().poll(wgpu::PollType::Wait {
+            submission_index: Some(index),
+            timeout: self.wait_timeout,
+        }) {
+            Ok(_) => Ok(()),
+            Err(wgpu::PollError::Timeout) => Err(ExecError::Timeout {
+                seconds: self.wait_timeout.unwrap_or_default().as_secs_f64(),
+            }),
+            Err(e) => Err(ExecError::Poll(e.to_string())),
+        }
     }
 
     /// Sets the given f32 inputs, then [`CompiledGraph::run`]s.
@@ -148,20 +180,22 @@ impl CompiledGraph {
         self.run()
     }
 
-    /// Runs and reads back the named outputs in the same submission (blocking).
+    /// Runs and reads back the named outputs in the same submission (blocking, at most
+    /// [`CompileOptions::wait_timeout`](super::CompileOptions)).
     pub fn run_and_read(&mut self, names: &[&str]) -> Result<RunOutputs, ExecError> {
         self.submit(names)?.wait()
     }
 
     /// Non-blocking run: submits the work plus read-backs of `read` and returns at once. Poll
-    /// the [`PendingRun`] from a render loop; until it is finished or dropped this graph
+    /// the [`PendingRun`] from a render loop ([`PendingRun::try_take`]), `.await` it, or wait
+    /// with a bound ([`PendingRun::wait_timeout`]); until it is finished or dropped this graph
     /// refuses to run again ([`ExecError::Busy`]).
     pub fn submit(&mut self, read: &[&str]) -> Result<PendingRun, ExecError> {
         let idx = read
             .iter()
             .map(|name| self.output_index(name))
             .collect::<Result<Vec<_>, _>>()?;
-        let cmd = self.encode(&idx)?;
+        let cmd = self.command_buffer(&idx)?;
         self.gpu.queue().submit([cmd]);
         let downloads = idx
             .iter()
@@ -177,6 +211,7 @@ impl CompiledGraph {
             .collect();
         Ok(PendingRun {
             downloads,
+            wait_timeout: self.wait_timeout,
             _token: self.in_flight.clone(),
         })
     }
@@ -192,7 +227,8 @@ impl CompiledGraph {
         ))
     }
 
-    /// Reads an f32 output back (blocking), through the output's preallocated staging buffer.
+    /// Reads an f32 output back (blocking, at most [`CompileOptions::wait_timeout`](super::CompileOptions)),
+    /// through the output's preallocated staging buffer.
     pub fn read_output(&mut self, name: &str) -> Result<Vec<f32>, ExecError> {
         Ok(bytemuck::cast_vec(self.read_words(name, DType::F32)?))
     }
@@ -223,7 +259,10 @@ impl CompiledGraph {
             });
         enc.copy_buffer_to_buffer(&o.slot.buffer, o.slot.byte_offset, &o.staging, 0, len);
         self.gpu.queue().submit([enc.finish()]);
-        Ok(PendingDownload::with_len(self.gpu.clone(), o.staging.clone(), len, name.into()).wait()?)
+        Ok(
+            PendingDownload::with_len(self.gpu.clone(), o.staging.clone(), len, name.into())
+                .wait_for(self.wait_timeout)?,
+        )
     }
 }
 
@@ -252,8 +291,16 @@ impl RunOutputs {
 }
 
 /// A submitted run whose outputs are read when ready ([`CompiledGraph::submit`]).
+///
+/// Three ways to finish it: poll it from a frame loop ([`is_ready`](Self::is_ready) /
+/// [`try_take`](Self::try_take), which never block), block with a bound
+/// ([`wait`](Self::wait) at most the graph's `wait_timeout`, [`wait_timeout`](Self::wait_timeout)),
+/// or `.await` it: the future is woken from the buffers' map callbacks, which wgpu runs inside
+/// `device.poll` (or a later `queue.submit`), so something must keep polling the device while it
+/// is awaited (an application's frame loop does; `pollster::block_on` alone would wait forever).
 pub struct PendingRun {
     downloads: Vec<(String, DType, PendingDownload)>,
+    wait_timeout: Option<Duration>,
     _token: Arc<()>,
 }
 
@@ -263,21 +310,63 @@ impl PendingRun {
         self.downloads.iter().all(|(_, _, d)| d.is_ready())
     }
 
-    /// Blocks until done and returns the outputs.
+    /// Blocks until done (at most the graph's [`CompileOptions::wait_timeout`](super::CompileOptions))
+    /// and returns the outputs.
     pub fn wait(self) -> Result<RunOutputs, ExecError> {
-        let mut values = HashMap::new();
-        for (name, dtype, d) in self.downloads {
-            values.insert(name, (dtype, d.wait()?));
+        let bound = self.wait_timeout;
+        match self.wait_timeout(bound.unwrap_or(Duration::MAX)) {
+            Ok(outputs) => outputs,
+            Err(_) => Err(ExecError::Timeout {
+                seconds: bound.unwrap_or_default().as_secs_f64(),
+            }),
         }
-        Ok(RunOutputs { values })
+    }
+
+    /// Blocks at most `timeout`: the outputs, or the run back if it has not finished.
+    pub fn wait_timeout(mut self, timeout: Duration) -> Result<Result<RunOutputs, ExecError>, PendingRun> {
+        let deadline = Instant::now().checked_add(timeout);
+        for (_, _, d) in &self.downloads {
+            let left = deadline.map(|t| t.saturating_duration_since(Instant::now()));
+            match d.wait_ready(left) {
+                Ok(true) => {}
+                Ok(false) => return Err(self),
+                Err(e) => return Ok(Err(e.into())),
+            }
+        }
+        Ok(self.take())
     }
 
     /// Returns the outputs if ready, without blocking; otherwise gives the run back.
-    pub fn try_take(self) -> Result<Result<RunOutputs, ExecError>, PendingRun> {
+    pub fn try_take(mut self) -> Result<Result<RunOutputs, ExecError>, PendingRun> {
         if self.is_ready() {
-            Ok(self.wait())
+            Ok(self.take())
         } else {
             Err(self)
+        }
+    }
+
+    /// Takes every download (all ready).
+    fn take(&mut self) -> Result<RunOutputs, ExecError> {
+        let mut values = HashMap::new();
+        for (name, dtype, mut d) in self.downloads.drain(..) {
+            values.insert(name, (dtype, d.take()?));
+        }
+        Ok(RunOutputs { values })
+    }
+}
+
+impl Future for PendingRun {
+    type Output = Result<RunOutputs, ExecError>;
+
+    fn poll(mut self: Pin<&mut Self>, cx: &mut Context<'_>) -> Poll<Self::Output> {
+        // Register first, then check: a callback that runs in between still finds the waker.
+        for (_, _, d) in &self.downloads {
+            d.set_waker(cx.waker());
+        }
+        if self.is_ready() {
+            Poll::Ready(self.take())
+        } else {
+            Poll::Pending
         }
     }
 }

@@ -1,9 +1,10 @@
-//! Image kernels (`shaders/image.wgsl`): the affine warp of a person crop and the separable
-//! Gaussian blur against aliasing.
+//! Image kernels (`shaders/image*.wgsl`): the affine warp of a person crop, the separable
+//! Gaussian blur against aliasing, and an application's texture into an f32 input
+//! (`CompiledGraph::set_input_texture`, dispatched outside any graph).
 
 use super::{
-    groups_for, misrouted, params, Bind, DispatchSpec, Kernel, KernelId, KernelKey, Lowering, ParamBlock, U_RRR_W,
-    U_RR_W,
+    groups_for, misrouted, params, Bind, BindingKind, DispatchSpec, Kernel, KernelId, KernelKey, Lowering, ParamBlock,
+    U_RRR_W, U_RR_W,
 };
 use crate::bounds::looped;
 use crate::graph::Op;
@@ -24,6 +25,17 @@ params! {
         count: u32,
         _pad: u32,
     }
+    /// `texture_to_rgb`: an RGBA8 / BGRA8 texture's RGB into `(H, W, 3)` or `(3, H, W)` f32.
+    TextureParams {
+        height: u32,
+        width: u32,
+        planar: u32,
+        out_offset: u32,
+        scale: f32,
+        _pad0: u32,
+        _pad1: u32,
+        _pad2: u32,
+    }
     /// `blur_axis`: one axis of a nearest-border Gaussian of `2 radius + 1` taps.
     BlurParams {
         height: u32,
@@ -42,6 +54,16 @@ pub(super) static WARP_AFFINE: Kernel = Kernel {
     entry: "warp_affine",
     bindings: U_RRR_W,
     params: WarpParams::layout,
+};
+pub(super) static TEXTURE_TO_RGB: Kernel = Kernel {
+    file: "image_texture.wgsl",
+    entry: "texture_to_rgb",
+    bindings: &[
+        (0, BindingKind::Uniform),
+        (1, BindingKind::Texture),
+        (2, BindingKind::Write),
+    ],
+    params: TextureParams::layout,
 };
 pub(super) static BLUR_AXIS: Kernel = Kernel {
     file: "image.wgsl",

@@ -23,6 +23,8 @@ mod reduce;
 mod reflect;
 mod rgbd;
 
+pub(crate) use image::TextureParams;
+
 /// `(name, source)` of a file in `shaders/`.
 macro_rules! shader {
     ($name:literal) => {
@@ -54,6 +56,7 @@ pub const SHADER_FILES: &[(&str, &str)] = &[
     shader!("body_rotation.wgsl"),
     shader!("body_skinning.wgsl"),
     shader!("image.wgsl"),
+    shader!("image_texture.wgsl"),
     shader!("rgbd.wgsl"),
 ];
 
@@ -89,6 +92,8 @@ pub enum BindingKind {
     Read,
     /// A read-write storage buffer.
     Write,
+    /// A sampled 2-D float texture (`texture_2d<f32>`, read with `textureLoad`).
+    Texture,
 }
 
 /// One field of a parameter block: name, byte offset, byte size.
@@ -246,6 +251,8 @@ kernel_ids! {
     WarpAffine,
     /// `image`: one axis of a Gaussian blur.
     BlurAxis,
+    /// `image`: an application's RGBA8 / BGRA8 texture into an f32 input.
+    TextureToRgb,
     /// `rgbd`: root joint and depth.
     RootDepth,
     /// `rgbd`: clearing the occupancy channel.
@@ -310,6 +317,7 @@ impl KernelId {
             K::ExciteScale => &convolution::EXCITE_SCALE,
             K::WarpAffine => &image::WARP_AFFINE,
             K::BlurAxis => &image::BLUR_AXIS,
+            K::TextureToRgb => &image::TEXTURE_TO_RGB,
             K::RootDepth => &rgbd::ROOT_DEPTH,
             K::OccupancyClear => &rgbd::OCCUPANCY_CLEAR,
             K::OccupancyScatter => &rgbd::OCCUPANCY_SCATTER,

@@ -10,7 +10,7 @@
 
 use std::collections::HashMap;
 
-use posefuse_engine::{CompiledGraph, ExecError, Gpu, MemoryBudget, Weights};
+use posefuse_engine::{wgpu, CompiledGraph, ExecError, Gpu, MemoryBudget, Tensor, Weights};
 use posefuse_models::box_crop::{crop_graph, frame_focal_length, BoxCrop};
 use posefuse_models::lifnet::{self, Modality};
 use posefuse_models::ModelError;
@@ -223,6 +223,22 @@ pub struct PoseEstimator {
     model: CompiledGraph,
     /// (height, width, blur radius) → compiled crop graph.
     crops: HashMap<(usize, usize, usize), CompiledGraph>,
+    /// The SMPL model file's faces as a u32 index buffer, and its index count.
+    faces: Option<(wgpu::Buffer, u32)>,
+}
+
+/// The body of the last [`PoseEstimator::estimate`], on the GPU, for an application's render
+/// pass (the same numbers the host estimate holds, never copied to the host).
+pub struct MeshBuffers<'a> {
+    /// `vertices (1, V, 3)` f32 in the engine's output buffer (`VERTEX` and `STORAGE` usage):
+    /// bind `buffer().slice(offset()..offset() + size())` as a vertex buffer of stride 12.
+    /// SMPL's frame, metres: add the estimate's `camera_translation` to place the body in the
+    /// camera.
+    pub vertices: Tensor,
+    /// The model file's faces as u32 triangle indices (`INDEX` usage).
+    pub indices: &'a wgpu::Buffer,
+    /// Indices to draw (3 per face).
+    pub index_count: u32,
 }
 
 impl PoseEstimator {
@@ -254,12 +270,32 @@ impl PoseEstimator {
         }
         let graph = lifnet::build_graph(&cfg, weights, &shapes, budget)?;
         let model = CompiledGraph::compile(gpu, &graph)?;
+        let body = model.outputs().find(|(n, _, _)| *n == "vertices").map(|(_, s, _)| s[1]);
+        let faces = match (weights.i32("faces"), body) {
+            (Ok((_, faces)), Some(vertices)) => Some(index_buffer(gpu, &faces, vertices)?),
+            _ => None,
+        };
         Ok(PoseEstimator {
             gpu: gpu.clone(),
             modality,
             num_points,
             model,
             crops: HashMap::new(),
+            faces,
+        })
+    }
+
+    /// The body of the last [`estimate`](Self::estimate) on the GPU: the `vertices` output
+    /// and the faces as an index buffer, ready to draw in the application's own pass on the
+    /// same device. `None` without an SMPL model file among the weights. Before the first
+    /// estimate the vertices are zeros.
+    pub fn mesh_buffers(&self) -> Option<MeshBuffers<'_>> {
+        let (indices, index_count) = self.faces.as_ref()?;
+        let vertices = self.model.output("vertices").ok()?;
+        Some(MeshBuffers {
+            vertices,
+            indices,
+            index_count: *index_count,
         })
     }
 
@@ -377,6 +413,27 @@ impl PoseEstimator {
         c.run()?;
         Ok(c.read_output("image")?)
     }
+}
+
+/// `faces (F, 3)` i32 of a body of `vertices` as a u32 index buffer (a face past the vertices
+/// is refused: a draw would read outside the vertex buffer).
+fn index_buffer(gpu: &Gpu, faces: &[i32], vertices: usize) -> Result<(wgpu::Buffer, u32), PoseError> {
+    if let Some(i) = faces.iter().position(|&f| f < 0 || f as usize >= vertices) {
+        return Err(PoseError::Input {
+            what: "model file faces".into(),
+            expected: format!("vertex indices 0 to {}", vertices - 1),
+            found: format!("{} at element {i}", faces[i]),
+        });
+    }
+    let indices: Vec<u32> = faces.iter().map(|&i| i as u32).collect();
+    let buffer = gpu.device().create_buffer(&wgpu::BufferDescriptor {
+        label: Some("smpl faces"),
+        size: (4 * indices.len() as u64).next_multiple_of(4).max(16),
+        usage: wgpu::BufferUsages::INDEX | wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::COPY_SRC,
+        mapped_at_creation: false,
+    });
+    gpu.queue().write_buffer(&buffer, 0, bytemuck::cast_slice(&indices));
+    Ok((buffer, indices.len() as u32))
 }
 
 /// Checks a LiDAR point count: 1 to [`lidar::MAX_POINTS`].

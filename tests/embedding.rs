@@ -1,7 +1,7 @@
 //! The embedding API a real-time application uses: choosing the adapter and device
 //! (`GpuOptions`), recording a run into the application's own encoder, finishing a
 //! non-blocking run by polling, awaiting or a bounded wait, bounded blocking calls, and
-//! inputs straight from the application's textures.
+//! inputs straight from the application's textures and buffers.
 
 mod common;
 
@@ -12,8 +12,8 @@ use std::task::{Context, Poll, Wake, Waker};
 use std::time::Duration;
 
 use posefuse::engine::{
-    wgpu, AdapterChoice, CompileOptions, CompiledGraph, DeviceError, ExecError, Gpu, GpuOptions, Graph, PixelLayout,
-    UnaryOp,
+    wgpu, AdapterChoice, CompileOptions, CompiledGraph, DType, DeviceError, ExecError, Gpu, GpuOptions, Graph,
+    PixelLayout, Tensor, TensorError, UnaryOp,
 };
 
 /// `y = relu(x Wᵀ)` for an (n, n) x and W: heavy enough at n = 1024 to still be running
@@ -314,4 +314,43 @@ fn texture_inputs_fill_frames_on_the_gpu() {
         c.set_input_texture("nope", t, PixelLayout::Hwc, 1.0),
         Err(ExecError::UnknownInput { .. })
     ));
+}
+
+#[test]
+fn an_applications_buffer_feeds_an_input_without_the_host() {
+    let gpu = common::gpu();
+    let data: Vec<f32> = (0..4 + 2 * 5 * 3).map(|i| i as f32 * 0.25 - 3.0).collect();
+    let usage = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC | wgpu::BufferUsages::COPY_DST;
+    let new_buffer = |usage| {
+        let b = gpu.device().create_buffer(&wgpu::BufferDescriptor {
+            label: Some("app points"),
+            size: 4 * data.len() as u64,
+            usage,
+            mapped_at_creation: false,
+        });
+        gpu.queue().write_buffer(&b, 0, bytemuck::cast_slice(&data));
+        b
+    };
+    let app = new_buffer(usage);
+    // The app's points start 16 bytes (4 floats) in.
+    let points = Tensor::from_buffer(app.clone(), 16, &[2, 5, 3], DType::F32).unwrap();
+    let mut c = passthrough(&gpu, &[2, 5, 3]);
+    c.set_input_tensor("frame", &points).unwrap();
+    c.run().unwrap();
+    assert_eq!(c.read_output("y").unwrap(), data[4..]);
+    let refused = |r: Result<Tensor, TensorError>, needle: &str| match r {
+        Err(TensorError::Buffer { expected, .. }) => assert!(expected.contains(needle), "{expected}"),
+        other => panic!("{needle}: {:?}", other.map(|t| t.size())),
+    };
+    refused(
+        Tensor::from_buffer(
+            new_buffer(wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST),
+            0,
+            &[2],
+            DType::F32,
+        ),
+        "COPY_SRC",
+    );
+    refused(Tensor::from_buffer(app.clone(), 2, &[2], DType::F32), "multiple of 4");
+    refused(Tensor::from_buffer(app, 32, &[2, 5, 3], DType::F32), "120 bytes");
 }

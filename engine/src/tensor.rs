@@ -78,6 +78,14 @@ pub enum TensorError {
         /// Why.
         reason: String,
     },
+    /// An application's buffer that cannot hold the tensor ([`Tensor::from_buffer`]).
+    #[error("tensor over a buffer: expected {expected}, found {found}")]
+    Buffer {
+        /// What is needed.
+        expected: String,
+        /// What the buffer is.
+        found: String,
+    },
     /// The GPU did not finish within the wait's bound (a hung or lost device, or one kept
     /// busy by other work).
     #[error("download of {what}: the GPU did not finish within {seconds} s")]
@@ -205,6 +213,40 @@ impl Tensor {
             shape,
             dtype,
         }
+    }
+
+    /// A tensor over an application's buffer, without a copy: `dims` of `dtype` starting
+    /// `offset` bytes in (e.g. a point cloud or frame a renderer already has on the GPU). Feed it
+    /// to a graph with [`CompiledGraph::set_input_tensor`](crate::CompiledGraph::set_input_tensor)
+    /// (a GPU copy), or read it with [`Tensor::download`].
+    ///
+    /// # Errors
+    /// [`TensorError::Buffer`] when the buffer lacks `COPY_SRC` usage, the offset is not a
+    /// multiple of 4, or the tensor does not fit inside the buffer; shape errors as
+    /// [`Shape::new`].
+    ///
+    /// # Shapes
+    /// Any shape of at most [`MAX_RANK`] dimensions and [`MAX_ELEMENTS`] elements.
+    pub fn from_buffer(buffer: wgpu::Buffer, offset: u64, dims: &[usize], dtype: DType) -> Result<Self, TensorError> {
+        let shape = Shape::new(dims, "buffer")?;
+        let bytes = (shape.numel() * dtype.size()) as u64;
+        let bad = |expected: String, found: String| TensorError::Buffer { expected, found };
+        if !buffer.usage().contains(wgpu::BufferUsages::COPY_SRC) {
+            return Err(bad(
+                "a buffer with COPY_SRC usage".into(),
+                format!("{:?}", buffer.usage()),
+            ));
+        }
+        if offset % 4 != 0 {
+            return Err(bad("an offset that is a multiple of 4".into(), offset.to_string()));
+        }
+        if offset.checked_add(bytes).is_none_or(|end| end > buffer.size()) {
+            return Err(bad(
+                format!("{bytes} bytes ({shape}) from offset {offset}"),
+                format!("a buffer of {} bytes", buffer.size()),
+            ));
+        }
+        Ok(Self::from_parts(buffer, offset, shape, dtype))
     }
 
     /// Uploads f32 data into a new buffer.

@@ -237,7 +237,7 @@ impl Tensor {
                 format!("{:?}", buffer.usage()),
             ));
         }
-        if offset % 4 != 0 {
+        if !offset.is_multiple_of(4) {
             return Err(bad("an offset that is a multiple of 4".into(), offset.to_string()));
         }
         if offset.checked_add(bytes).is_none_or(|end| end > buffer.size()) {

@@ -60,16 +60,29 @@ fn check(pred: &[[f32; 3]], gt: &[[f32; 3]]) -> Result<(), MetricsError> {
     Ok(())
 }
 
-/// Mean per-joint position error: the mean Euclidean distance (input units). Non-finite
-/// coordinates are an error, not a NaN result.
-pub fn mpjpe(pred: &[[f32; 3]], gt: &[[f32; 3]]) -> Result<f64, MetricsError> {
+/// The Euclidean distance of each joint (input units), in joint order; their mean is
+/// [`mpjpe`]. Non-finite coordinates are an error.
+pub fn joint_errors(pred: &[[f32; 3]], gt: &[[f32; 3]]) -> Result<Vec<f64>, MetricsError> {
     check(pred, gt)?;
-    let total: f64 = pred
+    Ok(pred
         .iter()
         .zip(gt)
         .map(|(p, g)| (0..3).map(|k| (p[k] as f64 - g[k] as f64).powi(2)).sum::<f64>().sqrt())
-        .sum();
-    Ok(total / pred.len() as f64)
+        .collect())
+}
+
+/// Each joint's distance after aligning `pred` to `gt` by the best similarity transform
+/// (the whole pose is aligned at once); their mean is [`pa_mpjpe`].
+pub fn pa_joint_errors(pred: &[[f32; 3]], gt: &[[f32; 3]]) -> Result<Vec<f64>, MetricsError> {
+    let aligned = procrustes_align(pred, gt)?;
+    joint_errors(&aligned, gt)
+}
+
+/// Mean per-joint position error: the mean Euclidean distance (input units). Non-finite
+/// coordinates are an error, not a NaN result.
+pub fn mpjpe(pred: &[[f32; 3]], gt: &[[f32; 3]]) -> Result<f64, MetricsError> {
+    let e = joint_errors(pred, gt)?;
+    Ok(e.iter().sum::<f64>() / e.len() as f64)
 }
 
 /// MPJPE after aligning `pred` to `gt` by the best similarity transform.

@@ -10,7 +10,7 @@ use std::process::Command;
 use posefuse::engine::{weights::seeded_tensor, Weights};
 use posefuse::models;
 
-use common::{assert_one_line_error, assert_one_line_usage_error, p, run_cmd, save_mixed, test_dir};
+use common::{assert_one_line_error, assert_one_line_usage_error, exit, p, run_cmd, save_mixed, test_dir};
 
 fn save(path: &Path, tensors: &[(String, Vec<usize>, Vec<f32>)]) {
     save_mixed(path, tensors, &[]);
@@ -84,7 +84,13 @@ fn run_vit_from_files_matches_timm_and_bad_input_fails_in_one_line() {
         "--output",
         &s(&out),
     ]);
-    assert_one_line_error("wrong image shape", code, &stderr, &["\"image\"", "[1, 3, 80, 40]"]);
+    assert_one_line_error(
+        "wrong image shape",
+        exit::DATA,
+        code,
+        &stderr,
+        &["\"image\"", "[1, 3, 80, 40]"],
+    );
     // Truncated weights: an error of the command; an unknown model or flag: a usage error.
     std::fs::write(&w, b"\x10\x00\x00\x00\x00\x00\x00\x00{\"a\":").unwrap();
     let run = |model: &str| {
@@ -102,11 +108,11 @@ fn run_vit_from_files_matches_timm_and_bad_input_fails_in_one_line() {
         ])
     };
     let (code, _, stderr) = run("vit");
-    assert_one_line_error("truncated weights", code, &stderr, &[&s(&w)]);
+    assert_one_line_error("truncated weights", exit::DATA, code, &stderr, &[&s(&w)]);
     let (code, _, stderr) = run("nosuchmodel");
-    assert_one_line_usage_error("unknown model", code, &stderr, &["'nosuchmodel'", "vit"]);
+    assert_one_line_usage_error("unknown model", "run", code, &stderr, &["'nosuchmodel'", "vit"]);
     let (code, _, stderr) = posefuse(&["run", "vit", "--bogus"]);
-    assert_one_line_usage_error("--bogus", code, &stderr, &["--bogus"]);
+    assert_one_line_usage_error("--bogus", "run", code, &stderr, &["--bogus"]);
     std::fs::remove_dir_all(&dir).ok();
 }
 
@@ -234,7 +240,7 @@ fn lidar_preprocessing_feeds_run_pointnet2() {
         "--output",
         out.to_str().unwrap(),
     ]);
-    assert_one_line_error("NaN input", code, &stderr, &["NaN at element 7"]);
+    assert_one_line_error("NaN input", exit::DATA, code, &stderr, &["NaN at element 7"]);
 }
 
 #[test]
@@ -313,7 +319,7 @@ fn eval_prints_mpjpe_and_pa_mpjpe_in_millimetres() {
         "--key",
         "nope",
     ]);
-    assert_one_line_error("eval --key nope", code, &stderr, &["nope"]);
+    assert_one_line_error("eval --key nope", exit::DATA, code, &stderr, &["nope"]);
 }
 
 #[test]
@@ -437,14 +443,44 @@ fn pose_from_files_matches_the_reference_pipeline() {
         "--weights",
         weights.to_str().unwrap(),
     ];
+    let (json_path, overlay) = (dir.join("person.json"), dir.join("person.png"));
     let mut args = base.to_vec();
-    args.extend(["--smpl", smpl.to_str().unwrap(), "--out", mesh.to_str().unwrap()]);
+    args.extend([
+        "--smpl",
+        p(&smpl),
+        "--mesh",
+        p(&mesh),
+        "--output",
+        p(&json_path),
+        "--overlay",
+        p(&overlay),
+    ]);
     let (code, stdout, stderr) = posefuse(&args);
     assert_eq!(code, Some(0), "{stderr}");
-    assert!(stdout.contains("mesh: ") && stdout.contains("person.json"), "{stdout}");
-    let json: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("person.json")).unwrap()).unwrap();
+    // The JSON went to its file: stdout is empty, the notes are on stderr.
+    assert!(stdout.is_empty(), "{stdout}");
+    assert!(
+        stderr.contains("adapter: ") && stderr.contains("mesh: ") && stderr.contains("person.json"),
+        "{stderr}"
+    );
+    let json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json_path).unwrap()).unwrap();
+    assert_eq!(json["schema"], "posefuse.pose/1");
     assert_eq!(json["joints_frame"], "camera");
+    // The overlay: the frame, the box and the joints drawn in pure colours.
+    let drawn = image::open(&overlay).unwrap().to_rgb8();
+    assert_eq!((drawn.width() as usize, drawn.height() as usize), (w, h));
+    let original = image::open(&frame).unwrap().to_rgb8();
+    let changed: Vec<[u8; 3]> = drawn
+        .pixels()
+        .zip(original.pixels())
+        .filter(|(d, o)| d != o)
+        .map(|(d, _)| d.0)
+        .collect();
+    assert!(changed.iter().all(|c| *c == [0, 255, 0] || *c == [255, 0, 0]));
+    assert!(
+        changed.contains(&[0, 255, 0]) && changed.contains(&[255, 0, 0]),
+        "box and joints drawn"
+    );
     let root: Vec<f32> = serde_json::from_str(&meta["root"]).unwrap();
     common::assert_close("lidar root", &json_floats(&json["lidar"]["root"]), &root, 1e-6);
     for (key, name) in [
@@ -483,34 +519,69 @@ fn pose_from_files_matches_the_reference_pipeline() {
     let mut args = base.to_vec();
     args[6] = empty.to_str().unwrap();
     let (code, _, stderr) = posefuse(&args);
-    assert_one_line_error("empty cloud", code, &stderr, &["point cloud is empty"]);
+    assert_one_line_error("empty cloud", exit::DATA, code, &stderr, &["point cloud is empty"]);
     let mut args = base.to_vec();
     args[4] = "10,10,5,40";
     let (code, _, stderr) = posefuse(&args);
-    assert_one_line_error("bbox x1 < x0", code, &stderr, &["bbox"]);
+    assert_one_line_usage_error("bbox x1 < x0", "pose", code, &stderr, &["--bbox", "x1 > x0"]);
     let mut args = base.to_vec();
     args.extend(["--out", mesh.to_str().unwrap()]);
     let (code, _, stderr) = posefuse(&args);
-    assert_one_line_error("--out without --smpl", code, &stderr, &["--smpl"]);
+    assert_one_line_usage_error("--out without --smpl", "pose", code, &stderr, &["--out", "--smpl"]);
+    let mut args = base.to_vec();
+    args.extend(["--mesh", mesh.to_str().unwrap()]);
+    let (code, _, stderr) = posefuse(&args);
+    assert_one_line_usage_error("--mesh without --smpl", "pose", code, &stderr, &["--mesh", "--smpl"]);
     // HMR2 alone (--modality image) from the same weights needs no points.
-    let (code, stdout, stderr) = posefuse(&[
+    // `--output -`: stdout holds the JSON and nothing else.
+    let image_only = [
         "pose",
         "--image",
-        frame.to_str().unwrap(),
+        p(&frame),
         "--bbox",
         &bbox,
         "--config",
-        cfg.to_str().unwrap(),
+        p(&cfg),
         "--modality",
         "image",
         "--weights",
-        weights.to_str().unwrap(),
-    ]);
+        p(&weights),
+    ];
+    let mut args = image_only.to_vec();
+    args.extend(["--output", "-"]);
+    let (code, stdout, stderr) = posefuse(&args);
     assert_eq!(code, Some(0), "{stderr}");
     let json: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    assert_eq!(json["schema"], "posefuse.pose/1");
     assert_eq!(json["modality"], "image");
     assert!(json["lidar"].is_null() && json["joints"].is_null());
     assert_eq!(json_floats(&json["betas"]).len(), 10);
+    assert!(stderr.contains("adapter: ") && !stdout.contains("adapter"), "{stderr}");
+    // The old spellings, hidden aliases for one release: `--out M` is `--mesh M --output
+    // M.json`, `--json P` is `--output P`.
+    let old = dir.join("old.obj");
+    let mut args = image_only.to_vec();
+    args.extend(["--smpl", p(&smpl), "--out", p(&old)]);
+    let (code, stdout, stderr) = posefuse(&args);
+    assert_eq!(code, Some(0), "{stderr}");
+    assert!(stdout.is_empty(), "{stdout}");
+    assert!(std::fs::read_to_string(&old).unwrap().starts_with("v "));
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("old.json")).unwrap()).unwrap();
+    assert_eq!(json["mesh"], p(&old));
+    let (code, _, stderr) = posefuse(&[&args[..args.len() - 4], &["--json", p(&dir.join("p.json"))]].concat());
+    assert_eq!(code, Some(0), "{stderr}");
+    assert_eq!(
+        serde_json::from_str::<serde_json::Value>(&std::fs::read_to_string(dir.join("p.json")).unwrap()).unwrap()
+            ["modality"],
+        "image"
+    );
+    let (code, help, _) = posefuse(&["pose", "--help"]);
+    assert_eq!(code, Some(0));
+    assert!(
+        !help.contains("--out ") && !help.contains("--json"),
+        "aliases are hidden: {help}"
+    );
 }
 
 /// `run voxelposenet` on tensors against tools/ref/gen_rgbd.py, and `pose-rgbd` from a 16-bit
@@ -614,8 +685,10 @@ fn voxelposenet_runner_and_pose_rgbd() {
     ];
     let (code, stdout, stderr) = posefuse(&rgbd_args);
     assert_eq!(code, Some(0), "{stderr}");
-    assert!(stdout.contains("of 4 people found"), "{stdout}");
+    assert!(stdout.is_empty(), "{stdout}");
+    assert!(stderr.contains("of 4 people found"), "{stderr}");
     let json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json_out).unwrap()).unwrap();
+    assert_eq!(json["schema"], "posefuse.pose-rgbd/1");
     // The library on the same millimetre depth.
     let mut est =
         posefuse::rgbd::VoxelPoseEstimator::new(&common::gpu(), &config, Weights::open(&w_path).unwrap()).unwrap();
@@ -633,16 +706,21 @@ fn voxelposenet_runner_and_pose_rgbd() {
         let want: Vec<f32> = person.keypoints3d.iter().flatten().copied().collect();
         assert_eq!(got, want, "person {p}");
     }
+    // `--output -` (the default): the same JSON on stdout, and nothing else there.
+    let (code, stdout, stderr) = posefuse(&rgbd_args[..rgbd_args.len() - 2]);
+    assert_eq!(code, Some(0), "{stderr}");
+    let printed: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    assert_eq!(printed, json);
     // A colour PNG is not a depth map; a wrong keypoint count names the expected K.
     let colour = dir.join("colour.png");
     image::RgbImage::new(4, 4).save(&colour).unwrap();
     let mut bad = rgbd_args.to_vec();
     bad[2] = colour.to_str().unwrap();
     let (code, _, stderr) = posefuse(&bad);
-    assert_one_line_error("colour PNG", code, &stderr, &["16-bit"]);
+    assert_one_line_error("colour PNG", exit::DATA, code, &stderr, &["16-bit"]);
     std::fs::write(&kp_path, r#"{"people": [{"pose_keypoints_2d": [1, 2, 0.5]}]}"#).unwrap();
     let (code, _, stderr) = posefuse(&rgbd_args);
-    assert_one_line_error("1 keypoint", code, &stderr, &["expected 18 keypoints"]);
+    assert_one_line_error("1 keypoint", exit::DATA, code, &stderr, &["expected 18 keypoints"]);
 }
 
 // ---- Write guarantees (issue 10, section 2) and input checks (sections 3 and 4). ----
@@ -683,6 +761,15 @@ fn small_cloud(dir: &Path) -> std::path::PathBuf {
     let cloud = dir.join("cloud.ply");
     save_ply(&cloud, &seeded_tensor("cloud", &[40, 3], 9));
     cloud
+}
+
+/// A weights file that checks of the other inputs must never get to: 1 GiB of zeros (sparse),
+/// not even a safetensors header. A check made only after loading the weights fails on it
+/// (exit 65, "not a valid safetensors file") instead of naming the input.
+fn unread_weights(dir: &Path) -> std::path::PathBuf {
+    let path = dir.join("never-read.safetensors");
+    std::fs::File::create(&path).unwrap().set_len(1 << 30).unwrap();
+    path
 }
 
 /// An output that is a file the command reads (also through a hard or symbolic link) is a
@@ -775,7 +862,13 @@ fn an_output_that_is_an_input_is_refused_and_the_input_is_unchanged() {
     for (victim, args) in &cases {
         let before = std::fs::read(victim).unwrap();
         let (code, _, stderr) = run_cmd(Command::new(env!("CARGO_BIN_EXE_posefuse")).args(args));
-        assert_one_line_error(&format!("{args:?}"), code, &stderr, &["same file", p(victim)]);
+        assert_one_line_error(
+            &format!("{args:?}"),
+            exit::CANT_CREATE,
+            code,
+            &stderr,
+            &["same file", p(victim)],
+        );
         assert!(
             std::fs::read(victim).unwrap() == before,
             "{args:?}: {} changed",
@@ -904,8 +997,14 @@ fn a_write_past_ulimit_f_keeps_the_previous_file() {
     let previous = std::fs::read(&out).unwrap();
     let names = names_in(&dir);
     // 100 000 points: 1.2 MB against a 32 KiB limit.
-    let (code, _, stderr) = under_ulimit_f(64, &["lidar", p(&cloud), "--output", p(&out), "--points", "100000"]);
-    assert_one_line_error("ulimit -f", code, &stderr, &[p(&out), "File too large"]);
+    let (code, _, stderr) = under_ulimit_f(64, &["lidar", p(&cloud), "--output", p(&out), "--num-points", "100000"]);
+    assert_one_line_error(
+        "ulimit -f",
+        exit::CANT_CREATE,
+        code,
+        &stderr,
+        &[p(&out), "File too large"],
+    );
     assert!(std::fs::read(&out).unwrap() == previous, "the previous file changed");
     assert_eq!(names_in(&dir), names, "files left behind");
     std::fs::remove_dir_all(&dir).ok();
@@ -939,12 +1038,17 @@ fn a_failing_mesh_leaves_the_existing_output_untouched() {
         ]
     };
     let names = names_in(&dir);
-    for (mesh, needle) in [
-        (dir.join("body.stl"), "expected .obj or .ply"),
-        (dir.join("missing").join("body.obj"), "does not exist"),
+    for (mesh, want, needle) in [
+        // A bad extension is a bad flag value; a missing directory cannot take the output.
+        (dir.join("body.stl"), exit::USAGE, "expected .obj or .ply"),
+        (
+            dir.join("missing").join("body.obj"),
+            exit::CANT_CREATE,
+            "does not exist",
+        ),
     ] {
         let (code, _, stderr) = run_cmd(Command::new(env!("CARGO_BIN_EXE_posefuse")).args(args(&mesh)));
-        assert_one_line_error(&mesh.display().to_string(), code, &stderr, &[p(&mesh), needle]);
+        assert_one_line_error(&mesh.display().to_string(), want, code, &stderr, &[p(&mesh), needle]);
         assert_eq!(std::fs::read(&out).unwrap(), b"the previous output");
         assert_eq!(names_in(&dir), names);
     }
@@ -952,7 +1056,13 @@ fn a_failing_mesh_leaves_the_existing_output_untouched() {
     let mesh = dir.join("body.obj");
     let a = args(&mesh);
     let (code, _, stderr) = under_ulimit_f(400, &a.iter().map(String::as_str).collect::<Vec<_>>());
-    assert_one_line_error("ulimit -f mesh", code, &stderr, &[p(&mesh), "File too large"]);
+    assert_one_line_error(
+        "ulimit -f mesh",
+        exit::CANT_CREATE,
+        code,
+        &stderr,
+        &[p(&mesh), "File too large"],
+    );
     assert_eq!(std::fs::read(&out).unwrap(), b"the previous output");
     assert_eq!(names_in(&dir), names, "files left behind");
     // Without the limit both are written.
@@ -1017,6 +1127,7 @@ fn claimed_cloud_sizes_are_checked_against_the_file() {
         );
         assert_one_line_error(
             &path.display().to_string(),
+            exit::DATA,
             code,
             &stderr,
             &[p(path), needle, "expected"],
@@ -1026,8 +1137,9 @@ fn claimed_cloud_sizes_are_checked_against_the_file() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
-/// `lidar --points` and `pose --num-points` above the cap are refused with the limit, before
-/// anything is read. Before: `lidar --points 1000000000` tried to build 12 GB of points.
+/// `lidar --num-points` (and its old spelling `--points`) and `pose --num-points` above the
+/// cap are usage errors naming the limit, before anything is read (the weights do not even
+/// exist). Before: `lidar --points 1000000000` tried to build 12 GB of points.
 #[test]
 fn point_counts_above_the_cap_are_refused_with_the_limit() {
     let dir = test_dir("cli", "points-cap");
@@ -1035,6 +1147,7 @@ fn point_counts_above_the_cap_are_refused_with_the_limit() {
     let out = dir.join("points.safetensors");
     let limit = posefuse::lidar::MAX_POINTS.to_string();
     for args in [
+        vec!["lidar", p(&cloud), "--output", p(&out), "--num-points", "1000000000"],
         vec!["lidar", p(&cloud), "--output", p(&out), "--points", "1000000000"],
         vec![
             "pose",
@@ -1055,7 +1168,7 @@ fn point_counts_above_the_cap_are_refused_with_the_limit() {
                 .arg(env!("CARGO_BIN_EXE_posefuse"))
                 .args(&args),
         );
-        assert_one_line_error(&format!("{args:?}"), code, &stderr, &["1000000000", &limit]);
+        assert_one_line_usage_error(&format!("{args:?}"), args[0], code, &stderr, &["1000000000", &limit]);
     }
     assert!(!out.exists());
     std::fs::remove_dir_all(&dir).ok();
@@ -1067,6 +1180,7 @@ fn point_counts_above_the_cap_are_refused_with_the_limit() {
 #[test]
 fn keypoint_json_must_be_numbers_in_rows_of_three() {
     let dir = test_dir("cli", "keypoints");
+    let weights = unread_weights(&dir);
     let depth = dir.join("depth.png");
     image::ImageBuffer::<image::Luma<u16>, _>::from_raw(8, 8, vec![1500u16; 64])
         .unwrap()
@@ -1109,11 +1223,11 @@ fn keypoint_json_must_be_numbers_in_rows_of_three() {
             "--config",
             p(&cfg),
             "--weights",
-            "missing.safetensors",
+            p(&weights),
         ]));
         let mut n = vec![p(&kp)];
         n.extend(needles);
-        assert_one_line_error(json, code, &stderr, &n);
+        assert_one_line_error(json, exit::DATA, code, &stderr, &n);
     }
     std::fs::remove_dir_all(&dir).ok();
 }
@@ -1125,6 +1239,7 @@ fn keypoint_json_must_be_numbers_in_rows_of_three() {
 #[test]
 fn extrinsics_must_be_numbers_and_rigid() {
     let dir = test_dir("cli", "extrinsics");
+    let weights = unread_weights(&dir);
     let cloud = small_cloud(&dir);
     let t = dir.join("T.json");
     let identity = "[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]";
@@ -1177,11 +1292,11 @@ fn extrinsics_must_be_numbers_and_rigid() {
             "--extrinsics",
             p(&t),
             "--weights",
-            "missing.safetensors",
+            p(&weights),
         ]));
         let mut n = vec![p(&t)];
         n.extend(needles);
-        assert_one_line_error(&json, code, &stderr, &n);
+        assert_one_line_error(&json, exit::DATA, code, &stderr, &n);
     }
     // The same checks on `lidar --extrinsic`, and a rotation printed to 4 decimals passes.
     let out = dir.join("points.safetensors");
@@ -1193,7 +1308,13 @@ fn extrinsics_must_be_numbers_and_rigid() {
         "--extrinsic",
         "0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,1",
     ]));
-    assert_one_line_error("lidar --extrinsic zero", code, &stderr, &["--extrinsic", "rigid"]);
+    assert_one_line_usage_error(
+        "lidar --extrinsic zero",
+        "lidar",
+        code,
+        &stderr,
+        &["--extrinsic", "rigid"],
+    );
     assert!(!out.exists());
     let (code, _, stderr) = run_cmd(Command::new(env!("CARGO_BIN_EXE_posefuse")).args([
         "lidar",
@@ -1212,6 +1333,7 @@ fn extrinsics_must_be_numbers_and_rigid() {
 #[test]
 fn json_with_duplicate_keys_is_refused() {
     let dir = test_dir("cli", "dup-keys");
+    let weights = unread_weights(&dir);
     let cfg = dir.join("vit.json");
     std::fs::write(
         &cfg,
@@ -1226,7 +1348,13 @@ fn json_with_duplicate_keys_is_refused() {
         "--input-shape",
         "image=1,3,32,32",
     ]));
-    assert_one_line_error("config", code, &stderr, &[p(&cfg), "duplicate key \"depth\"", "line 1"]);
+    assert_one_line_error(
+        "config",
+        exit::DATA,
+        code,
+        &stderr,
+        &[p(&cfg), "duplicate key \"depth\"", "line 1"],
+    );
     let depth = dir.join("depth.png");
     image::ImageBuffer::<image::Luma<u16>, _>::from_raw(8, 8, vec![1500u16; 64])
         .unwrap()
@@ -1243,10 +1371,11 @@ fn json_with_duplicate_keys_is_refused() {
         "--intrinsics",
         "100,100,4,4",
         "--weights",
-        "missing.safetensors",
+        p(&weights),
     ]));
     assert_one_line_error(
         "keypoints",
+        exit::DATA,
         code,
         &stderr,
         &[p(&kp), "duplicate key \"people\"", "line 2"],
@@ -1276,7 +1405,7 @@ fn eval_refuses_non_finite_joints() {
             "--gt",
             p(&gt_path),
         ]));
-        assert_one_line_error("eval", code, &stderr, &[p(&pred_path), "finite", needle]);
+        assert_one_line_error("eval", exit::DATA, code, &stderr, &[p(&pred_path), "finite", needle]);
         assert!(!stdout.contains("NaN"), "{stdout}");
     }
     std::fs::remove_dir_all(&dir).ok();
@@ -1287,6 +1416,7 @@ fn eval_refuses_non_finite_joints() {
 #[test]
 fn a_box_outside_the_frame_is_an_error() {
     let dir = test_dir("cli", "bbox");
+    let weights = unread_weights(&dir);
     let frame = dir.join("frame.png");
     image::RgbImage::new(64, 48).save(&frame).unwrap();
     for bbox in ["100,10,140,40", "-50,-60,-10,-20", "10,48,40,90"] {
@@ -1298,9 +1428,9 @@ fn a_box_outside_the_frame_is_an_error() {
             p(&frame),
             &format!("--bbox={bbox}"),
             "--weights",
-            "missing.safetensors",
+            p(&weights),
         ]));
-        assert_one_line_error(bbox, code, &stderr, &[bbox, "64 × 48", "outside"]);
+        assert_one_line_error(bbox, exit::DATA, code, &stderr, &[bbox, "64 × 48", "outside"]);
     }
     std::fs::remove_dir_all(&dir).ok();
 }
@@ -1342,7 +1472,569 @@ fn a_computation_that_overflows_f32_is_reported() {
         "--output",
         p(&out),
     ]));
-    assert_one_line_error("overflow", code, &stderr, &["output", "range of f32"]);
+    assert_one_line_error("overflow", exit::DATA, code, &stderr, &["output", "range of f32"]);
     assert!(!out.exists(), "no output file may be written");
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+// ---- Issue 12: one grammar, machine-readable output, exit codes, checks up front. ----
+
+/// Runs the binary with extra environment variables.
+fn posefuse_env(env: &[(&str, &str)], args: &[&str]) -> (Option<i32>, String, String) {
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_posefuse"));
+    cmd.args(args);
+    for (k, v) in env {
+        cmd.env(k, v);
+    }
+    run_cmd(&mut cmd)
+}
+
+/// The `run smpl` arguments of `smpl_case` writing to `out`, plus `extra`.
+fn run_smpl_args(cfg: &Path, model: &Path, input: &Path, out: &Path, extra: &[&str]) -> Vec<String> {
+    let mut a: Vec<String> = [
+        "run",
+        "smpl",
+        "--config",
+        p(cfg),
+        "--weights",
+        p(model),
+        "--input",
+        p(input),
+        "--output",
+        p(out),
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    a.extend(extra.iter().map(|s| s.to_string()));
+    a
+}
+
+fn strs(v: &[String]) -> Vec<&str> {
+    v.iter().map(String::as_str).collect()
+}
+
+/// 66 for a missing (or directory) input, 69 when no adapter matches (`WGPU_ADAPTER_NAME`,
+/// which the engine honours) with nothing written, 74 when standard output cannot be
+/// written. (70, an internal error, has no trigger in a correct binary: its mapping and the
+/// panic path are unit tests in src/cli.)
+#[test]
+fn exit_codes_for_missing_inputs_no_adapter_and_io_errors() {
+    let dir = test_dir("cli", "exit-codes");
+    let (cfg, model, input) = smpl_case(&dir);
+    let out = dir.join("out.safetensors");
+    let missing = dir.join("missing.ply");
+    let (code, _, stderr) = posefuse(&["lidar", p(&missing), "--output", p(&out)]);
+    assert_one_line_error(
+        "missing cloud",
+        exit::NO_INPUT,
+        code,
+        &stderr,
+        &[p(&missing), "no such file"],
+    );
+    let nope = dir.join("nope.safetensors");
+    let (code, _, stderr) = posefuse(&strs(&run_smpl_args(&cfg, &nope, &input, &out, &[])));
+    assert_one_line_error(
+        "missing weights",
+        exit::NO_INPUT,
+        code,
+        &stderr,
+        &["--weights", p(&nope)],
+    );
+    let (code, _, stderr) = posefuse(&["eval", "--pred", p(&dir), "--gt", p(&input)]);
+    assert_one_line_error(
+        "directory",
+        exit::NO_INPUT,
+        code,
+        &stderr,
+        &["--pred", "is a directory"],
+    );
+
+    let no_adapter = [("WGPU_ADAPTER_NAME", "no-such-adapter-posefuse")];
+    for args in [vec!["info"], vec!["info", "--json"]] {
+        let (code, stdout, stderr) = posefuse_env(&no_adapter, &args);
+        assert_one_line_error(
+            "no adapter",
+            exit::UNAVAILABLE,
+            code,
+            &stderr,
+            &["no GPU adapter", "no-such-adapter"],
+        );
+        assert!(stdout.is_empty(), "{stdout}");
+    }
+    let (code, _, stderr) = posefuse_env(&no_adapter, &strs(&run_smpl_args(&cfg, &model, &input, &out, &[])));
+    assert_one_line_error("run, no adapter", exit::UNAVAILABLE, code, &stderr, &["no GPU adapter"]);
+    assert!(!out.exists());
+
+    #[cfg(target_os = "linux")]
+    for args in [
+        vec!["completions", "bash"],
+        vec!["keys", "smpl", "--config", p(&cfg), "--weights", p(&model)],
+    ] {
+        let full = std::fs::OpenOptions::new().write(true).open("/dev/full").unwrap();
+        let (code, _, stderr) = run_cmd(Command::new(env!("CARGO_BIN_EXE_posefuse")).args(&args).stdout(full));
+        assert_one_line_error("stdout /dev/full", exit::IO, code, &stderr, &["standard output"]);
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// Flags are parsed and checked, inputs found and outputs planned before any file is read:
+/// with a weights file that is not even safetensors (or none at all), each of these fails
+/// at once with the flag's own error, not after loading or compiling.
+#[test]
+fn flags_and_outputs_are_checked_before_anything_is_loaded() {
+    let dir = test_dir("cli", "up-front");
+    let weights = unread_weights(&dir);
+    let (cfg, _, input) = smpl_case(&dir);
+    let frame = dir.join("frame.png");
+    image::RgbImage::new(64, 48).save(&frame).unwrap();
+    let cloud = small_cloud(&dir);
+    let absent = dir.join("absent.safetensors");
+    let out = dir.join("out.safetensors");
+    let gone = dir.join("gone").join("x.json");
+    let image_pose = |extra: &[&str]| -> Vec<String> {
+        let mut a: Vec<String> = [
+            "pose",
+            "--modality",
+            "image",
+            "--image",
+            p(&frame),
+            "--weights",
+            p(&weights),
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+        a.extend(extra.iter().map(|s| s.to_string()));
+        a
+    };
+    let usage: Vec<(Vec<String>, &str, Vec<&str>)> = vec![
+        (
+            image_pose(&["--bbox", "1,2,3"]),
+            "pose",
+            vec!["--bbox", "expected 4", "found 3"],
+        ),
+        (image_pose(&["--bbox", "1,2,x,4"]), "pose", vec!["--bbox", "'x'"]),
+        (image_pose(&["--bbox", "40,10,5,30"]), "pose", vec!["--bbox", "x1 > x0"]),
+        (image_pose(&[]), "pose", vec!["--bbox", "required for modality image"]),
+        (
+            image_pose(&["--bbox", "1,1,20,20", "--mesh", "m.stl"]),
+            "pose",
+            vec!["--mesh", "m.stl"],
+        ),
+        (
+            image_pose(&["--bbox", "1,1,20,20", "--overlay", "o.jpg"]),
+            "pose",
+            vec!["--overlay", ".png"],
+        ),
+        (
+            [
+                "pose",
+                "--modality",
+                "lidar",
+                "--points",
+                p(&cloud),
+                "--weights",
+                p(&absent),
+                "--extrinsics",
+                "1,0,0",
+            ]
+            .iter()
+            .map(|s| s.to_string())
+            .collect(),
+            "pose",
+            vec!["--extrinsics", "16", "found 3 numbers"],
+        ),
+        (
+            [
+                "pose-rgbd",
+                "--depth",
+                "d.png",
+                "--keypoints",
+                "k.json",
+                "--intrinsics",
+                "0,100,4,4",
+                "--weights",
+                p(&absent),
+            ]
+            .iter()
+            .map(|s| s.to_string())
+            .collect(),
+            "pose-rgbd",
+            vec!["--intrinsics", "normal positive"],
+        ),
+        (
+            ["eval", "--pred", "a", "--gt", "b", "--mm-per-unit", "0"]
+                .iter()
+                .map(|s| s.to_string())
+                .collect(),
+            "eval",
+            vec!["--mm-per-unit", "> 0"],
+        ),
+        (
+            ["lidar", p(&cloud), "--output", p(&out), "--root", "-1,2"]
+                .iter()
+                .map(|s| s.to_string())
+                .collect(),
+            "lidar",
+            vec!["--root", "expected 3", "found 2"],
+        ),
+        (
+            [
+                "run",
+                "voxelposenet",
+                "--config",
+                "c",
+                "--weights",
+                "w",
+                "--input",
+                "i",
+                "--output",
+                "o",
+                "--runs",
+                "2",
+            ]
+            .iter()
+            .map(|s| s.to_string())
+            .collect(),
+            "run",
+            vec!["--runs", "pipeline"],
+        ),
+        (
+            run_smpl_args(&cfg, &absent, &input, &out, &["--runs", "0"]),
+            "run",
+            vec!["--runs", "'0'"],
+        ),
+        (
+            run_smpl_args(&cfg, &absent, &input, Path::new("-"), &[]),
+            "run",
+            vec!["--output", "standard output"],
+        ),
+    ];
+    for (args, sub, needles) in &usage {
+        let t = std::time::Instant::now();
+        let (code, _, stderr) = posefuse(&strs(args));
+        assert_one_line_usage_error(&format!("{args:?}"), sub, code, &stderr, needles);
+        assert!(t.elapsed().as_secs() < 10, "{args:?}: {:?}", t.elapsed());
+    }
+    // Outputs: planned before the weights are read (they would fail with 65).
+    for (args, needles) in [
+        (
+            run_smpl_args(&cfg, &weights, &input, &dir.join("gone").join("out.safetensors"), &[]),
+            vec!["does not exist"],
+        ),
+        (
+            run_smpl_args(&cfg, &weights, &input, &out, &["--trace", p(&gone)]),
+            vec![p(&gone), "does not exist"],
+        ),
+        (
+            image_pose(&["--bbox", "1,1,20,20", "--output", p(&gone)]),
+            vec![p(&gone), "does not exist"],
+        ),
+        (
+            run_smpl_args(&cfg, &weights, &input, &out, &["--trace", p(&input)]),
+            vec![p(&input), "same file"],
+        ),
+    ] {
+        let (code, _, stderr) = posefuse(&strs(&args));
+        assert_one_line_error(&format!("{args:?}"), exit::CANT_CREATE, code, &stderr, &needles);
+    }
+    assert!(!out.exists());
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// Every `--json` prints exactly one JSON document on stdout with a `schema`; `run --runs`
+/// reports the timings and `lidar` takes `--extrinsics` as a file as well as inline.
+#[test]
+fn json_records_carry_a_schema_and_nothing_else_is_on_stdout() {
+    let _ = common::gpu();
+    let dir = test_dir("cli", "json");
+    let (cfg, model, input) = smpl_case(&dir);
+    let out = dir.join("body.safetensors");
+    let record = |args: &[&str], schema: &str| -> serde_json::Value {
+        let (code, stdout, stderr) = posefuse(args);
+        assert_eq!(code, Some(0), "{args:?}: {stderr}");
+        let v: serde_json::Value =
+            serde_json::from_str(&stdout).unwrap_or_else(|e| panic!("{args:?}: {e}: stdout {stdout:?}"));
+        assert_eq!(v["schema"], schema, "{args:?}");
+        v
+    };
+    let info = record(&["info", "--json"], "posefuse.info/1");
+    assert!(info["adapter"]["name"].is_string() && info["limits"]["max_storage_buffer_binding_size"].is_u64());
+    assert!(info["features"].is_array());
+    let info = record(&["info", "--format", "json"], "posefuse.info/1");
+    assert!(info["adapter"]["backend"].is_string());
+    let keys = record(
+        &["keys", "smpl", "--config", p(&cfg), "--weights", p(&model), "--json"],
+        "posefuse.keys/1",
+    );
+    assert!(keys["weights"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .any(|k| k["key"] == "v_template"));
+    let run = record(
+        &strs(&run_smpl_args(&cfg, &model, &input, &out, &["--runs", "2", "--json"])),
+        "posefuse.run/1",
+    );
+    assert_eq!(run["model"], "smpl");
+    assert_eq!(run["bench"]["runs"], 2);
+    assert_eq!(run["bench"]["times_ms"].as_array().unwrap().len(), 2);
+    assert!(run["bench"]["median_ms"].as_f64().unwrap() > 0.0 && run["cold_start_ms"].as_f64().unwrap() > 0.0);
+    assert!(run["memory"]["nodes"].as_u64().unwrap() > 0);
+    assert!(run["outputs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .any(|o| o["name"] == "vertices" && o["dtype"] == "f32"));
+    assert!(Weights::open(&out).unwrap().shape("vertices").is_some());
+    // The old spelling --bench still counts the runs.
+    let run = record(
+        &strs(&run_smpl_args(&cfg, &model, &input, &out, &["--bench", "1", "--json"])),
+        "posefuse.run/1",
+    );
+    assert_eq!(run["bench"]["runs"], 1);
+
+    let cloud = small_cloud(&dir);
+    let points = dir.join("points.safetensors");
+    let t = dir.join("T.json");
+    std::fs::write(&t, "[[1, 0, 0, 0], [0, 1, 0, 0.5], [0, 0, 1, 0], [0, 0, 0, 1]]").unwrap();
+    let inline = "1,0,0,0,0,1,0,0.5,0,0,1,0,0,0,0,1";
+    let mut clouds = Vec::new();
+    for e in [p(&t), inline] {
+        let l = record(
+            &[
+                "lidar",
+                p(&cloud),
+                "--output",
+                p(&points),
+                "--extrinsics",
+                e,
+                "--num-points",
+                "64",
+                "--json",
+            ],
+            "posefuse.lidar/1",
+        );
+        assert_eq!(
+            (l["read"].as_u64(), l["points"].as_u64(), l["padded"].as_u64()),
+            (Some(40), Some(64), Some(24))
+        );
+        clouds.push(Weights::open(&points).unwrap().f32("points").unwrap().1);
+    }
+    assert_eq!(clouds[0], clouds[1], "a JSON file and the same 16 numbers inline");
+
+    let demo = record(&["demo", "--runs", "1", "--json"], "posefuse.demo/1");
+    assert_eq!(demo["tokens"]["shape"], serde_json::json!([1, 193, 384]));
+    assert_eq!(demo["warm"]["runs"], 1);
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// `run --profile --trace` writes a Chrome trace (trace-event JSON): one complete event per
+/// profiled node, laid end to end, and stage events covering them; the `--json` record and
+/// the text report agree with it.
+#[test]
+fn run_trace_writes_a_chrome_trace_with_one_event_per_node() {
+    let _ = common::gpu();
+    let dir = test_dir("cli", "trace");
+    let (cfg, model, input) = smpl_case(&dir);
+    let (out, trace) = (dir.join("body.safetensors"), dir.join("trace.json"));
+    let (code, stdout, stderr) = posefuse(&strs(&run_smpl_args(
+        &cfg,
+        &model,
+        &input,
+        &out,
+        &["--profile", "--trace", p(&trace), "--json"],
+    )));
+    assert_eq!(code, Some(0), "{stderr}");
+    let record: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    let nodes = record["profile"]["nodes"].as_u64().unwrap() as usize;
+    assert!(nodes > 3, "{record}");
+    let t: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&trace).unwrap()).unwrap();
+    assert_eq!(t["otherData"]["schema"], "posefuse.trace/1");
+    let events = t["traceEvents"].as_array().unwrap();
+    for e in events {
+        assert_eq!(e["ph"], "X", "{e}");
+        assert!(
+            e["name"].is_string() && e["cat"].is_string() && e["pid"].is_u64() && e["tid"].is_u64(),
+            "{e}"
+        );
+        assert!(
+            e["ts"].as_f64().unwrap() >= 0.0 && e["dur"].as_f64().unwrap() >= 0.0,
+            "{e}"
+        );
+    }
+    let node_events: Vec<&serde_json::Value> = events.iter().filter(|e| e["cat"] == "node").collect();
+    assert_eq!(node_events.len(), nodes);
+    for w in node_events.windows(2) {
+        let end = w[0]["ts"].as_f64().unwrap() + w[0]["dur"].as_f64().unwrap();
+        assert!(
+            (w[1]["ts"].as_f64().unwrap() - end).abs() < 1e-6,
+            "end to end: {} {}",
+            w[0],
+            w[1]
+        );
+    }
+    let stages: Vec<&str> = record["profile"]["by_stage"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| s["stage"].as_str().unwrap())
+        .collect();
+    let stage_events: Vec<&serde_json::Value> = events.iter().filter(|e| e["cat"] == "stage").collect();
+    assert!(!stage_events.is_empty());
+    assert!(stage_events
+        .iter()
+        .all(|e| stages.contains(&e["name"].as_str().unwrap())));
+    let covered: u64 = stage_events.iter().map(|e| e["args"]["nodes"].as_u64().unwrap()).sum();
+    assert_eq!(covered as usize, nodes);
+    // The text report of the same run.
+    let (code, stdout, stderr) = posefuse(&strs(&run_smpl_args(
+        &cfg,
+        &model,
+        &input,
+        &out,
+        &["--trace", p(&trace)],
+    )));
+    assert_eq!(code, Some(0), "{stderr}");
+    assert!(
+        stdout.contains(&format!("profile: {nodes} nodes")) && stdout.contains("by stage:"),
+        "{stdout}"
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// `eval` prints a table per metric (and per joint), or JSON, or CSV; `--output` writes the
+/// JSON record.
+#[test]
+fn eval_reports_a_table_json_and_csv_per_metric_and_per_joint() {
+    let dir = test_dir("cli", "eval-formats");
+    let gt: Vec<f32> = seeded_tensor("gt", &[2, 17, 3], 1);
+    // Joint j is (j + 1) mm off along x in both poses: MPJPE of joint j is j + 1 mm, the mean 9 mm.
+    let pred: Vec<f32> = gt
+        .iter()
+        .enumerate()
+        .map(|(i, x)| {
+            if i % 3 == 0 {
+                x + 0.001 * ((i / 3) % 17 + 1) as f32
+            } else {
+                *x
+            }
+        })
+        .collect();
+    let (pred_path, gt_path) = (dir.join("pred.safetensors"), dir.join("gt.safetensors"));
+    save(&pred_path, &[("joints".into(), vec![2, 17, 3], pred)]);
+    save(&gt_path, &[("joints".into(), vec![2, 17, 3], gt)]);
+    let eval = |extra: &[&str]| {
+        let mut a = vec!["eval", "--pred", p(&pred_path), "--gt", p(&gt_path)];
+        a.extend(extra);
+        let (code, stdout, stderr) = posefuse(&a);
+        assert_eq!(code, Some(0), "{a:?}: {stderr}");
+        stdout
+    };
+    let close = |v: &serde_json::Value, want: f64| (v.as_f64().unwrap() - want).abs() < 1e-3;
+
+    let table = eval(&["--per-joint"]);
+    assert!(table.contains("2 poses x 17 joints: MPJPE 9.00 mm"), "{table}");
+    assert!(table.contains("metric (mm)") && table.contains("PA-MPJPE"), "{table}");
+    let rows: Vec<&str> = table
+        .lines()
+        .skip_while(|l| !l.starts_with("joint"))
+        .skip(1)
+        .take_while(|l| l.chars().next().is_some_and(|c| c.is_ascii_digit()))
+        .collect();
+    assert_eq!(rows.len(), 17, "{table}");
+    assert!(rows[16].split_whitespace().nth(1) == Some("17.00"), "{table}");
+
+    let json: serde_json::Value = serde_json::from_str(&eval(&["--json", "--per-joint"])).unwrap();
+    assert_eq!(json["schema"], "posefuse.eval/1");
+    assert_eq!((json["poses"].as_u64(), json["joints"].as_u64()), (Some(2), Some(17)));
+    assert!(
+        close(&json["mpjpe"]["mean"], 9.0) && close(&json["mpjpe"]["max"], 9.0),
+        "{json}"
+    );
+    assert!(json["pa_mpjpe"]["mean"].as_f64().unwrap() <= json["mpjpe"]["mean"].as_f64().unwrap());
+    let per_joint = json["per_joint"].as_array().unwrap();
+    assert_eq!(per_joint.len(), 17);
+    for (j, row) in per_joint.iter().enumerate() {
+        assert_eq!(row["joint"], j);
+        assert!(close(&row["mpjpe"]["mean"], j as f64 + 1.0), "{row}");
+    }
+    let plain: serde_json::Value = serde_json::from_str(&eval(&["--format", "json"])).unwrap();
+    assert!(plain["per_joint"].is_null() && close(&plain["mpjpe"]["mean"], 9.0));
+
+    let csv = eval(&["--csv", "--per-joint"]);
+    let lines: Vec<&str> = csv.lines().collect();
+    assert_eq!(lines[0], "joint,metric,mean_mm,median_mm,min_mm,max_mm");
+    assert_eq!(lines.len(), 1 + 2 + 2 * 17, "{csv}");
+    let row = |joint: &str, metric: &str| -> Vec<f64> {
+        let l = lines
+            .iter()
+            .find(|l| l.starts_with(&format!("{joint},{metric},")))
+            .unwrap_or_else(|| panic!("{joint} {metric}: {csv}"));
+        l.split(',').skip(2).map(|v| v.parse().unwrap()).collect()
+    };
+    assert!((row("all", "mpjpe")[0] - 9.0).abs() < 1e-3);
+    assert!((row("4", "mpjpe")[0] - 5.0).abs() < 1e-3);
+    assert_eq!(row("all", "pa_mpjpe").len(), 4);
+    assert_eq!(eval(&["--format", "csv"]).lines().count(), 3);
+
+    let file = dir.join("metrics.json");
+    let table = eval(&["--output", p(&file)]);
+    assert!(table.contains("MPJPE"), "{table}");
+    let written: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&file).unwrap()).unwrap();
+    assert_eq!(written, plain);
+    let stdout: serde_json::Value = serde_json::from_str(&eval(&["--output", "-"])).unwrap();
+    assert_eq!(stdout, plain);
+    let (code, _, stderr) = posefuse(&["eval", "--pred", p(&pred_path), "--gt", p(&gt_path), "--json", "--csv"]);
+    assert_one_line_usage_error("--json --csv", "eval", code, &stderr, &["--csv"]);
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// `posefuse completions bash|zsh|fish` prints a script naming the commands; every
+/// subcommand's help has an example and lists its closed choices; old spellings are hidden.
+#[test]
+fn completions_and_help() {
+    for shell in ["bash", "zsh", "fish"] {
+        let (code, stdout, stderr) = posefuse(&["completions", shell]);
+        assert_eq!(code, Some(0), "{stderr}");
+        assert!(stdout.len() > 1000, "{shell}: {stdout}");
+        for word in ["posefuse", "pose-rgbd", "num-points", "voxelposenet", "fusion"] {
+            assert!(stdout.contains(word), "{shell}: no {word}");
+        }
+    }
+    let (code, _, stderr) = posefuse(&["completions", "tcsh"]);
+    assert_one_line_usage_error("tcsh", "completions", code, &stderr, &["tcsh", "bash"]);
+    for sub in [
+        "run",
+        "pose",
+        "pose-rgbd",
+        "eval",
+        "lidar",
+        "info",
+        "demo",
+        "keys",
+        "completions",
+    ] {
+        let (code, help, _) = posefuse(&[sub, "--help"]);
+        assert_eq!(code, Some(0));
+        assert!(help.contains(&format!("Example: posefuse {sub} ")), "{sub}: {help}");
+    }
+    let (_, help, _) = posefuse(&["run", "--help"]);
+    assert!(
+        help.contains("voxelposenet") && help.contains("--runs") && !help.contains("--bench"),
+        "{help}"
+    );
+    let (_, help, _) = posefuse(&["demo", "--help"]);
+    assert!(help.contains("small") && help.contains("huge"), "{help}");
+    let (_, help, _) = posefuse(&["lidar", "--help"]);
+    assert!(!help.contains("--points") && help.contains("--num-points"), "{help}");
+    assert!(
+        help.lines()
+            .filter(|l| l.contains("--extrinsic"))
+            .all(|l| l.contains("--extrinsics")),
+        "{help}"
+    );
+    let (_, help, _) = posefuse(&["--help"]);
+    assert!(help.contains("Exit codes:") && help.contains("69"), "{help}");
 }

@@ -18,7 +18,7 @@ use posefuse::rgbd::{DepthMap, Person, RgbdError, VoxelPoseEstimator};
 
 // ---- helpers ---------------------------------------------------------------------------------
 
-use common::{assert_one_line_error, p, run_cmd, save_mixed, test_dir};
+use common::{assert_one_line_error, exit, p, run_cmd, save_mixed, test_dir};
 
 /// Runs the binary.
 fn posefuse(args: &[&str]) -> (Option<i32>, String, String) {
@@ -380,7 +380,7 @@ fn cli_pointnet2_hostile_configs_are_one_line_errors() {
             "--output",
             p(&out),
         ]);
-        assert_one_line_error(what, r.0, &r.2, &[needle]);
+        assert_one_line_error(what, exit::DATA, r.0, &r.2, &[needle]);
         assert!(t.elapsed().as_secs_f64() < 30.0, "{what}: {:?}", t.elapsed());
         assert!(!out.exists(), "{what}: an output was written");
     }
@@ -398,7 +398,7 @@ fn cli_keys_refuse_a_hidden_width_that_is_not_a_sane_integer() {
     )
     .unwrap();
     let r = posefuse(&["keys", "vit", "--config", p(&cfg), "--input-shape", "image=1,3,32,32"]);
-    assert_one_line_error("keys vit", r.0, &r.2, &["mlp_ratio", "hidden width"]);
+    assert_one_line_error("keys vit", exit::DATA, r.0, &r.2, &["mlp_ratio", "hidden width"]);
     assert!(!r.1.contains("18446744073709551615"), "{}", r.1);
 }
 
@@ -469,7 +469,7 @@ fn cli_run_voxelposenet_with_zero_keypoints_is_a_one_line_error() {
         "--output",
         p(&out),
     ]);
-    assert_one_line_error("run voxelposenet K = 0", r.0, &r.2, &["keypoints2d"]);
+    assert_one_line_error("run voxelposenet K = 0", exit::DATA, r.0, &r.2, &["keypoints2d"]);
 }
 
 /// A converted SMPL file with one joint (a root and no body): `posedirs` is (V, 3, 0).
@@ -525,7 +525,7 @@ fn cli_an_smpl_file_with_one_joint_is_a_one_line_error() {
         "--output",
         p(&out),
     ]);
-    assert_one_line_error("run smpl", r.0, &r.2, &["J ≥ 2 joints", "J = 1"]);
+    assert_one_line_error("run smpl", exit::DATA, r.0, &r.2, &["J ≥ 2 joints", "J = 1"]);
 
     // pose --smpl: HMR2 alone (modality image) from the lifnet_pose fixture's seeded weights.
     let fx = common::fixture("lifnet_pose.safetensors");
@@ -563,7 +563,7 @@ fn cli_an_smpl_file_with_one_joint_is_a_one_line_error() {
         "--smpl",
         p(&model),
     ]);
-    assert_one_line_error("pose --smpl", r.0, &r.2, &["J ≥ 2 joints", "J = 1"]);
+    assert_one_line_error("pose --smpl", exit::DATA, r.0, &r.2, &["J ≥ 2 joints", "J = 1"]);
 }
 
 // ---- 3. values: intrinsics, passes, one checkpoint ------------------------------------------

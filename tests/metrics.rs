@@ -58,3 +58,27 @@ fn alignment_properties() {
         Err(metrics::MetricsError::Shape { .. })
     ));
 }
+
+/// The per-joint errors (`eval --per-joint`) average to MPJPE and PA-MPJPE, and each is the
+/// joint's own distance.
+#[test]
+fn per_joint_errors_average_to_the_metrics() {
+    let fx = common::fixture("metrics.safetensors");
+    let (ps, pd) = fx.f32("noisy_similarity.pred").unwrap();
+    let (gs, gd) = fx.f32("noisy_similarity.gt").unwrap();
+    let (pred, gt) = (poses(&pd, &ps), poses(&gd, &gs));
+    for (p, g) in pred.iter().zip(&gt) {
+        let e = metrics::joint_errors(p, g).unwrap();
+        let pa = metrics::pa_joint_errors(p, g).unwrap();
+        assert_eq!(e.len(), p.len());
+        let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+        assert!((mean(&e) - metrics::mpjpe(p, g).unwrap()).abs() < 1e-12);
+        assert!((mean(&pa) - metrics::pa_mpjpe(p, g).unwrap()).abs() < 1e-12);
+        let d0 = (0..3).map(|k| (p[0][k] as f64 - g[0][k] as f64).powi(2)).sum::<f64>().sqrt();
+        assert_eq!(e[0], d0);
+    }
+    assert!(matches!(
+        metrics::joint_errors(&pred[0], &gt[0][..3]),
+        Err(metrics::MetricsError::Shape { .. })
+    ));
+}

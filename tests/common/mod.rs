@@ -192,16 +192,35 @@ pub fn run_cmd(cmd: &mut Command) -> (Option<i32>, String, String) {
     )
 }
 
-/// Exit code 1 (an error of the command; not a panic's 101, not a signal), one line on stderr
-/// containing `needles`.
-pub fn assert_one_line_error(what: &str, code: Option<i32>, stderr: &str, needles: &[&str]) {
-    assert_one_line_exit(what, 1, code, stderr, needles);
+/// The binary's exit codes (README, "Exit codes").
+pub mod exit {
+    /// A command-line usage error.
+    pub const USAGE: i32 = 2;
+    /// Bad input data.
+    pub const DATA: i32 = 65;
+    /// An input file is missing.
+    pub const NO_INPUT: i32 = 66;
+    /// No usable GPU adapter, or the device was lost.
+    pub const UNAVAILABLE: i32 = 69;
+    /// An output cannot be written.
+    pub const CANT_CREATE: i32 = 73;
+    /// Another I/O error.
+    pub const IO: i32 = 74;
 }
 
-/// Exit code 2 (a command-line usage error: unknown flag, missing argument), one line on
-/// stderr containing `needles`.
-pub fn assert_one_line_usage_error(what: &str, code: Option<i32>, stderr: &str, needles: &[&str]) {
-    assert_one_line_exit(what, 2, code, stderr, needles);
+/// Exit code `want` (an error of the command; not a panic, not a signal), one line on stderr
+/// containing `needles`.
+pub fn assert_one_line_error(what: &str, want: i32, code: Option<i32>, stderr: &str, needles: &[&str]) {
+    assert_one_line_exit(what, want, code, stderr, needles);
+}
+
+/// Exit code 2 (a command-line usage error: unknown flag, missing or malformed argument), one
+/// line on stderr containing `needles` and pointing to `posefuse SUBCOMMAND --help`.
+pub fn assert_one_line_usage_error(what: &str, subcommand: &str, code: Option<i32>, stderr: &str, needles: &[&str]) {
+    let help = format!("(see 'posefuse {subcommand} --help')");
+    let mut all = needles.to_vec();
+    all.push(&help);
+    assert_one_line_exit(what, exit::USAGE, code, stderr, &all);
 }
 
 fn assert_one_line_exit(what: &str, want: i32, code: Option<i32>, stderr: &str, needles: &[&str]) {

@@ -1,0 +1,223 @@
+//! The `posefuse` command line: one file per command, one error type ([`error::CliError`])
+//! whose variants map to the exit codes, flags checked before any file is read.
+//!
+//! Standard output carries the command's data (the JSON of `pose`/`pose-rgbd`, a report as
+//! text or one JSON record with `--json`, a completion script); notes and errors go to
+//! standard error.
+
+mod args;
+mod error;
+mod eval;
+mod info;
+mod io;
+mod lidar;
+mod pose;
+mod report;
+mod rgbd;
+mod run;
+
+use std::ffi::OsString;
+use std::process::ExitCode;
+
+use clap::{CommandFactory, Parser, Subcommand};
+
+use error::exit;
+
+const EXIT_CODES: &str = "\
+Exit codes:
+  0   success
+  2   usage: unknown flag, missing or malformed flag value
+  65  bad input data: unreadable, malformed, wrong shape
+  66  an input file is missing
+  69  no usable GPU adapter, or the device was lost
+  70  internal error
+  73  an output cannot be written
+  74  another I/O error";
+
+#[derive(Parser)]
+#[command(
+    name = "posefuse",
+    version,
+    about = "GPU (wgpu) engine for multimodal pose-estimation models",
+    after_help = EXIT_CODES
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run a model on tensors: safetensors in, safetensors out.
+    #[command(
+        after_help = "Example: posefuse run vit --config vit.json --weights vit.safetensors --input image.safetensors --output tokens.safetensors --runs 5 --json"
+    )]
+    Run(run::RunArgs),
+    /// LIF-Net from files: a frame, a person box and the person's LiDAR points to a JSON of
+    /// SMPL parameters and joints, the mesh (in the frame's camera) and an overlay.
+    #[command(
+        after_help = "Example: posefuse pose --image frame.png --bbox 120,40,380,460 --points person.ply --extrinsics T.json --weights lifnet.safetensors --smpl smpl.safetensors --mesh person.obj --output person.json"
+    )]
+    Pose(pose::PoseArgs),
+    /// VoxelPoseNet-SE from files: a 16-bit depth PNG (millimetres) and 2-D keypoints of each
+    /// person to 3-D keypoints in the camera frame (JSON).
+    #[command(
+        after_help = "Example: posefuse pose-rgbd --depth depth.png --keypoints openpose.json --intrinsics 525,525,319.5,239.5 --weights voxelposenet.safetensors --output people.json"
+    )]
+    PoseRgbd(rgbd::PoseRgbdArgs),
+    /// MPJPE and PA-MPJPE (similarity Procrustes) of predicted joints against ground truth,
+    /// both (B, J, 3) tensors in safetensors files, in millimetres: a table, JSON or CSV.
+    #[command(after_help = "Example: posefuse eval --pred pred.safetensors --gt gt.safetensors --per-joint --csv")]
+    Eval(eval::EvalArgs),
+    /// Read a LiDAR cloud (.ply, KITTI .bin, .npy), transform, centre and sample or pad it to
+    /// N points (LIF-Net's preprocessing); writes `points (1, N, 3)` for `run pointnet2`.
+    #[command(
+        after_help = "Example: posefuse lidar scan.ply --output points.safetensors --extrinsics T.json --root 0,0.1,2 --num-points 512"
+    )]
+    Lidar(lidar::LidarArgs),
+    /// Print the adapter, driver, backend, limits and features the engine sees.
+    #[command(after_help = "Example: posefuse info --json")]
+    Info(info::InfoArgs),
+    /// Run the ViT encoder on the bundled sample image with SEEDED RANDOM weights (a smoke
+    /// run of the whole stack with timings; the tokens mean nothing).
+    #[command(after_help = "Example: posefuse demo --size base --runs 5 --profile --trace demo-trace.json")]
+    Demo(info::DemoArgs),
+    /// List the weight keys and shapes a model expects for a config (for converters).
+    #[command(after_help = "Example: posefuse keys vit --config vit.json --input-shape image=1,3,256,192")]
+    Keys(info::KeysArgs),
+    /// Print a shell completion script.
+    #[command(after_help = "Example: posefuse completions bash > ~/.local/share/bash-completion/completions/posefuse")]
+    Completions {
+        /// The shell.
+        #[arg(value_enum)]
+        shell: clap_complete::Shell,
+    },
+}
+
+/// The completion script for `shell`.
+fn completions(shell: clap_complete::Shell) -> error::Result<()> {
+    let mut script = Vec::new();
+    clap_complete::generate(shell, &mut Cli::command(), "posefuse", &mut script);
+    io::print(&String::from_utf8_lossy(&script))
+}
+
+fn dispatch(command: Command) -> error::Result<()> {
+    match command {
+        Command::Run(a) => run::run(a),
+        Command::Pose(a) => pose::run(a),
+        Command::PoseRgbd(a) => rgbd::run(a),
+        Command::Eval(a) => eval::run(a),
+        Command::Lidar(a) => lidar::run(a),
+        Command::Info(a) => info::info(a),
+        Command::Demo(a) => info::demo(a),
+        Command::Keys(a) => info::keys(a),
+        Command::Completions { shell } => completions(shell),
+    }
+}
+
+/// The subcommand named on the command line (for "see 'posefuse X --help'").
+fn subcommand_of(args: &[OsString]) -> Option<String> {
+    let name = args.get(1)?.to_str()?;
+    Cli::command()
+        .get_subcommands()
+        .find(|c| c.get_name() == name || c.get_all_aliases().any(|a| a == name))
+        .map(|c| c.get_name().to_string())
+}
+
+/// clap's error as one line that points to the subcommand's help.
+fn usage_line(e: &clap::Error, args: &[OsString]) -> String {
+    let text = e.to_string();
+    let parts: Vec<&str> = text
+        .lines()
+        .take_while(|l| !l.starts_with("Usage:"))
+        .map(str::trim)
+        .filter(|l| !l.is_empty() && !l.starts_with("For more information"))
+        .collect();
+    let line = parts.join(" ");
+    let line = line.trim_start_matches("error: ");
+    let help = match subcommand_of(args) {
+        Some(sub) => format!("posefuse {sub} --help"),
+        None => "posefuse --help".into(),
+    };
+    format!("error: {line} (see '{help}')")
+}
+
+/// Runs the binary: parse, dispatch, map the result to an exit code.
+pub fn main() -> ExitCode {
+    env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("warn")).init();
+    // A write past `ulimit -f` must fail with EFBIG (a one-line error, the temporary file
+    // removed), not kill the process with SIGXFSZ.
+    #[cfg(unix)]
+    // SAFETY: setting a signal's disposition to SIG_IGN installs no handler code.
+    unsafe {
+        libc::signal(libc::SIGXFSZ, libc::SIG_IGN);
+    }
+    // A bug must still end in one line (and exit 70), not a backtrace.
+    std::panic::set_hook(Box::new(|info| {
+        let msg = info
+            .payload()
+            .downcast_ref::<&str>()
+            .map(|s| s.to_string())
+            .or_else(|| info.payload().downcast_ref::<String>().cloned())
+            .unwrap_or_default();
+        eprintln!(
+            "error: internal error: {} ({})",
+            msg.lines().next().unwrap_or(""),
+            info.location().map(|l| l.to_string()).unwrap_or_default()
+        );
+    }));
+    let argv = args::join_negative_lists(std::env::args_os().collect());
+    let cli = match Cli::try_parse_from(&argv) {
+        Ok(c) => c,
+        Err(e) => match e.kind() {
+            clap::error::ErrorKind::DisplayHelp
+            | clap::error::ErrorKind::DisplayVersion
+            | clap::error::ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand => e.exit(),
+            _ => {
+                eprintln!("{}", usage_line(&e, &argv));
+                return ExitCode::from(exit::USAGE);
+            }
+        },
+    };
+    ExitCode::from(exit_code_of(|| dispatch(cli.command)))
+}
+
+/// Runs a command: its error printed in one line, the exit code returned; a panic is exit 70
+/// (the panic hook has printed its message).
+fn exit_code_of(command: impl FnOnce() -> error::Result<()>) -> u8 {
+    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(command)) {
+        Ok(Ok(())) => 0,
+        Ok(Err(e)) => {
+            eprintln!("error: {}", e.to_string().replace('\n', " "));
+            e.exit_code()
+        }
+        Err(_) => exit::SOFTWARE,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_command_line_is_consistent() {
+        Cli::command().debug_assert();
+    }
+
+    #[test]
+    fn usage_errors_point_to_the_subcommand_help() {
+        let argv: Vec<OsString> = ["posefuse", "pose", "--bogus"].iter().map(OsString::from).collect();
+        let e = Cli::try_parse_from(&argv).err().expect("--bogus is refused");
+        let line = usage_line(&e, &argv);
+        assert!(line.starts_with("error: unexpected argument '--bogus'"), "{line}");
+        assert!(line.ends_with("(see 'posefuse pose --help')"), "{line}");
+        assert_eq!(line.lines().count(), 1);
+    }
+
+    #[test]
+    fn a_panic_is_an_internal_error() {
+        assert_eq!(exit_code_of(|| panic!("a bug")), exit::SOFTWARE);
+        assert_eq!(exit_code_of(|| Err(error::CliError::bad_input("x", "y"))), exit::DATA);
+        assert_eq!(exit_code_of(|| Ok(())), 0);
+    }
+}

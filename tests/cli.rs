@@ -756,6 +756,31 @@ fn smpl_case(dir: &Path) -> (std::path::PathBuf, std::path::PathBuf, std::path::
     (cfg, model, input)
 }
 
+/// The `run smpl` arguments of `smpl_case` writing to `out`, plus `extra`.
+fn run_smpl_args(cfg: &Path, model: &Path, input: &Path, out: &Path, extra: &[&str]) -> Vec<String> {
+    let mut a: Vec<String> = [
+        "run",
+        "smpl",
+        "--config",
+        p(cfg),
+        "--weights",
+        p(model),
+        "--input",
+        p(input),
+        "--output",
+        p(out),
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    a.extend(extra.iter().map(|s| s.to_string()));
+    a
+}
+
+fn strs(v: &[String]) -> Vec<&str> {
+    v.iter().map(String::as_str).collect()
+}
+
 /// A small ASCII PLY cloud.
 fn small_cloud(dir: &Path) -> std::path::PathBuf {
     let cloud = dir.join("cloud.ply");
@@ -797,25 +822,7 @@ fn an_output_that_is_an_input_is_refused_and_the_input_is_unchanged() {
         .unwrap();
     let frame = dir.join("frame.png");
     image::RgbImage::new(32, 24).save(&frame).unwrap();
-    let run_smpl = |output: &Path, extra: &[&str]| -> Vec<String> {
-        let mut a: Vec<String> = [
-            "run",
-            "smpl",
-            "--config",
-            p(&cfg),
-            "--weights",
-            p(&model),
-            "--input",
-            p(&input),
-            "--output",
-            p(output),
-        ]
-        .iter()
-        .map(|s| s.to_string())
-        .collect();
-        a.extend(extra.iter().map(|s| s.to_string()));
-        a
-    };
+    let run_smpl = |output: &Path, extra: &[&str]| run_smpl_args(&cfg, &model, &input, output, extra);
     let strings = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
     let mut cases: Vec<(&Path, Vec<String>)> = vec![
         (&model, run_smpl(&model, &[])),
@@ -1021,22 +1028,7 @@ fn a_failing_mesh_leaves_the_existing_output_untouched() {
     let (cfg, model, input) = smpl_case(&dir);
     let out = dir.join("body.safetensors");
     std::fs::write(&out, b"the previous output").unwrap();
-    let args = |mesh: &Path| {
-        vec![
-            "run".to_string(),
-            "smpl".into(),
-            "--config".into(),
-            p(&cfg).into(),
-            "--weights".into(),
-            p(&model).into(),
-            "--input".into(),
-            p(&input).into(),
-            "--output".into(),
-            p(&out).into(),
-            "--mesh".into(),
-            p(mesh).into(),
-        ]
-    };
+    let args = |mesh: &Path| run_smpl_args(&cfg, &model, &input, &out, &["--mesh", p(mesh)]);
     let names = names_in(&dir);
     for (mesh, want, needle) in [
         // A bad extension is a bad flag value; a missing directory cannot take the output.
@@ -1489,31 +1481,6 @@ fn posefuse_env(env: &[(&str, &str)], args: &[&str]) -> (Option<i32>, String, St
     run_cmd(&mut cmd)
 }
 
-/// The `run smpl` arguments of `smpl_case` writing to `out`, plus `extra`.
-fn run_smpl_args(cfg: &Path, model: &Path, input: &Path, out: &Path, extra: &[&str]) -> Vec<String> {
-    let mut a: Vec<String> = [
-        "run",
-        "smpl",
-        "--config",
-        p(cfg),
-        "--weights",
-        p(model),
-        "--input",
-        p(input),
-        "--output",
-        p(out),
-    ]
-    .iter()
-    .map(|s| s.to_string())
-    .collect();
-    a.extend(extra.iter().map(|s| s.to_string()));
-    a
-}
-
-fn strs(v: &[String]) -> Vec<&str> {
-    v.iter().map(String::as_str).collect()
-}
-
 /// 66 for a missing (or directory) input, 69 when no adapter matches (`WGPU_ADAPTER_NAME`,
 /// which the engine honours) with nothing written, 74 when standard output cannot be
 /// written. (70, an internal error, has no trigger in a correct binary: its mapping and the
@@ -1617,6 +1584,12 @@ fn flags_and_outputs_are_checked_before_anything_is_loaded() {
         (image_pose(&["--bbox", "1,2,x,4"]), "pose", vec!["--bbox", "'x'"]),
         (image_pose(&["--bbox", "40,10,5,30"]), "pose", vec!["--bbox", "x1 > x0"]),
         (image_pose(&[]), "pose", vec!["--bbox", "required for modality image"]),
+        // Without --config the modality is the default config's (fusion), known up front.
+        (
+            vec!["pose".into(), "--weights".into(), p(&absent).into()],
+            "pose",
+            vec!["--image", "required for modality fusion"],
+        ),
         (
             image_pose(&["--bbox", "1,1,20,20", "--mesh", "m.stl"]),
             "pose",

@@ -74,7 +74,10 @@ fn per_joint_errors_average_to_the_metrics() {
         let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
         assert!((mean(&e) - metrics::mpjpe(p, g).unwrap()).abs() < 1e-12);
         assert!((mean(&pa) - metrics::pa_mpjpe(p, g).unwrap()).abs() < 1e-12);
-        let d0 = (0..3).map(|k| (p[0][k] as f64 - g[0][k] as f64).powi(2)).sum::<f64>().sqrt();
+        let d0 = (0..3)
+            .map(|k| (p[0][k] as f64 - g[0][k] as f64).powi(2))
+            .sum::<f64>()
+            .sqrt();
         assert_eq!(e[0], d0);
     }
     assert!(matches!(

@@ -131,7 +131,9 @@ pub fn run(a: PoseArgs) -> Result<()> {
         Some(v) => Some(args::exactly::<3, f64>(CMD, "--root", "X,Y,Z", v)?.map(|x| x as f32)),
         None => None,
     };
-    if let Some(m) = a.modality {
+    // The modality is known now unless it comes from a config file (the default config is
+    // LIF-Net's fusion).
+    if let Some(m) = a.modality.or(a.config.is_none().then_some(Modality::Fusion)) {
         check_modality(&a, m)?;
     }
     // 2. Every file read must exist, every file written must be writable.

@@ -26,7 +26,7 @@ pub struct PoseRgbdArgs {
     #[arg(long, value_name = "PATH")]
     keypoints: PathBuf,
     /// Camera intrinsics in pixels: fx, fy normal positive, cx, cy finite.
-    #[arg(long, value_name = "FX,FY,CX,CY", value_delimiter = ',', value_parser = args::finite, action = ArgAction::Set)]
+    #[arg(long, required = true, value_name = "FX,FY,CX,CY", value_delimiter = ',', value_parser = args::finite, action = ArgAction::Set)]
     intrinsics: Vec<f64>,
     /// Network weights (.safetensors); repeat to merge several files.
     #[arg(long, value_name = "PATH", required = true)]

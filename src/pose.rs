@@ -242,12 +242,14 @@ pub struct MeshBuffers<'a> {
 }
 
 impl PoseEstimator {
-    /// Compiles LIF-Net (the `lifnet` runner's JSON config) for batch 1 and `num_points`
-    /// LiDAR points (1 to [`lidar::MAX_POINTS`]) on `gpu`. An SMPL model file among `weights`
-    /// adds the body.
-    pub fn new(gpu: &Gpu, config: &serde_json::Value, weights: &Weights, num_points: usize) -> Result<Self, PoseError> {
+    /// Compiles LIF-Net for batch 1 and `num_points` LiDAR points (1 to
+    /// [`lidar::MAX_POINTS`]) on `gpu`. An SMPL model file among `weights` adds the body. The
+    /// `lifnet` runner's JSON reads with `lifnet::Config::from_json`; a config built in Rust is
+    /// validated here.
+    pub fn new(gpu: &Gpu, config: &lifnet::Config, weights: &Weights, num_points: usize) -> Result<Self, PoseError> {
         check_num_points(num_points)?;
-        let cfg = lifnet::Config::from_json(config)?;
+        config.validate()?;
+        let cfg = config;
         let modality = cfg.fusion.modality;
         // The LiDAR encoder's chunks are bindings of up to chunk_bytes on this device (the
         // device's own budget when the config gives none).
@@ -268,7 +270,7 @@ impl PoseEstimator {
         if modality != Modality::Image {
             shapes.insert("points".to_string(), vec![1, num_points, 3]);
         }
-        let graph = lifnet::build_graph(&cfg, weights, &shapes, budget)?;
+        let graph = lifnet::build_graph(cfg, weights, &shapes, budget)?;
         let model = CompiledGraph::compile(gpu, &graph)?;
         let body = model.outputs().find(|(n, _, _)| *n == "vertices").map(|(_, s, _)| s[1]);
         let faces = match (weights.i32("faces"), body) {

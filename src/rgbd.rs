@@ -122,8 +122,9 @@ pub struct VoxelPoseEstimator {
 
 impl VoxelPoseEstimator {
     /// The pipeline for `config` (the `voxelposenet` runner's JSON) and the network weights.
-    pub fn new(gpu: &Gpu, config: &serde_json::Value, weights: Weights) -> Result<Self, RgbdError> {
-        let cfg = Config::from_json(config)?;
+    pub fn new(gpu: &Gpu, config: &Config, weights: Weights) -> Result<Self, RgbdError> {
+        config.validate()?;
+        let cfg = config.clone();
         // chunk_bytes sizes every binding of a pass; the device must bind that much. Without
         // one, passes are as large as the device binds.
         let budget = MemoryBudget::of(gpu);

@@ -690,8 +690,12 @@ fn voxelposenet_runner_and_pose_rgbd() {
     let json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json_out).unwrap()).unwrap();
     assert_eq!(json["schema"], "posefuse.pose-rgbd/1");
     // The library on the same millimetre depth.
-    let mut est =
-        posefuse::rgbd::VoxelPoseEstimator::new(&common::gpu(), &config, Weights::open(&w_path).unwrap()).unwrap();
+    let mut est = posefuse::rgbd::VoxelPoseEstimator::new(
+        &common::gpu(),
+        &models::voxelposenet::Config::from_json(&config).unwrap(),
+        Weights::open(&w_path).unwrap(),
+    )
+    .unwrap();
     let depth_mm = posefuse::rgbd::DepthMap::from_millimetres(ds[1], ds[0], &mm).unwrap();
     let people_in: Vec<Vec<[f32; 3]>> = kp
         .chunks(k * 3)

@@ -570,7 +570,8 @@ fn cli_an_smpl_file_with_one_joint_is_a_one_line_error() {
 
 fn rgbd_estimator(config: &serde_json::Value, seed: u64) -> VoxelPoseEstimator {
     let specs = models::expected_weights("voxelposenet-net", config, &HashMap::new(), None).unwrap();
-    VoxelPoseEstimator::new(&common::gpu(), config, Weights::seeded(&specs, seed).unwrap()).unwrap()
+    let config = models::voxelposenet::Config::from_json(config).unwrap();
+    VoxelPoseEstimator::new(&common::gpu(), &config, Weights::seeded(&specs, seed).unwrap()).unwrap()
 }
 
 fn rgbd_frame(fx: &Weights) -> (DepthMap, Vec<Vec<[f32; 3]>>, [f32; 4]) {
@@ -838,7 +839,8 @@ fn one_lifnet_checkpoint_runs_in_every_modality() {
     // The pipeline too: PoseEstimator compiles the full file for a LiDAR-only dropout.
     let mut lidar_cfg = config.clone();
     lidar_cfg["fusion"]["modality"] = "lidar".into();
-    posefuse::pose::PoseEstimator::new(&common::gpu(), &lidar_cfg, &full, 256).unwrap();
+    let typed = models::lifnet::Config::from_json(&lidar_cfg).unwrap();
+    posefuse::pose::PoseEstimator::new(&common::gpu(), &typed, &full, 256).unwrap();
 
     // Missing groups a modality reads are still errors that name them.
     let without = |prefix: &str| {

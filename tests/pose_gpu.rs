@@ -35,6 +35,7 @@ fn estimator(faces: Option<Vec<i32>>) -> Result<(PoseEstimator, Vec<i32>), PoseE
         ("faces".to_string(), fs, faces.clone()),
     ];
     let weights = Weights::from_f32_i32(floats, ints).unwrap();
+    let config = models::lifnet::Config::from_json(&config).unwrap();
     Ok((PoseEstimator::new(&common::gpu(), &config, &weights, 512)?, faces))
 }
 
@@ -98,6 +99,28 @@ fn faces_past_the_vertices_are_refused() {
             assert_eq!(what, "model file faces");
             assert_eq!(found, "6890 at element 5");
         }
+        other => panic!("{:?}", other.err()),
+    }
+}
+
+/// The estimators take typed configs; one built or changed in Rust is validated by them.
+#[test]
+fn typed_configs_built_in_rust_are_validated() {
+    let fx = common::fixture("lifnet_pose.safetensors");
+    let json: serde_json::Value = serde_json::from_str(&fx.metadata()["config"]).unwrap();
+    let mut cfg = models::lifnet::Config::from_json(&json).unwrap();
+    cfg.pointnet2.bn_eps = -1.0;
+    let empty = Weights::from_f32(vec![]).unwrap();
+    match PoseEstimator::new(&common::gpu(), &cfg, &empty, 512) {
+        Err(PoseError::Model(models::ModelError::Config { model, what, .. })) => {
+            assert_eq!((model, what.as_str()), ("pointnet2", "bn_eps"))
+        }
+        other => panic!("{:?}", other.err()),
+    }
+    let mut vpn = models::voxelposenet::Config::default();
+    vpn.grid_size = 12;
+    match posefuse::rgbd::VoxelPoseEstimator::new(&common::gpu(), &vpn, empty) {
+        Err(posefuse::rgbd::RgbdError::Model(models::ModelError::Config { what, .. })) => assert_eq!(what, "grid_size"),
         other => panic!("{:?}", other.err()),
     }
 }

@@ -26,6 +26,7 @@ fn estimator(fx: &Weights) -> VoxelPoseEstimator {
     theirs.sort();
     assert_eq!(ours, theirs);
     let weights = Weights::seeded(&specs, meta["seed"].parse().unwrap()).unwrap();
+    let config = posefuse::models::voxelposenet::Config::from_json(&config).unwrap();
     VoxelPoseEstimator::new(&common::gpu(), &config, weights).unwrap()
 }
 

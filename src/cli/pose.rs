@@ -225,7 +225,12 @@ pub fn run(a: PoseArgs) -> Result<()> {
     // 5. The device, the model, one estimate.
     let gpu = Gpu::new()?;
     let t = Instant::now();
-    let mut estimator = PoseEstimator::new(&gpu, &config, &weights, a.num_points)?;
+    let mut estimator = PoseEstimator::new(
+        &gpu,
+        &models::lifnet::Config::from_json(&config)?,
+        &weights,
+        a.num_points,
+    )?;
     let estimate = estimator.estimate(
         frame.as_ref().map(|(f, b, _)| (f, *b)),
         cloud.as_ref().map(|(p, s)| (p.as_slice(), s)),

@@ -58,12 +58,13 @@ pub fn run(a: PoseRgbdArgs) -> Result<()> {
         Some(p) => io::read_json(p)?,
         None => json!({}),
     };
-    let k = models::voxelposenet::Config::from_json(&config)?.num_keypoints;
+    let cfg = models::voxelposenet::Config::from_json(&config)?;
+    let k = cfg.num_keypoints;
     let depth = read_depth_png(&a.depth)?;
     let people = read_people(&a.keypoints, k)?;
     let weights = io::open_weights(&a.weights)?;
     let gpu = Gpu::new()?;
-    let mut est = posefuse::rgbd::VoxelPoseEstimator::new(&gpu, &config, weights)?;
+    let mut est = posefuse::rgbd::VoxelPoseEstimator::new(&gpu, &cfg, weights)?;
     let out = est.estimate(&depth, &people, i)?;
     let mut record = people_json(&out);
     record["schema"] = report::record(CMD)["schema"].clone();

@@ -336,7 +336,8 @@ fn run_voxelposenet(a: &RunArgs, weight_files: &[PathBuf], mut files: OutputSet)
     };
     let weights = io::open_weights(weight_files)?;
     let gpu = Gpu::new()?;
-    let mut est = posefuse::rgbd::VoxelPoseEstimator::new(&gpu, &config, weights)?;
+    let cfg = models::voxelposenet::Config::from_json(&config)?;
+    let mut est = posefuse::rgbd::VoxelPoseEstimator::new(&gpu, &cfg, weights)?;
     let k = est.config().num_keypoints;
     let out = est.estimate(&depth, &people, [intr[0], intr[1], intr[2], intr[3]])?;
     let p = out.len();

@@ -117,7 +117,7 @@ fn typed_configs_built_in_rust_are_validated() {
         }
         other => panic!("{:?}", other.err()),
     }
-    let mut vpn = models::voxelposenet::Config::default();
+    let mut vpn = models::voxelposenet::Config::from_json(&serde_json::json!({})).unwrap();
     vpn.grid_size = 12;
     match posefuse::rgbd::VoxelPoseEstimator::new(&common::gpu(), &vpn, empty) {
         Err(posefuse::rgbd::RgbdError::Model(models::ModelError::Config { what, .. })) => assert_eq!(what, "grid_size"),

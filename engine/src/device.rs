@@ -11,6 +11,7 @@ pub use options::{AdapterChoice, GpuOptions};
 
 /// Errors from creating or querying a [`Gpu`].
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum DeviceError {
     /// No adapter matched the request (none at all, or none for the backends, name or index
     /// asked for in [`GpuOptions`] or `WGPU_BACKEND` / `WGPU_ADAPTER_NAME`).

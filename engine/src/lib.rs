@@ -62,6 +62,7 @@ pub use weights::{ShapeMismatch, WeightError, WeightReader, Weights};
 
 /// The engine's errors in one type, for callers that do not need to tell them apart.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum Error {
     /// Device creation or pipelines.
     #[error(transparent)]

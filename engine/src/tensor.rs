@@ -19,6 +19,7 @@ pub const MAX_ELEMENTS: usize = u32::MAX as usize;
 
 /// Errors about tensor shapes, data and transfers.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum TensorError {
     /// A shape with too many dimensions.
     #[error("{what}: rank {found} exceeds the maximum {expected}")]

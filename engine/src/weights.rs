@@ -27,6 +27,7 @@ pub struct ShapeMismatch {
 
 /// Errors from opening or reading weight files.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum WeightError {
     /// The file could not be opened or mapped.
     #[error("{path}: {source}")]

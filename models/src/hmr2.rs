@@ -33,6 +33,7 @@ use crate::{check_size, checked_product, input_shape, ModelError, MAX_CONFIG_COU
 /// [`Config::from_json`] sets to the backbone's width.
 #[derive(Clone, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
+#[non_exhaustive]
 pub struct HeadConfig {
     /// Token width.
     pub dim: usize,
@@ -383,6 +384,7 @@ fn camera_translation(g: &mut Graph, cam: Value, focal: f32, crop: f32) -> Resul
 
 /// HMR2.0 configuration: the backbone and the head.
 #[derive(Clone, Debug, PartialEq)]
+#[non_exhaustive]
 pub struct Config {
     /// The ViTPose backbone (`variant: "vitpose"`, keys under `backbone.`).
     pub vit: vit::Config,

@@ -30,6 +30,7 @@ pub use registry::{Built, InputShapes, Model, Runs, WeightList, REGISTRY};
 
 /// Errors from configuring or building a model.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum ModelError {
     /// The JSON config is malformed or inconsistent.
     #[error("config of {model}: {what}: expected {expected}, found {found}")]

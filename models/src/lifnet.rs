@@ -51,6 +51,7 @@ pub enum LidarTokens {
 /// Fusion settings (every key optional, defaults in [`FusionConfig::default`]).
 #[derive(Clone, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
+#[non_exhaustive]
 pub struct FusionConfig {
     /// `"fusion"` (default), `"image"` or `"lidar"`.
     pub modality: Modality,
@@ -73,6 +74,7 @@ impl Default for FusionConfig {
 
 /// LIF-Net configuration.
 #[derive(Clone, Debug, PartialEq)]
+#[non_exhaustive]
 pub struct Config {
     /// Image encoder + head (as the `hmr2` model).
     pub hmr2: hmr2::Config,

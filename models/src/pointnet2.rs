@@ -70,6 +70,7 @@ impl Level {
 
 /// Encoder configuration (the runner's JSON).
 #[derive(Clone, Debug, PartialEq)]
+#[non_exhaustive]
 pub struct Config {
     /// Levels in order.
     pub sa: Vec<Level>,

@@ -13,6 +13,7 @@ use crate::{check_size, checked_product, input_shape, ModelError, MAX_CONFIG_COU
 /// ResNet configuration (every key optional; defaults: resnet18, [`Config::default`]).
 #[derive(Clone, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
+#[non_exhaustive]
 pub struct Config {
     /// Classes of `fc`.
     pub num_classes: usize,

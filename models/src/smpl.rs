@@ -71,6 +71,7 @@ pub enum VertexJoints {
 /// SMPL configuration (the runner's JSON; every key optional, defaults in
 /// [`Config::default`]).
 #[derive(Clone, Debug, PartialEq)]
+#[non_exhaustive]
 pub struct Config {
     /// Shape coefficients used (at most the file's).
     pub num_betas: usize,

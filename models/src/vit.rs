@@ -34,6 +34,7 @@ pub enum Variant {
 /// [`Config::default`].
 #[derive(Clone, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
+#[non_exhaustive]
 pub struct Config {
     /// Input `[H, W]` (non-square allowed, e.g. `[256, 192]`).
     pub img_size: [usize; 2],

@@ -33,6 +33,7 @@ use crate::{check_size, input_shape, ModelError, MAX_CHUNKS, MAX_CONFIG_COUNT};
 /// [`Config::default`]).
 #[derive(Clone, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
+#[non_exhaustive]
 pub struct Config {
     /// K: keypoints (18 = OpenPose COCO-18; 14 keeps indices 0–13).
     pub num_keypoints: usize,

@@ -5,6 +5,7 @@ use crate::tensor::TensorError;
 
 /// Errors from compiling or running a graph.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum ExecError {
     /// Pipeline creation failed or a kernel does not fit the device.
     #[error(transparent)]

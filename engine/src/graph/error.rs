@@ -4,6 +4,7 @@ use crate::tensor::{DType, TensorError};
 
 /// Errors raised while building a graph: each names the node and the shapes involved.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum GraphError {
     /// Operand shapes are incompatible.
     #[error("node {node}: {what}: expected {expected}, found {found}")]

@@ -9,6 +9,8 @@
 //! [`output`] writes files atomically and refuses to overwrite an input; [`json`] reads JSON
 //! with duplicate keys refused.
 
+/// The glam the typed results use ([`pose::BodyPose`]): an application takes these types.
+pub use glam;
 pub use posefuse_engine as engine;
 pub use posefuse_models as models;
 

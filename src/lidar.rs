@@ -461,6 +461,20 @@ pub struct Preprocess {
     pub seed: u64,
 }
 
+impl Preprocess {
+    /// These settings with `extrinsic` given as a glam matrix (column-major, as glam and wgpu
+    /// apps hold transforms); stored row-major.
+    pub fn with_extrinsic(mut self, extrinsic: glam::Mat4) -> Self {
+        self.extrinsic = extrinsic.transpose().to_cols_array_2d();
+        self
+    }
+
+    /// The extrinsic as a glam matrix.
+    pub fn extrinsic_mat4(&self) -> glam::Mat4 {
+        glam::Mat4::from_cols_array_2d(&self.extrinsic).transpose()
+    }
+}
+
 impl Default for Preprocess {
     fn default() -> Self {
         Preprocess {
@@ -596,4 +610,19 @@ pub fn preprocess(points: &[[f32; 3]], settings: &Preprocess) -> Result<Preproce
         dropped_non_finite: dropped,
         padded,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn extrinsics_round_trip_through_glam_row_major() {
+        // A translation of (1, 2, 3): row-major, the last column.
+        let m = glam::Mat4::from_translation(glam::Vec3::new(1.0, 2.0, 3.0));
+        let p = Preprocess::default().with_extrinsic(m);
+        assert_eq!(p.extrinsic[0], [1.0, 0.0, 0.0, 1.0]);
+        assert_eq!(p.extrinsic[2], [0.0, 0.0, 1.0, 3.0]);
+        assert_eq!(p.extrinsic_mat4(), m);
+    }
 }

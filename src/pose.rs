@@ -10,6 +10,7 @@
 
 use std::collections::HashMap;
 
+use glam::{Mat3, Vec2, Vec3};
 use posefuse_engine::{wgpu, CompiledGraph, ExecError, Gpu, MemoryBudget, Tensor, Weights};
 use posefuse_models::box_crop::{crop_graph, frame_focal_length, BoxCrop};
 use posefuse_models::lifnet::{self, Modality};
@@ -150,7 +151,74 @@ impl PoseEstimate {
     }
 }
 
+/// One person's body from a [`PoseEstimate`], typed: what an application draws or tracks.
+/// Points are in the frame's camera (metres) when the image was used, else in the body frame
+/// (`in_camera` says which); matrices are rotations (glam's column-major `Mat3`).
+#[derive(Clone, Debug, PartialEq)]
+#[non_exhaustive]
+pub struct BodyPose {
+    /// SMPL shape coefficients.
+    pub betas: Vec<f32>,
+    /// The root's rotation.
+    pub global_orient: Mat3,
+    /// The body joints' rotations relative to their parents (23 for SMPL).
+    pub body_pose: Vec<Mat3>,
+    /// Mesh vertices (empty without an SMPL model file).
+    pub vertices: Vec<Vec3>,
+    /// Joints (smplx's 45 with the smplh vertex joints; empty without SMPL).
+    pub joints: Vec<Vec3>,
+    /// COCO-17 keypoints (empty without SMPL or the smplh set).
+    pub keypoints_coco17: Vec<Vec3>,
+    /// The joints projected into the frame, pixels (empty without the image or frame size).
+    pub keypoints2d: Vec<Vec2>,
+    /// The body's translation in the frame's camera (`cam_crop_to_full`), with the image.
+    pub camera_translation: Option<Vec3>,
+    /// Whether the points are in the frame's camera (else the body frame).
+    pub in_camera: bool,
+}
+
 impl PoseEstimate {
+    /// The body as typed values ([`BodyPose`]); `frame_size` (W, H) adds the 2-D keypoints.
+    /// `None` when the model gave no pose (no `global_orient`).
+    pub fn body(&self, frame_size: Option<[usize; 2]>) -> Option<BodyPose> {
+        // Row-major 3 × 3 blocks, as the model writes them.
+        let matrices = |name: &str| -> Vec<Mat3> {
+            self.get(name)
+                .map(|v| {
+                    v.chunks_exact(9)
+                        .map(|m| Mat3::from_cols_slice(m).transpose())
+                        .collect()
+                })
+                .unwrap_or_default()
+        };
+        let points = |name: &str| -> Vec<Vec3> {
+            match self.in_camera(name) {
+                Some(p) => p.into_iter().map(Vec3::from_array).collect(),
+                None => self
+                    .get(name)
+                    .map(|v| v.chunks_exact(3).map(Vec3::from_slice).collect())
+                    .unwrap_or_default(),
+            }
+        };
+        let global_orient = *matrices("global_orient").first()?;
+        Some(BodyPose {
+            betas: self.get("betas").map(<[f32]>::to_vec).unwrap_or_default(),
+            global_orient,
+            body_pose: matrices("body_pose"),
+            vertices: points("vertices"),
+            joints: points("joints"),
+            keypoints_coco17: points("keypoints_coco17"),
+            keypoints2d: frame_size
+                .and_then(|size| self.joints_in_frame(size))
+                .map(|j| j.into_iter().map(Vec2::from_array).collect())
+                .unwrap_or_default(),
+            camera_translation: self
+                .camera_translation
+                .map(|t| Vec3::new(t[0] as f32, t[1] as f32, t[2] as f32)),
+            in_camera: self.camera_translation.is_some(),
+        })
+    }
+
     /// The estimate as JSON: the crop, the camera (`focal_length`, `camera_translation`),
     /// `pred_cam`, `pred_cam_t`, `betas`, `global_orient` (3 × 3), `body_pose` (J − 1 of
     /// 3 × 3), and with SMPL `joints` and `keypoints_coco17` (metres, in the frame's camera

@@ -67,6 +67,34 @@ fn the_estimated_body_is_on_the_gpu_ready_to_draw() {
     let pose = est
         .estimate(Some((&frame, [bbox[0], bbox[1], bbox[2], bbox[3]])), None)
         .unwrap();
+    // The typed body: the same numbers, in the frame's camera, as glam values.
+    let body = pose.body(Some([w, h])).unwrap();
+    let camera = |name: &str| -> Vec<posefuse::glam::Vec3> {
+        pose.in_camera(name)
+            .unwrap()
+            .into_iter()
+            .map(posefuse::glam::Vec3::from_array)
+            .collect()
+    };
+    assert!(body.in_camera && body.camera_translation.is_some());
+    assert_eq!(body.vertices, camera("vertices"));
+    assert_eq!(body.joints, camera("joints"));
+    assert_eq!(body.keypoints_coco17, camera("keypoints_coco17"));
+    let px: Vec<_> = pose
+        .joints_in_frame([w, h])
+        .unwrap()
+        .into_iter()
+        .map(posefuse::glam::Vec2::from_array)
+        .collect();
+    assert_eq!((body.keypoints2d.len(), &body.keypoints2d), (45, &px));
+    let g = pose.get("global_orient").unwrap();
+    for r in 0..3 {
+        assert_eq!(
+            body.global_orient.row(r).to_array(),
+            [g[3 * r], g[3 * r + 1], g[3 * r + 2]]
+        );
+    }
+    assert_eq!((body.body_pose.len(), body.betas.len()), (23, 10));
     let host = pose.get("vertices").unwrap().to_vec();
     assert_eq!(host.len(), 6890 * 3);
     assert!(host.iter().any(|&v| v != 0.0));

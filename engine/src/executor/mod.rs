@@ -132,6 +132,18 @@ pub struct CompiledGraph {
     profiler: Option<Profiler>,
     in_flight: Arc<()>,
     wait_timeout: Option<std::time::Duration>,
+    /// The parameter block of `set_input_texture`, made at its first call and rewritten after
+    /// (a frame loop sets a texture every frame).
+    texture_params: Option<wgpu::Buffer>,
+}
+
+/// `groups` workgroups as a grid within `max_dim` per dimension: along x, folded into y past
+/// it (the shaders' `workgroup_index`); `None` when even `max_dim²` is too few.
+pub(crate) fn fold_grid(groups: u64, max_dim: u32) -> Option<(u32, u32)> {
+    let groups = groups.max(1);
+    let x = groups.min(max_dim as u64);
+    let y = groups.div_ceil(x);
+    (y <= max_dim as u64).then_some((x as u32, y as u32))
 }
 
 /// Bytes per dispatch in the uniform buffer (at least the device's offset alignment).
@@ -180,17 +192,12 @@ impl CompiledGraph {
         let max_dim = limits.max_compute_workgroups_per_dimension;
         let mut grids = Vec::with_capacity(specs.len());
         for (n, spec) in &specs {
-            let groups = spec.groups.max(1);
-            let x = groups.min(max_dim as u64);
-            let y = groups.div_ceil(x);
-            if y > max_dim as u64 {
-                return Err(ExecError::TooManyWorkgroups {
-                    node: graph.nodes[*n].name.clone(),
-                    groups,
-                    limit: max_dim,
-                });
-            }
-            grids.push((x as u32, y as u32));
+            let grid = fold_grid(spec.groups, max_dim).ok_or_else(|| ExecError::TooManyWorkgroups {
+                node: graph.nodes[*n].name.clone(),
+                groups: spec.groups.max(1),
+                limit: max_dim,
+            })?;
+            grids.push(grid);
         }
 
         let root = |v: Value| graph.storage_of(v).0;
@@ -349,6 +356,7 @@ impl CompiledGraph {
             profiler,
             in_flight: Arc::new(()),
             wait_timeout: options.wait_timeout,
+            texture_params: None,
         })
     }
 

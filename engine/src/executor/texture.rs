@@ -1,10 +1,10 @@
 //! Inputs straight from an application's GPU: a texture it already uploaded (a camera frame)
 //! or a buffer, copied or converted on the GPU with no host round trip.
 
-use crate::kernels::{groups_for, KernelId, KernelKey, TextureParams};
+use crate::kernels::{groups_for, lanes, KernelId, KernelKey, TextureParams};
 use crate::tensor::DType;
 
-use super::{CompiledGraph, ExecError};
+use super::{fold_grid, CompiledGraph, ExecError};
 
 /// How a texture's pixels fill an f32 input ([`CompiledGraph::set_input_texture`]).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -85,13 +85,16 @@ impl CompiledGraph {
             scale,
             ..Default::default()
         };
-        let uniform = device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("texture input parameters"),
-            size: std::mem::size_of::<TextureParams>() as u64,
-            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
+        let uniform = self.texture_params.get_or_insert_with(|| {
+            device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("texture input parameters"),
+                size: std::mem::size_of::<TextureParams>() as u64,
+                usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            })
         });
-        gpu.queue().write_buffer(&uniform, 0, bytemuck::bytes_of(&params));
+        gpu.queue().write_buffer(uniform, 0, bytemuck::bytes_of(&params));
+        let slot = &self.inputs[i];
         let view = texture.create_view(&wgpu::TextureViewDescriptor {
             base_mip_level: 0,
             mip_level_count: Some(1),
@@ -119,17 +122,17 @@ impl CompiledGraph {
             ],
         });
         // Folded into a 2-D grid as graph dispatches are (a 4K frame is 32 400 groups).
-        let groups = groups_for(h * w, KernelId::TextureToRgb);
-        let max_dim = gpu.limits().max_compute_workgroups_per_dimension as u64;
-        let x = groups.clamp(1, max_dim);
-        let y = groups.div_ceil(x);
-        if y > max_dim {
+        let max_dim = gpu.limits().max_compute_workgroups_per_dimension;
+        let Some((x, y)) = fold_grid(groups_for(h * w, KernelId::TextureToRgb), max_dim) else {
             return Err(bad(
                 "size",
-                format!("at most {} pixels", max_dim * max_dim * 256),
+                format!(
+                    "at most {} pixels",
+                    (max_dim as u64).pow(2) * lanes(KernelId::TextureToRgb) as u64
+                ),
                 format!("{w}×{h}"),
             ));
-        }
+        };
         let mut enc = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
             label: Some("texture input"),
         });
@@ -140,7 +143,7 @@ impl CompiledGraph {
             });
             pass.set_pipeline(&pipeline.pipeline);
             pass.set_bind_group(0, &bind_group, &[]);
-            pass.dispatch_workgroups(x as u32, y as u32, 1);
+            pass.dispatch_workgroups(x, y, 1);
         }
         gpu.queue().submit([enc.finish()]);
         self.inputs_set[i] = true;

@@ -33,6 +33,11 @@ fn product(gpu: &Gpu, n: usize, options: CompileOptions) -> (CompiledGraph, Vec<
     (c, want)
 }
 
+/// A device no other test polls, for the tests that watch a run's progress.
+fn private_gpu() -> Gpu {
+    Gpu::new().unwrap_or_else(|e| panic!("no GPU adapter: the GPU tests cannot run ({e})"))
+}
+
 #[test]
 fn gpu_options_choose_the_adapter_and_refuse_what_it_cannot_grant() {
     let named = GpuOptions::new().adapter(AdapterChoice::Name("no adapter is called this".into()));
@@ -116,7 +121,9 @@ impl Wake for Flag {
 
 #[test]
 fn a_pending_run_is_a_future_woken_by_its_buffers() {
-    let gpu = common::gpu();
+    // A device of its own: the shared one is polled by the tests running beside this one,
+    // and such a poll can finish this run before its first poll.
+    let gpu = private_gpu();
     let (mut c, want) = product(&gpu, 1024, CompileOptions::default());
     let mut pending = Box::pin(c.submit(&["y"]).unwrap());
     let flag = Arc::new(Flag(AtomicBool::new(false)));
@@ -160,7 +167,7 @@ fn a_pending_run_is_a_future_woken_by_its_buffers() {
 
 #[test]
 fn waits_are_bounded() {
-    let gpu = common::gpu();
+    let gpu = private_gpu();
     let (mut c, want) = product(&gpu, 1024, CompileOptions::default());
     // A zero wait hands the run back; a long one finishes it.
     let pending = c.submit(&["y"]).unwrap();

@@ -94,66 +94,39 @@ pub fn check_box(bbox: [f64; 4], width: usize, height: usize) -> Result<(), Pose
     })
 }
 
-/// One model output read back: shape and values.
-pub type Output = (Vec<usize>, Vec<f32>);
-
-/// What one estimate returns.
-#[derive(Clone, Debug)]
+/// What one estimate returns: the body, typed, and what it was estimated from.
+#[derive(Clone, Debug, PartialEq)]
+#[non_exhaustive]
 pub struct PoseEstimate {
-    /// Every model output by name (`global_orient`, `body_pose`, `betas`, `pred_cam`,
-    /// `pred_cam_t`, `pred_pose_6d`, and with SMPL `vertices`, `joints`, `keypoints2d`, …).
-    pub outputs: HashMap<String, Output>,
+    /// The body in the frame's camera (with the image) or the body frame.
+    pub body: BodyPose,
+    /// HMR2's weak-perspective camera of the crop `(s, tx, ty)`.
+    pub pred_cam: Vec3,
+    /// HMR2's translation for the crop's own camera (`pred_cam_t`).
+    pub pred_cam_t: Vec3,
+    /// The predicted rotations in the 6-D representation, 6 per joint (root first).
+    pub pred_pose_6d: Vec<f32>,
     /// The crop, when the modality reads the image.
     pub crop: Option<BoxCrop>,
     /// HMR2's focal length for the frame (`5000 / 256 · max(W, H)`), with the image.
     pub focal_length: Option<f64>,
-    /// The body's translation in the frame's camera (`cam_crop_to_full`), with the image.
-    pub camera_translation: Option<[f64; 3]>,
-    /// The root subtracted from the points, with LiDAR.
-    pub lidar_root: Option<[f32; 3]>,
-    /// LiDAR points padded (0 when sampled down), with LiDAR.
-    pub lidar_padded: usize,
+    /// How the LiDAR cloud went in, with LiDAR.
+    pub lidar: Option<LidarUsed>,
 }
 
-impl PoseEstimate {
-    /// `name (1, …)` as a flat slice.
-    pub fn get(&self, name: &str) -> Option<&[f32]> {
-        self.outputs.get(name).map(|(_, v)| v.as_slice())
-    }
-
-    /// Points `(1, N, 3)` of `name` (vertices, joints) moved into the frame's camera by
-    /// [`camera_translation`](Self::camera_translation); `None` without the image or output.
-    pub fn in_camera(&self, name: &str) -> Option<Vec<[f32; 3]>> {
-        let t = self.camera_translation?;
-        let v = self.get(name)?;
-        Some(
-            v.chunks_exact(3)
-                .map(|p| [p[0] + t[0] as f32, p[1] + t[1] as f32, p[2] + t[2] as f32])
-                .collect(),
-        )
-    }
-
-    /// The joints projected into the frame in pixels (focal [`focal_length`](Self::focal_length),
-    /// principal point the frame centre, as HMR2 renders), given the frame size.
-    pub fn joints_in_frame(&self, frame_size: [usize; 2]) -> Option<Vec<[f32; 2]>> {
-        let f = self.focal_length?;
-        let (cx, cy) = (frame_size[0] as f64 / 2.0, frame_size[1] as f64 / 2.0);
-        let joints = self.in_camera("joints")?;
-        Some(
-            joints
-                .iter()
-                .map(|p| {
-                    let z = p[2] as f64;
-                    [(f * p[0] as f64 / z + cx) as f32, (f * p[1] as f64 / z + cy) as f32]
-                })
-                .collect(),
-        )
-    }
+/// How a LiDAR cloud went into an estimate.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[non_exhaustive]
+pub struct LidarUsed {
+    /// The root subtracted from the points (camera frame).
+    pub root: Vec3,
+    /// Points padded to the model's count (0 when sampled down).
+    pub padded: usize,
 }
 
-/// One person's body from a [`PoseEstimate`], typed: what an application draws or tracks.
-/// Points are in the frame's camera (metres) when the image was used, else in the body frame
-/// (`in_camera` says which); matrices are rotations (glam's column-major `Mat3`).
+/// One person's body, typed: what an application draws or tracks. Points are in the frame's
+/// camera (metres) when the image was used, else in the body frame (`in_camera` says which);
+/// matrices are rotations (glam's column-major `Mat3`).
 #[derive(Clone, Debug, PartialEq)]
 #[non_exhaustive]
 pub struct BodyPose {
@@ -169,7 +142,9 @@ pub struct BodyPose {
     pub joints: Vec<Vec3>,
     /// COCO-17 keypoints (empty without SMPL or the smplh set).
     pub keypoints_coco17: Vec<Vec3>,
-    /// The joints projected into the frame, pixels (empty without the image or frame size).
+    /// The joints projected into the frame in pixels (focal length
+    /// [`PoseEstimate::focal_length`], principal point the frame centre, as HMR2 renders);
+    /// empty without the image or SMPL.
     pub keypoints2d: Vec<Vec2>,
     /// The body's translation in the frame's camera (`cam_crop_to_full`), with the image.
     pub camera_translation: Option<Vec3>,
@@ -177,100 +152,130 @@ pub struct BodyPose {
     pub in_camera: bool,
 }
 
-impl PoseEstimate {
-    /// The body as typed values ([`BodyPose`]); `frame_size` (W, H) adds the 2-D keypoints.
-    /// `None` when the model gave no pose (no `global_orient`).
-    pub fn body(&self, frame_size: Option<[usize; 2]>) -> Option<BodyPose> {
-        // Row-major 3 × 3 blocks, as the model writes them.
-        let matrices = |name: &str| -> Vec<Mat3> {
-            self.get(name)
-                .map(|v| {
-                    v.chunks_exact(9)
-                        .map(|m| Mat3::from_cols_slice(m).transpose())
-                        .collect()
-                })
-                .unwrap_or_default()
-        };
-        let points = |name: &str| -> Vec<Vec3> {
-            match self.in_camera(name) {
-                Some(p) => p.into_iter().map(Vec3::from_array).collect(),
-                None => self
-                    .get(name)
-                    .map(|v| v.chunks_exact(3).map(Vec3::from_slice).collect())
-                    .unwrap_or_default(),
-            }
-        };
-        let global_orient = *matrices("global_orient").first()?;
-        Some(BodyPose {
-            betas: self.get("betas").map(<[f32]>::to_vec).unwrap_or_default(),
-            global_orient,
-            body_pose: matrices("body_pose"),
-            vertices: points("vertices"),
-            joints: points("joints"),
-            keypoints_coco17: points("keypoints_coco17"),
-            keypoints2d: frame_size
-                .and_then(|size| self.joints_in_frame(size))
-                .map(|j| j.into_iter().map(Vec2::from_array).collect())
-                .unwrap_or_default(),
-            camera_translation: self
-                .camera_translation
-                .map(|t| Vec3::new(t[0] as f32, t[1] as f32, t[2] as f32)),
-            in_camera: self.camera_translation.is_some(),
-        })
-    }
+/// The model outputs an estimate reads: the head's always, SMPL's when the weights hold it.
+const HEAD_OUTPUTS: [&str; 6] = [
+    "global_orient",
+    "body_pose",
+    "betas",
+    "pred_cam",
+    "pred_cam_t",
+    "pred_pose_6d",
+];
+const BODY_OUTPUTS: [&str; 3] = ["vertices", "joints", "keypoints_coco17"];
 
+impl PoseEstimate {
     /// The estimate as JSON: the crop, the camera (`focal_length`, `camera_translation`),
     /// `pred_cam`, `pred_cam_t`, `betas`, `global_orient` (3 × 3), `body_pose` (J − 1 of
     /// 3 × 3), and with SMPL `joints` and `keypoints_coco17` (metres, in the frame's camera
     /// when the image is used, else in the body frame) and `joints2d` (frame pixels).
-    pub fn to_json(&self, frame_size: Option<[usize; 2]>) -> serde_json::Value {
-        let rows = |name: &str, width: usize| -> serde_json::Value {
-            match self.get(name) {
-                Some(v) => v.chunks(width).map(|r| r.to_vec()).collect::<Vec<_>>().into(),
-                None => serde_json::Value::Null,
+    pub fn to_json(&self) -> serde_json::Value {
+        let b = &self.body;
+        // Row-major rows, as the model writes them.
+        let matrix =
+            |m: &Mat3| -> serde_json::Value { (0..3).map(|r| m.row(r).to_array().to_vec()).collect::<Vec<_>>().into() };
+        let points = |p: &[Vec3]| -> serde_json::Value {
+            if p.is_empty() {
+                serde_json::Value::Null
+            } else {
+                p.iter().map(|v| v.to_array().to_vec()).collect::<Vec<_>>().into()
             }
         };
-        let matrices = |name: &str| -> serde_json::Value {
-            match self.get(name) {
-                Some(v) => v
-                    .chunks(9)
-                    .map(|m| m.chunks(3).map(|r| r.to_vec()).collect::<Vec<_>>())
-                    .collect::<Vec<_>>()
-                    .into(),
-                None => serde_json::Value::Null,
-            }
-        };
-        let points = |name: &str| -> serde_json::Value {
-            match self.in_camera(name) {
-                Some(p) => p.iter().map(|v| v.to_vec()).collect::<Vec<_>>().into(),
-                None => rows(name, 3),
-            }
-        };
-        let flat = |name: &str| -> serde_json::Value { self.get(name).map_or(serde_json::Value::Null, |v| v.into()) };
         let mut out = serde_json::json!({
-            "pred_cam": flat("pred_cam"),
-            "pred_cam_t": flat("pred_cam_t"),
-            "betas": flat("betas"),
-            "global_orient": matrices("global_orient"),
-            "body_pose": matrices("body_pose"),
-            "joints": points("joints"),
-            "keypoints_coco17": points("keypoints_coco17"),
-            "joints_frame": if self.camera_translation.is_some() { "camera" } else { "body" },
+            "pred_cam": self.pred_cam.to_array(),
+            "pred_cam_t": self.pred_cam_t.to_array(),
+            "betas": b.betas,
+            "global_orient": matrix(&b.global_orient),
+            "body_pose": b.body_pose.iter().map(matrix).collect::<Vec<_>>(),
+            "joints": points(&b.joints),
+            "keypoints_coco17": points(&b.keypoints_coco17),
+            "joints_frame": if b.in_camera { "camera" } else { "body" },
         });
         if let Some(c) = &self.crop {
             out["crop"] = serde_json::json!({"center": c.center, "size": c.size, "blur_sigma": c.blur_sigma});
             out["focal_length"] = self.focal_length.into();
-            out["camera_translation"] = self.camera_translation.map(|t| t.to_vec()).into();
+            out["camera_translation"] = b.camera_translation.map(|t| t.to_array().to_vec()).into();
         }
-        if let Some(size) = frame_size {
-            if let Some(j) = self.joints_in_frame(size) {
-                out["joints2d"] = j.iter().map(|v| v.to_vec()).collect::<Vec<_>>().into();
-            }
+        if !b.keypoints2d.is_empty() {
+            out["joints2d"] = b
+                .keypoints2d
+                .iter()
+                .map(|v| v.to_array().to_vec())
+                .collect::<Vec<_>>()
+                .into();
         }
-        if let Some(r) = self.lidar_root {
-            out["lidar"] = serde_json::json!({"root": r, "padded": self.lidar_padded});
+        if let Some(l) = &self.lidar {
+            out["lidar"] = serde_json::json!({"root": l.root.to_array(), "padded": l.padded});
         }
         out
+    }
+}
+
+/// The typed estimate from the model's outputs (`outputs` holds [`HEAD_OUTPUTS`] and, with
+/// SMPL, [`BODY_OUTPUTS`]); `frame` (W, H) and the crop place the body in the frame's camera.
+fn assemble(
+    outputs: &HashMap<&str, Vec<f32>>,
+    crop: Option<BoxCrop>,
+    frame: Option<[usize; 2]>,
+    lidar: Option<LidarUsed>,
+) -> PoseEstimate {
+    let get = |name: &str| outputs.get(name).map(Vec::as_slice).unwrap_or_default();
+    let vec3 = |name: &str| Vec3::from_slice(get(name));
+    // Row-major 3 × 3 blocks, as the model writes them.
+    let matrices = |name: &str| -> Vec<Mat3> {
+        get(name)
+            .chunks_exact(9)
+            .map(|m| Mat3::from_cols_slice(m).transpose())
+            .collect()
+    };
+    let pred_cam = vec3("pred_cam");
+    let focal_length = frame.filter(|_| crop.is_some()).map(frame_focal_length);
+    let camera_translation = match (&crop, focal_length, frame) {
+        (Some(c), Some(f), Some(size)) => {
+            let t = c.camera_translation_in_frame(pred_cam.to_array(), size, f);
+            Some(Vec3::new(t[0] as f32, t[1] as f32, t[2] as f32))
+        }
+        _ => None,
+    };
+    let t = camera_translation.unwrap_or(Vec3::ZERO);
+    // The same f32 sum the vertex buffer plus the translation gives.
+    let points = |name: &str| -> Vec<Vec3> {
+        get(name)
+            .chunks_exact(3)
+            .map(|p| Vec3::new(p[0] + t.x, p[1] + t.y, p[2] + t.z))
+            .collect()
+    };
+    let joints = points("joints");
+    let keypoints2d = match (focal_length, frame, camera_translation) {
+        (Some(f), Some([w, h]), Some(_)) => {
+            let (cx, cy) = (w as f64 / 2.0, h as f64 / 2.0);
+            joints
+                .iter()
+                .map(|p| {
+                    let z = p.z as f64;
+                    Vec2::new((f * p.x as f64 / z + cx) as f32, (f * p.y as f64 / z + cy) as f32)
+                })
+                .collect()
+        }
+        _ => Vec::new(),
+    };
+    PoseEstimate {
+        body: BodyPose {
+            betas: get("betas").to_vec(),
+            global_orient: matrices("global_orient").first().copied().unwrap_or(Mat3::IDENTITY),
+            body_pose: matrices("body_pose"),
+            vertices: points("vertices"),
+            joints,
+            keypoints_coco17: points("keypoints_coco17"),
+            keypoints2d,
+            camera_translation,
+            in_camera: camera_translation.is_some(),
+        },
+        pred_cam,
+        pred_cam_t: vec3("pred_cam_t"),
+        pred_pose_6d: get("pred_pose_6d").to_vec(),
+        crop,
+        focal_length,
+        lidar,
     }
 }
 
@@ -280,7 +285,7 @@ pub struct LidarSettings {
     /// Extrinsic, sampling and noise ([`Preprocess::root`] is replaced as below).
     pub preprocess: Preprocess,
     /// The person's root in the camera frame; `None`: the centroid of the transformed cloud.
-    pub root: Option<[f32; 3]>,
+    pub root: Option<Vec3>,
 }
 
 /// LIF-Net compiled on a device, ready for frame after frame.
@@ -381,51 +386,56 @@ impl PoseEstimator {
 
     /// One person: `frame` and `bbox = [x0, y0, x1, y1]` (frame pixels, overlapping the frame:
     /// [`check_box`]) unless the modality is `lidar`, `points` (sensor frame; NaN points are
-    /// dropped) unless it is `image`.
+    /// dropped) unless it is `image`. Blocks until the run is read back (bounded by the
+    /// compile options' wait).
     pub fn estimate(
         &mut self,
         frame: Option<(&Frame, [f64; 4])>,
-        points: Option<(&[[f32; 3]], &LidarSettings)>,
+        points: Option<(&[Vec3], &LidarSettings)>,
     ) -> Result<PoseEstimate, PoseError> {
-        let mut estimate = PoseEstimate {
-            outputs: HashMap::new(),
-            crop: None,
-            focal_length: None,
-            camera_translation: None,
-            lidar_root: None,
-            lidar_padded: 0,
-        };
+        let mut crop = None;
+        let mut lidar_used = None;
         if self.modality != Modality::Lidar {
             let (frame, bbox) = frame.ok_or_else(|| missing("frame and box", self.modality))?;
-            let crop = BoxCrop::hmr2(bbox)?;
+            let c = BoxCrop::hmr2(bbox)?;
             check_box(bbox, frame.width, frame.height)?;
-            let image = self.crop(frame, &crop)?;
+            let image = self.crop(frame, &c)?;
             self.model.set_input("image", &image)?;
-            estimate.focal_length = Some(frame_focal_length([frame.width, frame.height]));
-            estimate.crop = Some(crop);
+            crop = Some(c);
         }
         if self.modality != Modality::Image {
             let (cloud, settings) = points.ok_or_else(|| missing("points", self.modality))?;
+            let cloud: &[[f32; 3]] = bytemuck::cast_slice(cloud);
             let mut pre = settings.preprocess.clone();
             pre.num_points = self.num_points;
             pre.root = match settings.root {
-                Some(r) => r,
+                Some(r) => r.to_array(),
                 None => centroid(cloud, &pre)?,
             };
             let out = lidar::preprocess(cloud, &pre)?;
-            let flat: Vec<f32> = out.points.iter().flatten().copied().collect();
-            self.model.set_input("points", &flat)?;
-            estimate.lidar_root = Some(pre.root);
-            estimate.lidar_padded = out.padded;
+            self.model.set_input("points", out.points.as_flattened())?;
+            lidar_used = Some(LidarUsed {
+                root: Vec3::from_array(pre.root),
+                padded: out.padded,
+            });
         }
-        self.model.run()?;
-        let names: Vec<(String, Vec<usize>)> = self
-            .model
-            .outputs()
-            .map(|(n, s, _)| (n.to_string(), s.to_vec()))
+        let names: Vec<&str> = HEAD_OUTPUTS
+            .iter()
+            .chain(
+                BODY_OUTPUTS
+                    .iter()
+                    .filter(|n| self.model.outputs().any(|(o, _, _)| o == **n)),
+            )
+            .copied()
             .collect();
-        for (name, shape) in names {
-            let data = self.model.read_output(&name)?;
+        let ran = self.model.run_and_read(&names)?;
+        let mut outputs = HashMap::new();
+        for name in names {
+            // run_and_read refuses unknown names; None here is an i32 output of that name.
+            let data = ran.f32(name).ok_or_else(|| ExecError::UnknownOutput {
+                name: format!("{name} (as f32)"),
+                known: self.model.outputs().map(|(n, _, _)| n.to_string()).collect(),
+            })?;
             // Finite inputs can still leave f32's range; a NaN body is an error, not a result.
             if let Some(i) = data.iter().position(|v| !v.is_finite()) {
                 return Err(PoseError::Input {
@@ -434,19 +444,10 @@ impl PoseEstimator {
                     found: format!("{} at element {i}", data[i]),
                 });
             }
-            estimate.outputs.insert(name, (shape, data));
+            outputs.insert(name, data);
         }
         let frame_size = frame.map(|(fr, _)| [fr.width, fr.height]);
-        if let (Some(crop), Some(f), Some(cam), Some(size)) = (
-            &estimate.crop,
-            estimate.focal_length,
-            estimate.get("pred_cam"),
-            frame_size,
-        ) {
-            let cam = [cam[0], cam[1], cam[2]];
-            estimate.camera_translation = Some(crop.camera_translation_in_frame(cam, size, f));
-        }
-        Ok(estimate)
+        Ok(assemble(&outputs, crop, frame_size, lidar_used))
     }
 
     /// The backbone input `(1, 3, 256, 192)` of one box, cropped on the GPU.

@@ -17,7 +17,7 @@
 
 use std::collections::HashMap;
 
-use posefuse_engine::{CompiledGraph, ExecError, Gpu, MemoryBudget, Weights};
+use posefuse_engine::{wgpu, CompiledGraph, DType, ExecError, Gpu, MemoryBudget, Tensor, Weights};
 use posefuse_models::voxelposenet::{self, Config};
 use posefuse_models::ModelError;
 
@@ -118,6 +118,53 @@ pub struct VoxelPoseEstimator {
     /// Also return the network inputs (for parity checks).
     keep_volumes: bool,
     volumes: Option<Vec<f32>>,
+    /// The last estimate's keypoints on the GPU, `(P, K, 3)`, and its people count.
+    keypoints: Option<GpuKeypoints>,
+}
+
+/// The device-side result: a buffer grown to the largest frame seen, and the bones for as
+/// many people.
+struct GpuKeypoints {
+    buffer: wgpu::Buffer,
+    capacity: usize,
+    people: usize,
+    bones: Option<wgpu::Buffer>,
+}
+
+/// OpenPose's COCO-18 limbs (`POSE_COCO_PAIRS` without the two ear–shoulder pairs it does not
+/// render): neck–shoulders–elbows–wrists, neck–hips–knees–ankles, neck–nose–eyes–ears.
+pub const COCO18_BONES: [[u32; 2]; 17] = [
+    [1, 2],
+    [1, 5],
+    [2, 3],
+    [3, 4],
+    [5, 6],
+    [6, 7],
+    [1, 8],
+    [8, 9],
+    [9, 10],
+    [1, 11],
+    [11, 12],
+    [12, 13],
+    [1, 0],
+    [0, 14],
+    [14, 16],
+    [0, 15],
+    [15, 17],
+];
+
+/// The 3-D keypoints of the last [`VoxelPoseEstimator::estimate`] on the GPU, for an
+/// application's render pass (the same numbers as the host result, never copied to the host).
+pub struct KeypointBuffers<'a> {
+    /// `keypoints3d (P, K, 3)` f32, camera frame, metres (`VERTEX`, `STORAGE` and `COPY_SRC`
+    /// usage; stride 12): every person of the estimate in order, zeros for those not found
+    /// (the host result's `found` says which).
+    pub keypoints: Tensor,
+    /// The skeleton as u32 line-list indices into `keypoints`, [`COCO18_BONES`] per person
+    /// (`INDEX` usage); `None` unless K = 18.
+    pub bones: Option<&'a wgpu::Buffer>,
+    /// Indices to draw (2 per bone per person), 0 without bones.
+    pub index_count: u32,
 }
 
 impl VoxelPoseEstimator {
@@ -151,7 +198,82 @@ impl VoxelPoseEstimator {
             nets: HashMap::new(),
             keep_volumes: false,
             volumes: None,
+            keypoints: None,
         })
+    }
+
+    /// The 3-D keypoints of the last [`estimate`](Self::estimate) on the GPU, with the
+    /// skeleton's index buffer: ready to draw in the application's own pass on the same device.
+    /// `None` before the first estimate or when it had no people.
+    pub fn keypoint_buffers(&self) -> Option<KeypointBuffers<'_>> {
+        let kp = self.keypoints.as_ref().filter(|k| k.people > 0)?;
+        let dims = [kp.people, self.cfg.num_keypoints, 3];
+        let keypoints = Tensor::from_buffer(kp.buffer.clone(), 0, &dims, DType::F32).ok()?;
+        let bones = kp.bones.as_ref().filter(|_| self.cfg.num_keypoints == 18);
+        Some(KeypointBuffers {
+            keypoints,
+            bones,
+            index_count: bones.map_or(0, |_| (kp.people * 2 * COCO18_BONES.len()) as u32),
+        })
+    }
+
+    /// Sizes the device-side result for `people` and clears it: people not found stay zero.
+    fn reset_gpu_keypoints(&mut self, people: usize) -> Result<(), RgbdError> {
+        let k = self.cfg.num_keypoints;
+        let row = (k * 3 * 4) as u64;
+        let bytes = row * people as u64;
+        let limits = self.gpu.device().limits();
+        let max = limits.max_buffer_size.min(limits.max_storage_buffer_binding_size);
+        if bytes > max {
+            return Err(RgbdError::Input {
+                what: "people".into(),
+                expected: format!(
+                    "at most {} people of {k} keypoints (this device's largest buffer, {max} bytes)",
+                    max / row
+                ),
+                found: people.to_string(),
+            });
+        }
+        if self.keypoints.as_ref().is_none_or(|kp| kp.capacity < people) {
+            let capacity = people.next_power_of_two().min((max / row) as usize);
+            let device = self.gpu.device();
+            let buffer = device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("voxelposenet keypoints3d"),
+                size: row * capacity as u64,
+                usage: wgpu::BufferUsages::VERTEX
+                    | wgpu::BufferUsages::STORAGE
+                    | wgpu::BufferUsages::COPY_SRC
+                    | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            });
+            let bones = (k == 18).then(|| {
+                let indices: Vec<u32> = (0..capacity as u32)
+                    .flat_map(|p| COCO18_BONES.iter().flat_map(move |b| b.map(|j| p * 18 + j)))
+                    .collect();
+                let b = device.create_buffer(&wgpu::BufferDescriptor {
+                    label: Some("voxelposenet bones"),
+                    size: 4 * indices.len() as u64,
+                    usage: wgpu::BufferUsages::INDEX | wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::COPY_SRC,
+                    mapped_at_creation: false,
+                });
+                self.gpu.queue().write_buffer(&b, 0, bytemuck::cast_slice(&indices));
+                b
+            });
+            self.keypoints = Some(GpuKeypoints {
+                buffer,
+                capacity,
+                people: 0,
+                bones,
+            });
+        }
+        let kp = self.keypoints.as_mut().expect("sized above");
+        kp.people = people;
+        if bytes > 0 {
+            let mut enc = self.gpu.device().create_command_encoder(&Default::default());
+            enc.clear_buffer(&kp.buffer, 0, Some(bytes));
+            self.gpu.queue().submit([enc.finish()]);
+        }
+        Ok(())
     }
 
     /// The configuration.
@@ -196,6 +318,7 @@ impl VoxelPoseEstimator {
         }
         self.volumes = None;
         let people = keypoints.len();
+        self.reset_gpu_keypoints(people)?;
         if people == 0 {
             return Ok(Vec::new());
         }
@@ -269,6 +392,22 @@ impl VoxelPoseEstimator {
         c.set_input("intrinsics", &intrinsics)?;
         c.set_input("roots", &rows)?;
         c.run()?;
+        // The pass's rows into the frame's device-side result, before the next pass reuses
+        // this graph (queue order).
+        let rows_out = c.output("keypoints3d")?;
+        let row = (k * 3 * 4) as u64;
+        let kp = self.keypoints.as_ref().expect("sized by estimate");
+        let mut enc = self.gpu.device().create_command_encoder(&Default::default());
+        for (i, &p) in pass.iter().enumerate() {
+            enc.copy_buffer_to_buffer(
+                rows_out.buffer(),
+                rows_out.offset() + row * i as u64,
+                &kp.buffer,
+                row * p as u64,
+                row,
+            );
+        }
+        self.gpu.queue().submit([enc.finish()]);
         let xyz = c.read_output("keypoints3d")?;
         let conf = c.read_output("confidence3d")?;
         let volume = if c.outputs().any(|(n, _, _)| n == "volume") {

@@ -1808,7 +1808,8 @@ fn json_records_carry_a_schema_and_nothing_else_is_on_stdout() {
 }
 
 /// `run --profile --trace` writes a Chrome trace (trace-event JSON): one complete event per
-/// profiled node, laid end to end, and stage events covering them; the `--json` record and
+/// profiled node at the GPU time it began (in dispatch order, none overlapping the next), and
+/// stage events covering them; the `--json` record and
 /// the text report agree with it.
 #[test]
 fn run_trace_writes_a_chrome_trace_with_one_event_per_node() {
@@ -1843,15 +1844,23 @@ fn run_trace_writes_a_chrome_trace_with_one_event_per_node() {
     }
     let node_events: Vec<&serde_json::Value> = events.iter().filter(|e| e["cat"] == "node").collect();
     assert_eq!(node_events.len(), nodes);
+    assert_eq!(node_events[0]["ts"], 0.0);
     for w in node_events.windows(2) {
         let end = w[0]["ts"].as_f64().unwrap() + w[0]["dur"].as_f64().unwrap();
+        // The passes run in order on one queue; 0.01 µs of clock rounding allowed.
         assert!(
-            (w[1]["ts"].as_f64().unwrap() - end).abs() < 1e-6,
-            "end to end: {} {}",
+            w[1]["ts"].as_f64().unwrap() >= end - 0.01,
+            "in order: {} {}",
             w[0],
             w[1]
         );
     }
+    let span = t["otherData"]["gpu_span_us"].as_f64().unwrap();
+    assert!(
+        span >= t["otherData"]["gpu_total_us"].as_f64().unwrap() - 0.01,
+        "{}",
+        t["otherData"]
+    );
     let stages: Vec<&str> = record["profile"]["by_stage"]
         .as_array()
         .unwrap()

@@ -701,6 +701,14 @@ fn rgbd_splits_found_people_into_passes() {
     let all = est.estimate(&depth, &people, intr).unwrap();
     let found = all.iter().filter(|p| p.found).count();
     assert_eq!(found, 7, "7 of 10 found: passes of 3, 3 and 1");
+    // The device-side result gathers the three passes in person order, zeros where not found.
+    let on_gpu = est.keypoint_buffers().unwrap().keypoints;
+    assert_eq!(on_gpu.shape().dims(), &[10, k, 3]);
+    let host: Vec<f32> = all
+        .iter()
+        .flat_map(|p| p.keypoints3d.iter().flatten().copied())
+        .collect();
+    assert_eq!(on_gpu.download_blocking(&common::gpu()).unwrap(), host);
     let volumes = est.volumes().unwrap().to_vec();
     assert_eq!(volumes.len(), found * (1 + k) * s * s * s);
     let alone = one_by_one(&mut est, &depth, &people, intr);

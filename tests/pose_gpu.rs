@@ -67,37 +67,41 @@ fn the_estimated_body_is_on_the_gpu_ready_to_draw() {
     let pose = est
         .estimate(Some((&frame, [bbox[0], bbox[1], bbox[2], bbox[3]])), None)
         .unwrap();
-    // The typed body: the same numbers, in the frame's camera, as glam values.
-    let body = pose.body(Some([w, h])).unwrap();
-    let camera = |name: &str| -> Vec<posefuse::glam::Vec3> {
-        pose.in_camera(name)
-            .unwrap()
-            .into_iter()
-            .map(posefuse::glam::Vec3::from_array)
-            .collect()
-    };
-    assert!(body.in_camera && body.camera_translation.is_some());
-    assert_eq!(body.vertices, camera("vertices"));
-    assert_eq!(body.joints, camera("joints"));
-    assert_eq!(body.keypoints_coco17, camera("keypoints_coco17"));
-    let px: Vec<_> = pose
-        .joints_in_frame([w, h])
-        .unwrap()
-        .into_iter()
-        .map(posefuse::glam::Vec2::from_array)
-        .collect();
-    assert_eq!((body.keypoints2d.len(), &body.keypoints2d), (45, &px));
-    let g = pose.get("global_orient").unwrap();
-    for r in 0..3 {
-        assert_eq!(
-            body.global_orient.row(r).to_array(),
-            [g[3 * r], g[3 * r + 1], g[3 * r + 2]]
+    // The typed body: in the frame's camera, the joints projected into the frame.
+    let body = &pose.body;
+    let t = body
+        .camera_translation
+        .expect("the image places the body in the camera");
+    assert!(body.in_camera && t.z > 0.0, "{t}");
+    assert_eq!(
+        (body.vertices.len(), body.joints.len(), body.keypoints_coco17.len()),
+        (6890, 45, 17)
+    );
+    let f = pose.focal_length.unwrap();
+    assert_eq!(f, 5000.0 / 256.0 * w.max(h) as f64);
+    assert_eq!(body.keypoints2d.len(), 45);
+    for (p, px) in body.joints.iter().zip(&body.keypoints2d) {
+        let want = [
+            f * p.x as f64 / p.z as f64 + w as f64 / 2.0,
+            f * p.y as f64 / p.z as f64 + h as f64 / 2.0,
+        ];
+        assert!(
+            (px.x as f64 - want[0]).abs() < 1e-3 && (px.y as f64 - want[1]).abs() < 1e-3,
+            "{px} vs {want:?}"
         );
     }
-    assert_eq!((body.body_pose.len(), body.betas.len()), (23, 10));
-    let host = pose.get("vertices").unwrap().to_vec();
-    assert_eq!(host.len(), 6890 * 3);
-    assert!(host.iter().any(|&v| v != 0.0));
+    // Rotations: orthonormal with determinant 1 (the head's 6-D → Gram–Schmidt).
+    for m in std::iter::once(&body.global_orient).chain(&body.body_pose) {
+        assert!((m.determinant() - 1.0).abs() < 1e-4, "{m}");
+        assert!(
+            (*m * m.transpose()).abs_diff_eq(posefuse::glam::Mat3::IDENTITY, 1e-4),
+            "{m}"
+        );
+    }
+    assert_eq!(
+        (body.body_pose.len(), body.betas.len(), pose.pred_pose_6d.len()),
+        (23, 10, 24 * 6)
+    );
     let mesh = est.mesh_buffers().expect("an SMPL model file is among the weights");
     let on_gpu = read(
         &gpu,
@@ -105,11 +109,12 @@ fn the_estimated_body_is_on_the_gpu_ready_to_draw() {
         mesh.vertices.offset(),
         mesh.vertices.size(),
     );
-    assert_eq!(
-        bytemuck::cast_slice::<u8, f32>(&on_gpu),
-        &host[..],
-        "vertex buffer ≠ host estimate"
-    );
+    // The buffer holds SMPL's frame; the host body is the same f32s moved by the translation.
+    let moved: Vec<_> = bytemuck::cast_slice::<u8, [f32; 3]>(&on_gpu)
+        .iter()
+        .map(|p| posefuse::glam::Vec3::new(p[0] + t.x, p[1] + t.y, p[2] + t.z))
+        .collect();
+    assert_eq!(&moved, &body.vertices, "vertex buffer ≠ host estimate");
     assert!(mesh.vertices.buffer().usage().contains(wgpu::BufferUsages::VERTEX));
     assert_eq!(mesh.index_count as usize, faces.len());
     let indices = read(&gpu, mesh.indices, 0, 4 * faces.len() as u64);

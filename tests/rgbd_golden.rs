@@ -9,7 +9,7 @@ mod common;
 
 use std::collections::HashMap;
 
-use posefuse::engine::Weights;
+use posefuse::engine::{wgpu, Weights};
 use posefuse::models::{self, ModelError};
 use posefuse::rgbd::{DepthMap, RgbdError, VoxelPoseEstimator};
 
@@ -99,6 +99,36 @@ fn pipeline_matches_the_numpy_reference() {
     common::assert_close("confidence3d", &got_c, &c3d, common::REL_L2_TOL);
     // A second frame on the same graphs gives the same result.
     assert_eq!(est.estimate(&depth, &people, intrinsics).unwrap(), out);
+    // On the GPU for a render pass: the same keypoints (zeros for the person not found) and
+    // OpenPose's COCO-18 limbs per person as a line list.
+    let gpu = common::gpu();
+    let on_gpu = est.keypoint_buffers().expect("people were estimated");
+    assert!(on_gpu.keypoints.buffer().usage().contains(wgpu::BufferUsages::VERTEX));
+    assert_eq!(on_gpu.keypoints.download_blocking(&gpu).unwrap(), got_kp);
+    let bones = on_gpu.bones.expect("K = 18 has the COCO-18 skeleton");
+    assert!(bones.usage().contains(wgpu::BufferUsages::INDEX));
+    let p = people.len() as u32;
+    assert_eq!(on_gpu.index_count, p * 34);
+    let indices = posefuse::engine::Tensor::from_buffer(
+        bones.clone(),
+        0,
+        &[on_gpu.index_count as usize],
+        posefuse::engine::DType::I32,
+    )
+    .unwrap()
+    .download_i32_blocking(&gpu)
+    .unwrap();
+    let want: Vec<i32> = (0..p as i32)
+        .flat_map(|q| {
+            posefuse::rgbd::COCO18_BONES
+                .iter()
+                .flat_map(move |b| b.map(|j| q * 18 + j as i32))
+        })
+        .collect();
+    assert_eq!(indices, want);
+    // No people: nothing on the GPU to draw.
+    assert!(est.estimate(&depth, &[], intrinsics).unwrap().is_empty());
+    assert!(est.keypoint_buffers().is_none());
 }
 
 #[test]

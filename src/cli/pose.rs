@@ -205,7 +205,7 @@ pub fn run(a: PoseArgs) -> Result<()> {
             if let Some(e) = &a.extrinsics {
                 settings.preprocess.extrinsic = io::extrinsics(e)?;
             }
-            settings.root = root;
+            settings.root = root.map(posefuse::glam::Vec3::from_array);
             Some((pc.points, settings))
         }
         _ => unreachable!("check_modality requires --points"),
@@ -233,37 +233,31 @@ pub fn run(a: PoseArgs) -> Result<()> {
     )?;
     let estimate = estimator.estimate(
         frame.as_ref().map(|(f, b, _)| (f, *b)),
-        cloud.as_ref().map(|(p, s)| (p.as_slice(), s)),
+        cloud.as_ref().map(|(p, s)| (bytemuck::cast_slice(p.as_slice()), s)),
     )?;
     let elapsed_ms = report::ms_since(t);
     // 6. The files, all replaced together.
-    let size = frame.as_ref().map(|(f, _, _)| [f.width, f.height]);
-    let mut json = estimate.to_json(size);
+    let mut json = estimate.to_json();
     json["schema"] = report::record(CMD)["schema"].clone();
     json["modality"] = modality.name().into();
     if let Some((_, b, _)) = &frame {
         json["bbox"] = b.to_vec().into();
     }
     if let (Some(path), Some(faces)) = (&mesh, &faces) {
-        let vertices: Vec<f32> = match estimate.in_camera("vertices") {
-            Some(v) => v.into_iter().flatten().collect(),
-            None => estimate
-                .get("vertices")
-                .ok_or_else(|| {
-                    CliError::bad_input(
-                        mesh_flag,
-                        "the model produced no vertices (is --smpl an SMPL model file?)",
-                    )
-                })?
-                .to_vec(),
-        };
+        let vertices: &[f32] = bytemuck::cast_slice(&estimate.body.vertices);
+        if vertices.is_empty() {
+            return Err(CliError::bad_input(
+                mesh_flag,
+                "the model produced no vertices (is --smpl an SMPL model file?)",
+            ));
+        }
         let format = posefuse::mesh::MeshFormat::from_path(path)?;
-        outputs.stage(path, &format.encode(&vertices, faces)?)?;
+        outputs.stage(path, &format.encode(vertices, faces)?)?;
         json["mesh"] = path.display().to_string().into();
     }
-    if let (Some(path), Some((frame, bbox, rgb))) = (&a.overlay, &frame) {
-        let joints = estimate.joints_in_frame([frame.width, frame.height]);
-        outputs.stage(path, &overlay_png(rgb.clone(), *bbox, joints.as_deref())?)?;
+    if let (Some(path), Some((_, bbox, rgb))) = (&a.overlay, &frame) {
+        let joints: &[[f32; 2]] = bytemuck::cast_slice(&estimate.body.keypoints2d);
+        outputs.stage(path, &overlay_png(rgb.clone(), *bbox, joints)?)?;
         json["overlay"] = path.display().to_string().into();
     }
     let text = io::json_text(&json);
@@ -288,7 +282,7 @@ pub fn run(a: PoseArgs) -> Result<()> {
 }
 
 /// The frame with the box (green) and the 2-D joints (red) drawn on it, as PNG bytes.
-fn overlay_png(mut img: image::RgbImage, bbox: [f64; 4], joints: Option<&[[f32; 2]]>) -> Result<Vec<u8>> {
+fn overlay_png(mut img: image::RgbImage, bbox: [f64; 4], joints: &[[f32; 2]]) -> Result<Vec<u8>> {
     let (w, h) = (img.width() as i64, img.height() as i64);
     let mut put = |x: i64, y: i64, c: [u8; 3]| {
         if (0..w).contains(&x) && (0..h).contains(&y) {
@@ -305,7 +299,7 @@ fn overlay_png(mut img: image::RgbImage, bbox: [f64; 4], joints: Option<&[[f32; 
         put(x0, y, green);
         put(x1, y, green);
     }
-    for j in joints.unwrap_or_default() {
+    for j in joints {
         if !(j[0].is_finite() && j[1].is_finite()) {
             continue;
         }

@@ -189,33 +189,36 @@ impl Profile {
     }
 
     /// A Chrome trace (the trace-event JSON format of chrome://tracing and Perfetto): one
-    /// complete (`"ph": "X"`) event per node on thread 2, laid end to end in dispatch order
-    /// (the GPU time of each node from timestamp queries; gaps between dispatches are not
-    /// measured), and one per stage on thread 1 spanning each run of consecutive nodes of
-    /// that stage (the stage is the first component of the node's scope path, as
+    /// complete (`"ph": "X"`) event per node on thread 2 at the GPU time it began and for as
+    /// long as it ran (timestamp queries around each node's pass, relative to the first
+    /// node's start, so the gaps between dispatches show), and one per stage on thread 1
+    /// spanning each run of consecutive nodes of that stage, from its first node's start to its
+    /// last node's end (the stage is the first component of the node's scope path, as
     /// `posefuse::engine::stage_times` sums them). Times in microseconds.
     pub fn chrome_trace(&self, command: &str, adapter: &str) -> Value {
         let totals = stage_times(&self.nodes);
         let mut events = Vec::with_capacity(self.nodes.len() + totals.len());
-        // (stage, start, duration, nodes) of each run of consecutive nodes of one stage.
+        // (stage, start, end, nodes) of each run of consecutive nodes of one stage.
         let mut runs: Vec<(&str, f64, f64, usize)> = Vec::new();
-        let mut ts = 0.0;
+        let mut end = 0f64;
         for (i, n) in self.nodes.iter().enumerate() {
             let stage = n.name.split('.').next().unwrap_or("");
+            let (ts, node_end) = (n.start_micros, n.start_micros + n.micros);
             events.push(json!({
                 "name": n.name, "cat": "node", "ph": "X", "ts": ts, "dur": n.micros, "pid": 1, "tid": 2,
                 "args": {"op": n.op, "stage": stage, "index": i},
             }));
             match runs.last_mut() {
                 Some(r) if r.0 == stage => {
-                    r.2 += n.micros;
+                    r.2 = r.2.max(node_end);
                     r.3 += 1;
                 }
-                _ => runs.push((stage, ts, n.micros, 1)),
+                _ => runs.push((stage, ts, node_end, 1)),
             }
-            ts += n.micros;
+            end = end.max(node_end);
         }
-        for (stage, start, dur, nodes) in runs {
+        for (stage, start, stop, nodes) in runs {
+            let dur = stop - start;
             let (_, total, count) = totals
                 .iter()
                 .find(|(s, _, _)| s == stage)
@@ -232,9 +235,10 @@ impl Profile {
                 "schema": "posefuse.trace/1",
                 "command": command,
                 "adapter": adapter,
-                "gpu_total_us": ts,
+                "gpu_total_us": self.total(),
+                "gpu_span_us": end,
                 "threads": {"1": "stages", "2": "nodes"},
-                "clock": "GPU time per node (timestamp queries), nodes laid end to end in dispatch order",
+                "clock": "GPU timestamps around each node, relative to the first node's start",
             },
         })
     }
@@ -321,11 +325,12 @@ pub fn limits_json(limits: &posefuse::engine::wgpu::Limits) -> Value {
 mod tests {
     use super::*;
 
-    fn node(name: &str, op: &'static str, micros: f64) -> NodeTiming {
+    fn node(name: &str, op: &'static str, start_micros: f64, micros: f64) -> NodeTiming {
         NodeTiming {
             name: name.into(),
             op,
             micros,
+            start_micros,
         }
     }
 
@@ -333,10 +338,10 @@ mod tests {
     fn the_trace_has_one_event_per_node_and_per_stage_run() {
         let p = Profile {
             nodes: vec![
-                node("backbone.a.matmul", "matmul", 10.0),
-                node("backbone.b.gelu", "gelu", 5.0),
-                node("head.fc.linear", "linear", 2.0),
-                node("backbone.c.add", "add", 1.0),
+                node("backbone.a.matmul", "matmul", 0.0, 10.0),
+                node("backbone.b.gelu", "gelu", 12.0, 5.0),
+                node("head.fc.linear", "linear", 18.0, 2.0),
+                node("backbone.c.add", "add", 21.0, 1.0),
             ],
         };
         let t = p.chrome_trace("run vit", "llvmpipe");
@@ -344,11 +349,17 @@ mod tests {
         let of = |cat: &str| events.iter().filter(|e| e["cat"] == cat).collect::<Vec<_>>();
         let nodes = of("node");
         assert_eq!(nodes.len(), 4);
-        assert_eq!(nodes[2]["ts"], 15.0);
+        assert_eq!(nodes[2]["ts"], 18.0);
         assert_eq!(nodes[2]["dur"], 2.0);
         let stages = of("stage");
         assert_eq!(stages.len(), 3, "backbone, head, backbone again");
-        assert_eq!(stages[0]["dur"], 15.0);
+        // From the first node's start to the last one's end, the 2 µs gap included.
+        assert_eq!(
+            (stages[0]["ts"].as_f64(), stages[0]["dur"].as_f64()),
+            (Some(0.0), Some(17.0))
+        );
+        assert_eq!(t["otherData"]["gpu_total_us"], 18.0);
+        assert_eq!(t["otherData"]["gpu_span_us"], 22.0);
         assert_eq!(stages[2]["args"]["stage_total_us"], 16.0);
         assert!(events.iter().all(|e| e["ph"] == "X" && e["pid"] == 1));
         assert_eq!(t["otherData"]["schema"], "posefuse.trace/1");

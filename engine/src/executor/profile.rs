@@ -14,6 +14,9 @@ pub struct NodeTiming {
     pub op: &'static str,
     /// GPU time in microseconds.
     pub micros: f64,
+    /// When the node began, microseconds after the first node of the run began (the GPU's
+    /// clock: gaps between dispatches show).
+    pub start_micros: f64,
 }
 
 /// GPU time per stage: timings summed by the first component of the node's scope path
@@ -93,6 +96,7 @@ impl CompiledGraph {
             .wait_for(self.wait_timeout)?;
         let ticks: &[u64] = bytemuck::cast_slice(&words);
         let period = self.gpu.queue().get_timestamp_period() as f64;
+        let first = ticks.first().copied().unwrap_or(0);
         Ok(Some(
             p.nodes
                 .iter()
@@ -101,6 +105,7 @@ impl CompiledGraph {
                     name: self.node_names[n].0.clone(),
                     op: self.node_names[n].1,
                     micros: ticks[2 * i + 1].saturating_sub(ticks[2 * i]) as f64 * period / 1000.0,
+                    start_micros: ticks[2 * i].saturating_sub(first) as f64 * period / 1000.0,
                 })
                 .collect(),
         ))

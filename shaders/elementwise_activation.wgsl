@@ -57,6 +57,9 @@ fn activation_value(x: f32, act: u32, param: f32) -> f32 {
         case 12u: { return abs(x); }
         case 13u: { return x * param; }
         case 14u: { return x + param; }
+        // NaN stays NaN (max and min of NaN are implementation-defined in WGSL); a bit test,
+        // as common.wgsl's is_nan, which this library does not require.
+        case 15u: { return select(min(max(x, 0.0), param), x, (bitcast<u32>(x) & 0x7fffffffu) > 0x7f800000u); }
         default: { return x; }
     }
 }

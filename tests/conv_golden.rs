@@ -54,6 +54,7 @@ fn run_case(fx: &Weights, case: &str, p: &serde_json::Value) {
                 dilation: axes(p.get("dilation").unwrap_or(&serde_json::json!(1)), rank, 1),
                 groups: p["groups"].as_u64().unwrap() as usize,
                 output_padding: axes(p.get("output_padding").unwrap_or(&serde_json::json!(0)), rank, 0),
+                padding_end: axes(p.get("padding_end").unwrap_or(&serde_json::json!(0)), rank, 0),
             };
             let act = if p["relu"].as_bool().unwrap_or(false) {
                 UnaryOp::Relu
@@ -69,6 +70,15 @@ fn run_case(fx: &Weights, case: &str, p: &serde_json::Value) {
         }
         "max_pool" => g
             .max_pool(x, &list(&p["kernel"]), &list(&p["stride"]), &list(&p["padding"]))
+            .unwrap(),
+        "max_pool_padded" => g
+            .max_pool_padded(
+                x,
+                &list(&p["kernel"]),
+                &list(&p["stride"]),
+                &list(&p["before"]),
+                &list(&p["after"]),
+            )
             .unwrap(),
         "avg_pool" => g
             .avg_pool(x, &list(&p["kernel"]), &list(&p["stride"]), &list(&p["padding"]))
@@ -125,7 +135,7 @@ fn convolution_family_matches_torch_functional() {
         .map(|(k, v)| (k.clone(), serde_json::from_str(v).unwrap()))
         .collect();
     cases.sort_by(|a, b| a.0.cmp(&b.0));
-    assert_eq!(cases.len(), 24);
+    assert_eq!(cases.len(), 28);
     for (case, p) in &cases {
         run_case(&fx, case, p);
     }

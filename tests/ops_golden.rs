@@ -129,6 +129,7 @@ fn build(g: &mut Graph, w: &Weights, case: &Case) -> Value {
                 "rsqrt" => UnaryOp::Rsqrt,
                 "scale" => UnaryOp::Scale(c),
                 "add_scalar" => UnaryOp::AddScalar(c),
+                "clamped_relu" => UnaryOp::ClampedRelu(c),
                 other => panic!("case {}: unknown activation {other}", case.name),
             };
             g.activation(xs[0], act).unwrap()

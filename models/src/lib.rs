@@ -21,6 +21,7 @@ pub mod pointnet2;
 pub mod registry;
 pub mod resnet;
 pub mod smpl;
+pub mod tflite;
 pub mod vit;
 pub mod voxelposenet;
 
@@ -86,6 +87,18 @@ pub enum ModelError {
         missing: Vec<String>,
         /// Key prefixes of the groups present.
         present: Vec<String>,
+    },
+    /// The model holds things this engine does not implement (a TFLite graph's operators).
+    #[error("{model}: unsupported {what}: {}; supported: {supported}", .found.join(", "))]
+    Unsupported {
+        /// The model.
+        model: &'static str,
+        /// What kind of thing (`operators`, `options`).
+        what: String,
+        /// What is supported.
+        supported: String,
+        /// Every unsupported one, with where it is.
+        found: Vec<String>,
     },
     /// No model of that name.
     #[error("unknown model {name:?}; known models: {known}")]

@@ -7,7 +7,7 @@ use std::collections::HashMap;
 
 use posefuse_engine::{Graph, MemoryBudget, Weights};
 
-use crate::{hmr2, lifnet, pointnet2, resnet, smpl, vit, voxelposenet, ModelError};
+use crate::{hmr2, lifnet, pointnet2, resnet, smpl, tflite, vit, voxelposenet, ModelError};
 
 /// The shapes of a model's input tensors, by name (the batch size comes from them).
 pub type InputShapes = HashMap<String, Vec<usize>>;
@@ -101,6 +101,7 @@ pub static REGISTRY: &[Registered] = &[
     entry::<pointnet2::PointNet2>(Runs::Graph),
     entry::<resnet::Resnet18>(Runs::Graph),
     entry::<smpl::Smpl>(Runs::Graph),
+    entry::<tflite::Tflite>(Runs::Graph),
     entry::<vit::Vit>(Runs::Graph),
     entry::<voxelposenet::VoxelPoseNetNet>(Runs::Graph),
     entry::<voxelposenet::VoxelPoseNet>(Runs::Pipeline),

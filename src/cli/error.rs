@@ -263,7 +263,8 @@ fn model_code(e: &ModelError) -> u8 {
         ModelError::Weights(w) => weight_code(w),
         ModelError::UnknownModel { .. } => exit::USAGE,
         ModelError::Pipeline { .. } => exit::SOFTWARE,
-        // Config, Input, ModelFile, MissingGroups, Graph (shapes the inputs or config gave).
+        // Config, Input, ModelFile, MissingGroups, Unsupported, Graph (shapes the inputs or
+        // config gave).
         _ => exit::DATA,
     }
 }

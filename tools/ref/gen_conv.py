@@ -73,6 +73,30 @@ with torch.no_grad():
     conv_t("conv_transpose3d_k16s8p4", (1, 3, 2, 3, 2), (3, 3, 16, 16, 16), stride=8, padding=4, dims=3)
     conv_t("conv_transpose3d_k8s4p2", (1, 4, 3, 3, 4), (4, 4, 8, 8, 8), stride=4, padding=2, dims=3)
 
+    # TensorFlow's SAME padding: the odd row and column after (padding_end), the reference pads
+    # explicitly first.
+    def conv_same(name, x_shape, w_shape, stride, groups=1):
+        x = randn(*x_shape)
+        w = randn(*w_shape, scale=(w_shape[1] * w_shape[2] * w_shape[3]) ** -0.5)
+        b = randn(w_shape[0], scale=0.1)
+        pads = []
+        for size, k in zip(x_shape[2:], w_shape[2:]):
+            out = -(-size // stride)
+            total = max((out - 1) * stride + k - size, 0)
+            pads.append((total // 2, total - total // 2))
+        y = F.conv2d(F.pad(x, (pads[1][0], pads[1][1], pads[0][0], pads[0][1])), w, b, stride=stride, groups=groups)
+        before = [p[0] for p in pads]
+        end = [p[1] - p[0] for p in pads]
+        case(name, "conv", dict(stride=stride, padding=before, padding_end=end, groups=groups, relu=False),
+             {"x": x, "weight": w, "bias": b}, y)
+
+    conv_same("conv2d_same_stride2", (1, 3, 16, 15), (8, 3, 3, 3), stride=2)
+    conv_same("conv2d_same_depthwise_k5s2", (1, 12, 16, 16), (12, 1, 5, 5), stride=2, groups=12)
+    conv_same("conv2d_same_depthwise_k5s1", (1, 40, 9, 8), (40, 1, 5, 5), stride=1, groups=40)
+    x = randn(1, 5, 15, 16)
+    case("max_pool2d_same", "max_pool_padded", dict(kernel=[2, 2], stride=[2, 2], before=[0, 0], after=[1, 0]),
+         {"x": x}, F.max_pool2d(F.pad(x, (0, 0, 0, 1), value=float("-inf")), 2, 2))
+
     x = randn(2, 3, 13, 11)
     case("max_pool2d", "max_pool", dict(kernel=[3, 3], stride=[2, 2], padding=[1, 1]), {"x": x},
          F.max_pool2d(x, 3, 2, 1))

@@ -229,6 +229,11 @@ case("linear_k7_weight", "linear", [x, w, b], F.linear(x, w, b), bias=True, act=
 a, c, w, b = r(3, 11, 10), r(3, 11, 207), r(33, 217), r(33)
 case("linear_k217_concat", "concat_linear", [a, c, w, b], F.relu(F.linear(torch.cat([a, c], -1), w, b)), as_weights=[2, 3])
 
+# TFLite's fused activations (appended last): RELU6 and a capped ReLU, NaN kept.
+x = torch.cat([torch.linspace(-10, 10, 999), torch.tensor([float("nan"), 6.0, 0.0])])
+case("relu6", "unary", [x], F.relu6(x), act="clamped_relu", c=6.0)
+case("clamped_relu_1", "unary", [x], F.hardtanh(x, 0.0, 1.0), act="clamped_relu", c=1.0)
+
 out_dir = os.path.join(os.path.dirname(__file__), "..", "..", "tests", "fixtures")
 os.makedirs(out_dir, exist_ok=True)
 path = os.path.join(out_dir, "ops.safetensors")

@@ -18,6 +18,10 @@ pub struct ConvOptions {
     pub groups: usize,
     /// Transposed convolutions: extra output rows on the far side (< stride).
     pub output_padding: [usize; 3],
+    /// Convolutions: extra zero padding after the far end of each axis, on top of `padding`
+    /// (TensorFlow's `SAME` padding puts the odd row and column there); the output grows by
+    /// it, the kernels read nothing more.
+    pub padding_end: [usize; 3],
 }
 
 impl Default for ConvOptions {
@@ -28,6 +32,7 @@ impl Default for ConvOptions {
             dilation: [1; 3],
             groups: 1,
             output_padding: [0; 3],
+            padding_end: [0; 3],
         }
     }
 }
@@ -60,6 +65,12 @@ impl ConvOptions {
     /// With channel groups.
     pub fn groups(mut self, groups: usize) -> Self {
         self.groups = groups;
+        self
+    }
+
+    /// With 2-D extra padding after the far end (`[H, W]`, convolutions).
+    pub fn padding_end2d(mut self, padding_end: [usize; 2]) -> Self {
+        self.padding_end = [0, padding_end[0], padding_end[1]];
         self
     }
 
@@ -233,7 +244,13 @@ impl Graph {
         if o.groups == 0 || axes.clone().any(|a| o.stride[a] == 0 || o.dilation[a] == 0) {
             return Err(self.shape_err(op, "options", "stride, dilation and groups ≥ 1", format!("{o:?}")));
         }
-        if rank == 2 && (o.stride[0] != 1 || o.padding[0] != 0 || o.dilation[0] != 1 || o.output_padding[0] != 0) {
+        if rank == 2
+            && (o.stride[0] != 1
+                || o.padding[0] != 0
+                || o.dilation[0] != 1
+                || o.output_padding[0] != 0
+                || o.padding_end[0] != 0)
+        {
             return Err(self.shape_err(
                 op,
                 "options",
@@ -252,7 +269,8 @@ impl Graph {
     /// # Shapes
     /// `x (B, C, H, W)`, `weight (O, C/groups, KH, KW)` → `(B, O, OH, OW)`;
     /// `x (B, C, D, H, W)`, `weight (O, C/groups, KD, KH, KW)` → `(B, O, OD, OH, OW)`;
-    /// `bias (O,)`; `OH = (H + 2 pad − dil (KH − 1) − 1) / stride + 1`, likewise per axis.
+    /// `bias (O,)`; `OH = (H + 2 pad + pad_end − dil (KH − 1) − 1) / stride + 1`, likewise per
+    /// axis.
     pub fn convolution(
         &mut self,
         x: Value,
@@ -282,13 +300,17 @@ impl Graph {
         let mut out_size = [0; 3];
         for a in 0..3 {
             let span = options.dilation[a] * (kernel[a] - 1) + 1;
-            let padded = size[a] + 2 * options.padding[a];
-            if padded < span {
+            let padded = size[a] + 2 * options.padding[a] + options.padding_end[a];
+            // A far-end padding past the kernel would give output rows that read no input.
+            if padded < span || options.padding_end[a] >= span {
                 return Err(self.shape_err(
                     op,
                     "padded input",
-                    format!("at least the dilated kernel {span} on axis {a}"),
-                    format!("{} with padding {}", size[a], options.padding[a]),
+                    format!("at least the dilated kernel {span} on axis {a}, padding_end below it"),
+                    match options.padding_end[a] {
+                        0 => format!("{} with padding {}", size[a], options.padding[a]),
+                        end => format!("{} with padding {} and padding_end {end}", size[a], options.padding[a]),
+                    },
                 ));
             }
             out_size[a] = (padded - span) / options.stride[a] + 1;
@@ -319,6 +341,14 @@ impl Graph {
         let g = options.groups;
         if options.dilation != [1; 3] {
             return Err(self.shape_err(op, "dilation", "1", format!("{:?}", options.dilation)));
+        }
+        if options.padding_end != [0; 3] {
+            return Err(self.shape_err(
+                op,
+                "padding_end",
+                "0 (output_padding is the transposed form)",
+                format!("{:?}", options.padding_end),
+            ));
         }
         if c % g != 0 || w[0] != c {
             return Err(self.shape_err(
@@ -388,6 +418,7 @@ impl Graph {
         }
     }
 
+    #[allow(clippy::too_many_arguments)]
     fn pool(
         &mut self,
         op: &str,
@@ -395,15 +426,16 @@ impl Graph {
         kernel: &[usize],
         stride: &[usize],
         padding: &[usize],
+        padding_end: &[usize],
         average: bool,
     ) -> Result<Value, GraphError> {
         let (b, c, size, rank) = self.spatial(op, x)?;
-        if kernel.len() != rank || stride.len() != rank || padding.len() != rank {
+        if kernel.len() != rank || stride.len() != rank || padding.len() != rank || padding_end.len() != rank {
             return Err(self.shape_err(
                 op,
                 "kernel, stride, padding",
                 format!("{rank} numbers each for a {rank}-D input"),
-                format!("{kernel:?}, {stride:?}, {padding:?}"),
+                format!("{kernel:?}, {stride:?}, {padding:?}, {padding_end:?}"),
             ));
         }
         let pad3 = |v: &[usize], fill: usize| -> [usize; 3] {
@@ -414,17 +446,28 @@ impl Graph {
             }
         };
         let (kernel, stride, padding) = (pad3(kernel, 1), pad3(stride, 1), pad3(padding, 0));
+        let padding_end = pad3(padding_end, 0);
         let mut out_size = [0; 3];
         for a in 0..3 {
-            if kernel[a] == 0 || stride[a] == 0 || 2 * padding[a] > kernel[a] || size[a] + 2 * padding[a] < kernel[a] {
+            let padded = size[a] + 2 * padding[a] + padding_end[a];
+            if kernel[a] == 0
+                || stride[a] == 0
+                || 2 * padding[a] > kernel[a]
+                || padding_end[a] > 0 && 2 * padding[a] + padding_end[a] >= kernel[a]
+                || padded < kernel[a]
+            {
                 return Err(self.shape_err(
                     op,
                     "kernel",
-                    "kernel and stride ≥ 1, padding ≤ kernel / 2, kernel ≤ padded input",
-                    format!("kernel {kernel:?}, stride {stride:?}, padding {padding:?} on {size:?}"),
+                    "kernel and stride ≥ 1, padding ≤ kernel / 2 (with padding_end: below the kernel), kernel ≤ padded input",
+                    if padding_end == [0; 3] {
+                        format!("kernel {kernel:?}, stride {stride:?}, padding {padding:?} on {size:?}")
+                    } else {
+                        format!("kernel {kernel:?}, stride {stride:?}, padding {padding:?} and {padding_end:?} more after on {size:?}")
+                    },
                 ));
             }
-            out_size[a] = (size[a] + 2 * padding[a] - kernel[a]) / stride[a] + 1;
+            out_size[a] = (padded - kernel[a]) / stride[a] + 1;
         }
         let geometry = ConvGeometry {
             batch: b,
@@ -454,7 +497,33 @@ impl Graph {
         stride: &[usize],
         padding: &[usize],
     ) -> Result<Value, GraphError> {
-        self.pool("max_pool", x, kernel, stride, padding, false)
+        self.pool("max_pool", x, kernel, stride, padding, &vec![0; padding.len()], false)
+    }
+
+    /// [`Graph::max_pool`] with different padding before and after each axis (TensorFlow's
+    /// `SAME` pooling puts the odd row and column after); the padding is −∞.
+    ///
+    /// # Shapes
+    /// `(B, C, [D,] H, W)` → `(B, C, [OD,] OH, OW)`, `OH = (H + before + after − K) / stride + 1`.
+    pub fn max_pool_padded(
+        &mut self,
+        x: Value,
+        kernel: &[usize],
+        stride: &[usize],
+        before: &[usize],
+        after: &[usize],
+    ) -> Result<Value, GraphError> {
+        // The kernels pad symmetrically by `padding`; the far end adds `after − before`.
+        if before.len() != after.len() || before.iter().zip(after).any(|(b, a)| a < b) {
+            return Err(self.shape_err(
+                "max_pool",
+                "padding",
+                "after ≥ before on every axis",
+                format!("before {before:?}, after {after:?}"),
+            ));
+        }
+        let end: Vec<usize> = before.iter().zip(after).map(|(b, a)| a - b).collect();
+        self.pool("max_pool", x, kernel, stride, before, &end, false)
     }
 
     /// `F.avg_pool2d` / `F.avg_pool3d` with PyTorch's defaults (floor mode,
@@ -469,7 +538,7 @@ impl Graph {
         stride: &[usize],
         padding: &[usize],
     ) -> Result<Value, GraphError> {
-        self.pool("avg_pool", x, kernel, stride, padding, true)
+        self.pool("avg_pool", x, kernel, stride, padding, &vec![0; padding.len()], true)
     }
 
     /// Global average pooling over all spatial axes (`adaptive_avg_pool2d(x, 1)` and its

@@ -38,6 +38,8 @@ pub enum UnaryOp {
     Scale(f32),
     /// `x + c`.
     AddScalar(f32),
+    /// `min(max(x, 0), c)`: ReLU capped at `c` (`F.relu6` for 6, `F.hardtanh(x, 0, c)`).
+    ClampedRelu(f32),
 }
 
 impl UnaryOp {
@@ -59,6 +61,7 @@ impl UnaryOp {
             UnaryOp::Abs => (12, 0.0),
             UnaryOp::Scale(c) => (13, c),
             UnaryOp::AddScalar(c) => (14, c),
+            UnaryOp::ClampedRelu(c) => (15, c),
         }
     }
 }

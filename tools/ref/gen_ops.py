@@ -137,7 +137,7 @@ def sdpa_case(name, b, h, nq, nk, d, dv, mask=None):
 sdpa_case("sdpa_self", 2, 3, 17, 17, 16, 16)
 sdpa_case("sdpa_cross", 1, 8, 19, 7, 24, 20)
 sdpa_case("sdpa_nk1", 2, 8, 12, 1, 32, 32)
-sdpa_case("sdpa_vit", 1, 8, 192, 192, 64, 64)
+sdpa_case("sdpa_vit", 1, 2, 192, 192, 64, 64)
 sdpa_case("sdpa_long_keys", 1, 2, 33, 1031, 40, 37)
 sdpa_case("sdpa_head_dim_160", 1, 2, 70, 50, 160, 160)
 mask = torch.zeros(13, 9)

@@ -34,7 +34,7 @@ dtype it is stored in):
   seeded.{model}.input_head                  float32 (16,): the first values of the seeded input
   {model}.{case}.{output tensor name}        every graph output; float32, except outputs of at least
                                              65,536 values (the 256 x 256 segmentation
-                                             logits and the 64 x 64 x 39 heatmap) stored float16
+                                             logits and the 64 x 64 x 39 heatmap) every 7th value, f32
   {model}.image.tensors.{i}                  a few intermediate activations (image case), whole
                                              when small, else a corner slice (metadata `slice`,
                                              per-axis [start, stop]): the top-left and bottom-
@@ -68,7 +68,7 @@ from seeded import seeded_tensor  # noqa: E402  (tools/ref/seeded.py)
 MODELS = {"detector": "pose_detection.tflite", "landmark_lite": "pose_landmark_lite.tflite",
           "landmark_full": "pose_landmark_full.tflite", "landmark_heavy": "pose_landmark_heavy.tflite"}
 FIXTURE_MODELS = ("landmark_lite", "detector")
-F16_ABOVE = 65536
+SUBSAMPLE_ABOVE, SUBSAMPLE_STRIDE = 65536, 7
 CORNER, MAX_CH, WHOLE_UP_TO = 8, 8, 2048
 
 
@@ -170,13 +170,16 @@ def fixture(args):
             for o in it.get_output_details():
                 name = T[o["index"]]["name"] or f"output.{graph['outputs'].index(o['index'])}"
                 y = it.get_tensor(o["index"]).astype(np.float32)
-                stored = np.float16 if y.size >= F16_ABOVE else np.float32
+                # The segmentation logits and the heatmap: every 7th value of the flat output
+                # (7 is coprime with 256, 64 and 39, so every row, column and channel is hit),
+                # exact f32, a sixth of what float16 of the whole would take.
+                stride = SUBSAMPLE_STRIDE if y.size >= SUBSAMPLE_ABOVE else 1
                 key = f"{model}.{case}.{name}"
-                tensors[key] = y.astype(stored)
+                tensors[key] = np.ascontiguousarray(y.reshape(-1)[::stride]) if stride > 1 else y
                 keys[key] = {"model": model, "case": case, "tensor": name, "index": int(o["index"]),
                              "output": graph["outputs"].index(o["index"]), "shape": list(y.shape),
-                             "stored": np.dtype(stored).name}
-                print(f"  {key:40s} {y.shape} {np.dtype(stored).name} range [{y.min():.4g}, {y.max():.4g}]")
+                             "stored": "float32" if stride == 1 else f"float32, flat[::{stride}]", "stride": stride}
+                print(f"  {key:40s} {y.shape} stride {stride} range [{y.min():.4g}, {y.max():.4g}]")
             if case != "image":
                 continue
             for e in picks:
@@ -200,7 +203,8 @@ def fixture(args):
         "image_input": "skimage.data.astronaut() resized to 256x256 with cv2.INTER_AREA, RGB uint8",
         "landmark_image_input": "image.input_u8 / 255 (float32)",
         "detector_image_input": "image.input_u8[:, 16:240, 16:240, :] / 127.5 - 1 (float32)",
-        "float16_outputs": f"graph outputs with at least {F16_ABOVE} values are stored as float16",
+        "subsampled_outputs": (f"graph outputs with at least {SUBSAMPLE_ABOVE} values are stored as every "
+                               f"{SUBSAMPLE_STRIDE}th value of the flattened output (keys[..].stride)"),
         "models": json.dumps(models_meta),
         "keys": json.dumps(keys),
     }

@@ -64,7 +64,8 @@ pub(super) fn build(
             ));
         }
         let v = b.g.input(&t.name, &t.shape)?;
-        b.slots[i] = b.from_logical(v, t.shape.len());
+        let (v, nchw) = b.engine_layout(v)?;
+        b.slots[i] = Slot::Value { v, nchw };
     }
     for op in &cfg.operators {
         let scope = format!("op{}_{}", op.index, op.op.to_ascii_lowercase());
@@ -97,15 +98,12 @@ impl Builder<'_, '_> {
         )
     }
 
-    /// A freshly made value in TFLite's layout: 4-D ones go to NCHW.
-    fn from_logical(&mut self, v: Value, rank: usize) -> Slot {
-        if rank == 4 {
-            match self.g.permute(v, &[0, 3, 1, 2]) {
-                Ok(p) => Slot::Value { v: p, nchw: true },
-                Err(_) => Slot::Value { v, nchw: false },
-            }
+    /// A value in TFLite's layout moved to the engine's: 4-D ones go to NCHW. (value, NCHW?)
+    fn engine_layout(&mut self, v: Value) -> Result<(Value, bool), ModelError> {
+        if self.g.shape(v).len() == 4 {
+            Ok((self.g.permute(v, &[0, 3, 1, 2])?, true))
         } else {
-            Slot::Value { v, nchw: false }
+            Ok((v, false))
         }
     }
 
@@ -153,11 +151,10 @@ impl Builder<'_, '_> {
 
     fn f32_const(&mut self, op: &Operator, k: usize) -> Result<(Vec<usize>, Vec<f32>), ModelError> {
         let i = self.input(op, k)? as usize;
-        match self.constant(i)? {
-            (dims, data) => match &*data {
-                ConstData::F32(d) => Ok((dims, d.clone())),
-                ConstData::I32(_) => Err(self.bad(op, format!("input {k}"), "float data", "int32")),
-            },
+        let (dims, data) = self.constant(i)?;
+        match &*data {
+            ConstData::F32(d) => Ok((dims, d.clone())),
+            ConstData::I32(_) => Err(self.bad(op, format!("input {k}"), "float data", "int32")),
         }
     }
 
@@ -473,14 +470,7 @@ impl Builder<'_, '_> {
         };
         let act = self.activation(op)?;
         let y = self.activate(y, act)?;
-        let rank = self.g.shape(y).len();
-        if !nchw && rank == 4 {
-            let s = self.from_logical(y, rank);
-            let Slot::Value { v, nchw } = s else {
-                unreachable!("from_logical gives a value")
-            };
-            return self.set(op, v, nchw);
-        }
+        let (y, nchw) = if nchw { (y, true) } else { self.engine_layout(y)? };
         self.set(op, y, nchw)
     }
 
@@ -504,29 +494,26 @@ impl Builder<'_, '_> {
 
     fn reshape(&mut self, op: &Operator) -> Result<(), ModelError> {
         let x = self.logical(self.input(op, 0)? as usize)?;
-        // The target is the output tensor's shape (the file states it; `new_shape` and the
-        // shape input agree with it in converted graphs, and a −1 there is resolved here).
-        let want: Vec<isize> = self
-            .cfg
-            .tensor(op.outputs[0])
-            .shape
-            .iter()
-            .map(|&d| d as isize)
-            .collect();
-        let want = if want.is_empty() {
-            match op.inputs.get(1).copied().filter(|&i| i >= 0) {
-                Some(_) => self.i32_const(op, 1)?.iter().map(|&d| d as isize).collect(),
-                None => return Err(self.bad(op, "new shape", "the output's shape or a shape input", "neither")),
-            }
-        } else {
-            want
+        // The shape input (a −1 resolved by the reshape) and the output tensor's shape, which
+        // the file states too, must agree.
+        let target: Vec<isize> = match op.inputs.get(1).copied().filter(|&i| i >= 0) {
+            Some(_) => self.i32_const(op, 1)?.iter().map(|&d| d as isize).collect(),
+            None => match self.option(op, "new_shape") {
+                Some(v) => serde_json::from_value(v.clone())
+                    .map_err(|_| self.bad(op, "new_shape", "a list of integers", v.to_string()))?,
+                None => self
+                    .cfg
+                    .tensor(op.outputs[0])
+                    .shape
+                    .iter()
+                    .map(|&d| d as isize)
+                    .collect(),
+            },
         };
+        let want = target;
         let y = self.g.reshape(x, &want)?;
-        let rank = self.g.shape(y).len();
-        let Slot::Value { v, nchw } = self.from_logical(y, rank) else {
-            unreachable!("from_logical gives a value")
-        };
-        self.set(op, v, nchw)
+        let (y, nchw) = self.engine_layout(y)?;
+        self.set(op, y, nchw)
     }
 
     fn concat(&mut self, op: &Operator) -> Result<(), ModelError> {
@@ -560,12 +547,7 @@ impl Builder<'_, '_> {
         let y = self.g.concat(&values, stored as isize)?;
         let act = self.activation(op)?;
         let y = self.activate(y, act)?;
-        if !nchw && self.g.shape(y).len() == 4 {
-            let Slot::Value { v, nchw } = self.from_logical(y, 4) else {
-                unreachable!("from_logical gives a value")
-            };
-            return self.set(op, v, nchw);
-        }
+        let (y, nchw) = if nchw { (y, true) } else { self.engine_layout(y)? };
         self.set(op, y, nchw)
     }
 
@@ -604,7 +586,7 @@ impl Builder<'_, '_> {
         let x = self.nchw(op, self.input(op, 0)? as usize)?;
         let d = self.g.shape(x).to_vec();
         let b = self.usize_option(op, "block_size", 1)?;
-        if d[1] % (b * b) != 0 {
+        if !d[1].is_multiple_of(b * b) {
             return Err(self.bad(
                 op,
                 "block_size",

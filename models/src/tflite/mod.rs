@@ -79,6 +79,11 @@ pub struct Config {
     pub tensors: Vec<TensorInfo>,
     /// The operators in execution order.
     pub operators: Vec<Operator>,
+    /// Operators the converter folded into constants (`DENSIFY` of pruned weights: the dense
+    /// data is stored under the sparse input's index and the consumers read it), for the
+    /// record; the builder reads nothing from them.
+    #[serde(default)]
+    pub folded: Vec<serde_json::Value>,
 }
 
 /// One tensor of the graph.

@@ -61,6 +61,75 @@ fn warp_affine(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) n
     warped[warp.out_offset + i] = (v - norm[warp.norm_offset + c]) / norm[warp.norm_offset + warp.channels + c];
 }
 
+// warp_perspective_u8: OpenCV 4's cv::warpPerspective(INTER_LINEAR) of an 8-bit image as its
+// fixed-point path computes it (MediaPipe's crops go through it): each destination pixel's
+// source position M·(x, y, 1) is rounded (half to even) to 1/32 pixel, the four taps weighted
+// by 15-bit integers (32 − a)·(32 − b)·32 ... that sum to 2^15, the sum rounded and saturated
+// to 0..255; then v · scale + offset. Border: constant 0, or replicate (taps clamped). Image
+// channels-last (H, W, C) holding 0..255; output channels-last (out_h, out_w, C). M (9,) maps
+// destination to source (the inverse of the matrix warpPerspective is given); f32 here where
+// OpenCV uses f64, which moves a position only when it lies within ~1e-3 of a 1/32 tie.
+struct PerspectiveParams {
+    height: u32,
+    width: u32,
+    channels: u32,
+    out_h: u32,
+    out_w: u32,
+    replicate: u32,
+    image_offset: u32,
+    matrix_offset: u32,
+    out_offset: u32,
+    count: u32,
+    scale: f32,
+    offset: f32,
+}
+
+@group(0) @binding(0) var<uniform> persp: PerspectiveParams;
+@group(0) @binding(1) var<storage, read> frame: array<f32>;
+@group(0) @binding(2) var<storage, read> matrix: array<f32>;
+@group(0) @binding(3) var<storage, read_write> crop: array<f32>;
+
+fn frame_tap(x: i32, y: i32, c: u32) -> i32 {
+    var sx = x;
+    var sy = y;
+    if (persp.replicate != 0u) {
+        sx = clamp(x, 0, i32(persp.width) - 1);
+        sy = clamp(y, 0, i32(persp.height) - 1);
+    } else if (x < 0 || y < 0 || x >= i32(persp.width) || y >= i32(persp.height)) {
+        return 0;
+    }
+    return i32(round(frame[persp.image_offset + (u32(sy) * persp.width + u32(sx)) * persp.channels + c]));
+}
+
+@compute @workgroup_size(256)
+fn warp_perspective_u8(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                       @builtin(local_invocation_index) lid: u32) {
+    let i = invocation_index(wid, nwg, lid, 256u);
+    if (i >= persp.count) {
+        return;
+    }
+    let c = i % persp.channels;
+    let pixel = i / persp.channels;
+    let x = f32(pixel % persp.out_w);
+    let y = f32(pixel / persp.out_w);
+    let m = persp.matrix_offset;
+    let w = matrix[m + 6u] * x + matrix[m + 7u] * y + matrix[m + 8u];
+    let inv = select(0.0, 32.0 / w, w != 0.0);
+    // Clamped into i32 as OpenCV clamps into int before rounding.
+    let fx = clamp((matrix[m] * x + matrix[m + 1u] * y + matrix[m + 2u]) * inv, -2147483520.0, 2147483520.0);
+    let fy = clamp((matrix[m + 3u] * x + matrix[m + 4u] * y + matrix[m + 5u]) * inv, -2147483520.0, 2147483520.0);
+    let qx = i32(round(fx));
+    let qy = i32(round(fy));
+    let sx = qx >> 5u;
+    let sy = qy >> 5u;
+    let ax = qx & 31;
+    let ay = qy & 31;
+    let top = (32 - ax) * frame_tap(sx, sy, c) + ax * frame_tap(sx + 1, sy, c);
+    let bottom = (32 - ax) * frame_tap(sx, sy + 1, c) + ax * frame_tap(sx + 1, sy + 1, c);
+    let v = clamp(((32 - ay) * top + ay * bottom) * 32 + 16384, 0, 255 << 15u) >> 15u;
+    crop[persp.out_offset + i] = f32(v) * persp.scale + persp.offset;
+}
+
 // blur_axis: one pass of a separable filter along rows (AXIS 0) or columns (AXIS 1), clamping
 // at the border (scipy.ndimage mode 'nearest', which skimage's gaussian uses); taps has
 // 2 radius + 1 entries, tap radius + d weighting the neighbour at offset d.

@@ -7,7 +7,7 @@
 mod common;
 
 use posefuse::engine::graph::invert_affine;
-use posefuse::engine::CompiledGraph;
+use posefuse::engine::{CompiledGraph, Graph};
 use posefuse::models::box_crop::{crop_graph, BoxCrop};
 
 #[test]
@@ -69,4 +69,60 @@ fn box_crop_matches_vitdet_dataset() {
         invert_affine([1.0, 2.0, 0.0, 2.0, 4.0, 0.0]).is_none(),
         "a singular transform"
     );
+}
+
+/// `Graph::warp_perspective_u8` against OpenCV 4's fixed-point `cv2.warpPerspective` on an
+/// 8-bit image (tools/ref/gen_warp_u8.py): MediaPipe-style rotated crops with the replicate
+/// border (one mostly outside the frame), a letterbox and an upscale with the constant
+/// border, and a true perspective. OpenCV computes positions in f64, the kernel in f32: a
+/// position within ~1e-3 of a 1/32-pixel tie may round the other way, so at most 0.5 % of the
+/// values may differ, by one grey level; every other value is equal.
+#[test]
+fn warp_perspective_u8_matches_opencv_4() {
+    let fx = common::fixture("warp_u8.safetensors");
+    let (shape, image) = fx.i32("image").unwrap();
+    let image: Vec<f32> = image.iter().map(|&v| v as f32).collect();
+    let mut cases: Vec<(&String, serde_json::Value)> = fx
+        .metadata()
+        .iter()
+        .map(|(k, v)| (k, serde_json::from_str(v).unwrap()))
+        .collect();
+    cases.sort_by(|a, b| a.0.cmp(b.0));
+    assert_eq!(cases.len(), 5);
+    for (case, p) in cases {
+        let size: [usize; 2] = serde_json::from_value(p["out_size"].clone()).unwrap();
+        let replicate = p["border"] == "replicate";
+        let mut g = Graph::new();
+        let x = g.input("image", &shape).unwrap();
+        let m = g.input("matrix", &[9]).unwrap();
+        let y = g.warp_perspective_u8(x, m, size, replicate, 1.0, 0.0).unwrap();
+        g.output("y", y).unwrap();
+        let mut c = CompiledGraph::compile(&common::gpu(), &g).unwrap();
+        let (_, inverse) = fx.f32(&format!("{case}.inverse")).unwrap();
+        c.set_input("image", &image).unwrap();
+        c.set_input("matrix", &inverse).unwrap();
+        c.run().unwrap();
+        let got = c.read_output("y").unwrap();
+        let (_, want) = fx.i32(&format!("{case}.out")).unwrap();
+        assert_eq!(got.len(), want.len(), "{case}");
+        let diffs: Vec<f32> = got
+            .iter()
+            .zip(&want)
+            .map(|(&g, &w)| (g - w as f32).abs())
+            .filter(|&d| d > 0.0)
+            .collect();
+        let worst = diffs.iter().copied().fold(0.0, f32::max);
+        println!(
+            "{case}: {} of {} values differ, by at most {worst}",
+            diffs.len(),
+            want.len()
+        );
+        assert!(
+            worst <= 1.0 && diffs.len() * 200 <= want.len(),
+            "{case}: {} of {} values differ, by at most {worst}",
+            diffs.len(),
+            want.len()
+        );
+        assert!(got.iter().any(|&v| v > 0.0), "{case}: an empty crop");
+    }
 }

@@ -69,6 +69,67 @@ impl Graph {
         )
     }
 
+    /// OpenCV 4's `warpPerspective(INTER_LINEAR)` of an 8-bit image, computed as its
+    /// fixed-point path does (source positions rounded to 1/32 pixel, 15-bit integer bilinear
+    /// weights, the result rounded to 0..255), then `v · scale + offset`: MediaPipe's crops
+    /// (`ImageToTensorCalculator` on the CPU). `matrix` maps destination to source pixels (the
+    /// inverse of the matrix given to `warpPerspective`; row-major 3 × 3) and is an input, so a
+    /// new region per frame rewrites nine numbers. `replicate` chooses `BORDER_REPLICATE` over
+    /// `BORDER_CONSTANT` 0. The image holds integers 0..255 (an 8-bit frame as f32).
+    ///
+    /// # Shapes
+    /// `image (H, W, C)`, `matrix (9,)` → `(out_h, out_w, C)`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn warp_perspective_u8(
+        &mut self,
+        image: Value,
+        matrix: Value,
+        out_size: [usize; 2],
+        replicate: bool,
+        scale: f32,
+        offset: f32,
+    ) -> Result<Value, GraphError> {
+        let op = "warp_perspective_u8";
+        self.require_f32(op, "image", image)?;
+        let di = self.shape(image).to_vec();
+        if di.len() != 3 {
+            return Err(self.shape_err(op, "image", "(H, W, C)", dims_string(&di)));
+        }
+        self.require_f32(op, "matrix", matrix)?;
+        if self.shape(matrix) != [9] {
+            return Err(self.shape_err(op, "matrix", "(9,)", dims_string(self.shape(matrix))));
+        }
+        let [out_h, out_w] = out_size;
+        // Source positions in 1/32 pixel fit i32 for frames below 2^26 pixels a side.
+        if out_h == 0 || out_w == 0 || di[0] >= 1 << 26 || di[1] >= 1 << 26 {
+            return Err(self.shape_err(
+                op,
+                "sizes",
+                "a positive output size and a frame below 2^26 pixels a side",
+                format!("{} to {out_size:?}", dims_string(&di)),
+            ));
+        }
+        if !(scale.is_finite() && offset.is_finite()) {
+            return Err(self.shape_err(op, "scale and offset", "finite", format!("{scale}, {offset}")));
+        }
+        self.push_node(
+            op,
+            Op::WarpPerspectiveU8 {
+                height: di[0],
+                width: di[1],
+                channels: di[2],
+                out_h,
+                out_w,
+                replicate,
+                scale,
+                offset,
+            },
+            vec![image, matrix],
+            vec![out_h, out_w, di[2]],
+            DType::F32,
+        )
+    }
+
     /// A separable blur of a channels-last image, clamping at the border: rows first, then
     /// columns, each weighted by `taps` (tap `radius + d` for the neighbour at offset `d`).
     /// With Gaussian taps this is `scipy.ndimage.gaussian_filter(image, (σ, σ, 0),

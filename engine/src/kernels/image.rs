@@ -1,4 +1,5 @@
-//! Image kernels (`shaders/image*.wgsl`): the affine warp of a person crop, the separable
+//! Image kernels (`shaders/image*.wgsl`): the affine warp of a person crop, OpenCV 4's
+//! fixed-point perspective warp of an 8-bit frame (MediaPipe's crops), the separable
 //! Gaussian blur against aliasing, and an application's texture into an f32 input
 //! (`CompiledGraph::set_input_texture`, dispatched outside any graph).
 
@@ -24,6 +25,21 @@ params! {
         out_offset: u32,
         count: u32,
         _pad: u32,
+    }
+    /// `warp_perspective_u8`: (H, W, C) 8-bit frame → (out_h, out_w, C), `v · scale + offset`.
+    WarpPerspectiveParams {
+        height: u32,
+        width: u32,
+        channels: u32,
+        out_h: u32,
+        out_w: u32,
+        replicate: u32,
+        image_offset: u32,
+        matrix_offset: u32,
+        out_offset: u32,
+        count: u32,
+        scale: f32,
+        offset: f32,
     }
     /// `texture_to_rgb`: an RGBA8 / BGRA8 texture's RGB into `(H, W, 3)` or `(3, H, W)` f32.
     TextureParams {
@@ -54,6 +70,12 @@ pub(super) static WARP_AFFINE: Kernel = Kernel {
     entry: "warp_affine",
     bindings: U_RRR_W,
     params: WarpParams::layout,
+};
+pub(super) static WARP_PERSPECTIVE_U8: Kernel = Kernel {
+    file: "image.wgsl",
+    entry: "warp_perspective_u8",
+    bindings: U_RR_W,
+    params: WarpPerspectiveParams::layout,
 };
 pub(super) static TEXTURE_TO_RGB: Kernel = Kernel {
     file: "image_texture.wgsl",
@@ -109,6 +131,39 @@ pub(super) fn lower(cx: &Lowering, op: &Op) -> Vec<DispatchSpec> {
                     Bind::Value(out),
                 ],
                 groups_for(count, KernelId::WarpAffine),
+                0,
+            )]
+        }
+        Op::WarpPerspectiveU8 {
+            height,
+            width,
+            channels,
+            out_h,
+            out_w,
+            replicate,
+            scale,
+            offset,
+        } => {
+            let (image, matrix) = (cx.input(0), cx.input(1));
+            let params = WarpPerspectiveParams {
+                height: cx.u(*height),
+                width: cx.u(*width),
+                channels: cx.u(*channels),
+                out_h: cx.u(*out_h),
+                out_w: cx.u(*out_w),
+                replicate: *replicate as u32,
+                image_offset: cx.off(image),
+                matrix_offset: cx.off(matrix),
+                out_offset: cx.off(out),
+                count: cx.u(count),
+                scale: *scale,
+                offset: *offset,
+            };
+            vec![cx.spec(
+                KernelKey::new(KernelId::WarpPerspectiveU8),
+                params,
+                vec![Bind::Value(image), Bind::Value(matrix), Bind::Value(out)],
+                groups_for(count, KernelId::WarpPerspectiveU8),
                 0,
             )]
         }

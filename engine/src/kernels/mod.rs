@@ -249,6 +249,8 @@ kernel_ids! {
     ExciteScale,
     /// `image`: affine warp.
     WarpAffine,
+    /// `image`: OpenCV 4's fixed-point perspective warp of an 8-bit image.
+    WarpPerspectiveU8,
     /// `image`: one axis of a Gaussian blur.
     BlurAxis,
     /// `image`: an application's RGBA8 / BGRA8 texture into an f32 input.
@@ -316,6 +318,7 @@ impl KernelId {
             K::ChannelMean => &convolution::CHANNEL_MEAN,
             K::ExciteScale => &convolution::EXCITE_SCALE,
             K::WarpAffine => &image::WARP_AFFINE,
+            K::WarpPerspectiveU8 => &image::WARP_PERSPECTIVE_U8,
             K::BlurAxis => &image::BLUR_AXIS,
             K::TextureToRgb => &image::TEXTURE_TO_RGB,
             K::RootDepth => &rgbd::ROOT_DEPTH,
@@ -563,7 +566,7 @@ pub(crate) fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Result<Vec<
         | Op::RigidTransform { .. }
         | Op::BlendShapeInput { .. }
         | Op::ApplyBlendedTransforms { .. } => body::lower(&cx, op),
-        Op::WarpAffine { .. } | Op::BlurAxis { .. } => image::lower(&cx, op),
+        Op::WarpAffine { .. } | Op::WarpPerspectiveU8 { .. } | Op::BlurAxis { .. } => image::lower(&cx, op),
         Op::Rgbd { .. } => rgbd::lower(&cx, op),
         Op::Scratch => Vec::new(),
     };

@@ -5,7 +5,8 @@
 //! the command-line runner. [`lidar`] reads and preprocesses point clouds for the PointNet++
 //! encoder; [`mesh`] writes skinned meshes; [`metrics`] computes MPJPE and PA-MPJPE;
 //! [`pose`] runs LIF-Net from a frame, a box and a cloud to a body, frame after frame;
-//! [`rgbd`] runs VoxelPoseNet-SE from a depth map and 2-D keypoints to 3-D keypoints.
+//! [`rgbd`] runs VoxelPoseNet-SE from a depth map and 2-D keypoints to 3-D keypoints;
+//! [`keypoints`] runs MediaPipe's BlazePose (person detector + landmark model) on a frame.
 //! [`output`] writes files atomically and refuses to overwrite an input; [`json`] reads JSON
 //! with duplicate keys refused.
 
@@ -16,6 +17,7 @@ pub use posefuse_models as models;
 
 /// JSON with duplicate keys refused (the engine's, which also checks safetensors headers).
 pub use posefuse_engine::strict_json as json;
+pub mod keypoints;
 pub mod lidar;
 pub mod mesh;
 pub mod metrics;

@@ -14,6 +14,7 @@ use std::collections::HashMap;
 
 use posefuse_engine::{Graph, GraphError, MemoryBudget, WeightError, Weights};
 
+pub mod blazepose;
 pub mod box_crop;
 pub mod hmr2;
 pub mod lifnet;

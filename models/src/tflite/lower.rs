@@ -33,7 +33,7 @@ const NHWC_TO_NCHW: [usize; 4] = [0, 2, 3, 1];
 
 struct Builder<'a, 'w> {
     cfg: &'a Config,
-    g: Graph,
+    g: &'a mut Graph,
     reader: WeightReader<'w>,
     weights: &'w Weights,
     slots: Vec<Slot>,
@@ -45,13 +45,8 @@ pub(super) fn build(
     inputs: &HashMap<String, Vec<usize>>,
     budget: MemoryBudget,
 ) -> Result<Graph, ModelError> {
-    let mut b = Builder {
-        cfg,
-        g: Graph::for_budget(budget),
-        reader: WeightReader::new(weights, NAME),
-        weights,
-        slots: vec![Slot::Empty; cfg.tensors.len()],
-    };
+    let mut g = Graph::for_budget(budget);
+    let mut values = HashMap::new();
     for &i in &cfg.inputs {
         let t = cfg.tensor(i);
         let given = crate::input_shape(NAME, inputs, &t.name, &format!("{:?}", t.shape))?;
@@ -63,7 +58,42 @@ pub(super) fn build(
                 format!("{given:?}"),
             ));
         }
-        let v = b.g.input(&t.name, &t.shape)?;
+        values.insert(t.name.clone(), g.input(&t.name, &t.shape)?);
+    }
+    let outputs = forward(&mut g, cfg, weights, &values)?;
+    for &i in &cfg.outputs {
+        let name = &cfg.tensor(i).name;
+        g.output(name, outputs[name])?;
+    }
+    Ok(g)
+}
+
+pub(super) fn forward(
+    g: &mut Graph,
+    cfg: &Config,
+    weights: &Weights,
+    inputs: &HashMap<String, Value>,
+) -> Result<HashMap<String, Value>, ModelError> {
+    let mut b = Builder {
+        cfg,
+        g,
+        reader: WeightReader::new(weights, NAME),
+        weights,
+        slots: vec![Slot::Empty; cfg.tensors.len()],
+    };
+    for &i in &cfg.inputs {
+        let t = cfg.tensor(i);
+        let v = *inputs
+            .get(&t.name)
+            .ok_or_else(|| ModelError::input(NAME, &t.name, format!("{:?}", t.shape), "not given"))?;
+        if b.g.shape(v) != t.shape.as_slice() {
+            return Err(ModelError::input(
+                NAME,
+                &t.name,
+                format!("{:?} (the model's fixed shape)", t.shape),
+                format!("{:?}", b.g.shape(v)),
+            ));
+        }
         let (v, nchw) = b.engine_layout(v)?;
         b.slots[i] = Slot::Value { v, nchw };
     }
@@ -74,12 +104,12 @@ pub(super) fn build(
         b.g.pop_scope();
         result?;
     }
+    let mut outputs = HashMap::new();
     for &i in &cfg.outputs {
-        let v = b.logical(i)?;
-        b.g.output(&cfg.tensor(i).name, v)?;
+        outputs.insert(cfg.tensor(i).name.clone(), b.logical(i)?);
     }
     b.reader.finish()?;
-    Ok(b.g)
+    Ok(outputs)
 }
 
 impl Builder<'_, '_> {

@@ -260,6 +260,19 @@ pub fn build_graph(
     lower::build(cfg, weights, inputs, budget)
 }
 
+/// The graph's operators on `g`, from `inputs` (by tensor name, TFLite's shapes) to its
+/// outputs (by tensor name, TFLite's shapes and layouts): for pipelines that put their own
+/// preprocessing before a TFLite model in one graph.
+pub fn forward(
+    g: &mut Graph,
+    cfg: &Config,
+    weights: &Weights,
+    inputs: &HashMap<String, posefuse_engine::Value>,
+) -> Result<HashMap<String, posefuse_engine::Value>, ModelError> {
+    cfg.validate()?;
+    lower::forward(g, cfg, weights, inputs)
+}
+
 /// The `tflite` runner.
 pub struct Tflite;
 

@@ -1,0 +1,294 @@
+//! 2-D and 3-D body keypoints from a camera frame with MediaPipe's BlazePose (the models in
+//! `assets/blazepose`, converted from npm `@mediapipe/pose`): the pipeline behind
+//! `posefuse keypoints`, the person box of `posefuse pose` and the 2-D keypoints of
+//! `posefuse pose-rgbd`.
+//!
+//! [`BlazePose`] compiles the detector and the landmark model once per frame size (cached)
+//! on the device it is handed. [`estimate`](BlazePose::estimate) uploads the frame once, runs
+//! the detector (letterbox crop and network on the GPU; anchors, decoding and weighted NMS on
+//! the host), crops the first person's rotated ROI and runs the landmark model, then refines
+//! and projects the landmarks ([`posefuse_models::blazepose`]). Like MediaPipe's legacy Pose
+//! solution it reports one person: the detection with the highest score.
+
+use std::collections::HashMap;
+use std::path::Path;
+
+use glam::{Vec2, Vec3};
+use posefuse_engine::{CompiledGraph, ExecError, Gpu, Tensor, Weights};
+use posefuse_models::blazepose::{self, detect, landmarks, Options, TfliteModel};
+use posefuse_models::{tflite, ModelError};
+
+use crate::pose::Frame;
+
+pub use posefuse_models::blazepose::detect::{Detection, Roi};
+pub use posefuse_models::blazepose::landmarks::Landmark;
+
+/// Errors of the keypoint pipeline.
+#[derive(Debug, thiserror::Error)]
+pub enum KeypointError {
+    /// A model file is missing, malformed or not the model expected.
+    #[error(transparent)]
+    Model(#[from] ModelError),
+    /// Compiling or running on the device failed.
+    #[error(transparent)]
+    Executor(#[from] ExecError),
+    /// A model's files could not be read.
+    #[error("{path}: {what}")]
+    File {
+        /// The file.
+        path: String,
+        /// What went wrong.
+        what: String,
+    },
+    /// The frame is malformed.
+    #[error("{what}: expected {expected}, found {found}")]
+    Input {
+        /// The input.
+        what: String,
+        /// What is accepted.
+        expected: String,
+        /// What was given.
+        found: String,
+    },
+}
+
+/// BlazePose's landmark models.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum LandmarkModel {
+    /// `pose_landmark_lite` (committed in `assets/blazepose`).
+    Lite,
+    /// `pose_landmark_full` (made by `tools/fetch_blazepose.py` + `tools/convert_tflite.py`).
+    Full,
+    /// `pose_landmark_heavy` (likewise).
+    Heavy,
+}
+
+impl LandmarkModel {
+    /// The converted files' stem.
+    pub fn stem(self) -> &'static str {
+        match self {
+            LandmarkModel::Lite => "pose_landmark_lite",
+            LandmarkModel::Full => "pose_landmark_full",
+            LandmarkModel::Heavy => "pose_landmark_heavy",
+        }
+    }
+}
+
+/// Reads a converted TFLite model (`STEM.json` + `STEM.safetensors`) from `dir`.
+pub fn load_model(dir: &Path, stem: &str) -> Result<TfliteModel, KeypointError> {
+    let json_path = dir.join(format!("{stem}.json"));
+    let text = std::fs::read_to_string(&json_path).map_err(|e| KeypointError::File {
+        path: json_path.display().to_string(),
+        what: format!(
+            "{e} (the lite model and the detector are in assets/blazepose; make full and heavy with tools/fetch_blazepose.py and tools/convert_tflite.py, see assets/blazepose/README.md)"
+        ),
+    })?;
+    let json: serde_json::Value = crate::json::from_str(&text).map_err(|e| KeypointError::File {
+        path: json_path.display().to_string(),
+        what: e.to_string(),
+    })?;
+    let config = tflite::Config::from_json(&json)?;
+    let weights = Weights::open(dir.join(format!("{stem}.safetensors"))).map_err(ModelError::from)?;
+    Ok(TfliteModel { config, weights })
+}
+
+/// The directory of the committed models (`assets/blazepose` of this crate's source).
+pub fn default_model_dir() -> std::path::PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("assets").join("blazepose")
+}
+
+/// One person's pose, as MediaPipe's Pose solution reports it.
+#[derive(Clone, Debug, PartialEq)]
+#[non_exhaustive]
+pub struct PoseLandmarks {
+    /// The detection (normalised to the frame) the ROI came from.
+    pub detection: Detection,
+    /// The landmark model's crop (normalised to the frame).
+    pub roi: Roi,
+    /// The 33 body landmarks then the 6 auxiliary points, normalised to the frame (x, y in
+    /// [0, 1] inside it; z in x's units), with visibility and presence.
+    pub landmarks: Vec<Landmark>,
+    /// The same points in metres about the hips (the world landmarks).
+    pub world: Vec<Vec3>,
+    /// The presence flag (the probability that a person is in the ROI).
+    pub presence: f32,
+    /// The frame size (W, H) the landmarks are normalised to.
+    pub frame_size: [usize; 2],
+}
+
+impl PoseLandmarks {
+    /// The landmarks in frame pixels.
+    pub fn pixels(&self) -> Vec<Vec2> {
+        let [w, h] = self.frame_size.map(|v| v as f32);
+        self.landmarks.iter().map(|l| Vec2::new(l.x * w, l.y * h)).collect()
+    }
+
+    /// The detection's box in frame pixels `[x0, y0, x1, y1]`.
+    pub fn bbox(&self) -> [f64; 4] {
+        let [w, h] = self.frame_size.map(|v| v as f64);
+        let d = &self.detection;
+        [
+            d.xmin as f64 * w,
+            d.ymin as f64 * h,
+            (d.xmin + d.width) as f64 * w,
+            (d.ymin + d.height) as f64 * h,
+        ]
+    }
+}
+
+/// What one frame gives: the detections (after NMS, normalised to the frame) and the pose of
+/// the first, when its presence passes.
+#[derive(Clone, Debug, PartialEq)]
+#[non_exhaustive]
+pub struct KeypointEstimate {
+    /// Every detection after NMS, best first.
+    pub detections: Vec<Detection>,
+    /// The first detection's pose; `None` without a detection or when the landmark model's
+    /// presence flag is at or below [`Options::min_presence`].
+    pub pose: Option<PoseLandmarks>,
+}
+
+/// BlazePose compiled on a device.
+pub struct BlazePose {
+    gpu: Gpu,
+    detector: TfliteModel,
+    landmark_model: TfliteModel,
+    options: Options,
+    anchors: Vec<detect::Anchor>,
+    /// (H, W) → (detector, landmark model).
+    graphs: HashMap<(usize, usize), (CompiledGraph, CompiledGraph)>,
+}
+
+impl BlazePose {
+    /// The pipeline from the committed detector and `model` in `dir`.
+    pub fn open(gpu: &Gpu, dir: &Path, model: LandmarkModel, options: Options) -> Result<Self, KeypointError> {
+        let detector = load_model(dir, "pose_detection")?;
+        let landmark_model = load_model(dir, model.stem())?;
+        Self::new(gpu, detector, landmark_model, options)
+    }
+
+    /// The pipeline from loaded models (checked now: inputs, output names and shapes).
+    pub fn new(
+        gpu: &Gpu,
+        detector: TfliteModel,
+        landmark_model: TfliteModel,
+        options: Options,
+    ) -> Result<Self, KeypointError> {
+        // Build once at a small size so a wrong model fails here, not at the first frame.
+        blazepose::detector_graph(&detector, [8, 8])?;
+        blazepose::landmark_graph(&landmark_model, [8, 8])?;
+        Ok(BlazePose {
+            gpu: gpu.clone(),
+            detector,
+            landmark_model,
+            options,
+            anchors: detect::ssd_anchors(&detect::AnchorOptions::pose_detector()),
+            graphs: HashMap::new(),
+        })
+    }
+
+    /// The options.
+    pub fn options(&self) -> &Options {
+        &self.options
+    }
+
+    fn graphs(&mut self, h: usize, w: usize) -> Result<&mut (CompiledGraph, CompiledGraph), KeypointError> {
+        if !self.graphs.contains_key(&(h, w)) {
+            let d = CompiledGraph::compile(&self.gpu, &blazepose::detector_graph(&self.detector, [h, w])?)?;
+            let l = CompiledGraph::compile(&self.gpu, &blazepose::landmark_graph(&self.landmark_model, [h, w])?)?;
+            self.graphs.insert((h, w), (d, l));
+        }
+        Ok(self.graphs.get_mut(&(h, w)).expect("inserted above"))
+    }
+
+    /// The detections and the first person's landmarks in `frame` (8-bit values as f32).
+    /// Blocks until both models are read back (bounded by the compile options' wait).
+    pub fn estimate(&mut self, frame: &Frame) -> Result<KeypointEstimate, KeypointError> {
+        let (w, h) = (frame.width, frame.height);
+        if w == 0 || h == 0 || w.checked_mul(h).and_then(|n| n.checked_mul(3)) != Some(frame.rgb.len()) {
+            return Err(KeypointError::Input {
+                what: "frame".into(),
+                expected: "width · height · 3 values, W, H ≥ 1".into(),
+                found: format!("{} for {w} × {h}", frame.rgb.len()),
+            });
+        }
+        if let Some(i) = frame.rgb.iter().position(|v| !(0.0..=255.0).contains(v)) {
+            return Err(KeypointError::Input {
+                what: "frame".into(),
+                expected: "8-bit values 0 to 255".into(),
+                found: format!("{} at index {i}", frame.rgb[i]),
+            });
+        }
+        let gpu = self.gpu.clone();
+        let pixels = Tensor::upload(&gpu, &[h, w, 3], &frame.rgb).map_err(ExecError::from)?;
+        let opts = self.options.clone();
+        let anchors = std::mem::take(&mut self.anchors);
+        let result = self.run(&pixels, [w, h], &anchors, &opts);
+        self.anchors = anchors;
+        result
+    }
+
+    fn run(
+        &mut self,
+        pixels: &Tensor,
+        size: [usize; 2],
+        anchors: &[detect::Anchor],
+        opts: &Options,
+    ) -> Result<KeypointEstimate, KeypointError> {
+        let [w, h] = size;
+        let (det_graph, lm_graph) = self.graphs(h, w)?;
+        let (matrix, padding) = blazepose::letterbox_matrix(size);
+        det_graph.set_input_tensor("frame", pixels)?;
+        det_graph.set_input("matrix", &matrix)?;
+        let out = det_graph.run_and_read(&["Identity", "Identity_1"])?;
+        let (boxes, scores) = (
+            out.f32("Identity").unwrap_or_default(),
+            out.f32("Identity_1").unwrap_or_default(),
+        );
+        let mut decode = detect::DecodeOptions::pose_detector();
+        decode.min_score = opts.min_detection_score;
+        let detections: Vec<Detection> =
+            detect::weighted_nms(detect::decode(&boxes, &scores, anchors, &decode), opts.nms_iou)
+                .iter()
+                .map(|d| detect::remove_letterbox(d, padding))
+                .collect();
+        let Some(first) = detections.first().copied() else {
+            return Ok(KeypointEstimate { detections, pose: None });
+        };
+        let roi = detect::roi_from_detection(&first, size);
+        lm_graph.set_input_tensor("frame", pixels)?;
+        lm_graph.set_input("matrix", &blazepose::roi_matrix(&roi, size))?;
+        let names = ["Identity", "Identity_1", "Identity_3", "Identity_4"];
+        let out = lm_graph.run_and_read(&names)?;
+        let get = |n: &str| out.f32(n).unwrap_or_default();
+        let presence = get("Identity_1").first().copied().unwrap_or(0.0);
+        if !(presence > opts.min_presence) {
+            return Ok(KeypointEstimate { detections, pose: None });
+        }
+        let side = blazepose::LANDMARK_SIZE;
+        let mut lms = landmarks::decode(&get("Identity"), [side, side]);
+        landmarks::refine_from_heatmap(
+            &mut lms,
+            &get("Identity_3"),
+            [64, 64],
+            opts.refine_kernel,
+            opts.min_refine_confidence,
+        );
+        let projected = landmarks::project(&lms, &roi);
+        let world = landmarks::world(&get("Identity_4"), &roi)
+            .into_iter()
+            .map(Vec3::from_array)
+            .collect();
+        Ok(KeypointEstimate {
+            detections,
+            pose: Some(PoseLandmarks {
+                detection: first,
+                roi,
+                landmarks: projected,
+                world,
+                presence,
+                frame_size: size,
+            }),
+        })
+    }
+}

@@ -26,6 +26,7 @@
 //! | strided copy | [`COPY_RUN`] elements | runs split |
 //! | RGB-D root search | window pixels / 256 | the window clamped to the image |
 //! | Gaussian blur | 2 × radius + 1 taps, radius < the image side | taps past the border folded |
+//! | kinematic chain (`rigid_transform`) | ≈ J² for J joints (a walk to each ancestor) | none: J ≤ 250 |
 
 /// The most loop iterations any dispatch may run per invocation (llvmpipe's 65 535, less a
 /// margin for the loops the counts below treat as constant: index decoding over at most 8

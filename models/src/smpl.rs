@@ -8,6 +8,11 @@
 //! (i32, for export; the graph does not read it), optionally `J_regressor_extra (J', V)`
 //! (e.g. SPIN's H36M regressor). Nothing assumes 6890 vertices or 24 joints.
 //!
+//! `posedirs` is optional: a file without it has no pose blend shapes (`v_posed` is the shaped
+//! mesh, and the pose feature and its matmul columns are skipped), as for body models without
+//! pose correctives (`tools/convert_anny.py`, whose 104 joints would make a zero tensor of
+//! V · 3 · 927 floats).
+//!
 //! # Outputs
 //! - `vertices (B, V, 3)`: skinned, plus `transl`.
 //! - `joints (B, J + E, 3)`: the chain's posed joints followed by `E` vertex joints (smplx's
@@ -253,6 +258,7 @@ pub struct Smpl {
     size: ModelSize,
     chunk_bytes: Option<u64>,
     blend_basis: Value,
+    pose_blend_shapes: bool,
     template: Value,
     joint_template: Value,
     joint_shape_basis: Value,
@@ -285,26 +291,39 @@ impl Smpl {
         let nb = cfg.num_betas;
         w.ignore_prefix("faces");
         w.ignore_prefix("parents");
-        let p = 9 * (j - 1);
+        // Pose blend shapes only when the file has them (read from the file itself, as the
+        // sizes are, so that `expected_weights` lists what this file needs).
+        let pose_blend_shapes = weights.shape("posedirs").is_some();
+        let p = if pose_blend_shapes { 9 * (j - 1) } else { 0 };
         let shapedirs = w.read("shapedirs", &[v, 3, bs]);
         let template = w.read("v_template", &[v, 3]);
         let regressor = w.read("J_regressor", &[j, v]);
-        let posedirs = w.read("posedirs", &[v, 3, p]);
+        let posedirs = if pose_blend_shapes {
+            w.read("posedirs", &[v, 3, p])
+        } else {
+            Some(Vec::new())
+        };
         // One linear for both blend shapes: rows [shapedirs[.., :nb] | posedirs] against
-        // [betas | pose feature], the template as its bias.
+        // [betas | pose feature], the template as its bias (rows shapedirs[.., :nb] against
+        // betas without posedirs).
         let width = nb + p;
         let blend = match (&shapedirs, &posedirs) {
             (Some(sd), Some(pd)) => {
                 let mut out = Vec::with_capacity(v * 3 * width);
-                for (srow, prow) in sd.chunks(bs).zip(pd.chunks(p)) {
+                for (i, srow) in sd.chunks(bs).enumerate() {
                     out.extend_from_slice(&srow[..nb]);
-                    out.extend_from_slice(prow);
+                    out.extend_from_slice(&pd[i * p..(i + 1) * p]);
                 }
                 Some(out)
             }
             _ => None,
         };
-        let blend_basis = w.weight_or_placeholder("shapedirs|posedirs", &[v * 3, width], blend)?;
+        let key = if pose_blend_shapes {
+            "shapedirs|posedirs"
+        } else {
+            "shapedirs"
+        };
+        let blend_basis = w.weight_or_placeholder(key, &[v * 3, width], blend)?;
         // Joints are linear in the shaped mesh, so J_regressor folds into the template and
         // shape basis at load: J = (R·T) + (R·S)·β, in f64 (a (J, V) × (V, 3) product per
         // batch element would dominate the forward pass otherwise).
@@ -384,6 +403,7 @@ impl Smpl {
             size,
             chunk_bytes: cfg.chunk_bytes,
             blend_basis,
+            pose_blend_shapes,
             template,
             joint_template,
             joint_shape_basis,
@@ -399,6 +419,11 @@ impl Smpl {
     /// Model sizes.
     pub fn size(&self) -> ModelSize {
         self.size
+    }
+
+    /// Whether the file has pose blend shapes (`posedirs`).
+    pub fn has_pose_blend_shapes(&self) -> bool {
+        self.pose_blend_shapes
     }
 
     /// Joints in the `joints` output (chain + vertex joints).
@@ -429,8 +454,13 @@ impl Smpl {
             PoseFormat::Rot6d(layout) => g.rot6d_to_matrix(rotations, layout)?,
             PoseFormat::RotationMatrix => g.reshape(rotations, &[b, ji, 3, 3])?,
         };
-        // v_posed = v_template + shapedirs·β + posedirs·feature, one matmul.
-        let blend_input = g.blend_shape_input(betas, rot)?;
+        // v_posed = v_template + shapedirs·β + posedirs·feature, one matmul (without posedirs,
+        // v_template + shapedirs·β).
+        let blend_input = if self.pose_blend_shapes {
+            g.blend_shape_input(betas, rot)?
+        } else {
+            betas
+        };
         let posed = g.linear(blend_input, self.blend_basis, Some(self.template), none)?;
         let posed = g.reshape(posed, &[b, vi, 3])?;
         // Skinned in batch chunks whose blended transforms (V, 12 nb) fit the budget.
@@ -730,5 +760,46 @@ mod tests {
                 Err(ModelError::ModelFile { model: "smpl", .. })
             ));
         }
+    }
+
+    /// `tiny_model` without `posedirs`.
+    fn without_posedirs(parents: Vec<i32>) -> Weights {
+        let full = tiny_model(parents.clone());
+        let floats = ["v_template", "shapedirs", "J_regressor", "weights"]
+            .iter()
+            .map(|k| {
+                let (s, d) = full.f32(k).unwrap();
+                (k.to_string(), s.to_vec(), d.to_vec())
+            })
+            .collect();
+        Weights::from_f32_i32(floats, vec![("parents".into(), vec![parents.len()], parents)]).unwrap()
+    }
+
+    #[test]
+    fn posedirs_are_optional_and_then_not_expected() {
+        let cfg = Config {
+            num_betas: 2,
+            ..Config::default()
+        };
+        let with = expected_weights(&tiny_model(vec![-1, 0, 1]), &cfg).unwrap();
+        assert!(
+            with.iter().any(|(k, s)| k == "posedirs" && s[..] == [5, 3, 18]),
+            "{with:?}"
+        );
+        let w = without_posedirs(vec![-1, 0, 1]);
+        let without = expected_weights(&w, &cfg).unwrap();
+        assert!(!without.iter().any(|(k, _)| k == "posedirs"), "{without:?}");
+        assert_eq!(without.len() + 1, with.len());
+        let mut g = Graph::new();
+        let mut r = WeightReader::new(&w, "smpl");
+        let model = Smpl::new(WeightScope::new(&mut r, &mut g), &w, &cfg).unwrap();
+        r.finish().unwrap();
+        assert!(!model.has_pose_blend_shapes());
+        let shapes = crate::InputShapes::from([
+            ("betas".to_string(), vec![2, 2]),
+            ("global_orient".to_string(), vec![2, 3]),
+            ("body_pose".to_string(), vec![2, 6]),
+        ]);
+        assert!(build_graph(&cfg, &w, &shapes, MemoryBudget::PORTABLE).is_ok());
     }
 }

@@ -116,7 +116,9 @@ pub(super) fn lower(cx: &Lowering, op: &Op) -> Vec<DispatchSpec> {
                 out_offset: cx.off(out),
                 ..Default::default()
             };
-            // The walk to the root, then per level the walk to that ancestor.
+            // The walk to the root, then per level the walk to that ancestor (depth < J), then
+            // the fixed epilogue once: about J² trips, so trees up to ~250 joints (the epilogue
+            // was counted once per level, which refused trees of more than 61 joints).
             let j = *joints as u64;
             vec![cx.spec(
                 KernelKey::new(KernelId::RigidTransform).with("MODE", output.code()),
@@ -128,7 +130,7 @@ pub(super) fn lower(cx: &Lowering, op: &Op) -> Vec<DispatchSpec> {
                     Bind::Value(out),
                 ],
                 groups_for(batch * joints, KernelId::RigidTransform),
-                looped(j, 0) + looped(j, looped(j, 0) + EPILOGUE_TRIPS),
+                looped(j, 0) + looped(j, looped(j, 0)) + EPILOGUE_TRIPS,
             )]
         }
         Op::BlendShapeInput {

@@ -36,7 +36,7 @@ struct ConvParams {
 }
 
 override CO_BLOCK: u32 = 16u;
-// 0: none, 1: ReLU.
+// 0: none, 1: ReLU, 2: ReLU6.
 override ACT: u32 = 0u;
 
 @group(0) @binding(0) var<uniform> conv: ConvParams;
@@ -102,6 +102,8 @@ fn store_tile(t: Tile, n: u32, co0: u32, pos: u32, count: u32, valid: bool) {
             }
             if (ACT == 1u) {
                 v = max(v, 0.0);
+            } else if (ACT == 2u) {
+                v = clamp(v, 0.0, 6.0);
             }
             output[conv.out_offset + (n * conv.out_channels + co) * count + pos] = v;
         }
@@ -231,4 +233,69 @@ fn conv_transpose(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups
     }
     let pos = (oz * os.y + oy) * os.z + ox;
     store_tile(t, n, co0, min(pos, count - 1u), count, valid);
+}
+
+// depthwise_conv: a 2-D convolution with one input channel per output channel (groups = C_in
+// = C_out, TFLite's DEPTHWISE_CONV_2D, MobileNet blocks). Each lane computes 4 neighbouring
+// outputs of one row: the four share every weight (one uniform load feeds 4 FMAs) and, at
+// stride 1, most of their input row; a workgroup covers 256 outputs, a quarter of the
+// workgroups the implicit GEMM above launches for them (llvmpipe pays per workgroup).
+fn depthwise_tap(row: u32, x: i32, inside_row: bool) -> f32 {
+    let inside = inside_row && x >= 0 && x < i32(conv.in_size.z);
+    return select(0.0, input[row + u32(clamp(x, 0, i32(conv.in_size.z) - 1))], inside);
+}
+
+@compute @workgroup_size(64)
+fn depthwise_conv(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                  @builtin(local_invocation_index) lid: u32) {
+    let os = conv.out_size;
+    let x_blocks = (os.z + 3u) / 4u;
+    let total = conv.batch * conv.out_channels * os.y * x_blocks;
+    let i = invocation_index(wid, nwg, lid, 64u);
+    let e = min(i, total - 1u);
+    let xb = e % x_blocks;
+    let oy = (e / x_blocks) % os.y;
+    let plane = e / (x_blocks * os.y);
+    let c = plane % conv.out_channels;
+    let ox = xb * 4u;
+    let sx = i32(conv.stride.z);
+    let dx = i32(conv.dilation.z);
+    let x0 = i32(ox * conv.stride.z) - i32(conv.padding.z);
+    let y0 = i32(oy * conv.stride.y) - i32(conv.padding.y);
+    let isz = conv.in_size;
+    let kd = conv.kernel;
+    let in_plane = conv.x_offset + plane * isz.y * isz.z;
+    let wb = conv.w_offset + c * kd.y * kd.z;
+    var acc = vec4(0.0);
+    for (var ky = 0u; ky < kd.y; ky++) {
+        let y = y0 + i32(ky * conv.dilation.y);
+        let inside_row = y >= 0 && y < i32(isz.y);
+        let row = in_plane + u32(clamp(y, 0, i32(isz.y) - 1)) * isz.z;
+        for (var kx = 0u; kx < kd.z; kx++) {
+            let w = weight[wb + ky * kd.z + kx];
+            let x = x0 + i32(kx) * dx;
+            acc += w * vec4(
+                depthwise_tap(row, x, inside_row),
+                depthwise_tap(row, x + sx, inside_row),
+                depthwise_tap(row, x + 2 * sx, inside_row),
+                depthwise_tap(row, x + 3 * sx, inside_row),
+            );
+        }
+    }
+    if (conv.has_bias != 0u) {
+        acc += vec4(bias[conv.b_offset + c]);
+    }
+    if (ACT == 1u) {
+        acc = max(acc, vec4(0.0));
+    } else if (ACT == 2u) {
+        acc = clamp(acc, vec4(0.0), vec4(6.0));
+    }
+    if (i < total) {
+        let out_row = conv.out_offset + (plane * os.y + oy) * os.z;
+        for (var j = 0u; j < 4u; j++) {
+            if (ox + j < os.z) {
+                output[out_row + ox + j] = acc[j];
+            }
+        }
+    }
 }

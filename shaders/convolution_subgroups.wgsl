@@ -26,6 +26,8 @@ fn store_column(acc: vec4<f32>, n: u32, co: u32, pos: u32, count: u32, valid: bo
             }
             if (ACT == 1u) {
                 v = max(v, 0.0);
+            } else if (ACT == 2u) {
+                v = clamp(v, 0.0, 6.0);
             }
             output[conv.out_offset + (n * conv.out_channels + c) * count + pos] = v;
         }

@@ -69,7 +69,7 @@ fn warp_affine(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) n
 // channels-last (H, W, C) holding 0..255; output channels-last (out_h, out_w, C). M (9,) maps
 // destination to source (the inverse of the matrix warpPerspective is given); f32 here where
 // OpenCV uses f64, which moves a position only when it lies within ~1e-3 of a 1/32 tie.
-struct PerspectiveParams {
+struct WarpPerspectiveParams {
     height: u32,
     width: u32,
     channels: u32,
@@ -84,7 +84,7 @@ struct PerspectiveParams {
     offset: f32,
 }
 
-@group(0) @binding(0) var<uniform> persp: PerspectiveParams;
+@group(0) @binding(0) var<uniform> persp: WarpPerspectiveParams;
 @group(0) @binding(1) var<storage, read> frame: array<f32>;
 @group(0) @binding(2) var<storage, read> matrix: array<f32>;
 @group(0) @binding(3) var<storage, read_write> crop: array<f32>;

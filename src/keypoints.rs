@@ -144,7 +144,7 @@ pub struct KeypointEstimate {
     /// Every detection after NMS, best first.
     pub detections: Vec<Detection>,
     /// The first detection's pose; `None` without a detection or when the landmark model's
-    /// presence flag is at or below [`Options::min_presence`].
+    /// presence flag is below [`Options::min_presence`].
     pub pose: Option<PoseLandmarks>,
 }
 
@@ -262,7 +262,7 @@ impl BlazePose {
         let out = lm_graph.run_and_read(&names)?;
         let get = |n: &str| out.f32(n).unwrap_or_default();
         let presence = get("Identity_1").first().copied().unwrap_or(0.0);
-        if !(presence > opts.min_presence) {
+        if presence.is_nan() || presence < opts.min_presence {
             return Ok(KeypointEstimate { detections, pose: None });
         }
         let side = blazepose::LANDMARK_SIZE;

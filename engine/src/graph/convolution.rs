@@ -398,7 +398,12 @@ impl Graph {
         rank: usize,
     ) -> Result<Value, GraphError> {
         let out = self.output_dims(geometry.batch, geometry.out_channels, geometry.out_size, rank);
-        let relu = matches!(act, UnaryOp::Relu);
+        // ReLU and ReLU6 run in the kernel's epilogue; other activations follow as a node.
+        let code = match act {
+            UnaryOp::Relu => 1,
+            UnaryOp::ClampedRelu(6.0) => 2,
+            _ => 0,
+        };
         let mut inputs = vec![x, weight];
         inputs.extend(bias);
         let y = self.push_node(
@@ -406,14 +411,15 @@ impl Graph {
             Op::Convolution {
                 geometry,
                 transpose,
-                relu,
+                act: code,
             },
             inputs,
             out,
             DType::F32,
         )?;
         match act {
-            UnaryOp::None | UnaryOp::Relu => Ok(y),
+            _ if code != 0 => Ok(y),
+            UnaryOp::None => Ok(y),
             other => self.activation(y, other),
         }
     }

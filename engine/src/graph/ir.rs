@@ -178,7 +178,8 @@ pub(crate) enum Op {
     Convolution {
         geometry: ConvGeometry,
         transpose: bool,
-        relu: bool,
+        /// The fused epilogue: 0 none, 1 ReLU, 2 ReLU6 (the shaders' `ACT`).
+        act: u32,
     },
     Pool {
         geometry: ConvGeometry,

@@ -102,6 +102,7 @@ const fn conv(file: &'static str, entry: &'static str) -> Kernel {
 }
 pub(super) static CONVOLUTION: Kernel = conv("convolution.wgsl", "convolution");
 pub(super) static CONV_TRANSPOSE: Kernel = conv("convolution.wgsl", "conv_transpose");
+pub(super) static DEPTHWISE_CONV: Kernel = conv("convolution.wgsl", "depthwise_conv");
 pub(super) static CONVOLUTION_SHARED: Kernel = conv("convolution_subgroups.wgsl", "convolution_shared");
 pub(super) static CONV_TRANSPOSE_SHARED: Kernel = conv("convolution_subgroups.wgsl", "conv_transpose_shared");
 pub(super) static POOL: Kernel = Kernel {
@@ -160,8 +161,8 @@ pub(super) fn lower(cx: &Lowering, op: &Op) -> Vec<DispatchSpec> {
         Op::Convolution {
             geometry,
             transpose,
-            relu,
-        } => vec![convolution(cx, geometry, *transpose, *relu)],
+            act,
+        } => vec![convolution(cx, geometry, *transpose, *act)],
         Op::Pool { geometry: geo, average } => {
             let x = cx.input(0);
             let planes = geo.batch * geo.in_channels;
@@ -315,9 +316,12 @@ pub(super) fn lower(cx: &Lowering, op: &Op) -> Vec<DispatchSpec> {
 
 /// A convolution or transposed convolution: the subgroup tile where the device has 8-lane
 /// subgroups and the channels fit it, else the portable kernel.
-fn convolution(cx: &Lowering, geo: &ConvGeometry, transpose: bool, relu: bool) -> DispatchSpec {
+fn convolution(cx: &Lowering, geo: &ConvGeometry, transpose: bool, act: u32) -> DispatchSpec {
     let (x, w, out) = (cx.input(0), cx.input(1), cx.out());
     let bias = cx.node.inputs.get(2).copied();
+    if !transpose && is_depthwise_2d(geo) {
+        return depthwise(cx, geo, act);
+    }
     let out_group = geo.out_channels / geo.groups;
     // The subgroup tiles: channels of one group per subgroup, positions per workgroup.
     let (tile_channels, tile_positions) = if transpose {
@@ -404,7 +408,7 @@ fn convolution(cx: &Lowering, geo: &ConvGeometry, transpose: bool, relu: bool) -
         (false, true) => KernelId::ConvolutionShared,
         (true, true) => KernelId::ConvTransposeShared,
     };
-    let key = KernelKey::new(kernel).with("ACT", relu as u32);
+    let key = KernelKey::new(kernel).with("ACT", act);
     let key = match (shared, folded) {
         (false, _) => key.with("CO_BLOCK", co_block as u32),
         (true, true) => key.with("SG_CHANNELS", sg_channels as u32),
@@ -421,5 +425,50 @@ fn convolution(cx: &Lowering, geo: &ConvGeometry, transpose: bool, relu: bool) -
         ],
         (pos_blocks * phases * co_blocks * if folded { 1 } else { geo.batch }) as u64,
         trips,
+    )
+}
+
+/// One input channel per output channel, 2-D: [`depthwise`]'s kernel.
+fn is_depthwise_2d(geo: &ConvGeometry) -> bool {
+    geo.groups == geo.in_channels && geo.groups == geo.out_channels && geo.in_size[0] == 1 && geo.kernel[0] == 1
+}
+
+/// A 2-D depthwise convolution: 4 outputs of one row per lane (`depthwise_conv`).
+fn depthwise(cx: &Lowering, geo: &ConvGeometry, act: u32) -> DispatchSpec {
+    let (x, w, out) = (cx.input(0), cx.input(1), cx.out());
+    let bias = cx.node.inputs.get(2).copied();
+    let lanes = geo.batch * geo.out_channels * geo.out_size[1] * geo.out_size[2].div_ceil(4);
+    let params = ConvParams {
+        batch: cx.u(geo.batch),
+        in_channels: cx.u(geo.in_channels),
+        out_channels: cx.u(geo.out_channels),
+        groups: cx.u(geo.groups),
+        in_size: cx.vec4(geo.in_size),
+        out_size: cx.vec4(geo.out_size),
+        kernel: cx.vec4(geo.kernel),
+        stride: cx.vec4(geo.stride),
+        padding: cx.vec4(geo.padding),
+        dilation: cx.vec4(geo.dilation),
+        x_offset: cx.off(x),
+        w_offset: cx.off(w),
+        b_offset: cx.off_or_zero(bias),
+        out_offset: cx.off(out),
+        has_bias: bias.is_some() as u32,
+        co_blocks: 1,
+        pos_blocks: 1,
+        phases: 1,
+        phase_size: [1, 1, 1, 0],
+    };
+    cx.spec(
+        KernelKey::new(KernelId::DepthwiseConv).with("ACT", act),
+        params,
+        vec![
+            Bind::Value(x),
+            Bind::Value(w),
+            bias.map_or(Bind::Dummy, Bind::Value),
+            Bind::Value(out),
+        ],
+        groups_for(lanes, KernelId::DepthwiseConv),
+        looped(geo.kernel[1] as u64, looped(geo.kernel[2] as u64, 0)) + EPILOGUE_TRIPS,
     )
 }

@@ -237,6 +237,8 @@ kernel_ids! {
     ConvTranspose,
     /// `convolution`: the 8-lane subgroup convolution.
     ConvolutionShared,
+    /// `convolution`: 2-D depthwise convolution, 4 outputs per lane.
+    DepthwiseConv,
     /// `convolution`: the 8-lane subgroup transposed convolution.
     ConvTransposeShared,
     /// `convolution`: max / average pooling.
@@ -312,6 +314,7 @@ impl KernelId {
             K::Convolution => &convolution::CONVOLUTION,
             K::ConvTranspose => &convolution::CONV_TRANSPOSE,
             K::ConvolutionShared => &convolution::CONVOLUTION_SHARED,
+            K::DepthwiseConv => &convolution::DEPTHWISE_CONV,
             K::ConvTransposeShared => &convolution::CONV_TRANSPOSE_SHARED,
             K::Pool => &convolution::POOL,
             K::UpsampleBilinear => &convolution::UPSAMPLE_BILINEAR,

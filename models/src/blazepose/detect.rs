@@ -124,7 +124,7 @@ pub fn decode(boxes: &[f32], scores: &[f32], anchors: &[Anchor], o: &DecodeOptio
         };
         let logit = logit.clamp(-o.score_clipping, o.score_clipping);
         let score = 1.0 / (1.0 + (-logit).exp());
-        if !(score >= o.min_score) {
+        if score.is_nan() || score < o.min_score {
             continue;
         }
         let xc = raw[0] / o.scale[0] * a.w + a.x;
@@ -136,12 +136,19 @@ pub fn decode(boxes: &[f32], scores: &[f32], anchors: &[Anchor], o: &DecodeOptio
             kp[0] = raw[4 + 2 * k] / o.scale[0] * a.w + a.x;
             kp[1] = raw[5 + 2 * k] / o.scale[1] * a.h + a.y;
         }
+        // MediaPipe keeps (xmin, ymin, xmax, ymax) and derives the size from them; a box of
+        // negative or NaN size is dropped.
+        let (xmin, ymin) = (xc - w / 2.0, yc - h / 2.0);
+        let (width, height) = ((xc + w / 2.0) - xmin, (yc + h / 2.0) - ymin);
+        if width.is_nan() || height.is_nan() || width < 0.0 || height < 0.0 {
+            continue;
+        }
         out.push(Detection {
             score,
-            xmin: xc - w / 2.0,
-            ymin: yc - h / 2.0,
-            width: w,
-            height: h,
+            xmin,
+            ymin,
+            width,
+            height,
             keypoints,
         });
     }

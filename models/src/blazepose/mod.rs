@@ -207,7 +207,7 @@ pub struct Options {
     pub refine_kernel: usize,
     /// Refine only where the window's confidence reaches this (0.5).
     pub min_refine_confidence: f32,
-    /// A pose is reported when the presence flag exceeds this (0.5).
+    /// A pose is reported when the presence flag reaches this (0.5).
     pub min_presence: f32,
 }
 

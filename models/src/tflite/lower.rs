@@ -21,6 +21,10 @@ enum Slot {
     Const { dims: Vec<usize>, data: Rc<ConstData> },
     /// A graph value. `nchw`: a 4-D NHWC tensor stored as NCHW.
     Value { v: Value, nchw: bool },
+    /// An NCHW value with zero padding still to apply, `[top, bottom, left, right]` (bottom ≥
+    /// top, right ≥ left): a `PAD` before a convolution becomes the convolution's padding
+    /// instead of a copy; any other reader applies it first.
+    Padded { v: Value, pads: [usize; 4] },
 }
 
 enum ConstData {
@@ -200,6 +204,13 @@ impl Builder<'_, '_> {
     fn value(&mut self, i: usize) -> Result<(Value, bool), ModelError> {
         match self.slots[i].clone() {
             Slot::Value { v, nchw } => Ok((v, nchw)),
+            Slot::Padded { v, pads } => {
+                let [t, b, l, r] = pads;
+                let v = if t + b > 0 { self.g.pad(v, 2, t, b, 0.0)? } else { v };
+                let v = if l + r > 0 { self.g.pad(v, 3, l, r, 0.0)? } else { v };
+                self.slots[i] = Slot::Value { v, nchw: true };
+                Ok((v, true))
+            }
             Slot::Const { .. } | Slot::Empty if self.cfg.tensor(i).constant => {
                 let (dims, data) = self.constant(i)?;
                 let ConstData::F32(d) = &*data else {
@@ -371,11 +382,21 @@ impl Builder<'_, '_> {
         }
     }
 
+    /// Input `i` of a convolution as NCHW and the padding still to apply to it.
+    fn padded_nchw(&mut self, op: &Operator, i: usize) -> Result<(Value, [usize; 4]), ModelError> {
+        if let Slot::Padded { v, pads } = self.slots[i] {
+            return Ok((v, pads));
+        }
+        Ok((self.nchw(op, i)?, [0; 4]))
+    }
+
     fn convolution(&mut self, op: &Operator) -> Result<(), ModelError> {
         let depthwise = op.op == "DEPTHWISE_CONV_2D";
-        let x = self.nchw(op, self.input(op, 0)? as usize)?;
+        let (x, pads) = self.padded_nchw(op, self.input(op, 0)? as usize)?;
         let xd = self.g.shape(x).to_vec();
-        let (c, h, w) = (xd[1], xd[2], xd[3]);
+        let c = xd[1];
+        // The sizes TFLite sees, the PAD included.
+        let (h, w) = (xd[2] + pads[0] + pads[1], xd[3] + pads[2] + pads[3]);
         let (fd, filter) = self.f32_const(op, 1)?;
         if fd.len() != 4 {
             return Err(self.bad(op, "filter", "(O, KH, KW, I) or (1, KH, KW, C·M)", format!("{fd:?}")));
@@ -394,7 +415,7 @@ impl Builder<'_, '_> {
             }
             (fd[3], 1, c, permute4(&filter, &fd, [3, 0, 1, 2]))
         } else {
-            if fd[3] == 0 || c % fd[3] != 0 {
+            if fd[3] == 0 || !c.is_multiple_of(fd[3]) {
                 return Err(self.bad(
                     op,
                     "filter",
@@ -424,10 +445,12 @@ impl Builder<'_, '_> {
         ];
         let (ph, eh) = self.padding(op, h, kh, stride[0], dilation[0])?;
         let (pw, ew) = self.padding(op, w, kw, stride[1], dilation[1])?;
-        let options = ConvOptions::conv2d(stride, [ph, pw])
+        // A folded PAD adds to the padding on each side (its far side is never the smaller).
+        let [t, b, l, r] = pads;
+        let options = ConvOptions::conv2d(stride, [ph + t, pw + l])
             .dilation2d(dilation)
             .groups(groups)
-            .padding_end2d([eh, ew]);
+            .padding_end2d([eh + b - t, ew + r - l]);
         let filter_key = weight_key(self.input(op, 1)? as usize);
         let wv = self
             .g
@@ -437,13 +460,8 @@ impl Builder<'_, '_> {
             None => None,
         };
         let act = self.activation(op)?;
-        // ReLU fuses into the convolution; the others follow it.
-        let (fused, after) = match act {
-            UnaryOp::Relu => (UnaryOp::Relu, UnaryOp::None),
-            other => (UnaryOp::None, other),
-        };
-        let y = self.g.convolution(x, wv, bv, &options, fused)?;
-        let y = self.activate(y, after)?;
+        // ReLU and ReLU6 fuse into the convolution's epilogue; the engine adds a node for others.
+        let y = self.g.convolution(x, wv, bv, &options, act)?;
         self.set(op, y, true)
     }
 
@@ -511,6 +529,28 @@ impl Builder<'_, '_> {
         let pads = self.i32_const(op, 1)?;
         if pads.len() != 2 * rank || pads.iter().any(|&p| p < 0) {
             return Err(self.bad(op, "paddings", format!("({rank}, 2) non-negative"), format!("{pads:?}")));
+        }
+        let p: Vec<usize> = pads.iter().map(|&p| p as usize).collect();
+        // Zero padding of H and W only, no smaller after than before: kept for a convolution
+        // to absorb (BlazePose pads before every VALID stride-2 convolution).
+        if nchw && p[..2] == [0, 0] && p[6..] == [0, 0] && p[3] >= p[2] && p[5] >= p[4] {
+            let out = op.outputs[0];
+            let d = self.g.shape(v).to_vec();
+            let logical = [d[0], d[2] + p[2] + p[3], d[3] + p[4] + p[5], d[1]];
+            let want = &self.cfg.tensor(out).shape;
+            if !want.is_empty() && want.as_slice() != logical {
+                return Err(self.bad(
+                    op,
+                    "output shape",
+                    format!("{want:?} (the file's)"),
+                    format!("{logical:?}"),
+                ));
+            }
+            self.slots[out] = Slot::Padded {
+                v,
+                pads: [p[2], p[3], p[4], p[5]],
+            };
+            return Ok(());
         }
         for axis in 0..rank {
             let (before, after) = (pads[2 * axis] as usize, pads[2 * axis + 1] as usize);

@@ -114,6 +114,9 @@ pub struct PoseLandmarks {
     pub presence: f32,
     /// The frame size (W, H) the landmarks are normalised to.
     pub frame_size: [usize; 2],
+    /// With [`Options::segmentation`]: the probability that each frame pixel shows the person,
+    /// row-major H × W (0 outside the ROI).
+    pub mask: Option<Vec<f32>>,
 }
 
 impl PoseLandmarks {
@@ -176,7 +179,7 @@ impl BlazePose {
     ) -> Result<Self, KeypointError> {
         // Build once at a small size so a wrong model fails here, not at the first frame.
         blazepose::detector_graph(&detector, [8, 8])?;
-        blazepose::landmark_graph(&landmark_model, [8, 8])?;
+        blazepose::landmark_graph(&landmark_model, [8, 8], options.segmentation)?;
         Ok(BlazePose {
             gpu: gpu.clone(),
             detector,
@@ -195,7 +198,8 @@ impl BlazePose {
     fn graphs(&mut self, h: usize, w: usize) -> Result<&mut (CompiledGraph, CompiledGraph), KeypointError> {
         if !self.graphs.contains_key(&(h, w)) {
             let d = CompiledGraph::compile(&self.gpu, &blazepose::detector_graph(&self.detector, [h, w])?)?;
-            let l = CompiledGraph::compile(&self.gpu, &blazepose::landmark_graph(&self.landmark_model, [h, w])?)?;
+            let g = blazepose::landmark_graph(&self.landmark_model, [h, w], self.options.segmentation)?;
+            let l = CompiledGraph::compile(&self.gpu, &g)?;
             self.graphs.insert((h, w), (d, l));
         }
         Ok(self.graphs.get_mut(&(h, w)).expect("inserted above"))
@@ -256,9 +260,14 @@ impl BlazePose {
             return Ok(KeypointEstimate { detections, pose: None });
         };
         let roi = detect::roi_from_detection(&first, size);
+        let crop = blazepose::roi_matrix(&roi, size);
         lm_graph.set_input_tensor("frame", pixels)?;
-        lm_graph.set_input("matrix", &blazepose::roi_matrix(&roi, size))?;
-        let names = ["Identity", "Identity_1", "Identity_3", "Identity_4"];
+        lm_graph.set_input("matrix", &crop)?;
+        let mut names = vec!["Identity", "Identity_1", "Identity_3", "Identity_4"];
+        if opts.segmentation {
+            lm_graph.set_input("mask_transform", &blazepose::mask_transform(&crop)?)?;
+            names.push("mask");
+        }
         let out = lm_graph.run_and_read(&names)?;
         let get = |n: &str| out.f32(n).unwrap_or_default();
         let presence = get("Identity_1").first().copied().unwrap_or(0.0);
@@ -288,6 +297,7 @@ impl BlazePose {
                 world,
                 presence,
                 frame_size: size,
+                mask: out.f32("mask"),
             }),
         })
     }

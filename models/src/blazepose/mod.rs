@@ -104,7 +104,7 @@ fn crop_then_model(
     replicate: bool,
     range: (f32, f32),
     outputs: &[(&str, &[usize])],
-) -> Result<Graph, ModelError> {
+) -> Result<(Graph, HashMap<String, posefuse_engine::Value>), ModelError> {
     let [h, w] = frame;
     let mut g = Graph::for_budget(MemoryBudget::PORTABLE);
     let image = g.input("frame", &[h, w, 3])?;
@@ -121,7 +121,7 @@ fn crop_then_model(
         g.output(name, outs[*name])?;
     }
     g.output("crop", crop)?;
-    Ok(g)
+    Ok((g, outs))
 }
 
 /// The detector on a `(H, W, 3)` 8-bit frame: inputs `frame` and `matrix`
@@ -129,16 +129,46 @@ fn crop_then_model(
 /// score logits and `crop` (224, 224, 3) in [−1, 1].
 pub fn detector_graph(m: &TfliteModel, frame: [usize; 2]) -> Result<Graph, ModelError> {
     check_model("detector", &m.config, DETECTOR_SIZE, &DETECTOR_OUTPUTS)?;
-    crop_then_model(m, frame, DETECTOR_SIZE, false, (-1.0, 1.0), &DETECTOR_OUTPUTS)
+    Ok(crop_then_model(m, frame, DETECTOR_SIZE, false, (-1.0, 1.0), &DETECTOR_OUTPUTS)?.0)
 }
 
 /// The landmark model on a `(H, W, 3)` 8-bit frame: inputs `frame` and `matrix`
 /// ([`roi_matrix`]), outputs `Identity (1, 195)` landmarks, `Identity_1 (1, 1)` presence,
 /// `Identity_2 (1, 256, 256, 1)` segmentation logits, `Identity_3 (1, 64, 64, 39)` heatmap,
-/// `Identity_4 (1, 117)` world landmarks and `crop` (256, 256, 3) in [0, 1].
-pub fn landmark_graph(m: &TfliteModel, frame: [usize; 2]) -> Result<Graph, ModelError> {
+/// `Identity_4 (1, 117)` world landmarks and `crop` (256, 256, 3) in [0, 1]. With
+/// `segmentation`, also input `mask_transform` (6,) ([`mask_transform`]) and output `mask`
+/// (1, H, W): the sigmoid of the logits warped back into the frame (bilinear, zero outside
+/// the ROI), the legacy solution's `segmentation_mask`.
+pub fn landmark_graph(m: &TfliteModel, frame: [usize; 2], segmentation: bool) -> Result<Graph, ModelError> {
     check_model("landmark model", &m.config, LANDMARK_SIZE, &LANDMARK_OUTPUTS)?;
-    crop_then_model(m, frame, LANDMARK_SIZE, true, (0.0, 1.0), &LANDMARK_OUTPUTS)
+    let (mut g, outs) = crop_then_model(m, frame, LANDMARK_SIZE, true, (0.0, 1.0), &LANDMARK_OUTPUTS)?;
+    if segmentation {
+        let logits = outs["Identity_2"];
+        let probability = g.sigmoid(logits)?;
+        let side = LANDMARK_SIZE as isize;
+        let plane = g.reshape(probability, &[side, side, 1])?;
+        let transform = g.input("mask_transform", &[6])?;
+        let identity = g.weight("mask_identity_norm", &[2], vec![0.0, 1.0])?;
+        let mask = g.warp_affine(plane, transform, identity, frame, 0)?;
+        g.output("mask", mask)?;
+    }
+    Ok(g)
+}
+
+/// The frame → crop pixel map of the mask warp: the inverse of [`roi_matrix`]'s affine part
+/// (computed in f64), as `warp_affine`'s `inverse_transform`.
+pub fn mask_transform(crop_matrix: &[f32; 9]) -> Result<[f32; 6], ModelError> {
+    let m = crop_matrix.map(f64::from);
+    posefuse_engine::graph::invert_affine([m[0], m[1], m[2], m[3], m[4], m[5]])
+        .map(|inv| inv.map(|v| v as f32))
+        .ok_or_else(|| {
+            ModelError::input(
+                NAME,
+                "roi",
+                "a region of positive size",
+                format!("crop matrix {crop_matrix:?}"),
+            )
+        })
 }
 
 /// A rotated rectangle in pixels (centre, size, radians) onto a `side × side` tensor, as
@@ -209,6 +239,8 @@ pub struct Options {
     pub min_refine_confidence: f32,
     /// A pose is reported when the presence flag reaches this (0.5).
     pub min_presence: f32,
+    /// Also compute the segmentation mask in the frame (false, as the solution's default).
+    pub segmentation: bool,
 }
 
 impl Default for Options {
@@ -219,6 +251,7 @@ impl Default for Options {
             refine_kernel: 9,
             min_refine_confidence: 0.5,
             min_presence: 0.5,
+            segmentation: false,
         }
     }
 }

@@ -32,12 +32,20 @@ pub enum KeypointError {
     /// Compiling or running on the device failed.
     #[error(transparent)]
     Executor(#[from] ExecError),
-    /// A model's files could not be read.
-    #[error("{path}: {what}")]
-    File {
+    /// A model's graph file could not be read.
+    #[error("{path}: {source} (the lite model and the detector are in assets/blazepose; make full and heavy with tools/fetch_blazepose.py and tools/convert_tflite.py, see assets/blazepose/README.md)")]
+    Read {
         /// The file.
-        path: String,
-        /// What went wrong.
+        path: std::path::PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// A model's graph file is not JSON (or repeats a key).
+    #[error("{path}: {what}")]
+    Parse {
+        /// The file.
+        path: std::path::PathBuf,
+        /// The parser's message.
         what: String,
     },
     /// The frame is malformed.
@@ -77,14 +85,12 @@ impl LandmarkModel {
 /// Reads a converted TFLite model (`STEM.json` + `STEM.safetensors`) from `dir`.
 pub fn load_model(dir: &Path, stem: &str) -> Result<TfliteModel, KeypointError> {
     let json_path = dir.join(format!("{stem}.json"));
-    let text = std::fs::read_to_string(&json_path).map_err(|e| KeypointError::File {
-        path: json_path.display().to_string(),
-        what: format!(
-            "{e} (the lite model and the detector are in assets/blazepose; make full and heavy with tools/fetch_blazepose.py and tools/convert_tflite.py, see assets/blazepose/README.md)"
-        ),
+    let text = std::fs::read_to_string(&json_path).map_err(|source| KeypointError::Read {
+        path: json_path.clone(),
+        source,
     })?;
-    let json: serde_json::Value = crate::json::from_str(&text).map_err(|e| KeypointError::File {
-        path: json_path.display().to_string(),
+    let json: serde_json::Value = crate::json::from_str(&text).map_err(|e| KeypointError::Parse {
+        path: json_path.clone(),
         what: e.to_string(),
     })?;
     let config = tflite::Config::from_json(&json)?;
@@ -300,5 +306,92 @@ impl BlazePose {
                 mask: out.f32("mask"),
             }),
         })
+    }
+}
+
+impl KeypointEstimate {
+    /// The estimate as JSON, in frame pixels: `detections` (score, `box` [x0, y0, x1, y1],
+    /// `keypoints` 4 × [x, y]) and `pose` (null when absent): `presence`, `roi` (`center`,
+    /// `size` in pixels, `rotation` in radians), `landmarks` (33 body landmarks by name then
+    /// the 6 auxiliary points: `x`, `y` pixels, `z` in x's pixel scale, `visibility`,
+    /// `presence`) and `world_landmarks` (39 × [x, y, z] metres about the hips).
+    pub fn to_json(&self, frame_size: [usize; 2]) -> serde_json::Value {
+        let [w, h] = frame_size.map(|v| v as f64);
+        let px = |x: f32, y: f32| [x as f64 * w, y as f64 * h];
+        let detections: Vec<serde_json::Value> = self
+            .detections
+            .iter()
+            .map(|d| {
+                let [x0, y0] = px(d.xmin, d.ymin);
+                let [x1, y1] = px(d.xmin + d.width, d.ymin + d.height);
+                serde_json::json!({
+                    "score": d.score,
+                    "box": [x0, y0, x1, y1],
+                    "keypoints": d.keypoints.iter().map(|k| px(k[0], k[1])).collect::<Vec<_>>(),
+                })
+            })
+            .collect();
+        let pose = self.pose.as_ref().map(|p| {
+            let names = landmarks::NAMES.iter().map(|n| n.to_string());
+            let aux = (0..landmarks::LANDMARKS - landmarks::BODY_LANDMARKS).map(|i| format!("auxiliary_{i}"));
+            // The pixels as PoseLandmarks::pixels gives them (f32), so that a file of them
+            // round-trips to the same numbers.
+            let lms: Vec<serde_json::Value> = p
+                .landmarks
+                .iter()
+                .zip(p.pixels())
+                .zip(names.chain(aux))
+                .map(|((l, q), name)| {
+                    serde_json::json!({
+                        "name": name, "x": q.x, "y": q.y, "z": l.z * w as f32,
+                        "visibility": l.visibility, "presence": l.presence,
+                    })
+                })
+                .collect();
+            serde_json::json!({
+                "presence": p.presence,
+                "roi": {
+                    "center": px(p.roi.x_center, p.roi.y_center),
+                    "size": px(p.roi.width, p.roi.height),
+                    "rotation": p.roi.rotation,
+                },
+                "landmarks": lms,
+                "world_landmarks": p.world.iter().map(|v| v.to_array()).collect::<Vec<_>>(),
+            })
+        });
+        serde_json::json!({
+            "frame_size": frame_size,
+            "detections": detections,
+            "pose": pose,
+        })
+    }
+}
+
+impl PoseLandmarks {
+    /// A person box `[x0, y0, x1, y1]` in frame pixels for models that crop one (HMR2,
+    /// LIF-Net): the bounding box of the 33 body landmarks, clipped to the frame. (The
+    /// detector's own box covers the face, not the body.)
+    pub fn body_box(&self) -> [f64; 4] {
+        let [w, h] = self.frame_size.map(|v| v as f64);
+        let px = self.pixels();
+        let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
+        for p in px.iter().take(landmarks::BODY_LANDMARKS) {
+            let (x, y) = (p.x as f64, p.y as f64);
+            if x.is_finite() && y.is_finite() {
+                x0 = x0.min(x);
+                y0 = y0.min(y);
+                x1 = x1.max(x);
+                y1 = y1.max(y);
+            }
+        }
+        [x0.clamp(0.0, w), y0.clamp(0.0, h), x1.clamp(0.0, w), y1.clamp(0.0, h)]
+    }
+
+    /// OpenPose's COCO-18 keypoints `(x, y, confidence)` in frame pixels (the input of
+    /// VoxelPoseNet-SE): [`landmarks::coco18`], confidence the visibility.
+    pub fn coco18(&self) -> Vec<[f32; 3]> {
+        let px: Vec<[f32; 2]> = self.pixels().iter().map(|p| p.to_array()).collect();
+        let vis: Vec<f32> = self.landmarks.iter().map(|l| l.visibility).collect();
+        landmarks::coco18(&px, &vis)
     }
 }

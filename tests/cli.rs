@@ -1587,7 +1587,6 @@ fn flags_and_outputs_are_checked_before_anything_is_loaded() {
         ),
         (image_pose(&["--bbox", "1,2,x,4"]), "pose", vec!["--bbox", "'x'"]),
         (image_pose(&["--bbox", "40,10,5,30"]), "pose", vec!["--bbox", "x1 > x0"]),
-        (image_pose(&[]), "pose", vec!["--bbox", "required for modality image"]),
         // Without --config the modality is the default config's (fusion), known up front.
         (
             vec!["pose".into(), "--weights".into(), p(&absent).into()],
@@ -1801,9 +1800,9 @@ fn json_records_carry_a_schema_and_nothing_else_is_on_stdout() {
     }
     assert_eq!(clouds[0], clouds[1], "a JSON file and the same 16 numbers inline");
 
-    let demo = record(&["demo", "--runs", "1", "--json"], "posefuse.demo/1");
-    assert_eq!(demo["tokens"]["shape"], serde_json::json!([1, 193, 384]));
-    assert_eq!(demo["warm"]["runs"], 1);
+    let bench = record(&["bench", "--runs", "1", "--json"], "posefuse.bench/1");
+    assert_eq!(bench["tokens"]["shape"], serde_json::json!([1, 193, 384]));
+    assert_eq!(bench["warm"]["runs"], 1);
     std::fs::remove_dir_all(&dir).ok();
 }
 
@@ -1998,7 +1997,9 @@ fn completions_and_help() {
         "eval",
         "lidar",
         "info",
+        "keypoints",
         "demo",
+        "bench",
         "keys",
         "completions",
     ] {
@@ -2011,8 +2012,10 @@ fn completions_and_help() {
         help.contains("voxelposenet") && help.contains("--runs") && !help.contains("--bench"),
         "{help}"
     );
-    let (_, help, _) = posefuse(&["demo", "--help"]);
+    let (_, help, _) = posefuse(&["bench", "--help"]);
     assert!(help.contains("small") && help.contains("huge"), "{help}");
+    let (_, help, _) = posefuse(&["demo", "--help"]);
+    assert!(help.contains("lite") && help.contains("heavy"), "{help}");
     let (_, help, _) = posefuse(&["lidar", "--help"]);
     assert!(!help.contains("--points") && help.contains("--num-points"), "{help}");
     assert!(

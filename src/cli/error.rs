@@ -9,6 +9,7 @@ use std::io;
 use std::path::PathBuf;
 
 use posefuse::engine::{DeviceError, ExecError, TensorError, WeightError};
+use posefuse::keypoints::KeypointError;
 use posefuse::lidar::PointCloudError;
 use posefuse::mesh::MeshError;
 use posefuse::metrics::MetricsError;
@@ -111,6 +112,9 @@ pub enum CliError {
     /// The RGB-D pipeline failed.
     #[error(transparent)]
     Rgbd(#[from] RgbdError),
+    /// The keypoint pipeline (BlazePose) failed.
+    #[error(transparent)]
+    Keypoints(#[from] KeypointError),
     /// A point cloud cannot be read or preprocessed.
     #[error(transparent)]
     Points(#[from] PointCloudError),
@@ -206,6 +210,12 @@ impl CliError {
                 RgbdError::Model(m) => model_code(m),
                 RgbdError::Executor(x) => exec_code(x),
                 RgbdError::Input { .. } => DATA,
+            },
+            CliError::Keypoints(e) => match e {
+                KeypointError::Model(m) => model_code(m),
+                KeypointError::Executor(x) => exec_code(x),
+                KeypointError::Read { source, .. } => read_code(source),
+                KeypointError::Parse { .. } | KeypointError::Input { .. } => DATA,
             },
             CliError::Points(e) => points_code(e),
             CliError::Mesh(e) => match e {

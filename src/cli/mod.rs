@@ -6,10 +6,13 @@
 //! standard error.
 
 mod args;
+mod bench;
+mod draw;
 mod error;
 mod eval;
 mod info;
 mod io;
+mod keypoints;
 mod lidar;
 mod pose;
 mod report;
@@ -78,10 +81,20 @@ enum Command {
     /// Print the adapter, driver, backend, limits and features the engine sees.
     #[command(after_help = "Example: posefuse info --json")]
     Info(info::InfoArgs),
+    /// BlazePose (MediaPipe's pretrained person detector and landmark model, bundled) on a
+    /// photo: 33 body landmarks in pixels and metres, as JSON; an overlay and the mask.
+    #[command(
+        after_help = "Example: posefuse keypoints --image photo.jpg --output keypoints.json --overlay overlay.png"
+    )]
+    Keypoints(keypoints::KeypointsArgs),
+    /// BlazePose on the bundled photo (or --image): writes demo_keypoints.json and
+    /// demo_overlay.png and prints the timings.
+    #[command(after_help = "Example: posefuse demo --runs 5")]
+    Demo(keypoints::DemoArgs),
     /// Run the ViT encoder on the bundled sample image with SEEDED RANDOM weights (a smoke
-    /// run of the whole stack with timings; the tokens mean nothing).
-    #[command(after_help = "Example: posefuse demo --size base --runs 5 --profile --trace demo-trace.json")]
-    Demo(info::DemoArgs),
+    /// benchmark of the whole stack with timings; the tokens mean nothing).
+    #[command(after_help = "Example: posefuse bench --size base --runs 5 --profile --trace bench-trace.json")]
+    Bench(bench::BenchArgs),
     /// List the weight keys and shapes a model expects for a config (for converters).
     #[command(after_help = "Example: posefuse keys vit --config vit.json --input-shape image=1,3,256,192")]
     Keys(info::KeysArgs),
@@ -109,7 +122,9 @@ fn dispatch(command: Command) -> error::Result<()> {
         Command::Eval(a) => eval::run(a),
         Command::Lidar(a) => lidar::run(a),
         Command::Info(a) => info::info(a),
-        Command::Demo(a) => info::demo(a),
+        Command::Keypoints(a) => keypoints::keypoints(a),
+        Command::Demo(a) => keypoints::demo(a),
+        Command::Bench(a) => bench::bench(a),
         Command::Keys(a) => info::keys(a),
         Command::Completions { shell } => completions(shell),
     }

@@ -13,6 +13,7 @@ use serde_json::json;
 use super::args::{self, Extrinsics, Modality};
 use super::error::{CliError, Result};
 use super::io::{self, Inputs};
+use super::keypoints::ModelArgs;
 use super::report;
 
 const CMD: &str = "pose";
@@ -23,9 +24,12 @@ pub struct PoseArgs {
     /// The camera frame (PNG or JPEG, any size; the person is cropped on the GPU).
     #[arg(long, value_name = "PATH")]
     image: Option<PathBuf>,
-    /// The person's box in frame pixels.
+    /// The person's box in frame pixels; default: BlazePose finds the person (the box of its
+    /// 33 body landmarks).
     #[arg(long, value_name = "X0,Y0,X1,Y1", value_delimiter = ',', value_parser = args::finite, action = ArgAction::Set)]
     bbox: Option<Vec<f64>>,
+    #[command(flatten)]
+    detector: ModelArgs,
     /// The person's LiDAR points (.ply, KITTI .bin, .npy).
     #[arg(long, value_name = "PATH")]
     points: Option<PathBuf>,
@@ -83,7 +87,6 @@ fn check_modality(a: &PoseArgs, m: Modality) -> Result<()> {
     };
     if m != Modality::Lidar {
         need("--image", a.image.is_some())?;
-        need("--bbox", a.bbox.is_some())?;
     }
     if m != Modality::Image {
         need("--points", a.points.is_some())?;
@@ -146,6 +149,9 @@ pub fn run(a: PoseArgs) -> Result<()> {
     if let Some(Extrinsics::File(p)) = &a.extrinsics {
         inputs.add("--extrinsics", p);
     }
+    if a.bbox.is_none() && a.image.is_some() {
+        a.detector.inputs(&mut inputs);
+    }
     for w in &a.weights {
         inputs.add("--weights", w);
     }
@@ -175,17 +181,19 @@ pub fn run(a: PoseArgs) -> Result<()> {
     let modality = Modality::of(parsed.fusion.modality);
     check_modality(&a, modality)?;
     // 4. The frame and the cloud (small files), then the weights.
-    let frame = match (modality, &a.image, bbox) {
-        (Modality::Lidar, ..) => None,
-        (_, Some(path), Some(bbox)) => {
+    let frame = match (modality, &a.image) {
+        (Modality::Lidar, _) => None,
+        (_, Some(path)) => {
             let rgb = io::open_image(path)?.to_rgb8();
             let (w, h) = rgb.dimensions();
             let frame = Frame::from_rgb8(w as usize, h as usize, rgb.as_raw())?;
-            posefuse::pose::check_box(bbox, frame.width, frame.height)
-                .map_err(|e| CliError::from(e).context(path.display().to_string()))?;
-            Some((frame, bbox, rgb))
+            if let Some(bbox) = bbox {
+                posefuse::pose::check_box(bbox, frame.width, frame.height)
+                    .map_err(|e| CliError::from(e).context(path.display().to_string()))?;
+            }
+            Some((frame, rgb, path.clone()))
         }
-        _ => unreachable!("check_modality requires --image and --bbox"),
+        _ => unreachable!("check_modality requires --image"),
     };
     let cloud = match (modality, &a.points) {
         (Modality::Image, _) => None,
@@ -222,9 +230,29 @@ pub fn run(a: PoseArgs) -> Result<()> {
         ),
         None => None,
     };
-    // 5. The device, the model, one estimate.
+    // 5. The device, the person's box (given, or BlazePose's), the model, one estimate.
     let gpu = Gpu::new()?;
     let t = Instant::now();
+    let frame = match (frame, bbox) {
+        (Some((f, rgb, _)), Some(b)) => Some((f, b, rgb)),
+        (Some((f, rgb, path)), None) => {
+            let est = a.detector.open(&gpu, false)?.estimate(&f)?;
+            let Some(person) = est.pose else {
+                return Err(CliError::bad_input(
+                    path.display().to_string(),
+                    "BlazePose found no person in the frame (give the box with --bbox)",
+                ));
+            };
+            let b = person.body_box();
+            posefuse::models::box_crop::BoxCrop::hmr2(b)?;
+            io::note(&format!(
+                "person box from BlazePose: {:.1},{:.1},{:.1},{:.1}",
+                b[0], b[1], b[2], b[3]
+            ));
+            Some((f, b, rgb))
+        }
+        (None, _) => None,
+    };
     let mut estimator = PoseEstimator::new(
         &gpu,
         &models::lifnet::Config::from_json(&config)?,

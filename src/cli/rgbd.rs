@@ -11,6 +11,7 @@ use serde_json::{json, Value};
 use super::args;
 use super::error::{CliError, Result};
 use super::io::{self, Inputs};
+use super::keypoints::{read_frame, ModelArgs};
 use super::report;
 
 const CMD: &str = "pose-rgbd";
@@ -23,8 +24,14 @@ pub struct PoseRgbdArgs {
     depth: PathBuf,
     /// 2-D keypoints: OpenPose JSON (`{"people": [{"pose_keypoints_2d": [u, v, c, ...]}]}`) or
     /// `{"people": [{"keypoints": [[u, v, c], ...]}]}`, K = the config's num_keypoints each.
+    #[arg(long, value_name = "PATH", required_unless_present = "rgb", conflicts_with = "rgb")]
+    keypoints: Option<PathBuf>,
+    /// The colour frame registered to the depth (same size): BlazePose finds the person and
+    /// its COCO-18 keypoints (neck = the shoulders' midpoint, confidence = visibility).
     #[arg(long, value_name = "PATH")]
-    keypoints: PathBuf,
+    rgb: Option<PathBuf>,
+    #[command(flatten)]
+    model: ModelArgs,
     /// Camera intrinsics in pixels: fx, fy normal positive, cx, cy finite.
     #[arg(long, required = true, value_name = "FX,FY,CX,CY", value_delimiter = ',', value_parser = args::finite, action = ArgAction::Set)]
     intrinsics: Vec<f64>,
@@ -47,8 +54,12 @@ pub fn run(a: PoseRgbdArgs) -> Result<()> {
     let mut inputs = Inputs::new();
     inputs
         .add("--depth", &a.depth)
-        .add("--keypoints", &a.keypoints)
+        .add_opt("--keypoints", a.keypoints.as_deref())
+        .add_opt("--rgb", a.rgb.as_deref())
         .add_opt("--config", a.config.as_deref());
+    if a.rgb.is_some() {
+        a.model.inputs(&mut inputs);
+    }
     for w in &a.weights {
         inputs.add("--weights", w);
     }
@@ -61,9 +72,42 @@ pub fn run(a: PoseRgbdArgs) -> Result<()> {
     let cfg = models::voxelposenet::Config::from_json(&config)?;
     let k = cfg.num_keypoints;
     let depth = read_depth_png(&a.depth)?;
-    let people = read_people(&a.keypoints, k)?;
+    let people = match &a.keypoints {
+        Some(path) => Some(read_people(path, k)?),
+        None => None,
+    };
+    let frame = match &a.rgb {
+        Some(path) => {
+            if k != 18 {
+                return Err(CliError::bad_input(
+                    path.display().to_string(),
+                    format!("BlazePose gives COCO-18 keypoints; the config's num_keypoints is {k}"),
+                ));
+            }
+            let (frame, _) = read_frame(path)?;
+            if (frame.width, frame.height) != (depth.width, depth.height) {
+                return Err(CliError::bad_input(
+                    path.display().to_string(),
+                    format!(
+                        "{} × {} frame; the depth is {} × {} (register the colour frame to the depth first)",
+                        frame.width, frame.height, depth.width, depth.height
+                    ),
+                ));
+            }
+            Some(frame)
+        }
+        None => None,
+    };
     let weights = io::open_weights(&a.weights)?;
     let gpu = Gpu::new()?;
+    let people = match (people, frame) {
+        (Some(p), _) => p,
+        (None, Some(frame)) => {
+            let est = a.model.open(&gpu, false)?.estimate(&frame)?;
+            est.pose.iter().map(|p| p.coco18()).collect()
+        }
+        (None, None) => unreachable!("clap requires --keypoints or --rgb"),
+    };
     let mut est = posefuse::rgbd::VoxelPoseEstimator::new(&gpu, &cfg, weights)?;
     let out = est.estimate(&depth, &people, i)?;
     let mut record = people_json(&out);

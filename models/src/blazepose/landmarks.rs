@@ -119,3 +119,122 @@ pub fn world(raw: &[f32], roi: &Roi) -> Vec<[f32; 3]> {
         .map(|p| [c * p[0] - s * p[1], s * p[0] + c * p[1], p[2]])
         .collect()
 }
+
+/// MediaPipe's names of the 33 body landmarks (`PoseLandmark`), in order.
+pub const NAMES: [&str; BODY_LANDMARKS] = [
+    "nose",
+    "left_eye_inner",
+    "left_eye",
+    "left_eye_outer",
+    "right_eye_inner",
+    "right_eye",
+    "right_eye_outer",
+    "left_ear",
+    "right_ear",
+    "mouth_left",
+    "mouth_right",
+    "left_shoulder",
+    "right_shoulder",
+    "left_elbow",
+    "right_elbow",
+    "left_wrist",
+    "right_wrist",
+    "left_pinky",
+    "right_pinky",
+    "left_index",
+    "right_index",
+    "left_thumb",
+    "right_thumb",
+    "left_hip",
+    "right_hip",
+    "left_knee",
+    "right_knee",
+    "left_ankle",
+    "right_ankle",
+    "left_heel",
+    "right_heel",
+    "left_foot_index",
+    "right_foot_index",
+];
+
+/// MediaPipe's skeleton (`POSE_CONNECTIONS`): pairs of body landmarks.
+pub const CONNECTIONS: [[usize; 2]; 35] = [
+    [0, 1],
+    [1, 2],
+    [2, 3],
+    [3, 7],
+    [0, 4],
+    [4, 5],
+    [5, 6],
+    [6, 8],
+    [9, 10],
+    [11, 12],
+    [11, 13],
+    [13, 15],
+    [15, 17],
+    [15, 19],
+    [15, 21],
+    [17, 19],
+    [12, 14],
+    [14, 16],
+    [16, 18],
+    [16, 20],
+    [16, 22],
+    [18, 20],
+    [11, 23],
+    [12, 24],
+    [23, 24],
+    [23, 25],
+    [24, 26],
+    [25, 27],
+    [26, 28],
+    [27, 29],
+    [28, 30],
+    [29, 31],
+    [30, 32],
+    [27, 31],
+    [28, 32],
+];
+
+/// OpenPose's COCO-18 keypoints from BlazePose's (the order VoxelPoseNet-SE takes): each
+/// entry the BlazePose landmark, the neck (entry 1) the midpoint of the shoulders (11, 12).
+pub const COCO18_FROM_BLAZEPOSE: [usize; 18] = [
+    0,
+    usize::MAX,
+    12,
+    14,
+    16,
+    11,
+    13,
+    15,
+    24,
+    26,
+    28,
+    23,
+    25,
+    27,
+    5,
+    2,
+    8,
+    7,
+];
+
+/// COCO-18 `(x, y, confidence)` rows from landmarks in frame pixels `px` and their
+/// visibilities: the neck is the shoulders' midpoint with the smaller of their visibilities.
+pub fn coco18(px: &[[f32; 2]], visibility: &[f32]) -> Vec<[f32; 3]> {
+    COCO18_FROM_BLAZEPOSE
+        .iter()
+        .map(|&i| {
+            if i == usize::MAX {
+                let (l, r) = (px[11], px[12]);
+                [
+                    (l[0] + r[0]) / 2.0,
+                    (l[1] + r[1]) / 2.0,
+                    visibility[11].min(visibility[12]),
+                ]
+            } else {
+                [px[i][0], px[i][1], visibility[i]]
+            }
+        })
+        .collect()
+}

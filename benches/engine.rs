@@ -25,12 +25,13 @@ use posefuse::engine::weights::seeded_tensor;
 use posefuse::engine::{CompiledGraph, Gpu, Graph, Weights};
 use posefuse::models;
 
+mod support;
+use support::{median, time_once, FmaKernel};
+
 /// Criterion's sample count in every group (its minimum).
 const SAMPLES: usize = 10;
 /// Runs timed by hand for the configs too slow for a criterion loop (ViT batch 8).
 const MANUAL_RUNS: usize = 3;
-/// Wall time one FMA-ceiling dispatch is calibrated to.
-const FMA_TARGET: Duration = Duration::from_millis(100);
 
 // ---------------------------------------------------------------------------------------------
 // Command line: the same arguments criterion parses, read here only for the filter and mode.
@@ -159,26 +160,10 @@ fn bench_recorded(group: &mut BenchmarkGroup<'_, WallTime>, id: &str, mut f: imp
     record
 }
 
-fn median(xs: &[f64]) -> f64 {
-    let mut v = xs.to_vec();
-    v.sort_by(|a, b| a.total_cmp(b));
-    match v.len() {
-        0 => f64::NAN,
-        n if n % 2 == 1 => v[n / 2],
-        n => 0.5 * (v[n / 2 - 1] + v[n / 2]),
-    }
-}
-
 /// Median seconds of criterion's samples: the last `SAMPLES` routine calls (earlier calls are
 /// warm-up). In test mode criterion calls once and that call is used.
 fn sample_median(record: &[f64]) -> f64 {
     median(&record[record.len().saturating_sub(SAMPLES)..])
-}
-
-fn time_once(f: &mut impl FnMut()) -> f64 {
-    let t = Instant::now();
-    f();
-    t.elapsed().as_secs_f64()
 }
 
 fn ms(seconds: f64) -> f64 {
@@ -198,166 +183,6 @@ fn configure(group: &mut BenchmarkGroup<'_, WallTime>, measurement: Duration) {
 /// and runs exactly 10 iterations, which is what we want for slow configs).
 fn measurement_for(run_s: f64, floor: Duration) -> Duration {
     floor.max(Duration::from_secs_f64(run_s * SAMPLES as f64 * 0.9))
-}
-
-// ---------------------------------------------------------------------------------------------
-// FMA ceiling: raw wgpu on the engine's device.
-
-struct FmaKernel {
-    gpu: Gpu,
-    pipeline: wgpu::ComputePipeline,
-    bind_group: wgpu::BindGroup,
-    params: wgpu::Buffer,
-    sums: wgpu::Buffer,
-    groups: u32,
-    iterations: u32,
-}
-
-impl FmaKernel {
-    fn new(gpu: &Gpu) -> Self {
-        let device = gpu.device();
-        // A CPU adapter gets a few dozen workgroups per core (per-workgroup launch cost stays
-        // far below the loop); a GPU gets enough to keep every SM busy with many waves.
-        let groups: u32 = if gpu.adapter().device_type == "Cpu" { 256 } else { 8192 };
-        let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
-            label: Some("fma_ceiling.wgsl"),
-            source: wgpu::ShaderSource::Wgsl(include_str!("../shaders/fma_ceiling.wgsl").into()),
-        });
-        let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-            label: Some("fma_ceiling"),
-            layout: None,
-            module: &module,
-            entry_point: Some("fma_ceiling"),
-            compilation_options: Default::default(),
-            cache: None,
-        });
-        let params = device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("fma params"),
-            size: 16,
-            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
-        let sums = device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("fma sums"),
-            size: groups as u64 * 64 * 16,
-            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
-            mapped_at_creation: false,
-        });
-        let bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: Some("fma"),
-            layout: &pipeline.get_bind_group_layout(0),
-            entries: &[
-                wgpu::BindGroupEntry {
-                    binding: 0,
-                    resource: params.as_entire_binding(),
-                },
-                wgpu::BindGroupEntry {
-                    binding: 1,
-                    resource: sums.as_entire_binding(),
-                },
-            ],
-        });
-        let mut k = Self {
-            gpu: gpu.clone(),
-            pipeline,
-            bind_group,
-            params,
-            sums,
-            groups,
-            iterations: 0,
-        };
-        k.set_iterations(16);
-        k
-    }
-
-    fn set_iterations(&mut self, n: u32) {
-        self.iterations = n;
-        let mut bytes = Vec::with_capacity(16);
-        bytes.extend_from_slice(&n.to_le_bytes());
-        bytes.extend_from_slice(&0.9999f32.to_le_bytes());
-        bytes.extend_from_slice(&1e-4f32.to_le_bytes());
-        bytes.extend_from_slice(&0u32.to_le_bytes());
-        self.gpu.queue().write_buffer(&self.params, 0, &bytes);
-    }
-
-    /// Records, submits and waits for one dispatch.
-    fn dispatch(&self) {
-        let device = self.gpu.device();
-        let mut enc = device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("fma") });
-        {
-            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                label: Some("fma"),
-                timestamp_writes: None,
-            });
-            pass.set_pipeline(&self.pipeline);
-            pass.set_bind_group(0, &self.bind_group, &[]);
-            pass.dispatch_workgroups(self.groups, 1, 1);
-        }
-        self.gpu.queue().submit([enc.finish()]);
-        device
-            .poll(wgpu::PollType::wait_indefinitely())
-            .expect("fma dispatch did not finish");
-    }
-
-    fn flops(&self) -> f64 {
-        // 4 rounds x 8 accumulators x 4 lanes x (multiply + add) per iteration per invocation
-        // (fma_ceiling.wgsl's loop body).
-        self.groups as f64 * 64.0 * self.iterations as f64 * 4.0 * 8.0 * 4.0 * 2.0
-    }
-
-    /// Grows the iteration count until one dispatch takes about `FMA_TARGET`, so launch and
-    /// submission overhead are noise.
-    fn calibrate(&mut self) {
-        self.dispatch();
-        loop {
-            let t = time_once(&mut || self.dispatch());
-            if t >= FMA_TARGET.as_secs_f64() * 0.8 || self.iterations >= 1 << 26 {
-                break;
-            }
-            let scale = (FMA_TARGET.as_secs_f64() / t.max(1e-6)).clamp(1.5, 16.0);
-            self.set_iterations((self.iterations as f64 * scale) as u32);
-        }
-    }
-
-    /// Reads the sums back: they must be finite and positive, or the kernel did not run the
-    /// arithmetic it was timed for.
-    fn check_sums(&self) {
-        let device = self.gpu.device();
-        let size = self.sums.size();
-        let staging = device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("fma staging"),
-            size,
-            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
-        let mut enc = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
-            label: Some("fma read"),
-        });
-        enc.copy_buffer_to_buffer(&self.sums, 0, &staging, 0, size);
-        self.gpu.queue().submit([enc.finish()]);
-        staging
-            .slice(..)
-            .map_async(wgpu::MapMode::Read, |r| r.expect("mapping the fma sums failed"));
-        device
-            .poll(wgpu::PollType::wait_indefinitely())
-            .expect("fma read-back did not finish");
-        let view = staging.get_mapped_range(..).expect("fma sums not mapped");
-        let bad = view
-            .chunks_exact(4)
-            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-            .filter(|x| !(x.is_finite() && *x > 0.0))
-            .count();
-        assert_eq!(bad, 0, "fma_ceiling wrote {bad} non-finite or non-positive sums");
-    }
-
-    /// Median GFLOPS of a few dispatches, for the matmul ratios when the fma group was not
-    /// selected.
-    fn quick_gflops(&mut self, mode: Mode) -> f64 {
-        self.calibrate();
-        let runs = if mode == Mode::Bench { 5 } else { 1 };
-        let t: Vec<f64> = (0..runs).map(|_| time_once(&mut || self.dispatch())).collect();
-        self.flops() / median(&t) / 1e9
-    }
 }
 
 fn bench_fma(c: &mut Criterion, cli: &Cli, gpu: &Gpu) -> Option<f64> {
@@ -396,7 +221,7 @@ fn bench_matmul(c: &mut Criterion, cli: &Cli, gpu: &Gpu, ceiling: Option<f64>) {
         return;
     }
     let ceiling = ceiling.unwrap_or_else(|| {
-        let g = FmaKernel::new(gpu).quick_gflops(cli.mode);
+        let g = FmaKernel::new(gpu).quick_gflops(if cli.mode == Mode::Bench { 5 } else { 1 });
         println!("fma ceiling (quick, for the ratios below): {g:.1} GFLOPS");
         g
     });

@@ -299,3 +299,30 @@ fn depthwise_conv(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups
         }
     }
 }
+
+// pointwise_conv: a 1 × 1 convolution (stride 1, no padding, one group) as the implicit GEMM
+// above without its tap loops and border tests: lane = output position, CO_BLOCK output
+// channels per lane, each input value one load feeding CO_BLOCK FMAs (the weights uniform).
+@compute @workgroup_size(64)
+fn pointwise_conv(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                  @builtin(local_invocation_index) lid: u32) {
+    let wg = workgroup_index(wid, nwg);
+    let pos_block = wg % conv.pos_blocks;
+    let rest = wg / conv.pos_blocks;
+    let co_block = rest % conv.co_blocks;
+    let n = min(rest / conv.co_blocks, conv.batch - 1u);
+    let os = conv.out_size;
+    let count = os.x * os.y * os.z;
+    let pos = pos_block * 64u + lid;
+    let valid = pos < count && rest / conv.co_blocks < conv.batch;
+    let p = min(pos, count - 1u);
+    let co0 = co_block * CO_BLOCK;
+    let cin = conv.in_channels;
+    let xb = conv.x_offset + n * cin * count + p;
+    let wb = conv.w_offset + co0 * cin;
+    var t = Tile(vec4(0.0), vec4(0.0), vec4(0.0), vec4(0.0));
+    for (var ci = 0u; ci < cin; ci++) {
+        accumulate(&t, input[xb + ci * count], wb + ci, cin);
+    }
+    store_tile(t, n, co0, p, count, valid);
+}

@@ -106,10 +106,30 @@ pub fn keypoints(mut img: RgbImage, est: &KeypointEstimate) -> RgbImage {
     img
 }
 
+/// HMR2-style: the box (green, the pixel rectangle of its rounded corners) and the 2-D joints
+/// (red 5 × 5 squares).
+pub fn box_and_joints(mut img: RgbImage, bbox: [f64; 4], joints: &[[f32; 2]]) -> RgbImage {
+    let side = img.width().max(img.height()) as f64 + 1.0;
+    let [x0, y0, x1, y1] = bbox.map(|v| v.round().clamp(-1.0, side) as i64);
+    let green = [0, 255, 0];
+    for x in x0..=x1 {
+        put(&mut img, x, y0, green);
+        put(&mut img, x, y1, green);
+    }
+    for y in y0..=y1 {
+        put(&mut img, x0, y, green);
+        put(&mut img, x1, y, green);
+    }
+    for j in joints {
+        dot(&mut img, *j, 2, [255, 0, 0]);
+    }
+    img
+}
+
 /// PNG bytes of an image.
-pub fn png(img: RgbImage) -> Result<Vec<u8>> {
+pub fn png(img: impl Into<image::DynamicImage>) -> Result<Vec<u8>> {
     let mut bytes = Vec::new();
-    image::DynamicImage::ImageRgb8(img)
+    img.into()
         .write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Png)
         .map_err(|e| CliError::Internal {
             what: format!("encoding a PNG: {e}"),
@@ -119,18 +139,9 @@ pub fn png(img: RgbImage) -> Result<Vec<u8>> {
 
 /// A probability mask (row-major H × W) as an 8-bit grey PNG.
 pub fn mask_png(mask: &[f32], width: u32, height: u32) -> Result<Vec<u8>> {
-    let grey: Vec<u8> = mask
-        .iter()
-        .map(|&v| (v.clamp(0.0, 1.0) * 255.0).round() as u8)
-        .collect();
+    let grey: Vec<u8> = mask.iter().map(|&v| (v.clamp(0.0, 1.0) * 255.0).round() as u8).collect();
     let img = image::GrayImage::from_raw(width, height, grey).ok_or_else(|| CliError::Internal {
         what: format!("a {width} × {height} mask of {} values", mask.len()),
     })?;
-    let mut bytes = Vec::new();
-    image::DynamicImage::ImageLuma8(img)
-        .write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Png)
-        .map_err(|e| CliError::Internal {
-            what: format!("encoding a PNG: {e}"),
-        })?;
-    Ok(bytes)
+    png(img)
 }

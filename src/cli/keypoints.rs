@@ -202,7 +202,7 @@ pub fn demo(a: DemoArgs) -> Result<()> {
     }
     let warm = Timings(times);
     let model = a.model.size.model();
-    let data = record("demo_keypoints", &image, model, &est, &frame);
+    let data = record("keypoints", &image, model, &est, &frame);
     outputs.stage(&a.output, io::json_text(&data).as_bytes())?;
     outputs.stage(&a.overlay, &draw::png(draw::keypoints(rgb, &est))?)?;
     outputs.commit()?;

@@ -11,6 +11,7 @@ use posefuse::pose::{Frame, LidarSettings, PoseEstimator};
 use serde_json::json;
 
 use super::args::{self, Extrinsics, Modality};
+use super::draw;
 use super::error::{CliError, Result};
 use super::io::{self, Inputs};
 use super::keypoints::ModelArgs;
@@ -285,7 +286,7 @@ pub fn run(a: PoseArgs) -> Result<()> {
     }
     if let (Some(path), Some((_, bbox, rgb))) = (&a.overlay, &frame) {
         let joints: &[[f32; 2]] = bytemuck::cast_slice(&estimate.body.keypoints2d);
-        outputs.stage(path, &overlay_png(rgb.clone(), *bbox, joints)?)?;
+        outputs.stage(path, &draw::png(draw::box_and_joints(rgb.clone(), *bbox, joints))?)?;
         json["overlay"] = path.display().to_string().into();
     }
     let text = io::json_text(&json);
@@ -309,40 +310,3 @@ pub fn run(a: PoseArgs) -> Result<()> {
     Ok(())
 }
 
-/// The frame with the box (green) and the 2-D joints (red) drawn on it, as PNG bytes.
-fn overlay_png(mut img: image::RgbImage, bbox: [f64; 4], joints: &[[f32; 2]]) -> Result<Vec<u8>> {
-    let (w, h) = (img.width() as i64, img.height() as i64);
-    let mut put = |x: i64, y: i64, c: [u8; 3]| {
-        if (0..w).contains(&x) && (0..h).contains(&y) {
-            img.put_pixel(x as u32, y as u32, image::Rgb(c));
-        }
-    };
-    let green = [0, 255, 0];
-    let [x0, y0, x1, y1] = bbox.map(|v| v.round().clamp(-1.0, (w.max(h) + 1) as f64) as i64);
-    for x in x0..=x1 {
-        put(x, y0, green);
-        put(x, y1, green);
-    }
-    for y in y0..=y1 {
-        put(x0, y, green);
-        put(x1, y, green);
-    }
-    for j in joints {
-        if !(j[0].is_finite() && j[1].is_finite()) {
-            continue;
-        }
-        let (cx, cy) = (j[0].round() as i64, j[1].round() as i64);
-        for dy in -2..=2 {
-            for dx in -2..=2 {
-                put(cx + dx, cy + dy, [255, 0, 0]);
-            }
-        }
-    }
-    let mut bytes = Vec::new();
-    image::DynamicImage::ImageRgb8(img)
-        .write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Png)
-        .map_err(|e| CliError::Internal {
-            what: format!("encoding the overlay: {e}"),
-        })?;
-    Ok(bytes)
-}

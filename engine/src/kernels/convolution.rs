@@ -103,6 +103,7 @@ const fn conv(file: &'static str, entry: &'static str) -> Kernel {
 pub(super) static CONVOLUTION: Kernel = conv("convolution.wgsl", "convolution");
 pub(super) static CONV_TRANSPOSE: Kernel = conv("convolution.wgsl", "conv_transpose");
 pub(super) static DEPTHWISE_CONV: Kernel = conv("convolution.wgsl", "depthwise_conv");
+pub(super) static POINTWISE_CONV: Kernel = conv("convolution.wgsl", "pointwise_conv");
 pub(super) static CONVOLUTION_SHARED: Kernel = conv("convolution_subgroups.wgsl", "convolution_shared");
 pub(super) static CONV_TRANSPOSE_SHARED: Kernel = conv("convolution_subgroups.wgsl", "conv_transpose_shared");
 pub(super) static POOL: Kernel = Kernel {
@@ -329,7 +330,12 @@ fn convolution(cx: &Lowering, geo: &ConvGeometry, transpose: bool, act: u32) -> 
     } else {
         (CONV_SHARED_CHANNELS, CONV_SHARED_POSITIONS)
     };
-    let shared = cx.caps.subgroups_of_8 && (geo.groups == 1 || out_group.is_multiple_of(tile_channels));
+    // The subgroup tile owns `tile_channels` output channels: with fewer (a 1 to 8 channel
+    // layer of a mobile network) most of it would compute nothing, so the portable kernel's
+    // smaller channel blocks run those.
+    let shared = cx.caps.subgroups_of_8
+        && geo.out_channels >= tile_channels / 2
+        && (geo.groups == 1 || out_group.is_multiple_of(tile_channels));
     let co_block = if shared {
         tile_channels
     } else if geo.groups == 1 {
@@ -402,7 +408,15 @@ fn convolution(cx: &Lowering, geo: &ConvGeometry, transpose: bool, act: u32) -> 
         (geo.in_channels / geo.groups.max(1)) as u64,
         looped(taps(0), looped(taps(1), looped(taps(2), 0))),
     ) + EPILOGUE_TRIPS;
+    let pointwise = !transpose
+        && !shared
+        && geo.groups == 1
+        && geo.kernel == [1, 1, 1]
+        && geo.stride == [1, 1, 1]
+        && geo.padding == [0, 0, 0]
+        && geo.in_size == geo.out_size;
     let kernel = match (transpose, shared) {
+        (false, false) if pointwise => KernelId::PointwiseConv,
         (false, false) => KernelId::Convolution,
         (true, false) => KernelId::ConvTranspose,
         (false, true) => KernelId::ConvolutionShared,

@@ -239,6 +239,8 @@ kernel_ids! {
     ConvolutionShared,
     /// `convolution`: 2-D depthwise convolution, 4 outputs per lane.
     DepthwiseConv,
+    /// `convolution`: 1 × 1 convolution without the tap loops.
+    PointwiseConv,
     /// `convolution`: the 8-lane subgroup transposed convolution.
     ConvTransposeShared,
     /// `convolution`: max / average pooling.
@@ -315,6 +317,7 @@ impl KernelId {
             K::ConvTranspose => &convolution::CONV_TRANSPOSE,
             K::ConvolutionShared => &convolution::CONVOLUTION_SHARED,
             K::DepthwiseConv => &convolution::DEPTHWISE_CONV,
+            K::PointwiseConv => &convolution::POINTWISE_CONV,
             K::ConvTransposeShared => &convolution::CONV_TRANSPOSE_SHARED,
             K::Pool => &convolution::POOL,
             K::UpsampleBilinear => &convolution::UPSAMPLE_BILINEAR,

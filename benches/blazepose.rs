@@ -71,7 +71,12 @@ fn main() {
         .into_iter()
         .chain([default_model_dir()])
         .collect();
-    for stem in ["pose_detection", "pose_landmark_lite", "pose_landmark_full", "pose_landmark_heavy"] {
+    for stem in [
+        "pose_detection",
+        "pose_landmark_lite",
+        "pose_landmark_full",
+        "pose_landmark_heavy",
+    ] {
         let Some(dir) = dirs.iter().find(|d| d.join(format!("{stem}.json")).exists()) else {
             println!("blazepose/{stem}: not converted, skipped (assets/blazepose/README.md)");
             continue;
@@ -81,8 +86,16 @@ fn main() {
         let shapes = HashMap::from([(input.name.clone(), input.shape.clone())]);
         let g = tflite::build_graph(&m.config, &m.weights, &shapes, MemoryBudget::of(&gpu)).expect("builds");
         let mut c = CompiledGraph::compile(&gpu, &g).expect("compiles");
-        let x: Vec<f32> = seeded_tensor("bench", &input.shape, 1).iter().map(|v| v * 2.0 + 0.5).collect();
-        let names: Vec<String> = m.config.outputs.iter().map(|&i| m.config.tensors[i].name.clone()).collect();
+        let x: Vec<f32> = seeded_tensor("bench", &input.shape, 1)
+            .iter()
+            .map(|v| v * 2.0 + 0.5)
+            .collect();
+        let names: Vec<String> = m
+            .config
+            .outputs
+            .iter()
+            .map(|&i| m.config.tensors[i].name.clone())
+            .collect();
         let names: Vec<&str> = names.iter().map(String::as_str).collect();
         let t = if quick {
             c.set_input(&input.name, &x).unwrap();
@@ -115,5 +128,8 @@ fn main() {
             bp.estimate(&frame).unwrap();
         })
     };
-    println!("blazepose/pipeline_lite_512x512: median {:.1} ms (upload, detector, landmarks, host steps)", t * 1e3);
+    println!(
+        "blazepose/pipeline_lite_512x512: median {:.1} ms (upload, detector, landmarks, host steps)",
+        t * 1e3
+    );
 }

@@ -25,7 +25,6 @@ pub fn time_once(f: &mut impl FnMut()) -> f64 {
     t.elapsed().as_secs_f64()
 }
 
-
 pub struct FmaKernel {
     gpu: Gpu,
     pipeline: wgpu::ComputePipeline,
@@ -182,4 +181,3 @@ impl FmaKernel {
         self.flops() / median(&t) / 1e9
     }
 }
-

@@ -139,7 +139,10 @@ pub fn png(img: impl Into<image::DynamicImage>) -> Result<Vec<u8>> {
 
 /// A probability mask (row-major H × W) as an 8-bit grey PNG.
 pub fn mask_png(mask: &[f32], width: u32, height: u32) -> Result<Vec<u8>> {
-    let grey: Vec<u8> = mask.iter().map(|&v| (v.clamp(0.0, 1.0) * 255.0).round() as u8).collect();
+    let grey: Vec<u8> = mask
+        .iter()
+        .map(|&v| (v.clamp(0.0, 1.0) * 255.0).round() as u8)
+        .collect();
     let img = image::GrayImage::from_raw(width, height, grey).ok_or_else(|| CliError::Internal {
         what: format!("a {width} × {height} mask of {} values", mask.len()),
     })?;

@@ -309,4 +309,3 @@ pub fn run(a: PoseArgs) -> Result<()> {
     }
     Ok(())
 }
-

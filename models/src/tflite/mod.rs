@@ -59,8 +59,10 @@ pub const SUPPORTED: &[&str] = &[
 /// Operators (and tensors) a graph may hold at most.
 pub const MAX_OPERATORS: usize = 100_000;
 
-/// A converted TFLite graph (`tools/convert_tflite.py`'s JSON).
+/// A converted TFLite graph (`tools/convert_tflite.py`'s JSON). Unknown top-level keys are
+/// refused (a typo); operators and tensors may carry keys this builder does not read.
 #[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
 #[non_exhaustive]
 pub struct Config {
     /// [`FORMAT`].

@@ -13,9 +13,9 @@
 /// The glam the typed results use ([`pose::BodyPose`]): an application takes these types.
 pub use glam;
 pub use posefuse_engine as engine;
-pub use posefuse_models as models;
 /// PnP, rectangles and IoU, cameras and calibration, on the CPU (f64).
 pub use posefuse_geometry as geometry;
+pub use posefuse_models as models;
 
 /// JSON with duplicate keys refused (the engine's, which also checks safetensors headers).
 pub use posefuse_engine::strict_json as json;

@@ -5,7 +5,7 @@ use std::sync::Arc;
 
 use crate::tensor::{DType, Shape};
 
-use super::{BinaryOp, ConvGeometry, ReduceOp, RgbdSpec, RgbdStage, RotationKind, UnaryOp};
+use super::{BinaryOp, ConvGeometry, RansacSpec, RansacStage, ReduceOp, RgbdSpec, RgbdStage, RotationKind, UnaryOp};
 
 /// Handle to a tensor value in a [`Graph`](super::Graph).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -194,6 +194,9 @@ pub(crate) enum Op {
     Rgbd {
         spec: RgbdSpec,
     },
+    RansacVoting {
+        spec: RansacSpec,
+    },
     ChannelMean {
         planes: usize,
         plane_len: usize,
@@ -257,6 +260,12 @@ impl Op {
             Op::Pool { average: false, .. } => "max_pool",
             Op::Pool { average: true, .. } => "avg_pool",
             Op::ChannelMean { .. } => "channel_mean",
+            Op::RansacVoting { spec } => match spec.stage {
+                RansacStage::Compact => "ransac_compact",
+                RansacStage::Hypotheses => "ransac_hypotheses",
+                RansacStage::Vote => "ransac_vote",
+                RansacStage::Refine => "ransac_refine",
+            },
             Op::Rgbd { spec } => match spec.stage {
                 RgbdStage::RootDepth => "root_depth",
                 RgbdStage::Voxelize => "voxelize",

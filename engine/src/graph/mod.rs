@@ -22,6 +22,7 @@ mod layout;
 mod linalg;
 mod norm;
 mod point_cloud;
+mod ransac_voting;
 mod reduce;
 mod rgbd;
 
@@ -39,6 +40,8 @@ pub use ir::Value;
 pub(crate) use ir::{ChainOutput, CopyPiece, ImageAxis, MaskLayout, MatOperand, Node, Op, ValueInfo, ValueKind};
 pub use linalg::linear_row_width;
 pub use point_cloud::FPS_RESIDENT_POINTS;
+pub use ransac_voting::{pcg_hash, RansacOptions, RansacValues, MAX_HYPOTHESES, MIN_FOREGROUND_PIXELS};
+pub(crate) use ransac_voting::{RansacSpec, RansacStage};
 pub use reduce::ReduceOp;
 pub(crate) use rgbd::{RgbdSpec, RgbdStage};
 pub use rgbd::{VoxelGrid, ROOT_SEARCH_MAX_RADIUS};

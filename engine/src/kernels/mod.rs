@@ -19,6 +19,7 @@ mod layout;
 mod linalg;
 mod norm;
 mod point_cloud;
+mod ransac_voting;
 mod reduce;
 mod reflect;
 mod rgbd;
@@ -58,6 +59,7 @@ pub const SHADER_FILES: &[(&str, &str)] = &[
     shader!("image.wgsl"),
     shader!("image_texture.wgsl"),
     shader!("rgbd.wgsl"),
+    shader!("ransac_voting.wgsl"),
 ];
 
 /// The source the engine compiles for `file`: the file itself with the libraries named on its
@@ -269,6 +271,16 @@ kernel_ids! {
     KeypointScoremaps,
     /// `rgbd`: argmax decoding.
     DecodeKeypoints,
+    /// `ransac_voting`: foreground pixels listed per image.
+    RansacCompact,
+    /// `ransac_voting`: hypotheses from pairs of pixels.
+    RansacHypotheses,
+    /// `ransac_voting`: zeroed vote counts.
+    RansacClear,
+    /// `ransac_voting`: inlier votes.
+    RansacVote,
+    /// `ransac_voting`: the winner, refined.
+    RansacRefine,
     /// `point_cloud`: farthest-point sampling.
     FarthestPointSample,
     /// `point_cloud`: ball query.
@@ -332,6 +344,11 @@ impl KernelId {
             K::OccupancyScatter => &rgbd::OCCUPANCY_SCATTER,
             K::KeypointScoremaps => &rgbd::KEYPOINT_SCOREMAPS,
             K::DecodeKeypoints => &rgbd::DECODE_KEYPOINTS,
+            K::RansacCompact => &ransac_voting::RANSAC_COMPACT,
+            K::RansacHypotheses => &ransac_voting::RANSAC_HYPOTHESES,
+            K::RansacClear => &ransac_voting::RANSAC_CLEAR,
+            K::RansacVote => &ransac_voting::RANSAC_VOTE,
+            K::RansacRefine => &ransac_voting::RANSAC_REFINE,
             K::FarthestPointSample => &point_cloud::FARTHEST_POINT_SAMPLE,
             K::BallQuery => &point_cloud::BALL_QUERY,
             K::GroupPoints => &point_cloud::GROUP_POINTS,
@@ -574,6 +591,7 @@ pub(crate) fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Result<Vec<
         | Op::ApplyBlendedTransforms { .. } => body::lower(&cx, op),
         Op::WarpAffine { .. } | Op::WarpPerspectiveU8 { .. } | Op::BlurAxis { .. } => image::lower(&cx, op),
         Op::Rgbd { .. } => rgbd::lower(&cx, op),
+        Op::RansacVoting { .. } => ransac_voting::lower(&cx, op),
         Op::Scratch => Vec::new(),
     };
     if let Some(value) = cx.overflow.get() {

@@ -1,0 +1,96 @@
+//! RANSAC voting (`Graph::ransac_voting`) against tools/ref/gen_ransac.py, a NumPy
+//! implementation of the same deterministic algorithm (clean-pvnet's ransac_voting_layer_v3
+//! with the documented pcg_hash draws), on synthetic vector fields: three keypoints per image,
+//! 2 % noise on the vectors, 20 % of the pixels pointing anywhere, unnormalised lengths; a
+//! third image with 3 foreground pixels (invalid). Hypotheses within 1e-3 px (the same pixel
+//! pairs: validity exact), votes equal except within rounding of the threshold (at most 1
+//! per hypothesis, on at most 2 % of them), keypoints within 1e-3 px and their inlier counts
+//! and status equal; the recovered keypoints within 0.5 px of the truth.
+
+mod common;
+
+use posefuse::engine::{pcg_hash, CompiledGraph, Graph, RansacOptions};
+
+#[test]
+fn ransac_voting_matches_the_numpy_reference() {
+    assert_eq!(pcg_hash(0), 129708002);
+    let fx = common::fixture("ransac.safetensors");
+    let opts: serde_json::Value = serde_json::from_str(&fx.metadata()["options"]).unwrap();
+    let (ms, mask) = fx.f32("mask").unwrap();
+    let (vs, vertex) = fx.f32("vertex").unwrap();
+    let mut g = Graph::new();
+    let m = g.input("mask", &ms).unwrap();
+    let v = g.input("vertex", &vs).unwrap();
+    let options = RansacOptions {
+        hypotheses: opts["hypotheses"].as_u64().unwrap() as usize,
+        threshold: opts["threshold"].as_f64().unwrap() as f32,
+        seed: opts["seed"].as_u64().unwrap() as u32,
+    };
+    let stages = g.ransac_voting_stages(m, v, options).unwrap();
+    g.output("hypotheses", stages.hypotheses).unwrap();
+    g.output("votes", stages.votes).unwrap();
+    g.output("keypoints", stages.keypoints).unwrap();
+    let mut c = CompiledGraph::compile(&common::gpu(), &g).unwrap();
+    c.set_input("mask", &mask).unwrap();
+    c.set_input("vertex", &vertex).unwrap();
+    let out = c.run_and_read(&["hypotheses", "votes", "keypoints"]).unwrap();
+    let hyps = out.f32("hypotheses").unwrap();
+    let (_, want_h) = fx.f32("hypotheses").unwrap();
+    for (i, (g, w)) in hyps.chunks(3).zip(want_h.chunks(3)).enumerate() {
+        assert_eq!(g[2], w[2], "hypothesis {i}: validity");
+        assert!(
+            (g[0] - w[0]).abs() < 1e-3 && (g[1] - w[1]).abs() < 1e-3,
+            "hypothesis {i}: {g:?} vs {w:?}"
+        );
+    }
+    let votes = out.i32("votes").unwrap();
+    let (_, want_v) = fx.i32("votes").unwrap();
+    let off: Vec<i32> = votes
+        .iter()
+        .zip(&want_v)
+        .map(|(g, w)| (g - w).abs())
+        .filter(|&d| d > 0)
+        .collect();
+    println!("votes: {} of {} differ", off.len(), votes.len());
+    assert!(off.iter().all(|&d| d <= 1) && off.len() * 50 <= votes.len(), "{off:?}");
+    let kp = out.f32("keypoints").unwrap();
+    let (_, want) = fx.f32("keypoints").unwrap();
+    let (_, truth) = fx.f32("truth").unwrap();
+    for (i, (g, w)) in kp.chunks(4).zip(want.chunks(4)).enumerate() {
+        assert_eq!((g[2], g[3]), (w[2], w[3]), "keypoint {i}: inliers and status");
+        assert!(
+            (g[0] - w[0]).abs() < 1e-3 && (g[1] - w[1]).abs() < 1e-3,
+            "keypoint {i}: {g:?} vs {w:?}"
+        );
+        if w[3] == 2.0 {
+            let t = &truth[2 * i..2 * i + 2];
+            let e = ((g[0] - t[0]).powi(2) + (g[1] - t[1]).powi(2)).sqrt();
+            println!("keypoint {i}: {:.3} px from the truth, {} inliers", e, g[2]);
+            assert!(e < 0.5, "keypoint {i}: {e} px from the truth");
+        }
+    }
+    // The image with 3 foreground pixels: every keypoint invalid, zeros.
+    assert!(kp[24..].iter().all(|&v| v == 0.0), "{:?}", &kp[24..]);
+}
+
+#[test]
+fn bad_shapes_are_errors() {
+    let mut g = Graph::new();
+    let m = g.input("mask", &[1, 8, 8]).unwrap();
+    let v = g.input("vertex", &[1, 3, 8, 8]).unwrap();
+    assert!(
+        g.ransac_voting(m, v, RansacOptions::default()).is_err(),
+        "odd channel count"
+    );
+    let v = g.input("vertex2", &[1, 4, 8, 9]).unwrap();
+    assert!(
+        g.ransac_voting(m, v, RansacOptions::default()).is_err(),
+        "size mismatch"
+    );
+    let v = g.input("vertex3", &[1, 4, 8, 8]).unwrap();
+    let bad = RansacOptions {
+        hypotheses: 0,
+        ..Default::default()
+    };
+    assert!(g.ransac_voting(m, v, bad).is_err(), "no hypotheses");
+}

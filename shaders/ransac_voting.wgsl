@@ -35,6 +35,10 @@ struct RansacParams {
     chunks: u32,
     threshold: f32,
     min_foreground: u32,
+    mask_threshold: f32,
+    max_pixels: u32,
+    h_offset: u32,
+    _pad: u32,
 }
 
 @group(0) @binding(0) var<uniform> rv: RansacParams;
@@ -63,7 +67,7 @@ fn ransac_compact(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups
     let base = rv.a_offset + b * hw;
     var n = 0u;
     for (var i = start; i < end; i++) {
-        n += select(0u, 1u, mask[base + i] > 0.5);
+        n += select(0u, 1u, mask[base + i] > rv.mask_threshold);
     }
     scan[lid] = n;
     workgroupBarrier();
@@ -77,7 +81,7 @@ fn ransac_compact(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups
     let out = rv.out_offset + b * (hw + 1u);
     var at = scan[lid] - n;
     for (var i = start; i < end; i++) {
-        if (mask[base + i] > 0.5) {
+        if (mask[base + i] > rv.mask_threshold) {
             fg_out[out + 1u + at] = i32(i);
             at += 1u;
         }
@@ -91,13 +95,25 @@ fn ransac_compact(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups
 @group(0) @binding(1) var<storage, read> fg: array<i32>;
 @group(0) @binding(2) var<storage, read> vertex: array<f32>;
 
-fn foreground(b: u32) -> u32 {
+fn foreground_all(b: u32) -> u32 {
     return u32(fg[rv.a_offset + b * (rv.height * rv.width + 1u)]);
 }
 
-// Pixel i of image b's foreground: (x, y) and its vector for keypoint k.
-fn pixel_at(b: u32, k: u32, i: u32) -> array<vec2<f32>, 2> {
+// The pixels voting: all n foreground pixels, or max_pixels of them when there are more.
+fn foreground(b: u32) -> u32 {
+    let n = foreground_all(b);
+    return select(n, min(n, rv.max_pixels), rv.max_pixels > 0u);
+}
+
+// Voting pixel i of image b: (x, y) and its vector for keypoint k. Above max_pixels, slot i
+// is foreground pixel pcg_hash(seed ^ pcg_hash(0x9e3779b9 ^ i)) % n (drawn with repetition).
+fn pixel_at(b: u32, k: u32, slot: u32) -> array<vec2<f32>, 2> {
     let hw = rv.height * rv.width;
+    let n = foreground_all(b);
+    var i = slot;
+    if (rv.max_pixels > 0u && n > rv.max_pixels) {
+        i = pcg_hash(rv.seed ^ pcg_hash(0x9e3779b9u ^ slot)) % n;
+    }
     let idx = u32(fg[rv.a_offset + b * (hw + 1u) + 1u + i]);
     let p = vec2(f32(idx % rv.width), f32(idx / rv.width));
     let vb = rv.b_offset + (b * 2u * rv.keypoints + 2u * k) * hw + idx;
@@ -120,8 +136,9 @@ fn ransac_hypotheses(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgro
     let n = foreground(b);
     var out = vec3(0.0);
     if (n >= rv.min_foreground) {
-        let key = rv.seed ^ pcg_hash(k ^ pcg_hash(2u * h));
-        let key1 = rv.seed ^ pcg_hash(k ^ pcg_hash(2u * h + 1u));
+        let hh = h + rv.h_offset;
+        let key = rv.seed ^ pcg_hash(k ^ pcg_hash(2u * hh));
+        let key1 = rv.seed ^ pcg_hash(k ^ pcg_hash(2u * hh + 1u));
         let q0 = pixel_at(b, k, pcg_hash(key) % n);
         let q1 = pixel_at(b, k, pcg_hash(key1) % n);
         let n0 = vec2(q0[1].y, -q0[1].x);
@@ -281,5 +298,69 @@ fn ransac_refine(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups)
         refined[o + 1u] = out.y;
         refined[o + 2u] = out.z;
         refined[o + 3u] = out.w;
+    }
+}
+
+// ---- ransac_covariance: c = the uncertainty rounds' hypotheses (B, K, NU, 3), d = their
+// votes (B, K, NU), b = the refined keypoints (B, K, 4); out = (B, K, 4): the 2 × 2
+// covariance row-major. clean-pvnet's estimate_voting_distribution_with_mean: ratio =
+// inliers / voting pixels, weight = ratio where ratio ≥ the best ratio − 0.1 (else 0),
+// cov = Σ w (h − μ)(h − μ)ᵀ / (Σ w + 1e-3) about the refined keypoint μ.
+@group(0) @binding(2) var<storage, read> means: array<f32>;
+
+var<workgroup> best_ratio: array<f32, 256>;
+var<workgroup> moments: array<vec4<f32>, 256>;
+
+@compute @workgroup_size(256)
+fn ransac_covariance(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                     @builtin(local_invocation_index) lid: u32) {
+    let bk = min(workgroup_index(wid, nwg), rv.batch * rv.keypoints - 1u);
+    let b = bk / rv.keypoints;
+    let n = f32(max(foreground(b), 1u));
+    var best = 0.0;
+    for (var h = lid; h < rv.hypotheses; h += 256u) {
+        let hi = rv.c_offset + 3u * (bk * rv.hypotheses + h);
+        if (hyps[hi + 2u] > 0.5) {
+            best = max(best, f32(counts[rv.d_offset + bk * rv.hypotheses + h]) / n);
+        }
+    }
+    best_ratio[lid] = best;
+    workgroupBarrier();
+    for (var s = 128u; s > 0u; s = s / 2u) {
+        if (lid < s) {
+            best_ratio[lid] = max(best_ratio[lid], best_ratio[lid + s]);
+        }
+        workgroupBarrier();
+    }
+    let cut = best_ratio[0] - 0.1;
+    let mo = rv.b_offset + 4u * bk;
+    let mu = vec2(means[mo], means[mo + 1u]);
+    var m = vec4(0.0);
+    for (var h = lid; h < rv.hypotheses; h += 256u) {
+        let hi = rv.c_offset + 3u * (bk * rv.hypotheses + h);
+        let ratio = f32(counts[rv.d_offset + bk * rv.hypotheses + h]) / n;
+        if (hyps[hi + 2u] > 0.5 && ratio >= cut) {
+            let e = vec2(hyps[hi], hyps[hi + 1u]) - mu;
+            m += ratio * vec4(e.x * e.x, e.x * e.y, e.y * e.y, 1.0);
+        }
+    }
+    moments[lid] = m;
+    workgroupBarrier();
+    for (var s = 128u; s > 0u; s = s / 2u) {
+        if (lid < s) {
+            moments[lid] += moments[lid + s];
+        }
+        workgroupBarrier();
+    }
+    if (lid == 0u) {
+        let t = moments[0];
+        let d = t.w + 1e-3;
+        // An invalid keypoint (status 0) has no distribution: zeros.
+        let ok = means[mo + 3u] > 0.5;
+        let o = rv.out_offset + 4u * bk;
+        refined[o] = select(0.0, t.x / d, ok);
+        refined[o + 1u] = select(0.0, t.y / d, ok);
+        refined[o + 2u] = select(0.0, t.y / d, ok);
+        refined[o + 3u] = select(0.0, t.z / d, ok);
     }
 }

@@ -25,6 +25,7 @@ fn ransac_voting_matches_the_numpy_reference() {
         hypotheses: opts["hypotheses"].as_u64().unwrap() as usize,
         threshold: opts["threshold"].as_f64().unwrap() as f32,
         seed: opts["seed"].as_u64().unwrap() as u32,
+        ..Default::default()
     };
     let stages = g.ransac_voting_stages(m, v, options).unwrap();
     g.output("hypotheses", stages.hypotheses).unwrap();
@@ -93,4 +94,62 @@ fn bad_shapes_are_errors() {
         ..Default::default()
     };
     assert!(g.ransac_voting(m, v, bad).is_err(), "no hypotheses");
+}
+
+/// Above `max_pixels` the voting pixels are hashed draws of the foreground; the voting
+/// distribution (2 rounds of 32 fresh hypotheses) gives each keypoint's covariance. Same
+/// reference: keypoints within 1e-3 px, inliers and status equal, covariances within 1e-3
+/// relative (f32 sums against f64).
+#[test]
+fn subsampled_voting_and_its_distribution_match_the_reference() {
+    let fx = common::fixture("ransac.safetensors");
+    let opts: serde_json::Value = serde_json::from_str(&fx.metadata()["options"]).unwrap();
+    let sub: serde_json::Value = serde_json::from_str(&fx.metadata()["sub_options"]).unwrap();
+    let (ms, mask) = fx.f32("mask").unwrap();
+    let (vs, vertex) = fx.f32("vertex").unwrap();
+    let mut g = Graph::new();
+    let m = g.input("mask", &ms).unwrap();
+    let v = g.input("vertex", &vs).unwrap();
+    let rounds: Vec<usize> = serde_json::from_value(sub["uncertainty"].clone()).unwrap();
+    let options = RansacOptions {
+        hypotheses: opts["hypotheses"].as_u64().unwrap() as usize,
+        threshold: opts["threshold"].as_f64().unwrap() as f32,
+        seed: opts["seed"].as_u64().unwrap() as u32,
+        max_pixels: sub["max_pixels"].as_u64().unwrap() as usize,
+        uncertainty: Some((rounds[0], rounds[1])),
+        ..Default::default()
+    };
+    let stages = g.ransac_voting_stages(m, v, options).unwrap();
+    g.output("keypoints", stages.keypoints).unwrap();
+    g.output("covariance", stages.covariance.unwrap()).unwrap();
+    let mut c = CompiledGraph::compile(&common::gpu(), &g).unwrap();
+    c.set_input("mask", &mask).unwrap();
+    c.set_input("vertex", &vertex).unwrap();
+    let out = c.run_and_read(&["keypoints", "covariance"]).unwrap();
+    let kp = out.f32("keypoints").unwrap();
+    let (_, want) = fx.f32("sub.keypoints").unwrap();
+    for (i, (g, w)) in kp.chunks(4).zip(want.chunks(4)).enumerate() {
+        assert_eq!((g[2], g[3]), (w[2], w[3]), "keypoint {i}: inliers and status");
+        assert!(
+            (g[0] - w[0]).abs() < 1e-3 && (g[1] - w[1]).abs() < 1e-3,
+            "keypoint {i}: {g:?} vs {w:?}"
+        );
+    }
+    assert!(want[..24].chunks(4).all(|r| r[2] <= 150.0), "at most 150 voters");
+    let cov = out.f32("covariance").unwrap();
+    let (_, want) = fx.f32("sub.covariance").unwrap();
+    for (i, (g, w)) in cov.chunks(4).zip(want.chunks(4)).enumerate() {
+        let scale = w.iter().fold(1e-6f32, |a, v| a.max(v.abs()));
+        let worst = g.iter().zip(w).map(|(a, b)| (a - b).abs()).fold(0.0, f32::max);
+        println!("covariance {i}: {w:?}, max rel {:.2e}", worst / scale);
+        assert!(worst <= 1e-3 * scale, "covariance {i}: {g:?} vs {w:?}");
+    }
+    assert!(
+        want[..24].iter().any(|&v| v > 0.0),
+        "the reference's covariances are not all zero"
+    );
+    assert!(
+        cov[24..].iter().all(|&v| v == 0.0),
+        "invalid keypoints have no distribution"
+    );
 }

@@ -265,6 +265,7 @@ impl Op {
                 RansacStage::Hypotheses => "ransac_hypotheses",
                 RansacStage::Vote => "ransac_vote",
                 RansacStage::Refine => "ransac_refine",
+                RansacStage::Covariance => "ransac_covariance",
             },
             Op::Rgbd { spec } => match spec.stage {
                 RgbdStage::RootDepth => "root_depth",

@@ -13,6 +13,7 @@ pub(crate) enum RansacStage {
     Hypotheses,
     Vote,
     Refine,
+    Covariance,
 }
 
 /// Sizes and settings of the voting stages.
@@ -26,6 +27,11 @@ pub(crate) struct RansacSpec {
     pub hypotheses: usize,
     pub seed: u32,
     pub threshold: f32,
+    pub mask_threshold: f32,
+    pub max_pixels: usize,
+    /// The hypothesis counter of hypothesis 0 (the uncertainty rounds continue after the
+    /// voting's).
+    pub h_offset: usize,
 }
 
 /// RANSAC voting's settings.
@@ -37,6 +43,16 @@ pub struct RansacOptions {
     pub threshold: f32,
     /// The hash's seed.
     pub seed: u32,
+    /// A pixel is foreground where the mask exceeds this (0.5 for a 0/1 mask; 0 for the
+    /// difference of two segmentation logits, foreground = argmax 1).
+    pub mask_threshold: f32,
+    /// At most this many foreground pixels vote (0: all). Above it, voting slot i is foreground
+    /// pixel `pcg_hash(seed ^ pcg_hash(0x9e3779b9 ^ i)) % n`, drawn with repetition.
+    pub max_pixels: usize,
+    /// The voting distribution (clean-pvnet's `estimate_voting_distribution_with_mean`):
+    /// (rounds, hypotheses per round); its hypotheses are fresh, counters NH, NH + 1, ...
+    /// after the voting's NH.
+    pub uncertainty: Option<(usize, usize)>,
 }
 
 impl Default for RansacOptions {
@@ -45,6 +61,9 @@ impl Default for RansacOptions {
             hypotheses: 128,
             threshold: 0.99,
             seed: 0,
+            mask_threshold: 0.5,
+            max_pixels: 0,
+            uncertainty: None,
         }
     }
 }
@@ -62,6 +81,9 @@ pub struct RansacValues {
     pub votes: Value,
     /// `(B, K, 4)`: the result, as [`Graph::ransac_voting`] documents it.
     pub keypoints: Value,
+    /// With [`RansacOptions::uncertainty`]: `(B, K, 2, 2)`, each keypoint's covariance
+    /// (zeros for invalid keypoints).
+    pub covariance: Option<Value>,
 }
 
 /// The most hypotheses per keypoint (the winner search loops over them per lane).
@@ -121,11 +143,20 @@ impl Graph {
                 format!("{} and {}", dims_string(&m), dims_string(&v)),
             ));
         }
-        if !(1..=MAX_HYPOTHESES).contains(&options.hypotheses) || !(-1.0..1.0).contains(&options.threshold) {
+        let extra = options.uncertainty.map_or(Some(0), |(r, h)| r.checked_mul(h));
+        let total = extra.and_then(|e| e.checked_add(options.hypotheses));
+        let fits = |n: usize| (1..=MAX_HYPOTHESES).contains(&n);
+        if !fits(options.hypotheses)
+            || options.uncertainty.is_some() && !extra.is_some_and(fits)
+            || total.is_none_or(|t| t > u32::MAX as usize)
+            || !(-1.0..1.0).contains(&options.threshold)
+            || !options.mask_threshold.is_finite()
+            || options.max_pixels > u32::MAX as usize
+        {
             return Err(self.shape_err(
                 op,
                 "options",
-                format!("1 to {MAX_HYPOTHESES} hypotheses, a threshold in [−1, 1)"),
+                format!("1 to {MAX_HYPOTHESES} hypotheses (and uncertainty rounds × hypotheses), a threshold in [−1, 1), a finite mask threshold"),
                 format!("{options:?}"),
             ));
         }
@@ -138,6 +169,9 @@ impl Graph {
             hypotheses: options.hypotheses,
             seed: options.seed,
             threshold: options.threshold,
+            mask_threshold: options.mask_threshold,
+            max_pixels: options.max_pixels,
+            h_offset: 0,
         };
         let (b, k, nh) = (m[0], v[1] / 2, options.hypotheses);
         let hw = m[1] * m[2];
@@ -177,11 +211,51 @@ impl Graph {
             vec![b, k, 4],
             DType::F32,
         )?;
+        let covariance = match options.uncertainty {
+            None => None,
+            Some((rounds, per_round)) => {
+                let nu = rounds * per_round;
+                let round = |stage| RansacSpec {
+                    hypotheses: nu,
+                    h_offset: nh,
+                    ..spec(stage)
+                };
+                let hyps2 = self.push_node(
+                    "ransac_uncertainty_hypotheses",
+                    Op::RansacVoting {
+                        spec: round(RansacStage::Hypotheses),
+                    },
+                    vec![fg, vertex],
+                    vec![b, k, nu, 3],
+                    DType::F32,
+                )?;
+                let votes2 = self.push_node(
+                    "ransac_uncertainty_vote",
+                    Op::RansacVoting {
+                        spec: round(RansacStage::Vote),
+                    },
+                    vec![fg, vertex, hyps2],
+                    vec![b, k, nu],
+                    DType::I32,
+                )?;
+                let cov = self.push_node(
+                    "ransac_covariance",
+                    Op::RansacVoting {
+                        spec: round(RansacStage::Covariance),
+                    },
+                    vec![fg, keypoints, hyps2, votes2],
+                    vec![b, k, 4],
+                    DType::F32,
+                )?;
+                Some(self.reshape(cov, &[b as isize, k as isize, 2, 2])?)
+            }
+        };
         Ok(RansacValues {
             foreground: fg,
             hypotheses: hyps,
             votes,
             keypoints,
+            covariance,
         })
     }
 }

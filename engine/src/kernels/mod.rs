@@ -281,6 +281,8 @@ kernel_ids! {
     RansacVote,
     /// `ransac_voting`: the winner, refined.
     RansacRefine,
+    /// `ransac_voting`: the voting distribution.
+    RansacCovariance,
     /// `point_cloud`: farthest-point sampling.
     FarthestPointSample,
     /// `point_cloud`: ball query.
@@ -349,6 +351,7 @@ impl KernelId {
             K::RansacClear => &ransac_voting::RANSAC_CLEAR,
             K::RansacVote => &ransac_voting::RANSAC_VOTE,
             K::RansacRefine => &ransac_voting::RANSAC_REFINE,
+            K::RansacCovariance => &ransac_voting::RANSAC_COVARIANCE,
             K::FarthestPointSample => &point_cloud::FARTHEST_POINT_SAMPLE,
             K::BallQuery => &point_cloud::BALL_QUERY,
             K::GroupPoints => &point_cloud::GROUP_POINTS,

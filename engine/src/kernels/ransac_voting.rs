@@ -26,6 +26,10 @@ params! {
         chunks: u32,
         threshold: f32,
         min_foreground: u32,
+        mask_threshold: f32,
+        max_pixels: u32,
+        h_offset: u32,
+        _pad: u32,
     }
 }
 
@@ -52,6 +56,7 @@ pub(super) static RANSAC_HYPOTHESES: Kernel = kernel("ransac_hypotheses");
 pub(super) static RANSAC_CLEAR: Kernel = kernel("ransac_clear");
 pub(super) static RANSAC_VOTE: Kernel = kernel("ransac_vote");
 pub(super) static RANSAC_REFINE: Kernel = kernel("ransac_refine");
+pub(super) static RANSAC_COVARIANCE: Kernel = kernel("ransac_covariance");
 
 /// Foreground pixels one vote invocation walks (a dispatch covers ⌈H·W / chunk⌉ chunks).
 const VOTE_CHUNK: usize = 4096;
@@ -62,7 +67,13 @@ pub(super) fn lower(cx: &Lowering, op: &Op) -> Vec<DispatchSpec> {
     };
     let (i, out) = (&cx.node.inputs, cx.out());
     let hw = spec.height * spec.width;
-    let chunks = hw.div_ceil(VOTE_CHUNK).max(1);
+    // The voting pixels: all foreground pixels, at most max_pixels of them.
+    let voters = if spec.max_pixels > 0 {
+        spec.max_pixels.min(hw)
+    } else {
+        hw
+    };
+    let chunks = voters.div_ceil(VOTE_CHUNK).max(1);
     let params = |count: usize| RansacParams {
         batch: cx.u(spec.batch),
         height: cx.u(spec.height),
@@ -80,6 +91,10 @@ pub(super) fn lower(cx: &Lowering, op: &Op) -> Vec<DispatchSpec> {
         chunks: cx.u(chunks),
         threshold: spec.threshold,
         min_foreground: cx.u(MIN_FOREGROUND_PIXELS),
+        mask_threshold: spec.mask_threshold,
+        max_pixels: cx.u(spec.max_pixels),
+        h_offset: cx.u(spec.h_offset),
+        _pad: 0,
     };
     let binds = || {
         let mut b: Vec<Bind> = (0..4)
@@ -117,8 +132,12 @@ pub(super) fn lower(cx: &Lowering, op: &Op) -> Vec<DispatchSpec> {
             ]
         }
         RansacStage::Refine => {
-            let trips = looped(ceil_div(spec.hypotheses, 256), 0) + looped(ceil_div(hw, 256), 0) + 2 * looped(8, 0);
+            let trips = looped(ceil_div(spec.hypotheses, 256), 0) + looped(ceil_div(voters, 256), 0) + 2 * looped(8, 0);
             vec![dispatch(KernelId::RansacRefine, bk, bk as u64, trips)]
+        }
+        RansacStage::Covariance => {
+            let trips = 2 * looped(ceil_div(spec.hypotheses, 256), 0) + 2 * looped(8, 0);
+            vec![dispatch(KernelId::RansacCovariance, bk, bk as u64, trips)]
         }
     }
 }

@@ -364,3 +364,18 @@ fn ransac_covariance(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgro
         refined[o + 3u] = select(0.0, t.z / d, ok);
     }
 }
+
+// ---- ransac_flags: b = the refined rows (B, K, 4); out = (B, K, 3) i32: inliers, valid
+// (status > 0), status.
+@compute @workgroup_size(64)
+fn ransac_flags(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                @builtin(local_invocation_index) lid: u32) {
+    let i = invocation_index(wid, nwg, lid, 64u);
+    if (i >= rv.count) {
+        return;
+    }
+    let status = i32(means[rv.b_offset + 4u * i + 3u]);
+    fg_out[rv.out_offset + 3u * i] = i32(means[rv.b_offset + 4u * i + 2u]);
+    fg_out[rv.out_offset + 3u * i + 1u] = select(0, 1, status > 0);
+    fg_out[rv.out_offset + 3u * i + 2u] = status;
+}

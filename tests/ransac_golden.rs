@@ -153,3 +153,50 @@ fn subsampled_voting_and_its_distribution_match_the_reference() {
         "invalid keypoints have no distribution"
     );
 }
+
+/// `posefuse run ransac-voting` from files, without `--weights`: the same keypoints, the
+/// counts and flags as integers; the third image's keypoints invalid.
+#[test]
+fn the_runner_takes_no_weights() {
+    let _ = common::gpu();
+    let dir = common::test_dir("ransac", "runner");
+    let fx = common::fixture("ransac.safetensors");
+    let floats: Vec<_> = ["mask", "vertex"]
+        .iter()
+        .map(|n| {
+            let (s, d) = fx.f32(n).unwrap();
+            (n.to_string(), s, d)
+        })
+        .collect();
+    let input = dir.join("in.safetensors");
+    common::save_mixed(&input, &floats, &[]);
+    let cfg = dir.join("rv.json");
+    std::fs::write(&cfg, r#"{"num_hypotheses": 64, "seed": 7}"#).unwrap();
+    let out = dir.join("out.safetensors");
+    let (code, _, stderr) = common::run_cmd(std::process::Command::new(env!("CARGO_BIN_EXE_posefuse")).args([
+        "run",
+        "ransac-voting",
+        "--config",
+        common::p(&cfg),
+        "--input",
+        common::p(&input),
+        "--output",
+        common::p(&out),
+    ]));
+    assert_eq!(code, Some(0), "{stderr}");
+    let got = posefuse::engine::Weights::open(&out).unwrap();
+    let (shape, kp) = got.f32("keypoints").unwrap();
+    assert_eq!(shape, [3, 3, 2]);
+    let (_, want) = fx.f32("keypoints").unwrap();
+    for (g, w) in kp.chunks(2).zip(want.chunks(4)) {
+        assert!(
+            (g[0] - w[0]).abs() < 1e-3 && (g[1] - w[1]).abs() < 1e-3,
+            "{g:?} vs {w:?}"
+        );
+    }
+    let (_, counts) = got.i32("inlier_counts").unwrap();
+    let (_, valid) = got.i32("valid").unwrap();
+    assert_eq!(counts, want.chunks(4).map(|w| w[2] as i32).collect::<Vec<_>>());
+    assert_eq!(valid, [1, 1, 1, 1, 1, 1, 0, 0, 0]);
+    std::fs::remove_dir_all(&dir).ok();
+}

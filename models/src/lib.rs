@@ -19,6 +19,7 @@ pub mod box_crop;
 pub mod hmr2;
 pub mod lifnet;
 pub mod pointnet2;
+pub mod ransac_voting;
 pub mod registry;
 pub mod resnet;
 pub mod smpl;

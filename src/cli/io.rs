@@ -162,6 +162,10 @@ pub fn open_image(path: &Path) -> Result<image::DynamicImage> {
 
 /// Opens and merges weight files (memory-mapped).
 pub fn open_weights(paths: &[PathBuf]) -> Result<Weights> {
+    if paths.is_empty() {
+        // A model without parameters; one that has them reports every missing key.
+        return Ok(Weights::from_f32(Vec::new())?);
+    }
     Ok(Weights::open_many(paths)?)
 }
 

@@ -27,8 +27,9 @@ pub struct RunArgs {
     /// JSON config of the model.
     #[arg(long, value_name = "PATH")]
     config: PathBuf,
-    /// Weights (.safetensors); repeat to merge several files.
-    #[arg(long, value_name = "PATH", required = true)]
+    /// Weights (.safetensors); repeat to merge several files (none for models without
+    /// parameters, such as ransac-voting).
+    #[arg(long, value_name = "PATH")]
     weights: Vec<PathBuf>,
     /// A converted SMPL model file (tools/convert_smpl.py): hmr2 and lifnet then also output
     /// the skinned body and 2-D keypoints (the same as adding it with --weights).

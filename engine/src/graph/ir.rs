@@ -266,6 +266,7 @@ impl Op {
                 RansacStage::Vote => "ransac_vote",
                 RansacStage::Refine => "ransac_refine",
                 RansacStage::Covariance => "ransac_covariance",
+                RansacStage::Flags => "ransac_flags",
             },
             Op::Rgbd { spec } => match spec.stage {
                 RgbdStage::RootDepth => "root_depth",

@@ -14,6 +14,7 @@ pub(crate) enum RansacStage {
     Vote,
     Refine,
     Covariance,
+    Flags,
 }
 
 /// Sizes and settings of the voting stages.
@@ -84,6 +85,8 @@ pub struct RansacValues {
     /// With [`RansacOptions::uncertainty`]: `(B, K, 2, 2)`, each keypoint's covariance
     /// (zeros for invalid keypoints).
     pub covariance: Option<Value>,
+    /// `(B, K, 3)` i32: inliers, valid (1 when the status is not 0), status.
+    pub flags: Value,
 }
 
 /// The most hypotheses per keypoint (the winner search loops over them per lane).
@@ -250,12 +253,23 @@ impl Graph {
                 Some(self.reshape(cov, &[b as isize, k as isize, 2, 2])?)
             }
         };
+        // Its b input is binding 2 (as the covariance's means); the mask slot is unused.
+        let flags = self.push_node(
+            "ransac_flags",
+            Op::RansacVoting {
+                spec: spec(RansacStage::Flags),
+            },
+            vec![fg, keypoints],
+            vec![b, k, 3],
+            DType::I32,
+        )?;
         Ok(RansacValues {
             foreground: fg,
             hypotheses: hyps,
             votes,
             keypoints,
             covariance,
+            flags,
         })
     }
 }

@@ -283,6 +283,8 @@ kernel_ids! {
     RansacRefine,
     /// `ransac_voting`: the voting distribution.
     RansacCovariance,
+    /// `ransac_voting`: inlier counts and status as integers.
+    RansacFlags,
     /// `point_cloud`: farthest-point sampling.
     FarthestPointSample,
     /// `point_cloud`: ball query.
@@ -352,6 +354,7 @@ impl KernelId {
             K::RansacVote => &ransac_voting::RANSAC_VOTE,
             K::RansacRefine => &ransac_voting::RANSAC_REFINE,
             K::RansacCovariance => &ransac_voting::RANSAC_COVARIANCE,
+            K::RansacFlags => &ransac_voting::RANSAC_FLAGS,
             K::FarthestPointSample => &point_cloud::FARTHEST_POINT_SAMPLE,
             K::BallQuery => &point_cloud::BALL_QUERY,
             K::GroupPoints => &point_cloud::GROUP_POINTS,

@@ -57,6 +57,7 @@ pub(super) static RANSAC_CLEAR: Kernel = kernel("ransac_clear");
 pub(super) static RANSAC_VOTE: Kernel = kernel("ransac_vote");
 pub(super) static RANSAC_REFINE: Kernel = kernel("ransac_refine");
 pub(super) static RANSAC_COVARIANCE: Kernel = kernel("ransac_covariance");
+pub(super) static RANSAC_FLAGS: Kernel = kernel("ransac_flags");
 
 /// Foreground pixels one vote invocation walks (a dispatch covers ⌈H·W / chunk⌉ chunks).
 const VOTE_CHUNK: usize = 4096;
@@ -135,6 +136,12 @@ pub(super) fn lower(cx: &Lowering, op: &Op) -> Vec<DispatchSpec> {
             let trips = looped(ceil_div(spec.hypotheses, 256), 0) + looped(ceil_div(voters, 256), 0) + 2 * looped(8, 0);
             vec![dispatch(KernelId::RansacRefine, bk, bk as u64, trips)]
         }
+        RansacStage::Flags => vec![dispatch(
+            KernelId::RansacFlags,
+            bk,
+            groups_for(bk, KernelId::RansacFlags),
+            0,
+        )],
         RansacStage::Covariance => {
             let trips = 2 * looped(ceil_div(spec.hypotheses, 256), 0) + 2 * looped(8, 0);
             vec![dispatch(KernelId::RansacCovariance, bk, bk as u64, trips)]

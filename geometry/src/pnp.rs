@@ -1,1 +1,0 @@
-//! (filled by the geometry work of issue 14)

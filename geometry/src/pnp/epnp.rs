@@ -32,7 +32,9 @@ pub(crate) fn epnp(p3: &[DVec3], p2: &[DVec2], k: &Intrinsics) -> Result<Pose, P
     let (vals, vecs) = linalg::sym_eigen(&cov, 3);
     let smax = (vals[2].max(0.0) / n as f64).sqrt();
     if !(smax > 0.0) {
-        return Err(PnpError::Degenerate { what: "all 3-D points coincide" });
+        return Err(PnpError::Degenerate {
+            what: "all 3-D points coincide",
+        });
     }
     // Control points c0 + s_j v_j, largest axis first.
     let mut axes = [DVec3::ZERO; 3];
@@ -43,9 +45,16 @@ pub(crate) fn epnp(p3: &[DVec3], p2: &[DVec2], k: &Intrinsics) -> Result<Pose, P
         scales[a] = (vals[col].max(0.0) / n as f64).sqrt();
     }
     if scales[2] < 1e-10 * smax {
-        return Err(PnpError::Degenerate { what: "3-D points are exactly planar or collinear (EPnP)" });
+        return Err(PnpError::Degenerate {
+            what: "3-D points are exactly planar or collinear (EPnP)",
+        });
     }
-    let cws = [c0, c0 + axes[0] * scales[0], c0 + axes[1] * scales[1], c0 + axes[2] * scales[2]];
+    let cws = [
+        c0,
+        c0 + axes[0] * scales[0],
+        c0 + axes[1] * scales[1],
+        c0 + axes[2] * scales[2],
+    ];
     let alphas: Vec<[f64; 4]> = p3
         .iter()
         .map(|p| {
@@ -140,8 +149,13 @@ pub(crate) fn epnp(p3: &[DVec3], p2: &[DVec2], k: &Intrinsics) -> Result<Pose, P
         if pcs[0].z < 0.0 {
             pcs.iter_mut().for_each(|p| *p = -*p);
         }
-        let Some((r, t)) = linalg::absolute_orientation(p3, &pcs) else { continue };
-        let pose = Pose { rotation: r, translation: t };
+        let Some((r, t)) = linalg::absolute_orientation(p3, &pcs) else {
+            continue;
+        };
+        let pose = Pose {
+            rotation: r,
+            translation: t,
+        };
         let err: f64 = p3
             .iter()
             .zip(p2)
@@ -151,7 +165,9 @@ pub(crate) fn epnp(p3: &[DVec3], p2: &[DVec2], k: &Intrinsics) -> Result<Pose, P
             best = Some((err, pose));
         }
     }
-    best.map(|(_, p)| p).ok_or(PnpError::Degenerate { what: "EPnP found no finite pose" })
+    best.map(|(_, p)| p).ok_or(PnpError::Degenerate {
+        what: "EPnP found no finite pose",
+    })
 }
 
 /// Gauss–Newton on the six distance constraints `L b(β) = ρ` in all four β.

@@ -184,7 +184,12 @@ mod tests {
     fn horn_recovers_rigid_motion() {
         let r = DMat3::from_axis_angle(DVec3::new(0.3, -0.5, 0.8).normalize(), 1.1);
         let t = DVec3::new(0.2, -1.0, 4.0);
-        let src = [DVec3::X, DVec3::Y, DVec3::new(0.3, 0.2, 1.5), DVec3::new(-1.0, 0.4, 0.1)];
+        let src = [
+            DVec3::X,
+            DVec3::Y,
+            DVec3::new(0.3, 0.2, 1.5),
+            DVec3::new(-1.0, 0.4, 0.1),
+        ];
         let dst: Vec<DVec3> = src.iter().map(|p| r * *p + t).collect();
         let (r2, t2) = absolute_orientation(&src, &dst).unwrap();
         assert!((r2 - r).abs_diff_eq(DMat3::ZERO, 1e-12));

@@ -55,7 +55,11 @@ pub fn angle_axis_from_rotation(m: DMat3) -> DVec3 {
 
 /// The cross-product matrix `[v]×` (so `[v]× u = v × u`).
 pub(crate) fn skew(v: DVec3) -> DMat3 {
-    DMat3::from_cols(DVec3::new(0.0, v.z, -v.y), DVec3::new(-v.z, 0.0, v.x), DVec3::new(v.y, -v.x, 0.0))
+    DMat3::from_cols(
+        DVec3::new(0.0, v.z, -v.y),
+        DVec3::new(-v.z, 0.0, v.x),
+        DVec3::new(v.y, -v.x, 0.0),
+    )
 }
 
 /// Pinhole projection of a camera-frame point: `(fx X/Z + cx, fy Y/Z + cy)`.
@@ -94,7 +98,10 @@ pub(crate) fn apply_increment(pose: &Pose, d: &[f64; 6]) -> Pose {
     let r = dr * pose.rotation;
     let t = dr * pose.translation + dt;
     // Re-orthonormalise through angle-axis to keep R in SO(3) over many steps.
-    Pose { rotation: rotation_from_angle_axis(angle_axis_from_rotation(r)), translation: t }
+    Pose {
+        rotation: rotation_from_angle_axis(angle_axis_from_rotation(r)),
+        translation: t,
+    }
 }
 
 /// Stopping rules and limits of [`refine_lm`].
@@ -110,7 +117,11 @@ pub struct LmOptions {
 
 impl Default for LmOptions {
     fn default() -> Self {
-        Self { max_iterations: 200, ftol: 1e-15, xtol: 1e-14 }
+        Self {
+            max_iterations: 200,
+            ftol: 1e-15,
+            xtol: 1e-14,
+        }
     }
 }
 
@@ -242,7 +253,12 @@ pub fn refine_lm(
 mod tests {
     use super::*;
 
-    const K: Intrinsics = Intrinsics { fx: 800.0, fy: 780.0, cx: 320.0, cy: 240.0 };
+    const K: Intrinsics = Intrinsics {
+        fx: 800.0,
+        fy: 780.0,
+        cx: 320.0,
+        cy: 240.0,
+    };
 
     #[test]
     fn rodrigues_round_trip() {
@@ -286,8 +302,16 @@ mod tests {
             let up = project(&K, p.rotation * x + p.translation);
             let um = project(&K, m.rotation * x + m.translation);
             let fd = (up - um) / (2.0 * h);
-            assert!((fd.x - j[0][c]).abs() < 1e-5 * (1.0 + j[0][c].abs()), "col {c}: {fd:?} vs {:?}", j);
-            assert!((fd.y - j[1][c]).abs() < 1e-5 * (1.0 + j[1][c].abs()), "col {c}: {fd:?} vs {:?}", j);
+            assert!(
+                (fd.x - j[0][c]).abs() < 1e-5 * (1.0 + j[0][c].abs()),
+                "col {c}: {fd:?} vs {:?}",
+                j
+            );
+            assert!(
+                (fd.y - j[1][c]).abs() < 1e-5 * (1.0 + j[1][c].abs()),
+                "col {c}: {fd:?} vs {:?}",
+                j
+            );
         }
     }
 }

@@ -49,7 +49,10 @@ impl Pose {
 
     /// A pose from OpenCV's `rvec`, `tvec`.
     pub fn from_rvec_tvec(rvec: DVec3, tvec: DVec3) -> Self {
-        Self { rotation: rotation_from_angle_axis(rvec), translation: tvec }
+        Self {
+            rotation: rotation_from_angle_axis(rvec),
+            translation: tvec,
+        }
     }
 
     /// Element-wise comparison of rotation and translation.
@@ -82,7 +85,12 @@ pub struct RansacOptions {
 impl Default for RansacOptions {
     fn default() -> Self {
         // OpenCV's solvePnPRansac defaults: 8 px, 100 iterations, 0.99 (more iterations here).
-        Self { threshold_px: 8.0, max_iterations: 1000, confidence: 0.99, seed: 0 }
+        Self {
+            threshold_px: 8.0,
+            max_iterations: 1000,
+            confidence: 0.99,
+            seed: 0,
+        }
     }
 }
 
@@ -186,7 +194,12 @@ pub enum PnpError {
 }
 
 fn check_intrinsics(k: &Intrinsics) -> Result<(), PnpError> {
-    for (what, v, focal) in [("fx", k.fx, true), ("fy", k.fy, true), ("cx", k.cx, false), ("cy", k.cy, false)] {
+    for (what, v, focal) in [
+        ("fx", k.fx, true),
+        ("fy", k.fy, true),
+        ("cx", k.cx, false),
+        ("cy", k.cy, false),
+    ] {
         if !v.is_finite() || (focal && v.abs() < 1e-12) {
             return Err(PnpError::Intrinsics { what, found: v });
         }
@@ -194,19 +207,39 @@ fn check_intrinsics(k: &Intrinsics) -> Result<(), PnpError> {
     Ok(())
 }
 
-fn check_points(method: &'static str, needed: usize, p3: &[DVec3], p2: &[DVec2], k: &Intrinsics) -> Result<(), PnpError> {
+fn check_points(
+    method: &'static str,
+    needed: usize,
+    p3: &[DVec3],
+    p2: &[DVec2],
+    k: &Intrinsics,
+) -> Result<(), PnpError> {
     check_intrinsics(k)?;
     if p2.len() != p3.len() {
-        return Err(PnpError::CountMismatch { what: "points2d", expected: p3.len(), found: p2.len() });
+        return Err(PnpError::CountMismatch {
+            what: "points2d",
+            expected: p3.len(),
+            found: p2.len(),
+        });
     }
     if p3.len() < needed {
-        return Err(PnpError::TooFewPoints { method, needed, found: p3.len() });
+        return Err(PnpError::TooFewPoints {
+            method,
+            needed,
+            found: p3.len(),
+        });
     }
     if let Some(index) = p3.iter().position(|p| !p.is_finite()) {
-        return Err(PnpError::NonFinite { what: "points3d", index });
+        return Err(PnpError::NonFinite {
+            what: "points3d",
+            index,
+        });
     }
     if let Some(index) = p2.iter().position(|p| !p.is_finite()) {
-        return Err(PnpError::NonFinite { what: "points2d", index });
+        return Err(PnpError::NonFinite {
+            what: "points2d",
+            index,
+        });
     }
     Ok(())
 }
@@ -248,7 +281,11 @@ pub fn epnp(points3d: &[DVec3], points2d: &[DVec2], k: &Intrinsics) -> Result<Po
 pub fn p3p(points3d: &[DVec3], points2d: &[DVec2], k: &Intrinsics) -> Result<Vec<Pose>, PnpError> {
     check_points("p3p", 3, points3d, points2d, k)?;
     if points3d.len() != 3 {
-        return Err(PnpError::CountMismatch { what: "points3d", expected: 3, found: points3d.len() });
+        return Err(PnpError::CountMismatch {
+            what: "points3d",
+            expected: 3,
+            found: points3d.len(),
+        });
     }
     let sols = p3p::p3p_all(
         &[points3d[0], points3d[1], points3d[2]],
@@ -256,7 +293,9 @@ pub fn p3p(points3d: &[DVec3], points2d: &[DVec2], k: &Intrinsics) -> Result<Vec
         k,
     );
     if sols.is_empty() {
-        return Err(PnpError::Degenerate { what: "P3P has no solution" });
+        return Err(PnpError::Degenerate {
+            what: "P3P has no solution",
+        });
     }
     Ok(sols)
 }
@@ -269,7 +308,11 @@ pub fn p3p(points3d: &[DVec3], points2d: &[DVec2], k: &Intrinsics) -> Result<Vec
 pub fn p3p4(points3d: &[DVec3], points2d: &[DVec2], k: &Intrinsics) -> Result<Pose, PnpError> {
     check_points("p3p", 4, points3d, points2d, k)?;
     if points3d.len() != 4 {
-        return Err(PnpError::CountMismatch { what: "points3d", expected: 4, found: points3d.len() });
+        return Err(PnpError::CountMismatch {
+            what: "points3d",
+            expected: 4,
+            found: points3d.len(),
+        });
     }
     p3p4_unchecked(points3d, points2d, k)
 }
@@ -279,12 +322,18 @@ fn p3p4_unchecked(p3: &[DVec3], p2: &[DVec2], k: &Intrinsics) -> Result<Pose, Pn
     sols.into_iter()
         .map(|s| {
             let pc = s.rotation * p3[3] + s.translation;
-            let e = if pc.z > 0.0 { (project(k, pc) - p2[3]).length_squared() } else { f64::INFINITY };
+            let e = if pc.z > 0.0 {
+                (project(k, pc) - p2[3]).length_squared()
+            } else {
+                f64::INFINITY
+            };
             (e, s)
         })
         .min_by(|a, b| a.0.total_cmp(&b.0))
         .map(|(_, s)| s)
-        .ok_or(PnpError::Degenerate { what: "P3P has no solution" })
+        .ok_or(PnpError::Degenerate {
+            what: "P3P has no solution",
+        })
 }
 
 /// Levenberg–Marquardt refinement from `init` of `Σ ‖W_k (π(R X_k + t) − x_k)‖²` on se(3)
@@ -308,7 +357,11 @@ pub fn refine(
     }
     if let Some(w) = weights {
         if w.len() != points3d.len() {
-            return Err(PnpError::CountMismatch { what: "weights", expected: points3d.len(), found: w.len() });
+            return Err(PnpError::CountMismatch {
+                what: "weights",
+                expected: points3d.len(),
+                found: w.len(),
+            });
         }
         if let Some(index) = w.iter().position(|m| m.iter().flatten().any(|v| !v.is_finite())) {
             return Err(PnpError::NonFinite { what: "weights", index });
@@ -316,7 +369,9 @@ pub fn refine(
     }
     let (pose, cost) = lm::refine_lm(init, points3d, points2d, k, weights, opts);
     if !cost.is_finite() {
-        return Err(PnpError::Degenerate { what: "initial pose puts a point on the plane Z = 0" });
+        return Err(PnpError::Degenerate {
+            what: "initial pose puts a point on the plane Z = 0",
+        });
     }
     Ok((pose, cost))
 }
@@ -338,7 +393,9 @@ fn iterative(p3: &[DVec3], p2: &[DVec2], k: &Intrinsics) -> Result<Pose, PnpErro
             best = Some((cost, pose));
         }
     }
-    best.map(|(_, p)| p).ok_or(PnpError::Degenerate { what: "no initial pose (EPnP and P3P failed)" })
+    best.map(|(_, p)| p).ok_or(PnpError::Degenerate {
+        what: "no initial pose (EPnP and P3P failed)",
+    })
 }
 
 /// The weight `W = cov^{-1/2}` of a 2 × 2 covariance as clean-pvnet computes it: zero when
@@ -352,7 +409,10 @@ pub fn covariance_weight(cov: &[[f64; 2]; 2], index: usize) -> Result<[[f64; 2];
         return Ok([[0.0; 2]; 2]);
     }
     if cov.iter().flatten().any(|v| !v.is_finite()) {
-        return Err(PnpError::NonFinite { what: "covariance", index });
+        return Err(PnpError::NonFinite {
+            what: "covariance",
+            index,
+        });
     }
     let (a, b, c) = (cov[0][0], cov[0][1], cov[1][1]);
     let det = a * c - b * b;
@@ -384,12 +444,21 @@ pub fn uncertainty_pnp(
 ) -> Result<(Pose, f64), PnpError> {
     check_points("uncertainty", 4, points3d, points2d, k)?;
     if covariance.len() != points3d.len() {
-        return Err(PnpError::CountMismatch { what: "covariance", expected: points3d.len(), found: covariance.len() });
+        return Err(PnpError::CountMismatch {
+            what: "covariance",
+            expected: points3d.len(),
+            found: covariance.len(),
+        });
     }
-    let w: Vec<[[f64; 2]; 2]> =
-        covariance.iter().enumerate().map(|(i, c)| covariance_weight(c, i)).collect::<Result<_, _>>()?;
+    let w: Vec<[[f64; 2]; 2]> = covariance
+        .iter()
+        .enumerate()
+        .map(|(i, c)| covariance_weight(c, i))
+        .collect::<Result<_, _>>()?;
     if w.iter().filter(|m| m.iter().flatten().any(|v| *v != 0.0)).count() < 3 {
-        return Err(PnpError::Degenerate { what: "fewer than 3 points with non-zero weight" });
+        return Err(PnpError::Degenerate {
+            what: "fewer than 3 points with non-zero weight",
+        });
     }
     let mut order: Vec<usize> = (0..w.len()).collect();
     // Stable ascending sort of W_xx + W_xy; the last four (largest) are taken in that order.
@@ -404,10 +473,15 @@ pub fn uncertainty_pnp(
         points2d,
         k,
         Some(&w),
-        &LmOptions { max_iterations: if points3d.len() == 4 { 0 } else { 500 }, ..LmOptions::default() },
+        &LmOptions {
+            max_iterations: if points3d.len() == 4 { 0 } else { 500 },
+            ..LmOptions::default()
+        },
     );
     if !cost.is_finite() {
-        return Err(PnpError::Degenerate { what: "P3P pose puts a point on the plane Z = 0" });
+        return Err(PnpError::Degenerate {
+            what: "P3P pose puts a point on the plane Z = 0",
+        });
     }
     Ok((pose, cost))
 }
@@ -445,10 +519,16 @@ pub fn ransac(
 ) -> Result<(Pose, Vec<usize>), PnpError> {
     check_points("ransac", 4, points3d, points2d, k)?;
     if !(opts.threshold_px.is_finite() && opts.threshold_px > 0.0) {
-        return Err(PnpError::Options { what: "threshold_px", found: opts.threshold_px });
+        return Err(PnpError::Options {
+            what: "threshold_px",
+            found: opts.threshold_px,
+        });
     }
     if !(opts.confidence > 0.0 && opts.confidence < 1.0) {
-        return Err(PnpError::Options { what: "confidence", found: opts.confidence });
+        return Err(PnpError::Options {
+            what: "confidence",
+            found: opts.confidence,
+        });
     }
     let n = points3d.len();
     let th = opts.threshold_px;
@@ -471,7 +551,9 @@ pub fn ransac(
         }
         let s3: Vec<DVec3> = idx[..4].iter().map(|&i| points3d[i]).collect();
         let s2: Vec<DVec2> = idx[..4].iter().map(|&i| points2d[i]).collect();
-        let Ok(pose) = p3p4_unchecked(&s3, &s2, k) else { continue };
+        let Ok(pose) = p3p4_unchecked(&s3, &s2, k) else {
+            continue;
+        };
         let (inl, s) = score(&pose);
         let better = match &best {
             None => true,
@@ -491,7 +573,9 @@ pub fn ransac(
         }
     }
     let Some((mut inl, _, mut pose)) = best.filter(|b| b.0.len() >= 4) else {
-        return Err(PnpError::Degenerate { what: "RANSAC found no hypothesis with 4 inliers" });
+        return Err(PnpError::Degenerate {
+            what: "RANSAC found no hypothesis with 4 inliers",
+        });
     };
     for _ in 0..5 {
         let s3: Vec<DVec3> = inl.iter().map(|&i| points3d[i]).collect();
@@ -546,28 +630,44 @@ pub fn solve(
             (p, Some(inl))
         }
     };
-    Ok(PnpResult { pose, reprojection_error: reprojection_errors(&pose, points3d, points2d, k), inliers })
+    Ok(PnpResult {
+        pose,
+        reprojection_error: reprojection_errors(&pose, points3d, points2d, k),
+        inliers,
+    })
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    const K: Intrinsics = Intrinsics { fx: 800.0, fy: 800.0, cx: 320.0, cy: 240.0 };
+    const K: Intrinsics = Intrinsics {
+        fx: 800.0,
+        fy: 800.0,
+        cx: 320.0,
+        cy: 240.0,
+    };
 
     fn scene(n: usize) -> (Pose, Vec<DVec3>, Vec<DVec2>) {
         let truth = Pose::from_rvec_tvec(DVec3::new(0.2, -0.3, 0.1), DVec3::new(0.1, -0.2, 5.0));
         let mut rng = SplitMix64(7);
         let mut u = || (rng.next() >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0;
         let p3: Vec<DVec3> = (0..n).map(|_| DVec3::new(u(), u(), u())).collect();
-        let p2 = p3.iter().map(|x| project(&K, truth.rotation * *x + truth.translation)).collect();
+        let p2 = p3
+            .iter()
+            .map(|x| project(&K, truth.rotation * *x + truth.translation))
+            .collect();
         (truth, p3, p2)
     }
 
     #[test]
     fn exact_data_recovers_pose() {
         let (truth, p3, p2) = scene(12);
-        for m in [Method::Epnp, Method::Iterative, Method::Ransac(RansacOptions::default())] {
+        for m in [
+            Method::Epnp,
+            Method::Iterative,
+            Method::Ransac(RansacOptions::default()),
+        ] {
             let r = solve(&p3, &p2, &K, m, None).unwrap();
             assert!(r.pose.abs_diff_eq(&truth, 1e-7), "{m:?}: {:?}", r.pose);
         }
@@ -581,13 +681,27 @@ mod tests {
         let w = covariance_weight(&c, 0).unwrap();
         // W C W = I
         let m = |a: [[f64; 2]; 2], b: [[f64; 2]; 2]| {
-            [[a[0][0] * b[0][0] + a[0][1] * b[1][0], a[0][0] * b[0][1] + a[0][1] * b[1][1]],
-             [a[1][0] * b[0][0] + a[1][1] * b[1][0], a[1][0] * b[0][1] + a[1][1] * b[1][1]]]
+            [
+                [
+                    a[0][0] * b[0][0] + a[0][1] * b[1][0],
+                    a[0][0] * b[0][1] + a[0][1] * b[1][1],
+                ],
+                [
+                    a[1][0] * b[0][0] + a[1][1] * b[1][0],
+                    a[1][0] * b[0][1] + a[1][1] * b[1][1],
+                ],
+            ]
         };
         let i = m(m(w, c), w);
         assert!((i[0][0] - 1.0).abs() < 1e-12 && i[0][1].abs() < 1e-12 && (i[1][1] - 1.0).abs() < 1e-12);
         assert_eq!(covariance_weight(&[[1e-7, 0.0], [0.0, 1.0]], 0).unwrap(), [[0.0; 2]; 2]);
-        assert_eq!(covariance_weight(&[[1.0, f64::NAN], [0.0, 1.0]], 0).unwrap(), [[0.0; 2]; 2]);
-        assert_eq!(covariance_weight(&[[1.0, 2.0], [2.0, 1.0]], 3), Err(PnpError::Covariance { index: 3 }));
+        assert_eq!(
+            covariance_weight(&[[1.0, f64::NAN], [0.0, 1.0]], 0).unwrap(),
+            [[0.0; 2]; 2]
+        );
+        assert_eq!(
+            covariance_weight(&[[1.0, 2.0], [2.0, 1.0]], 3),
+            Err(PnpError::Covariance { index: 3 })
+        );
     }
 }

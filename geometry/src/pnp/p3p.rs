@@ -27,10 +27,12 @@ fn real_quartic_roots(c: [f64; 5]) -> Vec<f64> {
     let monic: Vec<f64> = p.iter().map(|v| v / p[0]).collect();
     type C = (f64, f64);
     let mul = |a: C, b: C| (a.0 * b.0 - a.1 * b.1, a.0 * b.1 + a.1 * b.0);
-    let eval = |z: C| monic.iter().fold((0.0, 0.0), |acc, &k| {
-        let m = mul(acc, z);
-        (m.0 + k, m.1)
-    });
+    let eval = |z: C| {
+        monic.iter().fold((0.0, 0.0), |acc, &k| {
+            let m = mul(acc, z);
+            (m.0 + k, m.1)
+        })
+    };
     let bound = 1.0 + monic[1..].iter().fold(0.0f64, |m, v| m.max(v.abs()));
     let mut z: Vec<C> = (0..deg)
         .map(|i| {
@@ -53,7 +55,10 @@ fn real_quartic_roots(c: [f64; 5]) -> Vec<f64> {
                 z[i].0 += 1e-8;
                 continue;
             }
-            let q = ((num.0 * den.0 + num.1 * den.1) / d2, (num.1 * den.0 - num.0 * den.1) / d2);
+            let q = (
+                (num.0 * den.0 + num.1 * den.1) / d2,
+                (num.1 * den.0 - num.0 * den.1) / d2,
+            );
             z[i] = (z[i].0 - q.0, z[i].1 - q.1);
             delta = delta.max(q.0.abs() + q.1.abs());
         }
@@ -64,7 +69,10 @@ fn real_quartic_roots(c: [f64; 5]) -> Vec<f64> {
     let f = |x: f64| p.iter().fold(0.0, |acc, &k| acc * x + k);
     let df = |x: f64| {
         let n = p.len();
-        p[..n - 1].iter().enumerate().fold(0.0, |acc, (i, &k)| acc * x + k * (deg - i) as f64)
+        p[..n - 1]
+            .iter()
+            .enumerate()
+            .fold(0.0, |acc, (i, &k)| acc * x + k * (deg - i) as f64)
     };
     let mut roots = Vec::new();
     for (re, im) in z {
@@ -135,7 +143,10 @@ pub(crate) fn p3p_all(p3: &[DVec3; 3], p2: &[DVec2; 3], k: &Intrinsics) -> Vec<P
         let s1 = (c2 / d).sqrt();
         let pc = [j[0] * s1, j[1] * (u * s1), j[2] * (v * s1)];
         if let Some((r, t)) = linalg::absolute_orientation(p3, &pc) {
-            let pose = Pose { rotation: r, translation: t };
+            let pose = Pose {
+                rotation: r,
+                translation: t,
+            };
             // Keep only exact-enough solutions (reject spurious roots).
             let ok = (0..3).all(|i| {
                 let q = pose.rotation * p3[i] + pose.translation;
@@ -167,12 +178,21 @@ mod tests {
 
     #[test]
     fn p3p_contains_true_pose() {
-        let k = Intrinsics { fx: 600.0, fy: 610.0, cx: 320.0, cy: 240.0 };
+        let k = Intrinsics {
+            fx: 600.0,
+            fy: 610.0,
+            cx: 320.0,
+            cy: 240.0,
+        };
         let truth = Pose {
             rotation: lm::rotation_from_angle_axis(DVec3::new(0.3, -0.2, 0.5)),
             translation: DVec3::new(0.1, 0.2, 6.0),
         };
-        let p3 = [DVec3::new(0.5, 0.1, -0.3), DVec3::new(-0.4, 0.6, 0.2), DVec3::new(0.2, -0.7, 0.5)];
+        let p3 = [
+            DVec3::new(0.5, 0.1, -0.3),
+            DVec3::new(-0.4, 0.6, 0.2),
+            DVec3::new(0.2, -0.7, 0.5),
+        ];
         let p2 = p3.map(|x| lm::project(&k, truth.rotation * x + truth.translation));
         let sols = p3p_all(&p3, &p2, &k);
         assert!(!sols.is_empty());

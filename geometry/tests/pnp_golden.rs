@@ -53,8 +53,6 @@ fn parse_header(h: &str) -> (HashMap<String, (usize, usize)>, String) {
                     i += 1;
                 }
                 cases = read_str(&mut i);
-            } else if key == "data_offsets" {
-                unreachable!()
             } else if let Some(pos) = h[i..].find("\"data_offsets\":[") {
                 // Only tensor entries have an object value beginning right after the key.
                 if h[i..].trim_start_matches(':').starts_with('{') && key != "__metadata__" {
@@ -197,8 +195,35 @@ fn epnp_iterative_ransac_match_opencv() {
     let fx = Fixture::open();
     for name in fx.cases.iter().filter(|c| !c.starts_with("weighted")) {
         let c = load(&fx, name);
-        let mask = fx.try_get(name, "gt_inlier");
-        if mask.is_none() {
+        if let Some(mask) = fx.try_get(name, "gt_inlier") {
+            let th = fx.get(name, "ransac_threshold")[0];
+            let opts = RansacOptions {
+                threshold_px: th,
+                seed: 5,
+                ..RansacOptions::default()
+            };
+            let ours = pnp::solve(&c.p3, &c.p2, &c.k, Method::Ransac(opts), None).unwrap();
+            let again = pnp::solve(&c.p3, &c.p2, &c.k, Method::Ransac(opts), None).unwrap();
+            assert_eq!(ours, again, "{name}: RANSAC must be deterministic for a seed");
+            let inl = ours.inliers.as_ref().unwrap();
+            let true_inl: Vec<usize> = (0..mask.len()).filter(|&i| mask[i] > 0.5).collect();
+            let wrong = inl.iter().filter(|&&i| mask[i] < 0.5).count();
+            println!(
+                "{name}: {} inliers found ({wrong} outliers among them), {} true",
+                inl.len(),
+                true_inl.len()
+            );
+            assert!(wrong == 0 && inl.len() + 2 >= true_inl.len(), "{name}: inliers {inl:?}");
+            compare(
+                &format!("{name}/ransac"),
+                &c,
+                &ours.pose,
+                &pose6(fx.get(name, "ransac")),
+                Some(mask),
+                0.0,
+                0.0,
+            );
+        } else {
             let ours = pnp::solve(&c.p3, &c.p2, &c.k, Method::Epnp, None).unwrap();
             compare(
                 &format!("{name}/epnp"),
@@ -227,35 +252,6 @@ fn epnp_iterative_ransac_match_opencv() {
                 None,
                 0.0,
                 SQPNP_POSE_SLACK,
-            );
-        } else {
-            let th = fx.get(name, "ransac_threshold")[0];
-            let opts = RansacOptions {
-                threshold_px: th,
-                seed: 5,
-                ..RansacOptions::default()
-            };
-            let ours = pnp::solve(&c.p3, &c.p2, &c.k, Method::Ransac(opts), None).unwrap();
-            let again = pnp::solve(&c.p3, &c.p2, &c.k, Method::Ransac(opts), None).unwrap();
-            assert_eq!(ours, again, "{name}: RANSAC must be deterministic for a seed");
-            let inl = ours.inliers.as_ref().unwrap();
-            let mask = mask.unwrap();
-            let true_inl: Vec<usize> = (0..mask.len()).filter(|&i| mask[i] > 0.5).collect();
-            let wrong = inl.iter().filter(|&&i| mask[i] < 0.5).count();
-            println!(
-                "{name}: {} inliers found ({wrong} outliers among them), {} true",
-                inl.len(),
-                true_inl.len()
-            );
-            assert!(wrong == 0 && inl.len() + 2 >= true_inl.len(), "{name}: inliers {inl:?}");
-            compare(
-                &format!("{name}/ransac"),
-                &c,
-                &ours.pose,
-                &pose6(fx.get(name, "ransac")),
-                Some(mask),
-                0.0,
-                0.0,
             );
         }
     }
@@ -374,7 +370,7 @@ fn bad_inputs_are_typed_errors() {
             found: 0
         }
     );
-    let e = pnp::solve(&p3, &p2, &k, Method::Uncertainty, Some(&vec![[[0.0; 2]; 2]; 5])).unwrap_err();
+    let e = pnp::solve(&p3, &p2, &k, Method::Uncertainty, Some(&[[[0.0; 2]; 2]; 5])).unwrap_err();
     assert!(matches!(e, PnpError::Degenerate { .. }));
     let e = pnp::solve(
         &p3,

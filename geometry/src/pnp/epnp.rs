@@ -31,7 +31,7 @@ pub(crate) fn epnp(p3: &[DVec3], p2: &[DVec2], k: &Intrinsics) -> Result<Pose, P
     }
     let (vals, vecs) = linalg::sym_eigen(&cov, 3);
     let smax = (vals[2].max(0.0) / n as f64).sqrt();
-    if !(smax > 0.0) {
+    if smax.is_nan() || smax <= 0.0 {
         return Err(PnpError::Degenerate {
             what: "all 3-D points coincide",
         });
@@ -202,7 +202,8 @@ fn gauss_newton(l: &[[f64; 10]; 6], rho: &[f64; 6], mut beta: [f64; 4]) -> [f64;
         }
         let Some(d) = linalg::lstsq(&a, &res, 6, 4) else { break };
         let next = [beta[0] + d[0], beta[1] + d[1], beta[2] + d[2], beta[3] + d[3]];
-        if !(cost(&next) < cost(&beta)) {
+        let (c_next, c_now) = (cost(&next), cost(&beta));
+        if c_next.is_nan() || c_next >= c_now {
             break;
         }
         beta = next;

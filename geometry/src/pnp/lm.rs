@@ -104,7 +104,7 @@ pub(crate) fn apply_increment(pose: &Pose, d: &[f64; 6]) -> Pose {
     }
 }
 
-/// Stopping rules and limits of [`refine_lm`].
+/// Stopping rules and limits of the Levenberg–Marquardt refinement ([`super::refine`]).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct LmOptions {
     /// Most iterations (accepted or rejected steps).
@@ -139,7 +139,7 @@ pub(crate) fn residuals(
     let mut cost = 0.0;
     for (i, (x, u)) in p3.iter().zip(p2).enumerate() {
         let pc = pose.rotation * *x + pose.translation;
-        if !(pc.z.abs() > 1e-12) {
+        if pc.z.is_nan() || pc.z.abs() <= 1e-12 {
             return None;
         }
         let e = project(k, pc) - *u;
@@ -154,11 +154,11 @@ pub(crate) fn residuals(
     cost.is_finite().then_some(cost)
 }
 
-/// Levenberg–Marquardt on se(3) minimising `Σ ‖W_k (π(R X_k + t) − x_k)‖²` from `init`
+/// Levenberg–Marquardt on se(3) (unchecked; see [`super::refine`]) minimising `Σ ‖W_k (π(R X_k + t) − x_k)‖²` from `init`
 /// (Marquardt's diagonal scaling, λ ×10 on rejection, ÷10 on acceptance). Returns the
 /// refined pose and its cost. Never fails: a step that cannot be evaluated is rejected,
 /// and if `init` itself cannot be evaluated it is returned with an infinite cost.
-pub fn refine_lm(
+pub(crate) fn refine_lm(
     init: &Pose,
     p3: &[DVec3],
     p2: &[DVec2],

@@ -18,6 +18,7 @@ pub mod blazepose;
 pub mod box_crop;
 pub mod hmr2;
 pub mod lifnet;
+pub mod pnp;
 pub mod pointnet2;
 pub mod ransac_voting;
 pub mod registry;
@@ -61,7 +62,7 @@ pub enum ModelError {
     },
     /// A registered pipeline (several graphs with host steps between them) was asked for as
     /// one graph.
-    #[error("{name} is a pipeline of several graphs, not one graph: run it through the posefuse facade (posefuse run {name})")]
+    #[error("{name} is a pipeline (several graphs with host steps, or host steps alone), not one graph: run it through the posefuse facade (posefuse run {name})")]
     Pipeline {
         /// The pipeline.
         name: &'static str,

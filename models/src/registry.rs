@@ -7,7 +7,7 @@ use std::collections::HashMap;
 
 use posefuse_engine::{Graph, MemoryBudget, Weights};
 
-use crate::{hmr2, lifnet, pointnet2, ransac_voting, resnet, smpl, tflite, vit, voxelposenet, ModelError};
+use crate::{hmr2, lifnet, pnp, pointnet2, ransac_voting, resnet, smpl, tflite, vit, voxelposenet, ModelError};
 
 /// The shapes of a model's input tensors, by name (the batch size comes from them).
 pub type InputShapes = HashMap<String, Vec<usize>>;
@@ -50,8 +50,9 @@ pub trait Model {
 pub enum Runs {
     /// One graph: config + weights + input tensors → output tensors.
     Graph,
-    /// Several graphs with host steps between them, driven by the `posefuse` facade
-    /// (`voxelposenet`: `posefuse::rgbd`); the parameters are those of the network.
+    /// Several graphs with host steps between them, or host steps alone, driven by the
+    /// `posefuse` facade (`voxelposenet`: `posefuse::rgbd`; `pnp`: `posefuse::geometry`); the
+    /// parameters are those of the network.
     Pipeline,
 }
 
@@ -106,6 +107,7 @@ pub static REGISTRY: &[Registered] = &[
     entry::<vit::Vit>(Runs::Graph),
     entry::<voxelposenet::VoxelPoseNetNet>(Runs::Graph),
     entry::<voxelposenet::VoxelPoseNet>(Runs::Pipeline),
+    entry::<pnp::Pnp>(Runs::Pipeline),
 ];
 
 impl Registered {

@@ -84,7 +84,7 @@ pub fn run(a: RunArgs) -> Result<()> {
                     CMD,
                     flag,
                     format!(
-                        "{} is a pipeline of several graphs: it takes --config, --weights, --input and --output",
+                        "{} is a pipeline, not one graph: it takes --config, --weights, --input and --output",
                         entry.name
                     ),
                 ));
@@ -106,8 +106,13 @@ pub fn run(a: RunArgs) -> Result<()> {
     let mut weights = a.weights.clone();
     weights.extend(a.smpl.clone());
     if pipeline {
-        // The registry's one pipeline so far; another would be dispatched here by name.
-        return run_voxelposenet(&a, &weights, files);
+        return match entry.name {
+            "pnp" => run_pnp(&a, files),
+            "voxelposenet" => run_voxelposenet(&a, &weights, files),
+            other => Err(CliError::Internal {
+                what: format!("no driver for the pipeline {other}"),
+            }),
+        };
     }
     let ran = run_graph(&a, &weights, files)?;
     if a.report.json() {
@@ -386,5 +391,111 @@ fn run_voxelposenet(a: &RunArgs, weight_files: &[PathBuf], mut files: OutputSet)
     io::print(&format!(
         "{}\nvoxelposenet: {found} of {p} people found; outputs keypoints3d [{p}, {k}, 3], confidence3d [{p}, {k}], found [{p}]\n",
         report::adapter_line(&gpu)
+    ))
+}
+
+/// `run pnp`: inputs `points3d (N, 3)`, `points2d (N, 2)`, `intrinsics (4,)` = fx, fy, cx, cy
+/// and, for `uncertainty`, `covariance (N, 2, 2)`; outputs `rotation (3, 3)`, `translation
+/// (3,)`, `reprojection_error (N,)` (pixels) and, for `ransac`, `inliers (N,)` i32 (1 or 0).
+/// Computed in f64 by `posefuse::geometry::pnp`, written as f32.
+fn run_pnp(a: &RunArgs, mut files: OutputSet) -> Result<()> {
+    use posefuse::geometry::pnp::{self, Intrinsics, Method, RansacOptions};
+    use posefuse::glam::{DVec2, DVec3};
+    use posefuse::models::pnp::{Config, PnpMethod};
+    let cfg = Config::from_json(&io::read_json(&a.config)?)?;
+    let file = io::open_tensors("--input", &a.input)?;
+    let tensor = |name: &str| file.f32(name).map_err(|e| CliError::from(e).context("--input"));
+    let (s3, p3) = tensor("points3d")?;
+    let (s2, p2) = tensor("points2d")?;
+    let (si, intr) = tensor("intrinsics")?;
+    if s3.len() != 2 || s3[1] != 3 || s2.len() != 2 || s2[1] != 2 || si != [4] {
+        return Err(CliError::bad_input(
+            "--input",
+            format!("expected points3d (N, 3), points2d (N, 2), intrinsics (4,); found {s3:?}, {s2:?}, {si:?}"),
+        ));
+    }
+    let points3d: Vec<DVec3> = p3
+        .chunks(3)
+        .map(|c| DVec3::new(c[0].into(), c[1].into(), c[2].into()))
+        .collect();
+    let points2d: Vec<DVec2> = p2.chunks(2).map(|c| DVec2::new(c[0].into(), c[1].into())).collect();
+    let k = Intrinsics {
+        fx: intr[0].into(),
+        fy: intr[1].into(),
+        cx: intr[2].into(),
+        cy: intr[3].into(),
+    };
+    let covariance: Option<Vec<[[f64; 2]; 2]>> = match file.f32("covariance") {
+        Ok((sc, c)) => {
+            if sc.len() != 3 || sc[1..] != [2, 2] {
+                return Err(CliError::bad_input(
+                    "--input",
+                    format!("covariance: expected (N, 2, 2), found {sc:?}"),
+                ));
+            }
+            Some(
+                c.chunks(4)
+                    .map(|m| [[m[0].into(), m[1].into()], [m[2].into(), m[3].into()]])
+                    .collect(),
+            )
+        }
+        Err(_) => None,
+    };
+    let method = match cfg.method {
+        PnpMethod::Epnp => Method::Epnp,
+        PnpMethod::Iterative => Method::Iterative,
+        PnpMethod::Uncertainty => Method::Uncertainty,
+        PnpMethod::Ransac => Method::Ransac(RansacOptions {
+            threshold_px: cfg.ransac_threshold,
+            max_iterations: cfg.ransac_iterations,
+            seed: cfg.seed,
+            ..Default::default()
+        }),
+    };
+    let r = pnp::solve(&points3d, &points2d, &k, method, covariance.as_deref())
+        .map_err(|e| CliError::bad_input("--input", e.to_string()))?;
+    let rot = r.pose.rotation.transpose().to_cols_array().map(|v| v as f32);
+    let t = r.pose.translation.to_array().map(|v| v as f32);
+    let err: Vec<f32> = r.reprojection_error.iter().map(|&v| v as f32).collect();
+    let mut tensors: Vec<HostTensor> = vec![
+        ("rotation".into(), vec![3, 3], DType::F32, io::f32_bytes(&rot)),
+        ("translation".into(), vec![3], DType::F32, io::f32_bytes(&t)),
+        (
+            "reprojection_error".into(),
+            vec![err.len()],
+            DType::F32,
+            io::f32_bytes(&err),
+        ),
+    ];
+    if let Some(inl) = &r.inliers {
+        let mut flags = vec![0i32; points3d.len()];
+        for &i in inl {
+            flags[i] = 1;
+        }
+        tensors.push((
+            "inliers".into(),
+            vec![flags.len()],
+            DType::I32,
+            bytemuck::cast_slice(&flags).to_vec(),
+        ));
+    }
+    files.stage(&a.output, &io::safetensors_bytes(&tensors)?)?;
+    files.commit()?;
+    let rms = (err.iter().map(|e| (e * e) as f64).sum::<f64>() / err.len().max(1) as f64).sqrt();
+    if a.report.json() {
+        let mut rec = report::record("run");
+        rec["model"] = "pnp".into();
+        rec["output"] = a.output.display().to_string().into();
+        rec["reprojection_rms_px"] = rms.into();
+        rec["inliers"] = r.inliers.as_ref().map(|v| v.len()).into();
+        return io::print_json(&rec);
+    }
+    io::print(&format!(
+        "pnp: {} points, reprojection RMS {rms:.4} px{}; wrote {}\n",
+        points3d.len(),
+        r.inliers
+            .as_ref()
+            .map_or(String::new(), |v| format!(", {} inliers", v.len())),
+        a.output.display()
     ))
 }

@@ -1,5 +1,6 @@
 //! 3-D pose metrics as the LIF-Net paper reports them: MPJPE and PA-MPJPE (after a
-//! similarity Procrustes alignment), computed in f64 on the host.
+//! similarity Procrustes alignment), computed in f64 on the host; [`object`] has the 6-D
+//! object pose metrics (ADD, ADD-S, AUC, 5 cm 5°, projection error, mask IoU).
 //!
 //! The alignment is the standard one (SPIN's `compute_similarity_transform`, Umeyama):
 //! centre both sets, `K = X Yᵀ`, `K = U Σ Vᵀ`, `R = V Z Uᵀ` with `Z = diag(1, 1, sign det(V Uᵀ))`
@@ -9,6 +10,8 @@
 
 // 3 × 3 matrix code reads best with explicit indices.
 #![allow(clippy::needless_range_loop)]
+
+pub mod object;
 
 /// Errors from the metrics.
 #[derive(Debug, thiserror::Error)]
@@ -34,6 +37,12 @@ pub enum MetricsError {
         axis: usize,
         /// The value.
         value: f32,
+    },
+    /// A point or pose of the object metrics is NaN or infinite.
+    #[error("metrics: {what}: expected finite values")]
+    NotFinite {
+        /// The point (`model point 12`) or pose.
+        what: String,
     },
 }
 

@@ -1,0 +1,92 @@
+//! `posefuse::metrics::object` against tools/ref/gen_object_metrics.py (NumPy, scipy's
+//! cKDTree for ADD-S, DenseFusion's VOCap AUC re-implemented there) on 24 pose pairs of a
+//! 1500-point model, most with small errors, some past 5° or 0.1 m. Tolerance: 1e-6 relative
+//! (the expected values are stored in f64 and read back as f32); accuracies as the same counts
+//! of poses. No GPU.
+
+mod common;
+
+use posefuse::glam::{DMat3, DVec3};
+use posefuse::metrics::object::{self, ObjectPose};
+
+fn close(what: &str, got: f64, want: f64) {
+    assert!(
+        (got - want).abs() <= 1e-6 * want.abs().max(1e-3),
+        "{what}: {got} vs {want}"
+    );
+}
+
+#[test]
+fn object_pose_metrics_match_numpy() {
+    let fx = common::fixture("object_metrics.safetensors");
+    let f = |k: &str| fx.f32(k).unwrap().1;
+    let model: Vec<DVec3> = f("model")
+        .chunks(3)
+        .map(|c| DVec3::new(c[0].into(), c[1].into(), c[2].into()))
+        .collect();
+    let pose = |r: &[f32], t: &[f32]| ObjectPose {
+        // Row-major 3 × 3 as NumPy stores it.
+        rotation: DMat3::from_cols_array(&[
+            r[0].into(),
+            r[3].into(),
+            r[6].into(),
+            r[1].into(),
+            r[4].into(),
+            r[7].into(),
+            r[2].into(),
+            r[5].into(),
+            r[8].into(),
+        ]),
+        translation: DVec3::new(t[0].into(), t[1].into(), t[2].into()),
+    };
+    let (pr, pt, gr, gt) = (f("pred_R"), f("pred_t"), f("gt_R"), f("gt_t"));
+    let k = f("K");
+    let k = [k[0] as f64, k[1] as f64, k[2] as f64, k[3] as f64];
+    let n = pt.len() / 3;
+    let (mut add, mut adds, mut proj, mut rot, mut tra, mut hits) = (vec![], vec![], vec![], vec![], vec![], 0);
+    for i in 0..n {
+        let p = pose(&pr[9 * i..9 * i + 9], &pt[3 * i..3 * i + 3]);
+        let g = pose(&gr[9 * i..9 * i + 9], &gt[3 * i..3 * i + 3]);
+        add.push(object::add(&model, &p, &g).unwrap());
+        adds.push(object::add_s(&model, &p, &g).unwrap());
+        proj.push(object::projection_error(&model, &p, &g, k).unwrap());
+        rot.push(object::rotation_error_deg(&p.rotation, &g.rotation));
+        tra.push(object::translation_error(&p, &g));
+        hits += object::within_5cm_5deg(&p, &g) as usize;
+    }
+    for (name, got) in [
+        ("add", &add),
+        ("add_s", &adds),
+        ("proj", &proj),
+        ("rot_deg", &rot),
+        ("trans", &tra),
+    ] {
+        let want = f(&format!("expected.{name}"));
+        for (i, (g, w)) in got.iter().zip(&want).enumerate() {
+            close(&format!("{name} {i}"), *g, *w as f64);
+        }
+    }
+    let one = |k: &str| f(&format!("expected.{k}"))[0] as f64;
+    close("auc_add", object::auc(&add, 0.1), one("auc_add"));
+    close("auc_add_s", object::auc(&adds, 0.1), one("auc_add_s"));
+    let diameter = object::diameter(&model);
+    close("diameter", diameter, one("diameter"));
+    // Accuracies: the same counts of poses.
+    let count = |a: f64| (a * n as f64).round() as usize;
+    assert_eq!(count(object::accuracy(&adds, 0.02)), count(one("acc_add_s_2cm")));
+    assert_eq!(
+        count(object::accuracy(&add, 0.1 * diameter)),
+        count(one("acc_add_10pct"))
+    );
+    assert_eq!(count(object::accuracy(&proj, 5.0)), count(one("acc_proj_5px")));
+    assert_eq!(hits, count(one("acc_5cm5deg")));
+    let (mp, mg) = (f("mask_pred"), f("mask_gt"));
+    let b = |v: &[f32]| v.iter().map(|&x| x > 0.5).collect::<Vec<_>>();
+    close("mask_iou", object::mask_iou(&b(&mp), &b(&mg)).unwrap(), one("mask_iou"));
+    // Bad input: typed errors.
+    let g = pose(&gr[..9], &gt[..3]);
+    assert!(object::add(&[], &g, &g).is_err());
+    assert!(object::add(&[DVec3::NAN], &g, &g).is_err());
+    assert!(object::projection_error(&model, &g, &g, [0.0, 1.0, 0.0, 0.0]).is_err());
+    assert!(object::mask_iou(&[true], &[true, false]).is_err());
+}

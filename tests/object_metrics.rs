@@ -90,3 +90,57 @@ fn object_pose_metrics_match_numpy() {
     assert!(object::projection_error(&model, &g, &g, [0.0, 1.0, 0.0, 0.0]).is_err());
     assert!(object::mask_iou(&[true], &[true, false]).is_err());
 }
+
+/// ADD-S with the nearest neighbours on the GPU (`Graph::nearest_distance`, f32): the same
+/// values as scipy within 1e-5 relative, on the fixture's poses and on a 40 000-point model
+/// (two dispatches of 32 768 targets) against the host's k-d tree.
+#[test]
+fn add_s_on_the_gpu_matches() {
+    let gpu = common::gpu();
+    let fx = common::fixture("object_metrics.safetensors");
+    let f = |k: &str| fx.f32(k).unwrap().1;
+    let model: Vec<DVec3> = f("model")
+        .chunks(3)
+        .map(|c| DVec3::new(c[0].into(), c[1].into(), c[2].into()))
+        .collect();
+    let want = f("expected.add_s");
+    let (pr, pt, gr, gt) = (f("pred_R"), f("pred_t"), f("gt_R"), f("gt_t"));
+    let pose = |r: &[f32], t: &[f32]| ObjectPose {
+        rotation: DMat3::from_cols_array(&[
+            r[0].into(),
+            r[3].into(),
+            r[6].into(),
+            r[1].into(),
+            r[4].into(),
+            r[7].into(),
+            r[2].into(),
+            r[5].into(),
+            r[8].into(),
+        ]),
+        translation: DVec3::new(t[0].into(), t[1].into(), t[2].into()),
+    };
+    for i in 0..4 {
+        let p = pose(&pr[9 * i..9 * i + 9], &pt[3 * i..3 * i + 3]);
+        let g = pose(&gr[9 * i..9 * i + 9], &gt[3 * i..3 * i + 3]);
+        let got = object::add_s_gpu(&gpu, &model, &p, &g).unwrap();
+        assert!(
+            (got - want[i] as f64).abs() <= 1e-5 * want[i] as f64,
+            "{i}: {got} vs {}",
+            want[i]
+        );
+    }
+    let big: Vec<DVec3> = (0..40_000)
+        .map(|i| {
+            DVec3::new(
+                ((i * 37) % 1009) as f64,
+                ((i * 53) % 997) as f64,
+                ((i * 11) % 991) as f64,
+            ) * 1e-4
+        })
+        .collect();
+    let p = pose(&pr[..9], &pt[..3]);
+    let g = pose(&gr[..9], &gt[..3]);
+    let host = object::add_s(&big, &p, &g).unwrap();
+    let dev = object::add_s_gpu(&gpu, &big, &p, &g).unwrap();
+    assert!((host - dev).abs() <= 1e-5 * host, "{host} vs {dev}");
+}

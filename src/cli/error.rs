@@ -189,6 +189,7 @@ impl CliError {
         match self {
             CliError::Usage { .. } => USAGE,
             CliError::MissingInput { .. } => NO_INPUT,
+            CliError::Metrics(MetricsError::Device(e)) => exec_code(e),
             CliError::BadInput { .. } | CliError::Metrics(_) => DATA,
             CliError::Read { source, .. } => read_code(source),
             CliError::Image { source, .. } => match source {

@@ -44,6 +44,12 @@ pub enum MetricsError {
         /// The point (`model point 12`) or pose.
         what: String,
     },
+    /// A metric computed on the GPU could not be built.
+    #[error(transparent)]
+    Graph(#[from] posefuse_engine::GraphError),
+    /// A metric computed on the GPU failed on the device.
+    #[error(transparent)]
+    Device(#[from] posefuse_engine::ExecError),
 }
 
 type Mat3 = [[f64; 3]; 3];

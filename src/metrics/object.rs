@@ -8,6 +8,7 @@
 //! `arccos(clip((tr(R_p R_gᵀ) − 1) / 2, −1, 1))`, in degrees where so named.
 
 use glam::{DMat3, DVec3};
+use posefuse_engine::{CompiledGraph, Gpu, Graph};
 
 use super::MetricsError;
 
@@ -72,6 +73,34 @@ pub fn add_s(model: &[DVec3], pred: &ObjectPose, gt: &ObjectPose) -> Result<f64,
     let target: Vec<DVec3> = model.iter().map(|&x| gt.apply(x)).collect();
     let tree = KdTree::new(&target);
     Ok(model.iter().map(|&x| tree.nearest(pred.apply(x)).sqrt()).sum::<f64>() / model.len() as f64)
+}
+
+/// ADD-S with the nearest neighbours on the GPU ([`Graph::nearest_distance`], brute force in
+/// f32: for meshes of tens of thousands of points where the host's tree is the slower path).
+///
+/// # Errors
+/// As [`add`], or the device's (`MetricsError::Device`).
+pub fn add_s_gpu(gpu: &Gpu, model: &[DVec3], pred: &ObjectPose, gt: &ObjectPose) -> Result<f64, MetricsError> {
+    check_points("model", model)?;
+    check_pose("predicted pose", pred)?;
+    check_pose("ground-truth pose", gt)?;
+    let flat = |p: &ObjectPose| -> Vec<f32> {
+        model
+            .iter()
+            .flat_map(|&x| p.apply(x).to_array().map(|v| v as f32))
+            .collect()
+    };
+    let n = model.len();
+    let mut g = Graph::new();
+    let q = g.input("query", &[1, n, 3])?;
+    let t = g.input("target", &[1, n, 3])?;
+    let d = g.nearest_distance(q, t)?;
+    g.output("distance", d)?;
+    let mut c = CompiledGraph::compile(gpu, &g)?;
+    c.set_input("query", &flat(pred))?;
+    c.set_input("target", &flat(gt))?;
+    let d = c.run_and_read(&["distance"])?.f32("distance").unwrap_or_default();
+    Ok(d.iter().map(|&v| v as f64).sum::<f64>() / n as f64)
 }
 
 /// The area under the accuracy–threshold curve of `errors` up to `max` (0.1 m in the

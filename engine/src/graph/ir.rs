@@ -143,6 +143,11 @@ pub(crate) enum Op {
         channels: usize,
         relu: bool,
     },
+    NearestDistance {
+        batch: usize,
+        queries: usize,
+        targets: usize,
+    },
     GatherRows {
         n: usize,
         rows: usize,
@@ -247,6 +252,7 @@ impl Op {
             Op::BallQuery { .. } => "ball_query",
             Op::GroupPoints { .. } => "group_points",
             Op::GatherRows { .. } => "gather_rows",
+            Op::NearestDistance { .. } => "nearest_distance",
             Op::GroupProjected { .. } => "group_projected",
             Op::Rotation { .. } => "rotation",
             Op::RigidTransform { .. } => "rigid_transform",

@@ -206,6 +206,37 @@ impl Graph {
         )
     }
 
+    /// The distance from each query point to its nearest target point (brute force on the
+    /// GPU: ADD-S's nearest neighbours for meshes of tens of thousands of points).
+    ///
+    /// # Shapes
+    /// `query (B, N, 3)`, `target (B, M, 3)` → `(B, N)`.
+    pub fn nearest_distance(&mut self, query: Value, target: Value) -> Result<Value, GraphError> {
+        let op = "nearest_distance";
+        self.require_f32(op, "query", query)?;
+        self.require_f32(op, "target", target)?;
+        let (q, t) = (self.shape(query).to_vec(), self.shape(target).to_vec());
+        if q.len() != 3 || t.len() != 3 || q[2] != 3 || t[2] != 3 || q[0] != t[0] {
+            return Err(self.shape_err(
+                op,
+                "query and target",
+                "(B, N, 3) and (B, M, 3)",
+                format!("{} and {}", dims_string(&q), dims_string(&t)),
+            ));
+        }
+        self.push_node(
+            op,
+            Op::NearestDistance {
+                batch: q[0],
+                queries: q[1],
+                targets: t[1],
+            },
+            vec![query, target],
+            vec![q[0], q[1]],
+            DType::F32,
+        )
+    }
+
     /// Batched row gather (`index_points` in PointNet++ code): `out[b, s] = x[b, index[b, s]]`.
     /// Indices outside `[0, N)` yield zeros.
     ///

@@ -54,6 +54,7 @@ pub const SHADER_FILES: &[(&str, &str)] = &[
     shader!("convolution_pooling.wgsl"),
     shader!("convolution_upsample.wgsl"),
     shader!("point_cloud.wgsl"),
+    shader!("point_cloud_nearest.wgsl"),
     shader!("body_rotation.wgsl"),
     shader!("body_skinning.wgsl"),
     shader!("image.wgsl"),
@@ -293,6 +294,8 @@ kernel_ids! {
     GroupPoints,
     /// `point_cloud`: grouping through a projected first layer.
     GroupProjected,
+    /// `point_cloud`: nearest-neighbour distances.
+    NearestDistance,
     /// `point_cloud`: rows gathered by index.
     GatherRows,
     /// `body`: axis-angle to rotation matrices.
@@ -357,6 +360,7 @@ impl KernelId {
             K::RansacFlags => &ransac_voting::RANSAC_FLAGS,
             K::FarthestPointSample => &point_cloud::FARTHEST_POINT_SAMPLE,
             K::BallQuery => &point_cloud::BALL_QUERY,
+            K::NearestDistance => &point_cloud::NEAREST_DISTANCE,
             K::GroupPoints => &point_cloud::GROUP_POINTS,
             K::GroupProjected => &point_cloud::GROUP_PROJECTED,
             K::GatherRows => &point_cloud::GATHER_ROWS,
@@ -590,7 +594,8 @@ pub(crate) fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Result<Vec<
         | Op::BallQuery { .. }
         | Op::GroupPoints { .. }
         | Op::GroupProjected { .. }
-        | Op::GatherRows { .. } => point_cloud::lower(&cx, op),
+        | Op::GatherRows { .. }
+        | Op::NearestDistance { .. } => point_cloud::lower(&cx, op),
         Op::Rotation { .. }
         | Op::RigidTransform { .. }
         | Op::BlendShapeInput { .. }

@@ -71,6 +71,21 @@ params! {
         _pad: u32,
     }
     /// `gather_rows`: `(B, N, C)` rows by `(B, S)` indices.
+    /// `nearest_distance`: one range of targets per dispatch.
+    NearestParams {
+        batch: u32,
+        queries: u32,
+        targets: u32,
+        start: u32,
+        span: u32,
+        query_offset: u32,
+        target_offset: u32,
+        out_offset: u32,
+        first: u32,
+        last: u32,
+        _pad0: u32,
+        _pad1: u32,
+    }
     GatherRowsParams {
         n: u32,
         rows: u32,
@@ -120,6 +135,16 @@ pub(super) static GROUP_PROJECTED: Kernel = Kernel {
     bindings: U_RRRR_W,
     params: ProjectedParams::layout,
 };
+pub(super) static NEAREST_DISTANCE: Kernel = Kernel {
+    file: "point_cloud_nearest.wgsl",
+    entry: "nearest_distance",
+    bindings: U_RR_W,
+    params: NearestParams::layout,
+};
+
+/// Targets one `nearest_distance` dispatch scans (its lanes loop over them 64 at a time).
+const NEAREST_SPAN: usize = 32_768;
+
 pub(super) static GATHER_ROWS: Kernel = Kernel {
     file: "point_cloud.wgsl",
     entry: "gather_rows",
@@ -322,6 +347,41 @@ pub(super) fn lower(cx: &Lowering, op: &Op) -> Vec<DispatchSpec> {
                 groups_for(count, KernelId::GatherRows),
                 0,
             )]
+        }
+        Op::NearestDistance {
+            batch,
+            queries,
+            targets,
+        } => {
+            let (q, t) = (cx.input(0), cx.input(1));
+            let ranges = targets.div_ceil(NEAREST_SPAN).max(1);
+            let groups = (batch * queries.div_ceil(64)) as u64;
+            (0..ranges)
+                .map(|r| {
+                    let params = NearestParams {
+                        batch: cx.u(*batch),
+                        queries: cx.u(*queries),
+                        targets: cx.u(*targets),
+                        start: cx.u(r * NEAREST_SPAN),
+                        span: cx.u(NEAREST_SPAN),
+                        query_offset: cx.off(q),
+                        target_offset: cx.off(t),
+                        out_offset: cx.off(out),
+                        first: (r == 0) as u32,
+                        last: (r + 1 == ranges) as u32,
+                        _pad0: 0,
+                        _pad1: 0,
+                    };
+                    let span = NEAREST_SPAN.min(*targets) as u64;
+                    cx.spec(
+                        KernelKey::new(KernelId::NearestDistance),
+                        params,
+                        vec![Bind::Value(q), Bind::Value(t), Bind::Value(out)],
+                        groups,
+                        looped(span.div_ceil(64), looped(64, 0)),
+                    )
+                })
+                .collect()
         }
         other => misrouted("point_cloud", other),
     }

@@ -5,7 +5,10 @@ use std::sync::Arc;
 
 use crate::tensor::{DType, Shape};
 
-use super::{BinaryOp, ConvGeometry, RansacSpec, RansacStage, ReduceOp, RgbdSpec, RgbdStage, RotationKind, UnaryOp};
+use super::{
+    BinaryOp, ConvGeometry, ProjectionSpec, ProjectionStage, RansacSpec, RansacStage, ReduceOp, RgbdSpec, RgbdStage,
+    RotationKind, UnaryOp,
+};
 
 /// Handle to a tensor value in a [`Graph`](super::Graph).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -202,6 +205,9 @@ pub(crate) enum Op {
     RansacVoting {
         spec: RansacSpec,
     },
+    Projection {
+        spec: ProjectionSpec,
+    },
     ChannelMean {
         planes: usize,
         plane_len: usize,
@@ -266,6 +272,10 @@ impl Op {
             Op::Pool { average: false, .. } => "max_pool",
             Op::Pool { average: true, .. } => "avg_pool",
             Op::ChannelMean { .. } => "channel_mean",
+            Op::Projection { spec } => match spec.stage {
+                ProjectionStage::Points => "project_points",
+                ProjectionStage::Depth => "depth_image",
+            },
             Op::RansacVoting { spec } => match spec.stage {
                 RansacStage::Compact => "ransac_compact",
                 RansacStage::Hypotheses => "ransac_hypotheses",

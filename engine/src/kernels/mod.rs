@@ -19,6 +19,7 @@ mod layout;
 mod linalg;
 mod norm;
 mod point_cloud;
+mod projection;
 mod ransac_voting;
 mod reduce;
 mod reflect;
@@ -61,6 +62,7 @@ pub const SHADER_FILES: &[(&str, &str)] = &[
     shader!("image_texture.wgsl"),
     shader!("rgbd.wgsl"),
     shader!("ransac_voting.wgsl"),
+    shader!("projection.wgsl"),
 ];
 
 /// The source the engine compiles for `file`: the file itself with the libraries named on its
@@ -272,6 +274,14 @@ kernel_ids! {
     KeypointScoremaps,
     /// `rgbd`: argmax decoding.
     DecodeKeypoints,
+    /// `projection`: points into the camera and onto the image.
+    ProjectPoints,
+    /// `projection`: the depth image's empty value.
+    DepthClear,
+    /// `projection`: the nearest depth per pixel.
+    DepthScatter,
+    /// `projection`: empty pixels to 0.
+    DepthFinish,
     /// `ransac_voting`: foreground pixels listed per image.
     RansacCompact,
     /// `ransac_voting`: hypotheses from pairs of pixels.
@@ -351,6 +361,10 @@ impl KernelId {
             K::OccupancyScatter => &rgbd::OCCUPANCY_SCATTER,
             K::KeypointScoremaps => &rgbd::KEYPOINT_SCOREMAPS,
             K::DecodeKeypoints => &rgbd::DECODE_KEYPOINTS,
+            K::ProjectPoints => &projection::PROJECT_POINTS,
+            K::DepthClear => &projection::DEPTH_CLEAR,
+            K::DepthScatter => &projection::DEPTH_SCATTER,
+            K::DepthFinish => &projection::DEPTH_FINISH,
             K::RansacCompact => &ransac_voting::RANSAC_COMPACT,
             K::RansacHypotheses => &ransac_voting::RANSAC_HYPOTHESES,
             K::RansacClear => &ransac_voting::RANSAC_CLEAR,
@@ -603,6 +617,7 @@ pub(crate) fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Result<Vec<
         Op::WarpAffine { .. } | Op::WarpPerspectiveU8 { .. } | Op::BlurAxis { .. } => image::lower(&cx, op),
         Op::Rgbd { .. } => rgbd::lower(&cx, op),
         Op::RansacVoting { .. } => ransac_voting::lower(&cx, op),
+        Op::Projection { .. } => projection::lower(&cx, op),
         Op::Scratch => Vec::new(),
     };
     if let Some(value) = cx.overflow.get() {

@@ -30,7 +30,7 @@ fn run_vit_from_files_matches_timm_and_bad_input_fails_in_one_line() {
     let meta = fx.metadata();
     let config: serde_json::Value = serde_json::from_str(&meta["config"]).unwrap();
     let seed: u64 = meta["seed"].parse().unwrap();
-    let (shape, image) = fx.f32("image").unwrap();
+    let (shape, image) = common::vit_image(&fx);
     let inputs = HashMap::from([("image".to_string(), shape.clone())]);
     let specs = models::expected_weights("vit", &config, &inputs, None).unwrap();
     let weights: Vec<_> = specs

@@ -35,12 +35,19 @@ fn projection_and_depth_image_match_numpy() {
             assert!(g[0].is_nan() && g[1].is_nan(), "point {i}: {g:?}");
             behind += 1;
         } else {
-            assert!((g[0] - w[0]).abs() < 1e-3 && (g[1] - w[1]).abs() < 1e-3, "point {i}: {g:?} vs {w:?}");
+            assert!(
+                (g[0] - w[0]).abs() < 1e-3 && (g[1] - w[1]).abs() < 1e-3,
+                "point {i}: {g:?} vs {w:?}"
+            );
         }
     }
     assert!(behind >= 150, "{behind} points behind the near plane");
     let d = out.f32("depth").unwrap();
-    let differ = d.iter().zip(&want_depth).filter(|(a, b)| (**a - **b).abs() > 1e-5).count();
+    let differ = d
+        .iter()
+        .zip(&want_depth)
+        .filter(|(a, b)| (**a - **b).abs() > 1e-5)
+        .count();
     let hit = want_depth.iter().filter(|&&v| v > 0.0).count();
     println!("depth image: {differ} of {} pixels differ, {hit} hit", d.len());
     assert!(hit > 500 && differ * 200 <= d.len(), "{differ} pixels differ");

@@ -15,7 +15,7 @@ fn run_case(file: &str) -> (f64, f64) {
     let meta = fx.metadata();
     let config: serde_json::Value = serde_json::from_str(&meta["config"]).unwrap();
     let seed: u64 = meta["seed"].parse().unwrap();
-    let (image_shape, image) = fx.f32("image").unwrap();
+    let (image_shape, image) = common::vit_image(&fx);
     let (_, want) = fx.f32("tokens").unwrap();
     let inputs = HashMap::from([("image".to_string(), image_shape.clone())]);
 

@@ -234,3 +234,16 @@ fn assert_one_line_exit(what: &str, want: i32, code: Option<i32>, stderr: &str, 
         assert!(stderr.contains(n), "{what}: expected {n:?} in {stderr:?}");
     }
 }
+
+/// The input image of a ViT fixture (tools/ref/gen_vit.py does not store it):
+/// `seeded_tensor("image", image_shape, seed + 1) * 20`, bit for bit what timm saw.
+pub fn vit_image(fx: &Weights) -> (Vec<usize>, Vec<f32>) {
+    let meta = fx.metadata();
+    let shape: Vec<usize> = serde_json::from_str(&meta["image_shape"]).expect("image_shape");
+    let seed: u64 = meta["seed"].parse().expect("seed");
+    let data = seeded_tensor("image", &shape, seed + 1)
+        .iter()
+        .map(|v| v * 20.0)
+        .collect();
+    (shape, data)
+}

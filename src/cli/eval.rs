@@ -1,5 +1,6 @@
 //! `posefuse eval`: MPJPE and PA-MPJPE of predicted joints against ground truth, as a table,
-//! JSON or CSV, overall and per joint.
+//! JSON or CSV, overall and per joint; with `--metric add,add-s,proj2d,cm-deg` the 6-D
+//! object pose metrics of `eval_object`.
 
 use std::path::{Path, PathBuf};
 
@@ -8,12 +9,26 @@ use serde_json::{json, Value};
 
 use super::args::{self, TableFormat};
 use super::error::{CliError, Result};
+use super::eval_object::{self, Metric, ObjectArgs};
 use super::io::{self, Inputs};
 use super::report;
 
 /// `posefuse eval`.
 #[derive(clap::Args)]
 pub struct EvalArgs {
+    /// Which metrics: mpjpe (joints, the default) or object pose metrics (poses files with
+    /// rotation (P, 3, 3) and translation (P, 3)).
+    #[arg(long, value_enum, value_delimiter = ',', default_value = "mpjpe")]
+    metric: Vec<Metric>,
+    /// The object's model points (.ply, .npy, KITTI .bin) for add, add-s and proj2d.
+    #[arg(long, value_name = "PATH")]
+    points: Option<PathBuf>,
+    /// Camera intrinsics for proj2d: fx, fy, cx, cy.
+    #[arg(long, value_name = "FX,FY,CX,CY", value_delimiter = ',', value_parser = args::finite)]
+    intrinsics: Option<Vec<f64>>,
+    /// The object's diameter (m) for ADD's 10 % threshold; default: computed from --points.
+    #[arg(long, value_name = "M", value_parser = args::positive)]
+    diameter: Option<f64>,
     /// Predictions (.safetensors), a (B, J, 3) tensor.
     #[arg(long, value_name = "PATH")]
     pred: PathBuf,
@@ -142,6 +157,9 @@ pub fn run(a: EvalArgs) -> Result<()> {
         Some(p) if io::is_stdout(p) => TableFormat::Json,
         _ => format,
     };
+    if a.metric.iter().any(|m| *m != Metric::Mpjpe) {
+        return run_object(&a, format, json_out);
+    }
     let mut inputs = Inputs::new();
     inputs.add("--pred", &a.pred).add("--gt", &a.gt);
     let mut outputs = inputs.check()?;
@@ -245,4 +263,57 @@ pub fn run(a: EvalArgs) -> Result<()> {
             io::print(&s)
         }
     }
+}
+
+/// The object pose metrics: flags checked, inputs, then `eval_object::run`.
+fn run_object(a: &EvalArgs, format: TableFormat, json_out: Option<PathBuf>) -> Result<()> {
+    const CMD: &str = "eval";
+    if a.metric.contains(&Metric::Mpjpe) {
+        return Err(CliError::usage(
+            CMD,
+            "--metric",
+            "mpjpe reads joints, the others poses: run them separately",
+        ));
+    }
+    if a.per_joint || format == TableFormat::Csv {
+        return Err(CliError::usage(CMD, "--per-joint/--csv", "are for mpjpe"));
+    }
+    let needs_points = a
+        .metric
+        .iter()
+        .any(|m| matches!(m, Metric::Add | Metric::AddS | Metric::Proj2d));
+    if needs_points && a.points.is_none() {
+        return Err(CliError::usage(
+            CMD,
+            "--points",
+            "add, add-s and proj2d need the object's model points",
+        ));
+    }
+    let intrinsics = match &a.intrinsics {
+        Some(v) => Some(args::exactly::<4, f64>(CMD, "--intrinsics", "FX,FY,CX,CY", v)?),
+        None if a.metric.contains(&Metric::Proj2d) => {
+            return Err(CliError::usage(CMD, "--intrinsics", "proj2d needs the camera"))
+        }
+        None => None,
+    };
+    let oa = ObjectArgs {
+        pred: &a.pred,
+        gt: &a.gt,
+        points: a.points.as_deref(),
+        intrinsics,
+        diameter: a.diameter,
+        metrics: &a.metric,
+    };
+    let mut inputs = Inputs::new();
+    for (role, path) in eval_object::inputs(&oa) {
+        inputs.add(role, &path);
+    }
+    let mut outputs = inputs.check()?;
+    io::plan_outputs(&mut outputs, &[json_out.as_deref()])?;
+    let record = eval_object::run(&oa, format == TableFormat::Json)?;
+    if let Some(p) = &json_out {
+        outputs.stage(p, io::json_text(&record).as_bytes())?;
+        outputs.commit()?;
+    }
+    Ok(())
 }

@@ -10,6 +10,7 @@ mod bench;
 mod draw;
 mod error;
 mod eval;
+mod eval_object;
 mod info;
 mod io;
 mod keypoints;

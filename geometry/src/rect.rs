@@ -13,8 +13,9 @@
 //!   OpenCV's `RotatedRect` (whose angle is in degrees). The **canonical form**
 //!   ([`RotatedRect::canonical`]) has `angle ∈ [0, π/2)`: a rectangle and the same one turned by
 //!   a quarter turn with width and height swapped are the same set, and any angle folds into
-//!   that range. OpenCV ≥ 4.5.1's `minAreaRect` reports angles in (0°, 90°]; 90° becomes 0 with
-//!   width and height swapped. [`min_area_rect`] returns the canonical form.
+//!   that range. OpenCV's `minAreaRect` reports the same set with angles in [-90°, 0) (5.x; 4.5.1
+//!   to 4.x: (0°, 90°]); [`RotatedRect::from_opencv`] folds any of them, e.g. -90° becomes 0
+//!   with width and height swapped. [`min_area_rect`] returns the canonical form.
 //! * IoU follows Eq. 10 of CNN-LVI (seed 002): `area(A ∩ B) / area(A ∪ B)`. When the union has
 //!   zero area (two degenerate boxes) the IoU is defined as 0.
 //! * Association keeps a pair only when its IoU is strictly above the threshold

@@ -11,12 +11,12 @@ mod common;
 
 use std::collections::HashMap;
 
+use glam::{DMat3, DVec2, DVec3};
 use posefuse::geometry::camera::{kabsch, umeyama, CameraError, Distortion, PinholeCamera, RigidTransform};
 use posefuse::geometry::rect::{
-    convex_hull, greedy_match, hungarian_match, iou_aabb, iou_rotated, intersection_area_rotated, min_area_rect, Aabb, IouMatrix,
-    Match, RectError, RotatedRect,
+    convex_hull, greedy_match, hungarian_match, intersection_area_rotated, iou_aabb, iou_rotated, min_area_rect, Aabb,
+    IouMatrix, Match, RectError, RotatedRect,
 };
-use glam::{DMat3, DVec2, DVec3};
 use safetensors::{Dtype, SafeTensors};
 
 struct Fixture {
@@ -26,7 +26,8 @@ struct Fixture {
 impl Fixture {
     fn open() -> Self {
         let path = common::fixture_path("rect_camera.safetensors");
-        let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e} (run tools/ref/gen_rect_camera.py)", path.display()));
+        let bytes = std::fs::read(&path)
+            .unwrap_or_else(|e| panic!("{}: {e} (run tools/ref/gen_rect_camera.py)", path.display()));
         Fixture { bytes }
     }
 
@@ -43,7 +44,11 @@ impl Fixture {
         let st = self.st();
         let t = st.tensor(key).unwrap_or_else(|e| panic!("{key}: {e}"));
         assert_eq!(t.dtype(), Dtype::F64, "{key}");
-        let v = t.data().chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().unwrap())).collect();
+        let v = t
+            .data()
+            .chunks_exact(8)
+            .map(|c| f64::from_le_bytes(c.try_into().unwrap()))
+            .collect();
         (t.shape().to_vec(), v)
     }
 
@@ -51,7 +56,11 @@ impl Fixture {
         let st = self.st();
         let t = st.tensor(key).unwrap_or_else(|e| panic!("{key}: {e}"));
         assert_eq!(t.dtype(), Dtype::I32, "{key}");
-        let v = t.data().chunks_exact(4).map(|c| i32::from_le_bytes(c.try_into().unwrap())).collect();
+        let v = t
+            .data()
+            .chunks_exact(4)
+            .map(|c| i32::from_le_bytes(c.try_into().unwrap()))
+            .collect();
         (t.shape().to_vec(), v)
     }
 
@@ -60,11 +69,19 @@ impl Fixture {
     }
 
     fn points2(&self, key: &str) -> Vec<DVec2> {
-        self.f64(key).1.chunks_exact(2).map(|c| DVec2::new(c[0], c[1])).collect()
+        self.f64(key)
+            .1
+            .chunks_exact(2)
+            .map(|c| DVec2::new(c[0], c[1]))
+            .collect()
     }
 
     fn points3(&self, key: &str) -> Vec<DVec3> {
-        self.f64(key).1.chunks_exact(3).map(|c| DVec3::new(c[0], c[1], c[2])).collect()
+        self.f64(key)
+            .1
+            .chunks_exact(3)
+            .map(|c| DVec3::new(c[0], c[1], c[2]))
+            .collect()
     }
 
     fn rects(&self, key: &str) -> Vec<RotatedRect> {
@@ -101,7 +118,10 @@ fn min_area_rect_matches_opencv_and_brute_force() {
     for k in 0..n {
         let pts = fx.points2(&format!("hull/{k}/points"));
         let r = min_area_rect(&pts).unwrap();
-        assert!((0.0..std::f64::consts::FRAC_PI_2).contains(&r.angle), "case {k}: not canonical {r:?}");
+        assert!(
+            (0.0..std::f64::consts::FRAC_PI_2).contains(&r.angle),
+            "case {k}: not canonical {r:?}"
+        );
         let exact = fx.f64(&format!("hull/{k}/area_f64")).1[0];
         let cv = fx.f64(&format!("hull/{k}/cv_rect")).1;
         let scale = pts.iter().fold(1f64, |m, p| m.max(p.abs().max_element()));
@@ -115,10 +135,16 @@ fn min_area_rect_matches_opencv_and_brute_force() {
         }
         // OpenCV's own rectangle, canonicalised, is ours
         let theirs = cv_rect(&cv);
-        assert!((theirs.size - r.size).abs().max_element() <= 1e-5 * scale, "case {k}: {theirs:?} vs {r:?}");
+        assert!(
+            (theirs.size - r.size).abs().max_element() <= 1e-5 * scale,
+            "case {k}: {theirs:?} vs {r:?}"
+        );
         let da = (theirs.angle - r.angle).abs();
         let da = da.min(std::f64::consts::FRAC_PI_2 - da);
-        assert!(r.size.y == 0.0 || (r.size.x - r.size.y).abs() < 1e-6 * scale || da < 1e-5 || r.size.x * r.size.y == 0.0, "case {k}: angle {da}");
+        assert!(
+            r.size.max_element() == 0.0 || da < 1e-5, // a lone point's angle is arbitrary
+            "case {k}: angle differs by {da} rad"
+        );
     }
     println!("min_area_rect: {n} cases; area vs float64 brute force rel {e_exact:.2e}; vs cv2.minAreaRect area {e_cv_area:.2e}, corners {e_cv_corner:.2e} (relative to the point scale)");
     assert!(e_exact <= 1e-9);
@@ -150,7 +176,10 @@ fn rotated_iou_matches_opencv_and_float64_reference() {
             1 => assert!((iou - 1.0).abs() <= 1e-12, "identical pair {i}: {iou}"),
             2 | 4 | 5 => assert!(iou.abs() <= 1e-12, "disjoint/touching pair {i}: {iou}"),
             3 => assert!(rel(iou, b[i].area() / a[i].area()) <= 1e-12, "nested pair {i}"),
-            6 => assert!((iou - std::f64::consts::FRAC_1_SQRT_2).abs() <= 1e-12, "octagon pair {i}: {iou}"),
+            6 => assert!(
+                (iou - std::f64::consts::FRAC_1_SQRT_2).abs() <= 1e-12,
+                "octagon pair {i}: {iou}"
+            ),
             _ => {}
         }
     }
@@ -177,7 +206,10 @@ fn aabb_iou_matches_reference() {
         e = e.max((iou - want[i]).abs());
         e_rot = e_rot.max((iou_rotated(&ba.to_rotated(), &bb.to_rotated()).unwrap() - iou).abs());
     }
-    println!("iou_aabb: {} pairs, |IoU − ref| {e:.2e}, |rotated(angle 0) − aabb| {e_rot:.2e}", want.len());
+    println!(
+        "iou_aabb: {} pairs, |IoU − ref| {e:.2e}, |rotated(angle 0) − aabb| {e_rot:.2e}",
+        want.len()
+    );
     assert!(e <= 1e-12 && e_rot <= 1e-9);
 }
 
@@ -202,7 +234,7 @@ fn association_matches_greedy_and_brute_force_optimum() {
         let (shape, iou) = fx.f64(&format!("assoc/{k}/iou"));
         let reference = IouMatrix::new(shape[0], shape[1], iou).unwrap();
         let ours = IouMatrix::from_boxes(&a, &b).unwrap();
-        for (x, y) in ours.data.iter().zip(&reference.data) {
+        for (x, y) in ours.data().iter().zip(reference.data()) {
             e_iou = e_iou.max((x - y).abs());
         }
         let want_g = pairs(&fx.i32(&format!("assoc/{k}/greedy")).1);
@@ -268,7 +300,11 @@ fn lidar_extrinsics_apply_invert_and_behind_camera() {
     let ext = RigidTransform::from_rows(rows).unwrap();
     let lidar = fx.points3("ext/lidar");
     let want = fx.points3("ext/camera");
-    let e_apply = ext.apply_all(&lidar).iter().zip(&want).fold(0f64, |m, (g, w)| m.max((*g - *w).abs().max_element()));
+    let e_apply = ext
+        .apply_all(&lidar)
+        .iter()
+        .zip(&want)
+        .fold(0f64, |m, (g, w)| m.max((*g - *w).abs().max_element()));
     let inv = ext.inverse().to_rows();
     let t_inv = fx.f64("ext/T_inv").1;
     let e_inv = (0..16).fold(0f64, |m, i| m.max((inv[i / 4][i % 4] - t_inv[i]).abs()));
@@ -318,16 +354,42 @@ fn kabsch_and_umeyama_match_numpy_svd() {
 #[test]
 fn bad_inputs_are_typed_errors_not_panics() {
     let nan = f64::NAN;
-    assert!(matches!(convex_hull(&[DVec2::new(nan, 0.0)]), Err(RectError::NonFinite { .. })));
+    assert!(matches!(
+        convex_hull(&[DVec2::new(nan, 0.0)]),
+        Err(RectError::NonFinite { .. })
+    ));
     assert!(matches!(min_area_rect(&[]), Err(RectError::Empty { .. })));
     assert!(RotatedRect::new(DVec2::ZERO, DVec2::new(-1.0, 1.0), 0.0).is_err());
-    let bad = RotatedRect { center: DVec2::ZERO, size: DVec2::ONE, angle: nan };
+    let bad = RotatedRect {
+        center: DVec2::ZERO,
+        size: DVec2::ONE,
+        angle: nan,
+    };
     assert!(matches!(iou_rotated(&bad, &bad), Err(RectError::NonFinite { .. })));
-    assert!(matches!(IouMatrix::new(1, 1, vec![nan]), Err(RectError::NonFinite { .. })));
-    assert!(matches!(PinholeCamera::new(-5.0, 5.0, 0.0, 0.0), Err(CameraError::Focal { what: "fx", .. })));
-    assert!(matches!(PinholeCamera::new(5.0, f64::INFINITY, 0.0, 0.0), Err(CameraError::Focal { what: "fy", .. })));
-    assert!(matches!(umeyama(&[DVec3::ZERO; 2], &[DVec3::ZERO; 2]), Err(CameraError::TooFewPoints { expected: 3, found: 2, .. })));
-    assert!(matches!(kabsch(&[DVec3::new(nan, 0.0, 0.0); 3], &[DVec3::ZERO; 3]), Err(CameraError::NonFinite { .. })));
+    assert!(matches!(
+        IouMatrix::new(1, 1, vec![nan]),
+        Err(RectError::NonFinite { .. })
+    ));
+    assert!(matches!(
+        PinholeCamera::new(-5.0, 5.0, 0.0, 0.0),
+        Err(CameraError::Focal { what: "fx", .. })
+    ));
+    assert!(matches!(
+        PinholeCamera::new(5.0, f64::INFINITY, 0.0, 0.0),
+        Err(CameraError::Focal { what: "fy", .. })
+    ));
+    assert!(matches!(
+        umeyama(&[DVec3::ZERO; 2], &[DVec3::ZERO; 2]),
+        Err(CameraError::TooFewPoints {
+            expected: 3,
+            found: 2,
+            ..
+        })
+    ));
+    assert!(matches!(
+        kabsch(&[DVec3::new(nan, 0.0, 0.0); 3], &[DVec3::ZERO; 3]),
+        Err(CameraError::NonFinite { .. })
+    ));
     let e = CameraError::Focal { what: "fx", found: 0.0 };
     assert_eq!(e.to_string(), "focal length fx: expected finite and > 0, found 0");
 }

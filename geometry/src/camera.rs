@@ -32,28 +32,52 @@ pub enum CameraError {
     Focal { what: &'static str, found: f64 },
     /// A point, coefficient or matrix entry was NaN or infinite.
     #[error("{what}[{index}]: expected finite values, found {found}")]
-    NonFinite { what: &'static str, index: usize, found: String },
+    NonFinite {
+        what: &'static str,
+        index: usize,
+        found: String,
+    },
     /// A point at z <= 0 in the camera frame (the first one; `count` of them in all).
     #[error("point {index} is behind the camera (z = {z}; {count} point(s) with z <= 0)")]
     BehindCamera { index: usize, z: f64, count: usize },
     /// Fewer points than the method needs.
     #[error("{what}: expected at least {expected} points, found {found}")]
-    TooFewPoints { what: &'static str, expected: usize, found: usize },
+    TooFewPoints {
+        what: &'static str,
+        expected: usize,
+        found: usize,
+    },
     /// Two lists that must pair up have different lengths.
     #[error("{what}: expected {expected} points (as many as the first list), found {found}")]
-    LengthMismatch { what: &'static str, expected: usize, found: usize },
+    LengthMismatch {
+        what: &'static str,
+        expected: usize,
+        found: usize,
+    },
     /// The correspondences do not determine a transform (coincident or collinear points).
     #[error("{what} is degenerate: expected {expected}, found {found}")]
-    Degenerate { what: &'static str, expected: &'static str, found: String },
+    Degenerate {
+        what: &'static str,
+        expected: &'static str,
+        found: String,
+    },
     /// A matrix that should be rigid (or an intrinsic matrix with skew) is not.
     #[error("{what}: expected {expected}, found {found}")]
-    Invalid { what: &'static str, expected: &'static str, found: String },
+    Invalid {
+        what: &'static str,
+        expected: &'static str,
+        found: String,
+    },
 }
 
 fn check_vec3(what: &'static str, pts: &[DVec3]) -> Result<(), CameraError> {
     for (index, p) in pts.iter().enumerate() {
         if !p.is_finite() {
-            return Err(CameraError::NonFinite { what, index, found: format!("{p:?}") });
+            return Err(CameraError::NonFinite {
+                what,
+                index,
+                found: format!("{p:?}"),
+            });
         }
     }
     Ok(())
@@ -72,7 +96,13 @@ pub struct Distortion {
 impl Distortion {
     /// From OpenCV's coefficient vector order `[k1, k2, p1, p2, k3]`.
     pub fn from_opencv(c: [f64; 5]) -> Self {
-        Distortion { k1: c[0], k2: c[1], p1: c[2], p2: c[3], k3: c[4] }
+        Distortion {
+            k1: c[0],
+            k2: c[1],
+            p1: c[2],
+            p2: c[3],
+            k3: c[4],
+        }
     }
 
     pub fn to_opencv(&self) -> [f64; 5] {
@@ -117,14 +147,24 @@ impl PinholeCamera {
                 found: format!("({cx}, {cy})"),
             });
         }
-        Ok(PinholeCamera { fx, fy, cx, cy, distortion: Distortion::default() })
+        Ok(PinholeCamera {
+            fx,
+            fy,
+            cx,
+            cy,
+            distortion: Distortion::default(),
+        })
     }
 
     /// The same camera with OpenCV's distortion coefficients (checked finite).
     pub fn with_distortion(mut self, d: Distortion) -> Result<Self, CameraError> {
         let c = d.to_opencv();
         if let Some(index) = c.iter().position(|v| !v.is_finite()) {
-            return Err(CameraError::NonFinite { what: "distortion (k1, k2, p1, p2, k3)", index, found: c[index].to_string() });
+            return Err(CameraError::NonFinite {
+                what: "distortion (k1, k2, p1, p2, k3)",
+                index,
+                found: c[index].to_string(),
+            });
         }
         self.distortion = d;
         Ok(self)
@@ -134,7 +174,11 @@ impl PinholeCamera {
     pub fn from_matrix(k: DMat3) -> Result<Self, CameraError> {
         let r = k.transpose(); // rows
         if !k.is_finite() {
-            return Err(CameraError::NonFinite { what: "camera matrix", index: 0, found: format!("{k:?}") });
+            return Err(CameraError::NonFinite {
+                what: "camera matrix",
+                index: 0,
+                found: format!("{k:?}"),
+            });
         }
         if r.x_axis.y != 0.0 || r.y_axis.x != 0.0 || r.z_axis != DVec3::Z {
             return Err(CameraError::Invalid {
@@ -148,13 +192,21 @@ impl PinholeCamera {
 
     /// OpenCV's camera matrix K.
     pub fn matrix(&self) -> DMat3 {
-        DMat3::from_cols(DVec3::new(self.fx, 0.0, 0.0), DVec3::new(0.0, self.fy, 0.0), DVec3::new(self.cx, self.cy, 1.0))
+        DMat3::from_cols(
+            DVec3::new(self.fx, 0.0, 0.0),
+            DVec3::new(0.0, self.fy, 0.0),
+            DVec3::new(self.cx, self.cy, 1.0),
+        )
     }
 
     /// Projects one point given in the camera frame (see the module's rule for z <= 0).
     pub fn project(&self, p: DVec3) -> Result<DVec2, CameraError> {
         check_vec3("project point", std::slice::from_ref(&p))?;
-        self.project_one(p, 0)?.ok_or(CameraError::BehindCamera { index: 0, z: p.z, count: 1 })
+        self.project_one(p, 0)?.ok_or(CameraError::BehindCamera {
+            index: 0,
+            z: p.z,
+            count: 1,
+        })
     }
 
     fn project_one(&self, p: DVec3, index: usize) -> Result<Option<DVec2>, CameraError> {
@@ -164,7 +216,11 @@ impl PinholeCamera {
         let d = self.distortion.apply(DVec2::new(p.x / p.z, p.y / p.z));
         let uv = DVec2::new(self.fx * d.x + self.cx, self.fy * d.y + self.cy);
         if !uv.is_finite() {
-            return Err(CameraError::NonFinite { what: "projected point", index, found: format!("{uv:?} from {p:?}") });
+            return Err(CameraError::NonFinite {
+                what: "projected point",
+                index,
+                found: format!("{uv:?} from {p:?}"),
+            });
         }
         Ok(Some(uv))
     }
@@ -182,9 +238,17 @@ impl PinholeCamera {
     }
 
     /// As [`Self::project_points`] with `None` for the points behind the camera.
-    pub fn project_points_visible(&self, points: &[DVec3], pose: &RigidTransform) -> Result<Vec<Option<DVec2>>, CameraError> {
+    pub fn project_points_visible(
+        &self,
+        points: &[DVec3],
+        pose: &RigidTransform,
+    ) -> Result<Vec<Option<DVec2>>, CameraError> {
         check_vec3("project_points points", points)?;
-        points.iter().enumerate().map(|(i, &p)| self.project_one(pose.apply(p), i)).collect()
+        points
+            .iter()
+            .enumerate()
+            .map(|(i, &p)| self.project_one(pose.apply(p), i))
+            .collect()
     }
 }
 
@@ -205,14 +269,24 @@ impl Default for RigidTransform {
 pub const RIGID_TOL: f64 = 1e-6;
 
 impl RigidTransform {
-    pub const IDENTITY: Self = RigidTransform { rotation: DMat3::IDENTITY, translation: DVec3::ZERO };
+    pub const IDENTITY: Self = RigidTransform {
+        rotation: DMat3::IDENTITY,
+        translation: DVec3::ZERO,
+    };
 
     /// From a rotation (checked orthonormal with det +1 within [`RIGID_TOL`]) and a translation.
     pub fn new(rotation: DMat3, translation: DVec3) -> Result<Self, CameraError> {
         if !(rotation.is_finite() && translation.is_finite()) {
-            return Err(CameraError::NonFinite { what: "rigid transform", index: 0, found: format!("{rotation:?}, {translation:?}") });
+            return Err(CameraError::NonFinite {
+                what: "rigid transform",
+                index: 0,
+                found: format!("{rotation:?}, {translation:?}"),
+            });
         }
-        let e = (rotation.transpose() * rotation - DMat3::IDENTITY).to_cols_array().iter().fold(0f64, |m, v| m.max(v.abs()));
+        let e = (rotation.transpose() * rotation - DMat3::IDENTITY)
+            .to_cols_array()
+            .iter()
+            .fold(0f64, |m, v| m.max(v.abs()));
         let det = rotation.determinant();
         if e > RIGID_TOL || (det - 1.0).abs() > RIGID_TOL {
             return Err(CameraError::Invalid {
@@ -227,21 +301,40 @@ impl RigidTransform {
     /// From a `cv2.Rodrigues` rotation vector (axis × angle in radians) and a translation.
     pub fn from_rodrigues(rvec: DVec3, tvec: DVec3) -> Result<Self, CameraError> {
         if !(rvec.is_finite() && tvec.is_finite()) {
-            return Err(CameraError::NonFinite { what: "rodrigues (rvec, tvec)", index: 0, found: format!("{rvec:?}, {tvec:?}") });
+            return Err(CameraError::NonFinite {
+                what: "rodrigues (rvec, tvec)",
+                index: 0,
+                found: format!("{rvec:?}, {tvec:?}"),
+            });
         }
         let angle = rvec.length();
-        let rotation = if angle > 0.0 { DMat3::from_axis_angle(rvec / angle, angle) } else { DMat3::IDENTITY };
-        Ok(RigidTransform { rotation, translation: tvec })
+        let rotation = if angle > 0.0 {
+            DMat3::from_axis_angle(rvec / angle, angle)
+        } else {
+            DMat3::IDENTITY
+        };
+        Ok(RigidTransform {
+            rotation,
+            translation: tvec,
+        })
     }
 
     /// From the 4×4 `[[R, t], [0, 0, 0, 1]]` (glam: column-major; see [`Self::from_rows`]).
     pub fn from_mat4(m: DMat4) -> Result<Self, CameraError> {
         if !m.is_finite() {
-            return Err(CameraError::NonFinite { what: "4x4 transform", index: 0, found: format!("{m:?}") });
+            return Err(CameraError::NonFinite {
+                what: "4x4 transform",
+                index: 0,
+                found: format!("{m:?}"),
+            });
         }
         let last = m.row(3);
         if (last - DVec4::W).abs().max_element() > RIGID_TOL {
-            return Err(CameraError::Invalid { what: "4x4 transform last row", expected: "[0, 0, 0, 1]", found: format!("{last:?}") });
+            return Err(CameraError::Invalid {
+                what: "4x4 transform last row",
+                expected: "[0, 0, 0, 1]",
+                found: format!("{last:?}"),
+            });
         }
         let r = DMat3::from_cols(m.x_axis.truncate(), m.y_axis.truncate(), m.z_axis.truncate());
         Self::new(r, m.w_axis.truncate())
@@ -277,12 +370,18 @@ impl RigidTransform {
     /// `(R, t)⁻¹ = (Rᵀ, −Rᵀ t)`.
     pub fn inverse(&self) -> Self {
         let rt = self.rotation.transpose();
-        RigidTransform { rotation: rt, translation: -(rt * self.translation) }
+        RigidTransform {
+            rotation: rt,
+            translation: -(rt * self.translation),
+        }
     }
 
     /// `self ∘ first`: applies `first`, then `self`.
     pub fn compose(&self, first: &RigidTransform) -> Self {
-        RigidTransform { rotation: self.rotation * first.rotation, translation: self.rotation * first.translation + self.translation }
+        RigidTransform {
+            rotation: self.rotation * first.rotation,
+            translation: self.rotation * first.translation + self.translation,
+        }
     }
 }
 
@@ -301,7 +400,10 @@ impl Similarity {
 
     /// The rigid part (scale dropped).
     pub fn rigid(&self) -> RigidTransform {
-        RigidTransform { rotation: self.rotation, translation: self.translation }
+        RigidTransform {
+            rotation: self.rotation,
+            translation: self.translation,
+        }
     }
 }
 
@@ -357,17 +459,30 @@ pub fn svd3(a: DMat3) -> (DMat3, DVec3, DMat3) {
 
 fn check_pairs(what: &'static str, src: &[DVec3], dst: &[DVec3]) -> Result<(), CameraError> {
     if src.len() != dst.len() {
-        return Err(CameraError::LengthMismatch { what, expected: src.len(), found: dst.len() });
+        return Err(CameraError::LengthMismatch {
+            what,
+            expected: src.len(),
+            found: dst.len(),
+        });
     }
     if src.len() < 3 {
-        return Err(CameraError::TooFewPoints { what, expected: 3, found: src.len() });
+        return Err(CameraError::TooFewPoints {
+            what,
+            expected: 3,
+            found: src.len(),
+        });
     }
     check_vec3("src points", src)?;
     check_vec3("dst points", dst)
 }
 
 /// Umeyama's core: (scale, R, t, σ²_src) — `with_scale = false` is Kabsch.
-fn align(what: &'static str, src: &[DVec3], dst: &[DVec3], with_scale: bool) -> Result<(f64, DMat3, DVec3), CameraError> {
+fn align(
+    what: &'static str,
+    src: &[DVec3],
+    dst: &[DVec3],
+    with_scale: bool,
+) -> Result<(f64, DMat3, DVec3), CameraError> {
     check_pairs(what, src, dst)?;
     let n = src.len() as f64;
     let mx = src.iter().fold(DVec3::ZERO, |a, &p| a + p) / n;
@@ -381,20 +496,35 @@ fn align(what: &'static str, src: &[DVec3], dst: &[DVec3], with_scale: bool) -> 
     }
     cov *= 1.0 / n;
     var_x /= n;
+    if !cov.is_finite() || !var_x.is_finite() {
+        return Err(CameraError::NonFinite {
+            what: "cross-covariance (coordinates too large)",
+            index: 0,
+            found: format!("{cov:?}"),
+        });
+    }
     let (u, s, v) = svd3(cov);
-    if !(s.x > 0.0) || s.y <= 1e-12 * s.x {
+    if s.x <= 0.0 || s.y <= 1e-12 * s.x {
         return Err(CameraError::Degenerate {
             what,
             expected: "a cross-covariance of rank >= 2 (3 points not on one line, in both sets)",
             found: format!("singular values {:e}, {:e}, {:e}", s.x, s.y, s.z),
         });
     }
-    let d = if u.determinant() * v.determinant() < 0.0 { -1.0 } else { 1.0 };
+    let d = if u.determinant() * v.determinant() < 0.0 {
+        -1.0
+    } else {
+        1.0
+    };
     let sdiag = DMat3::from_diagonal(DVec3::new(1.0, 1.0, d));
     let r = u * sdiag * v.transpose();
     let scale = if with_scale {
-        if !(var_x > 0.0) {
-            return Err(CameraError::Degenerate { what, expected: "src points with spread", found: "all coincident".into() });
+        if var_x <= 0.0 {
+            return Err(CameraError::Degenerate {
+                what,
+                expected: "src points with spread",
+                found: "all coincident".into(),
+            });
         }
         (s.x + s.y + d * s.z) / var_x
     } else {
@@ -413,7 +543,11 @@ pub fn kabsch(src: &[DVec3], dst: &[DVec3]) -> Result<RigidTransform, CameraErro
 /// Umeyama (1991): scale, rotation and translation minimising `Σ |c R src_i + t − dst_i|²`.
 pub fn umeyama(src: &[DVec3], dst: &[DVec3]) -> Result<Similarity, CameraError> {
     let (scale, rotation, translation) = align("umeyama", src, dst, true)?;
-    Ok(Similarity { scale, rotation, translation })
+    Ok(Similarity {
+        scale,
+        rotation,
+        translation,
+    })
 }
 
 #[cfg(test)]
@@ -447,7 +581,10 @@ mod tests {
         let cam = PinholeCamera::new(500.0, 400.0, 320.0, 240.0).unwrap();
         let uv = cam.project(DVec3::new(0.2, -0.1, 2.0)).unwrap();
         assert!((uv - DVec2::new(370.0, 220.0)).length() < 1e-12);
-        let d = Distortion { k1: 0.1, ..Default::default() };
+        let d = Distortion {
+            k1: 0.1,
+            ..Default::default()
+        };
         let cam = cam.with_distortion(d).unwrap();
         let uv = cam.project(DVec3::new(0.2, 0.0, 1.0)).unwrap();
         assert!((uv.x - (320.0 + 500.0 * 0.2 * (1.0 + 0.1 * 0.04))).abs() < 1e-12);
@@ -455,19 +592,44 @@ mod tests {
 
     #[test]
     fn camera_errors() {
-        assert!(matches!(PinholeCamera::new(0.0, 1.0, 0.0, 0.0), Err(CameraError::Focal { what: "fx", .. })));
-        assert!(matches!(PinholeCamera::new(1.0, -1.0, 0.0, 0.0), Err(CameraError::Focal { what: "fy", .. })));
-        assert!(matches!(PinholeCamera::new(f64::NAN, 1.0, 0.0, 0.0), Err(CameraError::Focal { .. })));
+        assert!(matches!(
+            PinholeCamera::new(0.0, 1.0, 0.0, 0.0),
+            Err(CameraError::Focal { what: "fx", .. })
+        ));
+        assert!(matches!(
+            PinholeCamera::new(1.0, -1.0, 0.0, 0.0),
+            Err(CameraError::Focal { what: "fy", .. })
+        ));
+        assert!(matches!(
+            PinholeCamera::new(f64::NAN, 1.0, 0.0, 0.0),
+            Err(CameraError::Focal { .. })
+        ));
         let cam = PinholeCamera::new(1.0, 1.0, 0.0, 0.0).unwrap();
-        assert!(matches!(cam.project(DVec3::new(0., 0., -1.)), Err(CameraError::BehindCamera { .. })));
-        assert!(matches!(cam.project(DVec3::new(f64::NAN, 0., 1.)), Err(CameraError::NonFinite { .. })));
+        assert!(matches!(
+            cam.project(DVec3::new(0., 0., -1.)),
+            Err(CameraError::BehindCamera { .. })
+        ));
+        assert!(matches!(
+            cam.project(DVec3::new(f64::NAN, 0., 1.)),
+            Err(CameraError::NonFinite { .. })
+        ));
         let pts = [DVec3::new(0., 0., 1.), DVec3::new(0., 0., 0.), DVec3::new(0., 0., -2.)];
         let e = cam.project_points(&pts, &RigidTransform::IDENTITY).unwrap_err();
-        assert_eq!(e, CameraError::BehindCamera { index: 1, z: 0.0, count: 2 });
+        assert_eq!(
+            e,
+            CameraError::BehindCamera {
+                index: 1,
+                z: 0.0,
+                count: 2
+            }
+        );
         let vis = cam.project_points_visible(&pts, &RigidTransform::IDENTITY).unwrap();
         assert_eq!(vis, vec![Some(DVec2::ZERO), None, None]);
         let k = DMat3::from_cols_array_2d(&[[1., 0., 0.], [0.5, 1., 0.], [0., 0., 1.]]);
-        assert!(matches!(PinholeCamera::from_matrix(k), Err(CameraError::Invalid { .. })));
+        assert!(matches!(
+            PinholeCamera::from_matrix(k),
+            Err(CameraError::Invalid { .. })
+        ));
     }
 
     #[test]
@@ -489,8 +651,16 @@ mod tests {
     #[test]
     fn kabsch_umeyama_exact_and_errors() {
         let truth = RigidTransform::from_rodrigues(DVec3::new(-1.0, 0.4, 2.0), DVec3::new(0.5, -1., 3.)).unwrap();
-        let src = [DVec3::new(0., 0., 0.), DVec3::new(1., 0., 0.), DVec3::new(0., 2., 0.), DVec3::new(0.3, 0.1, 1.)];
-        let dst: Vec<DVec3> = src.iter().map(|&p| 2.5 * truth.rotation * p + truth.translation).collect();
+        let src = [
+            DVec3::new(0., 0., 0.),
+            DVec3::new(1., 0., 0.),
+            DVec3::new(0., 2., 0.),
+            DVec3::new(0.3, 0.1, 1.),
+        ];
+        let dst: Vec<DVec3> = src
+            .iter()
+            .map(|&p| 2.5 * truth.rotation * p + truth.translation)
+            .collect();
         let s = umeyama(&src, &dst).unwrap();
         assert!((s.scale - 2.5).abs() < 1e-12);
         assert!(close3(s.rotation, truth.rotation, 1e-12));
@@ -498,8 +668,14 @@ mod tests {
         let dst: Vec<DVec3> = truth.apply_all(&src);
         let k = kabsch(&src[..3], &dst[..3]).unwrap(); // coplanar: rank 2 is enough
         assert!(close3(k.rotation, truth.rotation, 1e-12));
-        assert!(matches!(kabsch(&src[..2], &dst[..2]), Err(CameraError::TooFewPoints { .. })));
-        assert!(matches!(kabsch(&src, &dst[..3]), Err(CameraError::LengthMismatch { .. })));
+        assert!(matches!(
+            kabsch(&src[..2], &dst[..2]),
+            Err(CameraError::TooFewPoints { .. })
+        ));
+        assert!(matches!(
+            kabsch(&src, &dst[..3]),
+            Err(CameraError::LengthMismatch { .. })
+        ));
         let line = [DVec3::ZERO, DVec3::X, 2.0 * DVec3::X];
         assert!(matches!(kabsch(&line, &line), Err(CameraError::Degenerate { .. })));
         let same = [DVec3::ONE; 4];
@@ -507,5 +683,7 @@ mod tests {
         let mut bad = src;
         bad[2].y = f64::INFINITY;
         assert!(matches!(umeyama(&bad, &dst), Err(CameraError::NonFinite { .. })));
+        let huge: Vec<DVec3> = src.iter().map(|&p| p * 1e300).collect();
+        assert!(matches!(umeyama(&huge, &huge), Err(CameraError::NonFinite { .. })));
     }
 }

@@ -31,19 +31,31 @@ use glam::DVec2;
 pub enum RectError {
     /// A coordinate, size, angle or IoU was NaN or infinite.
     #[error("{what}[{index}]: expected finite values, found {found}")]
-    NonFinite { what: &'static str, index: usize, found: String },
+    NonFinite {
+        what: &'static str,
+        index: usize,
+        found: String,
+    },
     /// An input list was empty where at least one element is needed.
     #[error("{what}: expected {expected}, found none")]
     Empty { what: &'static str, expected: &'static str },
     /// A value out of its range or a shape that does not fit.
     #[error("{what}: expected {expected}, found {found}")]
-    Invalid { what: String, expected: &'static str, found: String },
+    Invalid {
+        what: String,
+        expected: &'static str,
+        found: String,
+    },
 }
 
 fn check_points(what: &'static str, points: &[DVec2]) -> Result<(), RectError> {
     for (index, p) in points.iter().enumerate() {
         if !p.is_finite() {
-            return Err(RectError::NonFinite { what, index, found: format!("{p:?}") });
+            return Err(RectError::NonFinite {
+                what,
+                index,
+                found: format!("{p:?}"),
+            });
         }
     }
     Ok(())
@@ -60,7 +72,10 @@ fn cross(o: DVec2, a: DVec2, b: DVec2) -> f64 {
 /// points on a line give the segment's two ends.
 pub fn convex_hull(points: &[DVec2]) -> Result<Vec<DVec2>, RectError> {
     if points.is_empty() {
-        return Err(RectError::Empty { what: "convex_hull points", expected: "at least 1 point" });
+        return Err(RectError::Empty {
+            what: "convex_hull points",
+            expected: "at least 1 point",
+        });
     }
     check_points("convex_hull points", points)?;
     let mut pts = points.to_vec();
@@ -127,7 +142,11 @@ impl RotatedRect {
 
     fn validate(&self, what: &'static str, index: usize) -> Result<(), RectError> {
         if !(self.center.is_finite() && self.size.is_finite() && self.angle.is_finite()) {
-            return Err(RectError::NonFinite { what, index, found: format!("{self:?}") });
+            return Err(RectError::NonFinite {
+                what,
+                index,
+                found: format!("{self:?}"),
+            });
         }
         if self.size.x < 0.0 || self.size.y < 0.0 {
             return Err(RectError::Invalid {
@@ -153,7 +172,11 @@ impl RotatedRect {
             // rounding at the ends of the range
             a = 0.0;
         }
-        RotatedRect { center: self.center, size, angle: a }
+        RotatedRect {
+            center: self.center,
+            size,
+            angle: a,
+        }
     }
 
     /// The four corners in `cv2.boxPoints` order (counter-clockwise when width, height > 0):
@@ -178,11 +201,19 @@ pub fn min_area_rect(points: &[DVec2]) -> Result<RotatedRect, RectError> {
     let hull = convex_hull(points)?;
     let n = hull.len();
     if n == 1 {
-        return Ok(RotatedRect { center: hull[0], size: DVec2::ZERO, angle: 0.0 });
+        return Ok(RotatedRect {
+            center: hull[0],
+            size: DVec2::ZERO,
+            angle: 0.0,
+        });
     }
     if n == 2 {
         let d = hull[1] - hull[0];
-        let r = RotatedRect { center: (hull[0] + hull[1]) * 0.5, size: DVec2::new(d.length(), 0.0), angle: d.y.atan2(d.x) };
+        let r = RotatedRect {
+            center: (hull[0] + hull[1]) * 0.5,
+            size: DVec2::new(d.length(), 0.0),
+            angle: d.y.atan2(d.x),
+        };
         return Ok(r.canonical());
     }
     // For edge i (hull[i] → hull[i+1], counter-clockwise), the hull lies on its left. Three
@@ -191,8 +222,7 @@ pub fn min_area_rect(points: &[DVec2]) -> Result<RotatedRect, RectError> {
     let at = |k: usize| hull[k % n];
     let (mut right, mut top, mut left) = (1usize, 1usize, 1usize);
     let mut best: Option<(f64, RotatedRect)> = None;
-    for i in 0..n {
-        let p = hull[i];
+    for (i, &p) in hull.iter().enumerate() {
         let e = at(i + 1) - p;
         let len = e.length();
         if len == 0.0 {
@@ -226,11 +256,19 @@ pub fn min_area_rect(points: &[DVec2]) -> Result<RotatedRect, RectError> {
         let area = w * vmax;
         if best.as_ref().is_none_or(|(a, _)| area < *a) {
             let center = p + u * (0.5 * (umax + umin)) + v * (0.5 * vmax);
-            let r = RotatedRect { center, size: DVec2::new(w, vmax), angle: u.y.atan2(u.x) };
+            let r = RotatedRect {
+                center,
+                size: DVec2::new(w, vmax),
+                angle: u.y.atan2(u.x),
+            };
             best = Some((area, r));
         }
     }
-    Ok(best.map(|(_, r)| r.canonical()).unwrap_or(RotatedRect { center: hull[0], size: DVec2::ZERO, angle: 0.0 }))
+    Ok(best.map(|(_, r)| r.canonical()).unwrap_or(RotatedRect {
+        center: hull[0],
+        size: DVec2::ZERO,
+        angle: 0.0,
+    }))
 }
 
 /// An axis-aligned box `[min, max]`.
@@ -255,7 +293,11 @@ impl Aabb {
 
     fn validate(&self, what: &'static str, index: usize) -> Result<(), RectError> {
         if !(self.min.is_finite() && self.max.is_finite()) {
-            return Err(RectError::NonFinite { what, index, found: format!("{self:?}") });
+            return Err(RectError::NonFinite {
+                what,
+                index,
+                found: format!("{self:?}"),
+            });
         }
         if self.min.x > self.max.x || self.min.y > self.max.y {
             return Err(RectError::Invalid {
@@ -272,7 +314,11 @@ impl Aabb {
     }
 
     pub fn to_rotated(&self) -> RotatedRect {
-        RotatedRect { center: (self.min + self.max) * 0.5, size: self.max - self.min, angle: 0.0 }
+        RotatedRect {
+            center: (self.min + self.max) * 0.5,
+            size: self.max - self.min,
+            angle: 0.0,
+        }
     }
 }
 
@@ -377,12 +423,13 @@ impl Overlap for RotatedRect {
     }
 }
 
-/// A row-major `rows × cols` IoU matrix (row i = box i of the first list).
+/// A row-major `rows × cols` IoU matrix (row i = box i of the first list). Its fields are
+/// private so that shape and values stay checked.
 #[derive(Debug, Clone, PartialEq)]
 pub struct IouMatrix {
-    pub rows: usize,
-    pub cols: usize,
-    pub data: Vec<f64>,
+    rows: usize,
+    cols: usize,
+    data: Vec<f64>,
 }
 
 impl IouMatrix {
@@ -397,7 +444,11 @@ impl IouMatrix {
         }
         for (index, &v) in data.iter().enumerate() {
             if !v.is_finite() {
-                return Err(RectError::NonFinite { what: "IouMatrix", index, found: v.to_string() });
+                return Err(RectError::NonFinite {
+                    what: "IouMatrix",
+                    index,
+                    found: v.to_string(),
+                });
             }
             if !(0.0..=1.0).contains(&v) {
                 return Err(RectError::Invalid {
@@ -418,11 +469,33 @@ impl IouMatrix {
                 data.push(x.iou(y)?);
             }
         }
-        Ok(IouMatrix { rows: a.len(), cols: b.len(), data })
+        Ok(IouMatrix {
+            rows: a.len(),
+            cols: b.len(),
+            data,
+        })
     }
 
+    /// The IoU of box `i` of the first list and box `j` of the second (0 outside the shape).
     pub fn get(&self, i: usize, j: usize) -> f64 {
-        self.data[i * self.cols + j]
+        if i < self.rows && j < self.cols {
+            self.data[i * self.cols + j]
+        } else {
+            0.0
+        }
+    }
+
+    pub fn rows(&self) -> usize {
+        self.rows
+    }
+
+    pub fn cols(&self) -> usize {
+        self.cols
+    }
+
+    /// Row-major values.
+    pub fn data(&self) -> &[f64] {
+        &self.data
     }
 }
 
@@ -436,7 +509,11 @@ pub struct Match {
 
 fn check_threshold(threshold: f64) -> Result<(), RectError> {
     if !threshold.is_finite() {
-        return Err(RectError::NonFinite { what: "association threshold", index: 0, found: threshold.to_string() });
+        return Err(RectError::NonFinite {
+            what: "association threshold",
+            index: 0,
+            found: threshold.to_string(),
+        });
     }
     if !(0.0..=1.0).contains(&threshold) {
         return Err(RectError::Invalid {
@@ -546,12 +623,15 @@ pub fn hungarian_match(m: &IouMatrix, threshold: f64) -> Result<Vec<Match>, Rect
         }
     }
     let mut out = Vec::new();
-    for j in 1..=n {
-        let i = p[j];
+    for (j, &i) in p.iter().enumerate().skip(1) {
         if i >= 1 && i - 1 < m.rows && j - 1 < m.cols {
             let iou = m.get(i - 1, j - 1);
             if iou > threshold {
-                out.push(Match { a: i - 1, b: j - 1, iou });
+                out.push(Match {
+                    a: i - 1,
+                    b: j - 1,
+                    iou,
+                });
             }
         }
     }
@@ -580,7 +660,16 @@ mod tests {
 
     #[test]
     fn hull_square_with_interior_collinear_and_duplicates() {
-        let pts = [v(0., 0.), v(1., 0.), v(2., 0.), v(2., 2.), v(0., 2.), v(1., 1.), v(2., 2.), v(0., 1.)];
+        let pts = [
+            v(0., 0.),
+            v(1., 0.),
+            v(2., 0.),
+            v(2., 2.),
+            v(0., 2.),
+            v(1., 1.),
+            v(2., 2.),
+            v(0., 1.),
+        ];
         let h = convex_hull(&pts).unwrap();
         assert_eq!(h, vec![v(0., 0.), v(2., 0.), v(2., 2.), v(0., 2.)]);
         assert!(polygon_signed_area(&h) > 0.0);
@@ -589,9 +678,15 @@ mod tests {
     #[test]
     fn hull_degenerate_inputs() {
         assert_eq!(convex_hull(&[v(1., 1.), v(1., 1.)]).unwrap(), vec![v(1., 1.)]);
-        assert_eq!(convex_hull(&[v(2., 2.), v(0., 0.), v(1., 1.)]).unwrap(), vec![v(0., 0.), v(2., 2.)]);
+        assert_eq!(
+            convex_hull(&[v(2., 2.), v(0., 0.), v(1., 1.)]).unwrap(),
+            vec![v(0., 0.), v(2., 2.)]
+        );
         assert!(matches!(convex_hull(&[]), Err(RectError::Empty { .. })));
-        assert!(matches!(convex_hull(&[v(0., f64::NAN)]), Err(RectError::NonFinite { index: 0, .. })));
+        assert!(matches!(
+            convex_hull(&[v(0., f64::NAN)]),
+            Err(RectError::NonFinite { index: 0, .. })
+        ));
     }
 
     fn brute_min_area(points: &[DVec2]) -> f64 {
@@ -627,7 +722,11 @@ mod tests {
                 let pts: Vec<DVec2> = (0..n).map(|_| v(rnd() * 10.0 - 5.0, rnd() * 3.0)).collect();
                 let r = min_area_rect(&pts).unwrap();
                 let want = brute_min_area(&pts);
-                assert!((r.area() - want).abs() <= 1e-9 * want.max(1.0), "{} vs {want}", r.area());
+                assert!(
+                    (r.area() - want).abs() <= 1e-9 * want.max(1.0),
+                    "{} vs {want}",
+                    r.area()
+                );
                 assert!((0.0..FRAC_PI_2).contains(&r.angle));
                 let (s_, c_) = r.angle.sin_cos();
                 for p in &pts {
@@ -650,13 +749,27 @@ mod tests {
 
     #[test]
     fn canonical_form_folds_quarter_turns() {
-        let r = RotatedRect { center: v(0., 0.), size: v(4., 2.), angle: FRAC_PI_2 + 0.1 }.canonical();
+        let r = RotatedRect {
+            center: v(0., 0.),
+            size: v(4., 2.),
+            angle: FRAC_PI_2 + 0.1,
+        }
+        .canonical();
         assert!((r.angle - 0.1).abs() < 1e-15 && r.size == v(2., 4.));
-        let r = RotatedRect { center: v(0., 0.), size: v(4., 2.), angle: -0.1 }.canonical();
+        let r = RotatedRect {
+            center: v(0., 0.),
+            size: v(4., 2.),
+            angle: -0.1,
+        }
+        .canonical();
         assert!((r.angle - (FRAC_PI_2 - 0.1)).abs() < 1e-15 && r.size == v(2., 4.));
         let r = RotatedRect::from_opencv(v(1., 1.), v(3., 5.), 90.0).unwrap();
         assert_eq!((r.size, r.angle), (v(5., 3.), 0.0));
-        let a = RotatedRect { center: v(0., 0.), size: v(4., 2.), angle: PI + 0.2 };
+        let a = RotatedRect {
+            center: v(0., 0.),
+            size: v(4., 2.),
+            angle: PI + 0.2,
+        };
         let b = a.canonical();
         assert!((iou_rotated(&a, &b).unwrap() - 1.0).abs() < 1e-12);
     }
@@ -672,7 +785,10 @@ mod tests {
         let z = Aabb::from_xywh(5., 5., 0., 0.).unwrap();
         assert_eq!(iou_aabb(&z, &z).unwrap(), 0.0);
         assert!(Aabb::new(v(1., 0.), v(0., 1.)).is_err());
-        let nan = Aabb { min: v(f64::NAN, 0.), max: v(1., 1.) };
+        let nan = Aabb {
+            min: v(f64::NAN, 0.),
+            max: v(1., 1.),
+        };
         assert!(matches!(iou_aabb(&nan, &a), Err(RectError::NonFinite { .. })));
     }
 

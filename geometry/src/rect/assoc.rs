@@ -270,4 +270,54 @@ mod tests {
         assert!(IouMatrix::new(1, 2, vec![0.1, f64::NAN]).is_err());
         assert!(IouMatrix::new(1, 2, vec![0.1]).is_err());
     }
+
+    fn brute(m: &IouMatrix, thr: f64, i: usize, used: &mut Vec<bool>) -> f64 {
+        if i == m.rows() {
+            return 0.0;
+        }
+        let mut best = brute(m, thr, i + 1, used); // row i unmatched
+        for j in 0..m.cols() {
+            if !used[j] && m.get(i, j) > thr {
+                used[j] = true;
+                best = best.max(m.get(i, j) + brute(m, thr, i + 1, used));
+                used[j] = false;
+            }
+        }
+        best
+    }
+
+    #[test]
+    fn hungarian_is_optimal_on_random_matrices() {
+        let mut s = 0x9e3779b97f4a7c15u64;
+        let mut rnd = || {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            (s >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for rows in 1..=5 {
+            for cols in 1..=5 {
+                for _ in 0..20 {
+                    let data: Vec<f64> = (0..rows * cols)
+                        .map(|_| if rnd() < 0.3 { 0.0 } else { rnd() })
+                        .collect();
+                    let m = IouMatrix::new(rows, cols, data).unwrap();
+                    let thr = 0.25;
+                    let h = hungarian_match(&m, thr).unwrap();
+                    let total: f64 = h.iter().map(|x| x.iou).sum();
+                    let want = brute(&m, thr, 0, &mut vec![false; cols]);
+                    assert!((total - want).abs() < 1e-12, "{rows}x{cols}: {total} vs {want}");
+                    let g: f64 = greedy_match(&m, thr).unwrap().iter().map(|x| x.iou).sum();
+                    assert!(g <= want + 1e-12);
+                    let mut seen_a = vec![false; rows];
+                    let mut seen_b = vec![false; cols];
+                    for x in &h {
+                        assert!(x.iou > thr && !seen_a[x.a] && !seen_b[x.b]);
+                        seen_a[x.a] = true;
+                        seen_b[x.b] = true;
+                    }
+                }
+            }
+        }
+    }
 }

@@ -144,3 +144,69 @@ fn add_s_on_the_gpu_matches() {
     let dev = object::add_s_gpu(&gpu, &big, &p, &g).unwrap();
     assert!((host - dev).abs() <= 1e-5 * host, "{host} vs {dev}");
 }
+
+/// `posefuse eval --metric add,add-s,proj2d,cm-deg` from files: the same numbers as the
+/// library (the fixture's poses, the model as an ASCII .ply), as JSON; missing flags are
+/// usage errors.
+#[test]
+fn eval_prints_the_object_metrics() {
+    let fx = common::fixture("object_metrics.safetensors");
+    let dir = common::test_dir("object-metrics", "eval");
+    let (ms, model) = fx.f32("model").unwrap();
+    let mut ply = format!(
+        "ply\nformat ascii 1.0\nelement vertex {}\nproperty float x\nproperty float y\nproperty float z\nend_header\n",
+        ms[0]
+    );
+    for c in model.chunks(3) {
+        ply += &format!("{} {} {}\n", c[0], c[1], c[2]);
+    }
+    let points = dir.join("model.ply");
+    std::fs::write(&points, ply).unwrap();
+    let save = |name: &str, r: &str, t: &str| {
+        let (rs, rv) = fx.f32(r).unwrap();
+        let (ts, tv) = fx.f32(t).unwrap();
+        let path = dir.join(name);
+        common::save_mixed(
+            &path,
+            &[("rotation".into(), rs, rv), ("translation".into(), ts, tv)],
+            &[],
+        );
+        path
+    };
+    let (pred, gt) = (
+        save("pred.safetensors", "pred_R", "pred_t"),
+        save("gt.safetensors", "gt_R", "gt_t"),
+    );
+    let k = fx.f32("K").unwrap().1;
+    let intr = format!("{},{},{},{}", k[0], k[1], k[2], k[3]);
+    let run = |extra: &[&str]| {
+        let mut args = vec!["eval", "--pred", common::p(&pred), "--gt", common::p(&gt)];
+        args.extend(extra);
+        common::run_cmd(std::process::Command::new(env!("CARGO_BIN_EXE_posefuse")).args(&args))
+    };
+    let (code, stdout, stderr) = run(&[
+        "--metric",
+        "add,add-s,proj2d,cm-deg",
+        "--points",
+        common::p(&points),
+        "--intrinsics",
+        &intr,
+        "--json",
+    ]);
+    assert_eq!(code, Some(0), "{stderr}");
+    let r: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    let want = |k: &str| fx.f32(&format!("expected.{k}")).unwrap().1[0] as f64;
+    let near = |g: &serde_json::Value, w: f64| (g.as_f64().unwrap() - w).abs() <= 1e-5 * w.abs().max(1e-3);
+    assert!(near(&r["add"]["auc_0.1m"], want("auc_add")), "{r}");
+    assert!(near(&r["add_s"]["auc_0.1m"], want("auc_add_s")), "{r}");
+    assert!(near(&r["cm_deg"]["within_5cm_5deg"], want("acc_5cm5deg")), "{r}");
+    assert!(near(&r["proj2d"]["below_5px"], want("acc_proj_5px")), "{r}");
+    let (code, stdout, _) = run(&["--metric", "cm-deg"]);
+    assert_eq!(code, Some(0));
+    assert!(stdout.contains("5cm5deg"), "{stdout}");
+    let (code, _, stderr) = run(&["--metric", "add"]);
+    common::assert_one_line_usage_error("no points", "eval", code, &stderr, &["--points"]);
+    let (code, _, stderr) = run(&["--metric", "proj2d", "--points", common::p(&points)]);
+    common::assert_one_line_usage_error("no intrinsics", "eval", code, &stderr, &["--intrinsics"]);
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -210,3 +210,27 @@ fn eval_prints_the_object_metrics() {
     common::assert_one_line_usage_error("no intrinsics", "eval", code, &stderr, &["--intrinsics"]);
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// ATE after Umeyama (with scale) and Kabsch alignment against NumPy's SVD alignment.
+#[test]
+fn ate_matches_numpy() {
+    let fx = common::fixture("object_metrics.safetensors");
+    let f = |k: &str| fx.f32(k).unwrap().1;
+    let pts = |v: Vec<f32>| -> Vec<DVec3> {
+        v.chunks(3)
+            .map(|c| DVec3::new(c[0].into(), c[1].into(), c[2].into()))
+            .collect()
+    };
+    let (pred, gt) = (pts(f("traj_pred")), pts(f("traj_gt")));
+    close(
+        "ATE sim(3)",
+        object::ate(&pred, &gt, true).unwrap(),
+        f("expected.ate_sim3")[0] as f64,
+    );
+    close(
+        "ATE se(3)",
+        object::ate(&pred, &gt, false).unwrap(),
+        f("expected.ate_se3")[0] as f64,
+    );
+    assert!(object::ate(&pred[..2], &gt[..2], true).is_err(), "two positions");
+}

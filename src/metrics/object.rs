@@ -314,3 +314,30 @@ mod tests {
         assert_eq!(rotation_error_deg(&r, &r), 0.0);
     }
 }
+
+/// The absolute trajectory error: the RMS distance between predicted and ground-truth
+/// positions after aligning the predictions to the ground truth by Umeyama's similarity
+/// (`with_scale`, for monocular trajectories) or Kabsch's rigid transform
+/// (`posefuse::geometry::camera`). Metres.
+///
+/// # Errors
+/// Fewer than 3 positions, different counts, non-finite or collinear positions.
+pub fn ate(pred: &[DVec3], gt: &[DVec3], with_scale: bool) -> Result<f64, MetricsError> {
+    use posefuse_geometry::camera;
+    let aligned: Vec<DVec3> = if with_scale {
+        let s = camera::umeyama(pred, gt).map_err(|e| MetricsError::Shape {
+            what: "trajectory".into(),
+            expected: "at least 3 finite, non-collinear positions, as many as the ground truth".into(),
+            found: e.to_string(),
+        })?;
+        pred.iter().map(|&p| s.apply(p)).collect()
+    } else {
+        let r = camera::kabsch(pred, gt).map_err(|e| MetricsError::Shape {
+            what: "trajectory".into(),
+            expected: "at least 3 finite, non-collinear positions, as many as the ground truth".into(),
+            found: e.to_string(),
+        })?;
+        pred.iter().map(|&p| r.apply(p)).collect()
+    };
+    Ok((aligned.iter().zip(gt).map(|(a, b)| a.distance_squared(*b)).sum::<f64>() / gt.len() as f64).sqrt())
+}

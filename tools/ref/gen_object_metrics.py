@@ -76,7 +76,33 @@ expected = {
     "acc_proj_5px": np.array([np.mean(proj < 5)]), "acc_5cm5deg": np.array([np.mean((tra < 0.05) & (rot < 5))]),
     "diameter": np.array([diam]), "mask_iou": np.array([iou]),
 }
-tensors = {"model": model, "pred_R": pred_R, "gt_R": gt_R, "pred_t": pred_t, "gt_t": gt_t, "K": K,
+# ATE: a trajectory scaled, rotated and moved, with noise; aligned by Umeyama (with scale)
+# and by Kabsch (without), NumPy SVD with the reflection fix.
+traj_gt = rng.uniform(-2, 2, (50, 3)).astype(np.float32)
+Rt = Rotation.from_rotvec([0.3, -0.2, 0.5]).as_matrix()
+traj_pred = (0.8 * traj_gt.astype(np.float64) @ Rt.T + [0.5, -0.1, 0.2] + rng.normal(0, 0.02, (50, 3))).astype(np.float32)
+
+
+def align(src, dst, with_scale):
+    src, dst = src.astype(np.float64), dst.astype(np.float64)
+    ms, md = src.mean(0), dst.mean(0)
+    xs, xd = src - ms, dst - md
+    U, S, Vt = np.linalg.svd(xd.T @ xs / len(src))
+    D = np.diag([1, 1, np.sign(np.linalg.det(U @ Vt))])
+    R = U @ D @ Vt
+    c = np.trace(np.diag(S) @ D) / (xs ** 2).sum(1).mean() if with_scale else 1.0
+    return c, R, md - c * R @ ms
+
+
+def ate(with_scale):
+    c, R, t = align(traj_pred, traj_gt, with_scale)
+    a = c * traj_pred.astype(np.float64) @ R.T + t
+    return np.sqrt(np.mean(np.sum((a - traj_gt) ** 2, 1)))
+
+
+expected["ate_sim3"] = np.array([ate(True)])
+expected["ate_se3"] = np.array([ate(False)])
+tensors = {"traj_pred": traj_pred, "traj_gt": traj_gt, "model": model, "pred_R": pred_R, "gt_R": gt_R, "pred_t": pred_t, "gt_t": gt_t, "K": K,
            "mask_pred": mask_pred.astype(np.float32), "mask_gt": mask_gt.astype(np.float32)}
 tensors.update({f"expected.{k}": v.astype(np.float64) for k, v in expected.items()})
 path = os.path.join(os.path.dirname(__file__), "..", "..", "tests", "fixtures", "object_metrics.safetensors")

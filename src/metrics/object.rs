@@ -290,31 +290,6 @@ impl<'a> KdTree<'a> {
     }
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn the_kd_tree_finds_what_brute_force_finds() {
-        let pts: Vec<DVec3> = (0..500)
-            .map(|i| DVec3::new(((i * 37) % 101) as f64, ((i * 53) % 97) as f64, ((i * 11) % 89) as f64) * 0.01)
-            .collect();
-        let tree = KdTree::new(&pts);
-        for j in 0..50 {
-            let q = DVec3::new(j as f64 * 0.02, 0.5 - j as f64 * 0.01, 0.3);
-            let brute = pts.iter().map(|p| p.distance_squared(q)).fold(f64::INFINITY, f64::min);
-            assert_eq!(tree.nearest(q), brute);
-        }
-    }
-
-    #[test]
-    fn rotation_error_is_the_angle() {
-        let r = DMat3::from_axis_angle(DVec3::Z, 0.3);
-        assert!((rotation_error_deg(&r, &DMat3::IDENTITY) - 0.3f64.to_degrees()).abs() < 1e-9);
-        assert_eq!(rotation_error_deg(&r, &r), 0.0);
-    }
-}
-
 /// The absolute trajectory error: the RMS distance between predicted and ground-truth
 /// positions after aligning the predictions to the ground truth by Umeyama's similarity
 /// (`with_scale`, for monocular trajectories) or Kabsch's rigid transform
@@ -340,4 +315,29 @@ pub fn ate(pred: &[DVec3], gt: &[DVec3], with_scale: bool) -> Result<f64, Metric
         pred.iter().map(|&p| r.apply(p)).collect()
     };
     Ok((aligned.iter().zip(gt).map(|(a, b)| a.distance_squared(*b)).sum::<f64>() / gt.len() as f64).sqrt())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_kd_tree_finds_what_brute_force_finds() {
+        let pts: Vec<DVec3> = (0..500)
+            .map(|i| DVec3::new(((i * 37) % 101) as f64, ((i * 53) % 97) as f64, ((i * 11) % 89) as f64) * 0.01)
+            .collect();
+        let tree = KdTree::new(&pts);
+        for j in 0..50 {
+            let q = DVec3::new(j as f64 * 0.02, 0.5 - j as f64 * 0.01, 0.3);
+            let brute = pts.iter().map(|p| p.distance_squared(q)).fold(f64::INFINITY, f64::min);
+            assert_eq!(tree.nearest(q), brute);
+        }
+    }
+
+    #[test]
+    fn rotation_error_is_the_angle() {
+        let r = DMat3::from_axis_angle(DVec3::Z, 0.3);
+        assert!((rotation_error_deg(&r, &DMat3::IDENTITY) - 0.3f64.to_degrees()).abs() < 1e-9);
+        assert_eq!(rotation_error_deg(&r, &r), 0.0);
+    }
 }

@@ -145,9 +145,9 @@ fn add_s_on_the_gpu_matches() {
     assert!((host - dev).abs() <= 1e-5 * host, "{host} vs {dev}");
 }
 
-/// `posefuse eval --metric add,add-s,proj2d,cm-deg` from files: the same numbers as the
-/// library (the fixture's poses, the model as an ASCII .ply), as JSON; missing flags are
-/// usage errors.
+/// `posefuse eval --metric add,add-s,proj2d,cm-deg` (and `ate`, `mask-iou`) from files: the
+/// same numbers as the reference (the fixture's poses, the model as an ASCII .ply), as JSON;
+/// missing flags are usage errors.
 #[test]
 fn eval_prints_the_object_metrics() {
     let fx = common::fixture("object_metrics.safetensors");
@@ -201,6 +201,53 @@ fn eval_prints_the_object_metrics() {
     assert!(near(&r["add_s"]["auc_0.1m"], want("auc_add_s")), "{r}");
     assert!(near(&r["cm_deg"]["within_5cm_5deg"], want("acc_5cm5deg")), "{r}");
     assert!(near(&r["proj2d"]["below_5px"], want("acc_proj_5px")), "{r}");
+    // ATE and mask IoU read their own tensors.
+    let save1 = |name: &str, key: &str, src: &str, shape: Option<Vec<usize>>| {
+        let (s, v) = fx.f32(src).unwrap();
+        let path = dir.join(name);
+        common::save_mixed(&path, &[(key.into(), shape.unwrap_or(s), v)], &[]);
+        path
+    };
+    let (tp, tg) = (
+        save1("tp.safetensors", "positions", "traj_pred", None),
+        save1("tg.safetensors", "positions", "traj_gt", None),
+    );
+    for (extra, key) in [(vec![], "ate_sim3"), (vec!["--rigid"], "ate_se3")] {
+        let mut args = vec![
+            "eval",
+            "--metric",
+            "ate",
+            "--pred",
+            common::p(&tp),
+            "--gt",
+            common::p(&tg),
+            "--json",
+        ];
+        args.extend(extra);
+        let (code, stdout, stderr) =
+            common::run_cmd(std::process::Command::new(env!("CARGO_BIN_EXE_posefuse")).args(&args));
+        assert_eq!(code, Some(0), "{stderr}");
+        let r: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+        assert!(near(&r["ate"]["m"], want(key)), "{key}: {r}");
+    }
+    let (mp, mg) = (
+        save1("mp.safetensors", "mask", "mask_pred", Some(vec![1, 30, 40])),
+        save1("mg.safetensors", "mask", "mask_gt", Some(vec![1, 30, 40])),
+    );
+    let args = [
+        "eval",
+        "--metric",
+        "mask-iou",
+        "--pred",
+        common::p(&mp),
+        "--gt",
+        common::p(&mg),
+        "--json",
+    ];
+    let (code, stdout, stderr) = common::run_cmd(std::process::Command::new(env!("CARGO_BIN_EXE_posefuse")).args(args));
+    assert_eq!(code, Some(0), "{stderr}");
+    let r: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    assert!(near(&r["mask"]["iou"]["mean"], want("mask_iou")), "{r}");
     let (code, stdout, _) = run(&["--metric", "cm-deg"]);
     assert_eq!(code, Some(0));
     assert!(stdout.contains("5cm5deg"), "{stdout}");
@@ -233,4 +280,18 @@ fn ate_matches_numpy() {
         f("expected.ate_se3")[0] as f64,
     );
     assert!(object::ate(&pred[..2], &gt[..2], true).is_err(), "two positions");
+}
+
+/// Mask AP (one instance per image, COCO's ten IoU thresholds) against NumPy.
+#[test]
+fn mask_ap_matches_numpy() {
+    let fx = common::fixture("object_metrics.safetensors");
+    let ious: Vec<f64> = fx.f32("ious").unwrap().1.iter().map(|&v| v as f64).collect();
+    close(
+        "mask AP",
+        object::mask_ap(&ious),
+        fx.f32("expected.mask_ap").unwrap().1[0] as f64,
+    );
+    assert_eq!(object::mask_ap(&[]), 0.0);
+    assert_eq!(object::mask_ap(&[1.0, 1.0]), 1.0);
 }

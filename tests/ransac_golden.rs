@@ -154,22 +154,23 @@ fn subsampled_voting_and_its_distribution_match_the_reference() {
     );
 }
 
-/// `posefuse run ransac-voting` from files, without `--weights`: the same keypoints, the
-/// counts and flags as integers; the third image's keypoints invalid.
+/// `posefuse run ransac-voting` from files, without `--weights`, the mask an integer tensor:
+/// the same keypoints, the counts and flags as integers; the third image's keypoints invalid.
 #[test]
 fn the_runner_takes_no_weights() {
     let _ = common::gpu();
     let dir = common::test_dir("ransac", "runner");
     let fx = common::fixture("ransac.safetensors");
-    let floats: Vec<_> = ["mask", "vertex"]
-        .iter()
-        .map(|n| {
-            let (s, d) = fx.f32(n).unwrap();
-            (n.to_string(), s, d)
-        })
-        .collect();
+    // The mask as an integer tensor (as a u8 mask file would be): read as its values.
+    let (vs, vertex) = fx.f32("vertex").unwrap();
+    let (ms, mask) = fx.f32("mask").unwrap();
+    let mask: Vec<i32> = mask.iter().map(|&v| v as i32).collect();
     let input = dir.join("in.safetensors");
-    common::save_mixed(&input, &floats, &[]);
+    common::save_mixed(
+        &input,
+        &[("vertex".to_string(), vs, vertex)],
+        &[("mask".to_string(), ms, mask)],
+    );
     let cfg = dir.join("rv.json");
     std::fs::write(&cfg, r#"{"num_hypotheses": 64, "seed": 7}"#).unwrap();
     let out = dir.join("out.safetensors");

@@ -16,8 +16,9 @@ use super::report;
 /// `posefuse eval`.
 #[derive(clap::Args)]
 pub struct EvalArgs {
-    /// Which metrics: mpjpe (joints, the default) or object pose metrics (poses files with
-    /// rotation (P, 3, 3) and translation (P, 3)).
+    /// Which metrics: mpjpe (joints, the default), object pose metrics (poses files with
+    /// rotation (P, 3, 3) and translation (P, 3)), mask-iou (mask (P, H, W)) or ate
+    /// (positions (T, 3)).
     #[arg(long, value_enum, value_delimiter = ',', default_value = "mpjpe")]
     metric: Vec<Metric>,
     /// The object's model points (.ply, .npy, KITTI .bin) for add, add-s and proj2d.
@@ -29,6 +30,9 @@ pub struct EvalArgs {
     /// The object's diameter (m) for ADD's 10 % threshold; default: computed from --points.
     #[arg(long, value_name = "M", value_parser = args::positive)]
     diameter: Option<f64>,
+    /// ate: align by Kabsch (rotation and translation) instead of Umeyama (with scale).
+    #[arg(long)]
+    rigid: bool,
     /// Predictions (.safetensors), a (B, J, 3) tensor.
     #[arg(long, value_name = "PATH")]
     pred: PathBuf,
@@ -303,6 +307,7 @@ fn run_object(a: &EvalArgs, format: TableFormat, json_out: Option<PathBuf>) -> R
         intrinsics,
         diameter: a.diameter,
         metrics: &a.metric,
+        rigid: a.rigid,
     };
     let mut inputs = Inputs::new();
     for (role, path) in eval_object::inputs(&oa) {

@@ -25,6 +25,11 @@ pub enum Metric {
     Proj2d,
     /// Rotation (°) and translation (m) errors, and 5 cm 5°.
     CmDeg,
+    /// Mask IoU and AP (files with `mask` (P, H, W), object > 0.5).
+    MaskIou,
+    /// The absolute trajectory error after Umeyama alignment (files with `positions` (T, 3);
+    /// `--rigid` for Kabsch, without scale).
+    Ate,
 }
 
 /// The object-metric inputs `eval` reads.
@@ -35,6 +40,14 @@ pub struct ObjectArgs<'a> {
     pub intrinsics: Option<[f64; 4]>,
     pub diameter: Option<f64>,
     pub metrics: &'a [Metric],
+    pub rigid: bool,
+}
+
+/// A float tensor of a file, with its shape.
+fn tensor(role: &str, path: &Path, key: &str) -> Result<(Vec<usize>, Vec<f32>)> {
+    let file = io::open_tensors(role, path)?;
+    file.f32(key)
+        .map_err(|e| CliError::from(e).context(path.display().to_string()))
 }
 
 /// `rotation (P, 3, 3)` and `translation (P, 3)` of a poses file.
@@ -72,8 +85,15 @@ fn summary(v: &[f64]) -> Value {
 
 /// Computes the object metrics and prints them (JSON with `json`).
 pub fn run(a: &ObjectArgs, json_out: bool) -> Result<Value> {
-    let pred = poses("--pred", a.pred)?;
-    let gt = poses("--gt", a.gt)?;
+    let needs_poses = a
+        .metrics
+        .iter()
+        .any(|m| matches!(m, Metric::Add | Metric::AddS | Metric::Proj2d | Metric::CmDeg));
+    let (pred, gt) = if needs_poses {
+        (poses("--pred", a.pred)?, poses("--gt", a.gt)?)
+    } else {
+        (Vec::new(), Vec::new())
+    };
     if pred.len() != gt.len() {
         return Err(CliError::bad_input(
             "--pred",
@@ -96,8 +116,14 @@ pub fn run(a: &ObjectArgs, json_out: bool) -> Result<Value> {
     let mut record = report::record("eval");
     record["pred"] = a.pred.display().to_string().into();
     record["gt"] = a.gt.display().to_string().into();
-    record["poses"] = pred.len().into();
-    let mut lines = vec![format!("{} poses", pred.len())];
+    if needs_poses {
+        record["poses"] = pred.len().into();
+    }
+    let mut lines = if needs_poses {
+        vec![format!("{} poses", pred.len())]
+    } else {
+        Vec::new()
+    };
     let each = |f: &dyn Fn(&ObjectPose, &ObjectPose) -> Result<f64>| -> Result<Vec<f64>> {
         pred.iter().zip(&gt).map(|(p, g)| f(p, g)).collect()
     };
@@ -137,6 +163,45 @@ pub fn run(a: &ObjectArgs, json_out: bool) -> Result<Value> {
                     "2-D      mean {:.2} px, < 5 px: {:.1} %",
                     summary(&e)["mean"],
                     100.0 * acc
+                ));
+            }
+            Metric::MaskIou => {
+                let (ps, pm) = tensor("--pred", a.pred, "mask")?;
+                let (gs, gm) = tensor("--gt", a.gt, "mask")?;
+                if ps != gs || ps.len() != 3 || ps[0] == 0 {
+                    return Err(CliError::bad_input(
+                        "mask",
+                        format!("expected two (P, H, W) masks of one shape, found {ps:?} and {gs:?}"),
+                    ));
+                }
+                let plane = ps[1] * ps[2];
+                let b = |v: &[f32]| v.iter().map(|&x| x > 0.5).collect::<Vec<_>>();
+                let ious: Vec<f64> = (0..ps[0])
+                    .map(|i| object::mask_iou(&b(&pm[i * plane..(i + 1) * plane]), &b(&gm[i * plane..(i + 1) * plane])))
+                    .collect::<std::result::Result<_, _>>()?;
+                let ap = object::mask_ap(&ious);
+                record["mask"] = json!({"iou": summary(&ious), "ap": ap});
+                lines.push(format!("mask     IoU mean {:.4}, AP {:.4}", summary(&ious)["mean"], ap));
+            }
+            Metric::Ate => {
+                let pts = |v: Vec<f32>| -> Vec<DVec3> {
+                    v.chunks(3)
+                        .map(|c| DVec3::new(c[0].into(), c[1].into(), c[2].into()))
+                        .collect()
+                };
+                let (ps, p) = tensor("--pred", a.pred, "positions")?;
+                let (gs, g) = tensor("--gt", a.gt, "positions")?;
+                if ps != gs || ps.len() != 2 || ps[1] != 3 {
+                    return Err(CliError::bad_input(
+                        "positions",
+                        format!("expected two (T, 3) trajectories of one shape, found {ps:?} and {gs:?}"),
+                    ));
+                }
+                let e = object::ate(&pts(p), &pts(g), !a.rigid)?;
+                record["ate"] = json!({"m": e, "alignment": if a.rigid { "kabsch" } else { "umeyama" }});
+                lines.push(format!(
+                    "ATE      {e:.4} m ({})",
+                    if a.rigid { "Kabsch" } else { "Umeyama, with scale" }
                 ));
             }
             Metric::CmDeg => {

@@ -253,7 +253,15 @@ fn set_inputs(c: &mut CompiledGraph, model: &'static str, file: &Weights) -> Res
         let ctx = |e: CliError| e.context("--input");
         match dtype {
             DType::F32 => {
-                let (_, data) = file.f32(&name).map_err(|e| ctx(e.into()))?;
+                // An integer tensor (a u8 mask) is read as its values.
+                let data = match file.f32(&name) {
+                    Ok((_, d)) => Ok(d),
+                    Err(e) => match file.i32(&name) {
+                        Ok((_, d)) => Ok(d.iter().map(|&v| v as f32).collect()),
+                        Err(_) => Err(e),
+                    },
+                };
+                let data = data.map_err(|e| ctx(e.into()))?;
                 models::check_finite(model, &name, &data)?;
                 c.set_input(&name, &data)?;
             }

@@ -236,6 +236,23 @@ pub fn mask_iou(pred: &[bool], gt: &[bool]) -> Result<f64, MetricsError> {
     Ok(if union == 0 { 0.0 } else { inter as f64 / union as f64 })
 }
 
+/// Mask AP with one instance per image: the mean over the IoU thresholds 0.50, 0.55, …,
+/// 0.95 (COCO's) of the fraction of images whose mask IoU reaches the threshold (with one
+/// prediction per image, precision and recall are that fraction).
+pub fn mask_ap(ious: &[f64]) -> f64 {
+    if ious.is_empty() {
+        return 0.0;
+    }
+    let n = ious.len() as f64;
+    (0..10)
+        .map(|i| {
+            let t = 0.5 + 0.05 * i as f64;
+            ious.iter().filter(|&&v| v >= t - 1e-12).count() as f64 / n
+        })
+        .sum::<f64>()
+        / 10.0
+}
+
 /// A 3-D k-d tree over points (for ADD-S's nearest neighbours).
 struct KdTree<'a> {
     points: &'a [DVec3],

@@ -100,9 +100,12 @@ def ate(with_scale):
     return np.sqrt(np.mean(np.sum((a - traj_gt) ** 2, 1)))
 
 
+# Mask AP over 12 images, one instance each: COCO's thresholds 0.50:0.05:0.95.
+ious = rng.uniform(0.3, 1.0, 12)
+expected["mask_ap"] = np.array([np.mean([np.mean(ious >= t) for t in np.linspace(0.5, 0.95, 10)])])
 expected["ate_sim3"] = np.array([ate(True)])
 expected["ate_se3"] = np.array([ate(False)])
-tensors = {"traj_pred": traj_pred, "traj_gt": traj_gt, "model": model, "pred_R": pred_R, "gt_R": gt_R, "pred_t": pred_t, "gt_t": gt_t, "K": K,
+tensors = {"ious": ious.astype(np.float32), "traj_pred": traj_pred, "traj_gt": traj_gt, "model": model, "pred_R": pred_R, "gt_R": gt_R, "pred_t": pred_t, "gt_t": gt_t, "K": K,
            "mask_pred": mask_pred.astype(np.float32), "mask_gt": mask_gt.astype(np.float32)}
 tensors.update({f"expected.{k}": v.astype(np.float64) for k, v in expected.items()})
 path = os.path.join(os.path.dirname(__file__), "..", "..", "tests", "fixtures", "object_metrics.safetensors")

@@ -9,6 +9,22 @@ mod common;
 use posefuse::glam::{DMat3, DVec3};
 use posefuse::metrics::object::{self, ObjectPose};
 
+/// Points from a flat (N, 3) tensor.
+fn points(v: &[f32]) -> Vec<DVec3> {
+    v.chunks(3)
+        .map(|c| DVec3::new(c[0].into(), c[1].into(), c[2].into()))
+        .collect()
+}
+
+/// A pose from a row-major 3 × 3 rotation (as NumPy stores it) and a translation.
+fn pose(r: &[f32], t: &[f32]) -> ObjectPose {
+    let m: Vec<f64> = r.iter().map(|&v| v.into()).collect();
+    ObjectPose {
+        rotation: DMat3::from_cols_array(&[m[0], m[3], m[6], m[1], m[4], m[7], m[2], m[5], m[8]]),
+        translation: DVec3::new(t[0].into(), t[1].into(), t[2].into()),
+    }
+}
+
 fn close(what: &str, got: f64, want: f64) {
     assert!(
         (got - want).abs() <= 1e-6 * want.abs().max(1e-3),
@@ -20,25 +36,7 @@ fn close(what: &str, got: f64, want: f64) {
 fn object_pose_metrics_match_numpy() {
     let fx = common::fixture("object_metrics.safetensors");
     let f = |k: &str| fx.f32(k).unwrap().1;
-    let model: Vec<DVec3> = f("model")
-        .chunks(3)
-        .map(|c| DVec3::new(c[0].into(), c[1].into(), c[2].into()))
-        .collect();
-    let pose = |r: &[f32], t: &[f32]| ObjectPose {
-        // Row-major 3 × 3 as NumPy stores it.
-        rotation: DMat3::from_cols_array(&[
-            r[0].into(),
-            r[3].into(),
-            r[6].into(),
-            r[1].into(),
-            r[4].into(),
-            r[7].into(),
-            r[2].into(),
-            r[5].into(),
-            r[8].into(),
-        ]),
-        translation: DVec3::new(t[0].into(), t[1].into(), t[2].into()),
-    };
+    let model = points(&f("model"));
     let (pr, pt, gr, gt) = (f("pred_R"), f("pred_t"), f("gt_R"), f("gt_t"));
     let k = f("K");
     let k = [k[0] as f64, k[1] as f64, k[2] as f64, k[3] as f64];
@@ -99,26 +97,9 @@ fn add_s_on_the_gpu_matches() {
     let gpu = common::gpu();
     let fx = common::fixture("object_metrics.safetensors");
     let f = |k: &str| fx.f32(k).unwrap().1;
-    let model: Vec<DVec3> = f("model")
-        .chunks(3)
-        .map(|c| DVec3::new(c[0].into(), c[1].into(), c[2].into()))
-        .collect();
+    let model = points(&f("model"));
     let want = f("expected.add_s");
     let (pr, pt, gr, gt) = (f("pred_R"), f("pred_t"), f("gt_R"), f("gt_t"));
-    let pose = |r: &[f32], t: &[f32]| ObjectPose {
-        rotation: DMat3::from_cols_array(&[
-            r[0].into(),
-            r[3].into(),
-            r[6].into(),
-            r[1].into(),
-            r[4].into(),
-            r[7].into(),
-            r[2].into(),
-            r[5].into(),
-            r[8].into(),
-        ]),
-        translation: DVec3::new(t[0].into(), t[1].into(), t[2].into()),
-    };
     for i in 0..4 {
         let p = pose(&pr[9 * i..9 * i + 9], &pt[3 * i..3 * i + 3]);
         let g = pose(&gr[9 * i..9 * i + 9], &gt[3 * i..3 * i + 3]);
@@ -263,12 +244,7 @@ fn eval_prints_the_object_metrics() {
 fn ate_matches_numpy() {
     let fx = common::fixture("object_metrics.safetensors");
     let f = |k: &str| fx.f32(k).unwrap().1;
-    let pts = |v: Vec<f32>| -> Vec<DVec3> {
-        v.chunks(3)
-            .map(|c| DVec3::new(c[0].into(), c[1].into(), c[2].into()))
-            .collect()
-    };
-    let (pred, gt) = (pts(f("traj_pred")), pts(f("traj_gt")));
+    let (pred, gt) = (points(&f("traj_pred")), points(&f("traj_gt")));
     close(
         "ATE sim(3)",
         object::ate(&pred, &gt, true).unwrap(),

@@ -380,27 +380,7 @@ fn convolution(cx: &Lowering, geo: &ConvGeometry, transpose: bool, act: u32) -> 
     } else {
         positions.div_ceil(if shared { tile_positions } else { 64 })
     };
-    let params = ConvParams {
-        batch: cx.u(geo.batch),
-        in_channels: cx.u(geo.in_channels),
-        out_channels: cx.u(geo.out_channels),
-        groups: cx.u(geo.groups),
-        in_size: cx.vec4(geo.in_size),
-        out_size: cx.vec4(geo.out_size),
-        kernel: cx.vec4(geo.kernel),
-        stride: cx.vec4(geo.stride),
-        padding: cx.vec4(geo.padding),
-        dilation: cx.vec4(geo.dilation),
-        x_offset: cx.off(x),
-        w_offset: cx.off(w),
-        b_offset: cx.off_or_zero(bias),
-        out_offset: cx.off(out),
-        has_bias: bias.is_some() as u32,
-        co_blocks: cx.u(co_blocks),
-        pos_blocks: cx.u(pos_blocks),
-        phases: cx.u(phases),
-        phase_size: cx.vec4(phase_size),
-    };
+    let params = conv_params(cx, geo, [co_blocks, pos_blocks, phases], phase_size);
     // Per input channel of the group, the taps: a transposed convolution's phase visits every
     // stride-th tap only.
     let taps = |a: usize| if transpose { geo.kernel[a].div_ceil(geo.stride[a]) } else { geo.kernel[a] } as u64;
@@ -452,7 +432,27 @@ fn depthwise(cx: &Lowering, geo: &ConvGeometry, act: u32) -> DispatchSpec {
     let (x, w, out) = (cx.input(0), cx.input(1), cx.out());
     let bias = cx.node.inputs.get(2).copied();
     let lanes = geo.batch * geo.out_channels * geo.out_size[1] * geo.out_size[2].div_ceil(4);
-    let params = ConvParams {
+    let params = conv_params(cx, geo, [1, 1, 1], [1, 1, 1]);
+    cx.spec(
+        KernelKey::new(KernelId::DepthwiseConv).with("ACT", act),
+        params,
+        vec![
+            Bind::Value(x),
+            Bind::Value(w),
+            bias.map_or(Bind::Dummy, Bind::Value),
+            Bind::Value(out),
+        ],
+        groups_for(lanes, KernelId::DepthwiseConv),
+        looped(geo.kernel[1] as u64, looped(geo.kernel[2] as u64, 0)) + EPILOGUE_TRIPS,
+    )
+}
+
+/// The convolution kernels' parameter block: the geometry, the node's operands, and the
+/// grid (`[co_blocks, pos_blocks, phases]`, the transposed kernels' phase grid).
+fn conv_params(cx: &Lowering, geo: &ConvGeometry, grid: [usize; 3], phase_size: [usize; 3]) -> ConvParams {
+    let (x, w, out) = (cx.input(0), cx.input(1), cx.out());
+    let bias = cx.node.inputs.get(2).copied();
+    ConvParams {
         batch: cx.u(geo.batch),
         in_channels: cx.u(geo.in_channels),
         out_channels: cx.u(geo.out_channels),
@@ -468,21 +468,9 @@ fn depthwise(cx: &Lowering, geo: &ConvGeometry, act: u32) -> DispatchSpec {
         b_offset: cx.off_or_zero(bias),
         out_offset: cx.off(out),
         has_bias: bias.is_some() as u32,
-        co_blocks: 1,
-        pos_blocks: 1,
-        phases: 1,
-        phase_size: [1, 1, 1, 0],
-    };
-    cx.spec(
-        KernelKey::new(KernelId::DepthwiseConv).with("ACT", act),
-        params,
-        vec![
-            Bind::Value(x),
-            Bind::Value(w),
-            bias.map_or(Bind::Dummy, Bind::Value),
-            Bind::Value(out),
-        ],
-        groups_for(lanes, KernelId::DepthwiseConv),
-        looped(geo.kernel[1] as u64, looped(geo.kernel[2] as u64, 0)) + EPILOGUE_TRIPS,
-    )
+        co_blocks: cx.u(grid[0]),
+        pos_blocks: cx.u(grid[1]),
+        phases: cx.u(grid[2]),
+        phase_size: cx.vec4(phase_size),
+    }
 }

@@ -20,6 +20,7 @@ pub mod hmr2;
 pub mod lifnet;
 pub mod pnp;
 pub mod pointnet2;
+pub mod pvnet;
 pub mod ransac_voting;
 pub mod registry;
 pub mod resnet;

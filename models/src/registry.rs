@@ -7,7 +7,7 @@ use std::collections::HashMap;
 
 use posefuse_engine::{Graph, MemoryBudget, Weights};
 
-use crate::{hmr2, lifnet, pnp, pointnet2, ransac_voting, resnet, smpl, tflite, vit, voxelposenet, ModelError};
+use crate::{hmr2, lifnet, pnp, pointnet2, pvnet, ransac_voting, resnet, smpl, tflite, vit, voxelposenet, ModelError};
 
 /// The shapes of a model's input tensors, by name (the batch size comes from them).
 pub type InputShapes = HashMap<String, Vec<usize>>;
@@ -100,6 +100,7 @@ pub static REGISTRY: &[Registered] = &[
     entry::<hmr2::Hmr2>(Runs::Graph),
     entry::<lifnet::LifNet>(Runs::Graph),
     entry::<pointnet2::PointNet2>(Runs::Graph),
+    entry::<pvnet::Pvnet>(Runs::Graph),
     entry::<ransac_voting::RansacVoting>(Runs::Graph),
     entry::<resnet::Resnet18>(Runs::Graph),
     entry::<smpl::Smpl>(Runs::Graph),

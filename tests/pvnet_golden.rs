@@ -52,3 +52,61 @@ fn pvnet_matches_clean_pvnet() {
         );
     }
 }
+
+/// `decode: true` votes the keypoints in the same graph: the same numbers as voting on the
+/// network's own `seg` (argmax) and `vertex` with `Graph::ransac_voting` (itself checked
+/// against NumPy in tests/ransac_golden.rs); seg_dim other than 2 cannot decode.
+#[test]
+fn pvnet_decodes_in_one_graph() {
+    let fx = common::fixture("pvnet.safetensors");
+    let meta = fx.metadata();
+    let (shape, image) = fx.f32("image").unwrap();
+    let shapes = HashMap::from([("image".to_string(), shape.clone())]);
+    let config = serde_json::json!({"decode": true, "voting": {"num_hypotheses": 64, "seed": 3}});
+    let specs = models::expected_weights("pvnet", &config, &shapes, None).unwrap();
+    let weights = Weights::seeded(&specs, meta["seed"].parse().unwrap()).unwrap();
+    let graph = models::build("pvnet", &config, &weights, &shapes).unwrap();
+    let mut c = CompiledGraph::compile(&common::gpu(), &graph).unwrap();
+    c.set_input("image", &image).unwrap();
+    let out = c
+        .run_and_read(&["seg", "vertex", "keypoints", "inlier_counts", "status"])
+        .unwrap();
+    let (seg, vertex) = (out.f32("seg").unwrap(), out.f32("vertex").unwrap());
+    let (b, h, w) = (shape[0], shape[2], shape[3]);
+    let plane = h * w;
+    let mask: Vec<f32> = (0..b * plane)
+        .map(|i| {
+            let (n, p) = (i / plane, i % plane);
+            let (bg, fg) = (seg[(2 * n) * plane + p], seg[(2 * n + 1) * plane + p]);
+            if fg > bg {
+                1.0
+            } else {
+                0.0
+            }
+        })
+        .collect();
+    let mut g = posefuse::engine::Graph::new();
+    let m = g.input("mask", &[b, h, w]).unwrap();
+    let v = g.input("vertex", &[b, 18, h, w]).unwrap();
+    let options = posefuse::engine::RansacOptions {
+        hypotheses: 64,
+        seed: 3,
+        ..Default::default()
+    };
+    let kp = g.ransac_voting(m, v, options).unwrap();
+    g.output("kp", kp).unwrap();
+    let mut r = CompiledGraph::compile(&common::gpu(), &g).unwrap();
+    r.set_input("mask", &mask).unwrap();
+    r.set_input("vertex", &vertex).unwrap();
+    let want = r.run_and_read(&["kp"]).unwrap().f32("kp").unwrap();
+    let got = out.f32("keypoints").unwrap();
+    let counts = out.i32("inlier_counts").unwrap();
+    let status = out.i32("status").unwrap();
+    for (i, row) in want.chunks(4).enumerate() {
+        assert_eq!((counts[i], status[i]), (row[2] as i32, row[3] as i32), "keypoint {i}");
+        assert_eq!((got[2 * i], got[2 * i + 1]), (row[0], row[1]), "keypoint {i}");
+    }
+    assert!(status.iter().filter(|&&s| s == 2).count() >= 9, "voting ran on real foreground: {status:?}");
+    let bad = serde_json::json!({"decode": true, "seg_dim": 3});
+    assert!(models::build("pvnet", &bad, &weights, &shapes).is_err());
+}

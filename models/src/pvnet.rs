@@ -43,6 +43,10 @@ pub struct Config {
     pub seg_dim: usize,
     /// Batch-norm ε.
     pub bn_eps: f32,
+    /// Also vote the keypoints in the same graph (the mask is the argmax of a 2-class `seg`).
+    pub decode: bool,
+    /// The voting's settings with `decode` (the `ransac-voting` runner's keys).
+    pub voting: crate::ransac_voting::Config,
 }
 
 impl Default for Config {
@@ -53,6 +57,8 @@ impl Default for Config {
             num_keypoints: 9,
             seg_dim: 2,
             bn_eps: 1e-5,
+            decode: false,
+            voting: crate::ransac_voting::Config::default(),
         }
     }
 }
@@ -60,7 +66,7 @@ impl Default for Config {
 impl Config {
     /// Parses the runner's JSON and [validates](Self::validate) it.
     pub fn from_json(v: &serde_json::Value) -> Result<Self, ModelError> {
-        let cfg: Self = crate::deserialize(NAME, "JSON", "num_keypoints, seg_dim, bn_eps", v)?;
+        let cfg: Self = crate::deserialize(NAME, "JSON", "num_keypoints, seg_dim, bn_eps, decode, voting", v)?;
         cfg.validate()?;
         Ok(cfg)
     }
@@ -84,6 +90,15 @@ impl Config {
             1,
             MAX_CONFIG_COUNT,
         )?;
+        if self.decode && self.seg_dim != 2 {
+            return Err(ModelError::config(
+                NAME,
+                "decode",
+                "seg_dim 2 (the mask is the argmax of two classes)",
+                format!("seg_dim {}", self.seg_dim),
+            ));
+        }
+        self.voting.validate()?;
         if !(self.bn_eps.is_finite() && self.bn_eps > 0.0) {
             return Err(ModelError::config(
                 NAME,
@@ -353,6 +368,15 @@ pub fn build_graph(cfg: &Config, weights: &Weights, inputs: &crate::InputShapes,
     let out = net.forward(&mut g, image)?;
     g.output("seg", out.seg)?;
     g.output("vertex", out.vertex)?;
+    if cfg.decode {
+        // Foreground = argmax 1: channel 1 above channel 0 (ties to the background).
+        let (b, h, w) = (shape[0] as isize, shape[2] as isize, shape[3] as isize);
+        let bg = g.narrow(out.seg, 1, 0, 1)?;
+        let fg = g.narrow(out.seg, 1, 1, 1)?;
+        let d = g.sub(fg, bg)?;
+        let mask = g.reshape(d, &[b, h, w])?;
+        crate::ransac_voting::add_voting(&mut g, mask, 0.0, out.vertex, &cfg.voting)?;
+    }
     Ok(g)
 }
 

@@ -128,6 +128,21 @@ pub fn build_graph(cfg: &Config, inputs: &crate::InputShapes, budget: MemoryBudg
             ))
         }
     };
+    add_voting(&mut g, mask, mask_threshold, vertex, cfg)?;
+    Ok(g)
+}
+
+/// Votes the keypoints of `vertex` (B, 2K, H, W) over `mask` (B, H, W) (foreground above
+/// `mask_threshold`) and marks the runner's outputs: `keypoints`, `inlier_counts`, `valid`,
+/// `status` and, with uncertainty, `covariance` (for other runners that end in voting: pvnet).
+pub fn add_voting(
+    g: &mut Graph,
+    mask: posefuse_engine::Value,
+    mask_threshold: f32,
+    vertex: posefuse_engine::Value,
+    cfg: &Config,
+) -> Result<(), ModelError> {
+    let vs = g.shape(vertex).to_vec();
     let options = RansacOptions {
         hypotheses: cfg.num_hypotheses,
         threshold: cfg.inlier_threshold,
@@ -150,7 +165,7 @@ pub fn build_graph(cfg: &Config, inputs: &crate::InputShapes, budget: MemoryBudg
     if let Some(c) = r.covariance {
         g.output("covariance", c)?;
     }
-    Ok(g)
+    Ok(())
 }
 
 /// The `ransac-voting` runner.

@@ -106,7 +106,10 @@ fn pvnet_decodes_in_one_graph() {
         assert_eq!((counts[i], status[i]), (row[2] as i32, row[3] as i32), "keypoint {i}");
         assert_eq!((got[2 * i], got[2 * i + 1]), (row[0], row[1]), "keypoint {i}");
     }
-    assert!(status.iter().filter(|&&s| s == 2).count() >= 9, "voting ran on real foreground: {status:?}");
+    assert!(
+        status.iter().filter(|&&s| s == 2).count() >= 9,
+        "voting ran on real foreground: {status:?}"
+    );
     let bad = serde_json::json!({"decode": true, "seg_dim": 3});
     assert!(models::build("pvnet", &bad, &weights, &shapes).is_err());
 }

@@ -164,8 +164,16 @@ pub struct BlazePose {
     landmark_model: TfliteModel,
     options: Options,
     anchors: Vec<detect::Anchor>,
-    /// (H, W) → (detector, landmark model).
-    graphs: HashMap<(usize, usize), (CompiledGraph, CompiledGraph)>,
+    /// (H, W) → the compiled graphs and the frame buffer they read.
+    graphs: HashMap<(usize, usize), FrameGraphs>,
+}
+
+/// The graphs of one frame size and the device copy of the frame both read (written each
+/// frame, allocated once).
+struct FrameGraphs {
+    detector: CompiledGraph,
+    landmarks: CompiledGraph,
+    frame: Tensor,
 }
 
 impl BlazePose {
@@ -201,16 +209,6 @@ impl BlazePose {
         &self.options
     }
 
-    fn graphs(&mut self, h: usize, w: usize) -> Result<&mut (CompiledGraph, CompiledGraph), KeypointError> {
-        if !self.graphs.contains_key(&(h, w)) {
-            let d = CompiledGraph::compile(&self.gpu, &blazepose::detector_graph(&self.detector, [h, w])?)?;
-            let g = blazepose::landmark_graph(&self.landmark_model, [h, w], self.options.segmentation)?;
-            let l = CompiledGraph::compile(&self.gpu, &g)?;
-            self.graphs.insert((h, w), (d, l));
-        }
-        Ok(self.graphs.get_mut(&(h, w)).expect("inserted above"))
-    }
-
     /// The detections and the first person's landmarks in `frame` (8-bit values as f32).
     /// Blocks until both models are read back (bounded by the compile options' wait).
     pub fn estimate(&mut self, frame: &Frame) -> Result<KeypointEstimate, KeypointError> {
@@ -229,24 +227,39 @@ impl BlazePose {
                 found: format!("{} at index {i}", frame.rgb[i]),
             });
         }
-        let gpu = self.gpu.clone();
-        let pixels = Tensor::upload(&gpu, &[h, w, 3], &frame.rgb).map_err(ExecError::from)?;
-        let opts = self.options.clone();
-        let anchors = std::mem::take(&mut self.anchors);
-        let result = self.run(&pixels, [w, h], &anchors, &opts);
-        self.anchors = anchors;
-        result
+        if !self.graphs.contains_key(&(h, w)) {
+            let detector = CompiledGraph::compile(&self.gpu, &blazepose::detector_graph(&self.detector, [h, w])?)?;
+            let g = blazepose::landmark_graph(&self.landmark_model, [h, w], self.options.segmentation)?;
+            let landmarks = CompiledGraph::compile(&self.gpu, &g)?;
+            let frame = Tensor::upload(&self.gpu, &[h, w, 3], &frame.rgb).map_err(ExecError::from)?;
+            self.graphs.insert(
+                (h, w),
+                FrameGraphs {
+                    detector,
+                    landmarks,
+                    frame,
+                },
+            );
+        }
+        let graphs = self.graphs.get_mut(&(h, w)).expect("inserted above");
+        let t = &graphs.frame;
+        self.gpu
+            .queue()
+            .write_buffer(t.buffer(), t.offset(), bytemuck::cast_slice(&frame.rgb));
+        Self::run(graphs, [w, h], &self.anchors, &self.options)
     }
 
     fn run(
-        &mut self,
-        pixels: &Tensor,
+        graphs: &mut FrameGraphs,
         size: [usize; 2],
         anchors: &[detect::Anchor],
         opts: &Options,
     ) -> Result<KeypointEstimate, KeypointError> {
-        let [w, h] = size;
-        let (det_graph, lm_graph) = self.graphs(h, w)?;
+        let FrameGraphs {
+            detector: det_graph,
+            landmarks: lm_graph,
+            frame: pixels,
+        } = graphs;
         let (matrix, padding) = blazepose::letterbox_matrix(size);
         det_graph.set_input_tensor("frame", pixels)?;
         det_graph.set_input("matrix", &matrix)?;

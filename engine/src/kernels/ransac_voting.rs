@@ -2,7 +2,7 @@
 //! refinement of keypoints from a vector field.
 
 use super::{
-    groups_for, misrouted, params, Bind, BindingKind, DispatchSpec, Kernel, KernelId, KernelKey, Lowering, ParamBlock,
+    groups_for, misrouted, params, Bind, DispatchSpec, Kernel, KernelId, KernelKey, Lowering, ParamBlock, U_RRRR_W,
 };
 use crate::bounds::{ceil_div, looped};
 use crate::graph::{Op, RansacStage, MIN_FOREGROUND_PIXELS};
@@ -33,21 +33,11 @@ params! {
     }
 }
 
-/// Foreground (or mask), vertex field, hypotheses, votes, result.
-const RANSAC_BINDINGS: &[(u32, BindingKind)] = &[
-    (0, BindingKind::Uniform),
-    (1, BindingKind::Read),
-    (2, BindingKind::Read),
-    (3, BindingKind::Read),
-    (4, BindingKind::Read),
-    (5, BindingKind::Write),
-];
-
 const fn kernel(entry: &'static str) -> Kernel {
     Kernel {
         file: "ransac_voting.wgsl",
         entry,
-        bindings: RANSAC_BINDINGS,
+        bindings: U_RRRR_W,
         params: RansacParams::layout,
     }
 }

@@ -2,7 +2,7 @@
 //! voxelisation (occupancy + tiled keypoint Gaussians) and keypoint decoding.
 
 use super::{
-    groups_for, misrouted, params, Bind, BindingKind, DispatchSpec, Kernel, KernelId, KernelKey, Lowering, ParamBlock,
+    groups_for, misrouted, params, Bind, DispatchSpec, Kernel, KernelId, KernelKey, Lowering, ParamBlock, U_RRRR_W,
 };
 use crate::bounds::{ceil_div, looped};
 use crate::graph::{Op, RgbdStage};
@@ -30,21 +30,11 @@ params! {
     }
 }
 
-/// Depth (or score volumes), keypoints, intrinsics, roots, result.
-const RGBD_BINDINGS: &[(u32, BindingKind)] = &[
-    (0, BindingKind::Uniform),
-    (1, BindingKind::Read),
-    (2, BindingKind::Read),
-    (3, BindingKind::Read),
-    (4, BindingKind::Read),
-    (5, BindingKind::Write),
-];
-
 const fn kernel(entry: &'static str) -> Kernel {
     Kernel {
         file: "rgbd.wgsl",
         entry,
-        bindings: RGBD_BINDINGS,
+        bindings: U_RRRR_W,
         params: RgbdParams::layout,
     }
 }

@@ -6,7 +6,9 @@
 //! encoder; [`mesh`] writes skinned meshes; [`metrics`] computes MPJPE and PA-MPJPE;
 //! [`pose`] runs LIF-Net from a frame, a box and a cloud to a body, frame after frame;
 //! [`rgbd`] runs VoxelPoseNet-SE from a depth map and 2-D keypoints to 3-D keypoints;
-//! [`keypoints`] runs MediaPipe's BlazePose (person detector + landmark model) on a frame.
+//! [`keypoints`] runs MediaPipe's BlazePose (person detector + landmark model) on a frame;
+//! [`object_model`] builds and reads PVNet's object model (clean-pvnet's FPS keypoints, box
+//! corners and diameter).
 //! [`output`] writes files atomically and refuses to overwrite an input; [`json`] reads JSON
 //! with duplicate keys refused.
 
@@ -23,6 +25,7 @@ pub mod keypoints;
 pub mod lidar;
 pub mod mesh;
 pub mod metrics;
+pub mod object_model;
 pub mod output;
 pub mod pose;
 pub mod rgbd;

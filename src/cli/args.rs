@@ -202,6 +202,22 @@ pub fn num_points(text: &str) -> std::result::Result<usize, String> {
     Ok(n)
 }
 
+/// A farthest-point keypoint count for `object-keypoints`: 3 to
+/// `posefuse::object_model::MAX_KEYPOINTS` (the centre is added after them).
+pub fn num_keypoints(text: &str) -> std::result::Result<usize, String> {
+    let n: usize = text.trim().parse().map_err(|e| format!("{e}"))?;
+    let lo = posefuse::object_model::MIN_KEYPOINTS - 1;
+    let hi = posefuse::object_model::MAX_KEYPOINTS;
+    if (lo..=hi).contains(&n) {
+        Ok(n)
+    } else {
+        Err(format!(
+            "expected {lo} to {hi} (the centre is added, for at least {} keypoints), found {n}",
+            lo + 1
+        ))
+    }
+}
+
 /// A finite number greater than zero.
 pub fn positive(text: &str) -> std::result::Result<f64, String> {
     let x: f64 = text.trim().parse().map_err(|e| format!("{e}"))?;

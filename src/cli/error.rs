@@ -14,6 +14,7 @@ use posefuse::lidar::PointCloudError;
 use posefuse::mesh::MeshError;
 use posefuse::metrics::MetricsError;
 use posefuse::models::ModelError;
+use posefuse::object_model::ObjectModelError;
 use posefuse::output::OutputError;
 use posefuse::pose::PoseError;
 use posefuse::rgbd::RgbdError;
@@ -124,6 +125,9 @@ pub enum CliError {
     /// A mesh cannot be encoded or written.
     #[error(transparent)]
     Mesh(#[from] MeshError),
+    /// An object model cannot be built, read or written.
+    #[error(transparent)]
+    ObjectModel(#[from] ObjectModelError),
     /// An output cannot be written (or would overwrite an input).
     #[error(transparent)]
     Output(#[from] OutputError),
@@ -222,6 +226,15 @@ impl CliError {
             CliError::Mesh(e) => match e {
                 MeshError::Output(_) => CANT_CREATE,
                 MeshError::Invalid { .. } | MeshError::Extension { .. } => DATA,
+            },
+            CliError::ObjectModel(e) => match e {
+                ObjectModelError::Io { source, .. } => read_code(source),
+                ObjectModelError::Mesh(p) => points_code(p),
+                ObjectModelError::Executor(x) => exec_code(x),
+                ObjectModelError::Json { .. }
+                | ObjectModelError::Field { .. }
+                | ObjectModelError::Points { .. }
+                | ObjectModelError::Graph(_) => DATA,
             },
             CliError::Output(_) => CANT_CREATE,
             CliError::Context { source, .. } => source.exit_code(),
@@ -421,6 +434,25 @@ mod tests {
                 74,
             ),
             (CliError::Stdout(io(io::ErrorKind::StorageFull)), 74),
+            (
+                ObjectModelError::Field {
+                    file: path.clone(),
+                    field: "diameter".into(),
+                    expected: "> 0".into(),
+                    found: "0".into(),
+                }
+                .into(),
+                65,
+            ),
+            (
+                ObjectModelError::Mesh(PointCloudError::Io {
+                    path: path.clone(),
+                    source: io(io::ErrorKind::NotFound),
+                })
+                .into(),
+                66,
+            ),
+            (ObjectModelError::Executor(ExecError::Poll("lost".into())).into(), 69),
             (CliError::Internal { what: "bug".into() }, 70),
             (
                 CliError::from(ExecError::Poll("lost".into())).context("output tokens"),

@@ -15,6 +15,7 @@ mod info;
 mod io;
 mod keypoints;
 mod lidar;
+mod object_model;
 mod pose;
 mod report;
 mod rgbd;
@@ -79,6 +80,13 @@ enum Command {
         after_help = "Example: posefuse lidar scan.ply --output points.safetensors --extrinsics T.json --root 0,0.1,2 --num-points 512"
     )]
     Lidar(lidar::LidarArgs),
+    /// PVNet's object model from a mesh: clean-pvnet's farthest-point keypoints (started from
+    /// the bounding-box centre) and the centre, the box's 8 corners and the diameter, as a
+    /// `posefuse.object/1` JSON file in metres.
+    #[command(
+        after_help = "Example: posefuse object-keypoints --mesh cat.ply --scale 0.001 --diameter 0.152633 --name cat --output cat.json"
+    )]
+    ObjectKeypoints(object_model::ObjectKeypointsArgs),
     /// Print the adapter, driver, backend, limits and features the engine sees.
     #[command(after_help = "Example: posefuse info --json")]
     Info(info::InfoArgs),
@@ -122,6 +130,7 @@ fn dispatch(command: Command) -> error::Result<()> {
         Command::PoseRgbd(a) => rgbd::run(a),
         Command::Eval(a) => eval::run(a),
         Command::Lidar(a) => lidar::run(a),
+        Command::ObjectKeypoints(a) => object_model::run(a),
         Command::Info(a) => info::info(a),
         Command::Keypoints(a) => keypoints::keypoints(a),
         Command::Demo(a) => keypoints::demo(a),

@@ -294,11 +294,31 @@ impl ObjectModel {
         })
     }
 
-    /// The JSON record as pretty text with a final newline.
+    /// The JSON record as text: `schema` first, one `[x, y, z]` row per line, a final newline.
     pub fn to_json_string(&self) -> String {
-        let mut text = serde_json::to_string_pretty(&self.to_json()).expect("a serde_json::Value always serialises");
-        text.push('\n');
-        text
+        let v = self.to_json();
+        let text = |k: &str| v[k].to_string();
+        let rows = |k: &str| {
+            let lines: Vec<String> = v[k]
+                .as_array()
+                .expect("rows")
+                .iter()
+                .map(|r| {
+                    let xs: Vec<String> = r.as_array().expect("a row").iter().map(Value::to_string).collect();
+                    format!("    [{}]", xs.join(", "))
+                })
+                .collect();
+            format!("[\n{}\n  ]", lines.join(",\n"))
+        };
+        format!(
+            "{{\n  \"schema\": {},\n  \"name\": {},\n  \"units\": {},\n  \"keypoints3d\": {},\n  \"corners3d\": {},\n  \"diameter\": {}\n}}\n",
+            text("schema"),
+            text("name"),
+            text("units"),
+            rows("keypoints3d"),
+            rows("corners3d"),
+            text("diameter")
+        )
     }
 
     /// Writes the JSON record atomically ([`crate::output::write_atomic`]).
@@ -692,6 +712,8 @@ mod tests {
             "{text}"
         );
         assert_eq!(ObjectModel::from_json_str(&text).unwrap(), m);
+        assert_eq!(serde_json::from_str::<Value>(&text).unwrap(), m.to_json());
+        assert!(text.starts_with("{\n  \"schema\": \"posefuse.object/1\",\n"), "{text}");
         let mut unnamed = m.clone();
         unnamed.name = None;
         assert_eq!(ObjectModel::from_json_str(&unnamed.to_json_string()).unwrap(), unnamed);

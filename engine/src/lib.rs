@@ -53,10 +53,10 @@ pub use executor::{
     RunOutputs, DEFAULT_WAIT_TIMEOUT,
 };
 pub use graph::{
-    gaussian_radius, gaussian_taps, invert_affine, linear_row_width, pcg_hash, AttentionKernel, BinaryOp, ConvOptions,
-    Graph, GraphError, RansacOptions, RansacValues, ReduceOp, Rot6dLayout, UnaryOp, Value, VoxelGrid,
-    FLASH_ATTENTION_MAX_HEAD_DIM, FLASH_ATTENTION_MAX_KEYS_SHORT, FLASH_ATTENTION_THRESHOLD_BYTES, FPS_RESIDENT_POINTS,
-    ROOT_SEARCH_MAX_RADIUS,
+    gaussian_radius, gaussian_taps, invert_affine, jet_colormap, linear_row_width, pcg_hash, AttentionKernel, BinaryOp,
+    ColorizeOptions, ColorizedDepth, ConvOptions, Graph, GraphError, RansacOptions, RansacValues, ReduceOp,
+    Rot6dLayout, UnaryOp, Value, VoxelGrid, COLORIZE_MAX_NEIGHBOURS, FLASH_ATTENTION_MAX_HEAD_DIM,
+    FLASH_ATTENTION_MAX_KEYS_SHORT, FLASH_ATTENTION_THRESHOLD_BYTES, FPS_RESIDENT_POINTS, ROOT_SEARCH_MAX_RADIUS,
 };
 pub use tensor::{DType, Shape, Tensor, TensorError, MAX_ELEMENTS, MAX_RANK};
 pub use weights::{ShapeMismatch, WeightError, WeightReader, Weights};

@@ -6,8 +6,8 @@ use std::sync::Arc;
 use crate::tensor::{DType, Shape};
 
 use super::{
-    BinaryOp, ConvGeometry, ProjectionSpec, ProjectionStage, RansacSpec, RansacStage, ReduceOp, RgbdSpec, RgbdStage,
-    RotationKind, UnaryOp,
+    BinaryOp, ColorizeSpec, ColorizeStage, ConvGeometry, ProjectionSpec, ProjectionStage, RansacSpec, RansacStage,
+    ReduceOp, RgbdSpec, RgbdStage, RotationKind, UnaryOp,
 };
 
 /// Handle to a tensor value in a [`Graph`](super::Graph).
@@ -202,6 +202,10 @@ pub(crate) enum Op {
     Rgbd {
         spec: RgbdSpec,
     },
+    /// One stage of `Graph::colorize_depth`.
+    DepthColorize {
+        spec: ColorizeSpec,
+    },
     RansacVoting {
         spec: RansacSpec,
     },
@@ -288,6 +292,14 @@ impl Op {
                 RgbdStage::RootDepth => "root_depth",
                 RgbdStage::Voxelize => "voxelize",
                 RgbdStage::Decode => "decode_keypoints",
+            },
+            Op::DepthColorize { spec } => match spec.stage {
+                ColorizeStage::Sums => "colorize_sums",
+                ColorizeStage::Centroid => "colorize_centroid",
+                ColorizeStage::Candidates => "colorize_candidates",
+                ColorizeStage::Merge => "colorize_merge",
+                ColorizeStage::Reference => "colorize_reference",
+                ColorizeStage::Map => "colorize_map",
             },
             Op::UpsampleBilinear { .. } => "upsample_bilinear",
             Op::ExciteScale { .. } => "squeeze_excitation",

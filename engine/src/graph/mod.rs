@@ -45,8 +45,10 @@ pub(crate) use projection::{ProjectionSpec, ProjectionStage};
 pub use ransac_voting::{pcg_hash, RansacOptions, RansacValues, MAX_HYPOTHESES, MIN_FOREGROUND_PIXELS};
 pub(crate) use ransac_voting::{RansacSpec, RansacStage};
 pub use reduce::ReduceOp;
-pub(crate) use rgbd::{RgbdSpec, RgbdStage};
-pub use rgbd::{VoxelGrid, ROOT_SEARCH_MAX_RADIUS};
+pub use rgbd::{
+    jet_colormap, ColorizeOptions, ColorizedDepth, VoxelGrid, COLORIZE_MAX_NEIGHBOURS, ROOT_SEARCH_MAX_RADIUS,
+};
+pub(crate) use rgbd::{ColorizeSpec, ColorizeStage, RgbdSpec, RgbdStage, COLORIZE_TILE};
 
 /// A computation graph under construction.
 ///

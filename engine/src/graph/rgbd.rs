@@ -235,3 +235,310 @@ impl Graph {
         )
     }
 }
+
+/// The most neighbours [`Graph::colorize_depth`] averages: each candidate list is chosen in
+/// that many rounds of a workgroup minimum, and the rounds of one dispatch stay within
+/// [`crate::bounds::MAX_LOOP_TRIPS`] (the kernels' workgroup memory, 3 KiB whatever the
+/// count, is checked against the adapter's `max_compute_workgroup_storage_size` when their
+/// pipelines are created, as every kernel's).
+pub const COLORIZE_MAX_NEIGHBOURS: usize = 64;
+
+/// Pixels one colourisation workgroup takes (`TILE` in `shaders/rgbd_colorize.wgsl`: 256
+/// lanes × 16 slots); also the most candidate keys one merge workgroup takes.
+pub(crate) const COLORIZE_TILE: usize = 4096;
+
+/// Settings of [`Graph::colorize_depth`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ColorizeOptions {
+    /// The object's diameter D in metres (finite, > 0): depths from D/2 in front of the
+    /// reference to D behind it span the colour map. There is no universal value: set the
+    /// object's; the default, 0.1 m, is a LINEMOD-sized placeholder.
+    pub diameter: f32,
+    /// A pixel is foreground where the mask exceeds this (finite; 0.5 for a 0/1 mask).
+    pub mask_threshold: f32,
+    /// How many valid foreground pixels nearest the centroid give the reference depth
+    /// (1 to [`COLORIZE_MAX_NEIGHBOURS`]; mm-PVNet: 10).
+    pub neighbours: usize,
+}
+
+impl Default for ColorizeOptions {
+    fn default() -> Self {
+        ColorizeOptions {
+            diameter: 0.1,
+            mask_threshold: 0.5,
+            neighbours: 10,
+        }
+    }
+}
+
+/// The outputs of [`Graph::colorize_depth`].
+#[derive(Clone, Copy, Debug)]
+pub struct ColorizedDepth {
+    /// `(B, 3, H, W)`: the jet colour of each pixel, RGB, each channel its `u8` value / 255
+    /// (the f32 nearest it), ready to normalise like an RGB image.
+    pub image: Value,
+    /// `(B, 2)`: `[d_ref, found]` per image (found 1.0 or 0.0; d_ref 0 when not found).
+    pub reference: Value,
+}
+
+/// Which stage an [`Op::DepthColorize`] node runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum ColorizeStage {
+    Sums,
+    Centroid,
+    Candidates,
+    Merge,
+    Reference,
+    Map,
+}
+
+/// Sizes and settings of the colourisation stages.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct ColorizeSpec {
+    pub stage: ColorizeStage,
+    pub batch: usize,
+    pub height: usize,
+    pub width: usize,
+    /// Tiles (sums, centroid, candidates) or input lists (merge, reference) per image.
+    pub lists: usize,
+    /// Output lists per image (merge).
+    pub groups: usize,
+    /// Input lists per merge workgroup.
+    pub per_group: usize,
+    pub neighbours: usize,
+    pub mask_threshold: f32,
+    pub diameter: f32,
+}
+
+/// OpenCV's `COLORMAP_JET` as RGB rows: row u is the colour `cv2.applyColorMap` gives level u
+/// (its BGR reversed).
+///
+/// Built as OpenCV's `modules/imgproc/src/colormap.cpp` builds it (OpenCV 4 and 5): the base
+/// map is GNU Octave's jet at the 256 points x = i / 255,
+/// r = clamp(min(4x − 1.5, 4.5 − 4x), 0, 1), g = clamp(min(4x − 0.5, 3.5 − 4x), 0, 1),
+/// b = clamp(min(4x + 0.5, 2.5 − 4x), 0, 1) (OpenCV stores them as f32 literals, here the f32
+/// nearest each exact value), linearly interpolated in f32 (`interp1`: breakpoints and sample
+/// points both `linspace(0, 1, 256)` in f32, a binary search, then
+/// y_lo + (x − x_lo)·(y_hi − y_lo)/(x_hi − x_lo)) and scaled to 8 bits by
+/// `convertTo(CV_8U, 255)`: round half to even of the f32 product with 255, saturated.
+/// The interpolation is not an identity in f32: level 159's blue is 2, not the 1 that
+/// rounding b·255 directly gives.
+pub fn jet_colormap() -> [[u8; 3]; 256] {
+    const N: usize = 256;
+    // linspace(0, 1, n) in f32: x0 + i·step with step = (x1 − x0) / (n − 1).
+    let step = 1f32 / (N - 1) as f32;
+    let x: Vec<f32> = (0..N).map(|i| i as f32 * step).collect();
+    // Octave's jet at i / 255 exactly: 510·channel = clamp(min(8i + a, b − 8i), 0, 510).
+    let base = |a: i64, b: i64| -> Vec<f32> {
+        (0..N as i64)
+            .map(|i| ((8 * i + a).min(b - 8 * i).clamp(0, 510) as f64 / 510.0) as f32)
+            .collect()
+    };
+    let channels = [base(-765, 2295), base(-255, 1785), base(255, 1275)];
+    let mut table = [[0u8; 3]; N];
+    for (c, y) in channels.iter().enumerate() {
+        for (k, &xi) in x.iter().enumerate() {
+            // interp1_: bounds, then the binary search for x_lo < xi ≤ x_hi.
+            let (mut low, mut high) = (0usize, N - 1);
+            if xi < x[low] {
+                high = 1;
+            }
+            if xi > x[high] {
+                low = high - 1;
+            }
+            while high - low > 1 {
+                let mid = low + ((high - low) >> 1);
+                if xi > x[mid] {
+                    low = mid;
+                } else {
+                    high = mid;
+                }
+            }
+            let v = 0f32 + (y[low] + (xi - x[low]) * (y[high] - y[low]) / (x[high] - x[low]));
+            table[k][c] = (v * 255f32).round_ties_even().clamp(0.0, 255.0) as u8;
+        }
+    }
+    table
+}
+
+impl Graph {
+    /// mm-PVNet's depth colourisation (our reading of the deliverable), per image:
+    ///
+    /// 1. **Centroid** of the foreground (mask > `mask_threshold`): the count n and the sums
+    ///    Σx, Σy of the foreground pixels' columns x and rows y as exact u32 integers, then
+    ///    cx = f32(Σx) / f32(n), cy = f32(Σy) / f32(n), each conversion and the division
+    ///    rounded as IEEE float32 does (to nearest, ties to even: NumPy's
+    ///    `np.float32(sx) / np.float32(n)`); the kernels compute them with integers, so no
+    ///    device's division error enters.
+    /// 2. **Reference depth**: among foreground pixels with a valid depth (finite and > 0;
+    ///    0 means no depth), the `neighbours` nearest the centroid by the f32 squared distance
+    ///    `fl(fl((x − cx)²) + fl((y − cy)²))` (every operation rounded to f32, no fused
+    ///    multiply-add), ties to the smaller row-major index y·W + x. d_ref is their depths
+    ///    summed in f32 in ascending (distance, index) order, divided by their count
+    ///    (correctly rounded); fewer than `neighbours` such pixels give the mean of those.
+    ///    `found` is 1 when at least one exists, else 0 (an empty mask or one without valid
+    ///    depth is no error: d_ref = 0).
+    /// 3. **Colour** of every pixel: d its depth, or 0 where it is not valid;
+    ///    d_rel = clamp(d − d_ref, −D/2, D), u = round_half_even(fl(fl(d_rel + D/2) · s)),
+    ///    saturated to 0..=255, with s = fl(255 / fl(1.5·D)) computed once in f32: v·255 for
+    ///    v = (d_rel + D/2) / (3D/2). Ties to even as OpenCV's `saturate_cast<uchar>`
+    ///    rounds. The pixel's colour is row u of [`jet_colormap`] (OpenCV's
+    ///    `applyColorMap(u, COLORMAP_JET)` in RGB order), each channel's u8 / 255.
+    ///
+    /// The work is split so no invocation's loops grow with the image: tiles of 4096 pixels
+    /// give partial sums and their `neighbours` nearest candidates, merged by groups of lists
+    /// until one is left. Images up to H·W·(max(H, W) − 1)/2 ≤ 2³² − 1 (the sums stay exact
+    /// in u32: 1080 × 1920 fits) are accepted.
+    ///
+    /// Errors: [`GraphError::DType`] for a non-f32 operand; [`GraphError::Shape`] when mask
+    /// and depth are not the same `(B, H, W)` or the image is too large for exact sums;
+    /// [`GraphError::Value`] for a diameter that is not finite and > 0, a non-finite mask
+    /// threshold, or `neighbours` outside 1 to [`COLORIZE_MAX_NEIGHBOURS`].
+    ///
+    /// # Shapes
+    /// `mask (B, H, W)`, `depth (B, H, W)` (metres) → `image (B, 3, H, W)` (RGB / 255),
+    /// `reference (B, 2)` (`[d_ref, found]`).
+    pub fn colorize_depth(
+        &mut self,
+        mask: Value,
+        depth: Value,
+        options: ColorizeOptions,
+    ) -> Result<ColorizedDepth, GraphError> {
+        let op = "colorize_depth";
+        self.require_f32(op, "mask", mask)?;
+        self.require_f32(op, "depth", depth)?;
+        let m = self.shape(mask).to_vec();
+        let d = self.shape(depth).to_vec();
+        if m.len() != 3 || m != d {
+            return Err(self.shape_err(
+                op,
+                "mask and depth",
+                "the same (B, H, W)",
+                format!("{} and {}", dims_string(&m), dims_string(&d)),
+            ));
+        }
+        let (b, h, w) = (m[0], m[1], m[2]);
+        // Σx ≤ H·W·(W − 1)/2 and Σy ≤ W·H·(H − 1)/2.
+        let sum_bound = (h as u128) * (w as u128) * (h.max(w) as u128 - 1) / 2;
+        if sum_bound > u32::MAX as u128 {
+            return Err(self.shape_err(
+                op,
+                "image",
+                "H·W·(max(H, W) − 1)/2 ≤ 2³² − 1 (exact u32 centroid sums)",
+                dims_string(&m),
+            ));
+        }
+        let value_err = |g: &Self, what: &str, expected: String, found: String| GraphError::Value {
+            node: g.node_name(op),
+            what: what.into(),
+            expected,
+            found,
+        };
+        if !(options.diameter.is_finite() && options.diameter > 0.0) {
+            return Err(value_err(
+                self,
+                "diameter",
+                "a finite number > 0 (metres)".into(),
+                options.diameter.to_string(),
+            ));
+        }
+        if !options.mask_threshold.is_finite() {
+            return Err(value_err(
+                self,
+                "mask_threshold",
+                "a finite number".into(),
+                options.mask_threshold.to_string(),
+            ));
+        }
+        let k = options.neighbours;
+        if !(1..=COLORIZE_MAX_NEIGHBOURS).contains(&k) {
+            return Err(value_err(
+                self,
+                "neighbours",
+                format!("1 to {COLORIZE_MAX_NEIGHBOURS}"),
+                k.to_string(),
+            ));
+        }
+        let tiles = (h * w).div_ceil(COLORIZE_TILE);
+        let spec = |stage, lists| ColorizeSpec {
+            stage,
+            batch: b,
+            height: h,
+            width: w,
+            lists,
+            groups: 0,
+            per_group: 0,
+            neighbours: k,
+            mask_threshold: options.mask_threshold,
+            diameter: options.diameter,
+        };
+        let node = |g: &mut Self, name: &str, spec: ColorizeSpec, inputs: Vec<Value>, shape: Vec<usize>, dtype| {
+            g.push_node(name, Op::DepthColorize { spec }, inputs, shape, dtype)
+        };
+        let sums = node(
+            self,
+            "colorize_sums",
+            spec(ColorizeStage::Sums, tiles),
+            vec![mask],
+            vec![b, tiles, 3],
+            DType::I32,
+        )?;
+        let centroid = node(
+            self,
+            "colorize_centroid",
+            spec(ColorizeStage::Centroid, tiles),
+            vec![sums],
+            vec![b, 4],
+            DType::I32,
+        )?;
+        let mut lists = node(
+            self,
+            "colorize_candidates",
+            spec(ColorizeStage::Candidates, tiles),
+            vec![mask, depth, centroid],
+            vec![b, tiles, k, 2],
+            DType::I32,
+        )?;
+        let mut count = tiles;
+        let per_group = COLORIZE_TILE / k;
+        while count > 1 {
+            let groups = count.div_ceil(per_group);
+            let merge = ColorizeSpec {
+                groups,
+                per_group,
+                ..spec(ColorizeStage::Merge, count)
+            };
+            lists = node(
+                self,
+                "colorize_merge",
+                merge,
+                vec![lists],
+                vec![b, groups, k, 2],
+                DType::I32,
+            )?;
+            count = groups;
+        }
+        let reference = node(
+            self,
+            "colorize_reference",
+            spec(ColorizeStage::Reference, 1),
+            vec![lists, depth],
+            vec![b, 2],
+            DType::F32,
+        )?;
+        let table: Vec<f32> = jet_colormap()
+            .iter()
+            .flat_map(|rgb| rgb.map(|c| f32::from(c) / 255.0))
+            .collect();
+        let table = self.weight("colorize_depth.jet_colormap", &[256, 3], table)?;
+        let image = node(
+            self,
+            "colorize_map",
+            spec(ColorizeStage::Map, tiles),
+            vec![table, depth, reference],
+            vec![b, 3, h, w],
+            DType::F32,
+        )?;
+        Ok(ColorizedDepth { image, reference })
+    }
+}

@@ -61,6 +61,7 @@ pub const SHADER_FILES: &[(&str, &str)] = &[
     shader!("image.wgsl"),
     shader!("image_texture.wgsl"),
     shader!("rgbd.wgsl"),
+    shader!("rgbd_colorize.wgsl"),
     shader!("ransac_voting.wgsl"),
     shader!("projection.wgsl"),
 ];
@@ -274,6 +275,18 @@ kernel_ids! {
     KeypointScoremaps,
     /// `rgbd`: argmax decoding.
     DecodeKeypoints,
+    /// `rgbd`: the foreground's count and coordinate sums per tile.
+    ColorizeSums,
+    /// `rgbd`: the mask centroid per image.
+    ColorizeCentroid,
+    /// `rgbd`: each tile's valid pixels nearest the centroid.
+    ColorizeCandidates,
+    /// `rgbd`: candidate lists merged.
+    ColorizeMerge,
+    /// `rgbd`: the reference depth.
+    ColorizeReference,
+    /// `rgbd`: the jet colour per pixel.
+    ColorizeMap,
     /// `projection`: points into the camera and onto the image.
     ProjectPoints,
     /// `projection`: the depth image's empty value.
@@ -361,6 +374,12 @@ impl KernelId {
             K::OccupancyScatter => &rgbd::OCCUPANCY_SCATTER,
             K::KeypointScoremaps => &rgbd::KEYPOINT_SCOREMAPS,
             K::DecodeKeypoints => &rgbd::DECODE_KEYPOINTS,
+            K::ColorizeSums => &rgbd::COLORIZE_SUMS,
+            K::ColorizeCentroid => &rgbd::COLORIZE_CENTROID,
+            K::ColorizeCandidates => &rgbd::COLORIZE_CANDIDATES,
+            K::ColorizeMerge => &rgbd::COLORIZE_MERGE,
+            K::ColorizeReference => &rgbd::COLORIZE_REFERENCE,
+            K::ColorizeMap => &rgbd::COLORIZE_MAP,
             K::ProjectPoints => &projection::PROJECT_POINTS,
             K::DepthClear => &projection::DEPTH_CLEAR,
             K::DepthScatter => &projection::DEPTH_SCATTER,
@@ -615,7 +634,7 @@ pub(crate) fn lower(graph: &Graph, node_index: usize, caps: Caps) -> Result<Vec<
         | Op::BlendShapeInput { .. }
         | Op::ApplyBlendedTransforms { .. } => body::lower(&cx, op),
         Op::WarpAffine { .. } | Op::WarpPerspectiveU8 { .. } | Op::BlurAxis { .. } => image::lower(&cx, op),
-        Op::Rgbd { .. } => rgbd::lower(&cx, op),
+        Op::Rgbd { .. } | Op::DepthColorize { .. } => rgbd::lower(&cx, op),
         Op::RansacVoting { .. } => ransac_voting::lower(&cx, op),
         Op::Projection { .. } => projection::lower(&cx, op),
         Op::Scratch => Vec::new(),

@@ -1,11 +1,13 @@
 //! VoxelPoseNet-SE's RGB-D steps around the network (`shaders/rgbd.wgsl`): root depth,
-//! voxelisation (occupancy + tiled keypoint Gaussians) and keypoint decoding.
+//! voxelisation (occupancy + tiled keypoint Gaussians) and keypoint decoding; mm-PVNet's depth
+//! colourisation (`shaders/rgbd_colorize.wgsl`).
 
 use super::{
-    groups_for, misrouted, params, Bind, DispatchSpec, Kernel, KernelId, KernelKey, Lowering, ParamBlock, U_RRRR_W,
+    groups_for, lanes, misrouted, params, Bind, DispatchSpec, Kernel, KernelId, KernelKey, Lowering, ParamBlock,
+    U_RRRR_W, U_RRR_W,
 };
 use crate::bounds::{ceil_div, looped};
-use crate::graph::{Op, RgbdStage};
+use crate::graph::{ColorizeSpec, ColorizeStage, Op, RgbdStage, COLORIZE_TILE};
 
 params! {
     /// Every RGB-D kernel: frame size, people, keypoints, grid and search settings.
@@ -45,6 +47,9 @@ pub(super) static KEYPOINT_SCOREMAPS: Kernel = kernel("keypoint_scoremaps");
 pub(super) static DECODE_KEYPOINTS: Kernel = kernel("decode_keypoints");
 
 pub(super) fn lower(cx: &Lowering, op: &Op) -> Vec<DispatchSpec> {
+    if let Op::DepthColorize { spec } = op {
+        return lower_colorize(cx, spec);
+    }
     let Op::Rgbd { spec } = op else { misrouted("rgbd", op) };
     let (i, out) = (&cx.node.inputs, cx.out());
     let roots = i.get(3).copied();
@@ -124,4 +129,122 @@ pub(super) fn lower(cx: &Lowering, op: &Op) -> Vec<DispatchSpec> {
             vec![dispatch(KernelId::DecodeKeypoints, rows, rows as u64, trips)]
         }
     }
+}
+
+params! {
+    /// Every colourisation kernel (`shaders/rgbd_colorize.wgsl`).
+    ColorizeParams {
+        batch: u32,
+        height: u32,
+        width: u32,
+        lists: u32,
+        groups: u32,
+        per_group: u32,
+        neighbours: u32,
+        opaque: u32,
+        a_offset: u32,
+        b_offset: u32,
+        c_offset: u32,
+        out_offset: u32,
+        mask_threshold: f32,
+        half: f32,
+        diameter: f32,
+        scale: f32,
+    }
+}
+
+const fn colorize_kernel(entry: &'static str) -> Kernel {
+    Kernel {
+        file: "rgbd_colorize.wgsl",
+        entry,
+        bindings: U_RRR_W,
+        params: ColorizeParams::layout,
+    }
+}
+pub(super) static COLORIZE_SUMS: Kernel = colorize_kernel("colorize_sums");
+pub(super) static COLORIZE_CENTROID: Kernel = colorize_kernel("colorize_centroid");
+pub(super) static COLORIZE_CANDIDATES: Kernel = colorize_kernel("colorize_candidates");
+pub(super) static COLORIZE_MERGE: Kernel = colorize_kernel("colorize_merge");
+pub(super) static COLORIZE_REFERENCE: Kernel = colorize_kernel("colorize_reference");
+pub(super) static COLORIZE_MAP: Kernel = colorize_kernel("colorize_map");
+
+/// Slots per lane of the tile kernels (`SLOTS` in the WGSL).
+const COLORIZE_SLOTS: usize = 16;
+
+/// Loop iterations of the exact division (`quotient_rne`): 8 right shifts, 64 long-division
+/// steps.
+fn quotient_trips() -> u64 {
+    looped(8, 0) + looped(64, 0)
+}
+
+fn lower_colorize(cx: &Lowering, spec: &ColorizeSpec) -> Vec<DispatchSpec> {
+    let inputs = &cx.node.inputs;
+    let input = |k: usize| inputs.get(k).copied();
+    let out = cx.out();
+    // s = fl(255 / fl(1.5·D)), the f32 evaluation the definition states.
+    let span = 1.5f32 * spec.diameter;
+    let params = ColorizeParams {
+        batch: cx.u(spec.batch),
+        height: cx.u(spec.height),
+        width: cx.u(spec.width),
+        lists: cx.u(spec.lists),
+        groups: cx.u(spec.groups),
+        per_group: cx.u(spec.per_group),
+        neighbours: cx.u(spec.neighbours),
+        opaque: 0,
+        a_offset: cx.off_or_zero(input(0)),
+        b_offset: cx.off_or_zero(input(1)),
+        c_offset: cx.off_or_zero(input(2)),
+        out_offset: cx.off(out),
+        mask_threshold: spec.mask_threshold,
+        half: spec.diameter / 2.0,
+        diameter: spec.diameter,
+        scale: 255f32 / span,
+    };
+    let binds = (0..3)
+        .map(|k| input(k).map_or(Bind::Dummy, Bind::Value))
+        .chain([Bind::Value(out)])
+        .collect();
+    let tile_lanes = lanes(KernelId::ColorizeCandidates);
+    debug_assert_eq!(tile_lanes * COLORIZE_SLOTS, COLORIZE_TILE);
+    let tile_groups = (spec.batch * spec.lists) as u64;
+    let reduction = looped(tile_lanes.ilog2() as u64, 0);
+    // The selection: per round a pass over the lane's slots and the workgroup reduction.
+    let select = looped(spec.neighbours as u64, looped(COLORIZE_SLOTS as u64, 0) + reduction);
+    let (kernel, groups, trips) = match spec.stage {
+        ColorizeStage::Sums => (
+            KernelId::ColorizeSums,
+            tile_groups,
+            looped(COLORIZE_SLOTS as u64, 0) + reduction,
+        ),
+        ColorizeStage::Centroid => (
+            KernelId::ColorizeCentroid,
+            spec.batch as u64,
+            looped(ceil_div(spec.lists, lanes(KernelId::ColorizeCentroid)), 0) + reduction + 2 * quotient_trips(),
+        ),
+        ColorizeStage::Candidates => (
+            KernelId::ColorizeCandidates,
+            tile_groups,
+            looped(COLORIZE_SLOTS as u64, 0) + select,
+        ),
+        ColorizeStage::Merge => (
+            KernelId::ColorizeMerge,
+            (spec.batch * spec.groups) as u64,
+            looped(COLORIZE_SLOTS as u64, 0) + select,
+        ),
+        ColorizeStage::Reference => (
+            KernelId::ColorizeReference,
+            groups_for(spec.batch, KernelId::ColorizeReference),
+            looped(spec.neighbours as u64, 0) + quotient_trips(),
+        ),
+        ColorizeStage::Map => {
+            let pixels = spec.batch * spec.height * spec.width;
+            (
+                KernelId::ColorizeMap,
+                groups_for(pixels, KernelId::ColorizeMap),
+                looped(3, 0),
+            )
+        }
+    };
+    vec![cx.spec(KernelKey::new(kernel), params, binds, groups, trips)]
 }

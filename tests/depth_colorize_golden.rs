@@ -88,12 +88,12 @@ fn host(mask: &[f32], depth: &[f32], h: usize, w: usize, o: ColorizeOptions) -> 
     let scale = 255f32 / (1.5f32 * o.diameter);
     let jet = jet_colormap();
     let mut image = vec![0u8; 3 * h * w];
-    for p in 0..h * w {
-        let d = if valid(depth[p]) { depth[p] } else { 0.0 };
+    for (p, &raw) in depth.iter().enumerate() {
+        let d = if valid(raw) { raw } else { 0.0 };
         let rel = (d - d_ref).clamp(-half, o.diameter);
         let u = ((rel + half) * scale).round_ties_even().clamp(0.0, 255.0) as usize;
-        for c in 0..3 {
-            image[c * h * w + p] = jet[u][c];
+        for (c, &v) in jet[u].iter().enumerate() {
+            image[c * h * w + p] = v;
         }
     }
     (image, [d_ref, found])

@@ -333,3 +333,28 @@ fn bad_inputs_are_typed_errors() {
         g.colorize_depth(m, d, ColorizeOptions { neighbours, ..ok }).unwrap();
     }
 }
+
+#[test]
+fn half_levels_round_to_even() {
+    // D = 170/256 makes s = 255 / (1.5 D) = 256 exactly; with no foreground d_ref = 0 and
+    // depth (2k + 1 − 170)/512 lands on u = k + 0.5 exactly (k = 85..=254: positive depths).
+    let diameter = 170.0 / 256.0;
+    let options = ColorizeOptions {
+        diameter,
+        ..Default::default()
+    };
+    assert_eq!(255f32 / (1.5f32 * diameter), 256.0);
+    let levels: Vec<usize> = (85..=254).collect();
+    let depth: Vec<f32> = levels.iter().map(|&k| (2 * k + 1 - 170) as f32 / 512.0).collect();
+    let mask = vec![0f32; depth.len()];
+    let (image, reference) = run(&mask, &depth, [1, 1, depth.len()], options);
+    assert_eq!(reference, [0.0, 0.0]);
+    let got = as_u8(&image);
+    let jet = jet_colormap();
+    let n = depth.len();
+    for (p, &k) in levels.iter().enumerate() {
+        let even = k + k % 2;
+        let rgb = [got[p], got[n + p], got[2 * n + p]];
+        assert_eq!(rgb, jet[even], "u = {k}.5 must round to {even}");
+    }
+}

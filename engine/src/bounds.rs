@@ -25,6 +25,7 @@
 //! | softmax, one row per invocation | 3 × len, len ≤ [`SOFTMAX_ROW_MAX_LEN`] | else a workgroup per row |
 //! | strided copy | [`COPY_RUN`] elements | runs split |
 //! | RGB-D root search | window pixels / 256 | the window clamped to the image |
+//! | depth colourisation | 16 pixels + `neighbours` × (16 + 8) | 4096-pixel tiles, candidate lists merged in groups |
 //! | Gaussian blur | 2 × radius + 1 taps, radius < the image side | taps past the border folded |
 //! | kinematic chain (`rigid_transform`) | ≈ J² for J joints (a walk to each ancestor) | none: J ≤ 250 |
 

@@ -25,6 +25,7 @@ pub mod keypoints;
 pub mod lidar;
 pub mod mesh;
 pub mod metrics;
+pub mod object;
 pub mod object_model;
 pub mod output;
 pub mod pose;

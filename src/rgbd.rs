@@ -56,17 +56,29 @@ pub struct DepthMap {
 impl DepthMap {
     /// From a 16-bit depth image in millimetres (0 = no depth).
     pub fn from_millimetres(width: usize, height: usize, mm: &[u16]) -> Result<Self, RgbdError> {
-        if width == 0 || height == 0 || width.checked_mul(height) != Some(mm.len()) {
+        Self::from_u16(width, height, mm, 1000.0)
+    }
+
+    /// From a 16-bit depth image of `units_per_metre` units (1000: millimetres; 0 = no depth).
+    pub fn from_u16(width: usize, height: usize, values: &[u16], units_per_metre: f32) -> Result<Self, RgbdError> {
+        if width == 0 || height == 0 || width.checked_mul(height) != Some(values.len()) {
             return Err(RgbdError::Input {
                 what: "depth".into(),
                 expected: "a non-empty width × height image".into(),
-                found: format!("{} values for {width} × {height}", mm.len()),
+                found: format!("{} values for {width} × {height}", values.len()),
+            });
+        }
+        if !(units_per_metre.is_finite() && units_per_metre > 0.0) {
+            return Err(RgbdError::Input {
+                what: "depth scale".into(),
+                expected: "a positive number of units per metre".into(),
+                found: units_per_metre.to_string(),
             });
         }
         Ok(DepthMap {
             width,
             height,
-            metres: mm.iter().map(|&v| v as f32 / 1000.0).collect(),
+            metres: values.iter().map(|&v| v as f32 / units_per_metre).collect(),
         })
     }
 }

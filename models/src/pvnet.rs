@@ -195,22 +195,26 @@ const STAGES: [(usize, usize, usize, Option<usize>); 4] = [
 ];
 
 /// `resnet18_8s`.
-struct Backbone {
+pub(crate) struct Backbone {
     conv1: Conv,
     stages: Vec<[BasicBlock; 2]>,
     fc: Conv,
 }
 
 /// The backbone's outputs used by the decoder.
-struct Features {
-    x2s: Value,
-    x4s: Value,
-    x8s: Value,
-    xfc: Value,
+pub(crate) struct Features {
+    /// The stem's ReLU (stride 2, 64 channels).
+    pub x2s: Value,
+    /// layer1 (stride 4, 64).
+    pub x4s: Value,
+    /// layer2 (stride 8, 128).
+    pub x8s: Value,
+    /// `fc` on layer4 (stride 8, 256).
+    pub xfc: Value,
 }
 
 impl Backbone {
-    fn new(mut w: WeightScope, eps: f32) -> Result<Self, ModelError> {
+    pub(crate) fn new(mut w: WeightScope, eps: f32) -> Result<Self, ModelError> {
         let conv1 = Conv::load_with_batch_norm(
             w.by_ref(),
             "conv1",
@@ -235,7 +239,7 @@ impl Backbone {
         Ok(Backbone { conv1, stages, fc })
     }
 
-    fn forward(&self, g: &mut Graph, image: Value) -> Result<Features, ModelError> {
+    pub(crate) fn forward(&self, g: &mut Graph, image: Value) -> Result<Features, ModelError> {
         let x2s = self.conv1.forward(g, image, UnaryOp::Relu)?;
         let mut x = g.max_pool(x2s, &[3, 3], &[2, 2], &[1, 1])?;
         let mut skips = Vec::new();
@@ -255,14 +259,99 @@ impl Backbone {
     }
 }
 
-/// The loaded network.
-pub struct PvNet {
-    backbone: Backbone,
+/// PVNet's decoder: four 3×3 stages (bias-free + BN + LeakyReLU(0.1)), each on the
+/// concatenation of the previous stage (upsampled ×2, align_corners) and its skips, then the
+/// 1×1 head (with bias, `convraw.3`). mm-PVNet's fusion decoder is the same module with wider
+/// inputs (both encoders' skips).
+pub(crate) struct Decoder {
     conv8s: Conv,
     conv4s: Conv,
     conv2s: Conv,
     convraw: Conv,
     head: Conv,
+}
+
+/// What the decoder's four stages concatenate, in order (the previous stage first, then these).
+pub(crate) struct DecoderInputs<'a> {
+    /// The stride-8 bottleneck(s), e.g. `[xfc, x8s]`.
+    pub bottleneck: &'a [Value],
+    /// Stride-4 skips.
+    pub skip4: &'a [Value],
+    /// Stride-2 skips.
+    pub skip2: &'a [Value],
+    /// Full-resolution inputs (the normalised image(s)).
+    pub raw: &'a [Value],
+}
+
+impl Decoder {
+    /// Loads `conv8s`, `conv4s`, `conv2s`, `convraw` (and `convraw.3`) from `w`; `cin` are the
+    /// four stages' input channels.
+    pub(crate) fn new(
+        w: &mut WeightScope,
+        cin: [usize; 4],
+        head_channels: usize,
+        eps: f32,
+    ) -> Result<Self, ModelError> {
+        let mut stage = |name: &str, cin: usize, c: usize| -> Result<Conv, ModelError> {
+            Ok(Conv::load_with_batch_norm(
+                w.pp(name),
+                "0",
+                "1",
+                cin,
+                c,
+                &[3, 3],
+                k3(1, 1),
+                eps,
+                false,
+            )?)
+        };
+        let conv8s = stage("conv8s", cin[0], 128)?;
+        let conv4s = stage("conv4s", cin[1], 64)?;
+        let conv2s = stage("conv2s", cin[2], 32)?;
+        let convraw = stage("convraw", cin[3], 32)?;
+        let head = Conv::load(
+            w.pp("convraw").pp(3),
+            32,
+            head_channels,
+            &[1, 1],
+            ConvOptions::conv2d([1, 1], [0, 0]),
+            true,
+        )?;
+        Ok(Decoder {
+            conv8s,
+            conv4s,
+            conv2s,
+            convraw,
+            head,
+        })
+    }
+
+    /// The head's output `(B, head_channels, H, W)`.
+    pub(crate) fn forward(&self, g: &mut Graph, x: DecoderInputs) -> Result<Value, ModelError> {
+        let stage = |g: &mut Graph, name: &str, conv: &Conv, prev: Option<Value>, more: &[Value], up: bool| {
+            g.scoped(name, |g| -> Result<Value, ModelError> {
+                let xs: Vec<Value> = prev.into_iter().chain(more.iter().copied()).collect();
+                let x = g.concat(&xs, 1)?;
+                let y = conv.forward(g, x, UnaryOp::LeakyRelu(SLOPE))?;
+                if !up {
+                    return Ok(y);
+                }
+                let s = g.shape(y).to_vec();
+                Ok(g.upsample_bilinear(y, [2 * s[2], 2 * s[3]], true)?)
+            })
+        };
+        let fm = stage(g, "conv8s", &self.conv8s, None, x.bottleneck, true)?;
+        let fm = stage(g, "conv4s", &self.conv4s, Some(fm), x.skip4, true)?;
+        let fm = stage(g, "conv2s", &self.conv2s, Some(fm), x.skip2, true)?;
+        let y = stage(g, "convraw", &self.convraw, Some(fm), x.raw, false)?;
+        g.scoped("convraw", |g| Ok(self.head.forward(g, y, UnaryOp::None)?))
+    }
+}
+
+/// The loaded network.
+pub struct PvNet {
+    backbone: Backbone,
+    decoder: Decoder,
     seg_dim: usize,
     vertex_dim: usize,
 }
@@ -279,40 +368,16 @@ impl PvNet {
     /// Loads every key of the module `w` is at.
     pub fn new(mut w: WeightScope, cfg: &Config) -> Result<Self, ModelError> {
         cfg.validate()?;
-        let eps = cfg.bn_eps;
-        let backbone = Backbone::new(w.pp("resnet18_8s"), eps)?;
-        let decoder = |w: &mut WeightScope, name: &str, cin: usize, c: usize| -> Result<Conv, ModelError> {
-            Ok(Conv::load_with_batch_norm(
-                w.pp(name),
-                "0",
-                "1",
-                cin,
-                c,
-                &[3, 3],
-                k3(1, 1),
-                eps,
-                false,
-            )?)
-        };
-        let conv8s = decoder(&mut w, "conv8s", 256 + 128, 128)?;
-        let conv4s = decoder(&mut w, "conv4s", 128 + 64, 64)?;
-        let conv2s = decoder(&mut w, "conv2s", 64 + 64, 32)?;
-        let convraw = decoder(&mut w, "convraw", 32 + 3, 32)?;
-        let head = Conv::load(
-            w.pp("convraw").pp(3),
-            32,
+        let backbone = Backbone::new(w.pp("resnet18_8s"), cfg.bn_eps)?;
+        let decoder = Decoder::new(
+            &mut w,
+            [256 + 128, 128 + 64, 64 + 64, 32 + 3],
             cfg.head_channels(),
-            &[1, 1],
-            ConvOptions::conv2d([1, 1], [0, 0]),
-            true,
+            cfg.bn_eps,
         )?;
         Ok(PvNet {
             backbone,
-            conv8s,
-            conv4s,
-            conv2s,
-            convraw,
-            head,
+            decoder,
             seg_dim: cfg.seg_dim,
             vertex_dim: 2 * cfg.num_keypoints,
         })
@@ -320,27 +385,43 @@ impl PvNet {
 
     /// `image (B, 3, H, W)` (H, W multiples of 8, already normalised) → `seg`, `vertex`.
     pub fn forward(&self, g: &mut Graph, image: Value) -> Result<PvNetOutput, ModelError> {
+        Ok(self.forward_features(g, image)?.0)
+    }
+
+    /// [`forward`](Self::forward), also giving the encoder's features (mm-PVNet reuses them).
+    pub(crate) fn forward_features(&self, g: &mut Graph, image: Value) -> Result<(PvNetOutput, Features), ModelError> {
         let f = g.scoped("resnet18_8s", |g| self.backbone.forward(g, image))?;
-        let stage = |g: &mut Graph, name: &str, conv: &Conv, xs: [Value; 2], up: bool| -> Result<Value, ModelError> {
-            g.scoped(name, |g| {
-                let x = g.concat(&xs, 1)?;
-                let y = conv.forward(g, x, UnaryOp::LeakyRelu(SLOPE))?;
-                if !up {
-                    return Ok(y);
-                }
-                let s = g.shape(y).to_vec();
-                Ok(g.upsample_bilinear(y, [2 * s[2], 2 * s[3]], true)?)
-            })
+        let inputs = DecoderInputs {
+            bottleneck: &[f.xfc, f.x8s],
+            skip4: &[f.x4s],
+            skip2: &[f.x2s],
+            raw: &[image],
         };
-        let fm = stage(g, "conv8s", &self.conv8s, [f.xfc, f.x8s], true)?;
-        let fm = stage(g, "conv4s", &self.conv4s, [fm, f.x4s], true)?;
-        let fm = stage(g, "conv2s", &self.conv2s, [fm, f.x2s], true)?;
-        let x = stage(g, "convraw", &self.convraw, [fm, image], false)?;
-        let x = g.scoped("convraw", |g| self.head.forward(g, x, UnaryOp::None))?;
+        let x = self.decoder.forward(g, inputs)?;
         let seg = g.narrow(x, 1, 0, self.seg_dim)?;
         let vertex = g.narrow(x, 1, self.seg_dim, self.vertex_dim)?;
-        Ok(PvNetOutput { seg, vertex })
+        Ok((PvNetOutput { seg, vertex }, f))
     }
+}
+
+/// The foreground of a 2-class `seg (B, 2, H, W)` as `(B, H, W)` values that are > 0 exactly
+/// where the argmax is 1 (channel 1 above channel 0; ties go to the background).
+pub(crate) fn foreground(g: &mut Graph, seg: Value) -> Result<Value, ModelError> {
+    let s = g.shape(seg).to_vec();
+    let bg = g.narrow(seg, 1, 0, 1)?;
+    let fg = g.narrow(seg, 1, 1, 1)?;
+    let d = g.sub(fg, bg)?;
+    Ok(g.reshape(d, &[s[0] as isize, s[2] as isize, s[3] as isize])?)
+}
+
+/// The `image` input's shape, checked: `(B ≥ 1, 3, H, W)` with H and W positive multiples of 8.
+pub(crate) fn image_shape(model: &'static str, inputs: &crate::InputShapes) -> Result<Vec<usize>, ModelError> {
+    let expected = "(B ≥ 1, 3, H, W), H and W positive multiples of 8";
+    let shape = input_shape(model, inputs, "image", expected)?.to_vec();
+    if shape.len() != 4 || shape[0] == 0 || shape[1] != 3 || shape[2..].iter().any(|&s| s == 0 || s % 8 != 0) {
+        return Err(ModelError::input(model, "image", expected, format!("{shape:?}")));
+    }
+    Ok(shape)
 }
 
 pub(crate) fn expected_weights(cfg: &Config) -> Result<Vec<(String, Vec<usize>)>, ModelError> {
@@ -355,11 +436,7 @@ pub(crate) fn expected_weights(cfg: &Config) -> Result<Vec<(String, Vec<usize>)>
 /// `seg (B, seg_dim, H, W)` and `vertex (B, 2K, H, W)`.
 pub fn build_graph(cfg: &Config, weights: &Weights, inputs: &crate::InputShapes, budget: MemoryBudget) -> crate::Built {
     cfg.validate()?;
-    let expected = "(B ≥ 1, 3, H, W), H and W positive multiples of 8";
-    let shape = input_shape(NAME, inputs, "image", expected)?.to_vec();
-    if shape.len() != 4 || shape[0] == 0 || shape[1] != 3 || shape[2..].iter().any(|&s| s == 0 || s % 8 != 0) {
-        return Err(ModelError::input(NAME, "image", expected, format!("{shape:?}")));
-    }
+    let shape = image_shape(NAME, inputs)?;
     let mut g = Graph::for_budget(budget);
     let image = g.input("image", &shape)?;
     let mut r = WeightReader::new(weights, NAME);
@@ -369,12 +446,7 @@ pub fn build_graph(cfg: &Config, weights: &Weights, inputs: &crate::InputShapes,
     g.output("seg", out.seg)?;
     g.output("vertex", out.vertex)?;
     if cfg.decode {
-        // Foreground = argmax 1: channel 1 above channel 0 (ties to the background).
-        let (b, h, w) = (shape[0] as isize, shape[2] as isize, shape[3] as isize);
-        let bg = g.narrow(out.seg, 1, 0, 1)?;
-        let fg = g.narrow(out.seg, 1, 1, 1)?;
-        let d = g.sub(fg, bg)?;
-        let mask = g.reshape(d, &[b, h, w])?;
+        let mask = foreground(&mut g, out.seg)?;
         crate::ransac_voting::add_voting(&mut g, mask, 0.0, out.vertex, &cfg.voting)?;
     }
     Ok(g)

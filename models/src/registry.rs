@@ -7,7 +7,9 @@ use std::collections::HashMap;
 
 use posefuse_engine::{Graph, MemoryBudget, Weights};
 
-use crate::{hmr2, lifnet, pnp, pointnet2, pvnet, ransac_voting, resnet, smpl, tflite, vit, voxelposenet, ModelError};
+use crate::{
+    hmr2, lifnet, mm_pvnet, pnp, pointnet2, pvnet, ransac_voting, resnet, smpl, tflite, vit, voxelposenet, ModelError,
+};
 
 /// The shapes of a model's input tensors, by name (the batch size comes from them).
 pub type InputShapes = HashMap<String, Vec<usize>>;
@@ -109,6 +111,7 @@ pub static REGISTRY: &[Registered] = &[
     entry::<voxelposenet::VoxelPoseNetNet>(Runs::Graph),
     entry::<voxelposenet::VoxelPoseNet>(Runs::Pipeline),
     entry::<pnp::Pnp>(Runs::Pipeline),
+    entry::<mm_pvnet::MmPvnet>(Runs::Pipeline),
 ];
 
 impl Registered {

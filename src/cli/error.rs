@@ -14,6 +14,7 @@ use posefuse::lidar::PointCloudError;
 use posefuse::mesh::MeshError;
 use posefuse::metrics::MetricsError;
 use posefuse::models::ModelError;
+use posefuse::object::ObjectError;
 use posefuse::object_model::ObjectModelError;
 use posefuse::output::OutputError;
 use posefuse::pose::PoseError;
@@ -116,6 +117,9 @@ pub enum CliError {
     /// The keypoint pipeline (BlazePose) failed.
     #[error(transparent)]
     Keypoints(#[from] KeypointError),
+    /// The object pose pipeline (PVNet, mm-PVNet) failed.
+    #[error(transparent)]
+    Object(#[from] ObjectError),
     /// A point cloud cannot be read or preprocessed.
     #[error(transparent)]
     Points(#[from] PointCloudError),
@@ -221,6 +225,11 @@ impl CliError {
                 KeypointError::Executor(x) => exec_code(x),
                 KeypointError::Read { source, .. } => read_code(source),
                 KeypointError::Parse { .. } | KeypointError::Input { .. } => DATA,
+            },
+            CliError::Object(e) => match e {
+                ObjectError::Model(m) => model_code(m),
+                ObjectError::Executor(x) => exec_code(x),
+                ObjectError::Pnp(_) | ObjectError::Input { .. } => DATA,
             },
             CliError::Points(e) => points_code(e),
             CliError::Mesh(e) => match e {

@@ -50,8 +50,76 @@ fn tensor(role: &str, path: &Path, key: &str) -> Result<(Vec<usize>, Vec<f32>)> 
         .map_err(|e| CliError::from(e).context(path.display().to_string()))
 }
 
-/// `rotation (P, 3, 3)` and `translation (P, 3)` of a poses file.
+/// One pose of a JSON record: `rotation` (3 rows of 3) and `translation` (3), as
+/// `posefuse pose-object` writes them.
+fn json_pose(path: &Path, index: usize, v: &Value) -> Result<ObjectPose> {
+    let bad = |what: String| CliError::bad_input(path.display().to_string(), format!("pose {index}: {what}"));
+    if v.get("found") == Some(&Value::Bool(false)) {
+        return Err(bad("not found (\"found\": false): every frame needs a pose".into()));
+    }
+    let numbers = |key: &str, n: usize| -> Result<Vec<f64>> {
+        let flat: Vec<&Value> = match v.get(key) {
+            Some(Value::Array(a)) if a.iter().all(Value::is_array) => {
+                a.iter().flat_map(|r| r.as_array().into_iter().flatten()).collect()
+            }
+            Some(Value::Array(a)) => a.iter().collect(),
+            _ => return Err(bad(format!("expected `{key}`: {n} numbers"))),
+        };
+        let out: Option<Vec<f64>> = flat.iter().map(|x| x.as_f64().filter(|f| f.is_finite())).collect();
+        match out {
+            Some(o) if o.len() == n => Ok(o),
+            _ => Err(bad(format!("expected `{key}`: {n} finite numbers"))),
+        }
+    };
+    let m = numbers("rotation", 9)?;
+    let t = numbers("translation", 3)?;
+    Ok(ObjectPose {
+        rotation: DMat3::from_cols_array(&[m[0], m[3], m[6], m[1], m[4], m[7], m[2], m[5], m[8]]),
+        translation: DVec3::new(t[0], t[1], t[2]),
+    })
+}
+
+/// Poses of a JSON file: one `pose-object` record, `{"poses": [records]}` or an array of
+/// records; `.jsonl`: one record per line.
+fn json_poses(path: &Path) -> Result<Vec<ObjectPose>> {
+    let records: Vec<Value> = if path.extension().is_some_and(|e| e == "jsonl") {
+        let text = std::fs::read_to_string(path).map_err(|source| CliError::Read {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        text.lines()
+            .filter(|l| !l.trim().is_empty())
+            .map(|l| {
+                posefuse::json::from_str(l).map_err(|e| CliError::bad_input(path.display().to_string(), e.to_string()))
+            })
+            .collect::<Result<_>>()?
+    } else {
+        match io::read_json(path)? {
+            Value::Array(a) => a,
+            Value::Object(o) if o.contains_key("poses") => match o.get("poses") {
+                Some(Value::Array(a)) => a.clone(),
+                _ => {
+                    return Err(CliError::bad_input(
+                        path.display().to_string(),
+                        "`poses`: expected an array",
+                    ))
+                }
+            },
+            one => vec![one],
+        }
+    };
+    if records.is_empty() {
+        return Err(CliError::bad_input(path.display().to_string(), "no poses"));
+    }
+    records.iter().enumerate().map(|(i, r)| json_pose(path, i, r)).collect()
+}
+
+/// `rotation (P, 3, 3)` and `translation (P, 3)` of a poses file (safetensors), or the poses
+/// of a JSON / JSON Lines file ([`json_poses`]).
 fn poses(role: &str, path: &Path) -> Result<Vec<ObjectPose>> {
+    if path.extension().is_some_and(|e| e == "json" || e == "jsonl") {
+        return json_poses(path);
+    }
     let file = io::open_tensors(role, path)?;
     let get = |k: &str| {
         file.f32(k)

@@ -17,6 +17,7 @@ mod keypoints;
 mod lidar;
 mod object_model;
 mod pose;
+mod pose_object;
 mod report;
 mod rgbd;
 mod run;
@@ -70,6 +71,12 @@ enum Command {
         after_help = "Example: posefuse pose-rgbd --depth depth.png --keypoints openpose.json --intrinsics 525,525,319.5,239.5 --weights voxelposenet.safetensors --output people.json"
     )]
     PoseRgbd(rgbd::PoseRgbdArgs),
+    /// PVNet (RGB) or mm-PVNet (RGB-D) from files: a frame (and its registered 16-bit depth),
+    /// the camera and the object file to the object's 6-D pose (JSON) and an overlay.
+    #[command(
+        after_help = "Example: posefuse pose-object --rgb frame.png --depth depth.png --intrinsics 572.4,573.6,325.3,242.0 --object cat.json --weights mm_pvnet_cat.safetensors --output pose.json --overlay pose.png"
+    )]
+    PoseObject(pose_object::PoseObjectArgs),
     /// MPJPE and PA-MPJPE (similarity Procrustes) of predicted joints against ground truth,
     /// both (B, J, 3) tensors in safetensors files, in millimetres: a table, JSON or CSV.
     #[command(after_help = "Example: posefuse eval --pred pred.safetensors --gt gt.safetensors --per-joint --csv")]
@@ -128,6 +135,7 @@ fn dispatch(command: Command) -> error::Result<()> {
         Command::Run(a) => run::run(a),
         Command::Pose(a) => pose::run(a),
         Command::PoseRgbd(a) => rgbd::run(a),
+        Command::PoseObject(a) => pose_object::run(a),
         Command::Eval(a) => eval::run(a),
         Command::Lidar(a) => lidar::run(a),
         Command::ObjectKeypoints(a) => object_model::run(a),

@@ -71,7 +71,7 @@ pub fn run(a: PoseRgbdArgs) -> Result<()> {
     };
     let cfg = models::voxelposenet::Config::from_json(&config)?;
     let k = cfg.num_keypoints;
-    let depth = read_depth_png(&a.depth)?;
+    let depth = read_depth_png(&a.depth, 1000.0)?;
     let people = match &a.keypoints {
         Some(path) => Some(read_people(path, k)?),
         None => None,
@@ -205,20 +205,18 @@ fn read_people(path: &Path, k: usize) -> Result<Vec<Vec<[f32; 3]>>> {
 }
 
 /// A 16-bit single-channel PNG in millimetres as a depth map in metres.
-fn read_depth_png(path: &Path) -> Result<posefuse::rgbd::DepthMap> {
+/// A 16-bit single-channel depth PNG of `units_per_metre` units (1000: millimetres).
+pub(super) fn read_depth_png(path: &Path, units_per_metre: f64) -> Result<posefuse::rgbd::DepthMap> {
     let img = io::open_image(path)?;
     if img.color() != image::ColorType::L16 {
         return Err(CliError::bad_input(
             path.display().to_string(),
-            format!(
-                "expected a 16-bit single-channel depth PNG in millimetres, found {:?}",
-                img.color()
-            ),
+            format!("expected a 16-bit single-channel depth PNG, found {:?}", img.color()),
         ));
     }
     let img = img.to_luma16();
     let (w, h) = img.dimensions();
-    posefuse::rgbd::DepthMap::from_millimetres(w as usize, h as usize, img.as_raw())
+    posefuse::rgbd::DepthMap::from_u16(w as usize, h as usize, img.as_raw(), units_per_metre as f32)
         .map_err(|e| CliError::from(e).context(path.display().to_string()))
 }
 

@@ -126,7 +126,7 @@ pub struct ObjectPose {
     pub reference_depth: Option<f32>,
     /// Which PnP solved it (`"uncertainty"`, `"iterative"`).
     pub pnp: &'static str,
-    /// Milliseconds: `gpu` (upload, network, voting, read-back), `pnp` (host).
+    /// Milliseconds: `gpu` (upload, network, voting, read-back; a batch's share), `pnp` (host).
     pub timings: [f64; 2],
 }
 
@@ -146,7 +146,7 @@ pub struct ObjectPoseEstimator {
     weights: Weights,
     keypoints3d: Vec<DVec3>,
     pnp: PnpChoice,
-    graphs: HashMap<(usize, usize), CompiledGraph>,
+    graphs: HashMap<(usize, usize, usize), CompiledGraph>,
     maps: Option<ObjectMaps>,
     keep_maps: bool,
 }
@@ -206,7 +206,7 @@ impl ObjectPoseEstimator {
             keep_maps: false,
         };
         // Checks the weights now (at a small size) rather than at the first frame.
-        est.build(8, 8)?;
+        est.build(1, 8, 8)?;
         Ok(est)
     }
 
@@ -224,13 +224,13 @@ impl ObjectPoseEstimator {
         matches!(self.network, ObjectNetwork::MmPvnet(_))
     }
 
-    fn build(&self, height: usize, width: usize) -> Result<posefuse_engine::Graph, ObjectError> {
+    fn build(&self, batch: usize, height: usize, width: usize) -> Result<posefuse_engine::Graph, ObjectError> {
         let budget = MemoryBudget::of(&self.gpu);
-        let mut shapes = HashMap::from([("image".to_string(), vec![1, 3, height, width])]);
+        let mut shapes = HashMap::from([("image".to_string(), vec![batch, 3, height, width])]);
         Ok(match &self.network {
             ObjectNetwork::Pvnet(c) => pvnet::build_graph(c, &self.weights, &shapes, budget)?,
             ObjectNetwork::MmPvnet(c) => {
-                shapes.insert("depth".into(), vec![1, height, width]);
+                shapes.insert("depth".into(), vec![batch, height, width]);
                 mm_pvnet::build_graph(c, &self.weights, &shapes, budget)?
             }
         })
@@ -258,10 +258,6 @@ impl ObjectPoseEstimator {
                 frame.rgb.len().to_string(),
             ));
         }
-        let k = &frame.intrinsics;
-        if ![k.fx, k.fy, k.cx, k.cy].iter().all(|v| v.is_finite()) || k.fx <= 0.0 || k.fy <= 0.0 {
-            return Err(input_error("intrinsics", "finite fx, fy > 0, cx, cy", format!("{k:?}")));
-        }
         let depth = match (self.is_rgbd(), frame.depth) {
             (false, _) => None,
             (true, None) => return Err(input_error("depth", "a depth map (mm-PVNet)", "none")),
@@ -274,17 +270,77 @@ impl ObjectPoseEstimator {
             }
             (true, Some(d)) => Some(d),
         };
-        let rgbd = self.is_rgbd();
-        let t0 = Instant::now();
-        if !self.graphs.contains_key(&(h, w)) {
-            let g = self.build(h, w)?;
-            self.graphs.insert((h, w), CompiledGraph::compile(&self.gpu, &g)?);
+        let image = normalise(frame.rgb, h, w);
+        let metres: Option<Vec<f32>> = depth.map(|d| d.metres.clone());
+        let mut poses = self.estimate_batch(1, h, w, &image, metres.as_deref(), &[frame.intrinsics])?;
+        Ok(poses.remove(0))
+    }
+
+    /// [`estimate`](Self::estimate) on tensors, a batch at once: `image (B, 3, H, W)` already
+    /// normalised ([`normalise`]), `depth (B, H, W)` metres for mm-PVNet (≤ 0 or non-finite:
+    /// no depth), one camera per image. The `posefuse run mm-pvnet` runner. Maps are kept for
+    /// the last image with [`keep_maps`](Self::keep_maps).
+    ///
+    /// # Errors
+    /// As [`estimate`](Self::estimate), for tensors of the wrong length.
+    pub fn estimate_batch(
+        &mut self,
+        batch: usize,
+        height: usize,
+        width: usize,
+        image: &[f32],
+        depth: Option<&[f32]>,
+        intrinsics: &[Intrinsics],
+    ) -> Result<Vec<ObjectPose>, ObjectError> {
+        let (b, h, w) = (batch, height, width);
+        let plane = h * w;
+        if b == 0 || h == 0 || w == 0 || h % 8 != 0 || w % 8 != 0 {
+            return Err(input_error(
+                "image",
+                "(B ≥ 1, 3, H, W) with H and W positive multiples of 8",
+                format!("({b}, 3, {h}, {w})"),
+            ));
         }
-        let c = self.graphs.get_mut(&(h, w)).expect("compiled above");
-        c.set_input("image", &normalise(frame.rgb, h, w))?;
-        if let Some(d) = depth {
+        if Some(image.len()) != b.checked_mul(3 * plane) {
+            return Err(input_error(
+                "image",
+                format!("{} values ({b}, 3, {h}, {w})", b * 3 * plane),
+                image.len().to_string(),
+            ));
+        }
+        if intrinsics.len() != b {
+            return Err(input_error(
+                "intrinsics",
+                format!("{b} cameras, one per image"),
+                intrinsics.len().to_string(),
+            ));
+        }
+        for k in intrinsics {
+            if ![k.fx, k.fy, k.cx, k.cy].iter().all(|v| v.is_finite()) || k.fx <= 0.0 || k.fy <= 0.0 {
+                return Err(input_error("intrinsics", "finite fx, fy > 0, cx, cy", format!("{k:?}")));
+            }
+        }
+        let rgbd = self.is_rgbd();
+        match (rgbd, depth) {
+            (true, None) => return Err(input_error("depth", "a depth map (mm-PVNet)", "none")),
+            (true, Some(d)) if d.len() != b * plane => {
+                return Err(input_error(
+                    "depth",
+                    format!("{} values ({b}, {h}, {w})", b * plane),
+                    d.len().to_string(),
+                ))
+            }
+            _ => {}
+        }
+        let t0 = Instant::now();
+        if !self.graphs.contains_key(&(b, h, w)) {
+            let g = self.build(b, h, w)?;
+            self.graphs.insert((b, h, w), CompiledGraph::compile(&self.gpu, &g)?);
+        }
+        let c = self.graphs.get_mut(&(b, h, w)).expect("compiled above");
+        c.set_input("image", image)?;
+        if let (true, Some(d)) = (rgbd, depth) {
             let metres: Vec<f32> = d
-                .metres
                 .iter()
                 .map(|&v| if v.is_finite() && v > 0.0 { v } else { 0.0 })
                 .collect();
@@ -317,28 +373,27 @@ impl ObjectPoseEstimator {
         let kp = f32s("keypoints")?;
         let inlier_counts = i32s("inlier_counts")?;
         let valid: Vec<bool> = i32s("valid")?.iter().map(|&v| v != 0).collect();
-        let covariance = if uncertainty {
-            let c = f32s("covariance")?;
+        let covariance: Option<Vec<[[f32; 2]; 2]>> = if uncertainty {
             Some(
-                c.chunks_exact(4)
+                f32s("covariance")?
+                    .chunks_exact(4)
                     .map(|m| [[m[0], m[1]], [m[2], m[3]]])
-                    .collect::<Vec<_>>(),
+                    .collect(),
             )
         } else {
             None
         };
-        let (mask_found, reference_depth) = if rgbd {
-            let found = f32s("found")?[0] != 0.0;
-            (found, if found { Some(f32s("reference_depth")?[0]) } else { None })
+        let (found, reference) = if rgbd {
+            (f32s("found")?, f32s("reference_depth")?)
         } else {
-            (true, None)
+            (vec![1.0; b], vec![0.0; b])
         };
         if self.keep_maps {
             let seg = f32s("seg")?;
-            let plane = h * w;
-            let mask = (0..plane).map(|p| seg[plane + p] > seg[p]).collect();
+            let last = &seg[(b - 1) * 2 * plane..];
+            let mask = (0..plane).map(|p| last[plane + p] > last[p]).collect();
             let depth_color = if rgbd {
-                let dc = f32s("depth_color")?;
+                let dc = &f32s("depth_color")?[(b - 1) * 3 * plane..];
                 Some(
                     (0..plane * 3)
                         .map(|i| (dc[(i % 3) * plane + i / 3] * 255.0).round().clamp(0.0, 255.0) as u8)
@@ -350,40 +405,50 @@ impl ObjectPoseEstimator {
             self.maps = Some(ObjectMaps { mask, depth_color });
         }
         let gpu_ms = t0.elapsed().as_secs_f64() * 1e3;
-        let keypoints2d: Vec<[f32; 2]> = kp.chunks_exact(2).map(|p| [p[0], p[1]]).collect();
-
-        let t1 = Instant::now();
         let use_uncertainty = match self.pnp {
             PnpChoice::Auto => uncertainty,
             PnpChoice::Iterative => false,
             PnpChoice::Uncertainty => true,
         };
-        let pose = if mask_found {
-            solve_votes(
-                &self.keypoints3d,
-                &keypoints2d,
-                covariance.as_deref(),
-                &valid,
-                &frame.intrinsics,
-                use_uncertainty,
-            )?
-        } else {
-            None
-        };
-        let pnp_ms = t1.elapsed().as_secs_f64() * 1e3;
-        Ok(ObjectPose {
-            found: pose.is_some(),
-            rotation: pose.as_ref().map(|p| p.0.rotation),
-            translation: pose.as_ref().map(|p| p.0.translation),
-            reprojection_error: pose.map(|p| p.1),
-            keypoints2d,
-            covariance,
-            inlier_counts,
-            valid,
-            reference_depth,
-            pnp: if use_uncertainty { "uncertainty" } else { "iterative" },
-            timings: [gpu_ms, pnp_ms],
-        })
+        let nk = self.keypoints3d.len();
+        let mut poses = Vec::with_capacity(b);
+        for i in 0..b {
+            let t1 = Instant::now();
+            let keypoints2d: Vec<[f32; 2]> = kp[i * 2 * nk..(i + 1) * 2 * nk]
+                .chunks_exact(2)
+                .map(|p| [p[0], p[1]])
+                .collect();
+            let cov = covariance.as_ref().map(|c| c[i * nk..(i + 1) * nk].to_vec());
+            let ok = valid[i * nk..(i + 1) * nk].to_vec();
+            let mask_found = found[i] != 0.0;
+            let pose = if mask_found {
+                solve_votes(
+                    &self.keypoints3d,
+                    &keypoints2d,
+                    cov.as_deref(),
+                    &ok,
+                    &intrinsics[i],
+                    use_uncertainty,
+                )?
+            } else {
+                None
+            };
+            let pnp_ms = t1.elapsed().as_secs_f64() * 1e3;
+            poses.push(ObjectPose {
+                found: pose.is_some(),
+                rotation: pose.as_ref().map(|p| p.0.rotation),
+                translation: pose.as_ref().map(|p| p.0.translation),
+                reprojection_error: pose.map(|p| p.1),
+                keypoints2d,
+                covariance: cov,
+                inlier_counts: inlier_counts[i * nk..(i + 1) * nk].to_vec(),
+                valid: ok,
+                reference_depth: (rgbd && mask_found).then_some(reference[i]),
+                pnp: if use_uncertainty { "uncertainty" } else { "iterative" },
+                timings: [gpu_ms / b as f64, pnp_ms],
+            });
+        }
+        Ok(poses)
     }
 }
 

@@ -182,6 +182,63 @@ fn eval_prints_the_object_metrics() {
     assert!(near(&r["add_s"]["auc_0.1m"], want("auc_add_s")), "{r}");
     assert!(near(&r["cm_deg"]["within_5cm_5deg"], want("acc_5cm5deg")), "{r}");
     assert!(near(&r["proj2d"]["below_5px"], want("acc_proj_5px")), "{r}");
+    // The same poses as `pose-object` JSON records: JSON Lines for the predictions, a
+    // `{"poses": [...]}` file for the ground truth; the same numbers.
+    let records = |r: &str, t: &str| -> Vec<serde_json::Value> {
+        let (rv, tv) = (fx.f32(r).unwrap().1, fx.f32(t).unwrap().1);
+        (0..tv.len() / 3)
+            .map(|i| {
+                let m = &rv[9 * i..9 * i + 9];
+                serde_json::json!({"found": true, "rotation": [&m[0..3], &m[3..6], &m[6..9]], "translation": &tv[3 * i..3 * i + 3]})
+            })
+            .collect()
+    };
+    let pred_jsonl = dir.join("pred.jsonl");
+    let lines: Vec<String> = records("pred_R", "pred_t").iter().map(|v| v.to_string()).collect();
+    std::fs::write(&pred_jsonl, lines.join("\n")).unwrap();
+    let gt_json = dir.join("gt.json");
+    std::fs::write(
+        &gt_json,
+        serde_json::json!({"poses": records("gt_R", "gt_t")}).to_string(),
+    )
+    .unwrap();
+    let args = [
+        "eval",
+        "--pred",
+        common::p(&pred_jsonl),
+        "--gt",
+        common::p(&gt_json),
+        "--metric",
+        "add,add-s,proj2d,cm-deg",
+        "--points",
+        common::p(&points),
+        "--intrinsics",
+        &intr,
+        "--json",
+    ];
+    let (code, stdout, stderr) = common::run_cmd(std::process::Command::new(env!("CARGO_BIN_EXE_posefuse")).args(args));
+    assert_eq!(code, Some(0), "{stderr}");
+    let j: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    // JSON carries the f32 values as decimals: the same to ~1e-7.
+    fn same(a: &serde_json::Value, b: &serde_json::Value) -> bool {
+        match (a, b) {
+            (serde_json::Value::Object(x), serde_json::Value::Object(y)) => {
+                x.len() == y.len() && x.iter().all(|(k, v)| y.get(k).is_some_and(|w| same(v, w)))
+            }
+            _ => match (a.as_f64(), b.as_f64()) {
+                (Some(x), Some(y)) => (x - y).abs() <= 1e-6 * x.abs().max(y.abs()).max(1e-9),
+                _ => a == b,
+            },
+        }
+    }
+    for key in ["add", "add_s", "cm_deg", "proj2d"] {
+        assert!(
+            same(&j[key], &r[key]),
+            "{key} from JSON poses: {} vs {}",
+            j[key],
+            r[key]
+        );
+    }
     // ATE and mask IoU read their own tensors.
     let save1 = |name: &str, key: &str, src: &str, shape: Option<Vec<usize>>| {
         let (s, v) = fx.f32(src).unwrap();

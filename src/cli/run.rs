@@ -109,6 +109,7 @@ pub fn run(a: RunArgs) -> Result<()> {
         return match entry.name {
             "pnp" => run_pnp(&a, files),
             "voxelposenet" => run_voxelposenet(&a, &weights, files),
+            "mm-pvnet" => run_mm_pvnet(&a, &weights, files),
             other => Err(CliError::Internal {
                 what: format!("no driver for the pipeline {other}"),
             }),
@@ -398,6 +399,132 @@ fn run_voxelposenet(a: &RunArgs, weight_files: &[PathBuf], mut files: OutputSet)
     }
     io::print(&format!(
         "{}\nvoxelposenet: {found} of {p} people found; outputs keypoints3d [{p}, {k}, 3], confidence3d [{p}, {k}], found [{p}]\n",
+        report::adapter_line(&gpu)
+    ))
+}
+
+/// `run mm-pvnet`: inputs `image (B, 3, H, W)` (normalised RGB), `depth (B, H, W)` metres,
+/// `intrinsics (4,)` or `(B, 4)`, `keypoints3d (K, 3)`; the network, voting and PnP of
+/// `posefuse::object` give `keypoints2d (B, K, 2)`, `covariance (B, K, 2, 2)` (with the
+/// voting's uncertainty), `inlier_counts (B, K)` i32, `rotation (B, 3, 3)`, `translation (B, 3)`
+/// (zero where not found) and `found (B,)`.
+fn run_mm_pvnet(a: &RunArgs, weight_files: &[PathBuf], mut files: OutputSet) -> Result<()> {
+    use posefuse::geometry::pnp::Intrinsics;
+    use posefuse::object::{ObjectNetwork, ObjectPoseEstimator, PnpChoice};
+    let cfg = models::mm_pvnet::Config::from_json(&io::read_json(&a.config)?)?;
+    let file = io::open_tensors("--input", &a.input)?;
+    let tensor = |name: &str| file.f32(name).map_err(|e| CliError::from(e).context("--input"));
+    let (is, image) = tensor("image")?;
+    let (ds, depth) = tensor("depth")?;
+    let (cs, intr) = tensor("intrinsics")?;
+    let (ks, kp3) = tensor("keypoints3d")?;
+    let b = is.first().copied().unwrap_or(0);
+    let shapes_ok = is.len() == 4
+        && is[1] == 3
+        && ds.len() == 3
+        && ds[0] == b
+        && ds[1..] == is[2..]
+        && (cs == [4] || cs == [b, 4])
+        && ks.len() == 2
+        && ks[1] == 3;
+    if !shapes_ok {
+        return Err(CliError::bad_input(
+            "--input",
+            format!(
+                "expected image (B, 3, H, W), depth (B, H, W), intrinsics (4,) or (B, 4), keypoints3d (K, 3); found {is:?}, {ds:?}, {cs:?}, {ks:?}"
+            ),
+        ));
+    }
+    models::check_finite("mm-pvnet", "intrinsics", &intr)?;
+    models::check_finite("mm-pvnet", "keypoints3d", &kp3)?;
+    let cameras: Vec<Intrinsics> = (0..b)
+        .map(|i| {
+            let c = if cs.len() == 1 {
+                &intr[..4]
+            } else {
+                &intr[4 * i..4 * i + 4]
+            };
+            Intrinsics {
+                fx: c[0].into(),
+                fy: c[1].into(),
+                cx: c[2].into(),
+                cy: c[3].into(),
+            }
+        })
+        .collect();
+    let keypoints3d: Vec<posefuse::glam::Vec3> = kp3
+        .chunks_exact(3)
+        .map(|p| posefuse::glam::Vec3::new(p[0], p[1], p[2]))
+        .collect();
+    let weights = io::open_weights(weight_files)?;
+    let gpu = Gpu::new()?;
+    let k = keypoints3d.len();
+    let mut est = ObjectPoseEstimator::new(
+        &gpu,
+        ObjectNetwork::MmPvnet(cfg),
+        weights,
+        &keypoints3d,
+        PnpChoice::Auto,
+    )?;
+    let out = est.estimate_batch(b, is[2], is[3], &image, Some(&depth), &cameras)?;
+    let flat = |f: &dyn Fn(&posefuse::object::ObjectPose) -> Vec<f32>| -> Vec<u8> {
+        io::f32_bytes(&out.iter().flat_map(f).collect::<Vec<_>>())
+    };
+    let rotation = |p: &posefuse::object::ObjectPose| -> Vec<f32> {
+        let m = p.rotation.unwrap_or(posefuse::glam::DMat3::ZERO);
+        (0..3).flat_map(|r| m.row(r).to_array()).map(|v| v as f32).collect()
+    };
+    let mut tensors: Vec<HostTensor> = vec![
+        (
+            "keypoints2d".into(),
+            vec![b, k, 2],
+            DType::F32,
+            flat(&|p| p.keypoints2d.iter().flatten().copied().collect()),
+        ),
+        ("rotation".into(), vec![b, 3, 3], DType::F32, flat(&rotation)),
+        (
+            "translation".into(),
+            vec![b, 3],
+            DType::F32,
+            flat(&|p| p.translation.unwrap_or_default().to_array().map(|v| v as f32).to_vec()),
+        ),
+        (
+            "found".into(),
+            vec![b],
+            DType::F32,
+            flat(&|p| vec![if p.found { 1.0 } else { 0.0 }]),
+        ),
+        (
+            "inlier_counts".into(),
+            vec![b, k],
+            DType::I32,
+            out.iter()
+                .flat_map(|p| p.inlier_counts.iter().flat_map(|c| c.to_le_bytes()))
+                .collect(),
+        ),
+    ];
+    if out.iter().all(|p| p.covariance.is_some()) {
+        tensors.push((
+            "covariance".into(),
+            vec![b, k, 2, 2],
+            DType::F32,
+            flat(&|p| p.covariance.iter().flatten().flatten().flatten().copied().collect()),
+        ));
+    }
+    files.stage(&a.output, &io::safetensors_bytes(&tensors)?)?;
+    files.commit()?;
+    let found = out.iter().filter(|p| p.found).count();
+    if a.report.json() {
+        let mut r = report::record("run");
+        r["model"] = "mm-pvnet".into();
+        r["adapter"] = report::adapter_json(&gpu);
+        r["output"] = a.output.display().to_string().into();
+        r["outputs"] = outputs_json(&tensors);
+        r["found"] = found.into();
+        return io::print_json(&r);
+    }
+    io::print(&format!(
+        "{}\nmm-pvnet: objects found in {found} of {b} images; outputs keypoints2d [{b}, {k}, 2], rotation [{b}, 3, 3], translation [{b}, 3], found [{b}]\n",
         report::adapter_line(&gpu)
     ))
 }

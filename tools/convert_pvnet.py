@@ -1,7 +1,13 @@
-"""Convert a clean-pvnet checkpoint to posefuse safetensors + a `pvnet` runner config.
+"""Convert a clean-pvnet (or mm-PVNet) checkpoint to posefuse safetensors + a runner config.
 
     python tools/convert_pvnet.py --checkpoint data/model/pvnet/cat/199.pth \
         --out pvnet_cat.safetensors --config-out pvnet_cat.json
+    python tools/convert_pvnet.py --checkpoint mm_pvnet_cat.pth --diameter 0.1508 \
+        --out mm_pvnet_cat.safetensors --config-out mm_pvnet_cat.json
+
+An mm-PVNet checkpoint (keys `rgb.*`, `depth.resnet18_8s.*`, `fusion.*`: the module layout of
+tools/ref/gen_mm_pvnet.py's `MmPVNet`) is recognised by `fusion.convraw.3.weight` and gets an
+`mm-pvnet` config, which needs the object's diameter in metres (--diameter).
 
 A clean-pvnet checkpoint (lib/utils/net_utils.py `save_model`) is a dict with the network's
 state_dict under `net` (and `optim`, `scheduler`, `recorder`, `epoch`); a bare state_dict is
@@ -47,17 +53,24 @@ def main():
     ap.add_argument("--out", required=True, help="output .safetensors")
     ap.add_argument("--config-out", required=True, help="output runner config .json")
     ap.add_argument("--seg-dim", type=int, default=2, help="segmentation channels (clean-pvnet: 2)")
+    ap.add_argument("--diameter", type=float, help="mm-PVNet: the object's diameter in metres")
     ap.add_argument("--trust-pickle", action="store_true", help="allow full unpickling of the checkpoint")
     args = ap.parse_args()
 
     sd = load_state_dict(args.checkpoint, args.trust_pickle)
-    head = sd.get("convraw.3.weight")
+    mm = "fusion.convraw.3.weight" in sd
+    key = "fusion.convraw.3.weight" if mm else "convraw.3.weight"
+    head = sd.get(key)
     if head is None:
-        raise SystemExit("no convraw.3.weight: not a clean-pvnet Resnet18 checkpoint")
+        raise SystemExit("no convraw.3.weight (PVNet) or fusion.convraw.3.weight (mm-PVNet): not a clean-pvnet Resnet18 checkpoint")
     vertex = head.shape[0] - args.seg_dim
     if vertex <= 0 or vertex % 2:
-        raise SystemExit(f"convraw.3.weight has {head.shape[0]} outputs: not seg_dim {args.seg_dim} + 2K")
+        raise SystemExit(f"{key} has {head.shape[0]} outputs: not seg_dim {args.seg_dim} + 2K")
     config = {"num_keypoints": vertex // 2, "seg_dim": args.seg_dim, "bn_eps": 1e-5}
+    if mm:
+        if args.diameter is None or not args.diameter > 0:
+            raise SystemExit("an mm-PVNet checkpoint: give the object's diameter in metres with --diameter")
+        config["diameter"] = args.diameter
     save_file(sd, args.out, metadata={"converter": "tools/convert_pvnet.py", "source": args.checkpoint})
     with open(args.config_out, "w") as f:
         json.dump(config, f, indent=2)

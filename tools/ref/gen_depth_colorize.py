@@ -83,10 +83,10 @@ for b in range(B):
 e = ((xx - 63.5) / 30) ** 2 + ((yy - 47.5) / 20) ** 2
 soft = np.clip(1.5 - e, 0, 1)
 mask[0] = np.where(e <= 1, np.maximum(soft, 0.75), 0).astype(f32)
-# Exactly the threshold: background (placed symmetrically, keeping the centroid).
-for row in (2, 93):
-    mask[0, row, 40:48] = 0.5
-    mask[0, row, 80:88] = 0.5
+# Exactly the threshold: background. Mirrored in x only, so counting them (>= instead of >)
+# would move cy off 47.5 and change the nearest pixels.
+mask[0, 2, 40:48] = 0.5
+mask[0, 2, 80:88] = 0.5
 bump = 0.95 - 0.06 * np.sqrt(np.clip(1 - e, 0, 1)) + rng.normal(0, 0.002, (H, W))
 depth[0] = np.where(e <= 1, bump, depth[0]).astype(f32)
 # Nearest the centroid: 4 pixels at d² = 0.5, one without depth; then 8 at d² = 2.5, of

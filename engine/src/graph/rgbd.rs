@@ -388,7 +388,8 @@ impl Graph {
     /// The work is split so no invocation's loops grow with the image: tiles of 4096 pixels
     /// give partial sums and their `neighbours` nearest candidates, merged by groups of lists
     /// until one is left. Images up to H·W·(max(H, W) − 1)/2 ≤ 2³² − 1 (the sums stay exact
-    /// in u32: 1080 × 1920 fits) are accepted.
+    /// in u32: 1080 × 1920 fits) are accepted. Devices that flush subnormal floats to zero
+    /// may treat depths below f32's smallest normal (≈ 1.2e-38 m) as missing.
     ///
     /// Errors: [`GraphError::DType`] for a non-f32 operand; [`GraphError::Shape`] when mask
     /// and depth are not the same `(B, H, W)` or the image is too large for exact sums;

@@ -316,7 +316,7 @@ mod tests {
         assert!(cfg.voting.uncertainty);
         for (json, what) in [
             (serde_json::json!({}), "diameter"),
-            (with_diameter(serde_json::json!({ "diameter": -1.0 })), "diameter"),
+            (serde_json::json!({ "diameter": -1.0 }), "diameter"),
             (with_diameter(serde_json::json!({ "seg_dim": 3 })), "seg_dim"),
             (with_diameter(serde_json::json!({ "neighbours": 0 })), "neighbours"),
             (

@@ -19,13 +19,25 @@ values), `seg`, `vertex` at a reduced (2, 3, 40, 48) input with K = 9, seg_dim =
 metadata `seed`, `num_keypoints`, `seg_dim` and `keys` (state_dict keys and shapes without
 num_batches_tracked, asserted against the list written from the source below).
 
+And tests/fixtures/pvnet_480x640.safetensors, the full-size (1, 3, 480, 640) case with the same
+weights: no image (the test regenerates it: `seeded_tensor("image", shape, image_seed) * 20`,
+see `large_image`), `seg_sub` / `vertex_sub` (f32, every `stride`-th row and column of the
+outputs, stride 5: (1, C, 96, 128)), and per-channel f64 `{seg,vertex}_{sum,abs_sum,sq_sum}`
+over the whole outputs; metadata as above plus `image_shape`, `image_seed`, `image_scale`,
+`stride`. About 1 MB (the fixture budget rules out the full outputs, 24.6 MB).
+
+The module's classes are importable (tools/bench/torch_pvnet.py): `build_model()` returns the
+seeded network in eval mode and its key list.
+
 Run: python tools/ref/gen_pvnet.py
 """
 import json
 import os
 import sys
 
+import numpy as np
 import torch
+from safetensors import safe_open
 from safetensors.torch import save_file
 from torch import nn
 
@@ -36,6 +48,11 @@ SEED = 29
 K = 9
 SEG_DIM = 2
 SHAPE = (2, 3, 40, 48)
+# The full-size case: clean-pvnet's LINEMOD 480 x 640, batch 1; outputs kept every STRIDE-th
+# row and column (5 is coprime with the decoder's strides 2, 4 and 8, so every phase of each
+# upsampling grid is sampled).
+LARGE_SHAPE = (1, 3, 480, 640)
+STRIDE = 5
 torch.set_num_threads(4)
 
 
@@ -150,19 +167,73 @@ def source_keys(ver_dim, seg_dim):
     return keys
 
 
-model = PVNet(2 * K, SEG_DIM).eval()
-sd = model.state_dict()
-keys = [[k, list(v.shape)] for k, v in sd.items() if not k.endswith("num_batches_tracked")]
-assert sorted(keys) == sorted(source_keys(2 * K, SEG_DIM)), "module keys differ from clean-pvnet's"
-model.load_state_dict({k: (torch.from_numpy(seeded_tensor(k, v.shape, SEED)) if v.dtype == torch.float32 else v)
-                       for k, v in sd.items()})
-g = torch.Generator().manual_seed(5)
-image = torch.randn(*SHAPE, generator=g).half().float()
-with torch.no_grad():
-    seg, vertex = model(image)
-print("seg", tuple(seg.shape), seg.abs().max().item(), "vertex", tuple(vertex.shape), vertex.abs().max().item())
-t = {"image": image.half(), "seg": seg.contiguous(), "vertex": vertex.contiguous()}
-path = os.path.join(os.path.dirname(__file__), "..", "..", "tests", "fixtures", "pvnet.safetensors")
-meta = {"seed": str(SEED), "num_keypoints": str(K), "seg_dim": str(SEG_DIM), "keys": json.dumps(keys)}
-save_file(t, path, metadata=meta)
-print(path, f"{os.path.getsize(path) / 1e3:.0f} KB")
+def build_model():
+    model = PVNet(2 * K, SEG_DIM).eval()
+    sd = model.state_dict()
+    keys = [[k, list(v.shape)] for k, v in sd.items() if not k.endswith("num_batches_tracked")]
+    assert sorted(keys) == sorted(source_keys(2 * K, SEG_DIM)), "module keys differ from clean-pvnet's"
+    model.load_state_dict({k: (torch.from_numpy(seeded_tensor(k, v.shape, SEED)) if v.dtype == torch.float32 else v)
+                           for k, v in sd.items()})
+    return model, keys
+
+
+def large_image(seed=SEED + 1):
+    """The 480 x 640 input, regenerated on the Rust side (tests/pvnet_golden.rs): seeded_tensor
+    ("image", LARGE_SHAPE, seed) x 20, uniform in [-2, 2] (a normalised image's range)."""
+    return torch.from_numpy(seeded_tensor("image", LARGE_SHAPE, seed) * np.float32(20.0))
+
+
+def stats(x):
+    """Per-channel sum, sum of |x| and sum of squares over (B, H, W), in f64."""
+    x = x.double()
+    return x.sum((0, 2, 3)), x.abs().sum((0, 2, 3)), (x * x).sum((0, 2, 3))
+
+
+def save(t, path, meta):
+    """Writes the fixture unless the file already holds the same tensors and metadata (the
+    header's metadata order follows a hash map, so rewriting equal content changes bytes)."""
+    if os.path.exists(path):
+        with safe_open(path, "pt") as f:
+            same = f.metadata() == meta and set(f.keys()) == set(t) and all(
+                f.get_tensor(k).dtype == v.dtype and torch.equal(f.get_tensor(k), v) for k, v in t.items())
+        if same:
+            print(path, "unchanged")
+            return
+    save_file(t, path, metadata=meta)
+
+
+def main():
+    model, keys = build_model()
+    fixtures = os.path.join(os.path.dirname(__file__), "..", "..", "tests", "fixtures")
+    meta = {"seed": str(SEED), "num_keypoints": str(K), "seg_dim": str(SEG_DIM), "keys": json.dumps(keys)}
+
+    g = torch.Generator().manual_seed(5)
+    image = torch.randn(*SHAPE, generator=g).half().float()
+    with torch.no_grad():
+        seg, vertex = model(image)
+    print("seg", tuple(seg.shape), seg.abs().max().item(), "vertex", tuple(vertex.shape), vertex.abs().max().item())
+    t = {"image": image.half(), "seg": seg.contiguous(), "vertex": vertex.contiguous()}
+    path = os.path.join(fixtures, "pvnet.safetensors")
+    save(t, path, meta)
+    print(path, f"{os.path.getsize(path) / 1e3:.0f} KB")
+
+    # 480 x 640, batch 1: the image is regenerated from the seed, the outputs kept every
+    # STRIDE-th row and column (from 0), plus whole-tensor per-channel statistics.
+    image = large_image()
+    with torch.no_grad():
+        seg, vertex = model(image)
+    print("seg", tuple(seg.shape), seg.abs().max().item(), "vertex", tuple(vertex.shape), vertex.abs().max().item())
+    t = {}
+    for name, x in [("seg", seg), ("vertex", vertex)]:
+        t[f"{name}_sub"] = x[:, :, ::STRIDE, ::STRIDE].contiguous()
+        for suffix, s in zip(("sum", "abs_sum", "sq_sum"), stats(x)):
+            t[f"{name}_{suffix}"] = s.contiguous()
+    large = dict(meta, image_shape=json.dumps(list(LARGE_SHAPE)), image_seed=str(SEED + 1), image_scale="20",
+                 stride=str(STRIDE))
+    path = os.path.join(fixtures, "pvnet_480x640.safetensors")
+    save(t, path, large)
+    print(path, f"{os.path.getsize(path) / 1e3:.0f} KB")
+
+
+if __name__ == "__main__":
+    main()

@@ -101,7 +101,11 @@ fn pvnet_matches_clean_pvnet_at_480x640() {
         let (sub_shape, want) = fx.f32(&format!("{name}_sub")).unwrap();
         let ch = sub_shape[1];
         assert_eq!(got.len(), ch * h * w, "{name} size");
-        assert_eq!(sub_shape[2..], [h.div_ceil(stride), w.div_ceil(stride)], "{name}_sub shape");
+        assert_eq!(
+            sub_shape[2..],
+            [h.div_ceil(stride), w.div_ceil(stride)],
+            "{name}_sub shape"
+        );
         let sub: Vec<f32> = (0..ch)
             .flat_map(|k| (0..h).step_by(stride).map(move |y| (k, y)))
             .flat_map(|(k, y)| (0..w).step_by(stride).map(move |x| (k * h + y) * w + x))
@@ -110,8 +114,7 @@ fn pvnet_matches_clean_pvnet_at_480x640() {
         let (max_abs, rel) = common::errors(&sub, &want);
         println!("{name} every {stride}th row and column: max abs {max_abs:.3e}, rel L2 {rel:.3e}");
         common::assert_close(name, &sub, &want, common::REL_L2_TOL);
-        let [sum, abs_sum, sq_sum] =
-            ["sum", "abs_sum", "sq_sum"].map(|s| fx.f32(&format!("{name}_{s}")).unwrap().1);
+        let [sum, abs_sum, sq_sum] = ["sum", "abs_sum", "sq_sum"].map(|s| fx.f32(&format!("{name}_{s}")).unwrap().1);
         let (mut worst_sum, mut worst_sq) = (0f64, 0f64);
         for (k, [s, _, q]) in channel_stats(&got, ch).into_iter().enumerate() {
             worst_sum = worst_sum.max((s - sum[k] as f64).abs() / abs_sum[k] as f64);

@@ -181,3 +181,39 @@ impl FmaKernel {
         self.flops() / median(&t) / 1e9
     }
 }
+
+/// Runs a PyTorch reference script (a path from the workspace root) with
+/// `$POSEFUSE_BENCH_PYTHON` (default `python3`) and returns the JSON object of its last line
+/// starting with `{`; `None`, with a note on stdout, when the interpreter or its packages are
+/// missing or the script fails (the engine's numbers are still measured, without ratios).
+pub fn python_reference(script: &str, args: &[&str]) -> Option<serde_json::Value> {
+    let python = std::env::var("POSEFUSE_BENCH_PYTHON").unwrap_or_else(|_| "python3".into());
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let out = match std::process::Command::new(&python)
+        .arg(root.join(script))
+        .args(args)
+        .current_dir(root)
+        .output()
+    {
+        Ok(o) => o,
+        Err(e) => {
+            println!("{script}: not run ({python}: {e}); set POSEFUSE_BENCH_PYTHON to a python with torch");
+            return None;
+        }
+    };
+    if !out.status.success() {
+        let err = String::from_utf8_lossy(&out.stderr);
+        let last = err.lines().last().unwrap_or("");
+        println!("{script}: not run ({python} exited with {}: {last})", out.status);
+        return None;
+    }
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let line = stdout.lines().rev().find(|l| l.trim_start().starts_with('{'))?;
+    match serde_json::from_str(line) {
+        Ok(v) => Some(v),
+        Err(e) => {
+            println!("{script}: unreadable result line ({e}): {line}");
+            None
+        }
+    }
+}

@@ -177,7 +177,7 @@ impl BasicBlock {
         let y = self.conv1.forward(g, x, UnaryOp::Relu)?;
         let y = self.conv2.forward(g, y, UnaryOp::None)?;
         let identity = match &self.downsample {
-            Some(d) => d.forward(g, x, UnaryOp::None)?,
+            Some(d) => g.scoped("downsample", |g| d.forward(g, x, UnaryOp::None))?,
             None => x,
         };
         let y = g.add(y, identity)?;
@@ -241,7 +241,8 @@ impl Backbone {
         let mut skips = Vec::new();
         for (i, stage) in self.stages.iter().enumerate() {
             x = g.scoped(format_args!("layer{}", i + 1), |g| {
-                stage.iter().try_fold(x, |v, block| block.forward(g, v))
+                // Each block in its own scope (`layer4.1.conv2`), as its keys are named.
+                (stage.iter().enumerate()).try_fold(x, |v, (j, block)| g.scoped(j, |g| block.forward(g, v)))
             })?;
             skips.push(x);
         }

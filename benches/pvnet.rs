@@ -1,0 +1,501 @@
+//! PVNet end to end at 480 × 640, batch 1, K = 9 (clean-pvnet's ResNet-18 stride-8 network on
+//! seeded weights and the golden test's seeded image): the network alone; the network with the
+//! in-graph RANSAC voting (`decode: true`, 128 hypotheses, the mask the argmax of `seg`),
+//! without and with the voting distribution (`voting.uncertainty`); and that plus the host's
+//! uncertainty PnP (`posefuse::geometry::pnp::uncertainty_pnp`) against a fixed 3-D keypoint set
+//! = end to end. Then the voting alone on `tools/bench/torch_ransac.py`'s synthetic field (a disk
+//! of radius 80, about 20 000 foreground pixels: a realistic object mask, where the seeded
+//! network's mask is a noise pattern) and the PnP on its keypoints.
+//!
+//! `tools/bench/torch_pvnet.py` (PyTorch on the CPU, 2 threads: the same network, its voting
+//! vectorised, on the network's own outputs and on the synthetic field) is run first, by
+//! `$POSEFUSE_BENCH_PYTHON` (default `python3`; skipped with a note where it has no torch),
+//! and every ratio is taken against its numbers from the same session (benches/RESULTS.md).
+//!
+//! `cargo bench --bench pvnet` (about 3 minutes on lavapipe with 2 cores); `-- --profile` also
+//! prints the network's GPU time per node and per op kind (timestamp queries, one warm run).
+//! Each time is the median of 5 runs after one warm-up, a run being what a caller sees: the
+//! image written, the graph run, the outputs read back (and the PnP solved, end to end).
+//! GFLOPS count the network's convolutions' multiply-adds as 2 against the FMA ceiling
+//! measured in the same run.
+//!
+//! A model is one call of [`bench_model`] (its runner name, config and seeded weights): an
+//! mm-PVNet runner is timed by adding its call in `main`.
+
+use std::collections::HashMap;
+use std::time::Instant;
+
+use posefuse::engine::weights::seeded_tensor;
+use posefuse::engine::{CompileOptions, CompiledGraph, Gpu, Graph, RansacOptions, Weights};
+use posefuse::geometry::pnp::{uncertainty_pnp, Intrinsics};
+use posefuse::glam::{DVec2, DVec3};
+use posefuse::models;
+
+mod support;
+use support::{median, python_reference, FmaKernel};
+
+const RUNS: usize = 5;
+const WARMUP: usize = 1;
+const SHAPE: [usize; 4] = [1, 3, 480, 640];
+/// tools/ref/gen_pvnet.py's weight seed and image (`large_image`).
+const SEED: u64 = 29;
+const HYPOTHESES: usize = 128;
+/// LINEMOD's camera.
+const CAMERA: Intrinsics = Intrinsics {
+    fx: 572.4114,
+    fy: 573.5704,
+    cx: 325.2611,
+    cy: 242.0490,
+};
+
+struct Bench {
+    gpu: Gpu,
+    quick: bool,
+    profile: bool,
+    ceiling: f64,
+    torch: Option<serde_json::Value>,
+}
+
+impl Bench {
+    /// Median seconds of `f` (one untimed call in quick mode: NaN).
+    fn time(&self, mut f: impl FnMut()) -> f64 {
+        if self.quick {
+            f();
+            return f64::NAN;
+        }
+        for _ in 0..WARMUP {
+            f();
+        }
+        let t: Vec<f64> = (0..RUNS)
+            .map(|_| {
+                let t = Instant::now();
+                f();
+                t.elapsed().as_secs_f64()
+            })
+            .collect();
+        median(&t)
+    }
+
+    /// PyTorch's number `key` in milliseconds, if the reference ran.
+    fn torch_ms(&self, key: &str) -> Option<f64> {
+        self.torch.as_ref()?.get(key)?.as_f64()
+    }
+
+    /// One result line: `name: median X ms` and, where PyTorch measured the same thing, the
+    /// ratio (engine time / PyTorch time: above 1 is slower).
+    fn report(&self, name: &str, secs: f64, torch_key: Option<&str>, extra: &str) {
+        let ratio = match torch_key.and_then(|k| self.torch_ms(k).map(|t| (k, t))) {
+            Some((k, t)) => format!(", PyTorch {t:.1} ms ({k}), {:.2}× PyTorch", secs * 1e3 / t),
+            None => String::new(),
+        };
+        println!("{name}: median {:.1} ms{ratio}{extra}", secs * 1e3);
+    }
+}
+
+/// PVNet's convolutions at `h × w` (batch 1) in the order the graph runs them, from
+/// clean-pvnet's `Resnet18`: (multiply-adds, what it is).
+fn pvnet_convs(h: usize, w: usize, head: usize) -> Vec<(f64, String)> {
+    // (cin, cout, kernel taps, output stride, dilation)
+    let mut layers: Vec<(usize, usize, usize, usize, usize)> = vec![(3, 64, 49, 2, 1)];
+    let block = |cin, c, s, d, down: bool| {
+        let mut v = vec![(cin, c, 9, s, d), (c, c, 9, s, d)];
+        if down {
+            v.push((cin, c, 1, s, 1));
+        }
+        v.extend([(c, c, 9, s, d), (c, c, 9, s, d)]);
+        v
+    };
+    layers.extend(block(64, 64, 4, 1, false));
+    layers.extend(block(64, 128, 8, 1, true));
+    layers.extend(block(128, 256, 8, 2, true));
+    layers.extend(block(256, 512, 8, 4, true));
+    layers.extend([
+        (512, 256, 9, 8, 1),
+        (384, 128, 9, 8, 1),
+        (192, 64, 9, 4, 1),
+        (128, 32, 9, 2, 1),
+    ]);
+    layers.extend([(35, 32, 9, 1, 1), (32, head, 1, 1, 1)]);
+    layers
+        .iter()
+        .map(|&(cin, cout, taps, s, d)| {
+            let kernel = if taps == 49 {
+                7
+            } else if taps == 9 {
+                3
+            } else {
+                1
+            };
+            (
+                (cin * cout * taps * (h / s) * (w / s)) as f64,
+                format!("{kernel}x{kernel} {cin}->{cout} at 1/{s}, dilation {d}"),
+            )
+        })
+        .collect()
+}
+
+/// The image `tools/ref/gen_pvnet.py` feeds the 480 × 640 case.
+fn image() -> Vec<f32> {
+    seeded_tensor("image", &SHAPE, SEED + 1)
+        .iter()
+        .map(|v| v * 20.0)
+        .collect()
+}
+
+/// A 3-D keypoint set (metres, an object about 10 cm across: 8 corners-ish and the centre)
+/// for the PnP.
+fn object_keypoints(k: usize) -> Vec<DVec3> {
+    (0..k)
+        .map(|i| {
+            if i + 1 == k {
+                return DVec3::ZERO;
+            }
+            let a = i as f64 * 0.785 + 0.3;
+            DVec3::new(0.05 * a.cos(), 0.05 * a.sin(), if i % 2 == 0 { 0.03 } else { -0.03 })
+        })
+        .collect()
+}
+
+/// 3-D points that project onto `kp` (pixels) at about 0.7 m in front of the camera (pose:
+/// identity rotation, t = (0, 0, 0.7)): the synthetic field's keypoints as a real object's.
+fn lift(kp: &[DVec2]) -> Vec<DVec3> {
+    kp.iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let dz = 0.02 * ((i as f64) * 1.3).sin();
+            let z = 0.7 + dz;
+            DVec3::new((p.x - CAMERA.cx) * z / CAMERA.fx, (p.y - CAMERA.cy) * z / CAMERA.fy, dz)
+        })
+        .collect()
+}
+
+/// Keypoints `(1, K, 2)` and covariances `(1, K, 2, 2)` as the PnP's inputs.
+fn pnp_inputs(kp: &[f32], cov: &[f32]) -> (Vec<DVec2>, Vec<[[f64; 2]; 2]>) {
+    let points = kp.chunks(2).map(|p| DVec2::new(p[0] as f64, p[1] as f64)).collect();
+    let c = cov
+        .chunks(4)
+        .map(|c| [[c[0] as f64, c[1] as f64], [c[2] as f64, c[3] as f64]])
+        .collect();
+    (points, c)
+}
+
+/// The network, network + voting, + the voting distribution, + PnP of runner `model` with
+/// `config` (its network keys; `decode` and `voting` are set here).
+fn bench_model(b: &Bench, model: &str, config: serde_json::Value) {
+    let shapes = HashMap::from([("image".to_string(), SHAPE.to_vec())]);
+    let image = image();
+    let build = |decode: bool, uncertainty: bool| {
+        let mut cfg = config.clone();
+        cfg["decode"] = decode.into();
+        if decode {
+            cfg["voting"] = serde_json::json!({"num_hypotheses": HYPOTHESES, "uncertainty": uncertainty});
+        }
+        let specs = models::expected_weights(model, &cfg, &shapes, None).unwrap();
+        let weights = Weights::seeded(&specs, SEED).unwrap();
+        models::build(model, &cfg, &weights, &shapes).unwrap()
+    };
+    let k = config["num_keypoints"].as_u64().unwrap() as usize;
+    let head = config["seg_dim"].as_u64().unwrap() as usize + 2 * k;
+    let gflop = 2.0 * pvnet_convs(SHAPE[2], SHAPE[3], head).iter().map(|c| c.0).sum::<f64>() / 1e9;
+
+    // The network alone.
+    let graph = build(false, false);
+    let t = Instant::now();
+    let mut c = CompiledGraph::compile(&b.gpu, &graph).unwrap();
+    let compile = t.elapsed().as_secs_f64();
+    let net = b.time(|| {
+        c.set_input("image", &image).unwrap();
+        c.run_and_read(&["seg", "vertex"]).unwrap();
+    });
+    let seg = c.read_output("seg").unwrap();
+    let vertex = c.read_output("vertex").unwrap();
+    let plane = SHAPE[2] * SHAPE[3];
+    let fg = (0..plane).filter(|&p| seg[plane + p] > seg[p]).count();
+    drop(c);
+    b.report(
+        &format!("{model}/network_480x640"),
+        net,
+        Some("network_ms"),
+        &format!(
+            ", {gflop:.1} GFLOP, {:.2} GFLOPS = {:.1}% of the fma ceiling (compile {compile:.1} s)",
+            gflop / net,
+            100.0 * gflop / net / b.ceiling
+        ),
+    );
+    if b.profile {
+        profile(b, model, &graph, &image, &pvnet_convs(SHAPE[2], SHAPE[3], head));
+    }
+
+    // The voting alone on the network's outputs (the `ransac-voting` runner on `seg`, the same
+    // mask as `decode`), against PyTorch's voting on its own network's outputs.
+    let vshapes = HashMap::from([
+        ("seg".to_string(), vec![1, 2, SHAPE[2], SHAPE[3]]),
+        ("vertex".to_string(), vec![1, 2 * k, SHAPE[2], SHAPE[3]]),
+    ]);
+    let none = Weights::from_f32(Vec::new()).unwrap();
+    for uncertainty in [false, true] {
+        let cfg = serde_json::json!({"num_hypotheses": HYPOTHESES, "uncertainty": uncertainty});
+        let g = models::build("ransac-voting", &cfg, &none, &vshapes).unwrap();
+        let mut c = CompiledGraph::compile(&b.gpu, &g).unwrap();
+        let t = b.time(|| {
+            c.set_input("seg", &seg).unwrap();
+            c.set_input("vertex", &vertex).unwrap();
+            c.run_and_read(&["keypoints", "status"]).unwrap();
+        });
+        let suffix = if uncertainty { "_uncertainty" } else { "" };
+        b.report(
+            &format!("{model}/voting{suffix}_on_network_output_480x640_h{HYPOTHESES}"),
+            t,
+            Some("voting_network_ms"),
+            &format!(" ({fg} foreground pixels, argmax of seg; PyTorch: plain voting)"),
+        );
+    }
+
+    // + the in-graph voting, plain and with its distribution; + the host PnP.
+    let mut voted = None;
+    for uncertainty in [false, true] {
+        let mut c = CompiledGraph::compile(&b.gpu, &build(true, uncertainty)).unwrap();
+        let mut names = vec!["seg", "vertex", "keypoints", "status"];
+        if uncertainty {
+            names.push("covariance");
+        }
+        let t = b.time(|| {
+            c.set_input("image", &image).unwrap();
+            c.run_and_read(&names).unwrap();
+        });
+        let suffix = if uncertainty { "_uncertainty" } else { "" };
+        b.report(
+            &format!("{model}/network_voting{suffix}_480x640"),
+            t,
+            Some("network_ms"),
+            " (one graph; the PyTorch ratio is against its network alone)",
+        );
+        if uncertainty {
+            c.set_input("image", &image).unwrap();
+            let out = c.run_and_read(&names).unwrap();
+            voted = Some((out.f32("keypoints").unwrap(), out.f32("covariance").unwrap(), c));
+        }
+    }
+
+    // End to end: the uncertainty graph, then PnP on its keypoints against a fixed object.
+    let (kp, cov, mut c) = voted.unwrap();
+    let object = object_keypoints(k);
+    let (points, covariance) = pnp_inputs(&kp, &cov);
+    let solved = uncertainty_pnp(&object, &points, &CAMERA, &covariance);
+    let t = b.time(|| {
+        c.set_input("image", &image).unwrap();
+        let out = c.run_and_read(&["seg", "vertex", "keypoints", "covariance"]).unwrap();
+        let (points, covariance) = pnp_inputs(&out.f32("keypoints").unwrap(), &out.f32("covariance").unwrap());
+        let _ = std::hint::black_box(uncertainty_pnp(&object, &points, &CAMERA, &covariance));
+    });
+    let pnp = b.time(|| {
+        let _ = std::hint::black_box(uncertainty_pnp(&object, &points, &CAMERA, &covariance));
+    });
+    b.report(
+        &format!("{model}/end_to_end_480x640"),
+        t,
+        Some("network_ms"),
+        &format!(
+            " (network + uncertainty voting + uncertainty PnP; the PyTorch ratio is against its network \
+             alone; PnP {:.3} ms, {})",
+            pnp * 1e3,
+            match &solved {
+                Ok((_, cost)) => format!("solved, cost {cost:.3e}"),
+                Err(e) => format!("on the seeded network's noise keypoints: {e}"),
+            }
+        ),
+    );
+}
+
+/// The voting alone on torch_ransac.py's synthetic field (plain and with the distribution)
+/// and the uncertainty PnP on its keypoints.
+fn bench_voting_synthetic(b: &Bench) {
+    let (h, w, k) = (SHAPE[2], SHAPE[3], 9usize);
+    let mut mask = vec![0f32; h * w];
+    let mut vertex = vec![0f32; 2 * k * h * w];
+    let mut n = 0;
+    let mut truth = Vec::new();
+    for kk in 0..k {
+        let a = kk as f32 * 0.7;
+        truth.push(DVec2::new(
+            (320.0 + 60.0 * a.cos()) as f64,
+            (240.0 + 60.0 * a.sin()) as f64,
+        ));
+    }
+    for y in 0..h {
+        for x in 0..w {
+            let (dx, dy) = (x as f32 - 320.0, y as f32 - 240.0);
+            if dx * dx + dy * dy <= 80.0 * 80.0 {
+                mask[y * w + x] = 1.0;
+                n += 1;
+            }
+            for (kk, t) in truth.iter().enumerate() {
+                let (mut vx, mut vy) = (t.x as f32 - x as f32, t.y as f32 - y as f32);
+                if (x * 31 + y * 17 + kk) % 7 == 0 {
+                    (vx, vy) = ((x as f32 * 0.37).sin(), (y as f32 * 0.53).cos());
+                }
+                vertex[(2 * kk) * h * w + y * w + x] = vx;
+                vertex[(2 * kk + 1) * h * w + y * w + x] = vy;
+            }
+        }
+    }
+    let object = lift(&truth);
+    for uncertainty in [false, true] {
+        let mut g = Graph::new();
+        let m = g.input("mask", &[1, h, w]).unwrap();
+        let v = g.input("vertex", &[1, 2 * k, h, w]).unwrap();
+        let options = RansacOptions {
+            hypotheses: HYPOTHESES,
+            uncertainty: uncertainty.then_some((16, 256)),
+            ..Default::default()
+        };
+        let r = g.ransac_voting_stages(m, v, options).unwrap();
+        g.output("keypoints", r.keypoints).unwrap();
+        if let Some(c) = r.covariance {
+            g.output("covariance", c).unwrap();
+        }
+        let mut c = CompiledGraph::compile(&b.gpu, &g).unwrap();
+        let names: &[&str] = if uncertainty {
+            &["keypoints", "covariance"]
+        } else {
+            &["keypoints"]
+        };
+        let mut run = || {
+            c.set_input("mask", &mask).unwrap();
+            c.set_input("vertex", &vertex).unwrap();
+            c.run_and_read(names).unwrap()
+        };
+        let t = b.time(|| {
+            run();
+        });
+        let out = run();
+        let kp: Vec<f32> = out
+            .f32("keypoints")
+            .unwrap()
+            .chunks(4)
+            .flat_map(|r| [r[0], r[1]])
+            .collect();
+        let err = kp
+            .chunks(2)
+            .zip(&truth)
+            .map(|(p, t)| DVec2::new(p[0] as f64, p[1] as f64).distance(*t))
+            .fold(0.0, f64::max);
+        let suffix = if uncertainty { "_uncertainty" } else { "" };
+        let key = (!uncertainty).then_some("voting_synthetic_ms");
+        b.report(
+            &format!("voting_synthetic{suffix}_480x640_k9_h{HYPOTHESES}"),
+            t,
+            key,
+            &format!(", {n} foreground pixels, worst keypoint {err:.2} px off"),
+        );
+        if uncertainty {
+            let (points, covariance) = pnp_inputs(&kp, &out.f32("covariance").unwrap());
+            let pnp = b.time(|| {
+                let _ = std::hint::black_box(uncertainty_pnp(&object, &points, &CAMERA, &covariance));
+            });
+            let solved = uncertainty_pnp(&object, &points, &CAMERA, &covariance);
+            let what = match solved {
+                Ok((pose, cost)) => format!(
+                    "t = ({:.4}, {:.4}, {:.4}) m (truth (0, 0, 0.7)), cost {cost:.3e}",
+                    pose.translation.x, pose.translation.y, pose.translation.z
+                ),
+                Err(e) => e.to_string(),
+            };
+            b.report("pnp_uncertainty_k9 (host, f64)", pnp, None, &format!(": {what}"));
+        }
+    }
+}
+
+/// GPU time per node of one warm run of `graph`: the sum per op kind, then every node in the
+/// order it ran, the convolutions (matched in order with `convs`) with their GFLOPS.
+fn profile(b: &Bench, model: &str, graph: &Graph, image: &[f32], convs: &[(f64, String)]) {
+    let options = CompileOptions {
+        profile: true,
+        ..Default::default()
+    };
+    let mut c = CompiledGraph::compile_with(&b.gpu, graph, options).unwrap();
+    // llvmpipe compiles a shader at its first dispatch: time the second run.
+    let mut wall = 0.0;
+    for _ in 0..2 {
+        let t = Instant::now();
+        c.set_input("image", image).unwrap();
+        c.run().unwrap();
+        wall = t.elapsed().as_secs_f64();
+    }
+    let Some(nodes) = c.timings().unwrap() else {
+        println!("{model}/profile: no timestamp queries on this adapter");
+        return;
+    };
+    let total: f64 = nodes.iter().map(|n| n.micros).sum();
+    let span = nodes.last().map_or(0.0, |n| n.start_micros + n.micros);
+    println!(
+        "{model}/profile: {} nodes, {:.1} ms GPU summed over nodes, {:.1} ms first start to last end, run {:.1} ms wall",
+        nodes.len(),
+        total / 1e3,
+        span / 1e3,
+        wall * 1e3
+    );
+    let mut by_op: Vec<(&str, f64, usize)> = Vec::new();
+    for n in &nodes {
+        match by_op.iter_mut().find(|(op, _, _)| *op == n.op) {
+            Some(e) => {
+                e.1 += n.micros;
+                e.2 += 1;
+            }
+            None => by_op.push((n.op, n.micros, 1)),
+        }
+    }
+    by_op.sort_by(|a, b| b.1.total_cmp(&a.1));
+    for (op, us, count) in by_op {
+        println!(
+            "  op {op}: {:.1} ms ({:.1}%, {count} nodes)",
+            us / 1e3,
+            100.0 * us / total
+        );
+    }
+    let mut convs = convs.iter();
+    for n in &nodes {
+        let what = match n.op {
+            "convolution" => match convs.next() {
+                Some((macs, what)) => format!(", {what}, {:.1} GFLOPS", 2.0 * macs / n.micros / 1e3),
+                None => String::new(),
+            },
+            _ => String::new(),
+        };
+        println!(
+            "  node {}: {:.1} ms ({:.1}%){what}",
+            n.name,
+            n.micros / 1e3,
+            100.0 * n.micros / total
+        );
+    }
+}
+
+fn main() {
+    // `cargo test --benches` passes --test (or nothing with --bench): one quick pass then.
+    let args: Vec<String> = std::env::args().collect();
+    let quick = args.iter().any(|a| a == "--test");
+    let profile = args.iter().any(|a| a == "--profile");
+    // PyTorch first, alone on the CPU (the engine's lavapipe shares the same cores).
+    let torch = if quick {
+        None
+    } else {
+        python_reference("tools/bench/torch_pvnet.py", &["--runs", &RUNS.to_string()])
+    };
+    if let Some(t) = &torch {
+        println!("pytorch: {t}");
+    }
+    let gpu = Gpu::new().expect("no GPU adapter: the benchmark cannot run");
+    println!("adapter: {}", gpu.adapter().name);
+    let ceiling = FmaKernel::new(&gpu).quick_gflops(if quick { 1 } else { 5 });
+    println!("fma ceiling: {ceiling:.1} GFLOPS");
+    let b = Bench {
+        gpu,
+        quick,
+        profile,
+        ceiling,
+        torch,
+    };
+    bench_model(&b, "pvnet", serde_json::json!({"num_keypoints": 9, "seg_dim": 2}));
+    bench_voting_synthetic(&b);
+}

@@ -35,7 +35,11 @@ mod support;
 use support::{median, python_reference, FmaKernel};
 
 const RUNS: usize = 5;
-const WARMUP: usize = 1;
+/// Timed runs of a config whose warm-up took more than [`SLOW`] seconds.
+const SLOW_RUNS: usize = 3;
+const SLOW: f64 = 5.0;
+/// The cases, selectable by name on the command line (`-- end_to_end synthetic`; all by default).
+const CASES: [&str; 5] = ["network", "voting", "network_voting", "end_to_end", "synthetic"];
 const SHAPE: [usize; 4] = [1, 3, 480, 640];
 /// tools/ref/gen_pvnet.py's weight seed and image (`large_image`).
 const SEED: u64 = 29;
@@ -54,19 +58,25 @@ struct Bench {
     profile: bool,
     ceiling: f64,
     torch: Option<serde_json::Value>,
+    /// Cases named on the command line (empty: all).
+    cases: Vec<String>,
 }
 
 impl Bench {
-    /// Median seconds of `f` (one untimed call in quick mode: NaN).
+    /// Median seconds of `f` after one warm-up: [`RUNS`] runs, or [`SLOW_RUNS`] where the
+    /// warm-up took over [`SLOW`] s (one untimed call in quick mode: NaN).
     fn time(&self, mut f: impl FnMut()) -> f64 {
+        let t = Instant::now();
+        f();
         if self.quick {
-            f();
             return f64::NAN;
         }
-        for _ in 0..WARMUP {
-            f();
-        }
-        let t: Vec<f64> = (0..RUNS)
+        let runs = if t.elapsed().as_secs_f64() > SLOW {
+            SLOW_RUNS
+        } else {
+            RUNS
+        };
+        let t: Vec<f64> = (0..runs)
             .map(|_| {
                 let t = Instant::now();
                 f();
@@ -74,6 +84,10 @@ impl Bench {
             })
             .collect();
         median(&t)
+    }
+
+    fn wants(&self, case: &str) -> bool {
+        self.cases.is_empty() || self.cases.iter().any(|c| c == case)
     }
 
     /// PyTorch's number `key` in milliseconds, if the reference ran.
@@ -88,7 +102,8 @@ impl Bench {
             Some((k, t)) => format!(", PyTorch {t:.1} ms ({k}), {:.2}× PyTorch", secs * 1e3 / t),
             None => String::new(),
         };
-        println!("{name}: median {:.1} ms{ratio}{extra}", secs * 1e3);
+        let digits = if secs < 0.01 { 3 } else { 1 };
+        println!("{name}: median {:.*} ms{ratio}{extra}", digits, secs * 1e3);
     }
 }
 
@@ -203,25 +218,33 @@ fn bench_model(b: &Bench, model: &str, config: serde_json::Value) {
     let t = Instant::now();
     let mut c = CompiledGraph::compile(&b.gpu, &graph).unwrap();
     let compile = t.elapsed().as_secs_f64();
-    let net = b.time(|| {
+    let mut run = || {
         c.set_input("image", &image).unwrap();
         c.run_and_read(&["seg", "vertex"]).unwrap();
-    });
+    };
+    let net = if b.wants("network") {
+        b.time(run)
+    } else {
+        run();
+        f64::NAN
+    };
     let seg = c.read_output("seg").unwrap();
     let vertex = c.read_output("vertex").unwrap();
     let plane = SHAPE[2] * SHAPE[3];
     let fg = (0..plane).filter(|&p| seg[plane + p] > seg[p]).count();
     drop(c);
-    b.report(
-        &format!("{model}/network_480x640"),
-        net,
-        Some("network_ms"),
-        &format!(
-            ", {gflop:.1} GFLOP, {:.2} GFLOPS = {:.1}% of the fma ceiling (compile {compile:.1} s)",
-            gflop / net,
-            100.0 * gflop / net / b.ceiling
-        ),
-    );
+    if b.wants("network") {
+        b.report(
+            &format!("{model}/network_480x640"),
+            net,
+            Some("network_ms"),
+            &format!(
+                ", {gflop:.1} GFLOP, {:.2} GFLOPS = {:.1}% of the fma ceiling (compile {compile:.1} s)",
+                gflop / net,
+                100.0 * gflop / net / b.ceiling
+            ),
+        );
+    }
     if b.profile {
         profile(b, model, &graph, &image, &pvnet_convs(SHAPE[2], SHAPE[3], head));
     }
@@ -234,6 +257,9 @@ fn bench_model(b: &Bench, model: &str, config: serde_json::Value) {
     ]);
     let none = Weights::from_f32(Vec::new()).unwrap();
     for uncertainty in [false, true] {
+        if !b.wants("voting") {
+            break;
+        }
         let cfg = serde_json::json!({"num_hypotheses": HYPOTHESES, "uncertainty": uncertainty});
         let g = models::build("ransac-voting", &cfg, &none, &vshapes).unwrap();
         let mut c = CompiledGraph::compile(&b.gpu, &g).unwrap();
@@ -251,40 +277,36 @@ fn bench_model(b: &Bench, model: &str, config: serde_json::Value) {
         );
     }
 
-    // + the in-graph voting, plain and with its distribution; + the host PnP.
-    let mut voted = None;
-    for uncertainty in [false, true] {
-        let mut c = CompiledGraph::compile(&b.gpu, &build(true, uncertainty)).unwrap();
-        let mut names = vec!["seg", "vertex", "keypoints", "status"];
-        if uncertainty {
-            names.push("covariance");
-        }
+    // + the in-graph voting (one graph).
+    if b.wants("network_voting") {
+        let mut c = CompiledGraph::compile(&b.gpu, &build(true, false)).unwrap();
         let t = b.time(|| {
             c.set_input("image", &image).unwrap();
-            c.run_and_read(&names).unwrap();
+            c.run_and_read(&["seg", "vertex", "keypoints", "status"]).unwrap();
         });
-        let suffix = if uncertainty { "_uncertainty" } else { "" };
         b.report(
-            &format!("{model}/network_voting{suffix}_480x640"),
+            &format!("{model}/network_voting_480x640"),
             t,
             Some("network_ms"),
             " (one graph; the PyTorch ratio is against its network alone)",
         );
-        if uncertainty {
-            c.set_input("image", &image).unwrap();
-            let out = c.run_and_read(&names).unwrap();
-            voted = Some((out.f32("keypoints").unwrap(), out.f32("covariance").unwrap(), c));
-        }
+    }
+    if !b.wants("end_to_end") {
+        return;
     }
 
-    // End to end: the uncertainty graph, then PnP on its keypoints against a fixed object.
-    let (kp, cov, mut c) = voted.unwrap();
+    // End to end: the network with the voting distribution in one graph, then the host's
+    // uncertainty PnP on its keypoints against a fixed object.
+    let mut c = CompiledGraph::compile(&b.gpu, &build(true, true)).unwrap();
+    let names = ["seg", "vertex", "keypoints", "status", "covariance"];
+    c.set_input("image", &image).unwrap();
+    let out = c.run_and_read(&names).unwrap();
     let object = object_keypoints(k);
-    let (points, covariance) = pnp_inputs(&kp, &cov);
+    let (points, covariance) = pnp_inputs(&out.f32("keypoints").unwrap(), &out.f32("covariance").unwrap());
     let solved = uncertainty_pnp(&object, &points, &CAMERA, &covariance);
     let t = b.time(|| {
         c.set_input("image", &image).unwrap();
-        let out = c.run_and_read(&["seg", "vertex", "keypoints", "covariance"]).unwrap();
+        let out = c.run_and_read(&names).unwrap();
         let (points, covariance) = pnp_inputs(&out.f32("keypoints").unwrap(), &out.f32("covariance").unwrap());
         let _ = std::hint::black_box(uncertainty_pnp(&object, &points, &CAMERA, &covariance));
     });
@@ -475,12 +497,16 @@ fn main() {
     // `cargo test --benches` passes --test (or nothing with --bench): one quick pass then.
     let args: Vec<String> = std::env::args().collect();
     let quick = args.iter().any(|a| a == "--test");
+    let cases: Vec<String> = args.iter().skip(1).filter(|a| !a.starts_with("--")).cloned().collect();
+    if let Some(c) = cases.iter().find(|c| !CASES.contains(&c.as_str())) {
+        panic!("unknown case {c}: the cases are {CASES:?}");
+    }
     let profile = args.iter().any(|a| a == "--profile");
     // PyTorch first, alone on the CPU (the engine's lavapipe shares the same cores).
     let torch = if quick {
         None
     } else {
-        python_reference("tools/bench/torch_pvnet.py", &["--runs", &RUNS.to_string()])
+        python_reference("tools/bench/torch_pvnet.py", &["--runs", &SLOW_RUNS.to_string()])
     };
     if let Some(t) = &torch {
         println!("pytorch: {t}");
@@ -495,7 +521,10 @@ fn main() {
         profile,
         ceiling,
         torch,
+        cases,
     };
     bench_model(&b, "pvnet", serde_json::json!({"num_keypoints": 9, "seg_dim": 2}));
-    bench_voting_synthetic(&b);
+    if b.wants("synthetic") {
+        bench_voting_synthetic(&b);
+    }
 }

@@ -1,26 +1,31 @@
 //! PVNet end to end at 480 × 640, batch 1, K = 9 (clean-pvnet's ResNet-18 stride-8 network on
-//! seeded weights and the golden test's seeded image): the network alone; the network with the
-//! in-graph RANSAC voting (`decode: true`, 128 hypotheses, the mask the argmax of `seg`),
-//! without and with the voting distribution (`voting.uncertainty`); and that plus the host's
-//! uncertainty PnP (`posefuse::geometry::pnp::uncertainty_pnp`) against a fixed 3-D keypoint set
-//! = end to end. Then the voting alone on `tools/bench/torch_ransac.py`'s synthetic field (a disk
+//! seeded weights and the golden test's seeded image): the network alone (`network`); the
+//! RANSAC voting alone on its outputs, plain and with the voting distribution (`voting`: 128
+//! hypotheses, the mask the argmax of `seg`); the network with the in-graph voting in one graph
+//! (`network_voting`, `decode: true`); and the network with the in-graph uncertainty voting
+//! (`voting.uncertainty`) plus the host's uncertainty PnP
+//! (`posefuse::geometry::pnp::uncertainty_pnp`) against a fixed 3-D keypoint set (`end_to_end`). Then the voting alone on `tools/bench/torch_ransac.py`'s synthetic field (a disk
 //! of radius 80, about 20 000 foreground pixels: a realistic object mask, where the seeded
-//! network's mask is a noise pattern) and the PnP on its keypoints.
+//! network's mask is a noise pattern) and the PnP on its keypoints (`synthetic`).
 //!
 //! `tools/bench/torch_pvnet.py` (PyTorch on the CPU, 2 threads: the same network, its voting
 //! vectorised, on the network's own outputs and on the synthetic field) is run first, by
 //! `$POSEFUSE_BENCH_PYTHON` (default `python3`; skipped with a note where it has no torch),
 //! and every ratio is taken against its numbers from the same session (benches/RESULTS.md).
 //!
-//! `cargo bench --bench pvnet` (about 3 minutes on lavapipe with 2 cores); `-- --profile` also
-//! prints the network's GPU time per node and per op kind (timestamp queries, one warm run).
-//! Each time is the median of 5 runs after one warm-up, a run being what a caller sees: the
+//! `cargo bench --bench pvnet` (10 to 15 minutes on lavapipe with 2 cores: the network takes
+//! 10 to 27 s a run, the voting distribution 5 to 30 s); `-- network voting` runs only the cases
+//! named (`network`, `voting`, `network_voting`, `end_to_end`, `synthetic`); `-- --profile`
+//! also prints the network's GPU time per node and per op kind (timestamp queries, one warm
+//! run). Each time is the median of 5 runs after one warm-up (3 where the warm-up took over
+//! 5 s; PyTorch 3), a run being what a caller sees: the
 //! image written, the graph run, the outputs read back (and the PnP solved, end to end).
 //! GFLOPS count the network's convolutions' multiply-adds as 2 against the FMA ceiling
 //! measured in the same run.
 //!
-//! A model is one call of [`bench_model`] (its runner name, config and seeded weights): an
-//! mm-PVNet runner is timed by adding its call in `main`.
+//! A model is one call of [`bench_model`] (its runner name, config and convolution list; the
+//! weights are seeded from its key list): an mm-PVNet runner is timed by adding its call in
+//! `main`.
 
 use std::collections::HashMap;
 use std::time::Instant;
@@ -194,9 +199,12 @@ fn pnp_inputs(kp: &[f32], cov: &[f32]) -> (Vec<DVec2>, Vec<[[f64; 2]; 2]>) {
     (points, c)
 }
 
-/// The network, network + voting, + the voting distribution, + PnP of runner `model` with
-/// `config` (its network keys; `decode` and `voting` are set here).
-fn bench_model(b: &Bench, model: &str, config: serde_json::Value) {
+/// The cases of runner `model` with `config` (its network keys, `num_keypoints` and `seg_dim`
+/// included; `decode` and `voting` are set here) on the 480 × 640 image: the network, the voting
+/// alone on its outputs (plain and with the distribution), network + voting in one graph, and
+/// end to end. `convs` lists the network's convolutions in graph order (multiply-adds, a
+/// label), for the GFLOPS and the profile.
+fn bench_model(b: &Bench, model: &str, config: serde_json::Value, convs: &[(f64, String)]) {
     let shapes = HashMap::from([("image".to_string(), SHAPE.to_vec())]);
     let image = image();
     let build = |decode: bool, uncertainty: bool| {
@@ -210,8 +218,7 @@ fn bench_model(b: &Bench, model: &str, config: serde_json::Value) {
         models::build(model, &cfg, &weights, &shapes).unwrap()
     };
     let k = config["num_keypoints"].as_u64().unwrap() as usize;
-    let head = config["seg_dim"].as_u64().unwrap() as usize + 2 * k;
-    let gflop = 2.0 * pvnet_convs(SHAPE[2], SHAPE[3], head).iter().map(|c| c.0).sum::<f64>() / 1e9;
+    let gflop = 2.0 * convs.iter().map(|c| c.0).sum::<f64>() / 1e9;
 
     // The network alone.
     let graph = build(false, false);
@@ -246,7 +253,7 @@ fn bench_model(b: &Bench, model: &str, config: serde_json::Value) {
         );
     }
     if b.profile {
-        profile(b, model, &graph, &image, &pvnet_convs(SHAPE[2], SHAPE[3], head));
+        profile(b, model, &graph, &image, convs);
     }
 
     // The voting alone on the network's outputs (the `ransac-voting` runner on `seg`, the same
@@ -523,7 +530,9 @@ fn main() {
         torch,
         cases,
     };
-    bench_model(&b, "pvnet", serde_json::json!({"num_keypoints": 9, "seg_dim": 2}));
+    // clean-pvnet's LINEMOD setting: 9 keypoints, 2 classes (head 2 + 18 channels).
+    let pvnet = serde_json::json!({"num_keypoints": 9, "seg_dim": 2});
+    bench_model(&b, "pvnet", pvnet, &pvnet_convs(SHAPE[2], SHAPE[3], 2 + 18));
     if b.wants("synthetic") {
         bench_voting_synthetic(&b);
     }

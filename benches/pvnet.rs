@@ -24,8 +24,11 @@
 //! measured in the same run.
 //!
 //! A model is one call of [`bench_model`] (its runner name, config and convolution list; the
-//! weights are seeded from its key list): an mm-PVNet runner is timed by adding its call in
-//! `main`.
+//! weights are seeded from its key list). mm-PVNet (`mm_pvnet`, [`bench_mm_pvnet`]) takes a
+//! depth map too and ends in the facade's PnP: its graph (both encoders, the colourisation,
+//! the fusion decoder, plain voting) against `tools/bench/torch_mm_pvnet.py` (the PyTorch
+//! reference with its NumPy + OpenCV colourisation, then the vectorised voting), and end to
+//! end through `posefuse::object::ObjectPoseEstimator` (uncertainty voting + uncertainty PnP).
 
 use std::collections::HashMap;
 use std::time::Instant;
@@ -33,8 +36,9 @@ use std::time::Instant;
 use posefuse::engine::weights::seeded_tensor;
 use posefuse::engine::{CompileOptions, CompiledGraph, Gpu, Graph, RansacOptions, Weights};
 use posefuse::geometry::pnp::{uncertainty_pnp, Intrinsics};
-use posefuse::glam::{DVec2, DVec3};
+use posefuse::glam::{DVec2, DVec3, Vec3};
 use posefuse::models;
+use posefuse::object::{ObjectNetwork, ObjectPoseEstimator, PnpChoice};
 
 mod support;
 use support::{median, python_reference, FmaKernel};
@@ -44,7 +48,14 @@ const RUNS: usize = 5;
 const SLOW_RUNS: usize = 3;
 const SLOW: f64 = 5.0;
 /// The cases, selectable by name on the command line (`-- end_to_end synthetic`; all by default).
-const CASES: [&str; 5] = ["network", "voting", "network_voting", "end_to_end", "synthetic"];
+const CASES: [&str; 6] = [
+    "network",
+    "voting",
+    "network_voting",
+    "end_to_end",
+    "synthetic",
+    "mm_pvnet",
+];
 const SHAPE: [usize; 4] = [1, 3, 480, 640];
 /// tools/ref/gen_pvnet.py's weight seed and image (`large_image`).
 const SEED: u64 = 29;
@@ -63,6 +74,8 @@ struct Bench {
     profile: bool,
     ceiling: f64,
     torch: Option<serde_json::Value>,
+    /// tools/bench/torch_mm_pvnet.py's numbers.
+    torch_mm: Option<serde_json::Value>,
     /// Cases named on the command line (empty: all).
     cases: Vec<String>,
 }
@@ -336,6 +349,100 @@ fn bench_model(b: &Bench, model: &str, config: serde_json::Value, convs: &[(f64,
     );
 }
 
+/// A depth map like tools/ref/gen_mm_pvnet.py's: a tilted plane at about 0.8 m with a bump,
+/// millimetre steps, 1 pixel in 11 without depth.
+fn depth_map(h: usize, w: usize) -> Vec<f32> {
+    let mut d = Vec::with_capacity(h * w);
+    for y in 0..h {
+        for x in 0..w {
+            let (xf, yf) = (x as f64, y as f64);
+            let bump = 0.06
+                * (-((xf - w as f64 * 0.55).powi(2) + (yf - h as f64 * 0.45).powi(2))
+                    / (2.0 * (w as f64 * 0.15).powi(2)))
+                .exp();
+            let v = ((0.8 + 0.002 * xf - 0.001 * yf + bump) * 1000.0).round() / 1000.0;
+            d.push(if (x * 7 + y * 3) % 11 == 0 { 0.0 } else { v as f32 });
+        }
+    }
+    d
+}
+
+/// mm-PVNet at 480 × 640 (seeded weights, D = 0.15 m): the graph with plain voting against
+/// PyTorch's network (colourisation included) + its voting; end to end through the facade
+/// (uncertainty voting in the graph, uncertainty PnP on the host).
+fn bench_mm_pvnet(b: &Bench) {
+    let (h, w) = (SHAPE[2], SHAPE[3]);
+    let image = image();
+    let depth = depth_map(h, w);
+    let shapes = HashMap::from([
+        ("image".to_string(), SHAPE.to_vec()),
+        ("depth".to_string(), vec![1, h, w]),
+    ]);
+    let config = |uncertainty: bool| serde_json::json!({"diameter": 0.15, "voting": {"num_hypotheses": HYPOTHESES, "uncertainty": uncertainty}});
+    let specs = models::expected_weights("mm-pvnet", &config(false), &shapes, None).unwrap();
+    let weights = Weights::seeded(&specs, SEED).unwrap();
+    let cfg = models::mm_pvnet::Config::from_json(&config(false)).unwrap();
+    let graph =
+        models::mm_pvnet::build_graph(&cfg, &weights, &shapes, posefuse::engine::MemoryBudget::of(&b.gpu)).unwrap();
+    let t = Instant::now();
+    let mut c = CompiledGraph::compile(&b.gpu, &graph).unwrap();
+    let compile = t.elapsed().as_secs_f64();
+    let mut run = || {
+        c.set_input("image", &image).unwrap();
+        c.set_input("depth", &depth).unwrap();
+        c.run_and_read(&["seg", "vertex", "keypoints", "status", "found"])
+            .unwrap()
+    };
+    let out = run();
+    let found = out.f32("found").unwrap()[0];
+    let t = b.time(|| {
+        run();
+    });
+    drop(c);
+    let torch = b.torch_mm.as_ref().and_then(|t| {
+        Some((
+            t.get("network_ms")?.as_f64()?,
+            t.get("voting_ms")?.as_f64()?,
+            t.get("colorize_ms")?.as_f64()?,
+        ))
+    });
+    let ratio = match torch {
+        Some((n, v, col)) => format!(
+            ", PyTorch network {n:.1} ms (colourisation {col:.1} ms) + voting {v:.1} ms, {:.2}× PyTorch",
+            t * 1e3 / (n + v)
+        ),
+        None => String::new(),
+    };
+    println!(
+        "mm-pvnet/network_voting_480x640: median {:.1} ms{ratio} (one graph: RGB PVNet, colourisation, depth          encoder, fusion decoder, voting; found {found}; compile {compile:.1} s)",
+        t * 1e3
+    );
+
+    let keypoints3d: Vec<Vec3> = object_keypoints(9).iter().map(|p| p.as_vec3()).collect();
+    let cfg = models::mm_pvnet::Config::from_json(&config(true)).unwrap();
+    let mut est = ObjectPoseEstimator::new(
+        &b.gpu,
+        ObjectNetwork::MmPvnet(cfg),
+        weights,
+        &keypoints3d,
+        PnpChoice::Auto,
+    )
+    .unwrap();
+    let mut pnp_ms = 0.0;
+    let t = b.time(|| {
+        let p = est.estimate_batch(1, h, w, &image, Some(&depth), &[CAMERA]).unwrap();
+        pnp_ms = p[0].timings[1];
+    });
+    let ratio = match torch {
+        Some((n, v, _)) => format!(", {:.2}× PyTorch's network + plain voting", t * 1e3 / (n + v)),
+        None => String::new(),
+    };
+    println!(
+        "mm-pvnet/end_to_end_480x640: median {:.1} ms{ratio} (uncertainty voting + uncertainty PnP through          posefuse::object; PnP {pnp_ms:.3} ms)",
+        t * 1e3
+    );
+}
+
 /// The voting alone on torch_ransac.py's synthetic field (plain and with the distribution)
 /// and the uncertainty PnP on its keypoints.
 fn bench_voting_synthetic(b: &Bench) {
@@ -518,6 +625,15 @@ fn main() {
     if let Some(t) = &torch {
         println!("pytorch: {t}");
     }
+    let mm_wanted = cases.is_empty() || cases.iter().any(|c| c == "mm_pvnet");
+    let torch_mm = if quick || !mm_wanted {
+        None
+    } else {
+        python_reference("tools/bench/torch_mm_pvnet.py", &["--runs", &SLOW_RUNS.to_string()])
+    };
+    if let Some(t) = &torch_mm {
+        println!("pytorch: {t}");
+    }
     let gpu = Gpu::new().expect("no GPU adapter: the benchmark cannot run");
     println!("adapter: {}", gpu.adapter().name);
     let ceiling = FmaKernel::new(&gpu).quick_gflops(if quick { 1 } else { 5 });
@@ -528,6 +644,7 @@ fn main() {
         profile,
         ceiling,
         torch,
+        torch_mm,
         cases,
     };
     // clean-pvnet's LINEMOD setting: 9 keypoints, 2 classes (head 2 + 18 channels).
@@ -535,5 +652,8 @@ fn main() {
     bench_model(&b, "pvnet", pvnet, &pvnet_convs(SHAPE[2], SHAPE[3], 2 + 18));
     if b.wants("synthetic") {
         bench_voting_synthetic(&b);
+    }
+    if b.wants("mm_pvnet") {
+        bench_mm_pvnet(&b);
     }
 }

@@ -414,7 +414,7 @@ fn bench_mm_pvnet(b: &Bench) {
         None => String::new(),
     };
     println!(
-        "mm-pvnet/network_voting_480x640: median {:.1} ms{ratio} (one graph: RGB PVNet, colourisation, depth          encoder, fusion decoder, voting; found {found}; compile {compile:.1} s)",
+        "mm-pvnet/network_voting_480x640: median {:.1} ms{ratio} (one graph: RGB PVNet, colourisation, depth encoder, fusion decoder, voting; found {found}; compile {compile:.1} s)",
         t * 1e3
     );
 
@@ -438,7 +438,7 @@ fn bench_mm_pvnet(b: &Bench) {
         None => String::new(),
     };
     println!(
-        "mm-pvnet/end_to_end_480x640: median {:.1} ms{ratio} (uncertainty voting + uncertainty PnP through          posefuse::object; PnP {pnp_ms:.3} ms)",
+        "mm-pvnet/end_to_end_480x640: median {:.1} ms{ratio} (uncertainty voting + uncertainty PnP through posefuse::object; PnP {pnp_ms:.3} ms)",
         t * 1e3
     );
 }

@@ -1,6 +1,7 @@
 //! SMPL skinning against `smplx.lbs.lbs` (+ VertexJointSelector, COCO-17, an extra regressor)
 //! on synthetic SMPL-format models (fixtures from tools/ref/gen_smpl.py). Tolerance: relative
-//! L2 error below 1e-5 on vertices and joints.
+//! L2 error below 1e-5 on vertices and joints (batch 32 at 6890 vertices: every 7th vertex, all
+//! joints, to keep the fixture small).
 
 mod common;
 
@@ -65,14 +66,30 @@ fn run_case_with(case: &str, chunk_bytes: Option<u64>) {
     }
     c.run().unwrap();
     let outputs: Vec<String> = c.outputs().map(|(n, _, _)| n.to_string()).collect();
+    // Large cases store every `vertex_stride`-th vertex (`vertices_sub`); the joints, regressed
+    // from all of them, are whole.
+    let stride = meta["vertex_stride"].as_u64().unwrap_or(1) as usize;
     for name in &outputs {
-        let key = format!("{case}.{name}");
+        let sub = name == "vertices" && stride > 1;
+        let key = if sub {
+            format!("{case}.vertices_sub")
+        } else {
+            format!("{case}.{name}")
+        };
         let (want_shape, want) = fx
             .f32(&key)
             .unwrap_or_else(|_| panic!("{key}: the reference has no such output"));
-        let got_shape = c.outputs().find(|(n, _, _)| n == name).unwrap().1.to_vec();
+        let mut got_shape = c.outputs().find(|(n, _, _)| n == name).unwrap().1.to_vec();
+        let mut got = c.read_output(name).unwrap();
+        if sub {
+            let (b, v) = (got_shape[0], got_shape[1]);
+            got = (0..b)
+                .flat_map(|i| (0..v).step_by(stride).map(move |j| (i, j)))
+                .flat_map(|(i, j)| got[(i * v + j) * 3..(i * v + j) * 3 + 3].to_vec())
+                .collect();
+            got_shape[1] = v.div_ceil(stride);
+        }
         assert_eq!(got_shape, want_shape, "{key}: shape");
-        let got = c.read_output(name).unwrap();
         let (max_abs, rel) = common::errors(&got, &want);
         println!("{key}: max abs {max_abs:.3e}, rel L2 {rel:.3e}");
         common::assert_close(&key, &got, &want, SKIN_TOL);
@@ -80,6 +97,7 @@ fn run_case_with(case: &str, chunk_bytes: Option<u64>) {
     // Every output the reference has, we have.
     for k in fx.keys().filter(|k| k.starts_with(&format!("{case}."))) {
         let n = &k[case.len() + 1..];
+        let n = if n == "vertices_sub" { "vertices" } else { n };
         assert!(
             names.contains(&n) || outputs.iter().any(|o| o == n),
             "{case}: missing output {n}"

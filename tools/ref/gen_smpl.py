@@ -9,7 +9,8 @@ Pose formats: axis-angle (lbs with pose2rot=True), rotation matrices (pose2rot=F
 
 Writes tests/fixtures/smpl.safetensors: per case `<case>.{betas,global_orient,body_pose,
 transl,vertices,joints[,keypoints_coco17,joints_extra]}`, metadata `<case>` = {"config",
-"vertices", "seed", "extra_joints"}.
+"vertices", "seed", "extra_joints", "model_abs_sums", "vertex_stride"}; a case with more than
+100 000 vertices in all (batch 32 at 6890) stores `vertices_sub`, every 7th vertex, instead.
 
 Run: python tools/ref/gen_smpl.py
 """
@@ -28,6 +29,7 @@ from smplx.vertex_joint_selector import VertexJointSelector
 sys.path.insert(0, os.path.dirname(__file__))
 from seeded import synthetic_smpl  # noqa: E402
 
+VERTEX_STRIDE = 7
 COCO17 = [24, 26, 25, 28, 27, 16, 17, 18, 19, 20, 21, 1, 2, 4, 5, 7, 8]
 tensors = {}
 meta = {}
@@ -79,6 +81,11 @@ def case(name, vertices, batch, pose_format, seed, layout="hmr2", extra_joints=0
         out["keypoints_coco17"] = joints[:, COCO17]
     if extra_joints:
         out["joints_extra"] = torch.einsum("jv,bvk->bjk", t["J_regressor_extra"], verts)
+    stride = VERTEX_STRIDE if batch * vertices > 100_000 else 1
+    if stride > 1:
+        # Large cases keep every `stride`-th vertex (the joints, regressed from all of them,
+        # stay whole): the fixture budget.
+        out["vertices_sub"] = out.pop("vertices")[:, ::stride]
     for k, v in out.items():
         tensors[f"{name}.{k}"] = v.contiguous().clone()
     config = {"num_betas": 10, "pose_format": pose_format}
@@ -87,7 +94,7 @@ def case(name, vertices, batch, pose_format, seed, layout="hmr2", extra_joints=0
     # Lets the test check that the engine rebuilt the same synthetic model.
     sums = {k: float(np.abs(v.astype(np.float64)).sum()) for k, v in m.items()}
     meta[name] = json.dumps({"config": config, "vertices": vertices, "seed": seed, "extra_joints": extra_joints,
-                             "model_abs_sums": sums})
+                             "model_abs_sums": sums, "vertex_stride": stride})
     print(f"{name}: vertices {tuple(verts.shape)}, joints {tuple(joints.shape)}")
 
 

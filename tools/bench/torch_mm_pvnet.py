@@ -24,19 +24,10 @@ sys.path.insert(0, HERE)
 import gen_mm_pvnet  # noqa: E402
 import torch_ransac  # noqa: E402
 from seeded import seeded_tensor  # noqa: E402
+from torch_pvnet import median_ms  # noqa: E402
 
 NH = 128
 H, W = 480, 640
-
-
-def median_ms(f, runs):
-    f()
-    times = []
-    for _ in range(runs):
-        t = time.perf_counter()
-        f()
-        times.append(time.perf_counter() - t)
-    return 1e3 * float(np.median(times))
 
 
 def main():

@@ -30,3 +30,4 @@ pub mod object_model;
 pub mod output;
 pub mod pose;
 pub mod rgbd;
+pub mod trajectory;

@@ -29,5 +29,6 @@ pub mod object;
 pub mod object_model;
 pub mod output;
 pub mod pose;
+pub mod resize;
 pub mod rgbd;
 pub mod trajectory;

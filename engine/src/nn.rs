@@ -380,6 +380,17 @@ impl Conv {
         })
     }
 
+    /// From existing weight values (a convolution folded at load by the model, e.g. with a
+    /// batch norm in front of it); `scope` names its forward node.
+    pub fn from_values(weight: Value, bias: Option<Value>, options: ConvOptions, scope: &str) -> Self {
+        Conv {
+            weight,
+            bias,
+            options,
+            scope: scope.to_string(),
+        }
+    }
+
     /// A convolution (module `conv` of `w`: `conv.weight`, and `conv.bias` if `conv_bias`)
     /// followed by the batch norm `bn` of `w` (`bn.weight`, `bn.bias`, `bn.running_mean`,
     /// `bn.running_var`), folded into one convolution with bias (`conv.weight`, `conv.bias` in

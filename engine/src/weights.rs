@@ -503,6 +503,22 @@ impl<'a> WeightReader<'a> {
         }
     }
 
+    /// Reads the integer tensor `name` (I32, I64, U8 or BOOL, as [`Weights::i32`]) expecting
+    /// `shape`, e.g. a `register_buffer` index table; problems are recorded as by
+    /// [`WeightReader::read`].
+    pub fn read_i32(&mut self, name: &str, shape: &[usize]) -> Option<Vec<i32>> {
+        if !self.check(name, shape) {
+            return None;
+        }
+        match self.weights.i32(name) {
+            Ok((_, data)) => Some(data),
+            Err(e) => {
+                self.other.get_or_insert(e);
+                None
+            }
+        }
+    }
+
     /// Like [`WeightReader::read`] without decoding the data: records a use, a missing key or
     /// a shape mismatch, and says whether `name` is there with `shape` (for checking a weights
     /// file against a model before building it).

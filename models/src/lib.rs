@@ -18,6 +18,7 @@ pub mod blazepose;
 pub mod box_crop;
 pub mod hmr2;
 pub mod lifnet;
+pub mod maxvit;
 pub mod mm_pvnet;
 pub mod pnp;
 pub mod pointnet2;

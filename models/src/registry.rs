@@ -8,7 +8,8 @@ use std::collections::HashMap;
 use posefuse_engine::{Graph, MemoryBudget, Weights};
 
 use crate::{
-    hmr2, lifnet, mm_pvnet, pnp, pointnet2, pvnet, ransac_voting, resnet, smpl, tflite, vit, voxelposenet, ModelError,
+    hmr2, lifnet, maxvit, mm_pvnet, pnp, pointnet2, pvnet, ransac_voting, resnet, smpl, tflite, vit, voxelposenet,
+    ModelError,
 };
 
 /// The shapes of a model's input tensors, by name (the batch size comes from them).
@@ -101,6 +102,7 @@ const fn entry<M: Model>(runs: Runs) -> Registered {
 pub static REGISTRY: &[Registered] = &[
     entry::<hmr2::Hmr2>(Runs::Graph),
     entry::<lifnet::LifNet>(Runs::Graph),
+    entry::<maxvit::MaxVitT>(Runs::Graph),
     entry::<pointnet2::PointNet2>(Runs::Graph),
     entry::<pvnet::Pvnet>(Runs::Graph),
     entry::<ransac_voting::RansacVoting>(Runs::Graph),

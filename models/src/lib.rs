@@ -28,6 +28,7 @@ pub mod registry;
 pub mod resnet;
 pub mod smpl;
 pub mod tflite;
+pub mod vifpe;
 pub mod vit;
 pub mod voxelposenet;
 

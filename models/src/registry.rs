@@ -8,8 +8,8 @@ use std::collections::HashMap;
 use posefuse_engine::{Graph, MemoryBudget, Weights};
 
 use crate::{
-    hmr2, lifnet, maxvit, mm_pvnet, pnp, pointnet2, pvnet, ransac_voting, resnet, smpl, tflite, vit, voxelposenet,
-    ModelError,
+    hmr2, lifnet, maxvit, mm_pvnet, pnp, pointnet2, pvnet, ransac_voting, resnet, smpl, tflite, vifpe, vit,
+    voxelposenet, ModelError,
 };
 
 /// The shapes of a model's input tensors, by name (the batch size comes from them).
@@ -109,6 +109,7 @@ pub static REGISTRY: &[Registered] = &[
     entry::<resnet::Resnet18>(Runs::Graph),
     entry::<smpl::Smpl>(Runs::Graph),
     entry::<tflite::Tflite>(Runs::Graph),
+    entry::<vifpe::VifpeModel>(Runs::Graph),
     entry::<vit::Vit>(Runs::Graph),
     entry::<voxelposenet::VoxelPoseNetNet>(Runs::Graph),
     entry::<voxelposenet::VoxelPoseNet>(Runs::Pipeline),

@@ -69,6 +69,13 @@ fn maxvit_t_matches_torchvision() {
         common::assert_close(name, &got, &want, common::REL_L2_TOL);
     }
 
+    // Without the classifier the same weights load (its keys ignored) and `logits` is gone.
+    let headless = serde_json::json!({"classifier": false});
+    let graph = models::build("maxvit", &headless, &w, &shapes).unwrap();
+    let c = CompiledGraph::compile(&common::gpu(), &graph).unwrap();
+    let names: Vec<&str> = c.outputs().map(|(n, _, _)| n).collect();
+    assert_eq!(names, ["features", "pooled"]);
+
     // The input size is fixed at build: 448 × 448 against the default 224 is an input error.
     let big = HashMap::from([("image".to_string(), vec![1, 3, 448, 448])]);
     let err = models::build("maxvit", &config, &w, &big).err().unwrap();

@@ -727,6 +727,28 @@ mod tests {
     }
 
     #[test]
+    fn reader_reads_int64_buffers_and_records_their_problems() {
+        let idx: Vec<u8> = [84i64, 83, 0, 168].iter().flat_map(|v| v.to_le_bytes()).collect();
+        let w = Weights::from_bytes(
+            file(&[
+                ("idx", Dtype::I64, vec![2, 2], idx),
+                ("f", Dtype::F32, vec![1], vec![0u8; 4]),
+            ]),
+            "mem",
+        )
+        .unwrap();
+        let mut r = WeightReader::new(&w, "test");
+        assert_eq!(r.read_i32("idx", &[2, 2]), Some(vec![84, 83, 0, 168]));
+        assert_eq!(r.read_i32("missing", &[1]), None);
+        assert_eq!(r.missing(), [("missing".to_string(), vec![1])]);
+        let mut r = WeightReader::new(&w, "test");
+        assert_eq!(r.read_i32("idx", &[2, 2]), Some(vec![84, 83, 0, 168]));
+        // A float tensor where an index is expected: the dtype error is kept for finish.
+        assert_eq!(r.read_i32("f", &[1]), None);
+        assert!(matches!(r.finish(), Err(WeightError::DType { name, .. }) if name == "f"));
+    }
+
+    #[test]
     fn a_key_in_two_files_is_an_error() {
         let dir = std::env::temp_dir().join(format!("posefuse-weights-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();

@@ -14,7 +14,7 @@ use std::collections::HashMap;
 use std::path::Path;
 
 use glam::{Vec2, Vec3};
-use posefuse_engine::{CompiledGraph, ExecError, Gpu, Tensor, Weights};
+use posefuse_engine::{CompiledGraph, ExecError, Gpu, MemoryReport, Tensor, Weights};
 use posefuse_models::blazepose::{self, detect, landmarks, Options, TfliteModel};
 use posefuse_models::{tflite, ModelError};
 
@@ -207,6 +207,13 @@ impl BlazePose {
     /// The options.
     pub fn options(&self) -> &Options {
         &self.options
+    }
+
+    /// The engine's memory reports of the detector and the landmark graph compiled for a
+    /// `width` × `height` frame; `None` before the first frame of that size.
+    pub fn memory_reports(&self, width: usize, height: usize) -> Option<[MemoryReport; 2]> {
+        let g = self.graphs.get(&(height, width))?;
+        Some([g.detector.report().clone(), g.landmarks.report().clone()])
     }
 
     /// The detections and the first person's landmarks in `frame` (8-bit values as f32).

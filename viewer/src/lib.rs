@@ -1,0 +1,54 @@
+//! `posefuse-viewer`: an interactive viewer for posefuse on eframe / egui-wgpu.
+//!
+//! The engine runs on eframe's own `wgpu::Device` ([`posefuse::engine::Gpu::from_adapter_device`]
+//! on the [`egui_wgpu::RenderState`] of the creation context): one device for the UI and the
+//! models, nothing uploaded twice. The layers:
+//!
+//! - [`scene`]: the inputs (frame, depth, point cloud) read from files, and the depth's colour
+//!   map (OpenCV's jet, [`posefuse::engine::jet_colormap`]).
+//! - [`worker`]: BlazePose on a worker thread with a clone of the shared [`posefuse::engine::Gpu`]
+//!   (the facade's estimator blocks), polled by the UI each frame.
+//! - [`view3d`]: the 3-D view, an `egui_wgpu` paint callback with its own render pipeline
+//!   (points as screen-space quads, a grid and axes) and an orbit camera.
+//! - [`app`]: the panels and the [`eframe::App`].
+
+use std::sync::Arc;
+
+use eframe::egui_wgpu::{self, wgpu};
+
+pub mod app;
+pub mod scene;
+pub mod view3d;
+pub mod worker;
+
+pub use app::{Viewer, ViewerOptions};
+
+/// eframe's wgpu setup for the viewer: a device with the adapter's full limits and, where the
+/// adapter has them, timestamp queries and subgroups (what `posefuse::engine::Gpu::new` asks
+/// for), so the engine plans on the same device as it would on its own.
+pub fn wgpu_setup() -> egui_wgpu::WgpuSetup {
+    let mut setup = egui_wgpu::WgpuSetupCreateNew::without_display_handle();
+    setup.device_descriptor = Arc::new(device_descriptor);
+    egui_wgpu::WgpuSetup::CreateNew(setup)
+}
+
+/// The device the viewer asks `adapter` for (see [`wgpu_setup`]).
+pub fn device_descriptor(adapter: &wgpu::Adapter) -> wgpu::DeviceDescriptor<'static> {
+    let opportunistic =
+        wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::TIMESTAMP_QUERY_INSIDE_ENCODERS | wgpu::Features::SUBGROUP;
+    wgpu::DeviceDescriptor {
+        label: Some("posefuse-viewer device"),
+        required_features: adapter.features() & opportunistic,
+        required_limits: adapter.limits(),
+        ..Default::default()
+    }
+}
+
+/// The engine on the renderer's device: the same `wgpu::Device` and queue, no second device.
+pub fn engine_gpu(render_state: &egui_wgpu::RenderState) -> posefuse::engine::Gpu {
+    posefuse::engine::Gpu::from_adapter_device(
+        &render_state.adapter,
+        Arc::new(render_state.device.clone()),
+        Arc::new(render_state.queue.clone()),
+    )
+}

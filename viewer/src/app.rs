@@ -14,6 +14,7 @@ use posefuse::engine::Gpu;
 use posefuse::keypoints::{KeypointEstimate, LandmarkModel};
 use posefuse::models::blazepose::landmarks::{BODY_LANDMARKS, CONNECTIONS};
 
+use crate::cloud::{DepthCloud, Intrinsics};
 use crate::scene::{Depth, Image};
 use crate::view3d::View3d;
 use crate::worker::{Job, Outcome};
@@ -29,6 +30,9 @@ pub struct ViewerOptions {
     pub points: Vec<[f32; 3]>,
     /// Run BlazePose on the frame, with the models in this directory.
     pub keypoints: Option<PathBuf>,
+    /// Back-project the depth into the 3-D view with these intrinsics (`None`:
+    /// [`Intrinsics::guess`]).
+    pub intrinsics: Option<Intrinsics>,
 }
 
 /// A texture and its size in pixels.
@@ -116,6 +120,7 @@ pub struct Viewer {
     image: Option<(Image, Picture)>,
     depth: Option<(Depth, Picture)>,
     view3d: View3d,
+    cloud: Option<Result<DepthCloud, String>>,
     job: Option<Job>,
     frames: u64,
     last_frame: Option<Instant>,
@@ -136,7 +141,20 @@ impl Viewer {
             let pic = Picture::new(ctx, "depth", d.width, d.height, &d.colourise());
             (d, pic)
         });
-        let view3d = View3d::install(render_state, &options.points);
+        let mut view3d = View3d::install(render_state, &options.points);
+        let cloud = depth.as_ref().map(|(d, _)| {
+            let k = options
+                .intrinsics
+                .unwrap_or_else(|| Intrinsics::guess(d.width, d.height));
+            let cloud = DepthCloud::new(&gpu, d, k).map_err(|e| e.to_string())?;
+            let points = cloud.points().map_err(|e| e.to_string())?;
+            let (lo, hi) = d.range().unwrap_or((0.0, 1.0));
+            let half = |extent: f32, c: f32, f: f32| (extent - c).abs().max(c.abs()) / f * hi;
+            let (hx, hz) = (half(d.width as f32, k.cx, k.fx), half(d.height as f32, k.cy, k.fy));
+            let bounds = [glam::Vec3::new(-hx, lo, -hz), glam::Vec3::new(hx, hi, hz)];
+            view3d.set_engine_points(render_state, &points, bounds);
+            Ok(cloud)
+        });
         let job = match (&image, options.keypoints) {
             (Some((img, _)), Some(dir)) => {
                 let ctx = ctx.clone();
@@ -151,6 +169,7 @@ impl Viewer {
             image,
             depth,
             view3d,
+            cloud,
             job,
             frames: 0,
             last_frame: None,
@@ -171,6 +190,12 @@ impl Viewer {
     /// BlazePose's result once it is there (never blocks).
     pub fn keypoints(&mut self) -> Option<Result<Outcome, String>> {
         self.job.as_mut()?.poll().cloned()
+    }
+
+    /// The depth's back-projected cloud on the GPU (the engine's output the 3-D view draws), or
+    /// why it could not be made; `None` without a depth map.
+    pub fn depth_cloud(&self) -> Option<Result<&DepthCloud, &str>> {
+        self.cloud.as_ref().map(|r| r.as_ref().map_err(String::as_str))
     }
 
     /// Whether BlazePose was started.
@@ -254,6 +279,18 @@ impl Viewer {
         }
         ui.separator();
         ui.label(format!("3-D view: {} points", self.view3d.point_count()));
+        match &self.cloud {
+            Some(Ok(c)) => {
+                ui.label(format!(
+                    "depth cloud: {} points, drawn from the engine's buffer",
+                    c.len()
+                ));
+            }
+            Some(Err(e)) => {
+                ui.colored_label(Color32::from_rgb(255, 90, 90), format!("depth cloud: {e}"));
+            }
+            None => {}
+        }
         ui.label(format!("frame time: {:.1} ms", self.frame_time.as_secs_f64() * 1e3));
     }
 

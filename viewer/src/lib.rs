@@ -8,6 +8,8 @@
 //!   map (OpenCV's jet, [`posefuse::engine::jet_colormap`]).
 //! - [`worker`]: BlazePose on a worker thread with a clone of the shared [`posefuse::engine::Gpu`]
 //!   (the facade's estimator blocks), polled by the UI each frame.
+//! - [`cloud`]: the depth map back-projected to 3-D points by an engine graph on the shared
+//!   device; the 3-D view draws them from the engine's output buffer (no host copy).
 //! - [`view3d`]: the 3-D view, an `egui_wgpu` paint callback with its own render pipeline
 //!   (points as screen-space quads, a grid and axes) and an orbit camera.
 //! - [`app`]: the panels and the [`eframe::App`].
@@ -17,6 +19,7 @@ use std::sync::Arc;
 use eframe::egui_wgpu::{self, wgpu};
 
 pub mod app;
+pub mod cloud;
 pub mod scene;
 pub mod view3d;
 pub mod worker;

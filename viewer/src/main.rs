@@ -20,6 +20,7 @@ use std::time::{Duration, Instant};
 
 use clap::Parser;
 use eframe::egui;
+use posefuse_viewer::cloud::Intrinsics;
 use posefuse_viewer::scene::{self, Depth, Image};
 use posefuse_viewer::{Viewer, ViewerOptions};
 
@@ -46,6 +47,10 @@ struct Cli {
     /// Depth units per metre (1000: millimetres).
     #[arg(long, default_value_t = 1000.0, value_name = "UNITS")]
     depth_scale: f32,
+    /// The depth camera's intrinsics in pixels, FX,FY,CX,CY, for the depth's 3-D cloud
+    /// (default: fx = fy = the longer side, the principal point at the centre).
+    #[arg(long, value_name = "FX,FY,CX,CY", value_parser = intrinsics, allow_hyphen_values = true)]
+    intrinsics: Option<Intrinsics>,
     /// A point cloud for the 3-D view (.ply, KITTI .bin, .npy).
     #[arg(long, value_name = "FILE")]
     points: Option<PathBuf>,
@@ -67,6 +72,19 @@ struct Cli {
     /// Window size in points, WIDTHxHEIGHT.
     #[arg(long, default_value = "1280x800", value_parser = window_size)]
     size: (f32, f32),
+}
+
+fn intrinsics(s: &str) -> Result<Intrinsics, String> {
+    let v: Vec<f32> = s
+        .split(',')
+        .map(|t| t.trim().parse::<f32>().ok().filter(|v| v.is_finite()))
+        .collect::<Option<_>>()
+        .ok_or("expected four numbers FX,FY,CX,CY")?;
+    match v[..] {
+        [fx, fy, cx, cy] if fx > 0.0 && fy > 0.0 => Ok(Intrinsics { fx, fy, cx, cy }),
+        [_, _, _, _] => Err("the focal lengths must be positive".into()),
+        _ => Err(format!("expected four numbers FX,FY,CX,CY, found {}", v.len())),
+    }
 }
 
 fn window_size(s: &str) -> Result<(f32, f32), String> {
@@ -145,6 +163,7 @@ fn main() {
         depth,
         points,
         keypoints: run_keypoints.then_some(models),
+        intrinsics: cli.intrinsics,
     };
     let native = eframe::NativeOptions {
         viewport: egui::ViewportBuilder::default()

@@ -120,6 +120,8 @@ struct Resources {
     lines: wgpu::Buffer,
     line_vertices: u32,
     points: Option<(wgpu::Buffer, u32)>,
+    /// An engine output bound as it is: buffer, byte offset, byte size, points.
+    engine_points: Option<(wgpu::Buffer, u64, u64, u32)>,
     ramp: [f32; 2],
 }
 
@@ -297,6 +299,7 @@ impl View3d {
             lines,
             line_vertices: grid.len() as u32,
             points: points_buffer,
+            engine_points: None,
             ramp: if count > 0 { ramp } else { [0.0, 1.0] },
         });
         View3d {
@@ -306,9 +309,35 @@ impl View3d {
         }
     }
 
-    /// Points in the scene.
+    /// Points in the scene (the application's and the engine's).
     pub fn point_count(&self) -> u32 {
         self.points
+    }
+
+    /// Draws `points`, an engine tensor `(N, 3)` f32 on the renderer's device (an output of a
+    /// compiled graph: `VERTEX` usage), straight from its buffer as the instance vertex buffer:
+    /// no copy, no download. `bounds` (the points' box, known to the caller) frames the camera
+    /// and sets the colour ramp when the scene has no other points.
+    pub fn set_engine_points(
+        &mut self,
+        render_state: &egui_wgpu::RenderState,
+        points: &posefuse::engine::Tensor,
+        bounds: [Vec3; 2],
+    ) {
+        let n = (points.size() / 12) as u32;
+        let mut renderer = render_state.renderer.write();
+        let Some(r) = renderer.callback_resources.get_mut::<Resources>() else {
+            return;
+        };
+        r.engine_points = Some((points.buffer().clone(), points.offset(), points.size(), n));
+        if self.points == 0 {
+            r.ramp = [bounds[0].z, bounds[1].z];
+            self.camera = OrbitCamera::framing(&[bounds[0].to_array(), bounds[1].to_array()]);
+            // From behind the camera that took the depth, a little above.
+            self.camera.yaw = -std::f32::consts::FRAC_PI_2 - 0.4;
+            self.camera.pitch = 0.35;
+        }
+        self.points += n;
     }
 
     /// The view in `size` points of the UI: handles the camera input and adds the paint
@@ -372,6 +401,11 @@ impl egui_wgpu::CallbackTrait for Paint {
         if let Some((buffer, n)) = &r.points {
             pass.set_pipeline(&r.points_pipeline);
             pass.set_vertex_buffer(0, buffer.slice(..));
+            pass.draw(0..6, 0..*n);
+        }
+        if let Some((buffer, offset, size, n)) = &r.engine_points {
+            pass.set_pipeline(&r.points_pipeline);
+            pass.set_vertex_buffer(0, buffer.slice(*offset..*offset + *size));
             pass.draw(0..6, 0..*n);
         }
     }

@@ -33,6 +33,10 @@ fn vs_points(@builtin(vertex_index) vi: u32, @location(0) p: vec3<f32>) -> Point
     clip = vec4<f32>(clip.xy + offset * clip.w, clip.zw);
     var out: PointOut;
     out.position = clip;
+    if (all(p == vec3<f32>(0.0))) {
+        // A pixel without depth in the engine's back-projected cloud: dropped (outside the clip volume).
+        out.position = vec4<f32>(0.0, 0.0, -2.0, 1.0);
+    }
     let t = (p.z - view.ramp.x) / max(view.ramp.y - view.ramp.x, 1e-6);
     out.colour = select(jet(t), vec3<f32>(1.0, 0.85, 0.1), view.ramp.z > 0.0);
     return out;

@@ -174,3 +174,29 @@ fn side_panel_shows_adapter_timings_and_memory() {
     assert!(h.query_by_label_contains("detector: ").is_some());
     assert!(h.query_by_label_contains("landmarks: ").is_some());
 }
+
+#[test]
+fn view3d_draws_the_depth_from_the_engine_buffer() {
+    let opts = ViewerOptions {
+        depth: Some(depth()),
+        ..Default::default()
+    };
+    let mut h = harness(Vec2::new(240.0, 180.0), opts, false, |v, ui| {
+        v.view3d_ui(ui, Vec2::new(240.0, 180.0))
+    });
+    h.run();
+    let viewer = h.state().as_ref().unwrap();
+    let cloud = viewer.depth_cloud().expect("a depth map").expect("the engine's cloud");
+    assert_eq!(cloud.len(), 96 * 64);
+    assert_eq!(viewer.point_count(), 96 * 64);
+    let img = h.render().expect("render");
+    let coloured = img
+        .pixels()
+        .filter(|p| {
+            let [r, g, b, _] = p.0;
+            r.max(g).max(b) as i32 - r.min(g).min(b) as i32 > 120
+        })
+        .count();
+    assert!(coloured > 500, "{coloured} coloured pixels");
+    h.snapshot_options("view3d_depth", &options());
+}

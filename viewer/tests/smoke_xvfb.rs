@@ -71,7 +71,8 @@ fn screenshot_mode_under_xvfb() {
     );
     assert!(!stderr.contains("wgpu error"), "{stderr}");
     assert!(stdout.contains("person found: true"), "{stdout}");
-    assert!(stdout.contains("20000 points"), "{stdout}");
+    // The cloud's 20000 points and the depth's 160 × 120, back-projected by the engine.
+    assert!(stdout.contains("39200 points"), "{stdout}");
     let img = image::open(&shot).expect("the screenshot").to_rgba8();
     assert!(img.width() >= 512 && img.height() >= 360, "{:?}", img.dimensions());
     let distinct: std::collections::HashSet<[u8; 4]> = img.pixels().map(|p| p.0).collect();
@@ -108,6 +109,9 @@ fn one_line_errors_and_exit_codes() {
     assert!(err.contains("16-bit"), "{err}");
     let (code, err) = run(&["--points", "/nonexistent/cloud.ply"]);
     assert_eq!(code, Some(66), "{err}");
+    let (code, err) = run(&["--depth", rgb.to_str().unwrap(), "--intrinsics", "1,2,3"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("FX,FY,CX,CY"), "{err}");
     let (code, err) = run(&["--image", rgb.to_str().unwrap(), "--frames", "0"]);
     assert_eq!(code, Some(2), "{err}");
     std::fs::remove_dir_all(&dir).ok();

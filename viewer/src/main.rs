@@ -27,6 +27,9 @@ use posefuse_viewer::{Viewer, ViewerOptions};
 /// wgpu validation (and other uncaptured) errors seen on the shared device.
 static WGPU_ERRORS: AtomicUsize = AtomicUsize::new(0);
 
+/// What `--screenshot` ends with: the report to print, or the exit code and message.
+type Outcome = Arc<std::sync::Mutex<Option<Result<String, (i32, String)>>>>;
+
 /// How long `--screenshot` waits for BlazePose before giving up.
 const KEYPOINT_TIMEOUT: Duration = Duration::from_secs(300);
 
@@ -178,7 +181,7 @@ fn main() {
     };
     let screenshot = cli.screenshot.clone();
     let frames = cli.frames;
-    let outcome: Arc<std::sync::Mutex<Option<Result<String, (i32, String)>>>> = Arc::default();
+    let outcome: Outcome = Arc::default();
     let outcome_app = outcome.clone();
     let result = eframe::run_native(
         "posefuse-viewer",
@@ -235,7 +238,7 @@ struct Smoke {
     requested: bool,
     frame_times: Vec<Duration>,
     shot: Arc<std::sync::Mutex<Option<Arc<egui::ColorImage>>>>,
-    outcome: Arc<std::sync::Mutex<Option<Result<String, (i32, String)>>>>,
+    outcome: Outcome,
 }
 
 struct App {

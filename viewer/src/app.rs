@@ -117,6 +117,7 @@ pub fn draw_keypoints(painter: &egui::Painter, rect: Rect, frame_size: [usize; 2
 /// The viewer: its pictures, the 3-D view, the BlazePose job and the shared engine device.
 pub struct Viewer {
     gpu: Gpu,
+    render_state: egui_wgpu::RenderState,
     image: Option<(Image, Picture)>,
     depth: Option<(Depth, Picture)>,
     view3d: View3d,
@@ -166,6 +167,7 @@ impl Viewer {
         };
         Viewer {
             gpu,
+            render_state: render_state.clone(),
             image,
             depth,
             view3d,
@@ -180,6 +182,11 @@ impl Viewer {
     /// The engine's handle on the shared device.
     pub fn gpu(&self) -> &Gpu {
         &self.gpu
+    }
+
+    /// The renderer's state (its device is the engine's).
+    pub fn render_state(&self) -> &egui_wgpu::RenderState {
+        &self.render_state
     }
 
     /// Blocks until BlazePose (if started) has finished, at most `timeout`; its result.
@@ -325,6 +332,11 @@ impl Viewer {
                 None => ui.label("no valid depth"),
             };
         });
+    }
+
+    /// The 3-D view (its camera, point size, and what it draws from the engine's buffers).
+    pub fn view3d_mut(&mut self) -> &mut View3d {
+        &mut self.view3d
     }
 
     /// The 3-D view in `size`.

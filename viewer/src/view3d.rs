@@ -18,6 +18,7 @@ use glam::{Mat4, Vec3};
 #[derive(Clone, Copy, Debug, bytemuck::Pod, bytemuck::Zeroable)]
 struct ViewUniform {
     view_proj: [[f32; 4]; 4],
+    camera_view_proj: [[f32; 4]; 4],
     viewport: [f32; 4],
     ramp: [f32; 4],
 }
@@ -122,6 +123,10 @@ struct Resources {
     points: Option<(wgpu::Buffer, u32)>,
     /// An engine output bound as it is: buffer, byte offset, byte size, points.
     engine_points: Option<(wgpu::Buffer, u64, u64, u32)>,
+    joints_pipeline: wgpu::RenderPipeline,
+    bones_pipeline: wgpu::RenderPipeline,
+    /// The engine's keypoints3d (buffer, offset, size, joints) and bones (index buffer, count).
+    engine_joints: Option<(wgpu::Buffer, u64, u64, u32, Option<(wgpu::Buffer, u32)>)>,
     ramp: [f32; 2],
 }
 
@@ -254,6 +259,26 @@ impl View3d {
             })],
             wgpu::PrimitiveTopology::LineList,
         );
+        let joints_pipeline = pipeline(
+            "vs_joints",
+            "fs_points",
+            &[Some(wgpu::VertexBufferLayout {
+                array_stride: 12,
+                step_mode: wgpu::VertexStepMode::Instance,
+                attributes: &wgpu::vertex_attr_array![0 => Float32x3],
+            })],
+            wgpu::PrimitiveTopology::TriangleList,
+        );
+        let bones_pipeline = pipeline(
+            "vs_bones",
+            "fs_lines",
+            &[Some(wgpu::VertexBufferLayout {
+                array_stride: 12,
+                step_mode: wgpu::VertexStepMode::Vertex,
+                attributes: &wgpu::vertex_attr_array![0 => Float32x3],
+            })],
+            wgpu::PrimitiveTopology::LineList,
+        );
         let uniform = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("view3d uniform"),
             size: std::mem::size_of::<ViewUniform>() as u64,
@@ -300,6 +325,9 @@ impl View3d {
             line_vertices: grid.len() as u32,
             points: points_buffer,
             engine_points: None,
+            joints_pipeline,
+            bones_pipeline,
+            engine_joints: None,
             ramp: if count > 0 { ramp } else { [0.0, 1.0] },
         });
         View3d {
@@ -312,6 +340,25 @@ impl View3d {
     /// Points in the scene (the application's and the engine's).
     pub fn point_count(&self) -> u32 {
         self.points
+    }
+
+    /// Draws VoxelPoseNet-SE's 3-D keypoints straight from the engine's buffers
+    /// ([`posefuse::rgbd::VoxelPoseEstimator::keypoint_buffers`]): `keypoints3d (P, K, 3)` as
+    /// the joints' instance vertex buffer and, for K = 18, the engine's COCO-18 bone indices as
+    /// the index buffer of a line list over the same buffer. Camera frame (turned z-up by the
+    /// shader); people not found are zeros and are not drawn. No copy, no download.
+    pub fn set_engine_keypoints(
+        &mut self,
+        render_state: &egui_wgpu::RenderState,
+        buffers: &posefuse::rgbd::KeypointBuffers<'_>,
+    ) {
+        let kp = &buffers.keypoints;
+        let joints = (kp.size() / 12) as u32;
+        let bones = buffers.bones.map(|b| (b.clone(), buffers.index_count));
+        let mut renderer = render_state.renderer.write();
+        if let Some(r) = renderer.callback_resources.get_mut::<Resources>() {
+            r.engine_joints = Some((kp.buffer().clone(), kp.offset(), kp.size(), joints, bones));
+        }
     }
 
     /// Draws `points`, an engine tensor `(N, 3)` f32 on the renderer's device (an output of a
@@ -375,8 +422,16 @@ impl egui_wgpu::CallbackTrait for Paint {
         resources: &mut egui_wgpu::CallbackResources,
     ) -> Vec<wgpu::CommandBuffer> {
         if let Some(r) = resources.get::<Resources>() {
+            // Camera frame (x right, y down, z forward) → z up: (x, z, −y).
+            let camera_to_world = Mat4::from_cols(
+                glam::Vec4::new(1.0, 0.0, 0.0, 0.0),
+                glam::Vec4::new(0.0, 0.0, -1.0, 0.0),
+                glam::Vec4::new(0.0, 1.0, 0.0, 0.0),
+                glam::Vec4::W,
+            );
             let u = ViewUniform {
                 view_proj: self.view_proj.to_cols_array_2d(),
+                camera_view_proj: (self.view_proj * camera_to_world).to_cols_array_2d(),
                 viewport: [self.viewport[0], self.viewport[1], self.point_size, 0.0],
                 ramp: [r.ramp[0], r.ramp[1], -1.0, 0.0],
             };
@@ -407,6 +462,18 @@ impl egui_wgpu::CallbackTrait for Paint {
             pass.set_pipeline(&r.points_pipeline);
             pass.set_vertex_buffer(0, buffer.slice(*offset..*offset + *size));
             pass.draw(0..6, 0..*n);
+        }
+        if let Some((buffer, offset, size, joints, bones)) = &r.engine_joints {
+            let slice = buffer.slice(*offset..*offset + *size);
+            if let Some((index, count)) = bones {
+                pass.set_pipeline(&r.bones_pipeline);
+                pass.set_vertex_buffer(0, slice);
+                pass.set_index_buffer(index.slice(..), wgpu::IndexFormat::Uint32);
+                pass.draw_indexed(0..*count, 0, 0..1);
+            }
+            pass.set_pipeline(&r.joints_pipeline);
+            pass.set_vertex_buffer(0, slice);
+            pass.draw(0..6, 0..*joints);
         }
     }
 }

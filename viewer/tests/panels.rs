@@ -200,3 +200,72 @@ fn view3d_draws_the_depth_from_the_engine_buffer() {
     assert!(coloured > 500, "{coloured} coloured pixels");
     h.snapshot_options("view3d_depth", &options());
 }
+
+/// VoxelPoseNet-SE on the fixture of `tests/rgbd_golden.rs` (four synthetic people, seeded
+/// weights) run on the viewer's device; its keypoint buffers drawn by the 3-D view as they are.
+#[test]
+fn view3d_draws_voxelposenet_keypoints_from_the_engine_buffers() {
+    use posefuse::engine::Weights;
+    use posefuse::rgbd::{DepthMap, VoxelPoseEstimator};
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/fixtures/rgbd.safetensors");
+    let fx = Weights::open(&path).expect("tests/fixtures/rgbd.safetensors");
+    let meta = fx.metadata();
+    let config: serde_json::Value = serde_json::from_str(&meta["config"]).unwrap();
+    let k = config["num_keypoints"].as_u64().unwrap() as usize;
+    let s = config["grid_size"].as_u64().unwrap() as usize;
+    let shapes = std::collections::HashMap::from([("volume".to_string(), vec![1, 1 + k, s, s, s])]);
+    let specs = posefuse::models::expected_weights("voxelposenet-net", &config, &shapes, None).unwrap();
+    let weights = Weights::seeded(&specs, meta["seed"].parse().unwrap()).unwrap();
+    let config = posefuse::models::voxelposenet::Config::from_json(&config).unwrap();
+    let (ds, depth) = fx.f32("depth").unwrap();
+    let (ks, kp) = fx.f32("keypoints2d").unwrap();
+    let (_, intr) = fx.f32("intrinsics").unwrap();
+    let people: Vec<Vec<[f32; 3]>> = kp
+        .chunks(ks[1] * 3)
+        .map(|p| p.chunks(3).map(|c| [c[0], c[1], c[2]]).collect())
+        .collect();
+    let depth = DepthMap {
+        width: ds[1],
+        height: ds[0],
+        metres: depth,
+    };
+    let intrinsics = [intr[0], intr[1], intr[2], intr[3]];
+    let found = std::rc::Rc::new(std::cell::Cell::new(0));
+    let found_in_ui = found.clone();
+    let mut h = harness(Vec2::new(240.0, 180.0), ViewerOptions::default(), false, |v, ui| {
+        if found_in_ui.get() == 0 {
+            let mut est = VoxelPoseEstimator::new(v.gpu(), &config, weights.clone()).unwrap();
+            let out = est.estimate(&depth, &people, intrinsics).unwrap();
+            let joints: Vec<[f32; 3]> = out
+                .iter()
+                .filter(|p| p.found)
+                .flat_map(|p| p.keypoints3d.iter().map(|q| [q[0], q[2], -q[1]]))
+                .collect();
+            found_in_ui.set(out.iter().filter(|p| p.found).count());
+            let buffers = est.keypoint_buffers().expect("people");
+            assert_eq!(
+                buffers.index_count as usize,
+                out.len() * 2 * posefuse::rgbd::COCO18_BONES.len()
+            );
+            let rs = v.render_state().clone();
+            let view = v.view3d_mut();
+            view.set_engine_keypoints(&rs, &buffers);
+            view.camera = posefuse_viewer::view3d::OrbitCamera::framing(&joints);
+        }
+        v.view3d_ui(ui, Vec2::new(240.0, 180.0))
+    });
+    h.run();
+    assert!(found.get() > 0);
+    let img = h.render().expect("render");
+    // Joints magenta, bones orange.
+    let magenta = img
+        .pixels()
+        .filter(|p| p.0[0] > 200 && p.0[1] < 120 && p.0[2] > 180)
+        .count();
+    let orange = img
+        .pixels()
+        .filter(|p| p.0[0] > 200 && (120..190).contains(&p.0[1]) && p.0[2] < 80)
+        .count();
+    assert!(magenta > 50 && orange > 20, "{magenta} joint and {orange} bone pixels");
+    h.snapshot_options("view3d_keypoints", &options());
+}

@@ -112,6 +112,10 @@ impl OrbitCamera {
     }
 }
 
+/// The engine's keypoints3d (buffer, byte offset, byte size, joints) and bones (its index
+/// buffer, index count), bound as they are.
+type EngineJoints = (wgpu::Buffer, u64, u64, u32, Option<(wgpu::Buffer, u32)>);
+
 /// The 3-D view's GPU resources (in the renderer's `callback_resources`).
 struct Resources {
     points_pipeline: wgpu::RenderPipeline,
@@ -125,8 +129,7 @@ struct Resources {
     engine_points: Option<(wgpu::Buffer, u64, u64, u32)>,
     joints_pipeline: wgpu::RenderPipeline,
     bones_pipeline: wgpu::RenderPipeline,
-    /// The engine's keypoints3d (buffer, offset, size, joints) and bones (index buffer, count).
-    engine_joints: Option<(wgpu::Buffer, u64, u64, u32, Option<(wgpu::Buffer, u32)>)>,
+    engine_joints: Option<EngineJoints>,
     ramp: [f32; 2],
 }
 

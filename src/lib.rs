@@ -23,6 +23,7 @@ pub use posefuse_models as models;
 pub use posefuse_engine::strict_json as json;
 pub mod keypoints;
 pub mod lidar;
+pub mod localize;
 pub mod mesh;
 pub mod metrics;
 pub mod object;

@@ -11,6 +11,7 @@ use std::path::PathBuf;
 use posefuse::engine::{DeviceError, ExecError, TensorError, WeightError};
 use posefuse::keypoints::KeypointError;
 use posefuse::lidar::PointCloudError;
+use posefuse::localize::LocalizeError;
 use posefuse::mesh::MeshError;
 use posefuse::metrics::MetricsError;
 use posefuse::models::ModelError;
@@ -120,6 +121,9 @@ pub enum CliError {
     /// The object pose pipeline (PVNet, mm-PVNet) failed.
     #[error(transparent)]
     Object(#[from] ObjectError),
+    /// The localisation (VIFPE) failed.
+    #[error(transparent)]
+    Localize(#[from] LocalizeError),
     /// A point cloud cannot be read or preprocessed.
     #[error(transparent)]
     Points(#[from] PointCloudError),
@@ -225,6 +229,11 @@ impl CliError {
                 KeypointError::Executor(x) => exec_code(x),
                 KeypointError::Read { source, .. } => read_code(source),
                 KeypointError::Parse { .. } | KeypointError::Input { .. } => DATA,
+            },
+            CliError::Localize(e) => match e {
+                LocalizeError::Model(m) => model_code(m),
+                LocalizeError::Executor(x) => exec_code(x),
+                LocalizeError::Resize(_) | LocalizeError::Input { .. } => DATA,
             },
             CliError::Object(e) => match e {
                 ObjectError::Model(m) => model_code(m),

@@ -15,6 +15,7 @@ mod info;
 mod io;
 mod keypoints;
 mod lidar;
+mod localize;
 mod object_model;
 mod pose;
 mod pose_object;
@@ -77,6 +78,12 @@ enum Command {
         after_help = "Example: posefuse pose-object --rgb frame.png --depth depth.png --intrinsics 572.4,573.6,325.3,242.0 --object cat.json --weights mm_pvnet_cat.safetensors --output pose.json --overlay pose.png"
     )]
     PoseObject(pose_object::PoseObjectArgs),
+    /// VIFPE camera localisation from a visible + infrared pair (a pose JSON) or from two
+    /// folders of frames (a trajectory file, with errors against --gt and a top-view plot).
+    #[command(
+        after_help = "Example: posefuse localize --rgb-dir seq/rgb --ir-dir seq/ir --weights vifpe.safetensors --output traj.txt --gt gt.txt --plot traj.png"
+    )]
+    Localize(localize::LocalizeArgs),
     /// MPJPE and PA-MPJPE (similarity Procrustes) of predicted joints against ground truth,
     /// both (B, J, 3) tensors in safetensors files, in millimetres: a table, JSON or CSV.
     #[command(after_help = "Example: posefuse eval --pred pred.safetensors --gt gt.safetensors --per-joint --csv")]
@@ -136,6 +143,7 @@ fn dispatch(command: Command) -> error::Result<()> {
         Command::Pose(a) => pose::run(a),
         Command::PoseRgbd(a) => rgbd::run(a),
         Command::PoseObject(a) => pose_object::run(a),
+        Command::Localize(a) => localize::run(a),
         Command::Eval(a) => eval::run(a),
         Command::Lidar(a) => lidar::run(a),
         Command::ObjectKeypoints(a) => object_model::run(a),

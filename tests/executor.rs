@@ -347,3 +347,26 @@ fn long_sequences_switch_to_the_fused_attention_kernel() {
         "one key uses the fused kernel"
     );
 }
+
+/// `Gpu::downloads` counts every host read-back started through the device (what the viewer
+/// checks its frame path against): one per output read, none for a run that reads nothing.
+#[test]
+fn host_downloads_are_counted() {
+    let gpu = Gpu::new().expect("no GPU adapter");
+    let mut g = Graph::new();
+    let x = g.input("x", &[4]).unwrap();
+    let y = g.relu(x).unwrap();
+    let z = g.sigmoid(x).unwrap();
+    g.output("y", y).unwrap();
+    g.output("z", z).unwrap();
+    let mut c = CompiledGraph::compile(&gpu, &g).unwrap();
+    c.set_input("x", &[-1.0, 0.0, 1.0, 2.0]).unwrap();
+    assert_eq!(gpu.downloads(), 0);
+    c.run().unwrap();
+    assert_eq!(gpu.downloads(), 0, "a run reads nothing back");
+    assert_eq!(c.read_output("y").unwrap(), vec![0.0, 0.0, 1.0, 2.0]);
+    assert_eq!(gpu.downloads(), 1);
+    c.run_and_read(&["y", "z"]).unwrap();
+    assert_eq!(gpu.downloads(), 3, "one per output read");
+    assert_eq!(gpu.clone().downloads(), 3, "clones share the count");
+}

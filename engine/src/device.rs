@@ -130,6 +130,8 @@ pub struct Gpu {
     pipelines: Arc<Mutex<HashMap<KernelKey, Arc<PipelineEntry>>>>,
     dummy: wgpu::Buffer,
     dummy_writable: wgpu::Buffer,
+    /// Host read-backs started through this `Gpu` and its clones ([`Gpu::downloads`]).
+    downloads: Arc<std::sync::atomic::AtomicU64>,
 }
 
 impl std::fmt::Debug for Gpu {
@@ -214,7 +216,20 @@ impl Gpu {
             pipelines: Arc::default(),
             dummy,
             dummy_writable,
+            downloads: Arc::default(),
         }
+    }
+
+    /// How many host read-backs (a staging buffer mapped for reading: an output, a tensor, a
+    /// profile's timestamps) this `Gpu` and its clones have started. An application that
+    /// draws the engine's buffers directly checks with it that its frame path reads nothing
+    /// back (the viewer's tests do).
+    pub fn downloads(&self) -> u64 {
+        self.downloads.load(std::sync::atomic::Ordering::Relaxed)
+    }
+
+    pub(crate) fn count_download(&self) {
+        self.downloads.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
     }
 
     /// The wgpu device.

@@ -386,6 +386,7 @@ impl PendingDownload {
     }
 
     pub(crate) fn with_len(gpu: Gpu, staging: wgpu::Buffer, len: u64, what: String) -> Self {
+        gpu.count_download();
         let state = Arc::new(AtomicU8::new(MAP_PENDING));
         let waker: Arc<Mutex<Option<Waker>>> = Arc::default();
         let (s, w) = (state.clone(), waker.clone());

@@ -199,6 +199,18 @@ fn view3d_draws_the_depth_from_the_engine_buffer() {
         .count();
     assert!(coloured > 500, "{coloured} coloured pixels");
     h.snapshot_options("view3d_depth", &options());
+    // The frame path reads nothing back: the cloud is drawn from the engine's buffer, so more
+    // frames start no host download on the engine's device.
+    let before = h.state().as_ref().unwrap().gpu().downloads();
+    for _ in 0..3 {
+        h.run();
+        h.render().expect("render");
+    }
+    assert_eq!(
+        h.state().as_ref().unwrap().gpu().downloads(),
+        before,
+        "host downloads on the frame path"
+    );
 }
 
 /// VoxelPoseNet-SE on the fixture of `tests/rgbd_golden.rs` (four synthetic people, seeded

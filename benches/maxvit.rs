@@ -22,18 +22,7 @@ use support::{median, python_reference, FmaKernel};
 /// Seeded floats for every key; the relative_position_index buffers as torchvision's.
 fn weights(model: &str, config: &serde_json::Value) -> Weights {
     let specs = models::expected_weights(model, config, &HashMap::new(), None).unwrap();
-    let (ints, floats): (Vec<_>, Vec<_>) = specs.iter().partition(|(k, _)| k.ends_with("relative_position_index"));
-    let index = models::maxvit::relative_position_index(7);
-    Weights::from_f32_i32(
-        floats
-            .into_iter()
-            .map(|(k, s)| (k.clone(), s.clone(), seeded_tensor(k, s, 1)))
-            .collect(),
-        ints.into_iter()
-            .map(|(k, s)| (k.clone(), s.clone(), index.clone()))
-            .collect(),
-    )
-    .unwrap()
+    models::maxvit::seeded_weights(&specs, 1).unwrap()
 }
 
 /// Median seconds of `runs` calls of `f` after one warm-up (one call in quick mode: NaN).

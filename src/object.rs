@@ -271,8 +271,8 @@ impl ObjectPoseEstimator {
             (true, Some(d)) => Some(d),
         };
         let image = normalise(frame.rgb, h, w);
-        let metres: Option<Vec<f32>> = depth.map(|d| d.metres.clone());
-        let mut poses = self.estimate_batch(1, h, w, &image, metres.as_deref(), &[frame.intrinsics])?;
+        let metres = depth.map(|d| d.metres.as_slice());
+        let mut poses = self.estimate_batch(1, h, w, &image, metres, &[frame.intrinsics])?;
         Ok(poses.remove(0))
     }
 
@@ -340,11 +340,8 @@ impl ObjectPoseEstimator {
         let c = self.graphs.get_mut(&(b, h, w)).expect("compiled above");
         c.set_input("image", image)?;
         if let (true, Some(d)) = (rgbd, depth) {
-            let metres: Vec<f32> = d
-                .iter()
-                .map(|&v| if v.is_finite() && v > 0.0 { v } else { 0.0 })
-                .collect();
-            c.set_input("depth", &metres)?;
+            // As is: the colourisation reads non-finite and non-positive depths as none.
+            c.set_input("depth", d)?;
         }
         let uncertainty = self.network.uncertainty();
         let mut names = vec!["keypoints", "inlier_counts", "valid"];

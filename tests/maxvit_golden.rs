@@ -13,21 +13,6 @@ use std::time::Instant;
 use posefuse::engine::{weights::seeded_tensor, CompiledGraph, GraphError, Weights};
 use posefuse::models::{self, ModelError};
 
-/// Seeded floats for every key but the `relative_position_index` buffers, which get `index`.
-fn weights(specs: &[(String, Vec<usize>)], seed: u64, index: &[i32]) -> Weights {
-    let (ints, floats): (Vec<_>, Vec<_>) = specs.iter().partition(|(k, _)| k.ends_with("relative_position_index"));
-    Weights::from_f32_i32(
-        floats
-            .into_iter()
-            .map(|(k, s)| (k.clone(), s.clone(), seeded_tensor(k, s, seed)))
-            .collect(),
-        ints.into_iter()
-            .map(|(k, s)| (k.clone(), s.clone(), index.to_vec()))
-            .collect(),
-    )
-    .unwrap()
-}
-
 #[test]
 fn maxvit_t_matches_torchvision() {
     let fx = common::fixture("maxvit_t.safetensors");
@@ -52,7 +37,7 @@ fn maxvit_t_matches_torchvision() {
     theirs.sort();
     assert_eq!(ours, theirs, "loader keys differ from torchvision's");
 
-    let w = weights(&specs, seed, &index);
+    let w = models::maxvit::seeded_weights(&specs, seed).unwrap();
     let t = Instant::now();
     let graph = models::build("maxvit", &config, &w, &shapes).unwrap();
     let mut c = CompiledGraph::compile(&common::gpu(), &graph).unwrap();

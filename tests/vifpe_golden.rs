@@ -9,7 +9,7 @@ mod common;
 use std::collections::HashMap;
 
 use posefuse::engine::weights::seeded_tensor;
-use posefuse::engine::{CompiledGraph, Weights};
+use posefuse::engine::CompiledGraph;
 use posefuse::models::{self, ModelError};
 
 #[test]
@@ -33,19 +33,7 @@ fn vifpe_matches_the_reference() {
     ours.sort();
     theirs.sort();
     assert_eq!(ours, theirs, "loader keys differ from the reference module's");
-    // Seeded floats; the relative_position_index buffers as torchvision's (i32).
-    let (ints, floats): (Vec<_>, Vec<_>) = specs.iter().partition(|(k, _)| k.ends_with("relative_position_index"));
-    let index = models::maxvit::relative_position_index(7);
-    let weights = Weights::from_f32_i32(
-        floats
-            .into_iter()
-            .map(|(k, s)| (k.clone(), s.clone(), seeded_tensor(k, s, seed)))
-            .collect(),
-        ints.into_iter()
-            .map(|(k, s)| (k.clone(), s.clone(), index.clone()))
-            .collect(),
-    )
-    .unwrap();
+    let weights = models::maxvit::seeded_weights(&specs, seed).unwrap();
     let graph = models::build("vifpe", &config, &weights, &shapes).unwrap();
     let mut c = CompiledGraph::compile(&common::gpu(), &graph).unwrap();
     c.set_input("ir", &input("ir")).unwrap();

@@ -124,6 +124,22 @@ pub enum ModelError {
 }
 
 impl ModelError {
+    /// A sub-model's config error reported as `model`'s (mm-PVNet's PVNet keys, VIFPE's
+    /// MaxViT ones); other errors unchanged.
+    pub(crate) fn in_model(self, model: &'static str) -> Self {
+        match self {
+            ModelError::Config {
+                what, expected, found, ..
+            } => ModelError::Config {
+                model,
+                what,
+                expected,
+                found,
+            },
+            other => other,
+        }
+    }
+
     /// A config key or rule broken: what, what is accepted, what was given.
     pub fn config(
         model: &'static str,

@@ -542,6 +542,29 @@ impl MaxVit {
     }
 }
 
+/// Seeded weights for a key list that holds MaxViT encoders (`maxvit`, `vifpe`): every float
+/// tensor from [`posefuse_engine::weights::seeded_tensor`] (the reference scripts' seeded.py),
+/// every `relative_position_index` buffer torchvision's index, as the loader requires.
+pub fn seeded_weights(specs: &[(String, Vec<usize>)], seed: u64) -> Result<Weights, ModelError> {
+    let (ints, floats): (Vec<_>, Vec<_>) = specs.iter().partition(|(k, _)| k.ends_with("relative_position_index"));
+    let index = relative_position_index(PARTITION);
+    Ok(Weights::from_f32_i32(
+        floats
+            .into_iter()
+            .map(|(k, s)| {
+                (
+                    k.clone(),
+                    s.clone(),
+                    posefuse_engine::weights::seeded_tensor(k, s, seed),
+                )
+            })
+            .collect(),
+        ints.into_iter()
+            .map(|(k, s)| (k.clone(), s.clone(), index.clone()))
+            .collect(),
+    )?)
+}
+
 pub(crate) fn expected_weights(cfg: &Config) -> Result<Vec<(String, Vec<usize>)>, ModelError> {
     let empty = Weights::from_f32(Vec::new())?;
     let mut g = Graph::new();

@@ -98,17 +98,7 @@ impl Config {
     /// [`MAX_NEIGHBOURS`].
     pub fn validate(&self) -> Result<(), ModelError> {
         let rgb = self.pvnet();
-        rgb.validate().map_err(|e| match e {
-            ModelError::Config {
-                what, expected, found, ..
-            } => ModelError::Config {
-                model: NAME,
-                what,
-                expected,
-                found,
-            },
-            other => other,
-        })?;
+        rgb.validate().map_err(|e| e.in_model(NAME))?;
         if self.seg_dim != 2 {
             return Err(ModelError::config(
                 NAME,
@@ -192,7 +182,7 @@ impl MmPvNet {
         let (rgb, f) = g.scoped("rgb", |g| self.rgb.forward_features(g, image))?;
         let (mask, mask_threshold) = match mask {
             Some(m) => (m, 0.5),
-            None => (pvnet::foreground(g, rgb.seg)?, 0.0),
+            None => (crate::ransac_voting::seg_foreground(g, rgb.seg)?, 0.0),
         };
         let options = ColorizeOptions {
             diameter: self.cfg.diameter,
@@ -275,7 +265,7 @@ pub fn build_graph(cfg: &Config, weights: &Weights, inputs: &crate::InputShapes,
     let found = g.narrow(out.reference, 1, 1, 1)?;
     let found = g.reshape(found, &[bi])?;
     g.output("found", found)?;
-    let fg = pvnet::foreground(&mut g, out.seg)?;
+    let fg = crate::ransac_voting::seg_foreground(&mut g, out.seg)?;
     crate::ransac_voting::add_voting(&mut g, fg, 0.0, out.vertex, &cfg.voting)?;
     Ok(g)
 }

@@ -405,16 +405,6 @@ impl PvNet {
     }
 }
 
-/// The foreground of a 2-class `seg (B, 2, H, W)` as `(B, H, W)` values that are > 0 exactly
-/// where the argmax is 1 (channel 1 above channel 0; ties go to the background).
-pub(crate) fn foreground(g: &mut Graph, seg: Value) -> Result<Value, ModelError> {
-    let s = g.shape(seg).to_vec();
-    let bg = g.narrow(seg, 1, 0, 1)?;
-    let fg = g.narrow(seg, 1, 1, 1)?;
-    let d = g.sub(fg, bg)?;
-    Ok(g.reshape(d, &[s[0] as isize, s[2] as isize, s[3] as isize])?)
-}
-
 /// The `image` input's shape, checked: `(B ≥ 1, 3, H, W)` with H and W positive multiples of 8.
 pub(crate) fn image_shape(model: &'static str, inputs: &crate::InputShapes) -> Result<Vec<usize>, ModelError> {
     let expected = "(B ≥ 1, 3, H, W), H and W positive multiples of 8";
@@ -447,7 +437,7 @@ pub fn build_graph(cfg: &Config, weights: &Weights, inputs: &crate::InputShapes,
     g.output("seg", out.seg)?;
     g.output("vertex", out.vertex)?;
     if cfg.decode {
-        let mask = foreground(&mut g, out.seg)?;
+        let mask = crate::ransac_voting::seg_foreground(&mut g, out.seg)?;
         crate::ransac_voting::add_voting(&mut g, mask, 0.0, out.vertex, &cfg.voting)?;
     }
     Ok(g)

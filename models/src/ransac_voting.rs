@@ -113,11 +113,7 @@ pub fn build_graph(cfg: &Config, inputs: &crate::InputShapes, budget: MemoryBudg
                 return Err(ModelError::input(NAME, "seg", "(B, 2, H, W) logits", format!("{s:?}")));
             }
             let seg = g.input("seg", s)?;
-            let bg = g.narrow(seg, 1, 0, 1)?;
-            let fg = g.narrow(seg, 1, 1, 1)?;
-            let d = g.sub(fg, bg)?;
-            // Argmax 1 exactly where channel 1 is larger (ties go to channel 0).
-            (g.reshape(d, &[s[0] as isize, s[2] as isize, s[3] as isize])?, 0.0)
+            (seg_foreground(&mut g, seg)?, 0.0)
         }
         _ => {
             return Err(ModelError::input(
@@ -130,6 +126,17 @@ pub fn build_graph(cfg: &Config, inputs: &crate::InputShapes, budget: MemoryBudg
     };
     add_voting(&mut g, mask, mask_threshold, vertex, cfg)?;
     Ok(g)
+}
+
+/// The foreground of a 2-class `seg (B, 2, H, W)` as `(B, H, W)` values that are > 0 exactly
+/// where the argmax is 1 (channel 1 above channel 0; ties go to the background): the mask of
+/// the voting, with threshold 0.
+pub(crate) fn seg_foreground(g: &mut Graph, seg: posefuse_engine::Value) -> Result<posefuse_engine::Value, ModelError> {
+    let s = g.shape(seg).to_vec();
+    let bg = g.narrow(seg, 1, 0, 1)?;
+    let fg = g.narrow(seg, 1, 1, 1)?;
+    let d = g.sub(fg, bg)?;
+    Ok(g.reshape(d, &[s[0] as isize, s[2] as isize, s[3] as isize])?)
 }
 
 /// Votes the keypoints of `vertex` (B, 2K, H, W) over `mask` (B, H, W) (foreground above

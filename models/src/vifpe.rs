@@ -58,17 +58,7 @@ impl Config {
     /// MaxViT's input-size rule; `hidden` 1 to [`MAX_CONFIG_COUNT`].
     pub fn validate(&self) -> Result<(), ModelError> {
         check_size(NAME, "hidden", self.hidden, 1, MAX_CONFIG_COUNT)?;
-        self.encoder().validate().map_err(|e| match e {
-            ModelError::Config {
-                what, expected, found, ..
-            } => ModelError::Config {
-                model: NAME,
-                what,
-                expected,
-                found,
-            },
-            other => other,
-        })
+        self.encoder().validate().map_err(|e| e.in_model(NAME))
     }
 
     fn encoder(&self) -> maxvit::Config {

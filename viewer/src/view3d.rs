@@ -1,35 +1,35 @@
 //! The 3-D view: an `egui_wgpu` paint callback with the viewer's own render pipelines
-//! (`view3d.wgsl`): the point cloud as screen-space quads (one instance per point, read from a
-//! vertex buffer of `[f32; 3]`, stride 12: the layout of the engine's keypoint and vertex
-//! buffers, which can be bound the same way without a host copy), a grid on z = 0 and the axes
-//! (x red, y green, z blue), seen through an [`OrbitCamera`].
+//! (`view3d.wgsl`), seen through an [`OrbitCamera`]:
+//!
+//! - a grid on z = 0 and the axes (x red, y green, z blue);
+//! - point clouds as screen-space quads (one instance per point, read from a vertex buffer of
+//!   `[f32; 3]`, stride 12): the application's, uploaded once, or the engine's output bound as
+//!   it is ([`View3d::set_engine_points`]);
+//! - the engine's results drawn from its own buffers, no host copy: VoxelPoseNet-SE's
+//!   keypoints and bones ([`View3d::set_engine_keypoints`]), LIF-Net's skinned SMPL mesh,
+//!   flat-shaded ([`View3d::set_engine_mesh`]), and the body's joints and skeleton
+//!   ([`View3d::set_engine_joints`]);
+//! - small host data, uploaded when set: object poses as boxes with axes
+//!   ([`View3d::set_objects`]) and the camera frustum ([`View3d::set_frustum`]).
+//!
+//! The engine's results are in the camera frame (x right, y down, z forward); the view turns it
+//! z-up ((x, z, −y)), the frame of the depth's back-projected cloud. The scene is drawn with a
+//! depth buffer into an offscreen target and copied into egui's pass (see `gpu.rs`): points,
+//! mesh, boxes and grid occlude each other correctly; the body's skeleton is drawn over its mesh.
 //!
 //! The pipelines and buffers live in the renderer's `callback_resources` (made once by
-//! [`View3d::install`]); each frame the callback writes one uniform block and draws. The view
-//! draws into egui's own render pass, so it has no depth buffer: points are drawn after the
-//! grid, in buffer order.
+//! [`View3d::install`]); each frame the callback writes one uniform block, draws the scene on
+//! egui's encoder and blits it. Nothing on the frame path reads back from the GPU.
+
+mod geometry;
+mod gpu;
 
 use eframe::egui;
 use eframe::egui_wgpu::{self, wgpu};
 use glam::{Mat4, Vec3};
 
-/// Uniform block of `view3d.wgsl` (`View`).
-#[repr(C)]
-#[derive(Clone, Copy, Debug, bytemuck::Pod, bytemuck::Zeroable)]
-struct ViewUniform {
-    view_proj: [[f32; 4]; 4],
-    camera_view_proj: [[f32; 4]; 4],
-    viewport: [f32; 4],
-    ramp: [f32; 4],
-}
-
-/// A vertex of the grid and axes.
-#[repr(C)]
-#[derive(Clone, Copy, Debug, bytemuck::Pod, bytemuck::Zeroable)]
-struct LineVertex {
-    position: [f32; 3],
-    colour: [f32; 3],
-}
+pub use geometry::{ObjectBox, SceneError};
+use gpu::{BodyJoints, Bound, EngineMesh, Resources, Skeleton, ViewUniform};
 
 /// An orbit camera about a target: drag to orbit, right- or middle-drag to pan, scroll to zoom.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -112,27 +112,6 @@ impl OrbitCamera {
     }
 }
 
-/// The engine's keypoints3d (buffer, byte offset, byte size, joints) and bones (its index
-/// buffer, index count), bound as they are.
-type EngineJoints = (wgpu::Buffer, u64, u64, u32, Option<(wgpu::Buffer, u32)>);
-
-/// The 3-D view's GPU resources (in the renderer's `callback_resources`).
-struct Resources {
-    points_pipeline: wgpu::RenderPipeline,
-    lines_pipeline: wgpu::RenderPipeline,
-    uniform: wgpu::Buffer,
-    bind_group: wgpu::BindGroup,
-    lines: wgpu::Buffer,
-    line_vertices: u32,
-    points: Option<(wgpu::Buffer, u32)>,
-    /// An engine output bound as it is: buffer, byte offset, byte size, points.
-    engine_points: Option<(wgpu::Buffer, u64, u64, u32)>,
-    joints_pipeline: wgpu::RenderPipeline,
-    bones_pipeline: wgpu::RenderPipeline,
-    engine_joints: Option<EngineJoints>,
-    ramp: [f32; 2],
-}
-
 /// The 3-D view's state on the UI side: the camera and what the scene holds.
 #[derive(Debug)]
 pub struct View3d {
@@ -143,200 +122,62 @@ pub struct View3d {
     points: u32,
 }
 
-/// Grid half-size in metres (lines every metre on z = 0) and axis length.
-const GRID: i32 = 5;
+/// Runs `f` on the view's resources in `render_state`'s renderer.
+fn with_resources<T>(
+    render_state: &egui_wgpu::RenderState,
+    f: impl FnOnce(&mut Resources) -> T,
+) -> Result<T, SceneError> {
+    let mut renderer = render_state.renderer.write();
+    let r = renderer
+        .callback_resources
+        .get_mut::<Resources>()
+        .ok_or(SceneError::NotInstalled)?;
+    Ok(f(r))
+}
 
-fn grid_lines() -> Vec<LineVertex> {
-    let mut v = Vec::new();
-    let grey = [0.35, 0.35, 0.38];
-    let g = GRID as f32;
-    for i in -GRID..=GRID {
-        let t = i as f32;
-        v.push(LineVertex {
-            position: [t, -g, 0.0],
-            colour: grey,
-        });
-        v.push(LineVertex {
-            position: [t, g, 0.0],
-            colour: grey,
-        });
-        v.push(LineVertex {
-            position: [-g, t, 0.0],
-            colour: grey,
-        });
-        v.push(LineVertex {
-            position: [g, t, 0.0],
-            colour: grey,
-        });
-    }
-    for (axis, colour) in [
-        ([1.0, 0.0, 0.0], [1.0, 0.2, 0.2]),
-        ([0.0, 1.0, 0.0], [0.2, 1.0, 0.2]),
-        ([0.0, 0.0, 1.0], [0.3, 0.5, 1.0]),
-    ] {
-        v.push(LineVertex {
-            position: [0.0; 3],
-            colour,
-        });
-        v.push(LineVertex { position: axis, colour });
-    }
-    v
+/// A buffer of small host data (`usage`: vertices or indices) and its element count; none
+/// for no data.
+fn upload<T: bytemuck::Pod>(
+    render_state: &egui_wgpu::RenderState,
+    label: &str,
+    data: &[T],
+    usage: wgpu::BufferUsages,
+) -> Option<(wgpu::Buffer, u32)> {
+    use wgpu::util::DeviceExt;
+    (!data.is_empty()).then(|| {
+        let b = render_state
+            .device
+            .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some(label),
+                contents: bytemuck::cast_slice(data),
+                usage,
+            });
+        (b, data.len() as u32)
+    })
 }
 
 impl View3d {
     /// Makes the pipelines, the grid and (if any) the point buffer on the renderer's device and
-    /// puts them in its `callback_resources`. `points` is uploaded once, here.
+    /// puts them in its `callback_resources`. `points` is uploaded once, here; non-finite points
+    /// are dropped.
     pub fn install(render_state: &egui_wgpu::RenderState, points: &[[f32; 3]]) -> View3d {
-        use wgpu::util::DeviceExt;
-        let device = &render_state.device;
-        let shader = device.create_shader_module(wgpu::ShaderModuleDescriptor {
-            label: Some("posefuse-viewer view3d"),
-            source: wgpu::ShaderSource::Wgsl(include_str!("view3d.wgsl").into()),
-        });
-        let bgl = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-            label: Some("view3d"),
-            entries: &[wgpu::BindGroupLayoutEntry {
-                binding: 0,
-                visibility: wgpu::ShaderStages::VERTEX,
-                ty: wgpu::BindingType::Buffer {
-                    ty: wgpu::BufferBindingType::Uniform,
-                    has_dynamic_offset: false,
-                    min_binding_size: None,
-                },
-                count: None,
-            }],
-        });
-        let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-            label: Some("view3d"),
-            bind_group_layouts: &[Some(&bgl)],
-            immediate_size: 0,
-        });
-        let target = [Some(wgpu::ColorTargetState {
-            format: render_state.target_format,
-            blend: None,
-            write_mask: wgpu::ColorWrites::ALL,
-        })];
-        let pipeline = |entry_vs: &str, entry_fs: &str, buffers: &[Option<wgpu::VertexBufferLayout>], topology| {
-            device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
-                label: Some(entry_vs),
-                layout: Some(&layout),
-                vertex: wgpu::VertexState {
-                    module: &shader,
-                    entry_point: Some(entry_vs),
-                    compilation_options: Default::default(),
-                    buffers,
-                },
-                primitive: wgpu::PrimitiveState {
-                    topology,
-                    ..Default::default()
-                },
-                depth_stencil: None,
-                multisample: wgpu::MultisampleState::default(),
-                fragment: Some(wgpu::FragmentState {
-                    module: &shader,
-                    entry_point: Some(entry_fs),
-                    compilation_options: Default::default(),
-                    targets: &target,
-                }),
-                multiview_mask: None,
-                cache: None,
-            })
-        };
-        let points_pipeline = pipeline(
-            "vs_points",
-            "fs_points",
-            &[Some(wgpu::VertexBufferLayout {
-                array_stride: 12,
-                step_mode: wgpu::VertexStepMode::Instance,
-                attributes: &wgpu::vertex_attr_array![0 => Float32x3],
-            })],
-            wgpu::PrimitiveTopology::TriangleList,
-        );
-        let lines_pipeline = pipeline(
-            "vs_lines",
-            "fs_lines",
-            &[Some(wgpu::VertexBufferLayout {
-                array_stride: std::mem::size_of::<LineVertex>() as u64,
-                step_mode: wgpu::VertexStepMode::Vertex,
-                attributes: &wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3],
-            })],
-            wgpu::PrimitiveTopology::LineList,
-        );
-        let joints_pipeline = pipeline(
-            "vs_joints",
-            "fs_points",
-            &[Some(wgpu::VertexBufferLayout {
-                array_stride: 12,
-                step_mode: wgpu::VertexStepMode::Instance,
-                attributes: &wgpu::vertex_attr_array![0 => Float32x3],
-            })],
-            wgpu::PrimitiveTopology::TriangleList,
-        );
-        let bones_pipeline = pipeline(
-            "vs_bones",
-            "fs_lines",
-            &[Some(wgpu::VertexBufferLayout {
-                array_stride: 12,
-                step_mode: wgpu::VertexStepMode::Vertex,
-                attributes: &wgpu::vertex_attr_array![0 => Float32x3],
-            })],
-            wgpu::PrimitiveTopology::LineList,
-        );
-        let uniform = device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("view3d uniform"),
-            size: std::mem::size_of::<ViewUniform>() as u64,
-            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
-        let bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: Some("view3d"),
-            layout: &bgl,
-            entries: &[wgpu::BindGroupEntry {
-                binding: 0,
-                resource: uniform.as_entire_binding(),
-            }],
-        });
-        let grid = grid_lines();
-        let lines = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-            label: Some("view3d grid"),
-            contents: bytemuck::cast_slice(&grid),
-            usage: wgpu::BufferUsages::VERTEX,
-        });
+        let mut resources = Resources::new(render_state);
         let finite: Vec<[f32; 3]> = points
             .iter()
             .copied()
             .filter(|p| p.iter().all(|v| v.is_finite()))
             .collect();
-        let ramp = finite
-            .iter()
-            .fold([f32::MAX, f32::MIN], |[lo, hi], p| [lo.min(p[2]), hi.max(p[2])]);
-        let points_buffer = (!finite.is_empty()).then(|| {
-            let b = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                label: Some("view3d points"),
-                contents: bytemuck::cast_slice(&finite),
-                usage: wgpu::BufferUsages::VERTEX,
-            });
-            (b, finite.len() as u32)
-        });
-        let count = finite.len() as u32;
-        render_state.renderer.write().callback_resources.insert(Resources {
-            points_pipeline,
-            lines_pipeline,
-            uniform,
-            bind_group,
-            lines,
-            line_vertices: grid.len() as u32,
-            points: points_buffer,
-            engine_points: None,
-            joints_pipeline,
-            bones_pipeline,
-            engine_joints: None,
-            ramp: if count > 0 { ramp } else { [0.0, 1.0] },
-        });
+        resources.points = upload(render_state, "view3d points", &finite, wgpu::BufferUsages::VERTEX);
+        if !finite.is_empty() {
+            resources.ramp = finite
+                .iter()
+                .fold([f32::MAX, f32::MIN], |[lo, hi], p| [lo.min(p[2]), hi.max(p[2])]);
+        }
+        render_state.renderer.write().callback_resources.insert(resources);
         View3d {
             camera: OrbitCamera::framing(&finite),
             point_size: 2.0,
-            points: count,
+            points: finite.len() as u32,
         }
     }
 
@@ -350,44 +191,195 @@ impl View3d {
     /// the joints' instance vertex buffer and, for K = 18, the engine's COCO-18 bone indices as
     /// the index buffer of a line list over the same buffer. Camera frame (turned z-up by the
     /// shader); people not found are zeros and are not drawn. No copy, no download.
+    ///
+    /// Buffers the view cannot bind as they are are not drawn, with the reason on stderr (the
+    /// application's callers predate [`SceneError`]; [`Self::try_set_engine_keypoints`]
+    /// returns it).
     pub fn set_engine_keypoints(
         &mut self,
         render_state: &egui_wgpu::RenderState,
         buffers: &posefuse::rgbd::KeypointBuffers<'_>,
     ) {
-        let kp = &buffers.keypoints;
-        let joints = (kp.size() / 12) as u32;
-        let bones = buffers.bones.map(|b| (b.clone(), buffers.index_count));
-        let mut renderer = render_state.renderer.write();
-        if let Some(r) = renderer.callback_resources.get_mut::<Resources>() {
-            r.engine_joints = Some((kp.buffer().clone(), kp.offset(), kp.size(), joints, bones));
+        if let Err(e) = self.try_set_engine_keypoints(render_state, buffers) {
+            eprintln!("posefuse-viewer: keypoints not drawn: {e}");
         }
+    }
+
+    /// [`Self::set_engine_keypoints`], returning why buffers are refused: keypoints that are
+    /// not f32 `(…, 3)` in a `VERTEX` buffer, bones that are not pairs of indices inside an
+    /// `INDEX` buffer, the view not installed.
+    pub fn try_set_engine_keypoints(
+        &mut self,
+        render_state: &egui_wgpu::RenderState,
+        buffers: &posefuse::rgbd::KeypointBuffers<'_>,
+    ) -> Result<(), SceneError> {
+        let kp = &buffers.keypoints;
+        let joints = geometry::vec3_count("keypoints3d", kp, 1)?;
+        if let Some(b) = buffers.bones {
+            geometry::check_indices("keypoint bones", b, buffers.index_count, 2)?;
+        }
+        let bones = buffers.bones.map(|b| (b.clone(), buffers.index_count));
+        with_resources(render_state, |r| {
+            r.engine_joints = Some(Skeleton {
+                points: Bound::of(kp),
+                joints,
+                bones,
+            });
+        })
     }
 
     /// Draws `points`, an engine tensor `(N, 3)` f32 on the renderer's device (an output of a
     /// compiled graph: `VERTEX` usage), straight from its buffer as the instance vertex buffer:
     /// no copy, no download. `bounds` (the points' box, known to the caller) frames the camera
     /// and sets the colour ramp when the scene has no other points.
+    ///
+    /// A tensor the view cannot bind as it is is not drawn, with the reason on stderr
+    /// ([`Self::try_set_engine_points`] returns it).
     pub fn set_engine_points(
         &mut self,
         render_state: &egui_wgpu::RenderState,
         points: &posefuse::engine::Tensor,
         bounds: [Vec3; 2],
     ) {
-        let n = (points.size() / 12) as u32;
-        let mut renderer = render_state.renderer.write();
-        let Some(r) = renderer.callback_resources.get_mut::<Resources>() else {
-            return;
-        };
-        r.engine_points = Some((points.buffer().clone(), points.offset(), points.size(), n));
-        if self.points == 0 {
-            r.ramp = [bounds[0].z, bounds[1].z];
+        if let Err(e) = self.try_set_engine_points(render_state, points, bounds) {
+            eprintln!("posefuse-viewer: points not drawn: {e}");
+        }
+    }
+
+    /// [`Self::set_engine_points`], returning why a tensor is refused: not f32 `(…, 3)` in a
+    /// `VERTEX` buffer, or the view not installed.
+    pub fn try_set_engine_points(
+        &mut self,
+        render_state: &egui_wgpu::RenderState,
+        points: &posefuse::engine::Tensor,
+        bounds: [Vec3; 2],
+    ) -> Result<(), SceneError> {
+        let n = geometry::vec3_count("points", points, 1)?;
+        let first = self.points == 0;
+        with_resources(render_state, |r| {
+            r.engine_points = Some((Bound::of(points), n));
+            if first {
+                r.ramp = [bounds[0].z, bounds[1].z];
+            }
+        })?;
+        if first {
             self.camera = OrbitCamera::framing(&[bounds[0].to_array(), bounds[1].to_array()]);
             // From behind the camera that took the depth, a little above.
             self.camera.yaw = -std::f32::consts::FRAC_PI_2 - 0.4;
             self.camera.pitch = 0.35;
         }
         self.points += n;
+        Ok(())
+    }
+
+    /// Draws LIF-Net's skinned mesh from the engine's buffers
+    /// ([`posefuse::pose::PoseEstimator::mesh_buffers`]): `vertices (1, V, 3)` bound as the
+    /// vertex buffer and the model file's faces as the index buffer, flat-shaded with a
+    /// headlight. The vertices are SMPL's frame; `translation` (the estimate's
+    /// `camera_translation`) places the body in the camera frame. No copy, no download: a new
+    /// estimate into the same buffers is drawn without calling this again.
+    ///
+    /// Errors: vertices that are not f32 `(…, V, 3)` in a `VERTEX` buffer, faces that are not a
+    /// multiple of 3 indices inside an `INDEX` buffer, a non-finite translation; the view not
+    /// installed. (Faces past the vertices are refused by the estimator, and the GPU's robust
+    /// buffer access bounds any other out-of-range index.)
+    pub fn set_engine_mesh(
+        &mut self,
+        render_state: &egui_wgpu::RenderState,
+        mesh: &posefuse::pose::MeshBuffers<'_>,
+        translation: Vec3,
+    ) -> Result<(), SceneError> {
+        geometry::vec3_count("mesh vertices", &mesh.vertices, 3)?;
+        geometry::check_indices("mesh faces", mesh.indices, mesh.index_count, 3)?;
+        check_translation("mesh translation", translation)?;
+        with_resources(render_state, |r| {
+            r.mesh = Some(EngineMesh {
+                vertices: Bound::of(&mesh.vertices),
+                indices: mesh.indices.clone(),
+                index_count: mesh.index_count,
+            });
+            r.mesh_translation = translation;
+        })
+    }
+
+    /// Draws the body's joints and skeleton from the engine's `joints (1, J + E, 3)` output
+    /// (SMPL's frame, e.g. `PoseEstimator::model().output("joints")`): the first
+    /// `parents.len()` joints (SMPL's kinematic chain; the vertex joints after them are not
+    /// drawn) as points and a bone per joint with a parent (`parents`: −1 for the root, else an
+    /// earlier joint, as in the model file). The bone index buffer is made once per tree.
+    /// `translation` places the body in the camera frame, as for the mesh. The skeleton is
+    /// drawn over the mesh, which would hide it.
+    ///
+    /// Errors: a joints tensor the view cannot bind or with fewer joints than `parents`, a bad
+    /// tree, a non-finite translation; the view not installed.
+    pub fn set_engine_joints(
+        &mut self,
+        render_state: &egui_wgpu::RenderState,
+        joints: &posefuse::engine::Tensor,
+        parents: &[i32],
+        translation: Vec3,
+    ) -> Result<(), SceneError> {
+        let count = u32::try_from(parents.len()).unwrap_or(u32::MAX);
+        geometry::vec3_count("body joints", joints, u64::from(count.max(1)))?;
+        check_translation("joints translation", translation)?;
+        let kept = with_resources(render_state, |r| {
+            r.body_joints
+                .take()
+                .filter(|j| j.parents == parents)
+                .and_then(|j| j.skeleton.bones)
+        })?;
+        let bones = match kept {
+            Some(b) => Some(b),
+            None => {
+                let indices = geometry::bone_indices(parents)?;
+                upload(render_state, "view3d body bones", &indices, wgpu::BufferUsages::INDEX)
+            }
+        };
+        with_resources(render_state, |r| {
+            r.body_joints = Some(BodyJoints {
+                skeleton: Skeleton {
+                    points: Bound::of(joints),
+                    joints: count,
+                    bones,
+                },
+                parents: parents.to_vec(),
+            });
+            r.joints_translation = translation;
+        })
+    }
+
+    /// Draws object poses as their boxes' 12 edges (cyan) and their axes (x red, y green, z
+    /// blue), in the camera frame; replaces the objects drawn before (none: clears them).
+    ///
+    /// Errors: a non-finite pose or box, a negative axis length (nothing is drawn then); the
+    /// view not installed.
+    pub fn set_objects(
+        &mut self,
+        render_state: &egui_wgpu::RenderState,
+        objects: &[ObjectBox],
+    ) -> Result<(), SceneError> {
+        let lines = geometry::object_lines(objects)?;
+        let buffer = upload(render_state, "view3d objects", &lines, wgpu::BufferUsages::VERTEX);
+        with_resources(render_state, |r| r.objects = buffer)
+    }
+
+    /// Draws the camera's frustum (white): the rays through the four corners of its `width` ×
+    /// `height` image, from the camera's origin to the rectangle at `depth_m` metres, and that
+    /// rectangle. Camera frame, like the engine's results.
+    ///
+    /// Errors: non-finite or zero focal lengths, an empty image, a depth that is not finite
+    /// and positive; the view not installed.
+    pub fn set_frustum(
+        &mut self,
+        render_state: &egui_wgpu::RenderState,
+        intrinsics: crate::cloud::Intrinsics,
+        width: usize,
+        height: usize,
+        depth_m: f32,
+    ) -> Result<(), SceneError> {
+        let lines = geometry::frustum_lines(intrinsics, width, height, depth_m)?;
+        let buffer = upload(render_state, "view3d frustum", &lines, wgpu::BufferUsages::VERTEX);
+        with_resources(render_state, |r| r.frustum = buffer)
     }
 
     /// The view in `size` points of the UI: handles the camera input and adds the paint
@@ -398,6 +390,8 @@ impl View3d {
         let ppp = ui.ctx().pixels_per_point();
         let callback = Paint {
             view_proj: self.camera.view_proj(rect.width() / rect.height().max(1.0)),
+            eye: self.camera.eye(),
+            origin: [rect.min.x * ppp, rect.min.y * ppp],
             viewport: [rect.width() * ppp, rect.height() * ppp],
             point_size: self.point_size * ppp,
         };
@@ -408,9 +402,23 @@ impl View3d {
     }
 }
 
+fn check_translation(what: &'static str, t: Vec3) -> Result<(), SceneError> {
+    if t.is_finite() {
+        return Ok(());
+    }
+    Err(SceneError::Value {
+        what,
+        expected: "a finite translation".into(),
+        found: format!("{t}"),
+    })
+}
+
 /// One frame's draw of the 3-D view.
 struct Paint {
     view_proj: Mat4,
+    eye: Vec3,
+    /// The view's top-left corner in framebuffer pixels.
+    origin: [f32; 2],
     viewport: [f32; 2],
     point_size: f32,
 }
@@ -418,28 +426,38 @@ struct Paint {
 impl egui_wgpu::CallbackTrait for Paint {
     fn prepare(
         &self,
-        _device: &wgpu::Device,
+        device: &wgpu::Device,
         queue: &wgpu::Queue,
         _screen: &egui_wgpu::ScreenDescriptor,
-        _encoder: &mut wgpu::CommandEncoder,
+        encoder: &mut wgpu::CommandEncoder,
         resources: &mut egui_wgpu::CallbackResources,
     ) -> Vec<wgpu::CommandBuffer> {
-        if let Some(r) = resources.get::<Resources>() {
-            // Camera frame (x right, y down, z forward) → z up: (x, z, −y).
-            let camera_to_world = Mat4::from_cols(
-                glam::Vec4::new(1.0, 0.0, 0.0, 0.0),
-                glam::Vec4::new(0.0, 0.0, -1.0, 0.0),
-                glam::Vec4::new(0.0, 1.0, 0.0, 0.0),
-                glam::Vec4::W,
-            );
-            let u = ViewUniform {
-                view_proj: self.view_proj.to_cols_array_2d(),
-                camera_view_proj: (self.view_proj * camera_to_world).to_cols_array_2d(),
-                viewport: [self.viewport[0], self.viewport[1], self.point_size, 0.0],
-                ramp: [r.ramp[0], r.ramp[1], -1.0, 0.0],
-            };
-            queue.write_buffer(&r.uniform, 0, bytemuck::bytes_of(&u));
+        let max = device.limits().max_texture_dimension_2d;
+        let size = self.viewport.map(|v| (v.round().max(0.0) as u32).min(max));
+        let Some(r) = resources.get_mut::<Resources>() else {
+            return Vec::new();
+        };
+        if size.contains(&0) {
+            return Vec::new();
         }
+        // Camera frame (x right, y down, z forward) → z up: (x, z, −y).
+        let camera_to_world = Mat4::from_cols(
+            glam::Vec4::new(1.0, 0.0, 0.0, 0.0),
+            glam::Vec4::new(0.0, 0.0, -1.0, 0.0),
+            glam::Vec4::new(0.0, 1.0, 0.0, 0.0),
+            glam::Vec4::W,
+        );
+        let u = ViewUniform {
+            view_proj: self.view_proj.to_cols_array_2d(),
+            camera_view_proj: (self.view_proj * camera_to_world).to_cols_array_2d(),
+            viewport: [self.viewport[0], self.viewport[1], self.point_size, 0.0],
+            ramp: [r.ramp[0], r.ramp[1], -1.0, 0.0],
+            eye: self.eye.extend(1.0).to_array(),
+            mesh_translation: r.mesh_translation.extend(0.0).to_array(),
+            joints_translation: r.joints_translation.extend(0.0).to_array(),
+        };
+        queue.write_buffer(&r.uniform, 0, bytemuck::bytes_of(&u));
+        r.encode(device, queue, encoder, size, self.origin);
         Vec::new()
     }
 
@@ -449,34 +467,8 @@ impl egui_wgpu::CallbackTrait for Paint {
         pass: &mut wgpu::RenderPass<'static>,
         resources: &egui_wgpu::CallbackResources,
     ) {
-        let Some(r) = resources.get::<Resources>() else {
-            return;
-        };
-        pass.set_bind_group(0, &r.bind_group, &[]);
-        pass.set_pipeline(&r.lines_pipeline);
-        pass.set_vertex_buffer(0, r.lines.slice(..));
-        pass.draw(0..r.line_vertices, 0..1);
-        if let Some((buffer, n)) = &r.points {
-            pass.set_pipeline(&r.points_pipeline);
-            pass.set_vertex_buffer(0, buffer.slice(..));
-            pass.draw(0..6, 0..*n);
-        }
-        if let Some((buffer, offset, size, n)) = &r.engine_points {
-            pass.set_pipeline(&r.points_pipeline);
-            pass.set_vertex_buffer(0, buffer.slice(*offset..*offset + *size));
-            pass.draw(0..6, 0..*n);
-        }
-        if let Some((buffer, offset, size, joints, bones)) = &r.engine_joints {
-            let slice = buffer.slice(*offset..*offset + *size);
-            if let Some((index, count)) = bones {
-                pass.set_pipeline(&r.bones_pipeline);
-                pass.set_vertex_buffer(0, slice);
-                pass.set_index_buffer(index.slice(..), wgpu::IndexFormat::Uint32);
-                pass.draw_indexed(0..*count, 0, 0..1);
-            }
-            pass.set_pipeline(&r.joints_pipeline);
-            pass.set_vertex_buffer(0, slice);
-            pass.draw(0..6, 0..*joints);
+        if let Some(r) = resources.get::<Resources>() {
+            r.blit(pass);
         }
     }
 }

@@ -1,15 +1,23 @@
-// The viewer's 3-D view: point clouds as screen-space quads coloured by height, and lines
-// (grid, axes, skeletons) with a colour per vertex. World: z up, metres.
+// The viewer's 3-D view: point clouds as screen-space quads coloured by height, lines (grid,
+// axes, skeletons, object boxes, the camera frustum) with a colour per vertex, and the engine's
+// skinned mesh, flat-shaded. World: z up, metres. Everything is drawn into an offscreen colour +
+// depth target; `view3d_blit.wgsl` then copies that into egui's pass.
 
 struct View {
     view_proj: mat4x4<f32>,
     // view_proj after the camera frame (x right, y down, z forward) turned z-up: the engine's
-    // camera-frame results (VoxelPoseNet-SE's keypoints3d) drawn as they are.
+    // camera-frame results (keypoints3d, object poses) drawn as they are.
     camera_view_proj: mat4x4<f32>,
     // Viewport size in pixels (x, y), point size in pixels (z), unused (w).
     viewport: vec4<f32>,
     // Height range for the colour ramp: z min (x), z max (y); point colour override (z < 0: ramp).
     ramp: vec4<f32>,
+    // The eye in world coordinates (xyz): the mesh's headlight.
+    eye: vec4<f32>,
+    // Camera-frame translations added to the engine's body buffers, which hold SMPL's frame:
+    // the mesh's (xyz) and the body joints' (xyz).
+    mesh_translation: vec4<f32>,
+    joints_translation: vec4<f32>,
 };
 @group(0) @binding(0) var<uniform> view: View;
 
@@ -23,22 +31,33 @@ fn jet(t: f32) -> vec3<f32> {
     return clamp(vec3<f32>(1.5 - abs(4.0 * x - 3.0), 1.5 - abs(4.0 * x - 2.0), 1.5 - abs(4.0 * x - 1.0)), vec3<f32>(0.0), vec3<f32>(1.0));
 }
 
-// One instance per point (a vertex buffer with instance step: the application's cloud or the
-// engine's keypoint buffer, stride 12), six vertices per quad.
-@vertex
-fn vs_points(@builtin(vertex_index) vi: u32, @location(0) p: vec3<f32>) -> PointOut {
+// The camera frame (x right, y down, z forward) turned z-up: (x, z, −y).
+fn camera_to_world(c: vec3<f32>) -> vec3<f32> {
+    return vec3<f32>(c.x, c.z, -c.y);
+}
+
+// A screen-space quad of `size` pixels about `clip`, corner `vi` of six.
+fn quad(clip: vec4<f32>, vi: u32, size: f32) -> vec4<f32> {
     var corners = array<vec2<f32>, 6>(
         vec2<f32>(-1.0, -1.0), vec2<f32>(1.0, -1.0), vec2<f32>(1.0, 1.0),
         vec2<f32>(-1.0, -1.0), vec2<f32>(1.0, 1.0), vec2<f32>(-1.0, 1.0),
     );
-    var clip = view.view_proj * vec4<f32>(p, 1.0);
-    let offset = corners[vi] * view.viewport.z / view.viewport.xy;
-    clip = vec4<f32>(clip.xy + offset * clip.w, clip.zw);
+    let offset = corners[vi] * size / view.viewport.xy;
+    return vec4<f32>(clip.xy + offset * clip.w, clip.zw);
+}
+
+// Outside the clip volume: the primitive is dropped.
+const DROPPED = vec4<f32>(0.0, 0.0, -2.0, 1.0);
+
+// One instance per point (a vertex buffer with instance step: the application's cloud or the
+// engine's back-projected depth, stride 12), six vertices per quad.
+@vertex
+fn vs_points(@builtin(vertex_index) vi: u32, @location(0) p: vec3<f32>) -> PointOut {
     var out: PointOut;
-    out.position = clip;
+    out.position = quad(view.view_proj * vec4<f32>(p, 1.0), vi, view.viewport.z);
     if (all(p == vec3<f32>(0.0))) {
-        // A pixel without depth in the engine's back-projected cloud: dropped (outside the clip volume).
-        out.position = vec4<f32>(0.0, 0.0, -2.0, 1.0);
+        // A pixel without depth in the engine's back-projected cloud.
+        out.position = DROPPED;
     }
     let t = (p.z - view.ramp.x) / max(view.ramp.y - view.ramp.x, 1e-6);
     out.colour = select(jet(t), vec3<f32>(1.0, 0.85, 0.1), view.ramp.z > 0.0);
@@ -49,16 +68,10 @@ fn vs_points(@builtin(vertex_index) vi: u32, @location(0) p: vec3<f32>) -> Point
 // not found) dropped.
 @vertex
 fn vs_joints(@builtin(vertex_index) vi: u32, @location(0) p: vec3<f32>) -> PointOut {
-    var corners = array<vec2<f32>, 6>(
-        vec2<f32>(-1.0, -1.0), vec2<f32>(1.0, -1.0), vec2<f32>(1.0, 1.0),
-        vec2<f32>(-1.0, -1.0), vec2<f32>(1.0, 1.0), vec2<f32>(-1.0, 1.0),
-    );
-    var clip = view.camera_view_proj * vec4<f32>(p, 1.0);
-    let offset = corners[vi] * 3.0 * view.viewport.z / view.viewport.xy;
     var out: PointOut;
-    out.position = vec4<f32>(clip.xy + offset * clip.w, clip.zw);
+    out.position = quad(view.camera_view_proj * vec4<f32>(p, 1.0), vi, 3.0 * view.viewport.z);
     if (all(p == vec3<f32>(0.0))) {
-        out.position = vec4<f32>(0.0, 0.0, -2.0, 1.0);
+        out.position = DROPPED;
     }
     out.colour = vec3<f32>(1.0, 0.3, 0.9);
     return out;
@@ -70,6 +83,25 @@ fn vs_bones(@location(0) p: vec3<f32>) -> LineOut {
     var out: LineOut;
     out.position = view.camera_view_proj * vec4<f32>(p, 1.0);
     out.colour = vec3<f32>(1.0, 0.6, 0.1);
+    return out;
+}
+
+// The body's joints (SMPL's frame + joints_translation), one instance per joint.
+@vertex
+fn vs_body_joints(@builtin(vertex_index) vi: u32, @location(0) p: vec3<f32>) -> PointOut {
+    var out: PointOut;
+    let c = p + view.joints_translation.xyz;
+    out.position = quad(view.camera_view_proj * vec4<f32>(c, 1.0), vi, 2.5 * view.viewport.z);
+    out.colour = vec3<f32>(0.55, 1.0, 0.2);
+    return out;
+}
+
+// The body's bones: a line-list index buffer from SMPL's parents into the joints.
+@vertex
+fn vs_body_bones(@location(0) p: vec3<f32>) -> LineOut {
+    var out: LineOut;
+    out.position = view.camera_view_proj * vec4<f32>(p + view.joints_translation.xyz, 1.0);
+    out.colour = vec3<f32>(0.1, 0.75, 1.0);
     return out;
 }
 
@@ -91,7 +123,41 @@ fn vs_lines(@location(0) p: vec3<f32>, @location(1) colour: vec3<f32>) -> LineOu
     return out;
 }
 
+// Lines in the camera frame: object boxes and axes, the camera frustum.
+@vertex
+fn vs_camera_lines(@location(0) p: vec3<f32>, @location(1) colour: vec3<f32>) -> LineOut {
+    var out: LineOut;
+    out.position = view.camera_view_proj * vec4<f32>(p, 1.0);
+    out.colour = colour;
+    return out;
+}
+
 @fragment
 fn fs_lines(in: LineOut) -> @location(0) vec4<f32> {
     return vec4<f32>(in.colour, 1.0);
+}
+
+struct MeshOut {
+    @builtin(position) position: vec4<f32>,
+    @location(0) world: vec3<f32>,
+};
+
+// The engine's vertices (1, V, 3), SMPL's frame, placed in the camera by mesh_translation.
+@vertex
+fn vs_mesh(@location(0) p: vec3<f32>) -> MeshOut {
+    var out: MeshOut;
+    out.world = camera_to_world(p + view.mesh_translation.xyz);
+    out.position = view.view_proj * vec4<f32>(out.world, 1.0);
+    return out;
+}
+
+// Flat shading without normals in the buffer: the face normal from the screen-space
+// derivatives of the world position; a headlight (two-sided: the faces' winding is the model
+// file's) plus ambient.
+@fragment
+fn fs_mesh(in: MeshOut) -> @location(0) vec4<f32> {
+    let n = normalize(cross(dpdx(in.world), dpdy(in.world)));
+    let l = normalize(view.eye.xyz - in.world);
+    let shade = 0.25 + 0.75 * abs(dot(n, l));
+    return vec4<f32>(vec3<f32>(0.92, 0.72, 0.58) * shade, 1.0);
 }

@@ -174,7 +174,7 @@ fn main() {
     let rs = support::render_state();
     let gpu = posefuse_viewer::engine_gpu(&rs);
     let (mut est, _) = support::body_estimator(&gpu);
-    let pose = support::estimate(&mut est);
+    let pose = support::estimate(&mut est, 0);
     let t = pose.body.camera_translation.expect("the image places the body");
     let world: Vec<[f32; 3]> = pose.body.vertices.iter().map(|&p| support::z_up(p)).collect();
     let centre = Vec3::from_array(support::z_up(t));

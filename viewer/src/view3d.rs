@@ -322,11 +322,13 @@ impl View3d {
         let count = u32::try_from(parents.len()).unwrap_or(u32::MAX);
         geometry::vec3_count("body joints", joints, u64::from(count.max(1)))?;
         check_translation("joints translation", translation)?;
+        // The last tree's bones, if it is the same tree (left in place: a refused tree below
+        // keeps the skeleton drawn so far).
         let kept = with_resources(render_state, |r| {
             r.body_joints
-                .take()
+                .as_ref()
                 .filter(|j| j.parents == parents)
-                .and_then(|j| j.skeleton.bones)
+                .and_then(|j| j.skeleton.bones.clone())
         })?;
         let bones = match kept {
             Some(b) => Some(b),

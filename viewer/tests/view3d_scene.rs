@@ -26,7 +26,7 @@ fn the_mesh_and_skeleton_are_drawn_from_the_engine_buffers() {
     let rs = render_state();
     let gpu = posefuse_viewer::engine_gpu(&rs);
     let (mut est, parents) = support::body_estimator(&gpu);
-    let pose = support::estimate(&mut est);
+    let pose = support::estimate(&mut est, 0);
     let t = pose.body.camera_translation.expect("the image places the body");
     let mut view = View3d::install(&rs, &[]);
     let mesh = est.mesh_buffers().expect("an SMPL model among the weights");
@@ -60,6 +60,16 @@ fn the_mesh_and_skeleton_are_drawn_from_the_engine_buffers() {
         h.render().expect("render");
     }
     assert_eq!(gpu.downloads(), before, "host downloads on the frame path");
+    // A new estimate writes the same buffers: the view draws the new body without being told.
+    let second = support::estimate(&mut est, 1);
+    assert_ne!(
+        second.body.vertices, pose.body.vertices,
+        "the second frame gave the same body"
+    );
+    h.run();
+    let after = h.render().expect("render");
+    let changed = img.pixels().zip(after.pixels()).filter(|(a, b)| a != b).count();
+    assert!(changed > 500, "{changed} pixels changed with the engine's new vertices");
 }
 
 /// An f32 tensor `(1, n, 3)` in a buffer of `usage` (plus COPY_SRC, which a tensor needs).
@@ -215,6 +225,11 @@ fn inputs_the_view_cannot_bind_are_refused_and_the_view_still_draws() {
     assert!(matches!(
         view.set_frustum(&rs, Intrinsics::guess(320, 240), 320, 240, f32::NAN),
         Err(SceneError::Value { .. })
+    ));
+    // A tree whose parent comes after its child.
+    assert!(matches!(
+        view.set_engine_joints(&rs, &good, &[-1, 2, 0], Vec3::ZERO),
+        Err(SceneError::Value { what: "parents", .. })
     ));
     // Not installed on this render state.
     let other = render_state();

@@ -97,10 +97,12 @@ pub fn body_estimator(gpu: &Gpu) -> (PoseEstimator, Vec<i32>) {
     (PoseEstimator::new(gpu, &config, &weights, 512).unwrap(), parents)
 }
 
-/// One estimate on a 320 × 240 gradient frame with a person box in it.
-pub fn estimate(est: &mut PoseEstimator) -> PoseEstimate {
+/// One estimate on a 320 × 240 pattern frame (`variant` picks one) with a person box in it.
+pub fn estimate(est: &mut PoseEstimator, variant: usize) -> PoseEstimate {
     let (w, h) = (320, 240);
-    let rgb: Vec<u8> = (0..w * h * 3).map(|i| ((i * 7) % 251) as u8).collect();
+    let rgb: Vec<u8> = (0..w * h * 3)
+        .map(|i| ((i * (7 + 4 * variant) + 53 * variant) % 251) as u8)
+        .collect();
     let frame = Frame::from_rgb8(w, h, &rgb).unwrap();
     est.estimate(Some((&frame, [100.0, 30.0, 190.0, 220.0])), None).unwrap()
 }

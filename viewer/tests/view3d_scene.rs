@@ -137,6 +137,80 @@ fn near_points_occlude_the_far_mesh() {
     assert!(around > 3000, "{around} mesh pixels around the points");
 }
 
+/// The bones' sky blue `(0.1, 0.75, 1)`.
+fn is_bone(p: &image::Rgba<u8>) -> bool {
+    let [r, g, b, _] = p.0;
+    r < 70 && (150..225).contains(&g) && b > 220
+}
+
+/// A five-joint tree 1 m across (camera frame, SMPL-style: joints then two vertex joints the
+/// view must not draw) behind a mesh square nearer the camera: the skeleton's bones come from
+/// the parents and are drawn over the mesh that would hide them.
+#[test]
+fn the_skeleton_is_drawn_from_the_parents_over_the_mesh() {
+    let rs = render_state();
+    let d = 3.0;
+    let joints = vertex_tensor(
+        &rs,
+        &[
+            [0.0, 0.0, d],
+            [0.0, -0.5, d],
+            [0.0, -0.9, d],
+            [0.4, 0.3, d],
+            [-0.4, 0.3, d],
+            // Vertex joints after the chain: far off to the side, never drawn.
+            [3.0, 0.0, d],
+            [-3.0, 0.0, d],
+        ],
+        wgpu::BufferUsages::VERTEX,
+    );
+    let parents = [-1, 0, 1, 0, 0];
+    let quad = vertex_tensor(
+        &rs,
+        &[[-2.0, -2.0, 2.0], [2.0, -2.0, 2.0], [2.0, 2.0, 2.0], [-2.0, 2.0, 2.0]],
+        wgpu::BufferUsages::VERTEX,
+    );
+    let indices = index_buffer(&rs, &[0, 1, 2, 0, 2, 3], wgpu::BufferUsages::INDEX);
+    let mut view = View3d::install(&rs, &[]);
+    let mesh = MeshBuffers {
+        vertices: quad,
+        indices: &indices,
+        index_count: 6,
+    };
+    view.set_engine_mesh(&rs, &mesh, Vec3::ZERO).unwrap();
+    // First off to the side; the same tree again (its bones reused) with the translation that
+    // brings it in front of the camera: the last call's translation is the one drawn.
+    view.set_engine_joints(&rs, &joints, &parents, Vec3::new(20.0, 0.0, 0.0))
+        .unwrap();
+    view.set_engine_joints(&rs, &joints, &parents, Vec3::ZERO).unwrap();
+    view.camera = OrbitCamera {
+        target: Vec3::new(0.0, d, 0.0),
+        distance: 3.5,
+        yaw: -std::f32::consts::FRAC_PI_2,
+        pitch: 0.0,
+        ..OrbitCamera::default()
+    };
+    let mut h = harness(rs, Vec2::new(200.0, 150.0), view);
+    h.run();
+    let img = h.render().expect("render");
+    let (bones, joints, mesh) = (count(&img, is_bone), count(&img, is_joint), count(&img, is_mesh));
+    // Four bones of 0.4 to 0.5 m (about 20 px each at this distance, partly under the joints'
+    // quads); five joints of 5 px.
+    assert!(
+        bones > 40 && joints > 60 && mesh > 5000,
+        "{bones} bone, {joints} joint, {mesh} mesh pixels"
+    );
+    // The two vertex joints (at x = ±3 m, inside the view at this distance) are not drawn: no
+    // joint colour away from the tree.
+    let w = img.width();
+    let outside = img
+        .enumerate_pixels()
+        .filter(|(x, _, p)| (*x < w / 4 || *x > 3 * w / 4) && is_joint(p))
+        .count();
+    assert_eq!(outside, 0, "vertex joints drawn");
+    h.snapshot_options("view3d_skeleton", &snapshot_options());
+}
+
 #[test]
 fn object_boxes_and_the_camera_frustum_are_drawn() {
     let rs = render_state();

@@ -80,10 +80,7 @@ fn vs_joints(@builtin(vertex_index) vi: u32, @location(0) p: vec3<f32>) -> Point
 // The skeleton: the engine's u32 line-list index buffer into keypoints3d.
 @vertex
 fn vs_bones(@location(0) p: vec3<f32>) -> LineOut {
-    var out: LineOut;
-    out.position = view.camera_view_proj * vec4<f32>(p, 1.0);
-    out.colour = vec3<f32>(1.0, 0.6, 0.1);
-    return out;
+    return line(view.camera_view_proj * vec4<f32>(p, 1.0), vec3<f32>(1.0, 0.6, 0.1));
 }
 
 // The body's joints (SMPL's frame + joints_translation), one instance per joint.
@@ -99,10 +96,8 @@ fn vs_body_joints(@builtin(vertex_index) vi: u32, @location(0) p: vec3<f32>) -> 
 // The body's bones: a line-list index buffer from SMPL's parents into the joints.
 @vertex
 fn vs_body_bones(@location(0) p: vec3<f32>) -> LineOut {
-    var out: LineOut;
-    out.position = view.camera_view_proj * vec4<f32>(p + view.joints_translation.xyz, 1.0);
-    out.colour = vec3<f32>(0.1, 0.75, 1.0);
-    return out;
+    let c = p + view.joints_translation.xyz;
+    return line(view.camera_view_proj * vec4<f32>(c, 1.0), vec3<f32>(0.1, 0.75, 1.0));
 }
 
 @fragment
@@ -115,21 +110,23 @@ struct LineOut {
     @location(0) colour: vec3<f32>,
 };
 
-@vertex
-fn vs_lines(@location(0) p: vec3<f32>, @location(1) colour: vec3<f32>) -> LineOut {
+fn line(clip: vec4<f32>, colour: vec3<f32>) -> LineOut {
     var out: LineOut;
-    out.position = view.view_proj * vec4<f32>(p, 1.0);
+    out.position = clip;
     out.colour = colour;
     return out;
+}
+
+// World lines: the grid and axes.
+@vertex
+fn vs_lines(@location(0) p: vec3<f32>, @location(1) colour: vec3<f32>) -> LineOut {
+    return line(view.view_proj * vec4<f32>(p, 1.0), colour);
 }
 
 // Lines in the camera frame: object boxes and axes, the camera frustum.
 @vertex
 fn vs_camera_lines(@location(0) p: vec3<f32>, @location(1) colour: vec3<f32>) -> LineOut {
-    var out: LineOut;
-    out.position = view.camera_view_proj * vec4<f32>(p, 1.0);
-    out.colour = colour;
-    return out;
+    return line(view.camera_view_proj * vec4<f32>(p, 1.0), colour);
 }
 
 @fragment

@@ -92,37 +92,49 @@ fn index_buffer(rs: &eframe::egui_wgpu::RenderState, indices: &[u32], usage: wgp
     })
 }
 
+/// A 4 m square facing the camera at `depth` m (camera frame) set as the view's mesh, through
+/// an engine-style `VERTEX` tensor and `INDEX` buffer.
+fn set_square(rs: &eframe::egui_wgpu::RenderState, view: &mut View3d, depth: f32) {
+    let d = depth;
+    let quad = vertex_tensor(
+        rs,
+        &[[-2.0, -2.0, d], [2.0, -2.0, d], [2.0, 2.0, d], [-2.0, 2.0, d]],
+        wgpu::BufferUsages::VERTEX,
+    );
+    let indices = index_buffer(rs, &[0, 1, 2, 0, 2, 3], wgpu::BufferUsages::INDEX);
+    let mesh = MeshBuffers {
+        vertices: quad,
+        indices: &indices,
+        index_count: 6,
+    };
+    view.set_engine_mesh(rs, &mesh, Vec3::ZERO).unwrap();
+}
+
+/// A camera behind the camera frame's origin looking along its z (the world's y), level,
+/// aimed at `y` m ahead from `distance` m.
+fn behind_the_camera(y: f32, distance: f32) -> OrbitCamera {
+    OrbitCamera {
+        target: Vec3::new(0.0, y, 0.0),
+        distance,
+        yaw: -std::f32::consts::FRAC_PI_2,
+        pitch: 0.0,
+        ..OrbitCamera::default()
+    }
+}
+
 /// A square of 4 m in the camera's image plane at 3 m (camera frame), and a camera behind the
 /// camera's origin looking along its z; a dense square of points of 0.8 m at 1.5 m between.
 /// The points are drawn before the mesh, so only the depth test keeps them in front of it.
 #[test]
 fn near_points_occlude_the_far_mesh() {
     let rs = render_state();
-    let d = 3.0;
-    let quad = vertex_tensor(
-        &rs,
-        &[[-2.0, -2.0, d], [2.0, -2.0, d], [2.0, 2.0, d], [-2.0, 2.0, d]],
-        wgpu::BufferUsages::VERTEX,
-    );
-    let indices = index_buffer(&rs, &[0, 1, 2, 0, 2, 3], wgpu::BufferUsages::INDEX);
     let points: Vec<[f32; 3]> = (0..81 * 81)
         .map(|i| [(i % 81) as f32 * 0.01 - 0.4, 1.5, (i / 81) as f32 * 0.01 - 0.4])
         .collect();
     let mut view = View3d::install(&rs, &points);
     view.point_size = 3.0;
-    let mesh = MeshBuffers {
-        vertices: quad,
-        indices: &indices,
-        index_count: 6,
-    };
-    view.set_engine_mesh(&rs, &mesh, Vec3::ZERO).unwrap();
-    view.camera = OrbitCamera {
-        target: Vec3::new(0.0, 1.5, 0.0),
-        distance: 3.0,
-        yaw: -std::f32::consts::FRAC_PI_2,
-        pitch: 0.0,
-        ..OrbitCamera::default()
-    };
+    set_square(&rs, &mut view, 3.0);
+    view.camera = behind_the_camera(1.5, 3.0);
     let mut h = harness(rs, Vec2::new(200.0, 150.0), view);
     h.run();
     let img = h.render().expect("render");
@@ -165,31 +177,14 @@ fn the_skeleton_is_drawn_from_the_parents_over_the_mesh() {
         wgpu::BufferUsages::VERTEX,
     );
     let parents = [-1, 0, 1, 0, 0];
-    let quad = vertex_tensor(
-        &rs,
-        &[[-2.0, -2.0, 2.0], [2.0, -2.0, 2.0], [2.0, 2.0, 2.0], [-2.0, 2.0, 2.0]],
-        wgpu::BufferUsages::VERTEX,
-    );
-    let indices = index_buffer(&rs, &[0, 1, 2, 0, 2, 3], wgpu::BufferUsages::INDEX);
     let mut view = View3d::install(&rs, &[]);
-    let mesh = MeshBuffers {
-        vertices: quad,
-        indices: &indices,
-        index_count: 6,
-    };
-    view.set_engine_mesh(&rs, &mesh, Vec3::ZERO).unwrap();
+    set_square(&rs, &mut view, 2.0);
     // First off to the side; the same tree again (its bones reused) with the translation that
     // brings it in front of the camera: the last call's translation is the one drawn.
     view.set_engine_joints(&rs, &joints, &parents, Vec3::new(20.0, 0.0, 0.0))
         .unwrap();
     view.set_engine_joints(&rs, &joints, &parents, Vec3::ZERO).unwrap();
-    view.camera = OrbitCamera {
-        target: Vec3::new(0.0, d, 0.0),
-        distance: 3.5,
-        yaw: -std::f32::consts::FRAC_PI_2,
-        pitch: 0.0,
-        ..OrbitCamera::default()
-    };
+    view.camera = behind_the_camera(d, 3.5);
     let mut h = harness(rs, Vec2::new(200.0, 150.0), view);
     h.run();
     let img = h.render().expect("render");

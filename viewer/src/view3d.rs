@@ -281,8 +281,9 @@ impl View3d {
     ///
     /// Errors: vertices that are not f32 `(…, V, 3)` in a `VERTEX` buffer, faces that are not a
     /// multiple of 3 indices inside an `INDEX` buffer, a non-finite translation; the view not
-    /// installed. (Faces past the vertices are refused by the estimator, and the GPU's robust
-    /// buffer access bounds any other out-of-range index.)
+    /// installed. The index values are not checked against V here: they are on the GPU, and
+    /// reading them back would put a download on this path (`PoseEstimator::new` already
+    /// refuses faces past its vertices).
     pub fn set_engine_mesh(
         &mut self,
         render_state: &egui_wgpu::RenderState,

@@ -137,6 +137,10 @@ pub struct ObjectMaps {
     pub mask: Vec<bool>,
     /// mm-PVNet: the colourised depth, RGB bytes `(H · W · 3)`.
     pub depth_color: Option<Vec<u8>>,
+    /// The final network's vector field `(2K, H, W)`: per keypoint k, channels `2k` and
+    /// `2k + 1` are the x and y of the unit vector each pixel votes along (what the RANSAC
+    /// voting tests its hypotheses against).
+    pub vertex: Vec<f32>,
 }
 
 /// PVNet or mm-PVNet compiled on a device, for one object.
@@ -218,6 +222,23 @@ impl ObjectPoseEstimator {
     /// The last estimate's maps, with [`keep_maps`](Self::keep_maps).
     pub fn maps(&self) -> Option<&ObjectMaps> {
         self.maps.as_ref()
+    }
+
+    /// The voting's inlier threshold: a pixel's vote supports a hypothesis when the cosine
+    /// between its vector and the direction to the hypothesis exceeds it.
+    pub fn inlier_threshold(&self) -> f32 {
+        match &self.network {
+            ObjectNetwork::Pvnet(c) => c.voting.inlier_threshold,
+            ObjectNetwork::MmPvnet(c) => c.voting.inlier_threshold,
+        }
+    }
+
+    /// The engine's memory report of each graph compiled so far, keyed by (batch, height,
+    /// width), in key order.
+    pub fn memory_reports(&self) -> Vec<((usize, usize, usize), posefuse_engine::MemoryReport)> {
+        let mut r: Vec<_> = self.graphs.iter().map(|(k, g)| (*k, g.report().clone())).collect();
+        r.sort_by_key(|(k, _)| *k);
+        r
     }
 
     fn is_rgbd(&self) -> bool {
@@ -352,7 +373,7 @@ impl ObjectPoseEstimator {
             names.extend(["found", "reference_depth"]);
         }
         if self.keep_maps {
-            names.push("seg");
+            names.extend(["seg", "vertex"]);
             if rgbd {
                 names.push("depth_color");
             }
@@ -399,7 +420,13 @@ impl ObjectPoseEstimator {
             } else {
                 None
             };
-            self.maps = Some(ObjectMaps { mask, depth_color });
+            let nk = self.keypoints3d.len();
+            let vertex = f32s("vertex")?[(b - 1) * 2 * nk * plane..].to_vec();
+            self.maps = Some(ObjectMaps {
+                mask,
+                depth_color,
+                vertex,
+            });
         }
         let gpu_ms = t0.elapsed().as_secs_f64() * 1e3;
         let use_uncertainty = match self.pnp {

@@ -7,11 +7,18 @@
 //! ViTDetDataset crop), preprocesses the points ([`crate::lidar::preprocess`]: camera frame,
 //! root-centred, sampled or padded to 512), runs the model and, with an SMPL model among the
 //! weights, returns the mesh and joints in the frame's camera (HMR2's `cam_crop_to_full`).
+//!
+//! [`submit`](PoseEstimator::submit) is the same estimate without blocking: the crop, the copy
+//! of the crop into the model's input and the model's run are queued on the device and the
+//! [`PendingPose`] is polled from a frame loop; [`estimate`](PoseEstimator::estimate) is
+//! `submit` then [`PendingPose::wait`].
 
 use std::collections::HashMap;
 
 use glam::{Mat3, Vec2, Vec3};
-use posefuse_engine::{wgpu, CompiledGraph, ExecError, Gpu, MemoryBudget, Tensor, Weights};
+use posefuse_engine::{
+    wgpu, CompileOptions, CompiledGraph, ExecError, Gpu, MemoryBudget, PendingRun, RunOutputs, Tensor, Weights,
+};
 use posefuse_models::box_crop::{crop_graph, frame_focal_length, BoxCrop};
 use posefuse_models::lifnet::{self, Modality};
 use posefuse_models::ModelError;
@@ -320,6 +327,18 @@ impl PoseEstimator {
     /// `lifnet` runner's JSON reads with `lifnet::Config::from_json`; a config built in Rust is
     /// validated here.
     pub fn new(gpu: &Gpu, config: &lifnet::Config, weights: &Weights, num_points: usize) -> Result<Self, PoseError> {
+        Self::with_options(gpu, config, weights, num_points, CompileOptions::default())
+    }
+
+    /// [`new`](Self::new) with the model compiled with `options` (e.g. `profile: true` for
+    /// per-node GPU times through [`model`](Self::model)`().timings()`).
+    pub fn with_options(
+        gpu: &Gpu,
+        config: &lifnet::Config,
+        weights: &Weights,
+        num_points: usize,
+        options: CompileOptions,
+    ) -> Result<Self, PoseError> {
         check_num_points(num_points)?;
         config.validate()?;
         let cfg = config;
@@ -344,7 +363,7 @@ impl PoseEstimator {
             shapes.insert("points".to_string(), vec![1, num_points, 3]);
         }
         let graph = lifnet::build_graph(cfg, weights, &shapes, budget)?;
-        let model = CompiledGraph::compile(gpu, &graph)?;
+        let model = CompiledGraph::compile_with(gpu, &graph, options)?;
         let body = model.outputs().find(|(n, _, _)| *n == "vertices").map(|(_, s, _)| s[1]);
         let faces = match (weights.i32("faces"), body) {
             (Ok((_, faces)), Some(vertices)) => Some(index_buffer(gpu, &faces, vertices)?),
@@ -387,39 +406,66 @@ impl PoseEstimator {
     /// One person: `frame` and `bbox = [x0, y0, x1, y1]` (frame pixels, overlapping the frame:
     /// [`check_box`]) unless the modality is `lidar`, `points` (sensor frame; NaN points are
     /// dropped) unless it is `image`. Blocks until the run is read back (bounded by the
-    /// compile options' wait).
+    /// compile options' wait): [`submit`](Self::submit) then [`PendingPose::wait`].
     pub fn estimate(
         &mut self,
         frame: Option<(&Frame, [f64; 4])>,
         points: Option<(&[Vec3], &LidarSettings)>,
     ) -> Result<PoseEstimate, PoseError> {
+        self.submit(frame, points)?.wait()
+    }
+
+    /// [`estimate`](Self::estimate) without blocking: the inputs are checked and written, the
+    /// crop, the crop's copy into the model's input (on the GPU, no host round trip) and the
+    /// model's run with its read-backs are submitted, and the [`PendingPose`] is returned at
+    /// once. Poll it from a frame loop ([`PendingPose::try_take`]); until it is finished or
+    /// dropped the model refuses another run ([`ExecError::Busy`]).
+    pub fn submit(
+        &mut self,
+        frame: Option<(&Frame, [f64; 4])>,
+        points: Option<(&[Vec3], &LidarSettings)>,
+    ) -> Result<PendingPose, PoseError> {
         let mut crop = None;
         let mut lidar_used = None;
-        if self.modality != Modality::Lidar {
-            let (frame, bbox) = frame.ok_or_else(|| missing("frame and box", self.modality))?;
-            let c = BoxCrop::hmr2(bbox)?;
-            check_box(bbox, frame.width, frame.height)?;
-            let image = self.crop(frame, &c)?;
-            self.model.set_input("image", &image)?;
+        // Inputs are checked before anything is written: a refused call leaves the model as it was.
+        let image = match self.modality {
+            Modality::Lidar => None,
+            _ => {
+                let (frame, bbox) = frame.ok_or_else(|| missing("frame and box", self.modality))?;
+                let c = BoxCrop::hmr2(bbox)?;
+                check_box(bbox, frame.width, frame.height)?;
+                check_frame(frame)?;
+                Some((frame, c))
+            }
+        };
+        let cloud = match self.modality {
+            Modality::Image => None,
+            _ => {
+                let (cloud, settings) = points.ok_or_else(|| missing("points", self.modality))?;
+                let cloud: &[[f32; 3]] = bytemuck::cast_slice(cloud);
+                let mut pre = settings.preprocess.clone();
+                pre.num_points = self.num_points;
+                pre.root = match settings.root {
+                    Some(r) => r.to_array(),
+                    None => centroid(cloud, &pre)?,
+                };
+                let out = lidar::preprocess(cloud, &pre)?;
+                Some((out, pre.root))
+            }
+        };
+        if let Some((frame, c)) = image {
+            let cropped = self.crop_on_gpu(frame, &c)?;
+            self.model.set_input_tensor("image", &cropped)?;
             crop = Some(c);
         }
-        if self.modality != Modality::Image {
-            let (cloud, settings) = points.ok_or_else(|| missing("points", self.modality))?;
-            let cloud: &[[f32; 3]] = bytemuck::cast_slice(cloud);
-            let mut pre = settings.preprocess.clone();
-            pre.num_points = self.num_points;
-            pre.root = match settings.root {
-                Some(r) => r.to_array(),
-                None => centroid(cloud, &pre)?,
-            };
-            let out = lidar::preprocess(cloud, &pre)?;
+        if let Some((out, root)) = cloud {
             self.model.set_input("points", out.points.as_flattened())?;
             lidar_used = Some(LidarUsed {
-                root: Vec3::from_array(pre.root),
+                root: Vec3::from_array(root),
                 padded: out.padded,
             });
         }
-        let names: Vec<&str> = HEAD_OUTPUTS
+        let names: Vec<&'static str> = HEAD_OUTPUTS
             .iter()
             .chain(
                 BODY_OUTPUTS
@@ -428,47 +474,23 @@ impl PoseEstimator {
             )
             .copied()
             .collect();
-        let ran = self.model.run_and_read(&names)?;
-        let mut outputs = HashMap::new();
-        for name in names {
-            // run_and_read refuses unknown names; None here is an i32 output of that name.
-            let data = ran.f32(name).ok_or_else(|| ExecError::UnknownOutput {
-                name: format!("{name} (as f32)"),
+        let run = self.model.submit(&names)?;
+        Ok(PendingPose {
+            run,
+            meta: RunMeta {
+                names,
                 known: self.model.outputs().map(|(n, _, _)| n.to_string()).collect(),
-            })?;
-            // Finite inputs can still leave f32's range; a NaN body is an error, not a result.
-            if let Some(i) = data.iter().position(|v| !v.is_finite()) {
-                return Err(PoseError::Input {
-                    what: format!("output {name}"),
-                    expected: "finite values (inputs of a usual magnitude)".into(),
-                    found: format!("{} at element {i}", data[i]),
-                });
-            }
-            outputs.insert(name, data);
-        }
-        let frame_size = frame.map(|(fr, _)| [fr.width, fr.height]);
-        Ok(assemble(&outputs, crop, frame_size, lidar_used))
+                crop,
+                frame_size: frame.map(|(fr, _)| [fr.width, fr.height]),
+                lidar: lidar_used,
+            },
+        })
     }
 
-    /// The backbone input `(1, 3, 256, 192)` of one box, cropped on the GPU.
-    pub fn crop(&mut self, frame: &Frame, crop: &BoxCrop) -> Result<Vec<f32>, PoseError> {
-        if frame.width == 0
-            || frame.height == 0
-            || frame.width.checked_mul(frame.height).and_then(|n| n.checked_mul(3)) != Some(frame.rgb.len())
-        {
-            return Err(PoseError::Input {
-                what: "frame".into(),
-                expected: "width · height · 3 values".into(),
-                found: format!("{} for {} × {}", frame.rgb.len(), frame.width, frame.height),
-            });
-        }
-        if let Some(i) = frame.rgb.iter().position(|v| !v.is_finite()) {
-            return Err(PoseError::Input {
-                what: "frame".into(),
-                expected: "finite values".into(),
-                found: format!("{} at index {i}", frame.rgb[i]),
-            });
-        }
+    /// Runs the crop graph of `frame` and `crop` (compiled per frame size and blur radius) on
+    /// the device without waiting; its `image` output, valid once the queue reaches it.
+    fn crop_on_gpu(&mut self, frame: &Frame, crop: &BoxCrop) -> Result<Tensor, PoseError> {
+        check_frame(frame)?;
         let radius = crop.frame_blur_radius(frame.height, frame.width);
         let key = (frame.height, frame.width, radius);
         if !self.crops.contains_key(&key) {
@@ -481,9 +503,117 @@ impl PoseEstimator {
         if radius > 0 {
             c.set_input("blur_taps", &crop.blur_taps(radius))?;
         }
-        c.run()?;
+        let mut enc = self
+            .gpu
+            .device()
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("posefuse crop"),
+            });
+        c.encode(&mut enc)?;
+        self.gpu.queue().submit([enc.finish()]);
+        Ok(c.output("image")?)
+    }
+
+    /// The backbone input `(1, 3, 256, 192)` of one box, cropped on the GPU and read back
+    /// (blocking; [`submit`](Self::submit) keeps the crop on the GPU).
+    pub fn crop(&mut self, frame: &Frame, crop: &BoxCrop) -> Result<Vec<f32>, PoseError> {
+        self.crop_on_gpu(frame, crop)?;
+        let radius = crop.frame_blur_radius(frame.height, frame.width);
+        let c = self
+            .crops
+            .get_mut(&(frame.height, frame.width, radius))
+            .expect("compiled by crop_on_gpu");
         Ok(c.read_output("image")?)
     }
+}
+
+/// A LIF-Net run submitted by [`PoseEstimator::submit`], read back when ready.
+///
+/// Poll it from a frame loop with [`is_ready`](Self::is_ready) / [`try_take`](Self::try_take)
+/// (neither blocks) or block with [`wait`](Self::wait); either gives the [`PoseEstimate`]
+/// [`PoseEstimator::estimate`] gives for the same inputs.
+pub struct PendingPose {
+    run: PendingRun,
+    meta: RunMeta,
+}
+
+/// What a submitted run's read-backs are turned into an estimate with.
+struct RunMeta {
+    names: Vec<&'static str>,
+    known: Vec<String>,
+    crop: Option<BoxCrop>,
+    frame_size: Option<[usize; 2]>,
+    lidar: Option<LidarUsed>,
+}
+
+impl PendingPose {
+    /// Polls the device once (never blocks) and reports whether the outputs have landed.
+    pub fn is_ready(&self) -> bool {
+        self.run.is_ready()
+    }
+
+    /// The estimate if the run has finished, without blocking; otherwise the run back.
+    #[allow(clippy::result_large_err)]
+    pub fn try_take(self) -> Result<Result<PoseEstimate, PoseError>, PendingPose> {
+        let PendingPose { run, meta } = self;
+        match run.try_take() {
+            Ok(outputs) => Ok(meta.finish(outputs)),
+            Err(run) => Err(PendingPose { run, meta }),
+        }
+    }
+
+    /// Blocks until the run is read back (at most the compile options' wait) and returns the
+    /// estimate.
+    pub fn wait(self) -> Result<PoseEstimate, PoseError> {
+        self.meta.finish(self.run.wait())
+    }
+}
+
+impl RunMeta {
+    /// The estimate from a finished run's read-backs: every output finite, then [`assemble`].
+    fn finish(self, ran: Result<RunOutputs, ExecError>) -> Result<PoseEstimate, PoseError> {
+        let ran = ran?;
+        let mut outputs = HashMap::new();
+        for &name in &self.names {
+            // submit refuses unknown names; None here is an i32 output of that name.
+            let data = ran.f32(name).ok_or_else(|| ExecError::UnknownOutput {
+                name: format!("{name} (as f32)"),
+                known: self.known.clone(),
+            })?;
+            // Finite inputs can still leave f32's range; a NaN body is an error, not a result.
+            if let Some(i) = data.iter().position(|v| !v.is_finite()) {
+                return Err(PoseError::Input {
+                    what: format!("output {name}"),
+                    expected: "finite values (inputs of a usual magnitude)".into(),
+                    found: format!("{} at element {i}", data[i]),
+                });
+            }
+            outputs.insert(name, data);
+        }
+        Ok(assemble(&outputs, self.crop, self.frame_size, self.lidar))
+    }
+}
+
+/// A frame's buffer fits its size and holds finite values.
+fn check_frame(frame: &Frame) -> Result<(), PoseError> {
+    if frame.width == 0
+        || frame.height == 0
+        || frame.width.checked_mul(frame.height).and_then(|n| n.checked_mul(3)) != Some(frame.rgb.len())
+    {
+        return Err(PoseError::Input {
+            what: "frame".into(),
+            expected: "width · height · 3 values".into(),
+            found: format!("{} for {} × {}", frame.rgb.len(), frame.width, frame.height),
+        });
+    }
+    if let Some(i) = frame.rgb.iter().position(|v| !v.is_finite()) {
+        return Err(PoseError::Input {
+            what: "frame".into(),
+            expected: "finite values".into(),
+            found: format!("{} at index {i}", frame.rgb[i]),
+        });
+    }
+    Ok(())
 }
 
 /// `faces (F, 3)` i32 of a body of `vertices` as a u32 index buffer (a face past the vertices

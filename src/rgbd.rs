@@ -298,6 +298,19 @@ impl VoxelPoseEstimator {
         self.keep_volumes = keep;
     }
 
+    /// The engine's memory reports of the graphs compiled so far: the root search's and the
+    /// network's, per (people, height, width) or (people, …) key, named `roots` and `network`.
+    pub fn memory_reports(&self) -> Vec<(&'static str, posefuse_engine::MemoryReport)> {
+        let reports = |name: &'static str, graphs: &HashMap<(usize, usize, usize), CompiledGraph>| {
+            let mut keyed: Vec<_> = graphs.iter().map(|(k, g)| (*k, g.report().clone())).collect();
+            keyed.sort_by_key(|(k, _)| *k);
+            keyed.into_iter().map(move |(_, r)| (name, r))
+        };
+        reports("roots", &self.roots)
+            .chain(reports("network", &self.nets))
+            .collect()
+    }
+
     /// The volumes of the last estimate (with [`keep_volumes`](Self::keep_volumes)).
     pub fn volumes(&self) -> Option<&[f32]> {
         self.volumes.as_deref()

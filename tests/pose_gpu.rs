@@ -157,3 +157,37 @@ fn typed_configs_built_in_rust_are_validated() {
         other => panic!("{:?}", other.err()),
     }
 }
+
+/// `submit` (the crop kept on the GPU, polled with `try_take`) gives exactly what the
+/// blocking `estimate` gives, and the model refuses another run while one is pending.
+#[test]
+fn submit_and_poll_equals_estimate() {
+    let fx = common::fixture("lifnet_pose.safetensors");
+    let [h, w]: [usize; 2] = serde_json::from_str(&fx.metadata()["frame"]).unwrap();
+    let b: Vec<f64> = serde_json::from_str(&fx.metadata()["bbox"]).unwrap();
+    let bbox = [b[0], b[1], b[2], b[3]];
+    let frame = Frame::from_rgb8(w, h, &common::synthetic_frame(h, w)).unwrap();
+    let (mut est, _) = estimator(None).unwrap();
+    let blocking = est.estimate(Some((&frame, bbox)), None).unwrap();
+    let mut pending = est.submit(Some((&frame, bbox)), None).unwrap();
+    assert!(matches!(
+        est.submit(Some((&frame, bbox)), None),
+        Err(PoseError::Executor(posefuse::engine::ExecError::Busy))
+    ));
+    let start = std::time::Instant::now();
+    let polled = loop {
+        match pending.try_take() {
+            Ok(r) => break r.unwrap(),
+            Err(p) => pending = p,
+        }
+        assert!(start.elapsed().as_secs() < 600, "the run did not finish");
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    };
+    assert_eq!(polled, blocking);
+    // The same again through wait, and a refused input leaves the model usable.
+    assert!(est.submit(Some((&frame, [-50.0, -50.0, -10.0, -10.0])), None).is_err());
+    assert_eq!(
+        est.submit(Some((&frame, bbox)), None).unwrap().wait().unwrap(),
+        blocking
+    );
+}

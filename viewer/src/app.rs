@@ -1,26 +1,38 @@
 //! The viewer's panels and its [`eframe::App`].
 //!
-//! - Left side panel: the adapter, BlazePose's state and per-stage timings, the engine's memory
-//!   reports, the frame time.
-//! - Central panel: the frame with BlazePose's 2-D overlay (drawn with egui painter shapes over
-//!   the image texture), the depth as a jet colour map, and the 3-D view.
+//! - Left side panel ([`crate::panel`]): the adapter, each model's run state, wall times,
+//!   per-stage GPU times and memory reports, LIF-Net's modality toggle, the overlay toggles,
+//!   the frame time.
+//! - Central panel: the frame with the models' 2-D overlays ([`crate::overlay`]), the depth as
+//!   a jet colour map, and the 3-D view.
 
 use std::path::PathBuf;
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use eframe::egui::{self, Color32, Pos2, Rect, Stroke, StrokeKind, Vec2};
+use eframe::egui::{self, Color32, Pos2, Rect, Vec2};
 use eframe::egui_wgpu;
 use posefuse::engine::Gpu;
-use posefuse::keypoints::{KeypointEstimate, LandmarkModel};
-use posefuse::models::blazepose::landmarks::{BODY_LANDMARKS, CONNECTIONS};
+use posefuse::glam::Vec3;
+use posefuse::keypoints::LandmarkModel;
+use posefuse::models::lifnet::Modality;
+use posefuse::pose::MeshBuffers;
+use posefuse::rgbd::DepthMap;
 
 use crate::cloud::{DepthCloud, Intrinsics};
+use crate::overlay::{self, Placement, Toggles};
+use crate::runs::lifnet::LifnetRuns;
+use crate::runs::object::ObjectResult;
+use crate::runs::rgbd::RgbdResult;
+use crate::runs::{ModelSpec, RunState};
 use crate::scene::{Depth, Image};
 use crate::view3d::View3d;
 use crate::worker::{Job, Outcome};
 
+pub use crate::overlay::{draw_keypoints, visibility_colour};
+
 /// What the viewer shows.
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Default)]
 pub struct ViewerOptions {
     /// The frame.
     pub image: Option<Image>,
@@ -30,99 +42,79 @@ pub struct ViewerOptions {
     pub points: Vec<[f32; 3]>,
     /// Run BlazePose on the frame, with the models in this directory.
     pub keypoints: Option<PathBuf>,
+    /// BlazePose's landmark model (`None`: lite).
+    pub landmarks: Option<LandmarkModel>,
     /// Back-project the depth into the 3-D view with these intrinsics (`None`:
     /// [`Intrinsics::guess`]).
     pub intrinsics: Option<Intrinsics>,
+    /// A model to run on the frame / depth / points (`pose`, `pose-rgbd`, `pose-object`).
+    pub model: Option<ModelSpec>,
 }
 
 /// A texture and its size in pixels.
-struct Picture {
+pub(crate) struct Picture {
     texture: egui::TextureHandle,
     size: Vec2,
 }
 
 impl Picture {
-    fn new(ctx: &egui::Context, name: &str, w: usize, h: usize, rgb: &[u8]) -> Picture {
-        let image = egui::ColorImage::from_rgb([w, h], rgb);
+    fn new(ctx: &egui::Context, name: &str, image: egui::ColorImage, filter: egui::TextureOptions) -> Picture {
+        let size = Vec2::new(image.size[0] as f32, image.size[1] as f32);
         Picture {
-            texture: ctx.load_texture(name, image, egui::TextureOptions::LINEAR),
-            size: Vec2::new(w as f32, h as f32),
+            texture: ctx.load_texture(name, image, filter),
+            size,
         }
+    }
+
+    fn rgb(ctx: &egui::Context, name: &str, w: usize, h: usize, rgb: &[u8]) -> Picture {
+        let image = egui::ColorImage::from_rgb([w, h], rgb);
+        Picture::new(ctx, name, image, egui::TextureOptions::LINEAR)
+    }
+
+    /// A per-pixel overlay (mask, heat map): nearest filtering keeps each frame pixel's value
+    /// crisp instead of blending it into its neighbours.
+    fn overlay(ctx: &egui::Context, name: &str, image: egui::ColorImage) -> Picture {
+        Picture::new(ctx, name, image, egui::TextureOptions::NEAREST)
     }
 
     /// Draws the picture scaled to fit `max` (keeping its aspect); the rect it took.
     fn show(&self, ui: &mut egui::Ui, max: Vec2) -> Rect {
         let scale = (max.x / self.size.x).min(max.y / self.size.y).max(0.01);
         let (rect, _) = ui.allocate_exact_size(self.size * scale, egui::Sense::hover());
-        let uv = Rect::from_min_max(Pos2::ZERO, Pos2::new(1.0, 1.0));
-        ui.painter().image(self.texture.id(), rect, uv, Color32::WHITE);
+        self.paint(ui.painter(), rect);
         rect
     }
-}
 
-/// The landmark colour for a visibility: red (0) to green (1), as `posefuse keypoints` draws.
-pub fn visibility_colour(v: f32) -> Color32 {
-    let v = if v.is_finite() { v.clamp(0.0, 1.0) } else { 0.0 };
-    Color32::from_rgb(((1.0 - v) * 255.0) as u8, (v * 255.0) as u8, 0)
-}
-
-/// Draws BlazePose's estimate over a frame of `frame_size` pixels shown in `rect`: each
-/// detection's box (blue), the person box from the landmarks (cyan), the ROI (yellow), the
-/// skeleton (white) and the joints coloured by visibility.
-pub fn draw_keypoints(painter: &egui::Painter, rect: Rect, frame_size: [usize; 2], est: &KeypointEstimate) {
-    let (w, h) = (frame_size[0] as f32, frame_size[1] as f32);
-    let s = rect.width() / w;
-    let to_screen = |x: f32, y: f32| rect.min + Vec2::new(x * s, y * s);
-    for d in &est.detections {
-        let r = Rect::from_min_max(
-            to_screen(d.xmin * w, d.ymin * h),
-            to_screen((d.xmin + d.width) * w, (d.ymin + d.height) * h),
-        );
-        painter.rect_stroke(
-            r,
-            0.0,
-            Stroke::new(1.5, Color32::from_rgb(0, 128, 255)),
-            StrokeKind::Middle,
-        );
-    }
-    let Some(p) = &est.pose else { return };
-    let b = p.body_box();
-    let body = Rect::from_min_max(to_screen(b[0] as f32, b[1] as f32), to_screen(b[2] as f32, b[3] as f32));
-    painter.rect_stroke(
-        body,
-        0.0,
-        Stroke::new(1.5, Color32::from_rgb(0, 230, 230)),
-        StrokeKind::Middle,
-    );
-    let (cx, cy) = (p.roi.x_center * w, p.roi.y_center * h);
-    let (hw, hh) = (p.roi.width * w / 2.0, p.roi.height * h / 2.0);
-    let (sn, cs) = p.roi.rotation.sin_cos();
-    let corner = |u: f32, v: f32| to_screen(cx + u * cs - v * sn, cy + u * sn + v * cs);
-    let corners = [corner(-hw, -hh), corner(hw, -hh), corner(hw, hh), corner(-hw, hh)];
-    for i in 0..4 {
-        painter.line_segment(
-            [corners[i], corners[(i + 1) % 4]],
-            Stroke::new(1.0, Color32::from_rgb(255, 220, 0)),
-        );
-    }
-    let px: Vec<Pos2> = p.pixels().iter().map(|q| to_screen(q.x, q.y)).collect();
-    for [a, b] in CONNECTIONS {
-        painter.line_segment([px[a], px[b]], Stroke::new(2.0, Color32::WHITE));
-    }
-    for (i, q) in px.iter().enumerate().take(BODY_LANDMARKS) {
-        painter.circle_filled(*q, 3.5, visibility_colour(p.landmarks[i].visibility));
+    /// Draws the picture stretched over `rect` (an overlay texture over the frame).
+    fn paint(&self, painter: &egui::Painter, rect: Rect) {
+        let uv = Rect::from_min_max(Pos2::ZERO, Pos2::new(1.0, 1.0));
+        painter.image(self.texture.id(), rect, uv, Color32::WHITE);
     }
 }
 
-/// The viewer: its pictures, the 3-D view, the BlazePose job and the shared engine device.
+/// The object run's mask and heat map as textures, made once when its result lands.
+struct ObjectPictures {
+    mask: Picture,
+    heat: Picture,
+}
+
+/// The viewer: its pictures, the 3-D view, the model runs and the shared engine device.
 pub struct Viewer {
     gpu: Gpu,
     render_state: egui_wgpu::RenderState,
+    ctx: egui::Context,
     image: Option<(Image, Picture)>,
     depth: Option<(Depth, Picture)>,
     view3d: View3d,
     cloud: Option<Result<DepthCloud, String>>,
-    job: Option<Job>,
+    pub(crate) job: Option<Job<Outcome>>,
+    pub(crate) lifnet: Option<LifnetRuns>,
+    pub(crate) rgbd: Option<Job<RgbdResult>>,
+    pub(crate) object: Option<Job<ObjectResult>>,
+    object_pictures: Option<ObjectPictures>,
+    rgbd_drawn: bool,
+    /// Which overlays are drawn.
+    pub toggles: Toggles,
     frames: u64,
     last_frame: Option<Instant>,
     frame_time: Duration,
@@ -130,16 +122,16 @@ pub struct Viewer {
 
 impl Viewer {
     /// The viewer on the renderer's device: textures for the frame and the depth map, the 3-D
-    /// view's pipelines and points, and (with `options.keypoints`) BlazePose started on the
-    /// worker thread.
+    /// view's pipelines and points, BlazePose (with `options.keypoints`) and the model (with
+    /// `options.model`) started without blocking.
     pub fn new(ctx: &egui::Context, render_state: &egui_wgpu::RenderState, options: ViewerOptions) -> Viewer {
         let gpu = crate::engine_gpu(render_state);
         let image = options.image.map(|img| {
-            let pic = Picture::new(ctx, "frame", img.width, img.height, &img.rgb);
+            let pic = Picture::rgb(ctx, "frame", img.width, img.height, &img.rgb);
             (img, pic)
         });
         let depth = options.depth.map(|d| {
-            let pic = Picture::new(ctx, "depth", d.width, d.height, &d.colourise());
+            let pic = Picture::rgb(ctx, "depth", d.width, d.height, &d.colourise());
             (d, pic)
         });
         let mut view3d = View3d::install(render_state, &options.points);
@@ -156,23 +148,74 @@ impl Viewer {
             view3d.set_engine_points(render_state, &points, bounds);
             Ok(cloud)
         });
+        let repaint = {
+            let ctx = ctx.clone();
+            move || ctx.request_repaint()
+        };
         let job = match (&image, options.keypoints) {
-            (Some((img, _)), Some(dir)) => {
-                let ctx = ctx.clone();
-                Some(Job::spawn(&gpu, dir, LandmarkModel::Lite, img.frame(), move || {
-                    ctx.request_repaint()
-                }))
-            }
+            (Some((img, _)), Some(dir)) => Some(Job::blazepose(
+                &gpu,
+                dir,
+                options.landmarks.unwrap_or(LandmarkModel::Lite),
+                img.frame(),
+                repaint.clone(),
+            )),
             _ => None,
         };
+        let depth_map = || {
+            depth.as_ref().map(|(d, _)| DepthMap {
+                width: d.width,
+                height: d.height,
+                metres: d.metres.clone(),
+            })
+        };
+        let (mut lifnet, mut rgbd, mut object) = (None, None, None);
+        match options.model {
+            None => {}
+            Some(ModelSpec::Pose(spec)) => {
+                lifnet = Some(LifnetRuns::new(
+                    &gpu,
+                    *spec,
+                    image.as_ref().map(|(i, _)| i.frame()),
+                    repaint,
+                ));
+            }
+            Some(ModelSpec::Rgbd(spec)) => {
+                rgbd = Some(match depth_map() {
+                    Some(d) => {
+                        crate::runs::rgbd::spawn(&gpu, *spec, d, image.as_ref().map(|(i, _)| i.frame()), repaint)
+                    }
+                    None => Job::finished("voxelposenet", Err("VoxelPoseNet-SE needs the depth".into())),
+                });
+            }
+            Some(ModelSpec::Object(spec)) => {
+                object = Some(match &image {
+                    Some((i, _)) => crate::runs::object::spawn(
+                        &gpu,
+                        *spec,
+                        (i.width, i.height, i.rgb.clone()),
+                        depth_map(),
+                        repaint,
+                    ),
+                    None => Job::finished("pvnet", Err("the object estimator needs the colour frame".into())),
+                });
+            }
+        }
         Viewer {
             gpu,
             render_state: render_state.clone(),
+            ctx: ctx.clone(),
             image,
             depth,
             view3d,
             cloud,
             job,
+            lifnet,
+            rgbd,
+            object,
+            object_pictures: None,
+            rgbd_drawn: false,
+            toggles: Toggles::default(),
             frames: 0,
             last_frame: None,
             frame_time: Duration::ZERO,
@@ -189,14 +232,126 @@ impl Viewer {
         &self.render_state
     }
 
+    /// Advances the model runs without blocking: LIF-Net's submissions and polls, results that
+    /// landed handed to the 3-D view and the overlay textures. Every panel calls it; returns
+    /// whether anything is still in flight.
+    pub fn tick(&mut self) -> bool {
+        let mut busy = self.lifnet.as_mut().is_some_and(LifnetRuns::tick);
+        // MERGE(view3d): hand the active modality's body to the 3-D view once it lands, e.g.
+        // `if let Some((mesh, t)) = self.lifnet_mesh() { self.view3d.set_engine_mesh(&rs, &mesh, t) }`
+        // (the mesh stays in the engine's buffers; `lifnet_mesh` gives them).
+        if let Some(job) = &mut self.rgbd {
+            match job.poll() {
+                None => busy = true,
+                Some(Ok(r)) if !self.rgbd_drawn => {
+                    if let Some(buffers) = r.estimator.keypoint_buffers() {
+                        self.view3d.set_engine_keypoints(&self.render_state, &buffers);
+                    }
+                    self.rgbd_drawn = true;
+                }
+                Some(_) => {}
+            }
+        }
+        if let Some(job) = &mut self.object {
+            match job.poll() {
+                None => busy = true,
+                Some(Ok(r)) if self.object_pictures.is_none() => {
+                    let (w, h) = (
+                        self.image.as_ref().map_or(0, |(i, _)| i.width),
+                        self.image.as_ref().map_or(0, |(i, _)| i.height),
+                    );
+                    let k = r.pose.keypoints2d.len();
+                    self.object_pictures = Some(ObjectPictures {
+                        mask: Picture::overlay(&self.ctx, "object mask", overlay::mask_image(&r.maps.mask, w, h)),
+                        heat: Picture::overlay(&self.ctx, "inlier heat", overlay::heat_image(&r.heat, k, w, h)),
+                    });
+                    // MERGE(view3d): the object's pose as a 3-D box and axes in the 3-D view
+                    // (`object_pose()` gives the pose and the object file's corners).
+                }
+                Some(_) => {}
+            }
+        }
+        busy |= self.job.as_mut().is_some_and(|j| j.poll().is_none());
+        busy
+    }
+
     /// Blocks until BlazePose (if started) has finished, at most `timeout`; its result.
     pub fn wait_for_keypoints(&mut self, timeout: Duration) -> Option<Result<Outcome, String>> {
         self.job.as_mut()?.wait(timeout).cloned()
     }
 
+    /// Blocks (polling, at most `timeout`) until every model run has finished: for tests and
+    /// the screenshot mode. The state afterwards.
+    pub fn wait_for_models(&mut self, timeout: Duration) -> RunState {
+        let start = Instant::now();
+        while self.tick() && start.elapsed() < timeout {
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        self.run_state()
+    }
+
     /// BlazePose's result once it is there (never blocks).
     pub fn keypoints(&mut self) -> Option<Result<Outcome, String>> {
         self.job.as_mut()?.poll().cloned()
+    }
+
+    /// The state of all runs together: running while any is, failed if any failed, done when
+    /// all are, idle when none was asked for.
+    pub fn run_state(&mut self) -> RunState {
+        let mut states = Vec::new();
+        if let Some(j) = &mut self.job {
+            states.push(RunState::of_job(j, "BlazePose"));
+        }
+        if let Some(l) = &mut self.lifnet {
+            states.push(match l.status() {
+                crate::runs::lifnet::PoseStatus::Running(what, t) => RunState::Running(format!("LIF-Net {what}"), t),
+                crate::runs::lifnet::PoseStatus::Done(Ok(_)) => RunState::Done,
+                crate::runs::lifnet::PoseStatus::Done(Err(e)) => RunState::Failed(format!("LIF-Net: {e}")),
+            });
+        }
+        if let Some(j) = &mut self.rgbd {
+            states.push(RunState::of_job(j, "VoxelPoseNet-SE"));
+        }
+        if let Some(j) = &mut self.object {
+            states.push(RunState::of_job(j, "object pose"));
+        }
+        let running = states.iter().find(|s| matches!(s, RunState::Running(..))).cloned();
+        let failed = states.iter().find(|s| matches!(s, RunState::Failed(_))).cloned();
+        running.or(failed).unwrap_or(if states.is_empty() {
+            RunState::Idle
+        } else {
+            RunState::Done
+        })
+    }
+
+    /// LIF-Net's runs (with a `pose` model).
+    pub fn lifnet(&mut self) -> Option<&mut LifnetRuns> {
+        self.lifnet.as_mut()
+    }
+
+    /// Shows LIF-Net's modality `m` and re-runs it (the toggle's action).
+    pub fn select_modality(&mut self, m: Modality) {
+        let ctx = self.ctx.clone();
+        if let Some(l) = &mut self.lifnet {
+            l.select(m, Arc::new(move || ctx.request_repaint()));
+        }
+    }
+
+    /// The active LIF-Net modality's body on the GPU and its translation into the camera (for
+    /// the 3-D view's mesh); `None` before a result or without an SMPL model file.
+    pub fn lifnet_mesh(&self) -> Option<(MeshBuffers<'_>, Vec3)> {
+        self.lifnet.as_ref()?.mesh()
+    }
+
+    /// VoxelPoseNet-SE's result once it is there.
+    pub fn rgbd_result(&mut self) -> Option<&Result<RgbdResult, String>> {
+        self.rgbd.as_mut()?.poll()
+    }
+
+    /// The object estimator's result once it is there (the pose, maps, heat map, object file:
+    /// what the 3-D view's object boxes need).
+    pub fn object_result(&mut self) -> Option<&Result<ObjectResult, String>> {
+        self.object.as_mut()?.poll()
     }
 
     /// The depth's back-projected cloud on the GPU (the engine's output the 3-D view draws), or
@@ -225,65 +380,11 @@ impl Viewer {
         self.view3d.point_count()
     }
 
-    /// The side panel's contents: adapter, BlazePose timings, memory, frame time.
+    /// The side panel's contents: adapter, the runs' state, timings and memory, the toggles,
+    /// the frame time.
     pub fn info_ui(&mut self, ui: &mut egui::Ui) {
-        ui.heading("posefuse");
-        let a = self.gpu.adapter();
-        ui.label(format!("adapter: {}", a.name));
-        ui.label(format!("{} · {}", a.backend, a.device_type));
-        if !a.driver.is_empty() {
-            ui.label(format!("driver: {}", a.driver));
-        }
-        ui.separator();
-        ui.strong("BlazePose");
-        match &mut self.job {
-            None => {
-                ui.label("not run");
-            }
-            Some(job) => {
-                let elapsed = job.elapsed();
-                match job.poll() {
-                    None => {
-                        ui.horizontal(|ui| {
-                            ui.spinner();
-                            ui.label(format!("running… {:.1} s", elapsed.as_secs_f32()));
-                        });
-                    }
-                    Some(Err(e)) => {
-                        ui.colored_label(Color32::from_rgb(255, 90, 90), e.as_str());
-                    }
-                    Some(Ok(o)) => {
-                        match &o.estimate.pose {
-                            Some(p) => ui.label(format!("person found, presence {:.2}", p.presence)),
-                            None => ui.label(format!("no person ({} detections)", o.estimate.detections.len())),
-                        };
-                        egui::Grid::new("timings").num_columns(2).show(ui, |ui| {
-                            for (stage, d) in &o.timings {
-                                ui.label(*stage);
-                                ui.label(format!("{:.1} ms", d.as_secs_f64() * 1e3));
-                                ui.end_row();
-                            }
-                        });
-                        if let Some(m) = &o.memory {
-                            ui.separator();
-                            ui.strong("engine memory");
-                            for (name, r) in ["detector", "landmarks"].iter().zip(m) {
-                                let mib = |b: u64| b as f64 / (1024.0 * 1024.0);
-                                ui.label(format!(
-                                    "{name}: {} nodes, {} dispatches, weights {:.2} MiB, intermediates {:.2} MiB peak ({} buffers, {:.2} MiB without reuse)",
-                                    r.nodes,
-                                    r.dispatches,
-                                    mib(r.weight_bytes),
-                                    mib(r.peak_intermediate_bytes),
-                                    r.intermediate_buffers,
-                                    mib(r.intermediate_bytes_without_reuse)
-                                ));
-                            }
-                        }
-                    }
-                }
-            }
-        }
+        self.tick();
+        crate::panel::info_ui(self, ui);
         ui.separator();
         ui.label(format!("3-D view: {} points", self.view3d.point_count()));
         match &self.cloud {
@@ -301,32 +402,63 @@ impl Viewer {
         ui.label(format!("frame time: {:.1} ms", self.frame_time.as_secs_f64() * 1e3));
     }
 
-    /// The frame with BlazePose's overlay, fitted in `max`.
+    /// The frame with the models' overlays, fitted in `max`.
     pub fn image_ui(&mut self, ui: &mut egui::Ui, max: Vec2) {
+        self.tick();
         let Some((img, pic)) = &self.image else {
             ui.label("no image");
             return;
         };
         let rect = pic.show(ui, max);
+        // Clipped to the picture: the rotated ROI and projected points may reach past the frame.
+        let painter = ui.painter().with_clip_rect(rect);
+        let at = Placement {
+            rect,
+            frame_size: [img.width, img.height],
+        };
+        let t = self.toggles;
+        if let (Some(p), Some(Ok(r))) = (&self.object_pictures, self.object.as_mut().and_then(Job::poll)) {
+            if t.mask {
+                p.mask.paint(&painter, rect);
+            }
+            if t.heat {
+                p.heat.paint(&painter, rect);
+            }
+            overlay::draw_object(&painter, &at, r, &t);
+        }
         if let Some(Ok(o)) = self.job.as_mut().and_then(|j| j.poll()) {
-            // Clipped to the picture: the rotated ROI may reach past the frame.
-            draw_keypoints(
-                &ui.painter().with_clip_rect(rect),
-                rect,
-                [img.width, img.height],
-                &o.estimate,
-            );
+            draw_keypoints(&painter, rect, at.frame_size, &o.estimate);
+        }
+        if let Some(l) = &self.lifnet {
+            if let Some(Ok(r)) = l.result(l.active()) {
+                overlay::draw_lifnet(&painter, &at, r, &t);
+            }
+        }
+        if let Some(Ok(r)) = self.rgbd.as_mut().and_then(Job::poll) {
+            overlay::draw_rgbd(&painter, &at, r, &t);
         }
     }
 
     /// The depth as a jet colour map with its range, fitted in `max`.
     pub fn depth_ui(&mut self, ui: &mut egui::Ui, max: Vec2) {
+        self.tick();
         let Some((d, pic)) = &self.depth else {
             ui.label("no depth (--depth)");
             return;
         };
+        let rgbd = self.rgbd.as_mut().and_then(Job::poll);
+        let t = self.toggles;
         ui.vertical(|ui| {
-            pic.show(ui, max - Vec2::new(0.0, 20.0));
+            let rect = pic.show(ui, max - Vec2::new(0.0, 20.0));
+            // VoxelPoseNet-SE's keypoints are in the depth's pixels (the colour frame, when
+            // there is one, is registered to it): drawn over the depth too.
+            if let Some(Ok(r)) = rgbd {
+                let at = Placement {
+                    rect,
+                    frame_size: [d.width, d.height],
+                };
+                overlay::draw_rgbd(&ui.painter().with_clip_rect(rect), &at, r, &t);
+            }
             match d.range() {
                 Some((lo, hi)) => ui.label(format!("depth {lo:.2} m (blue) to {hi:.2} m (red); black: none")),
                 None => ui.label("no valid depth"),
@@ -365,9 +497,10 @@ impl Viewer {
             let rest = ui.available_size();
             self.view3d_ui(ui, Vec2::new(rest.x, rest.y.max(100.0)));
         });
-        if self.job.as_mut().is_some_and(|j| j.poll().is_none()) {
-            // The spinner animates; the worker's repaint request shows the result.
-            ui.ctx().request_repaint_after(Duration::from_millis(100));
+        if self.tick() {
+            // LIF-Net is polled per frame (its run lands without a callback) and the spinner
+            // animates; the workers' repaint requests show their results at once.
+            ui.ctx().request_repaint_after(Duration::from_millis(30));
         }
     }
 }

@@ -6,8 +6,16 @@
 //!
 //! - [`scene`]: the inputs (frame, depth, point cloud) read from files, and the depth's colour
 //!   map (OpenCV's jet, [`posefuse::engine::jet_colormap`]).
-//! - [`worker`]: BlazePose on a worker thread with a clone of the shared [`posefuse::engine::Gpu`]
-//!   (the facade's estimator blocks), polled by the UI each frame.
+//! - [`worker`]: blocking work (BlazePose, VoxelPoseNet-SE, PVNet, compiling LIF-Net) on
+//!   worker threads with a clone of the shared [`posefuse::engine::Gpu`], polled by the UI.
+//! - [`runs`]: the models of `posefuse pose`, `pose-rgbd` and `pose-object` with the CLI's
+//!   inputs; LIF-Net is submitted from the frame loop and polled
+//!   ([`posefuse::pose::PoseEstimator::submit`]), one estimator per modality.
+//! - [`overlay`]: the 2-D overlays over the frame (boxes, skeletons, projected keypoints,
+//!   object boxes and axes, masks, the RANSAC inlier heat map); [`panel`]: the side panel's
+//!   run states, timings, GPU stages and memory.
+//! - [`cli`]: the binary's flags and subcommands (the CLI commands' names and meanings), read
+//!   into [`ViewerOptions`].
 //! - [`cloud`]: the depth map back-projected to 3-D points by an engine graph on the shared
 //!   device; the 3-D view draws them from the engine's output buffer (no host copy).
 //! - [`view3d`]: the 3-D view, an `egui_wgpu` paint callback with its own render pipeline
@@ -19,7 +27,11 @@ use std::sync::Arc;
 use eframe::egui_wgpu::{self, wgpu};
 
 pub mod app;
+pub mod cli;
 pub mod cloud;
+pub mod overlay;
+pub mod panel;
+pub mod runs;
 pub mod scene;
 pub mod view3d;
 pub mod worker;

@@ -1,17 +1,25 @@
-//! `posefuse-viewer`: the frame with BlazePose's overlay, the depth as a colour map, the point
-//! cloud in 3-D, the adapter, timings and the engine's memory, in one eframe window whose wgpu
-//! device the engine shares.
+//! `posefuse-viewer`: the frame with the models' overlays, the depth as a colour map, the point
+//! cloud in 3-D, the adapter, GPU timings and the engine's memory, in one eframe window whose
+//! wgpu device the engine shares.
 //!
 //! ```text
 //! posefuse-viewer --image assets/astronaut.png                      # BlazePose on the frame
 //! posefuse-viewer --image frame.png --depth depth.png --points cloud.ply --keypoints
+//! posefuse-viewer pose --image frame.png --points person.ply --weights lifnet.safetensors --smpl smpl.safetensors
+//! posefuse-viewer pose-rgbd --depth depth.png --keypoints people.json --intrinsics 580,580,320,240 --weights rgbd.safetensors
+//! posefuse-viewer keypoints --image photo.jpg --model full
+//! posefuse-viewer pose-object --rgb frame.png --object cat.json --intrinsics 572,573,325,242 --weights pvnet.safetensors
 //! xvfb-run -a posefuse-viewer --image assets/astronaut.png --screenshot out.png --frames 10
 //! ```
 //!
-//! Exit codes (as `posefuse`'s): 0 success, 2 usage, 65 an input cannot be decoded, 66 an input
-//! is missing, 69 no usable adapter or window (eframe could not start), 70 a wgpu validation
-//! error, BlazePose failing or timing out in `--screenshot` mode, 73 the screenshot cannot be
-//! written.
+//! The subcommands take the flags of the `posefuse` commands of the same names (same meanings;
+//! the output flags aside: the viewer shows what they would write). `--screenshot`, `--frames`
+//! and `--size` go anywhere.
+//!
+//! Exit codes (as `posefuse`'s): 0 success, 2 usage, 65 an input cannot be decoded (or a
+//! config or object file does not fit), 66 an input is missing, 69 no usable adapter or window
+//! (eframe could not start), 70 a wgpu validation error, a model failing or timing out in
+//! `--screenshot` mode, 73 the screenshot cannot be written.
 
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -20,9 +28,9 @@ use std::time::{Duration, Instant};
 
 use clap::Parser;
 use eframe::egui;
-use posefuse_viewer::cloud::Intrinsics;
-use posefuse_viewer::scene::{self, Depth, Image};
-use posefuse_viewer::{Viewer, ViewerOptions};
+use posefuse_viewer::cli::{self, Cli};
+use posefuse_viewer::runs::RunState;
+use posefuse_viewer::Viewer;
 
 /// wgpu validation (and other uncaptured) errors seen on the shared device.
 static WGPU_ERRORS: AtomicUsize = AtomicUsize::new(0);
@@ -30,83 +38,8 @@ static WGPU_ERRORS: AtomicUsize = AtomicUsize::new(0);
 /// What `--screenshot` ends with: the report to print, or the exit code and message.
 type Outcome = Arc<std::sync::Mutex<Option<Result<String, (i32, String)>>>>;
 
-/// How long `--screenshot` waits for BlazePose before giving up.
-const KEYPOINT_TIMEOUT: Duration = Duration::from_secs(300);
-
-#[derive(Parser, Debug)]
-#[command(
-    name = "posefuse-viewer",
-    version,
-    about = "Interactive viewer for posefuse: frame + BlazePose overlay, depth colour map, 3-D point cloud",
-    after_help = "Example: posefuse-viewer --image assets/astronaut.png --points cloud.ply"
-)]
-struct Cli {
-    /// The frame (PNG or JPEG).
-    #[arg(long, value_name = "PNG")]
-    image: Option<PathBuf>,
-    /// A 16-bit single-channel depth PNG, shown with OpenCV's jet colour map.
-    #[arg(long, value_name = "PNG")]
-    depth: Option<PathBuf>,
-    /// Depth units per metre (1000: millimetres).
-    #[arg(long, default_value_t = 1000.0, value_name = "UNITS")]
-    depth_scale: f32,
-    /// The depth camera's intrinsics in pixels, FX,FY,CX,CY, for the depth's 3-D cloud
-    /// (default: fx = fy = the longer side, the principal point at the centre).
-    #[arg(long, value_name = "FX,FY,CX,CY", value_parser = intrinsics, allow_hyphen_values = true)]
-    intrinsics: Option<Intrinsics>,
-    /// A point cloud for the 3-D view (.ply, KITTI .bin, .npy).
-    #[arg(long, value_name = "FILE")]
-    points: Option<PathBuf>,
-    /// Run BlazePose on the frame (the default when only --image is given).
-    #[arg(long)]
-    keypoints: bool,
-    /// Do not run BlazePose.
-    #[arg(long, conflicts_with = "keypoints")]
-    no_keypoints: bool,
-    /// The BlazePose models' directory (default: the bundled assets/blazepose).
-    #[arg(long, value_name = "DIR")]
-    models_dir: Option<PathBuf>,
-    /// Render, write the window's last frame to this PNG and exit (with --frames).
-    #[arg(long, value_name = "PNG")]
-    screenshot: Option<PathBuf>,
-    /// Frames to render after BlazePose finished, before the screenshot.
-    #[arg(long, default_value_t = 5, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
-    frames: u64,
-    /// Window size in points, WIDTHxHEIGHT.
-    #[arg(long, default_value = "1280x800", value_parser = window_size)]
-    size: (f32, f32),
-}
-
-fn intrinsics(s: &str) -> Result<Intrinsics, String> {
-    let v: Vec<f32> = s
-        .split(',')
-        .map(|t| t.trim().parse::<f32>().ok().filter(|v| v.is_finite()))
-        .collect::<Option<_>>()
-        .ok_or("expected four numbers FX,FY,CX,CY")?;
-    match v[..] {
-        [fx, fy, cx, cy] if fx > 0.0 && fy > 0.0 => Ok(Intrinsics { fx, fy, cx, cy }),
-        [_, _, _, _] => Err("the focal lengths must be positive".into()),
-        _ => Err(format!("expected four numbers FX,FY,CX,CY, found {}", v.len())),
-    }
-}
-
-fn window_size(s: &str) -> Result<(f32, f32), String> {
-    let (w, h) = s.split_once('x').ok_or("expected WIDTHxHEIGHT, e.g. 1280x800")?;
-    let parse = |v: &str| {
-        v.parse::<u32>()
-            .ok()
-            .filter(|v| (64..=16384).contains(v))
-            .map(|v| v as f32)
-    };
-    match (parse(w), parse(h)) {
-        (Some(w), Some(h)) => Ok((w, h)),
-        _ => Err("expected WIDTHxHEIGHT with sides 64 to 16384".into()),
-    }
-}
-
-fn input<T>(r: Result<T, scene::InputError>) -> T {
-    r.unwrap_or_else(|e| fail(e.code, e))
-}
+/// How long `--screenshot` waits for the models before giving up.
+const MODEL_TIMEOUT: Duration = Duration::from_secs(300);
 
 fn fail(code: i32, message: impl std::fmt::Display) -> ! {
     eprintln!("error: {message}");
@@ -130,44 +63,7 @@ fn main() {
             fail(2, format_args!("{first} (see 'posefuse-viewer --help')"))
         }
     };
-    if cli.image.is_none() && cli.depth.is_none() && cli.points.is_none() {
-        fail(
-            2,
-            "nothing to show: give --image, --depth or --points (see 'posefuse-viewer --help')",
-        );
-    }
-    if cli.keypoints && cli.image.is_none() {
-        fail(2, "--keypoints needs --image (see 'posefuse-viewer --help')");
-    }
-    if !(cli.depth_scale.is_finite() && cli.depth_scale > 0.0) {
-        fail(
-            2,
-            "--depth-scale must be a positive number (see 'posefuse-viewer --help')",
-        );
-    }
-    let image = cli.image.as_deref().map(|p| input(Image::read(p)));
-    let depth = cli.depth.as_deref().map(|p| input(Depth::read(p, cli.depth_scale)));
-    let points = cli
-        .points
-        .as_deref()
-        .map(|p| input(scene::read_points(p)))
-        .unwrap_or_default();
-    let only_image = cli.depth.is_none() && cli.points.is_none();
-    let run_keypoints = image.is_some() && !cli.no_keypoints && (cli.keypoints || only_image);
-    let models = cli
-        .models_dir
-        .clone()
-        .unwrap_or_else(posefuse::keypoints::default_model_dir);
-    if run_keypoints && !models.is_dir() {
-        fail(66, format_args!("{}: no such models directory", models.display()));
-    }
-    let options = ViewerOptions {
-        image,
-        depth,
-        points,
-        keypoints: run_keypoints.then_some(models),
-        intrinsics: cli.intrinsics,
-    };
+    let options = cli::options(&cli).unwrap_or_else(|e| fail(e.code, e));
     let native = eframe::NativeOptions {
         viewport: egui::ViewportBuilder::default()
             .with_title("posefuse-viewer")
@@ -229,7 +125,7 @@ fn main() {
     }
 }
 
-/// `--screenshot`: wait for BlazePose, render `frames` more, capture, exit.
+/// `--screenshot`: wait for the models, render `frames` more, capture, exit.
 struct Smoke {
     path: PathBuf,
     frames: u64,
@@ -280,28 +176,30 @@ impl eframe::App for App {
                         }
                         report += &format!("person found: {}\n", o.estimate.pose.is_some());
                     }
+                    report += &posefuse_viewer::panel::summary(&mut self.viewer);
                     Ok(report)
                 }
             };
             finish(s, r);
             return;
         }
-        let ready = match self.viewer.keypoints() {
-            None if self.viewer.has_keypoint_job() => false,
-            Some(Err(e)) => {
-                finish(s, Err((70, format!("BlazePose: {e}"))));
+        let ready = match self.viewer.run_state() {
+            RunState::Running(..) => false,
+            RunState::Failed(e) => {
+                finish(s, Err((70, e)));
                 return;
             }
-            _ => true,
+            RunState::Idle | RunState::Done => true,
         };
         if !ready {
-            if s.started.elapsed() > KEYPOINT_TIMEOUT {
+            if s.started.elapsed() > MODEL_TIMEOUT {
+                let what = match self.viewer.run_state() {
+                    RunState::Running(what, _) => what,
+                    _ => "the model".into(),
+                };
                 finish(
                     s,
-                    Err((
-                        70,
-                        format!("BlazePose did not finish in {} s", KEYPOINT_TIMEOUT.as_secs()),
-                    )),
+                    Err((70, format!("{what} did not finish in {} s", MODEL_TIMEOUT.as_secs()))),
                 );
                 return;
             }

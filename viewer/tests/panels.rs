@@ -3,28 +3,13 @@
 //! (`UPDATE_SNAPSHOTS=1 cargo test -p posefuse-viewer` rewrites them). The engine runs on the
 //! renderer's own device, as in the app.
 
-use std::time::Duration;
+mod common;
 
-use eframe::egui::{self, Vec2};
-use eframe::egui_wgpu;
+use common::{harness, snapshot as options};
+use eframe::egui::Vec2;
 use egui_kittest::kittest::Queryable;
-use egui_kittest::{Harness, SnapshotOptions};
 use posefuse_viewer::scene::{Depth, Image};
-use posefuse_viewer::{Viewer, ViewerOptions};
-
-/// A render state like the app's (the viewer's device descriptor), on the adapter egui_kittest
-/// prefers (a CPU one where there is one).
-fn render_state() -> egui_wgpu::RenderState {
-    let mut setup = match egui_kittest::wgpu::default_wgpu_setup() {
-        egui_wgpu::WgpuSetup::CreateNew(s) => s,
-        other => panic!("unexpected setup {other:?}"),
-    };
-    setup.device_descriptor = std::sync::Arc::new(posefuse_viewer::device_descriptor);
-    egui_kittest::wgpu::create_render_state(
-        egui_wgpu::WgpuSetup::CreateNew(setup),
-        egui_wgpu::RendererOptions::PREDICTABLE,
-    )
-}
+use posefuse_viewer::ViewerOptions;
 
 /// The fixture frame: the bundled astronaut photo at 256 × 256 (BlazePose finds her).
 fn astronaut() -> Image {
@@ -69,40 +54,6 @@ fn helix() -> Vec<[f32; 3]> {
         .collect()
 }
 
-fn options() -> SnapshotOptions {
-    // Rasteriser noise: small colour differences on edges; a few hundred pixels may differ.
-    SnapshotOptions::new().threshold(1.0).max_failed_pixels(300)
-}
-
-/// A harness drawing `panel` of a viewer made on the harness's own context and render state.
-fn harness<'a>(
-    size: Vec2,
-    options: ViewerOptions,
-    wait: bool,
-    mut panel: impl FnMut(&mut Viewer, &mut egui::Ui) + 'a,
-) -> Harness<'a, Option<Viewer>> {
-    let rs = render_state();
-    let rs_app = rs.clone();
-    let mut options = Some(options);
-    Harness::builder()
-        .with_size(size)
-        .renderer(egui_kittest::wgpu::WgpuTestRenderer::from_render_state(rs))
-        .build_ui_state(
-            move |ui, state: &mut Option<Viewer>| {
-                let viewer = state.get_or_insert_with(|| {
-                    let mut v = Viewer::new(ui.ctx(), &rs_app, options.take().expect("once"));
-                    if wait {
-                        let r = v.wait_for_keypoints(Duration::from_secs(600));
-                        assert!(matches!(r, Some(Ok(_))), "BlazePose: {r:?}");
-                    }
-                    v
-                });
-                panel(viewer, ui);
-            },
-            None,
-        )
-}
-
 #[test]
 fn image_panel_draws_the_blazepose_overlay() {
     let opts = ViewerOptions {
@@ -110,7 +61,7 @@ fn image_panel_draws_the_blazepose_overlay() {
         keypoints: Some(posefuse::keypoints::default_model_dir()),
         ..Default::default()
     };
-    let mut h = harness(Vec2::new(272.0, 272.0), opts, true, |v, ui| {
+    let mut h = harness(Vec2::new(272.0, 272.0), opts, |v, ui| {
         v.image_ui(ui, Vec2::new(256.0, 256.0))
     });
     h.run();
@@ -125,7 +76,7 @@ fn depth_panel_is_the_jet_colour_map() {
         depth: Some(depth()),
         ..Default::default()
     };
-    let mut h = harness(Vec2::new(220.0, 140.0), opts, false, |v, ui| {
+    let mut h = harness(Vec2::new(220.0, 140.0), opts, |v, ui| {
         v.depth_ui(ui, Vec2::new(200.0, 120.0))
     });
     h.run();
@@ -141,7 +92,7 @@ fn view3d_draws_points_grid_and_axes() {
         points: helix(),
         ..Default::default()
     };
-    let mut h = harness(Vec2::new(240.0, 180.0), opts, false, |v, ui| {
+    let mut h = harness(Vec2::new(240.0, 180.0), opts, |v, ui| {
         v.view3d_ui(ui, Vec2::new(240.0, 180.0))
     });
     h.run();
@@ -166,7 +117,7 @@ fn side_panel_shows_adapter_timings_and_memory() {
         keypoints: Some(posefuse::keypoints::default_model_dir()),
         ..Default::default()
     };
-    let mut h = harness(Vec2::new(400.0, 500.0), opts, true, |v, ui| v.info_ui(ui));
+    let mut h = harness(Vec2::new(400.0, 500.0), opts, |v, ui| v.info_ui(ui));
     h.run();
     assert!(h.query_by_label_contains("adapter: ").is_some());
     assert!(h.query_by_label_contains("person found").is_some());
@@ -181,7 +132,7 @@ fn view3d_draws_the_depth_from_the_engine_buffer() {
         depth: Some(depth()),
         ..Default::default()
     };
-    let mut h = harness(Vec2::new(240.0, 180.0), opts, false, |v, ui| {
+    let mut h = harness(Vec2::new(240.0, 180.0), opts, |v, ui| {
         v.view3d_ui(ui, Vec2::new(240.0, 180.0))
     });
     h.run();
@@ -217,34 +168,13 @@ fn view3d_draws_the_depth_from_the_engine_buffer() {
 /// weights) run on the viewer's device; its keypoint buffers drawn by the 3-D view as they are.
 #[test]
 fn view3d_draws_voxelposenet_keypoints_from_the_engine_buffers() {
-    use posefuse::engine::Weights;
-    use posefuse::rgbd::{DepthMap, VoxelPoseEstimator};
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/fixtures/rgbd.safetensors");
-    let fx = Weights::open(&path).expect("tests/fixtures/rgbd.safetensors");
-    let meta = fx.metadata();
-    let config: serde_json::Value = serde_json::from_str(&meta["config"]).unwrap();
-    let k = config["num_keypoints"].as_u64().unwrap() as usize;
-    let s = config["grid_size"].as_u64().unwrap() as usize;
-    let shapes = std::collections::HashMap::from([("volume".to_string(), vec![1, 1 + k, s, s, s])]);
-    let specs = posefuse::models::expected_weights("voxelposenet-net", &config, &shapes, None).unwrap();
-    let weights = Weights::seeded(&specs, meta["seed"].parse().unwrap()).unwrap();
+    use posefuse::rgbd::VoxelPoseEstimator;
+    let fx = common::rgbd();
+    let (config, weights, depth, people, intrinsics) = (fx.config, fx.weights, fx.depth, fx.people, fx.intrinsics);
     let config = posefuse::models::voxelposenet::Config::from_json(&config).unwrap();
-    let (ds, depth) = fx.f32("depth").unwrap();
-    let (ks, kp) = fx.f32("keypoints2d").unwrap();
-    let (_, intr) = fx.f32("intrinsics").unwrap();
-    let people: Vec<Vec<[f32; 3]>> = kp
-        .chunks(ks[1] * 3)
-        .map(|p| p.chunks(3).map(|c| [c[0], c[1], c[2]]).collect())
-        .collect();
-    let depth = DepthMap {
-        width: ds[1],
-        height: ds[0],
-        metres: depth,
-    };
-    let intrinsics = [intr[0], intr[1], intr[2], intr[3]];
     let found = std::rc::Rc::new(std::cell::Cell::new(0));
     let found_in_ui = found.clone();
-    let mut h = harness(Vec2::new(240.0, 180.0), ViewerOptions::default(), false, |v, ui| {
+    let mut h = harness(Vec2::new(240.0, 180.0), ViewerOptions::default(), |v, ui| {
         if found_in_ui.get() == 0 {
             let mut est = VoxelPoseEstimator::new(v.gpu(), &config, weights.clone()).unwrap();
             let out = est.estimate(&depth, &people, intrinsics).unwrap();

@@ -54,12 +54,16 @@ fn main() {
             std::process::exit(0)
         }
         Err(e) => {
+            // clap's message: a first line, for some errors continued by indented lines (the
+            // missing arguments), then a blank line and the usage: all but the usage, one line.
             let msg = e.to_string();
             let first = msg
                 .lines()
-                .next()
-                .unwrap_or("bad arguments")
-                .trim_start_matches("error: ");
+                .take_while(|l| !l.trim().is_empty())
+                .map(str::trim)
+                .collect::<Vec<_>>()
+                .join(" ");
+            let first = first.trim_start_matches("error: ");
             fail(2, format_args!("{first} (see 'posefuse-viewer --help')"))
         }
     };
@@ -67,7 +71,7 @@ fn main() {
     let native = eframe::NativeOptions {
         viewport: egui::ViewportBuilder::default()
             .with_title("posefuse-viewer")
-            .with_inner_size([cli.size.0, cli.size.1]),
+            .with_inner_size([cli.size.width, cli.size.height]),
         renderer: eframe::Renderer::Wgpu,
         wgpu_options: eframe::egui_wgpu::WgpuConfiguration {
             wgpu_setup: posefuse_viewer::wgpu_setup(),

@@ -5,23 +5,11 @@
 
 mod common;
 
-use common::{harness, snapshot as options};
+use common::{astronaut, harness, snapshot as options};
 use eframe::egui::Vec2;
 use egui_kittest::kittest::Queryable;
-use posefuse_viewer::scene::{Depth, Image};
+use posefuse_viewer::scene::Depth;
 use posefuse_viewer::ViewerOptions;
-
-/// The fixture frame: the bundled astronaut photo at 256 × 256 (BlazePose finds her).
-fn astronaut() -> Image {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/astronaut.png");
-    let img = image::open(path).expect("assets/astronaut.png").to_rgb8();
-    let small = image::imageops::resize(&img, 256, 256, image::imageops::FilterType::Triangle);
-    Image {
-        width: 256,
-        height: 256,
-        rgb: small.into_raw(),
-    }
-}
 
 /// A synthetic depth map: a tilted plane from 1 m to 3 m with a hole (no depth).
 fn depth() -> Depth {

@@ -2,7 +2,11 @@
 //! in CI), runs BlazePose once on the bundled photo, renders the frames, writes the screenshot
 //! and exits 0 only without wgpu validation errors. Inputs: the photo, a generated 16-bit depth
 //! PNG and a generated PLY cloud. Needs `xvfb-run` (`.ci/run` installs it). Also the CLI's
-//! one-line errors and exit codes, which need no display.
+//! one-line errors and exit codes, which need no display. The `pose` subcommand end to end:
+//! the reduced LIF-Net's files (config, seeded weights, a synthetic SMPL file, frame, box,
+//! points, extrinsics) through `posefuse pose`'s flags to the window and its report.
+
+mod common;
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -41,6 +45,21 @@ fn write_depth(path: &Path) {
     img.save(path).unwrap();
 }
 
+/// The standard output of a run under `xvfb-run` that exited 0 without wgpu errors.
+fn succeeded(out: std::io::Result<std::process::Output>) -> String {
+    let out = out.unwrap_or_else(|e| panic!("xvfb-run: {e} (install it: apt-get install -y xvfb)"));
+    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    println!("{stdout}");
+    assert!(
+        out.status.success(),
+        "exit {:?}\nstdout: {stdout}\nstderr: {stderr}",
+        out.status.code()
+    );
+    assert!(!stderr.contains("wgpu error"), "{stderr}");
+    stdout
+}
+
 #[test]
 fn screenshot_mode_under_xvfb() {
     let dir = scratch("smoke");
@@ -59,17 +78,8 @@ fn screenshot_mode_under_xvfb() {
         .arg(&ply)
         .args(["--keypoints", "--frames", "10", "--size", "1024x720", "--screenshot"])
         .arg(&shot)
-        .output()
-        .unwrap_or_else(|e| panic!("xvfb-run: {e} (install it: apt-get install -y xvfb)"));
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    println!("{stdout}");
-    assert!(
-        out.status.success(),
-        "exit {:?}\nstdout: {stdout}\nstderr: {stderr}",
-        out.status.code()
-    );
-    assert!(!stderr.contains("wgpu error"), "{stderr}");
+        .output();
+    let stdout = succeeded(out);
     assert!(stdout.contains("person found: true"), "{stdout}");
     // The cloud's 20000 points and the depth's 160 × 120, back-projected by the engine.
     assert!(stdout.contains("39200 points"), "{stdout}");
@@ -114,5 +124,194 @@ fn one_line_errors_and_exit_codes() {
     assert!(err.contains("FX,FY,CX,CY"), "{err}");
     let (code, err) = run(&["--image", rgb.to_str().unwrap(), "--frames", "0"]);
     assert_eq!(code, Some(2), "{err}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// An ASCII PLY of `points`.
+fn write_points(path: &Path, points: &[[f32; 3]]) {
+    let mut s = format!(
+        "ply\nformat ascii 1.0\nelement vertex {}\nproperty float x\nproperty float y\nproperty float z\nend_header\n",
+        points.len()
+    );
+    for p in points {
+        s += &format!("{} {} {}\n", p[0], p[1], p[2]);
+    }
+    std::fs::write(path, s).unwrap();
+}
+
+#[test]
+fn pose_subcommand_under_xvfb() {
+    let dir = scratch("pose");
+    let (config, (net, _), (smpl_f, smpl_i)) = common::lifnet_tensors();
+    let (spec, frame) = common::lifnet();
+    let (cfg, weights, smpl, png, ply, shot) = (
+        dir.join("lifnet.json"),
+        dir.join("lifnet.safetensors"),
+        dir.join("smpl.safetensors"),
+        dir.join("frame.png"),
+        dir.join("person.ply"),
+        dir.join("shot.png"),
+    );
+    std::fs::write(&cfg, config.to_string()).unwrap();
+    common::engine::save_mixed(&weights, &net, &[]);
+    common::engine::save_mixed(&smpl, &smpl_f, &smpl_i);
+    image::RgbImage::from_raw(frame.width as u32, frame.height as u32, frame.rgb)
+        .unwrap()
+        .save(&png)
+        .unwrap();
+    write_points(&ply, spec.points.as_ref().unwrap());
+    let b = spec.bbox.unwrap();
+    let extrinsics: Vec<String> = spec
+        .lidar
+        .preprocess
+        .extrinsic
+        .iter()
+        .flatten()
+        .map(|v| v.to_string())
+        .collect();
+    let out = Command::new("xvfb-run")
+        .args(["-a", "-s", "-screen 0 1280x1024x24"])
+        .arg(BIN)
+        .arg("pose")
+        .arg("--image")
+        .arg(&png)
+        .args(["--bbox", &format!("{},{},{},{}", b[0], b[1], b[2], b[3])])
+        .arg("--points")
+        .arg(&ply)
+        .args(["--extrinsics", &extrinsics.join(",")])
+        .arg("--config")
+        .arg(&cfg)
+        .arg("--weights")
+        .arg(&weights)
+        .arg("--smpl")
+        .arg(&smpl)
+        .args([
+            "--modality",
+            "fusion",
+            "--frames",
+            "3",
+            "--size",
+            "800x600",
+            "--screenshot",
+        ])
+        .arg(&shot)
+        .output();
+    let stdout = succeeded(out);
+    assert!(stdout.contains("lifnet fusion: 45 joints, 6890 vertices"), "{stdout}");
+    assert!(image::open(&shot).is_ok());
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn model_subcommands_errors_and_exit_codes() {
+    let dir = scratch("subcommands");
+    let png = dir.join("frame.png");
+    image::RgbImage::new(16, 16).save(&png).unwrap();
+    let png = png.to_str().unwrap();
+    let cases: &[(&[&str], i32, &str)] = &[
+        (&["pose", "--image", png], 2, "--weights"),
+        (
+            &["pose", "--image", png, "--bbox", "1,2,3", "--weights", "w.safetensors"],
+            2,
+            "4 numbers",
+        ),
+        (
+            &[
+                "pose",
+                "--image",
+                "/nonexistent.png",
+                "--bbox",
+                "1,2,9,9",
+                "--modality",
+                "image",
+                "--weights",
+                "w",
+            ],
+            66,
+            "nonexistent",
+        ),
+        (
+            &[
+                "pose",
+                "--image",
+                png,
+                "--bbox",
+                "1,2,9,9",
+                "--weights",
+                "/nonexistent.safetensors",
+                "--modality",
+                "image",
+            ],
+            66,
+            "--weights",
+        ),
+        (
+            &["pose", "--image", png, "--bbox", "1,2,9,9", "--weights", "w"],
+            2,
+            "--points: required for modality fusion",
+        ),
+        (
+            &["pose", "--points", "p.ply", "--modality", "image", "--weights", "w"],
+            2,
+            "--image: required for modality image",
+        ),
+        (
+            &[
+                "pose-rgbd",
+                "--depth",
+                "d.png",
+                "--intrinsics",
+                "1,1,0,0",
+                "--weights",
+                "w",
+            ],
+            2,
+            "--keypoints",
+        ),
+        (
+            &[
+                "pose-object",
+                "--rgb",
+                png,
+                "--object",
+                "o.json",
+                "--intrinsics",
+                "1,1,0,0",
+                "--weights",
+                "w",
+                "--model",
+                "rgbd",
+            ],
+            2,
+            "needs --depth",
+        ),
+        (
+            &[
+                "pose-object",
+                "--rgb",
+                png,
+                "--object",
+                "/nonexistent.json",
+                "--intrinsics",
+                "1,1,0,0",
+                "--weights",
+                "w",
+            ],
+            66,
+            "--object",
+        ),
+        (&["keypoints", "--image", "/nonexistent.png"], 66, "nonexistent"),
+        (
+            &["--image", png, "keypoints", "--image", png],
+            2,
+            "before the subcommand",
+        ),
+    ];
+    for (args, want, needle) in cases {
+        let (code, err) = run(args);
+        assert_eq!(code, Some(*want), "{args:?}: {err}");
+        assert_eq!(err.lines().count(), 1, "{args:?}: {err}");
+        assert!(err.starts_with("error: ") && err.contains(needle), "{args:?}: {err}");
+    }
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -103,7 +103,7 @@ pub struct Cli {
     pub frames: u64,
     /// Window size in points, WIDTHxHEIGHT.
     #[arg(long, default_value = "1280x800", value_parser = parse::window_size, global = true)]
-    pub size: (f32, f32),
+    pub size: parse::WindowSize,
     /// A model to run (the `posefuse` command of the same name and flags).
     #[command(subcommand)]
     pub command: Option<models::Command>,

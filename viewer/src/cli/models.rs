@@ -53,7 +53,7 @@ pub enum ModelSize {
 pub struct DetectorArgs {
     /// BlazePose landmark model.
     #[arg(long = "model", value_enum, default_value_t = ModelSize::Lite)]
-    pub size: ModelSize,
+    pub landmarks: ModelSize,
     /// Folder of the converted models; default: the bundled assets/blazepose.
     #[arg(long, value_name = "DIR")]
     pub models_dir: Option<PathBuf>,
@@ -72,7 +72,7 @@ impl DetectorArgs {
                 dir.display()
             )));
         }
-        let model = match self.size {
+        let model = match self.landmarks {
             ModelSize::Lite => LandmarkModel::Lite,
             ModelSize::Full => LandmarkModel::Full,
             ModelSize::Heavy => LandmarkModel::Heavy,

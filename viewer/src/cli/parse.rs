@@ -44,8 +44,17 @@ pub fn exactly<const N: usize>(s: &str) -> Result<[f64; N], String> {
         .map_err(|_| format!("expected {N} numbers separated by commas, found {}", v.len()))
 }
 
+/// A window size in points.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct WindowSize {
+    /// Width.
+    pub width: f32,
+    /// Height.
+    pub height: f32,
+}
+
 /// `WIDTHxHEIGHT` in points, sides 64 to 16384.
-pub fn window_size(s: &str) -> Result<(f32, f32), String> {
+pub fn window_size(s: &str) -> Result<WindowSize, String> {
     let (w, h) = s.split_once('x').ok_or("expected WIDTHxHEIGHT, e.g. 1280x800")?;
     let parse = |v: &str| {
         v.parse::<u32>()
@@ -54,7 +63,7 @@ pub fn window_size(s: &str) -> Result<(f32, f32), String> {
             .map(|v| v as f32)
     };
     match (parse(w), parse(h)) {
-        (Some(w), Some(h)) => Ok((w, h)),
+        (Some(width), Some(height)) => Ok(WindowSize { width, height }),
         _ => Err("expected WIDTHxHEIGHT with sides 64 to 16384".into()),
     }
 }

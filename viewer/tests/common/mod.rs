@@ -36,6 +36,18 @@ pub fn render_state() -> egui_wgpu::RenderState {
     )
 }
 
+/// The fixture frame: the bundled astronaut photo at 256 × 256 (BlazePose finds her).
+pub fn astronaut() -> Image {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/astronaut.png");
+    let img = image::open(path).expect("assets/astronaut.png").to_rgb8();
+    let small = image::imageops::resize(&img, 256, 256, image::imageops::FilterType::Triangle);
+    Image {
+        width: 256,
+        height: 256,
+        rgb: small.into_raw(),
+    }
+}
+
 /// Rasteriser noise: small colour differences on edges; a few hundred pixels may differ.
 pub fn snapshot() -> SnapshotOptions {
     SnapshotOptions::new().threshold(1.0).max_failed_pixels(300)
@@ -89,10 +101,12 @@ pub fn synthetic_frame(w: usize, h: usize) -> Image {
     }
 }
 
-/// The reduced LIF-Net of tests/fixtures/lifnet_pose.safetensors (fusion; seeded head weights
-/// as tests/common's `seeded_head_weights`, a synthetic SMPL model file), its frame, box,
-/// points and extrinsic.
-pub fn lifnet() -> (PoseSpec, Image) {
+/// Named f32 and i32 tensors, as `Weights::from_f32_i32` and `engine::save_mixed` take them.
+pub type Tensors = (Vec<(String, Vec<usize>, Vec<f32>)>, Vec<(String, Vec<usize>, Vec<i32>)>);
+
+/// The reduced LIF-Net of tests/fixtures/lifnet_pose.safetensors (fusion): its config, seeded
+/// head weights (tests/common's `seeded_head_weights`) and a synthetic SMPL model file.
+pub fn lifnet_tensors() -> (serde_json::Value, Tensors, Tensors) {
     let fx = fixture("lifnet_pose.safetensors");
     let meta = fx.metadata();
     let config: serde_json::Value = serde_json::from_str(&meta["config"]).unwrap();
@@ -101,12 +115,15 @@ pub fn lifnet() -> (PoseSpec, Image) {
         ("points".to_string(), vec![1, 512, 3]),
     ]);
     let specs = models::expected_weights("lifnet", &config, &shapes, None).unwrap();
-    let mut floats = engine::seeded_head_weights(meta, &specs);
+    let net = engine::seeded_head_weights(meta, &specs);
     let smpl = models::smpl::synthetic_model(6890, meta["smpl_seed"].parse().unwrap(), 10, 0).unwrap();
-    for k in ["v_template", "shapedirs", "posedirs", "J_regressor", "weights"] {
-        let (s, d) = smpl.f32(k).unwrap();
-        floats.push((k.to_string(), s, d));
-    }
+    let floats = ["v_template", "shapedirs", "posedirs", "J_regressor", "weights"]
+        .iter()
+        .map(|k| {
+            let (s, d) = smpl.f32(k).unwrap();
+            (k.to_string(), s, d)
+        })
+        .collect();
     let ints = vec![
         ("parents".to_string(), vec![24], smpl.i32("parents").unwrap().1),
         (
@@ -115,6 +132,16 @@ pub fn lifnet() -> (PoseSpec, Image) {
             smpl.i32("faces").unwrap().1,
         ),
     ];
+    (config, (net, Vec::new()), (floats, ints))
+}
+
+/// The reduced LIF-Net (see [`lifnet_tensors`]) as the viewer's spec, with the fixture's frame,
+/// box, points and extrinsic.
+pub fn lifnet() -> (PoseSpec, Image) {
+    let fx = fixture("lifnet_pose.safetensors");
+    let meta = fx.metadata();
+    let (config, (mut floats, _), (smpl_floats, ints)) = lifnet_tensors();
+    floats.extend(smpl_floats);
     let weights = Weights::from_f32_i32(floats, ints).unwrap();
     let [h, w]: [usize; 2] = serde_json::from_str(&meta["frame"]).unwrap();
     let b: Vec<f64> = serde_json::from_str(&meta["bbox"]).unwrap();

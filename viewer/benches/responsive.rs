@@ -150,13 +150,18 @@ fn main() {
     let latency = |h: &mut Harness<'_, Option<Viewer>>, m: Modality| {
         let v = h.state_mut().as_mut().unwrap();
         match v.lifnet().unwrap().result(m) {
-            Some(Ok(r)) => r
-                .report
-                .wall
-                .iter()
-                .map(|(s, d)| format!("{s} {:.0} ms", d.as_secs_f64() * 1e3))
-                .collect::<Vec<_>>()
-                .join(", "),
+            Some(Ok(r)) => {
+                let mut parts: Vec<String> = r
+                    .report
+                    .wall
+                    .iter()
+                    .map(|(s, d)| format!("{s} {:.0} ms", d.as_secs_f64() * 1e3))
+                    .collect();
+                for (name, mem) in &r.report.memory {
+                    parts.push(format!("{name}: {} nodes, {} dispatches", mem.nodes, mem.dispatches));
+                }
+                parts.join(", ")
+            }
             Some(Err(e)) => panic!("LIF-Net: {e}"),
             None => panic!("no result"),
         }

@@ -116,3 +116,41 @@ fn lifnet_overlay_side_panel_and_modality_toggle() {
     assert_eq!(again.estimate, results[0]);
     assert!(v.lifnet_mesh().is_some(), "the body on the GPU for the 3-D view");
 }
+
+/// `pose` without `--bbox`: BlazePose finds the person on a worker thread first and LIF-Net
+/// (image modality) crops its body box: the result's box is exactly BlazePose's.
+#[test]
+fn lifnet_crops_blazepose_s_box_without_a_given_one() {
+    let (mut spec, _) = common::lifnet();
+    spec.bbox = None;
+    spec.modality = Modality::Image;
+    spec.points = None;
+    let frame = common::astronaut();
+    let opts = ViewerOptions {
+        image: Some(frame.clone()),
+        model: Some(ModelSpec::Pose(Box::new(spec))),
+        ..Default::default()
+    };
+    let mut h = common::harness(Vec2::new(272.0, 272.0), opts, |v, ui| {
+        v.image_ui(ui, Vec2::new(256.0, 256.0))
+    });
+    h.run();
+    let v = h.state_mut().as_mut().unwrap();
+    let gpu = v.gpu().clone();
+    let l = v.lifnet().unwrap();
+    assert!(!l.available(Modality::Fusion) && !l.available(Modality::Lidar));
+    let r = l.result(Modality::Image).unwrap().as_ref().unwrap();
+    let mut bp = posefuse::keypoints::BlazePose::open(
+        &gpu,
+        &posefuse::keypoints::default_model_dir(),
+        posefuse::keypoints::LandmarkModel::Lite,
+        Default::default(),
+    )
+    .unwrap();
+    let person = bp.estimate(&frame.frame()).unwrap().pose.expect("BlazePose finds her");
+    assert_eq!(r.bbox, Some(person.body_box()));
+    assert_eq!(r.estimate.crop.as_ref().unwrap().center, {
+        let b = person.body_box();
+        [(b[0] + b[2]) / 2.0, (b[1] + b[3]) / 2.0]
+    });
+}

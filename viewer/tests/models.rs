@@ -75,22 +75,6 @@ fn voxelposenet_overlay_over_the_depth_and_its_panel() {
     assert!(h.query_by_label_contains("not exposed by this estimator").is_some());
 }
 
-/// A box object of 9 keypoints (its 8 corners and centre), clean-pvnet's corner order.
-fn box_object() -> ObjectModel {
-    let corners: [Vec3; 8] = std::array::from_fn(|i| {
-        let s = |bit: usize| if i & bit != 0 { 0.05 } else { -0.05 };
-        Vec3::new(s(4), s(2), s(1))
-    });
-    let mut keypoints3d = corners.to_vec();
-    keypoints3d.push(Vec3::ZERO);
-    ObjectModel {
-        name: Some("box".into()),
-        keypoints3d,
-        corners3d: corners,
-        diameter: 0.17,
-    }
-}
-
 fn object_run(rgbd: bool) -> (ViewerOptions, usize, usize) {
     let (name, model) = if rgbd {
         ("mm_pvnet.safetensors", "mm-pvnet")
@@ -121,7 +105,7 @@ fn object_run(rgbd: bool) -> (ViewerOptions, usize, usize) {
     let spec = ObjectSpec {
         network,
         weights,
-        object: box_object(),
+        object: common::box_object(),
         intrinsics: Intrinsics {
             fx: 60.0,
             fy: 60.0,
@@ -275,7 +259,7 @@ fn inlier_heat_counts_the_supported_keypoints() {
 /// axes from the centre (red, green, blue), over a blank frame.
 #[test]
 fn object_overlay_draws_the_projected_box_and_axes() {
-    let object = box_object();
+    let object = common::box_object();
     let rot = DMat3::from_rotation_y(0.4) * DMat3::from_rotation_x(0.3);
     let pose = ObjectPose {
         found: true,

@@ -202,6 +202,50 @@ fn pose_subcommand_under_xvfb() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
+/// `pose-object` end to end: PVNet with seeded weights (written to a safetensors file), an object
+/// file, a 48 × 40 frame, the CLI's defaults (K from the object file, the voting's uncertainty).
+#[test]
+fn pose_object_subcommand_under_xvfb() {
+    let dir = scratch("pose-object");
+    let (png, object, weights, shot) = (
+        dir.join("frame.png"),
+        dir.join("box.json"),
+        dir.join("pvnet.safetensors"),
+        dir.join("shot.png"),
+    );
+    let frame = common::synthetic_frame(48, 40);
+    image::RgbImage::from_raw(48, 40, frame.rgb)
+        .unwrap()
+        .save(&png)
+        .unwrap();
+    common::box_object().write_json_file(&object).unwrap();
+    let shapes = std::collections::HashMap::from([("image".to_string(), vec![1, 3, 40, 48])]);
+    let config = serde_json::json!({"num_keypoints": 9});
+    let specs = posefuse::models::expected_weights("pvnet", &config, &shapes, None).unwrap();
+    let floats: Vec<_> = specs
+        .iter()
+        .map(|(k, s)| (k.clone(), s.clone(), posefuse::engine::weights::seeded_tensor(k, s, 29)))
+        .collect();
+    common::engine::save_mixed(&weights, &floats, &[]);
+    let out = Command::new("xvfb-run")
+        .args(["-a", "-s", "-screen 0 1280x1024x24"])
+        .arg(BIN)
+        .arg("pose-object")
+        .arg("--rgb")
+        .arg(&png)
+        .arg("--object")
+        .arg(&object)
+        .args(["--intrinsics", "60,60,24,20", "--weights"])
+        .arg(&weights)
+        .args(["--frames", "2", "--size", "640x480", "--screenshot"])
+        .arg(&shot)
+        .output();
+    let stdout = succeeded(out);
+    // The seeded network's votes solve a pose on this frame (pvnet_overlay.png shows it).
+    assert!(stdout.contains("object found: true"), "{stdout}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
 #[test]
 fn model_subcommands_errors_and_exit_codes() {
     let dir = scratch("subcommands");

@@ -209,3 +209,19 @@ pub fn rgbd() -> RgbdFixture {
         intrinsics: [intr[0], intr[1], intr[2], intr[3]],
     }
 }
+
+/// A box object of 9 keypoints (its 8 corners and centre), clean-pvnet's corner order.
+pub fn box_object() -> posefuse::object_model::ObjectModel {
+    let corners: [posefuse::glam::Vec3; 8] = std::array::from_fn(|i| {
+        let s = |bit: usize| if i & bit != 0 { 0.05 } else { -0.05 };
+        posefuse::glam::Vec3::new(s(4), s(2), s(1))
+    });
+    let mut keypoints3d = corners.to_vec();
+    keypoints3d.push(posefuse::glam::Vec3::ZERO);
+    posefuse::object_model::ObjectModel {
+        name: Some("box".into()),
+        keypoints3d,
+        corners3d: corners,
+        diameter: 0.17,
+    }
+}

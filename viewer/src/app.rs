@@ -427,7 +427,7 @@ impl Viewer {
             overlay::draw_object(&painter, &at, r, &t);
         }
         if let Some(Ok(o)) = self.job.as_mut().and_then(|j| j.poll()) {
-            draw_keypoints(&painter, rect, at.frame_size, &o.estimate);
+            draw_keypoints(&painter, rect, at.frame_size, &o.estimate, &t);
         }
         if let Some(l) = &self.lifnet {
             if let Some(Ok(r)) = l.result(l.active()) {

@@ -147,36 +147,49 @@ pub fn draw_rings(
     }
 }
 
-/// Draws BlazePose's estimate: each detection's box (blue), the person box from the landmarks
-/// (cyan), the ROI (yellow), the skeleton (white) and the joints coloured by visibility.
-pub fn draw_keypoints(painter: &egui::Painter, rect: Rect, frame_size: [usize; 2], est: &KeypointEstimate) {
+/// Draws BlazePose's estimate: with `t.boxes` each detection's box (blue), the person box from
+/// the landmarks (cyan) and the ROI (yellow); with `t.skeleton` the skeleton (white) and the
+/// joints coloured by visibility.
+pub fn draw_keypoints(
+    painter: &egui::Painter,
+    rect: Rect,
+    frame_size: [usize; 2],
+    est: &KeypointEstimate,
+    t: &Toggles,
+) {
     let at = Placement { rect, frame_size };
     let (w, h) = (frame_size[0] as f64, frame_size[1] as f64);
-    for d in &est.detections {
-        let (x0, y0) = (d.xmin as f64 * w, d.ymin as f64 * h);
-        let b = [x0, y0, x0 + d.width as f64 * w, y0 + d.height as f64 * h];
-        stroke_box(painter, at.rect_of(b), Color32::from_rgb(0, 128, 255));
+    if t.boxes {
+        for d in &est.detections {
+            let (x0, y0) = (d.xmin as f64 * w, d.ymin as f64 * h);
+            let b = [x0, y0, x0 + d.width as f64 * w, y0 + d.height as f64 * h];
+            stroke_box(painter, at.rect_of(b), Color32::from_rgb(0, 128, 255));
+        }
     }
     let Some(p) = &est.pose else { return };
-    stroke_box(painter, at.rect_of(p.body_box()), BOX);
-    let (w, h) = (w as f32, h as f32);
-    let (cx, cy) = (p.roi.x_center * w, p.roi.y_center * h);
-    let (hw, hh) = (p.roi.width * w / 2.0, p.roi.height * h / 2.0);
-    let (sn, cs) = p.roi.rotation.sin_cos();
-    let corner = |u: f32, v: f32| at.at(cx + u * cs - v * sn, cy + u * sn + v * cs);
-    let corners = [corner(-hw, -hh), corner(hw, -hh), corner(hw, hh), corner(-hw, hh)];
-    for i in 0..4 {
-        painter.line_segment(
-            [corners[i], corners[(i + 1) % 4]],
-            Stroke::new(1.0, Color32::from_rgb(255, 220, 0)),
-        );
+    if t.boxes {
+        stroke_box(painter, at.rect_of(p.body_box()), BOX);
+        let (w, h) = (w as f32, h as f32);
+        let (cx, cy) = (p.roi.x_center * w, p.roi.y_center * h);
+        let (hw, hh) = (p.roi.width * w / 2.0, p.roi.height * h / 2.0);
+        let (sn, cs) = p.roi.rotation.sin_cos();
+        let corner = |u: f32, v: f32| at.at(cx + u * cs - v * sn, cy + u * sn + v * cs);
+        let corners = [corner(-hw, -hh), corner(hw, -hh), corner(hw, hh), corner(-hw, hh)];
+        for i in 0..4 {
+            painter.line_segment(
+                [corners[i], corners[(i + 1) % 4]],
+                Stroke::new(1.0, Color32::from_rgb(255, 220, 0)),
+            );
+        }
     }
-    let px: Vec<Pos2> = p.pixels().iter().map(|q| at.at(q.x, q.y)).collect();
-    for [a, b] in CONNECTIONS {
-        painter.line_segment([px[a], px[b]], Stroke::new(2.0, Color32::WHITE));
-    }
-    for (i, q) in px.iter().enumerate().take(BODY_LANDMARKS) {
-        painter.circle_filled(*q, 3.5, visibility_colour(p.landmarks[i].visibility));
+    if t.skeleton {
+        let px: Vec<Pos2> = p.pixels().iter().map(|q| at.at(q.x, q.y)).collect();
+        for [a, b] in CONNECTIONS {
+            painter.line_segment([px[a], px[b]], Stroke::new(2.0, Color32::WHITE));
+        }
+        for (i, q) in px.iter().enumerate().take(BODY_LANDMARKS) {
+            painter.circle_filled(*q, 3.5, visibility_colour(p.landmarks[i].visibility));
+        }
     }
 }
 

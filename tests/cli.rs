@@ -2027,3 +2027,29 @@ fn completions_and_help() {
     let (_, help, _) = posefuse(&["--help"]);
     assert!(help.contains("Exit codes:") && help.contains("69"), "{help}");
 }
+
+/// `posefuse view` runs the viewer program with the arguments as given and exits with its
+/// code; a viewer that cannot be started is one line and 69. `$POSEFUSE_VIEWER` stands in for
+/// the viewer here (a shell), so the test needs no window.
+#[test]
+fn view_runs_the_viewer_with_its_arguments_and_exit_code() {
+    let view = |viewer: &str, args: &[&str]| {
+        run_cmd(
+            Command::new(env!("CARGO_BIN_EXE_posefuse"))
+                .arg("view")
+                .args(args)
+                .env("POSEFUSE_VIEWER", viewer),
+        )
+    };
+    let (code, stdout, _) = view("/bin/sh", &["-c", "echo \"$0|$1\"; exit 7", "--image", "a b.png"]);
+    assert_eq!(code, Some(7));
+    assert_eq!(stdout, "--image|a b.png\n");
+    let (code, _, stderr) = view("/nonexistent/posefuse-viewer", &["--image", "x.png"]);
+    assert_one_line_error(
+        "view without a viewer",
+        exit::UNAVAILABLE,
+        code,
+        &stderr,
+        &["/nonexistent/posefuse-viewer: cannot be started"],
+    );
+}

@@ -147,6 +147,14 @@ pub enum CliError {
         /// The error; its exit code is the code.
         source: Box<CliError>,
     },
+    /// A program the command runs (`posefuse view`'s viewer) cannot be found or started.
+    #[error("{program}: {problem}")]
+    Program {
+        /// The program.
+        program: String,
+        /// Why, and what to do.
+        problem: String,
+    },
     /// A bug: something the command never expects.
     #[error("internal error: {what}")]
     Internal {
@@ -209,7 +217,7 @@ impl CliError {
                 _ => DATA,
             },
             CliError::Stdout(_) => IO,
-            CliError::Device(_) | CliError::Adapter { .. } => UNAVAILABLE,
+            CliError::Device(_) | CliError::Adapter { .. } | CliError::Program { .. } => UNAVAILABLE,
             CliError::Exec(e) => exec_code(e),
             CliError::Weights(e) => weight_code(e),
             CliError::Model(e) => model_code(e),
@@ -472,6 +480,13 @@ mod tests {
             ),
             (ObjectModelError::Executor(ExecError::Poll("lost".into())).into(), 69),
             (CliError::Internal { what: "bug".into() }, 70),
+            (
+                CliError::Program {
+                    program: "posefuse-viewer".into(),
+                    problem: "not found".into(),
+                },
+                69,
+            ),
             (
                 CliError::from(ExecError::Poll("lost".into())).context("output tokens"),
                 69,

@@ -22,6 +22,7 @@ mod pose_object;
 mod report;
 mod rgbd;
 mod run;
+mod view;
 
 use std::ffi::OsString;
 use std::process::ExitCode;
@@ -36,7 +37,7 @@ Exit codes:
   2   usage: unknown flag, missing or malformed flag value
   65  bad input data: unreadable, malformed, wrong shape
   66  an input file is missing
-  69  no usable GPU adapter, or the device was lost
+  69  no usable GPU adapter, or the device was lost (view: no posefuse-viewer)
   70  internal error
   73  an output cannot be written
   74  another I/O error";
@@ -121,6 +122,12 @@ enum Command {
     /// List the weight keys and shapes a model expects for a config (for converters).
     #[command(after_help = "Example: posefuse keys vit --config vit.json --input-shape image=1,3,256,192")]
     Keys(info::KeysArgs),
+    /// Open the interactive viewer (`posefuse-viewer`, a separate binary: the CLI has no
+    /// windowing dependency) with these arguments; its exit code is this command's.
+    #[command(
+        after_help = "Example: posefuse view --image assets/astronaut.png\n\nThe viewer's own flags: posefuse view -- --help (posefuse-viewer --help)"
+    )]
+    View(view::ViewArgs),
     /// Print a shell completion script.
     #[command(after_help = "Example: posefuse completions bash > ~/.local/share/bash-completion/completions/posefuse")]
     Completions {
@@ -152,6 +159,7 @@ fn dispatch(command: Command) -> error::Result<()> {
         Command::Demo(a) => keypoints::demo(a),
         Command::Bench(a) => bench::bench(a),
         Command::Keys(a) => info::keys(a),
+        Command::View(a) => view::run(a),
         Command::Completions { shell } => completions(shell),
     }
 }

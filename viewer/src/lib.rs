@@ -20,6 +20,9 @@ use eframe::egui_wgpu::{self, wgpu};
 
 pub mod app;
 pub mod cloud;
+pub mod files;
+pub mod frames;
+pub mod player;
 pub mod scene;
 pub mod view3d;
 pub mod worker;

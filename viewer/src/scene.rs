@@ -43,13 +43,20 @@ pub struct Image {
 impl Image {
     /// Reads a PNG or JPEG.
     pub fn read(path: &Path) -> Result<Self, InputError> {
-        let img = image::open(path).map_err(|e| missing_or_bad(path, e))?.to_rgb8();
+        Ok(Image::from_decoded(
+            image::open(path).map_err(|e| missing_or_bad(path, e))?,
+        ))
+    }
+
+    /// A decoded image as 8-bit RGB.
+    pub fn from_decoded(img: image::DynamicImage) -> Self {
+        let img = img.to_rgb8();
         let (w, h) = img.dimensions();
-        Ok(Image {
+        Image {
             width: w as usize,
             height: h as usize,
             rgb: img.into_raw(),
-        })
+        }
     }
 
     /// The frame BlazePose takes (8-bit values as f32).
@@ -78,6 +85,11 @@ impl Depth {
     /// like `posefuse pose-rgbd`; anything else is refused.
     pub fn read(path: &Path, units_per_metre: f32) -> Result<Self, InputError> {
         let img = image::open(path).map_err(|e| missing_or_bad(path, e))?;
+        Depth::from_decoded(path, img, units_per_metre)
+    }
+
+    /// A decoded 16-bit single-channel image read from `path` (named in the error).
+    pub fn from_decoded(path: &Path, img: image::DynamicImage, units_per_metre: f32) -> Result<Self, InputError> {
         if img.color() != image::ColorType::L16 {
             return Err(InputError {
                 message: format!(

@@ -5,7 +5,7 @@ use std::time::{Duration, Instant};
 
 use eframe::egui;
 
-use crate::frames::DEFAULT_FPS;
+use crate::frames::{LoadedFrame, Loader, Sequence, DEFAULT_FPS};
 
 /// Where playback stands: the current frame, playing or paused, and when the next frame is due.
 ///
@@ -209,6 +209,91 @@ impl Player {
     }
 }
 
+/// A sequence being played: the [`Player`], the [`Loader`] decoding the frame it is on, and
+/// what the viewer shows now. The viewer calls [`update`](Self::update) once per frame and
+/// [`ui`](Self::ui) where the timeline goes.
+pub struct Playback {
+    /// The frames.
+    pub sequence: Sequence,
+    /// Where playback stands.
+    pub player: Player,
+    loader: Loader,
+    /// The frame whose files the viewer shows (`None` before the first is decoded).
+    shown: Option<usize>,
+    /// Why the frame asked for last could not be read.
+    error: Option<String>,
+}
+
+impl Playback {
+    /// Starts on the first frame of `sequence` (decoding it at once); depth PNGs hold
+    /// `units_per_metre` units per metre; `ctx` is asked to repaint when a frame is decoded.
+    pub fn new(sequence: Sequence, units_per_metre: f32, ctx: &egui::Context) -> Playback {
+        let ctx = ctx.clone();
+        let mut loader = Loader::new(units_per_metre, move || ctx.request_repaint());
+        loader.request(&sequence, 0);
+        Playback {
+            player: Player::new(sequence.len(), sequence.fps),
+            sequence,
+            loader,
+            shown: None,
+            error: None,
+        }
+    }
+
+    /// The frame shown now (its index), `None` before the first is decoded.
+    pub fn shown(&self) -> Option<usize> {
+        self.shown
+    }
+
+    /// Advances playback (`ready`: the viewer has finished with the shown frame, its models
+    /// included) and returns a newly decoded frame to show, never blocking. A frame that
+    /// cannot be read is reported in the timeline and skipped over while playing.
+    pub fn update(&mut self, now: Instant, ready: bool, ctx: &egui::Context) -> Option<LoadedFrame> {
+        if self.player.tick(now, ready && !self.loader.is_loading()) {
+            self.loader.request(&self.sequence, self.player.index());
+        }
+        if let Some(wait) = self.player.until_due(now) {
+            ctx.request_repaint_after(wait);
+        }
+        let (index, result) = self.loader.poll()?;
+        self.shown = Some(index);
+        match result {
+            Ok(frame) => {
+                self.error = None;
+                Some(frame)
+            }
+            Err(e) => {
+                self.error = Some(format!("{}: {e}", self.sequence.frames[index].name));
+                None
+            }
+        }
+    }
+
+    /// Why the frame shown now could not be read (its name and the error).
+    pub fn error(&self) -> Option<&str> {
+        self.error.as_deref()
+    }
+
+    /// Blocks until the frame asked for last is decoded (at most `timeout`) and returns it
+    /// (the screenshot mode and tests).
+    pub fn wait(&mut self, timeout: Duration) -> Option<Result<LoadedFrame, String>> {
+        let (index, result) = self.loader.wait(timeout)?;
+        self.shown = Some(index);
+        Some(result.map_err(|e| e.to_string()))
+    }
+
+    /// The timeline bar (see [`Player::ui`]) and, under it, a frame that could not be read.
+    pub fn ui(&mut self, ui: &mut egui::Ui) {
+        let name = self.sequence.frames[self.player.index()].name.clone();
+        if self.player.ui(ui, &name) {
+            self.loader.request(&self.sequence, self.player.index());
+        }
+        if let Some(e) = &self.error {
+            ui.colored_label(egui::Color32::from_rgb(255, 90, 90), e);
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -244,5 +329,37 @@ mod tests {
         assert_eq!(p.index(), 2, "clamped");
         assert!(!p.seek(9), "clamped to the last, unchanged");
         assert_eq!(p.until_due(ms(0)), None);
+    }
+
+    #[test]
+    fn playback_decodes_the_frame_it_moves_to_and_reports_bad_ones() {
+        let d = std::env::temp_dir().join(format!("posefuse-playback-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        for (i, w) in [4u32, 5].into_iter().enumerate() {
+            image::RgbImage::new(w, 2).save(d.join(format!("{i}.png"))).unwrap();
+        }
+        std::fs::write(d.join("2.png"), b"not a png").unwrap();
+        let ctx = egui::Context::default();
+        let mut pb = Playback::new(Sequence::open(&d).unwrap(), 1000.0, &ctx);
+        let first = pb.wait(Duration::from_secs(10)).unwrap().unwrap();
+        assert_eq!(first.image.map(|i| i.width), Some(4));
+        assert_eq!(pb.shown(), Some(0));
+        pb.player.play();
+        // Frame loop: 50 ms steps of simulated time, the decoder on its own thread.
+        let t0 = Instant::now();
+        let mut shown = Vec::new();
+        for k in 0..400u64 {
+            if let Some(f) = pb.update(t0 + Duration::from_millis(50 * k), true, &ctx) {
+                shown.push((pb.shown().unwrap(), f.image.map(|i| i.width)));
+            }
+            if pb.shown() == Some(2) {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        assert_eq!(shown, vec![(1, Some(5))], "frame 1 decoded, frame 2 not");
+        assert_eq!(pb.shown(), Some(2));
+        assert!(pb.error().is_some_and(|e| e.starts_with("2: ")), "{:?}", pb.error());
     }
 }

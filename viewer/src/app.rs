@@ -20,16 +20,22 @@ use posefuse::pose::MeshBuffers;
 use posefuse::rgbd::DepthMap;
 
 use crate::cloud::{DepthCloud, Intrinsics};
+use crate::files::Opened;
+use crate::frames::LoadedFrame;
+use crate::inputs::{Inputs, Show};
 use crate::overlay::{self, Placement, Toggles};
 use crate::runs::lifnet::LifnetRuns;
 use crate::runs::object::ObjectResult;
 use crate::runs::rgbd::RgbdResult;
 use crate::runs::{ModelSpec, RunState};
 use crate::scene::{Depth, Image};
-use crate::view3d::View3d;
+use crate::view3d::{ObjectBox, View3d};
 use crate::worker::{Job, Outcome};
 
 pub use crate::overlay::{draw_keypoints, visibility_colour};
+
+/// A picture's width and height in pixels.
+pub type Size = (usize, usize);
 
 /// What the viewer shows.
 #[derive(Clone, Default)]
@@ -49,6 +55,11 @@ pub struct ViewerOptions {
     pub intrinsics: Option<Intrinsics>,
     /// A model to run on the frame / depth / points (`pose`, `pose-rgbd`, `pose-object`).
     pub model: Option<ModelSpec>,
+    /// A sequence to play (its frames replace the image, depth and points above once decoded).
+    pub sequence: Option<crate::frames::Sequence>,
+    /// Depth units per metre of depth PNGs opened later (sequence frames, drops; `None`:
+    /// millimetres).
+    pub depth_scale: Option<f32>,
 }
 
 /// A texture and its size in pixels.
@@ -113,8 +124,19 @@ pub struct Viewer {
     pub(crate) object: Option<Job<ObjectResult>>,
     object_pictures: Option<ObjectPictures>,
     rgbd_drawn: bool,
+    /// The shown point cloud (the 3-D view holds its copy on the GPU).
+    points: Option<Vec<[f32; 3]>>,
+    /// The LIF-Net body the 3-D view draws (modality and translation), to re-bind on a change.
+    body_shown: Option<(Modality, Vec3)>,
+    /// The 3-D view refused something the models gave it.
+    scene_error: Option<String>,
     /// Which overlays are drawn.
     pub toggles: Toggles,
+    /// What runs on each frame (kept for the next frame of a sequence or a file opened).
+    keypoints: Option<(PathBuf, LandmarkModel)>,
+    model: Option<ModelSpec>,
+    intrinsics: Option<Intrinsics>,
+    pub(crate) inputs: Inputs,
     frames: u64,
     last_frame: Option<Instant>,
     frame_time: Duration,
@@ -123,103 +145,181 @@ pub struct Viewer {
 impl Viewer {
     /// The viewer on the renderer's device: textures for the frame and the depth map, the 3-D
     /// view's pipelines and points, BlazePose (with `options.keypoints`) and the model (with
-    /// `options.model`) started without blocking.
+    /// `options.model`) started without blocking; with `options.sequence`, its first frame is
+    /// decoded on the loader thread and shown when it lands.
     pub fn new(ctx: &egui::Context, render_state: &egui_wgpu::RenderState, options: ViewerOptions) -> Viewer {
         let gpu = crate::engine_gpu(render_state);
-        let image = options.image.map(|img| {
-            let pic = Picture::rgb(ctx, "frame", img.width, img.height, &img.rgb);
+        let mut viewer = Viewer {
+            view3d: View3d::install(render_state, &[]),
+            gpu,
+            render_state: render_state.clone(),
+            ctx: ctx.clone(),
+            image: None,
+            depth: None,
+            points: None,
+            cloud: None,
+            job: None,
+            lifnet: None,
+            rgbd: None,
+            object: None,
+            object_pictures: None,
+            rgbd_drawn: false,
+            body_shown: None,
+            scene_error: None,
+            toggles: Toggles::default(),
+            keypoints: options
+                .keypoints
+                .map(|dir| (dir, options.landmarks.unwrap_or(LandmarkModel::Lite))),
+            model: options.model,
+            intrinsics: options.intrinsics,
+            inputs: Inputs::new(options.depth_scale),
+            frames: 0,
+            last_frame: None,
+            frame_time: Duration::ZERO,
+        };
+        let frame = LoadedFrame {
+            image: options.image,
+            depth: options.depth,
+            points: (!options.points.is_empty()).then_some(options.points),
+        };
+        viewer.set_frame(frame, false);
+        if let Some(seq) = options.sequence {
+            viewer.inputs.play(seq, ctx);
+        }
+        viewer
+    }
+
+    /// Shows `frame` (its image, depth and cloud replace the shown ones; parts it lacks are
+    /// cleared) and runs BlazePose and the model on it without blocking. `keep_camera`: the 3-D
+    /// view keeps its camera (a sequence's next frame) instead of framing the new scene.
+    pub fn set_frame(&mut self, frame: LoadedFrame, keep_camera: bool) {
+        let ctx = self.ctx.clone();
+        let rs = self.render_state.clone();
+        self.image = frame.image.map(|img| {
+            let pic = Picture::rgb(&ctx, "frame", img.width, img.height, &img.rgb);
             (img, pic)
         });
-        let depth = options.depth.map(|d| {
-            let pic = Picture::rgb(ctx, "depth", d.width, d.height, &d.colourise());
+        self.depth = frame.depth.map(|d| {
+            let pic = Picture::rgb(&ctx, "depth", d.width, d.height, &d.colourise());
             (d, pic)
         });
-        let mut view3d = View3d::install(render_state, &options.points);
-        let cloud = depth.as_ref().map(|(d, _)| {
-            let k = options
-                .intrinsics
-                .unwrap_or_else(|| Intrinsics::guess(d.width, d.height));
+        let camera = self.view3d.camera;
+        self.points = frame.points;
+        let points = self.points.clone().unwrap_or_default();
+        self.view3d = View3d::install(&rs, &points);
+        let (gpu, intrinsics) = (self.gpu.clone(), self.intrinsics);
+        let view3d = &mut self.view3d;
+        self.cloud = self.depth.as_ref().map(|(d, _)| {
+            let k = intrinsics.unwrap_or_else(|| Intrinsics::guess(d.width, d.height));
             let cloud = DepthCloud::new(&gpu, d, k).map_err(|e| e.to_string())?;
             let points = cloud.points().map_err(|e| e.to_string())?;
             let (lo, hi) = d.range().unwrap_or((0.0, 1.0));
             let half = |extent: f32, c: f32, f: f32| (extent - c).abs().max(c.abs()) / f * hi;
             let (hx, hz) = (half(d.width as f32, k.cx, k.fx), half(d.height as f32, k.cy, k.fy));
             let bounds = [glam::Vec3::new(-hx, lo, -hz), glam::Vec3::new(hx, hi, hz)];
-            view3d.set_engine_points(render_state, &points, bounds);
+            view3d.set_engine_points(&rs, &points, bounds);
             Ok(cloud)
         });
+        // The camera that took the frame (or the depth), where the 3-D view has its frame.
+        let size = self
+            .image
+            .as_ref()
+            .map(|(i, _)| (i.width, i.height))
+            .or(self.depth.as_ref().map(|(d, _)| (d.width, d.height)));
+        if let Some((w, h)) = size {
+            let k = self.intrinsics.unwrap_or_else(|| Intrinsics::guess(w, h));
+            self.scene_error = self.view3d.set_frustum(&rs, k, w, h, 0.5).err().map(|e| e.to_string());
+        }
+        if keep_camera {
+            self.view3d.camera = camera;
+        }
+        self.object_pictures = None;
+        self.rgbd_drawn = false;
+        self.body_shown = None;
+        self.start_runs((!points.is_empty()).then_some(points));
+    }
+
+    /// Shows an opened file: an image, depth map or cloud replaces that part of the shown
+    /// inputs (the others stay) and the models run again.
+    pub fn open(&mut self, opened: Opened) {
+        let mut frame = LoadedFrame {
+            image: self.image.as_ref().map(|(i, _)| i.clone()),
+            depth: self.depth.as_ref().map(|(d, _)| d.clone()),
+            points: self.points.clone(),
+        };
+        match opened {
+            Opened::Image(i) => frame.image = Some(i),
+            Opened::Depth(d) => frame.depth = Some(d),
+            Opened::Points(p) => frame.points = Some(p),
+            Opened::Sequence(seq) => {
+                let ctx = self.ctx.clone();
+                self.inputs.play(seq, &ctx);
+                return;
+            }
+        }
+        self.set_frame(frame, false);
+    }
+
+    /// BlazePose and the model on the shown inputs (LIF-Net keeps its compiled estimators; the
+    /// worker models start again).
+    fn start_runs(&mut self, points: Option<Vec<[f32; 3]>>) {
         let repaint = {
-            let ctx = ctx.clone();
+            let ctx = self.ctx.clone();
             move || ctx.request_repaint()
         };
-        let job = match (&image, options.keypoints) {
-            (Some((img, _)), Some(dir)) => Some(Job::blazepose(
-                &gpu,
-                dir,
-                options.landmarks.unwrap_or(LandmarkModel::Lite),
-                img.frame(),
-                repaint.clone(),
-            )),
+        let gpu = self.gpu.clone();
+        let image = self.image.as_ref().map(|(i, _)| i);
+        self.job = match (image, &self.keypoints) {
+            (Some(img), Some((dir, model))) => {
+                Some(Job::blazepose(&gpu, dir.clone(), *model, img.frame(), repaint.clone()))
+            }
             _ => None,
         };
-        let depth_map = || {
-            depth.as_ref().map(|(d, _)| DepthMap {
-                width: d.width,
-                height: d.height,
-                metres: d.metres.clone(),
-            })
-        };
-        let (mut lifnet, mut rgbd, mut object) = (None, None, None);
-        match options.model {
+        let depth_map = self.depth.as_ref().map(|(d, _)| DepthMap {
+            width: d.width,
+            height: d.height,
+            metres: d.metres.clone(),
+        });
+        match self.model.clone() {
             None => {}
-            Some(ModelSpec::Pose(spec)) => {
-                lifnet = Some(LifnetRuns::new(
-                    &gpu,
-                    *spec,
-                    image.as_ref().map(|(i, _)| i.frame()),
-                    repaint,
-                ));
-            }
-            Some(ModelSpec::Rgbd(spec)) => {
-                rgbd = Some(match depth_map() {
-                    Some(d) => {
-                        crate::runs::rgbd::spawn(&gpu, *spec, d, image.as_ref().map(|(i, _)| i.frame()), repaint)
+            Some(ModelSpec::Pose(spec)) => match &mut self.lifnet {
+                Some(l) => l.set_inputs(image.map(Image::frame), points, Arc::new(repaint)),
+                None => {
+                    let mut spec = *spec;
+                    if points.is_some() {
+                        spec.points = points;
                     }
+                    self.lifnet = Some(LifnetRuns::new(&gpu, spec, image.map(Image::frame), repaint));
+                }
+            },
+            Some(ModelSpec::Rgbd(spec)) => {
+                self.rgbd = Some(match depth_map {
+                    Some(d) => crate::runs::rgbd::spawn(&gpu, *spec, d, image.map(Image::frame), repaint),
                     None => Job::finished("voxelposenet", Err("VoxelPoseNet-SE needs the depth".into())),
                 });
             }
             Some(ModelSpec::Object(spec)) => {
-                object = Some(match &image {
-                    Some((i, _)) => crate::runs::object::spawn(
-                        &gpu,
-                        *spec,
-                        (i.width, i.height, i.rgb.clone()),
-                        depth_map(),
-                        repaint,
-                    ),
+                self.object = Some(match image {
+                    Some(i) => {
+                        crate::runs::object::spawn(&gpu, *spec, (i.width, i.height, i.rgb.clone()), depth_map, repaint)
+                    }
                     None => Job::finished("pvnet", Err("the object estimator needs the colour frame".into())),
                 });
             }
         }
-        Viewer {
-            gpu,
-            render_state: render_state.clone(),
-            ctx: ctx.clone(),
-            image,
-            depth,
-            view3d,
-            cloud,
-            job,
-            lifnet,
-            rgbd,
-            object,
-            object_pictures: None,
-            rgbd_drawn: false,
-            toggles: Toggles::default(),
-            frames: 0,
-            last_frame: None,
-            frame_time: Duration::ZERO,
-        }
+    }
+
+    /// The open controls and the sequence being played.
+    pub fn inputs(&mut self) -> &mut Inputs {
+        &mut self.inputs
+    }
+
+    /// The shown image's and depth map's sizes (width, height).
+    pub fn shown_sizes(&self) -> (Option<Size>, Option<Size>) {
+        (
+            self.image.as_ref().map(|(i, _)| (i.width, i.height)),
+            self.depth.as_ref().map(|(d, _)| (d.width, d.height)),
+        )
     }
 
     /// The engine's handle on the shared device.
@@ -237,9 +337,7 @@ impl Viewer {
     /// whether anything is still in flight.
     pub fn tick(&mut self) -> bool {
         let mut busy = self.lifnet.as_mut().is_some_and(LifnetRuns::tick);
-        // MERGE(view3d): hand the active modality's body to the 3-D view once it lands, e.g.
-        // `if let Some((mesh, t)) = self.lifnet_mesh() { self.view3d.set_engine_mesh(&rs, &mesh, t) }`
-        // (the mesh stays in the engine's buffers; `lifnet_mesh` gives them).
+        self.show_body();
         if let Some(job) = &mut self.rgbd {
             match job.poll() {
                 None => busy = true,
@@ -265,14 +363,49 @@ impl Viewer {
                         mask: Picture::overlay(&self.ctx, "object mask", overlay::mask_image(&r.maps.mask, w, h)),
                         heat: Picture::overlay(&self.ctx, "inlier heat", overlay::heat_image(&r.heat, k, w, h)),
                     });
-                    // MERGE(view3d): the object's pose as a 3-D box and axes in the 3-D view
-                    // (`object_pose()` gives the pose and the object file's corners).
+                    let boxes: Vec<ObjectBox> = ObjectBox::from_pose(&r.pose, &r.object).into_iter().collect();
+                    if let Err(e) = self.view3d.set_objects(&self.render_state, &boxes) {
+                        self.scene_error = Some(e.to_string());
+                    }
                 }
                 Some(_) => {}
             }
         }
         busy |= self.job.as_mut().is_some_and(|j| j.poll().is_none());
         busy
+    }
+
+    /// Binds the active LIF-Net modality's body (mesh and skeleton, from the engine's buffers)
+    /// in the 3-D view when it first lands or the modality or its translation changed; the
+    /// buffers are the estimator's outputs, rewritten in place by later runs.
+    fn show_body(&mut self) {
+        let Some(l) = &mut self.lifnet else { return };
+        let now = l.mesh().map(|(_, t)| (l.active(), t));
+        if now == self.body_shown {
+            return;
+        }
+        self.body_shown = now;
+        let joints = l.joints();
+        let Some((mesh, t)) = l.mesh() else { return };
+        let rs = &self.render_state;
+        let mut r = self.view3d.set_engine_mesh(rs, &mesh, t);
+        if let (Ok(()), Some(j)) = (&r, joints) {
+            r = self
+                .view3d
+                .set_engine_joints(rs, &j, &posefuse::models::smpl::SMPL_PARENTS, t);
+        }
+        self.scene_error = r.err().map(|e| e.to_string());
+    }
+
+    /// The LIF-Net body the 3-D view draws from the engine's buffers: its modality and the
+    /// translation into the camera; `None` before one landed (or without an SMPL body).
+    pub fn body_in_view(&self) -> Option<(Modality, Vec3)> {
+        self.body_shown
+    }
+
+    /// Why the 3-D view refused something the models gave it, if it did.
+    pub fn scene_error(&self) -> Option<&str> {
+        self.scene_error.as_deref()
     }
 
     /// Blocks until BlazePose (if started) has finished, at most `timeout`; its result.
@@ -298,6 +431,9 @@ impl Viewer {
     /// The state of all runs together: running while any is, failed if any failed, done when
     /// all are, idle when none was asked for.
     pub fn run_state(&mut self) -> RunState {
+        if self.inputs.playback().is_some_and(|p| p.shown().is_none()) {
+            return RunState::Running("reading the sequence's first frame".into(), Duration::ZERO);
+        }
         let mut states = Vec::new();
         if let Some(j) = &mut self.job {
             states.push(RunState::of_job(j, "BlazePose"));
@@ -387,6 +523,9 @@ impl Viewer {
         crate::panel::info_ui(self, ui);
         ui.separator();
         ui.label(format!("3-D view: {} points", self.view3d.point_count()));
+        if let Some(e) = &self.scene_error {
+            ui.colored_label(Color32::from_rgb(255, 90, 90), format!("3-D view: {e}"));
+        }
         match &self.cloud {
             Some(Ok(c)) => {
                 ui.label(format!(
@@ -484,6 +623,18 @@ impl Viewer {
         }
         self.last_frame = Some(now);
         self.frames += 1;
+        let ctx = ui.ctx().clone();
+        let ready = !self.tick();
+        for show in self.inputs.update(&ctx, now, ready) {
+            match show {
+                Show::Frame(frame) => self.set_frame(frame, true),
+                Show::Opened(opened) => self.open(opened),
+            }
+        }
+        egui::Panel::top("open").show(ui, |ui| self.inputs.bar_ui(ui));
+        if let Some(p) = self.inputs.playback() {
+            egui::Panel::bottom("timeline").show(ui, |ui| p.ui(ui));
+        }
         egui::Panel::left("info").default_size(260.0).show(ui, |ui| {
             egui::ScrollArea::vertical().show(ui, |ui| self.info_ui(ui));
         });
@@ -497,6 +648,7 @@ impl Viewer {
             let rest = ui.available_size();
             self.view3d_ui(ui, Vec2::new(rest.x, rest.y.max(100.0)));
         });
+        crate::files::drop_hint(&ctx);
         if self.tick() {
             // LIF-Net is polled per frame (its run lands without a callback) and the spinner
             // animates; the workers' repaint requests show their results at once.

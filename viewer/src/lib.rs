@@ -18,8 +18,12 @@
 //!   into [`ViewerOptions`].
 //! - [`cloud`]: the depth map back-projected to 3-D points by an engine graph on the shared
 //!   device; the 3-D view draws them from the engine's output buffer (no host copy).
-//! - [`view3d`]: the 3-D view, an `egui_wgpu` paint callback with its own render pipeline
-//!   (points as screen-space quads, a grid and axes) and an orbit camera.
+//! - [`frames`], [`player`], [`files`], [`inputs`]: sequences (a folder or a manifest) decoded
+//!   on a loader thread and played (play / pause / step / scrub), files dropped, picked in the
+//!   system dialog or typed, opened as what they are.
+//! - [`view3d`]: the 3-D view, an `egui_wgpu` paint callback drawing into its own colour +
+//!   depth target (points as screen-space quads, the engine's skinned mesh and skeleton from
+//!   its buffers, object boxes, the camera frustum, a grid and axes) and an orbit camera.
 //! - [`app`]: the panels and the [`eframe::App`].
 
 use std::sync::Arc;

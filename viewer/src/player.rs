@@ -167,25 +167,26 @@ impl Player {
             changed |= right && self.step(1);
         }
         ui.horizontal(|ui| {
-            if ui.button("⏮").on_hover_text("first frame").clicked() {
+            if ui.button("|<").on_hover_text("first frame").clicked() {
                 changed |= self.step(-(self.len as isize));
             }
-            if ui.button("◀").on_hover_text("previous frame (←)").clicked() {
+            if ui.button("<").on_hover_text("previous frame (←)").clicked() {
                 changed |= self.step(-1);
             }
-            let label = if self.playing { "⏸" } else { "▶" };
+            let label = if self.playing { "pause" } else { "play" };
             if ui.button(label).on_hover_text("play / pause (space)").clicked() {
                 self.toggle();
             }
-            if ui.button("▶|").on_hover_text("next frame (→)").clicked() {
+            if ui.button(">").on_hover_text("next frame (→)").clicked() {
                 changed |= self.step(1);
             }
-            if ui.button("⏭").on_hover_text("last frame").clicked() {
+            if ui.button(">|").on_hover_text("last frame").clicked() {
                 changed |= self.step(self.len as isize);
             }
             let mut at = self.index;
             let slider = egui::Slider::new(&mut at, 0..=self.len - 1)
                 .show_value(false)
+                .text("frame")
                 .clamping(egui::SliderClamping::Always);
             if ui.add(slider).changed() {
                 changed |= self.seek(at);
@@ -267,6 +268,12 @@ impl Playback {
                 None
             }
         }
+    }
+
+    /// Goes to frame `index` (clamped) and decodes it (playing continues).
+    pub fn seek(&mut self, index: usize) {
+        self.player.seek(index);
+        self.loader.request(&self.sequence, self.player.index());
     }
 
     /// Why the frame shown now could not be read (its name and the error).

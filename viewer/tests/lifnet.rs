@@ -112,9 +112,23 @@ fn lifnet_overlay_side_panel_and_modality_toggle() {
     let v = h.state_mut().as_mut().unwrap();
     assert!(v.lifnet().unwrap().is_running(Modality::Fusion));
     assert_eq!(v.wait_for_models(Duration::from_secs(600)), RunState::Done);
-    let again = v.lifnet().unwrap().result(Modality::Fusion).unwrap().as_ref().unwrap();
-    assert_eq!(again.estimate, results[0]);
+    let again = v
+        .lifnet()
+        .unwrap()
+        .result(Modality::Fusion)
+        .unwrap()
+        .as_ref()
+        .unwrap()
+        .estimate
+        .clone();
+    assert_eq!(again, results[0]);
     assert!(v.lifnet_mesh().is_some(), "the body on the GPU for the 3-D view");
+    // The frame loop binds the shown modality's body in the 3-D view (mesh and skeleton from
+    // the engine's buffers), at the estimate's translation into the camera.
+    v.tick();
+    let t = again.body.camera_translation.unwrap();
+    assert_eq!(v.body_in_view(), Some((Modality::Fusion, t)));
+    assert_eq!(v.scene_error(), None);
 }
 
 /// `pose` without `--bbox`: BlazePose finds the person on a worker thread first and LIF-Net

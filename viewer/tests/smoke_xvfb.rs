@@ -90,6 +90,57 @@ fn screenshot_mode_under_xvfb() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
+/// `--sequence` on a folder (rgb/, depth/, points/ subfolders) under Xvfb: the first frame
+/// decoded on the loader thread, BlazePose run on it, the screenshot taken once it is shown.
+#[test]
+fn sequence_under_xvfb() {
+    let dir = scratch("sequence");
+    for sub in ["rgb", "depth", "points"] {
+        std::fs::create_dir_all(dir.join(sub)).unwrap();
+    }
+    let photo = Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/astronaut.png");
+    let img = image::open(&photo).unwrap().to_rgb8();
+    for i in 0..2 {
+        let frame = image::imageops::resize(&img, 256 + 64 * i, 256, image::imageops::FilterType::Triangle);
+        frame.save(dir.join(format!("rgb/{i:03}.png"))).unwrap();
+        write_depth(&dir.join(format!("depth/{i:03}.png")));
+        write_ply(&dir.join(format!("points/{i:03}.ply")), 1000);
+    }
+    let shot = dir.join("shot.png");
+    let out = Command::new("xvfb-run")
+        .args(["-a", "-s", "-screen 0 1280x1024x24"])
+        .arg(BIN)
+        .arg("--sequence")
+        .arg(&dir)
+        .args([
+            "--keypoints",
+            "--fps",
+            "5",
+            "--frames",
+            "5",
+            "--size",
+            "1024x720",
+            "--screenshot",
+        ])
+        .arg(&shot)
+        .output();
+    let stdout = succeeded(out);
+    assert!(stdout.contains("person found: true"), "{stdout}");
+    // The first frame's cloud (1000) and its depth back-projected (160 × 120).
+    assert!(stdout.contains("20200 points"), "{stdout}");
+    let (code, err) = run(&["--sequence", dir.join("nothing").to_str().unwrap()]);
+    assert_eq!(code, Some(66), "{err}");
+    assert_eq!(err.lines().count(), 1, "{err}");
+    std::fs::write(dir.join("points/002.ply"), b"").unwrap();
+    let (code, err) = run(&["--sequence", dir.to_str().unwrap()]);
+    assert_eq!(code, Some(65), "{err}");
+    assert!(err.contains("points holds 3 files, expected 2"), "{err}");
+    let (code, err) = run(&["--image", photo.to_str().unwrap(), "--fps", "5"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("--fps needs --sequence"), "{err}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
 fn run(args: &[&str]) -> (Option<i32>, String) {
     let out = Command::new(BIN).args(args).output().unwrap();
     (out.status.code(), String::from_utf8_lossy(&out.stderr).into_owned())

@@ -9,6 +9,7 @@ use std::path::PathBuf;
 use clap::Parser;
 
 use crate::cloud::Intrinsics;
+use crate::frames::Sequence;
 use crate::scene::{self, Depth, Image};
 use crate::ViewerOptions;
 
@@ -95,6 +96,13 @@ pub struct Cli {
     /// The BlazePose models' directory (default: the bundled assets/blazepose).
     #[arg(long, value_name = "DIR")]
     pub models_dir: Option<PathBuf>,
+    /// Frames to play: a folder (rgb/, depth/, points/ subfolders paired by name order, or its
+    /// images) or a posefuse.frames/1 manifest; the models run on each frame.
+    #[arg(long, value_name = "DIR|JSON", global = true)]
+    pub sequence: Option<PathBuf>,
+    /// Playback rate of --sequence (default: the manifest's, else 10).
+    #[arg(long, value_name = "FPS", value_parser = parse::fps, global = true)]
+    pub fps: Option<f32>,
     /// Render, write the window's last frame to this PNG and exit (with --frames).
     #[arg(long, value_name = "PNG", global = true)]
     pub screenshot: Option<PathBuf>,
@@ -127,15 +135,18 @@ pub fn options(cli: &Cli) -> Result<ViewerOptions, CliError> {
                 cmd.name()
             )));
         }
-        return cmd.options();
+        let mut opts = cmd.options()?;
+        opts.sequence = sequence(cli)?;
+        return Ok(opts);
     }
-    if cli.image.is_none() && cli.depth.is_none() && cli.points.is_none() {
+    let sequence = sequence(cli)?;
+    if cli.image.is_none() && cli.depth.is_none() && cli.points.is_none() && sequence.is_none() {
         return Err(CliError::usage(
-            "nothing to show: give --image, --depth or --points, or a model subcommand",
+            "nothing to show: give --image, --depth, --points or --sequence, or a model subcommand",
         ));
     }
-    if cli.keypoints && cli.image.is_none() {
-        return Err(CliError::usage("--keypoints needs --image"));
+    if cli.keypoints && cli.image.is_none() && sequence.is_none() {
+        return Err(CliError::usage("--keypoints needs --image or --sequence"));
     }
     if !(cli.depth_scale.is_finite() && cli.depth_scale > 0.0) {
         return Err(CliError::usage("--depth-scale must be a positive number"));
@@ -153,7 +164,8 @@ pub fn options(cli: &Cli) -> Result<ViewerOptions, CliError> {
         .transpose()?
         .unwrap_or_default();
     let only_image = cli.depth.is_none() && cli.points.is_none();
-    let run_keypoints = image.is_some() && !cli.no_keypoints && (cli.keypoints || only_image);
+    let frames = image.is_some() || sequence.is_some();
+    let run_keypoints = frames && !cli.no_keypoints && (cli.keypoints || only_image);
     let models = cli
         .models_dir
         .clone()
@@ -170,6 +182,26 @@ pub fn options(cli: &Cli) -> Result<ViewerOptions, CliError> {
         points,
         keypoints: run_keypoints.then_some(models),
         intrinsics: cli.intrinsics,
+        sequence,
+        depth_scale: Some(cli.depth_scale),
         ..Default::default()
     })
+}
+
+/// `--sequence` read (its files are checked, not decoded), with `--fps` applied.
+fn sequence(cli: &Cli) -> Result<Option<Sequence>, CliError> {
+    let Some(path) = &cli.sequence else {
+        if cli.fps.is_some() {
+            return Err(CliError::usage("--fps needs --sequence"));
+        }
+        return Ok(None);
+    };
+    let mut seq = Sequence::open(path).map_err(|e| CliError {
+        message: e.to_string(),
+        code: e.code(),
+    })?;
+    if let Some(fps) = cli.fps {
+        seq.fps = fps;
+    }
+    Ok(Some(seq))
 }

@@ -191,3 +191,11 @@ pub fn people(path: &Path, k: usize) -> Result<Vec<Vec<[f32; 3]>>, CliError> {
         })
         .collect()
 }
+
+/// A playback rate: a number in (0, 1000] frames per second.
+pub fn fps(s: &str) -> Result<f32, String> {
+    match s.trim().parse::<f32>() {
+        Ok(v) if v.is_finite() && v > 0.0 && v <= 1000.0 => Ok(v),
+        _ => Err(format!("expected frames per second in (0, 1000], found {s:?}")),
+    }
+}

@@ -6,7 +6,7 @@
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use posefuse::engine::{stage_times, CompileOptions, Gpu, MemoryReport, Weights};
+use posefuse::engine::{stage_times, CompileOptions, Gpu, MemoryReport, Tensor, Weights};
 use posefuse::glam::Vec3;
 use posefuse::models::lifnet::{self, Modality};
 use posefuse::pose::{Frame, LidarSettings, MeshBuffers, PendingPose, PoseEstimate, PoseEstimator};
@@ -106,6 +106,8 @@ pub struct LifnetRuns {
     gpu: Gpu,
     spec: Arc<PoseSpec>,
     frame: Option<Arc<Frame>>,
+    /// The person's points: the frame's, else the spec's (`--points`).
+    points: Option<Arc<Vec<[f32; 3]>>>,
     /// The person's box: given, found by BlazePose (in flight or done), or not found.
     bbox: Option<Job<[f64; 4]>>,
     runs: [ModalityRun; 3],
@@ -120,11 +122,56 @@ impl LifnetRuns {
     /// Starts the spec's modality on `frame` (BlazePose's box first when none is given).
     pub fn new(gpu: &Gpu, spec: PoseSpec, frame: Option<Frame>, repaint: impl Fn() + Send + Sync + 'static) -> Self {
         let repaint: Arc<dyn Fn() + Send + Sync> = Arc::new(repaint);
-        let frame = frame.map(Arc::new);
-        let bbox = match (&frame, spec.bbox) {
+        let empty = || ModalityRun {
+            slot: Slot::Empty,
+            pending: None,
+            wanted: false,
+            result: None,
+        };
+        let active = spec.modality;
+        let points = spec.points.clone().map(Arc::new);
+        let mut runs = LifnetRuns {
+            gpu: gpu.clone(),
+            spec: Arc::new(spec),
+            frame: frame.map(Arc::new),
+            points,
+            bbox: None,
+            runs: [empty(), empty(), empty()],
+            active,
+        };
+        runs.find_box(&repaint);
+        runs.select(active, repaint);
+        runs
+    }
+
+    /// A new frame and / or cloud (a sequence's next frame, a file opened): the person's box
+    /// found again, the results of the old inputs dropped, the shown modality run again on the
+    /// estimators already compiled. `points: None` keeps the spec's (`--points`).
+    pub fn set_inputs(
+        &mut self,
+        frame: Option<Frame>,
+        points: Option<Vec<[f32; 3]>>,
+        repaint: Arc<dyn Fn() + Send + Sync>,
+    ) {
+        self.frame = frame.map(Arc::new);
+        self.points = points.or_else(|| self.spec.points.clone()).map(Arc::new);
+        for run in &mut self.runs {
+            // A run in flight reads the old inputs: dropping it frees its graph for the next
+            // submission (queued after it on the device).
+            run.pending = None;
+            run.result = None;
+            run.wanted = false;
+        }
+        self.find_box(&repaint);
+        self.select(self.active, repaint);
+    }
+
+    /// The person's box: the given one, or BlazePose's on a worker thread.
+    fn find_box(&mut self, repaint: &Arc<dyn Fn() + Send + Sync>) {
+        self.bbox = match (&self.frame, self.spec.bbox) {
             (Some(_), Some(b)) => Some(Job::finished("bbox", Ok(b))),
             (Some(f), None) => {
-                let (gpu, f, (dir, model)) = (gpu.clone(), f.clone(), spec.detector.clone());
+                let (gpu, f, (dir, model)) = (self.gpu.clone(), f.clone(), self.spec.detector.clone());
                 let r = repaint.clone();
                 Some(Job::spawn(
                     "blazepose-box",
@@ -134,30 +181,13 @@ impl LifnetRuns {
             }
             (None, _) => None,
         };
-        let empty = || ModalityRun {
-            slot: Slot::Empty,
-            pending: None,
-            wanted: false,
-            result: None,
-        };
-        let active = spec.modality;
-        let mut runs = LifnetRuns {
-            gpu: gpu.clone(),
-            spec: Arc::new(spec),
-            frame,
-            bbox,
-            runs: [empty(), empty(), empty()],
-            active,
-        };
-        runs.select(active, repaint);
-        runs
     }
 
     /// Whether `m` has the inputs it reads (the frame for fusion and image, the points for
     /// fusion and lidar).
     pub fn available(&self, m: Modality) -> bool {
         let image = self.frame.is_some();
-        let points = self.spec.points.is_some();
+        let points = self.points.is_some();
         match m {
             Modality::Fusion => image && points,
             Modality::Image => image,
@@ -269,7 +299,6 @@ impl LifnetRuns {
                     run.wanted = false;
                     let frame = self.frame.as_deref().zip(b);
                     let points = self
-                        .spec
                         .points
                         .as_deref()
                         .map(|p| (bytemuck::cast_slice::<[f32; 3], Vec3>(p), &self.spec.lidar));
@@ -325,6 +354,19 @@ impl LifnetRuns {
         let Some(Ok(r)) = &run.result else { return None };
         let t = r.estimate.body.camera_translation.unwrap_or(Vec3::ZERO);
         est.mesh_buffers().map(|m| (m, t))
+    }
+
+    /// The active modality's body joints on the GPU (`joints (1, J, 3)`, SMPL's frame: add
+    /// [`mesh`](Self::mesh)'s translation), `None` without an SMPL body or a finished run.
+    pub fn joints(&mut self) -> Option<Tensor> {
+        let run = &mut self.runs[index(self.active)];
+        let Slot::Ready(est, _) = &mut run.slot else {
+            return None;
+        };
+        if !matches!(run.result, Some(Ok(_))) {
+            return None;
+        }
+        est.model().output("joints").ok()
     }
 }
 

@@ -6,7 +6,6 @@ use std::collections::HashMap;
 use std::path::Path;
 use std::time::Duration;
 
-use eframe::egui_wgpu;
 use egui::Vec2;
 use egui_kittest::{Harness, SnapshotOptions};
 use posefuse::engine::Weights;
@@ -23,18 +22,12 @@ pub use eframe::egui;
 #[path = "../../../tests/common/mod.rs"]
 pub mod engine;
 
-/// The render state of the test adapter with the viewer's device descriptor.
-pub fn render_state() -> egui_wgpu::RenderState {
-    let mut setup = match egui_kittest::wgpu::default_wgpu_setup() {
-        egui_wgpu::WgpuSetup::CreateNew(s) => s,
-        other => panic!("unexpected setup {other:?}"),
-    };
-    setup.device_descriptor = std::sync::Arc::new(posefuse_viewer::device_descriptor);
-    egui_kittest::wgpu::create_render_state(
-        egui_wgpu::WgpuSetup::CreateNew(setup),
-        egui_wgpu::RendererOptions::PREDICTABLE,
-    )
-}
+/// The 3-D scene tests' helpers; their render state (the test adapter with the viewer's
+/// device descriptor) is this harness's too.
+#[path = "../support/mod.rs"]
+pub mod support;
+
+pub use support::render_state;
 
 /// The fixture frame: the bundled astronaut photo at 256 × 256 (BlazePose finds her).
 pub fn astronaut() -> Image {

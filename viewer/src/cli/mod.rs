@@ -135,8 +135,9 @@ pub fn options(cli: &Cli) -> Result<ViewerOptions, CliError> {
                 cmd.name()
             )));
         }
-        let mut opts = cmd.options()?;
-        opts.sequence = sequence(cli)?;
+        let sequence = sequence(cli)?;
+        let mut opts = cmd.options(sequence.is_some())?;
+        opts.sequence = sequence;
         return Ok(opts);
     }
     let sequence = sequence(cli)?;

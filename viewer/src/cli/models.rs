@@ -171,9 +171,9 @@ pub struct PoseRgbdArgs {
 /// `posefuse-viewer keypoints`: `posefuse keypoints`'s inputs.
 #[derive(clap::Args, Debug)]
 pub struct KeypointsArgs {
-    /// The photo (PNG or JPEG).
+    /// The photo (PNG or JPEG); with --sequence, the sequence's frames instead.
     #[arg(long, value_name = "PATH")]
-    pub image: PathBuf,
+    pub image: Option<PathBuf>,
     #[command(flatten)]
     pub detector: DetectorArgs,
 }
@@ -242,14 +242,18 @@ impl Command {
     }
 
     /// The viewer's options: the inputs read, the model's spec built (flags first, then files).
-    pub fn options(&self) -> Result<ViewerOptions, CliError> {
+    /// `sequence`: frames come from `--sequence`, so `pose` and `keypoints` need no `--image`.
+    pub fn options(&self, sequence: bool) -> Result<ViewerOptions, CliError> {
         match self {
-            Command::Pose(a) => pose(a),
+            Command::Pose(a) => pose(a, sequence),
             Command::PoseRgbd(a) => pose_rgbd(a),
             Command::Keypoints(a) => {
                 let (dir, model) = a.detector.detector()?;
+                if a.image.is_none() && !sequence {
+                    return Err(CliError::usage("--image: required (or --sequence)"));
+                }
                 Ok(ViewerOptions {
-                    image: Some(Image::read(&a.image)?),
+                    image: a.image.as_deref().map(Image::read).transpose()?,
                     keypoints: Some(dir),
                     landmarks: Some(model),
                     ..Default::default()
@@ -271,7 +275,7 @@ fn config(flag: &str, path: Option<&Path>, default: Value) -> Result<Value, CliE
     path.map_or(Ok(default), |p| parse::read_json(flag, p))
 }
 
-fn pose(a: &PoseArgs) -> Result<ViewerOptions, CliError> {
+fn pose(a: &PoseArgs, sequence: bool) -> Result<ViewerOptions, CliError> {
     if let Some(b) = a.bbox {
         posefuse::models::box_crop::BoxCrop::hmr2(b).map_err(|e| CliError::usage(format!("--bbox: {e}")))?;
     }
@@ -295,7 +299,7 @@ fn pose(a: &PoseArgs) -> Result<ViewerOptions, CliError> {
         }
     };
     if modality != lifnet::Modality::Lidar {
-        need("--image", a.image.is_some())?;
+        need("--image", a.image.is_some() || sequence)?;
     }
     if modality != lifnet::Modality::Image {
         need("--points", a.points.is_some())?;

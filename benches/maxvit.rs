@@ -7,7 +7,9 @@
 //! and per op kind (timestamp queries), where the window and grid attention of 49-token
 //! partitions show up. Ratios against the FMA ceiling measured in the same run.
 //!
-//! `cargo bench --bench maxvit` (a few minutes on lavapipe with 2 cores).
+//! `cargo bench --bench maxvit` (a few minutes on lavapipe with 2 cores); `-- b1`, `-- b8` or
+//! `-- vifpe` (any of them) runs only those cases, PyTorch included (`-- --profile b1` to iterate
+//! on MaxViT batch 1). `--profile` also lists the 12 slowest nodes.
 
 use std::collections::HashMap;
 use std::time::Instant;
@@ -96,12 +98,26 @@ fn profile_stages(gpu: &Gpu, g: &posefuse::engine::Graph, image: &[f32]) {
     for (op, us) in by_op.iter().take(10) {
         println!("  op {op:<33} {:8.1} ms {:5.1}%", us / 1e3, 100.0 * us / total);
     }
+    let mut slowest: Vec<_> = nodes.iter().collect();
+    slowest.sort_by(|a, b| b.micros.total_cmp(&a.micros));
+    for n in slowest.iter().take(12) {
+        println!("  node {:<70} {:<12} {:7.2} ms", n.name, n.op, n.micros / 1e3);
+    }
+    // POSEFUSE_BENCH_NODES=PREFIX: every node under PREFIX in order (one layer's breakdown).
+    if let Ok(prefix) = std::env::var("POSEFUSE_BENCH_NODES") {
+        for n in nodes.iter().filter(|n| n.name.starts_with(&prefix)) {
+            println!("  {:<70} {:<12} {:7.2} ms", n.name, n.op, n.micros / 1e3);
+        }
+    }
 }
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     let quick = args.iter().any(|a| a == "--test");
     let profile = args.iter().any(|a| a == "--profile");
+    let cases = ["b1", "b8", "vifpe"];
+    let chosen: Vec<&str> = cases.into_iter().filter(|c| args.iter().any(|a| a == c)).collect();
+    let wanted = |case: &str| chosen.is_empty() || chosen.contains(&case);
     let torch = if quick {
         None
     } else {
@@ -118,6 +134,9 @@ fn main() {
     let config = serde_json::json!({});
     let w = weights("maxvit", &config);
     for (batch, runs) in [(1usize, 5usize), (8, 3)] {
+        if !wanted(&format!("b{batch}")) {
+            continue;
+        }
         let shape = vec![batch, 3, 224, 224];
         let shapes = HashMap::from([("image".to_string(), shape.clone())]);
         let g = models::build("maxvit", &config, &w, &shapes).unwrap();
@@ -140,6 +159,9 @@ fn main() {
         }
     }
 
+    if !wanted("vifpe") {
+        return;
+    }
     let w = weights("vifpe", &config);
     let shape = vec![1, 3, 224, 224];
     let shapes = HashMap::from([("ir".to_string(), shape.clone()), ("rgb".to_string(), shape.clone())]);

@@ -12,7 +12,8 @@ struct ElementwiseParams {
     b_offset: u32,
     out_offset: u32,
     param: f32,
-    _pad0: u32,
+    // binary_rows: workgroups per row of the collapsed shape's last dimension.
+    row_tiles: u32,
     _pad1: u32,
 }
 
@@ -21,6 +22,9 @@ override OP: u32 = 0u;
 // Both operands have the output's shape. A specialisation, not a uniform: SIMD CPU drivers
 // run a uniform-skipped loop anyway under an all-off mask, and its divisions cost 8x.
 override CONTIGUOUS: bool = false;
+// binary_rows: the rank of the collapsed shape (1 to 8), a constant so that its index loop
+// unrolls into per-workgroup (uniform) arithmetic.
+override RANK: u32 = 1u;
 
 @group(0) @binding(0) var<uniform> params: ElementwiseParams;
 @group(0) @binding(1) var<storage, read> a: array<f32>;
@@ -81,4 +85,33 @@ fn binary(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: v
         }
     }
     out[params.out_offset + i] = combine(a[params.a_offset + ia], b[params.b_offset + ib]);
+}
+
+// A broadcasting binary op over the collapsed shape (adjacent dimensions merged where both
+// operands allow it), one workgroup per 64 elements of one row of its last dimension: the
+// divisions that split the row index into the outer dimensions depend on the workgroup only
+// (SIMD CPU drivers compute them once, not per lane), the column needs none. Squeeze-
+// excitation's per-channel scale of a (B, C, H, W) map ran ~100x slower than a contiguous add
+// with `binary`'s per-element index loop.
+@compute @workgroup_size(64)
+fn binary_rows(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+               @builtin(local_invocation_index) lid: u32) {
+    let group = workgroup_index(wid, nwg);
+    let row = group / params.row_tiles;
+    let inner = dim_of(params.shape, RANK - 1u);
+    let col = (group - row * params.row_tiles) * 64u + lid;
+    if (col >= inner || row * inner >= params.count) {
+        return;
+    }
+    var ia = col * dim_of(params.a_strides, RANK - 1u);
+    var ib = col * dim_of(params.b_strides, RANK - 1u);
+    var rem = row;
+    for (var d = i32(RANK) - 2; d >= 0; d = d - 1) {
+        let n = dim_of(params.shape, u32(d));
+        let idx = rem % n;
+        rem = rem / n;
+        ia = ia + idx * dim_of(params.a_strides, u32(d));
+        ib = ib + idx * dim_of(params.b_strides, u32(d));
+    }
+    out[params.out_offset + row * inner + col] = combine(a[params.a_offset + ia], b[params.b_offset + ib]);
 }

@@ -61,6 +61,8 @@ struct MatmulParams {{
 
 override TRANS_B: bool = false;
 override HAS_BIAS: bool = false;
+// The bias is per row of C (a 1 × 1 convolution W · x: one per output channel), not per column.
+override BIAS_ROWS: bool = false;
 override ACT: u32 = 0u;
 // A rows and offsets are multiples of 4, so A can be read as aligned vec4.
 override VEC_A: bool = false;
@@ -117,7 +119,7 @@ fn store4(acc: vec4<f32>, row: u32, col0: u32, c_base: u32) {{
         if (col < params.n) {{
             var v = values[j] * params.alpha;
             if (HAS_BIAS) {{
-                v = v + bias[params.bias_offset + col];
+                v = v + bias[params.bias_offset + select(col, row, BIAS_ROWS)];
             }}
             c[c_base + row * params.c_ld + col] = apply_activation(v, ACT, params.act_param);
         }}

@@ -1,7 +1,7 @@
 //! Convolutions, pooling and squeeze-and-excitation over `NC(D)HW` tensors, with PyTorch's
 //! semantics. 2-D ops are the 3-D kernels with D = 1.
 
-use super::{dims_string, BinaryOp, Graph, GraphError, Op, UnaryOp, Value};
+use super::{dims_string, BinaryOp, Graph, GraphError, MatOperand, Op, UnaryOp, Value};
 use crate::tensor::DType;
 
 /// Convolution geometry, per spatial axis in the order (D, H, W). The 2-D constructors take
@@ -398,6 +398,9 @@ impl Graph {
         rank: usize,
     ) -> Result<Value, GraphError> {
         let out = self.output_dims(geometry.batch, geometry.out_channels, geometry.out_size, rank);
+        if !transpose && is_pointwise(&geometry) {
+            return self.pointwise_matmul(op, &geometry, x, weight, bias, act, out);
+        }
         // ReLU and ReLU6 run in the kernel's epilogue; other activations follow as a node.
         let code = match act {
             UnaryOp::Relu => 1,
@@ -422,6 +425,59 @@ impl Graph {
             UnaryOp::None => Ok(y),
             other => self.activation(y, other),
         }
+    }
+
+    /// A 1 × 1, stride 1, unpadded, ungrouped convolution as the matmul it is, per image
+    /// `W (O, C) · x (C, H·W)` with the bias per row and any activation in the epilogue: the
+    /// tuned matmul ran MaxViT's MBConv expansions and projections about 3× faster than the
+    /// convolution kernels (which also left GELU to a separate pass).
+    #[allow(clippy::too_many_arguments)]
+    fn pointwise_matmul(
+        &mut self,
+        op: &str,
+        geo: &ConvGeometry,
+        x: Value,
+        weight: Value,
+        bias: Option<Value>,
+        act: UnaryOp,
+        out: Vec<usize>,
+    ) -> Result<Value, GraphError> {
+        let (c, o) = (geo.in_channels, geo.out_channels);
+        let n: usize = geo.out_size.iter().product();
+        let (_, ox) = self.storage_of(x);
+        let (_, ow) = self.storage_of(weight);
+        let mut inputs = vec![weight, x];
+        inputs.extend(bias);
+        let matmul = Op::Matmul {
+            m: o,
+            n,
+            k: c,
+            batch0: 1,
+            batch1: geo.batch,
+            a: MatOperand {
+                value: weight,
+                offset: ow,
+                ld: c,
+                stride0: 0,
+                stride1: 0,
+            },
+            b: MatOperand {
+                value: x,
+                offset: ox,
+                ld: n,
+                stride0: 0,
+                stride1: c * n,
+            },
+            c_ld: n,
+            c_stride0: 0,
+            c_stride1: o * n,
+            trans_b: false,
+            alpha: 1.0,
+            act,
+            bias,
+            bias_rows: true,
+        };
+        self.push_node(op, matmul, inputs, out, DType::F32)
     }
 
     #[allow(clippy::too_many_arguments)]
@@ -696,4 +752,21 @@ impl Graph {
         let y = self.binary(BinaryOp::Mul, x, scale)?;
         self.binary(BinaryOp::Add, y, shift)
     }
+}
+
+/// Channels (in and out) from which a 1 × 1 convolution runs as [`Graph`]'s matmul: smaller
+/// layers (a mobile network's 8-channel heads) keep the `pointwise_conv` kernel, whose
+/// channel blocks fit them.
+const POINTWISE_MATMUL_MIN_CHANNELS: usize = 16;
+
+/// A convolution that is a plain matmul per image: 1 × 1 (× 1) taps, stride 1, no padding,
+/// one group, at least [`POINTWISE_MATMUL_MIN_CHANNELS`] channels in and out.
+fn is_pointwise(geo: &ConvGeometry) -> bool {
+    geo.in_channels >= POINTWISE_MATMUL_MIN_CHANNELS
+        && geo.out_channels >= POINTWISE_MATMUL_MIN_CHANNELS
+        && geo.groups == 1
+        && geo.kernel == [1, 1, 1]
+        && geo.stride == [1, 1, 1]
+        && geo.padding == [0, 0, 0]
+        && geo.in_size == geo.out_size
 }

@@ -67,6 +67,8 @@ pub(crate) enum Op {
         alpha: f32,
         act: UnaryOp,
         bias: Option<Value>,
+        /// The bias is per row of C (a 1 × 1 convolution's output channel), not per column.
+        bias_rows: bool,
     },
     Softmax {
         rows: usize,

@@ -120,6 +120,7 @@ impl Graph {
             alpha,
             act: UnaryOp::None,
             bias: None,
+            bias_rows: false,
         };
         self.push_node(op, op_desc, vec![a, b], out, DType::F32)
     }
@@ -187,6 +188,7 @@ impl Graph {
             alpha: 1.0,
             act,
             bias,
+            bias_rows: false,
         };
         self.push_node("linear", op, inputs, out, DType::F32)
     }

@@ -2,7 +2,7 @@
 //! binary ops.
 
 use super::{
-    groups_for, misrouted, params, Bind, DispatchSpec, Kernel, KernelId, KernelKey, Lowering, ParamBlock, U_RR_W,
+    groups_for, lanes, misrouted, params, Bind, DispatchSpec, Kernel, KernelId, KernelKey, Lowering, ParamBlock, U_RR_W,
 };
 use crate::bounds::looped;
 use crate::graph::Op;
@@ -19,7 +19,7 @@ params! {
         b_offset: u32,
         out_offset: u32,
         param: f32,
-        _pad0: u32,
+        row_tiles: u32,
         _pad1: u32,
     }
 }
@@ -35,6 +35,38 @@ const fn kernel(entry: &'static str) -> Kernel {
 pub(super) static FILL: Kernel = kernel("fill");
 pub(super) static UNARY: Kernel = kernel("unary");
 pub(super) static BINARY: Kernel = kernel("binary");
+pub(super) static BINARY_ROWS: Kernel = kernel("binary_rows");
+
+/// Rows of at least this many elements (the collapsed shape's last dimension) run
+/// `binary_rows`; shorter ones keep `binary`'s per-element index loop (a 64-lane workgroup
+/// per row would mostly idle).
+const BINARY_ROWS_MIN: usize = 32;
+
+/// The broadcast with size-1 dimensions dropped and adjacent dimensions merged where both
+/// operands' strides allow it (`(B, C, H, W) · (B, C, 1, 1)` → `(B·C, H·W)`).
+fn collapse(shape: &[usize], a: &[usize], b: &[usize]) -> (Vec<usize>, Vec<usize>, Vec<usize>) {
+    let (mut s, mut sa, mut sb): (Vec<usize>, Vec<usize>, Vec<usize>) = (vec![], vec![], vec![]);
+    for i in (0..shape.len()).filter(|&i| shape[i] != 1) {
+        if let (Some(&n), Some(&x), Some(&y)) = (s.last(), sa.last(), sb.last()) {
+            // The previous (outer) dimension continues this one in both operands.
+            if a[i] * shape[i] == x && b[i] * shape[i] == y {
+                let last = s.len() - 1;
+                s[last] = n * shape[i];
+                sa[last] = a[i];
+                sb[last] = b[i];
+                continue;
+            }
+        }
+        s.push(shape[i]);
+        sa.push(a[i]);
+        sb.push(b[i]);
+    }
+    if s.is_empty() {
+        (vec![1], vec![0], vec![0])
+    } else {
+        (s, sa, sb)
+    }
+}
 
 pub(super) fn lower(cx: &Lowering, op: &Op) -> Vec<DispatchSpec> {
     let out = cx.out();
@@ -81,17 +113,32 @@ pub(super) fn lower(cx: &Lowering, op: &Op) -> Vec<DispatchSpec> {
             contiguous,
         } => {
             let (a, b) = (cx.input(0), cx.input(1));
+            let (shape, a_strides, b_strides) = collapse(shape, a_strides, b_strides);
+            let inner = *shape.last().unwrap_or(&1);
+            let row_tiles = inner.div_ceil(lanes(KernelId::BinaryRows));
             let params = ElementwiseParams {
-                shape: cx.dims8(shape),
-                a_strides: cx.dims8(a_strides),
-                b_strides: cx.dims8(b_strides),
+                shape: cx.dims8(&shape),
+                a_strides: cx.dims8(&a_strides),
+                b_strides: cx.dims8(&b_strides),
                 rank: cx.u(shape.len()),
                 count: cx.u(count),
                 a_offset: cx.off(a),
                 b_offset: cx.off(b),
                 out_offset: cx.off(out),
+                row_tiles: cx.u(row_tiles),
                 ..Default::default()
             };
+            if !contiguous && inner >= BINARY_ROWS_MIN {
+                return vec![cx.spec(
+                    KernelKey::new(KernelId::BinaryRows)
+                        .with("OP", *op as u32)
+                        .with("RANK", shape.len() as u32),
+                    params,
+                    vec![Bind::Value(a), Bind::Value(b), Bind::Value(out)],
+                    (count / inner * row_tiles) as u64,
+                    looped(shape.len() as u64, 0),
+                )];
+            }
             vec![cx.spec(
                 KernelKey::new(KernelId::Binary)
                     .with("OP", *op as u32)

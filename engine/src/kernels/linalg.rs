@@ -85,6 +85,7 @@ pub(super) fn lower(cx: &Lowering, op: &Op) -> Vec<DispatchSpec> {
         alpha,
         act,
         bias,
+        bias_rows,
     } = op
     else {
         misrouted("linalg", op)
@@ -97,12 +98,19 @@ pub(super) fn lower(cx: &Lowering, op: &Op) -> Vec<DispatchSpec> {
     let vec_b =
         b.ld % 4 == 0 && b.offset % 4 == 0 && b.stride0 % 4 == 0 && b.stride1 % 4 == 0 && (*trans_b || n % 4 == 0);
     let key = |kernel: KernelId| {
-        KernelKey::new(kernel)
+        let key = KernelKey::new(kernel)
             .with("TRANS_B", *trans_b as u32)
             .with("HAS_BIAS", bias.is_some() as u32)
             .with("ACT", code)
             .with("VEC_A", vec_a as u32)
-            .with("VEC_B", vec_b as u32)
+            .with("VEC_B", vec_b as u32);
+        // Only the generated kernels declare it (matmul_few_rows takes transposed B only,
+        // which a per-row bias never has).
+        if *bias_rows {
+            key.with("BIAS_ROWS", 1)
+        } else {
+            key
+        }
     };
     // Rows [first, first + rows) with the given kernel and tile height.
     let spec = |key: KernelKey, first: usize, rows: usize, tile_rows: usize, groups: Option<u64>| {
@@ -124,7 +132,7 @@ pub(super) fn lower(cx: &Lowering, op: &Op) -> Vec<DispatchSpec> {
             c_ld: cx.u(*c_ld),
             c_stride0: cx.u(*c_stride0),
             c_stride1: cx.u(*c_stride1),
-            bias_offset: cx.off_or_zero(*bias),
+            bias_offset: cx.u(bias.map_or(0, |v| cx.offset(v)) + if *bias_rows { first } else { 0 }),
             tiles_n: cx.u(tiles_n),
             tiles_m: cx.u(tiles_m),
             batch: cx.u(batch),

@@ -211,6 +211,8 @@ kernel_ids! {
     Unary,
     /// `elementwise`: a broadcasting binary op.
     Binary,
+    /// `elementwise`: a broadcasting binary op, a workgroup per piece of a row.
+    BinaryRows,
     /// `layout`: permute, narrow, expand and concat pieces.
     StridedCopy,
     /// `layout`: index_select.
@@ -342,6 +344,7 @@ impl KernelId {
             K::Fill => &elementwise::FILL,
             K::Unary => &elementwise::UNARY,
             K::Binary => &elementwise::BINARY,
+            K::BinaryRows => &elementwise::BINARY_ROWS,
             K::StridedCopy => &layout::STRIDED_COPY,
             K::Gather => &layout::GATHER,
             K::Reduce => &reduce::REDUCE,

@@ -67,3 +67,34 @@ fn layer_norm(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nw
         dst[out_base + c] = y;
     }
 }
+
+// One invocation per row, no barriers: for many short rows (MaxViT's 3136 tokens of 64
+// channels), where a workgroup per row spends its time in the reductions' barriers.
+@compute @workgroup_size(64)
+fn layer_norm_rows(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                   @builtin(local_invocation_index) lid: u32) {
+    let row = invocation_index(wid, nwg, lid, WG);
+    if (row >= params.rows) {
+        return;
+    }
+    let base = params.src_offset + row * params.len;
+    var s = 0.0;
+    for (var c = 0u; c < params.len; c = c + 1u) {
+        s = s + src[base + c];
+    }
+    let mean = s / f32(params.len);
+    var q = 0.0;
+    for (var c = 0u; c < params.len; c = c + 1u) {
+        let d = src[base + c] - mean;
+        q = q + d * d;
+    }
+    let rstd = inverseSqrt(q / f32(params.len) + params.eps);
+    let out_base = params.dst_offset + row * params.len;
+    for (var c = 0u; c < params.len; c = c + 1u) {
+        var y = (src[base + c] - mean) * rstd;
+        if (params.affine != 0u) {
+            y = y * weight[params.weight_offset + c] + bias[params.bias_offset + c];
+        }
+        dst[out_base + c] = y;
+    }
+}

@@ -23,6 +23,7 @@
 //! | sum / mean / max / min / argmax | [`REDUCE_CHUNK`] elements | two passes over chunks |
 //! | fused attention | [`flash_keys_per_dispatch`] keys × (d + dv) / 4 | keys over dispatches |
 //! | softmax, one row per invocation | 3 × len, len ≤ [`SOFTMAX_ROW_MAX_LEN`] | else a workgroup per row |
+//! | layer norm, one row per invocation | 3 × len, len ≤ [`LAYER_NORM_ROW_MAX_LEN`] | else a workgroup per row |
 //! | strided copy | [`COPY_RUN`] elements | runs split |
 //! | RGB-D root search | window pixels / 256 | the window clamped to the image |
 //! | depth colourisation | 16 pixels + `neighbours` × (16 + 8) | 4096-pixel tiles, candidate lists merged in groups |
@@ -60,6 +61,10 @@ pub const REDUCE_CHUNK: usize = 16_384;
 /// Longest row the one-invocation-per-row softmax takes (three passes over the row); longer
 /// rows use a workgroup per row.
 pub const SOFTMAX_ROW_MAX_LEN: usize = 8_192;
+
+/// Longest row the one-invocation-per-row layer norm takes (three passes over the row; a
+/// long row is better shared by a workgroup's lanes).
+pub const LAYER_NORM_ROW_MAX_LEN: usize = 1_024;
 
 /// Longest innermost run one strided-copy invocation copies; longer runs are split.
 pub const COPY_RUN: usize = 4_096;

@@ -20,8 +20,9 @@
 //! - Partitions ([`Partition`]): window token (a, b) of window (i, j) is pixel
 //!   (7i + a, 7j + b); grid token (i, j) of group (a, b) is pixel (i·p + a, j·p + b) with
 //!   p = H / 7 (torchvision's window partition with p = H / 7, then the swap of the group and
-//!   token axes). All windows (groups) of the batch run as one attention call
-//!   `(B · groups, heads, 49, 32)`.
+//!   token axes). All windows (groups) of the batch run as one attention call on `to_qkv`'s
+//!   `(B · groups, 49, 3 · C)` output (`Graph::packed_attention`: a workgroup per (window,
+//!   head), no permutes of q, k, v or of the merged heads).
 //! - Stochastic depth and dropout are identities (eval).
 //!
 //! Keys are exactly `maxvit_t().state_dict()`'s (582 entries less the 34
@@ -33,7 +34,7 @@
 //! The input size is fixed when the model is built, as in torchvision (`input_size`, 224 by
 //! default; 448 etc.): every stage's input must be divisible by 7.
 
-use posefuse_engine::nn::{merge_heads, Conv, LayerNorm, Linear, WeightScope};
+use posefuse_engine::nn::{Conv, LayerNorm, Linear, WeightScope};
 use posefuse_engine::{ConvOptions, Graph, GraphError, MemoryBudget, UnaryOp, Value, WeightReader, Weights};
 use serde::Deserialize;
 
@@ -393,26 +394,14 @@ impl PartitionAttention {
         let d = g.shape(x).to_vec();
         let (b, h, w) = (d[0], d[2], d[3]);
         let t = self.kind.partition(g, x)?;
-        let n = g.shape(t)[0];
         let (c, heads) = (self.channels, self.heads);
         let y = self.norm1.forward(g, t)?;
         let attn = g.scoped("attention", |g| -> Result<Value, GraphError> {
             let qkv = self.to_qkv.forward(g, y)?;
-            let qkv = g.reshape(
-                qkv,
-                &[n as isize, TOKENS as isize, 3, heads as isize, HEAD_DIM as isize],
-            )?;
-            let qkv = g.permute(qkv, &[2, 0, 3, 1, 4])?;
-            let dims = [n as isize, heads as isize, TOKENS as isize, HEAD_DIM as isize];
-            let mut qkv3 = [None; 3];
-            for (s, out) in qkv3.iter_mut().enumerate() {
-                let part = g.narrow(qkv, 0, s, 1)?;
-                *out = Some(g.reshape(part, &dims)?);
-            }
-            let [q, k, v] = qkv3.map(Option::unwrap);
+            // One dispatch for all windows and heads, straight from to_qkv's (…, 3, heads, 32)
+            // features to merge's input (engine::Graph::packed_attention).
             let scale = 1.0 / (c as f32).sqrt();
-            let o = g.scaled_dot_product_attention(q, k, v, Some(self.bias), Some(scale))?;
-            let o = merge_heads(g, o)?;
+            let o = g.packed_attention(qkv, heads, Some(self.bias), scale)?;
             self.merge.forward(g, o)
         })?;
         let t = g.add(t, attn)?;

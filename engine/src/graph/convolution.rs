@@ -604,7 +604,8 @@ impl Graph {
     }
 
     /// Global average pooling over all spatial axes (`adaptive_avg_pool2d(x, 1)` and its
-    /// 3-D form, without the trailing ones): one workgroup per (b, c) plane.
+    /// 3-D form, without the trailing ones): one workgroup per (b, c) plane, or for planes of
+    /// at most 1024 elements [`Graph::mean`]'s invocation per plane.
     ///
     /// # Shapes
     /// `(B, C, ...)` → `(B, C)`.
@@ -615,7 +616,14 @@ impl Graph {
         if d.len() < 3 || d.contains(&0) {
             return Err(self.shape_err(op, "x", "(B, C, ...) with spatial axes, all positive", dims_string(&d)));
         }
-        let plane_len = d[2..].iter().product();
+        let plane_len: usize = d[2..].iter().product();
+        // Small planes (MaxViT's squeeze-excitation at 14 × 14 and 7 × 7: 1024 to 2048 planes
+        // of 196 or 49) as the reduction's one invocation per plane: a 256-lane workgroup per
+        // plane spent its time in barriers.
+        if plane_len <= CHANNEL_MEAN_ROW_MAX_LEN {
+            let rows = self.reshape(x, &[d[0] as isize, d[1] as isize, plane_len as isize])?;
+            return self.mean(rows, -1, false);
+        }
         self.push_node(
             op,
             Op::ChannelMean {
@@ -753,6 +761,10 @@ impl Graph {
         self.binary(BinaryOp::Add, y, shift)
     }
 }
+
+/// Longest plane [`Graph::global_avg_pool`] reduces with one invocation per plane (the
+/// `reduce` kernel); larger planes take a workgroup each.
+const CHANNEL_MEAN_ROW_MAX_LEN: usize = 1024;
 
 /// Channels (in and out) from which a 1 × 1 convolution runs as [`Graph`]'s matmul: smaller
 /// layers (a mobile network's 8-channel heads) keep the `pointwise_conv` kernel, whose

@@ -2,7 +2,8 @@
 //! binary ops.
 
 use super::{
-    groups_for, lanes, misrouted, params, Bind, DispatchSpec, Kernel, KernelId, KernelKey, Lowering, ParamBlock, U_RR_W,
+    collapse, groups_for, lanes, misrouted, params, Bind, DispatchSpec, Kernel, KernelId, KernelKey, Lowering,
+    ParamBlock, U_RR_W,
 };
 use crate::bounds::looped;
 use crate::graph::Op;
@@ -41,32 +42,6 @@ pub(super) static BINARY_ROWS: Kernel = kernel("binary_rows");
 /// `binary_rows`; shorter ones keep `binary`'s per-element index loop (a 64-lane workgroup
 /// per row would mostly idle).
 const BINARY_ROWS_MIN: usize = 32;
-
-/// The broadcast with size-1 dimensions dropped and adjacent dimensions merged where both
-/// operands' strides allow it (`(B, C, H, W) · (B, C, 1, 1)` → `(B·C, H·W)`).
-fn collapse(shape: &[usize], a: &[usize], b: &[usize]) -> (Vec<usize>, Vec<usize>, Vec<usize>) {
-    let (mut s, mut sa, mut sb): (Vec<usize>, Vec<usize>, Vec<usize>) = (vec![], vec![], vec![]);
-    for i in (0..shape.len()).filter(|&i| shape[i] != 1) {
-        if let (Some(&n), Some(&x), Some(&y)) = (s.last(), sa.last(), sb.last()) {
-            // The previous (outer) dimension continues this one in both operands.
-            if a[i] * shape[i] == x && b[i] * shape[i] == y {
-                let last = s.len() - 1;
-                s[last] = n * shape[i];
-                sa[last] = a[i];
-                sb[last] = b[i];
-                continue;
-            }
-        }
-        s.push(shape[i]);
-        sa.push(a[i]);
-        sb.push(b[i]);
-    }
-    if s.is_empty() {
-        (vec![1], vec![0], vec![0])
-    } else {
-        (s, sa, sb)
-    }
-}
 
 pub(super) fn lower(cx: &Lowering, op: &Op) -> Vec<DispatchSpec> {
     let out = cx.out();

@@ -2,7 +2,8 @@
 //! expand, concat pieces) and index_select.
 
 use super::{
-    groups_for, misrouted, params, Bind, DispatchSpec, Kernel, KernelId, KernelKey, Lowering, ParamBlock, U_RR_W, U_R_W,
+    collapse, groups_for, misrouted, params, Bind, DispatchSpec, Kernel, KernelId, KernelKey, Lowering, ParamBlock,
+    U_RR_W, U_R_W,
 };
 use crate::bounds::{self, looped};
 use crate::graph::Op;
@@ -48,6 +49,28 @@ pub(super) static GATHER: Kernel = Kernel {
     params: GatherParams::layout,
 };
 
+/// A copy piece's index space as the kernel walks it: size-1 dimensions dropped, adjacent
+/// ones merged where source and destination both continue, and as the run (the innermost,
+/// one invocation each) the longest dimension that is contiguous in the source or the
+/// destination when that is longer than the last one. A copy visits every index once in any
+/// order; the index arithmetic is paid per run, and MaxViT's departitions (runs of 7 along
+/// the window's width) otherwise paid it every 7 elements instead of every C.
+fn copy_order(shape: &[usize], src: &[usize], dst: &[usize]) -> (Vec<usize>, Vec<usize>, Vec<usize>) {
+    let (mut n, mut s, mut d) = collapse(shape, src, dst);
+    let last = n.len() - 1;
+    let best = (0..n.len())
+        .filter(|&i| s[i] == 1 || d[i] == 1)
+        .max_by_key(|&i| (n[i], i))
+        .unwrap_or(last);
+    if n[best] > n[last] {
+        for v in [&mut n, &mut s, &mut d] {
+            let x = v.remove(best);
+            v.push(x);
+        }
+    }
+    (n, s, d)
+}
+
 pub(super) fn lower(cx: &Lowering, op: &Op) -> Vec<DispatchSpec> {
     let out = cx.out();
     match op {
@@ -56,15 +79,16 @@ pub(super) fn lower(cx: &Lowering, op: &Op) -> Vec<DispatchSpec> {
             .map(|p| {
                 let src = cx.input(p.input);
                 let count: usize = p.shape.iter().product();
-                let run = p.shape.last().copied().unwrap_or(1).max(1);
+                let (shape, src_strides, dst_strides) = copy_order(&p.shape, &p.src_strides, &p.dst_strides);
+                let run = shape.last().copied().unwrap_or(1).max(1);
                 let parts = run.div_ceil(bounds::COPY_RUN);
                 let part_len = run.div_ceil(parts);
                 let invocations = count / run * parts;
                 let params = CopyParams {
-                    shape: cx.dims8(&p.shape),
-                    src_strides: cx.dims8(&p.src_strides),
-                    dst_strides: cx.dims8(&p.dst_strides),
-                    rank: cx.u(p.shape.len()),
+                    shape: cx.dims8(&shape),
+                    src_strides: cx.dims8(&src_strides),
+                    dst_strides: cx.dims8(&dst_strides),
+                    rank: cx.u(shape.len()),
                     count: cx.u(invocations),
                     src_offset: cx.u(cx.offset(src) + p.src_offset),
                     dst_offset: cx.u(cx.offset(out) + p.dst_offset),
@@ -77,7 +101,7 @@ pub(super) fn lower(cx: &Lowering, op: &Op) -> Vec<DispatchSpec> {
                     params,
                     vec![Bind::Value(src), Bind::Value(out)],
                     groups_for(invocations, KernelId::StridedCopy),
-                    looped(p.shape.len() as u64, 0) + looped(part_len as u64, 0),
+                    looped(shape.len() as u64, 0) + looped(part_len as u64, 0),
                 )
             })
             .collect(),

@@ -225,8 +225,10 @@ kernel_ids! {
     Softmax,
     /// `norm`: softmax, an invocation per row.
     SoftmaxRows,
-    /// `norm`: layer norm.
+    /// `norm`: layer norm, a workgroup per row.
     LayerNorm,
+    /// `norm`: layer norm, an invocation per row.
+    LayerNormRows,
     /// `linalg`: the portable 64 × 96 tile matmul.
     Matmul,
     /// `linalg`: short row remainders.
@@ -352,6 +354,7 @@ impl KernelId {
             K::Softmax => &norm::SOFTMAX,
             K::SoftmaxRows => &norm::SOFTMAX_ROWS,
             K::LayerNorm => &norm::LAYER_NORM,
+            K::LayerNormRows => &norm::LAYER_NORM_ROWS,
             K::Matmul => &linalg::MATMUL,
             K::MatmulTailRows => &linalg::MATMUL_TAIL_ROWS,
             K::MatmulSharedB => &linalg::MATMUL_SHARED_B,
@@ -595,6 +598,33 @@ impl Lowering<'_> {
 /// Invocations per workgroup of `kernel`, as its WGSL states it.
 pub(crate) fn lanes(kernel: KernelId) -> usize {
     kernel.info().workgroup_size() as usize
+}
+
+/// An index space over two strided operands with size-1 dimensions dropped and adjacent
+/// dimensions merged where both operands' strides allow it (a broadcast `(B, C, H, W) ·
+/// (B, C, 1, 1)` → `(B·C, H·W)`; a copy's source and destination).
+pub(crate) fn collapse(shape: &[usize], a: &[usize], b: &[usize]) -> (Vec<usize>, Vec<usize>, Vec<usize>) {
+    let (mut s, mut sa, mut sb): (Vec<usize>, Vec<usize>, Vec<usize>) = (vec![], vec![], vec![]);
+    for i in (0..shape.len()).filter(|&i| shape[i] != 1) {
+        if let (Some(&n), Some(&x), Some(&y)) = (s.last(), sa.last(), sb.last()) {
+            // The previous (outer) dimension continues this one in both operands.
+            if a[i] * shape[i] == x && b[i] * shape[i] == y {
+                let last = s.len() - 1;
+                s[last] = n * shape[i];
+                sa[last] = a[i];
+                sb[last] = b[i];
+                continue;
+            }
+        }
+        s.push(shape[i]);
+        sa.push(a[i]);
+        sb.push(b[i]);
+    }
+    if s.is_empty() {
+        (vec![1], vec![0], vec![0])
+    } else {
+        (s, sa, sb)
+    }
 }
 
 /// Workgroups covering `count` invocations of `kernel`.

@@ -62,6 +62,17 @@ pub(super) static LAYER_NORM: Kernel = Kernel {
     bindings: U_RRR_W,
     params: LayerNormParams::layout,
 };
+pub(super) static LAYER_NORM_ROWS: Kernel = Kernel {
+    file: "norm_layer_norm.wgsl",
+    entry: "layer_norm_rows",
+    bindings: U_RRR_W,
+    params: LayerNormParams::layout,
+};
+
+/// Rows from which the one-invocation-per-row layer norm runs (rows of at most
+/// [`bounds::LAYER_NORM_ROW_MAX_LEN`]): MaxViT's token rows of 64 to 512 channels took a
+/// workgroup each, mostly in barriers.
+const LAYER_NORM_ROWS_PER_INVOCATION_FROM: usize = 256;
 
 /// The mask fields norm_softmax.wgsl and attention.wgsl share: has_mask, offset, the broadcast
 /// row decomposition (`row = (i0 · dim1 + i1) · dim2 + i2`) and strides.
@@ -159,15 +170,26 @@ pub(super) fn lower(cx: &Lowering, op: &Op) -> Vec<DispatchSpec> {
                 eps: *eps,
                 affine: affine.is_some() as u32,
             };
+            // Many short rows: one invocation per row; else a workgroup each.
+            let (kernel, groups, trips) =
+                if *rows >= LAYER_NORM_ROWS_PER_INVOCATION_FROM && *len <= bounds::LAYER_NORM_ROW_MAX_LEN {
+                    let trips = 3 * looped(*len as u64, 0);
+                    (
+                        KernelId::LayerNormRows,
+                        groups_for(*rows, KernelId::LayerNormRows),
+                        trips,
+                    )
+                } else {
+                    let lanes = lanes(KernelId::LayerNorm);
+                    let trips = 3 * looped(ceil_div(*len, lanes), 0) + 2 * looped(lanes.ilog2() as u64, 0);
+                    (KernelId::LayerNorm, *rows as u64, trips)
+                };
             vec![cx.spec(
-                KernelKey::new(KernelId::LayerNorm),
+                KernelKey::new(kernel),
                 params,
                 vec![Bind::Value(x), wb, bb, Bind::Value(out)],
-                *rows as u64,
-                {
-                    let lanes = lanes(KernelId::LayerNorm);
-                    3 * looped(ceil_div(*len, lanes), 0) + 2 * looped(lanes.ilog2() as u64, 0)
-                },
+                groups,
+                trips,
             )]
         }
         other => misrouted("norm", other),

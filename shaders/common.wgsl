@@ -23,3 +23,19 @@ fn is_finite(x: f32) -> bool {
 fn dim_of(v: array<vec4<u32>, 2>, i: u32) -> u32 {
     return v[i / 4u][i % 4u];
 }
+
+// The element offsets in two strided operands of flat index `i` over the first `rank`
+// dimensions of `shape` (the last of them innermost): the division walk the broadcasting
+// and copy kernels share.
+fn strided_offsets(i: u32, rank: u32, shape: array<vec4<u32>, 2>, a: array<vec4<u32>, 2>,
+                   b: array<vec4<u32>, 2>) -> vec2<u32> {
+    var rem = i;
+    var o = vec2<u32>(0u);
+    for (var d = i32(rank) - 1; d >= 0; d = d - 1) {
+        let n = dim_of(shape, u32(d));
+        let idx = rem % n;
+        rem = rem / n;
+        o = o + idx * vec2<u32>(dim_of(a, u32(d)), dim_of(b, u32(d)));
+    }
+    return o;
+}

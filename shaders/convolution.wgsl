@@ -10,7 +10,7 @@
 // conv_transpose splits the output into stride phases (o = q·s + phase per axis) and gives
 // each workgroup one phase, so the kernel taps a lane needs are uniform too:
 // k ≡ (phase + padding) mod s, input i = q + (phase + padding − k) / s.
-// requires: common.wgsl
+// requires: elementwise_activation.wgsl, common.wgsl
 
 struct ConvParams {
     batch: u32,
@@ -36,8 +36,12 @@ struct ConvParams {
 }
 
 override CO_BLOCK: u32 = 16u;
-// 0: none, 1: ReLU, 2: ReLU6.
+// 0: none, 1: ReLU, 2: ReLU6; depthwise_conv also 3: exact GELU (MBConv's).
 override ACT: u32 = 0u;
+// depthwise_conv: the stride (1 or 2) of a 3 × 3, dilation-1 kernel, 0 for any other. Each
+// input row's window (3·stride + 3 values for the lane's 4 outputs) is then loaded once, in
+// unrolled loops, instead of once per tap and output (36 gathers).
+override DW_3X3_STRIDE: u32 = 0u;
 
 @group(0) @binding(0) var<uniform> conv: ConvParams;
 @group(0) @binding(1) var<storage, read> input: array<f32>;
@@ -267,7 +271,23 @@ fn depthwise_conv(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups
     let in_plane = conv.x_offset + plane * isz.y * isz.z;
     let wb = conv.w_offset + c * kd.y * kd.z;
     var acc = vec4(0.0);
-    for (var ky = 0u; ky < kd.y; ky++) {
+    if (DW_3X3_STRIDE != 0u) {
+        for (var ky = 0u; ky < 3u; ky++) {
+            let y = y0 + i32(ky);
+            let inside_row = y >= 0 && y < i32(isz.y);
+            let row = in_plane + u32(clamp(y, 0, i32(isz.y) - 1)) * isz.z;
+            var win: array<f32, 9>;
+            for (var m = 0u; m < 3u * DW_3X3_STRIDE + 3u; m++) {
+                win[m] = depthwise_tap(row, x0 + i32(m), inside_row);
+            }
+            for (var kx = 0u; kx < 3u; kx++) {
+                let w = weight[wb + ky * 3u + kx];
+                acc += w * vec4(win[kx], win[DW_3X3_STRIDE + kx], win[2u * DW_3X3_STRIDE + kx],
+                                win[3u * DW_3X3_STRIDE + kx]);
+            }
+        }
+    }
+    for (var ky = 0u; ky < select(kd.y, 0u, DW_3X3_STRIDE != 0u); ky++) {
         let y = y0 + i32(ky * conv.dilation.y);
         let inside_row = y >= 0 && y < i32(isz.y);
         let row = in_plane + u32(clamp(y, 0, i32(isz.y) - 1)) * isz.z;
@@ -289,6 +309,10 @@ fn depthwise_conv(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups
         acc = max(acc, vec4(0.0));
     } else if (ACT == 2u) {
         acc = clamp(acc, vec4(0.0), vec4(6.0));
+    } else if (ACT == 3u) {
+        // elementwise_activation.wgsl's GELU (code 2 there), as the separate pass computed it.
+        acc = vec4(apply_activation(acc.x, 2u, 0.0), apply_activation(acc.y, 2u, 0.0), apply_activation(acc.z, 2u, 0.0),
+                   apply_activation(acc.w, 2u, 0.0));
     }
     if (i < total) {
         let out_row = conv.out_offset + (plane * os.y + oy) * os.z;

@@ -8,7 +8,7 @@
 // (CONV_SHARED_POSITIONS in engine/src/kernels/convolution.rs). Loops are uniform and nothing
 // returns early: broadcasts need every lane.
 
-// requires: convolution.wgsl, common.wgsl
+// requires: convolution.wgsl, elementwise_activation.wgsl, common.wgsl
 
 // convolution_shared: subgroups of a workgroup along channels (1, 2, 4 or 8).
 override SG_CHANNELS: u32 = 1u;

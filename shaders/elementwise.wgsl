@@ -73,45 +73,39 @@ fn binary(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: v
     var ia = i;
     var ib = i;
     if (!CONTIGUOUS) {
-        var rem = i;
-        ia = 0u;
-        ib = 0u;
-        for (var d = i32(params.rank) - 1; d >= 0; d = d - 1) {
-            let n = dim_of(params.shape, u32(d));
-            let idx = rem % n;
-            rem = rem / n;
-            ia = ia + idx * dim_of(params.a_strides, u32(d));
-            ib = ib + idx * dim_of(params.b_strides, u32(d));
-        }
+        let o = strided_offsets(i, params.rank, params.shape, params.a_strides, params.b_strides);
+        ia = o.x;
+        ib = o.y;
     }
     out[params.out_offset + i] = combine(a[params.a_offset + ia], b[params.b_offset + ib]);
 }
 
 // A broadcasting binary op over the collapsed shape (adjacent dimensions merged where both
-// operands allow it), one workgroup per 64 elements of one row of its last dimension: the
-// divisions that split the row index into the outer dimensions depend on the workgroup only
-// (SIMD CPU drivers compute them once, not per lane), the column needs none. Squeeze-
-// excitation's per-channel scale of a (B, C, H, W) map ran ~100x slower than a contiguous add
-// with `binary`'s per-element index loop.
+// operands allow it), one workgroup per 256 elements (4 per lane) of one row of its last
+// dimension: the divisions that split the row index into the outer dimensions depend on the
+// workgroup only (SIMD CPU drivers compute them once, not per lane), the column needs none.
+// Squeeze-excitation's per-channel scale of a (B, C, H, W) map ran ~100x slower than a
+// contiguous add with `binary`'s per-element index loop.
 @compute @workgroup_size(64)
 fn binary_rows(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                @builtin(local_invocation_index) lid: u32) {
     let group = workgroup_index(wid, nwg);
     let row = group / params.row_tiles;
     let inner = dim_of(params.shape, RANK - 1u);
-    let col = (group - row * params.row_tiles) * 64u + lid;
-    if (col >= inner || row * inner >= params.count) {
+    if (row * inner >= params.count) {
         return;
     }
-    var ia = col * dim_of(params.a_strides, RANK - 1u);
-    var ib = col * dim_of(params.b_strides, RANK - 1u);
-    var rem = row;
-    for (var d = i32(RANK) - 2; d >= 0; d = d - 1) {
-        let n = dim_of(params.shape, u32(d));
-        let idx = rem % n;
-        rem = rem / n;
-        ia = ia + idx * dim_of(params.a_strides, u32(d));
-        ib = ib + idx * dim_of(params.b_strides, u32(d));
+    // The row's outer dimensions: every dimension but the last.
+    let o = strided_offsets(row, RANK - 1u, params.shape, params.a_strides, params.b_strides);
+    let ia = params.a_offset + o.x;
+    let ib = params.b_offset + o.y;
+    let sa = dim_of(params.a_strides, RANK - 1u);
+    let sb = dim_of(params.b_strides, RANK - 1u);
+    let first = (group - row * params.row_tiles) * 256u + lid;
+    for (var k = 0u; k < 4u; k = k + 1u) {
+        let col = first + 64u * k;
+        if (col < inner) {
+            out[params.out_offset + row * inner + col] = combine(a[ia + col * sa], b[ib + col * sb]);
+        }
     }
-    out[params.out_offset + row * inner + col] = combine(a[params.a_offset + ia], b[params.b_offset + ib]);
 }

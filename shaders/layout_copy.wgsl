@@ -39,15 +39,9 @@ fn strided_copy(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) 
         rem = i / params.parts;
     }
     let end = min(begin + params.part_len, dim_of(params.shape, last));
-    var s = params.src_offset;
-    var t = params.dst_offset;
-    for (var d = i32(last) - 1; d >= 0; d = d - 1) {
-        let n = dim_of(params.shape, u32(d));
-        let idx = rem % n;
-        rem = rem / n;
-        s = s + idx * dim_of(params.src_strides, u32(d));
-        t = t + idx * dim_of(params.dst_strides, u32(d));
-    }
+    let o = strided_offsets(rem, last, params.shape, params.src_strides, params.dst_strides);
+    let s = params.src_offset + o.x;
+    let t = params.dst_offset + o.y;
     let ss = dim_of(params.src_strides, last);
     let ts = dim_of(params.dst_strides, last);
     for (var j = begin; j < end; j = j + 1u) {

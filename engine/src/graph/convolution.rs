@@ -97,6 +97,14 @@ pub(crate) struct ConvGeometry {
 }
 
 impl ConvGeometry {
+    /// One input channel per output channel, 2-D: the `depthwise_conv` kernel's.
+    pub(crate) fn is_depthwise_2d(&self) -> bool {
+        self.groups == self.in_channels
+            && self.groups == self.out_channels
+            && self.in_size[0] == 1
+            && self.kernel[0] == 1
+    }
+
     /// `counts` = (batch, in channels, out channels, groups).
     fn new(counts: [usize; 4], in_size: [usize; 3], out_size: [usize; 3], kernel: [usize; 3], o: &ConvOptions) -> Self {
         ConvGeometry {
@@ -401,10 +409,12 @@ impl Graph {
         if !transpose && is_pointwise(&geometry) {
             return self.pointwise_matmul(op, &geometry, x, weight, bias, act, out);
         }
-        // ReLU and ReLU6 run in the kernel's epilogue; other activations follow as a node.
+        // ReLU and ReLU6 run in the kernel's epilogue, and exact GELU in the depthwise
+        // kernel's (MBConv's); other activations follow as a node.
         let code = match act {
             UnaryOp::Relu => 1,
             UnaryOp::ClampedRelu(6.0) => 2,
+            UnaryOp::Gelu if !transpose && geometry.is_depthwise_2d() => 3,
             _ => 0,
         };
         let mut inputs = vec![x, weight];

@@ -320,7 +320,7 @@ pub(super) fn lower(cx: &Lowering, op: &Op) -> Vec<DispatchSpec> {
 fn convolution(cx: &Lowering, geo: &ConvGeometry, transpose: bool, act: u32) -> DispatchSpec {
     let (x, w, out) = (cx.input(0), cx.input(1), cx.out());
     let bias = cx.node.inputs.get(2).copied();
-    if !transpose && is_depthwise_2d(geo) {
+    if !transpose && geo.is_depthwise_2d() {
         return depthwise(cx, geo, act);
     }
     let out_group = geo.out_channels / geo.groups;
@@ -422,19 +422,18 @@ fn convolution(cx: &Lowering, geo: &ConvGeometry, transpose: bool, act: u32) -> 
     )
 }
 
-/// One input channel per output channel, 2-D: [`depthwise`]'s kernel.
-fn is_depthwise_2d(geo: &ConvGeometry) -> bool {
-    geo.groups == geo.in_channels && geo.groups == geo.out_channels && geo.in_size[0] == 1 && geo.kernel[0] == 1
-}
-
 /// A 2-D depthwise convolution: 4 outputs of one row per lane (`depthwise_conv`).
 fn depthwise(cx: &Lowering, geo: &ConvGeometry, act: u32) -> DispatchSpec {
     let (x, w, out) = (cx.input(0), cx.input(1), cx.out());
     let bias = cx.node.inputs.get(2).copied();
     let lanes = geo.batch * geo.out_channels * geo.out_size[1] * geo.out_size[2].div_ceil(4);
     let params = conv_params(cx, geo, [1, 1, 1], [1, 1, 1]);
+    // 3 × 3, dilation 1, stride 1 or 2 along x: each input row's window loaded once.
+    let k3 = geo.kernel[1..] == [3, 3] && geo.dilation[1..] == [1, 1] && matches!(geo.stride[2], 1 | 2);
     cx.spec(
-        KernelKey::new(KernelId::DepthwiseConv).with("ACT", act),
+        KernelKey::new(KernelId::DepthwiseConv)
+            .with("ACT", act)
+            .with("DW_3X3_STRIDE", if k3 { geo.stride[2] as u32 } else { 0 }),
         params,
         vec![
             Bind::Value(x),

@@ -90,7 +90,8 @@ pub(super) fn lower(cx: &Lowering, op: &Op) -> Vec<DispatchSpec> {
             let (a, b) = (cx.input(0), cx.input(1));
             let (shape, a_strides, b_strides) = collapse(shape, a_strides, b_strides);
             let inner = *shape.last().unwrap_or(&1);
-            let row_tiles = inner.div_ceil(lanes(KernelId::BinaryRows));
+            // binary_rows: 4 elements per lane.
+            let row_tiles = inner.div_ceil(4 * lanes(KernelId::BinaryRows));
             let params = ElementwiseParams {
                 shape: cx.dims8(&shape),
                 a_strides: cx.dims8(&a_strides),
@@ -111,7 +112,7 @@ pub(super) fn lower(cx: &Lowering, op: &Op) -> Vec<DispatchSpec> {
                     params,
                     vec![Bind::Value(a), Bind::Value(b), Bind::Value(out)],
                     (count / inner * row_tiles) as u64,
-                    looped(shape.len() as u64, 0),
+                    looped(shape.len() as u64, 0) + looped(4, 0),
                 )];
             }
             vec![cx.spec(

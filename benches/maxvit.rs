@@ -9,7 +9,8 @@
 //!
 //! `cargo bench --bench maxvit` (a few minutes on lavapipe with 2 cores); `-- b1`, `-- b8` or
 //! `-- vifpe` (any of them) runs only those cases, PyTorch included (`-- --profile b1` to iterate
-//! on MaxViT batch 1). `--profile` also lists the 12 slowest nodes.
+//! on MaxViT batch 1; `-- --profile b8` profiles batch 8 too). `--profile` also lists the 12
+//! slowest nodes.
 
 use std::collections::HashMap;
 use std::time::Instant;
@@ -50,7 +51,7 @@ fn ratio(torch: &Option<serde_json::Value>, key: &str, secs: f64) -> String {
     }
 }
 
-/// GPU time of MaxViT batch 1 per stage (`stem`, `blocks.S` split into MBConv, window and grid
+/// GPU time of MaxViT (batch 1, or as built) per stage (`stem`, `blocks.S` split into MBConv, window and grid
 /// attention) and per op kind, from timestamp queries on the second run (llvmpipe compiles a
 /// shader at its first dispatch).
 fn profile_stages(gpu: &Gpu, g: &posefuse::engine::Graph, image: &[f32]) {
@@ -154,7 +155,7 @@ fn main() {
             secs * 1e3,
             ratio(&torch, &key, secs)
         );
-        if profile && batch == 1 {
+        if profile && (batch == 1 || chosen.contains(&"b8")) {
             profile_stages(&gpu, &g, &image);
         }
     }

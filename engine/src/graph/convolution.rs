@@ -1,7 +1,7 @@
 //! Convolutions, pooling and squeeze-and-excitation over `NC(D)HW` tensors, with PyTorch's
 //! semantics. 2-D ops are the 3-D kernels with D = 1.
 
-use super::{dims_string, BinaryOp, Graph, GraphError, Op, UnaryOp, Value};
+use super::{dims_string, BinaryOp, Graph, GraphError, MatOperand, Op, UnaryOp, Value};
 use crate::tensor::DType;
 
 /// Convolution geometry, per spatial axis in the order (D, H, W). The 2-D constructors take
@@ -97,6 +97,14 @@ pub(crate) struct ConvGeometry {
 }
 
 impl ConvGeometry {
+    /// One input channel per output channel, 2-D: the `depthwise_conv` kernel's.
+    pub(crate) fn is_depthwise_2d(&self) -> bool {
+        self.groups == self.in_channels
+            && self.groups == self.out_channels
+            && self.in_size[0] == 1
+            && self.kernel[0] == 1
+    }
+
     /// `counts` = (batch, in channels, out channels, groups).
     fn new(counts: [usize; 4], in_size: [usize; 3], out_size: [usize; 3], kernel: [usize; 3], o: &ConvOptions) -> Self {
         ConvGeometry {
@@ -398,10 +406,15 @@ impl Graph {
         rank: usize,
     ) -> Result<Value, GraphError> {
         let out = self.output_dims(geometry.batch, geometry.out_channels, geometry.out_size, rank);
-        // ReLU and ReLU6 run in the kernel's epilogue; other activations follow as a node.
+        if !transpose && is_pointwise(&geometry) {
+            return self.pointwise_matmul(op, &geometry, x, weight, bias, act, out);
+        }
+        // ReLU and ReLU6 run in the kernel's epilogue, and exact GELU in the depthwise
+        // kernel's (MBConv's); other activations follow as a node.
         let code = match act {
             UnaryOp::Relu => 1,
             UnaryOp::ClampedRelu(6.0) => 2,
+            UnaryOp::Gelu if !transpose && geometry.is_depthwise_2d() => 3,
             _ => 0,
         };
         let mut inputs = vec![x, weight];
@@ -422,6 +435,59 @@ impl Graph {
             UnaryOp::None => Ok(y),
             other => self.activation(y, other),
         }
+    }
+
+    /// A 1 × 1, stride 1, unpadded, ungrouped convolution as the matmul it is, per image
+    /// `W (O, C) · x (C, H·W)` with the bias per row and any activation in the epilogue: the
+    /// tuned matmul ran MaxViT's MBConv expansions and projections about 3× faster than the
+    /// convolution kernels (which also left GELU to a separate pass).
+    #[allow(clippy::too_many_arguments)]
+    fn pointwise_matmul(
+        &mut self,
+        op: &str,
+        geo: &ConvGeometry,
+        x: Value,
+        weight: Value,
+        bias: Option<Value>,
+        act: UnaryOp,
+        out: Vec<usize>,
+    ) -> Result<Value, GraphError> {
+        let (c, o) = (geo.in_channels, geo.out_channels);
+        let n: usize = geo.out_size.iter().product();
+        let (_, ox) = self.storage_of(x);
+        let (_, ow) = self.storage_of(weight);
+        let mut inputs = vec![weight, x];
+        inputs.extend(bias);
+        let matmul = Op::Matmul {
+            m: o,
+            n,
+            k: c,
+            batch0: 1,
+            batch1: geo.batch,
+            a: MatOperand {
+                value: weight,
+                offset: ow,
+                ld: c,
+                stride0: 0,
+                stride1: 0,
+            },
+            b: MatOperand {
+                value: x,
+                offset: ox,
+                ld: n,
+                stride0: 0,
+                stride1: c * n,
+            },
+            c_ld: n,
+            c_stride0: 0,
+            c_stride1: o * n,
+            trans_b: false,
+            alpha: 1.0,
+            act,
+            bias,
+            bias_rows: true,
+        };
+        self.push_node(op, matmul, inputs, out, DType::F32)
     }
 
     #[allow(clippy::too_many_arguments)]
@@ -548,7 +614,8 @@ impl Graph {
     }
 
     /// Global average pooling over all spatial axes (`adaptive_avg_pool2d(x, 1)` and its
-    /// 3-D form, without the trailing ones): one workgroup per (b, c) plane.
+    /// 3-D form, without the trailing ones): one workgroup per (b, c) plane, or for planes of
+    /// at most 1024 elements [`Graph::mean`]'s invocation per plane.
     ///
     /// # Shapes
     /// `(B, C, ...)` → `(B, C)`.
@@ -559,7 +626,14 @@ impl Graph {
         if d.len() < 3 || d.contains(&0) {
             return Err(self.shape_err(op, "x", "(B, C, ...) with spatial axes, all positive", dims_string(&d)));
         }
-        let plane_len = d[2..].iter().product();
+        let plane_len: usize = d[2..].iter().product();
+        // Small planes (MaxViT's squeeze-excitation at 14 × 14 and 7 × 7: 1024 to 2048 planes
+        // of 196 or 49) as the reduction's one invocation per plane: a 256-lane workgroup per
+        // plane spent its time in barriers.
+        if plane_len <= CHANNEL_MEAN_ROW_MAX_LEN {
+            let rows = self.reshape(x, &[d[0] as isize, d[1] as isize, plane_len as isize])?;
+            return self.mean(rows, -1, false);
+        }
         self.push_node(
             op,
             Op::ChannelMean {
@@ -696,4 +770,25 @@ impl Graph {
         let y = self.binary(BinaryOp::Mul, x, scale)?;
         self.binary(BinaryOp::Add, y, shift)
     }
+}
+
+/// Longest plane [`Graph::global_avg_pool`] reduces with one invocation per plane (the
+/// `reduce` kernel); larger planes take a workgroup each.
+const CHANNEL_MEAN_ROW_MAX_LEN: usize = 1024;
+
+/// Channels (in and out) from which a 1 × 1 convolution runs as [`Graph`]'s matmul: smaller
+/// layers (a mobile network's 8-channel heads) keep the `pointwise_conv` kernel, whose
+/// channel blocks fit them.
+const POINTWISE_MATMUL_MIN_CHANNELS: usize = 16;
+
+/// A convolution that is a plain matmul per image: 1 × 1 (× 1) taps, stride 1, no padding,
+/// one group, at least [`POINTWISE_MATMUL_MIN_CHANNELS`] channels in and out.
+fn is_pointwise(geo: &ConvGeometry) -> bool {
+    geo.in_channels >= POINTWISE_MATMUL_MIN_CHANNELS
+        && geo.out_channels >= POINTWISE_MATMUL_MIN_CHANNELS
+        && geo.groups == 1
+        && geo.kernel == [1, 1, 1]
+        && geo.stride == [1, 1, 1]
+        && geo.padding == [0, 0, 0]
+        && geo.in_size == geo.out_size
 }

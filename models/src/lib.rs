@@ -16,12 +16,15 @@ use posefuse_engine::{Graph, GraphError, MemoryBudget, WeightError, Weights};
 
 pub mod blazepose;
 pub mod box_crop;
+pub mod densefusion;
 pub mod hmr2;
 pub mod lifnet;
 pub mod maxvit;
 pub mod mm_pvnet;
 pub mod pnp;
 pub mod pointnet2;
+pub mod pose_math;
+pub mod psp;
 pub mod pvnet;
 pub mod ransac_voting;
 pub mod registry;

@@ -5,7 +5,7 @@
 //! folded into its convolution at load (eval statistics), `num_batches_tracked` is ignored.
 
 use posefuse_engine::nn::{Conv, Linear, WeightScope};
-use posefuse_engine::{ConvOptions, Graph, MemoryBudget, UnaryOp, Value, WeightReader, Weights};
+use posefuse_engine::{ConvOptions, Graph, GraphError, MemoryBudget, UnaryOp, Value, WeightReader, Weights};
 use serde::Deserialize;
 
 use crate::{check_size, checked_product, input_shape, ModelError, MAX_CONFIG_COUNT, MAX_CONFIG_DEPTH};
@@ -73,10 +73,12 @@ impl Config {
     }
 }
 
-struct BasicBlock {
-    conv1: Conv,
-    conv2: Conv,
-    downsample: Option<Conv>,
+/// conv1 → ReLU → conv2, + identity or downsample, ReLU (also DenseFusion's no-BN blocks,
+/// `crate::psp`, built from plain convolutions).
+pub(crate) struct BasicBlock {
+    pub(crate) conv1: Conv,
+    pub(crate) conv2: Conv,
+    pub(crate) downsample: Option<Conv>,
 }
 
 impl BasicBlock {
@@ -108,7 +110,7 @@ impl BasicBlock {
         })
     }
 
-    fn forward(&self, g: &mut Graph, x: Value) -> Result<Value, ModelError> {
+    pub(crate) fn forward(&self, g: &mut Graph, x: Value) -> Result<Value, GraphError> {
         let y = self.conv1.forward(g, x, UnaryOp::Relu)?;
         let y = self.conv2.forward(g, y, UnaryOp::None)?;
         let identity = match &self.downsample {
@@ -116,7 +118,7 @@ impl BasicBlock {
             None => x,
         };
         let y = g.add(y, identity)?;
-        Ok(g.relu(y)?)
+        g.relu(y)
     }
 }
 

@@ -162,28 +162,20 @@ fn densefusion_matches_the_reference_at_the_linemod_config() {
 #[test]
 fn densefusion_refuses_bad_inputs() {
     let cfg = serde_json::json!({"num_obj": 3});
-    let good = |h: usize, w: usize, n: usize| {
-        HashMap::from([
-            ("image_crop".to_string(), vec![1, 3, h, w]),
-            ("points".to_string(), vec![1, n, 3]),
-            ("choose".to_string(), vec![1, n]),
-            ("object".to_string(), vec![1]),
-        ])
-    };
+    let good = common::object_pose_shapes;
     let specs = models::expected_weights("densefusion", &cfg, &good(40, 40, 10), None).unwrap();
     let weights = Weights::seeded(&specs, 1).unwrap();
     assert!(models::build("densefusion", &cfg, &weights, &good(40, 48, 10)).is_ok());
-    for (shapes, name, needle) in [
-        (good(44, 48, 10), "image_crop", "multiples of 8"),
-        (good(40, 50, 10), "image_crop", "multiples of 8"),
-        (good(40, 48, 0), "points", "N ≥ 1"),
-    ] {
-        let err = models::build("densefusion", &cfg, &weights, &shapes).err().unwrap();
-        assert!(
-            matches!(&err, ModelError::Input { name: n, expected, .. } if n == name && expected.contains(needle)),
-            "{shapes:?}: {err}"
-        );
-    }
+    common::assert_input_errors(
+        "densefusion",
+        &cfg,
+        &weights,
+        &[
+            (good(44, 48, 10), "image_crop", "multiples of 8"),
+            (good(40, 50, 10), "image_crop", "multiples of 8"),
+            (good(40, 48, 0), "points", "N ≥ 1"),
+        ],
+    );
     let mut mismatched = good(40, 48, 10);
     mismatched.insert("choose".into(), vec![1, 9]);
     assert!(matches!(

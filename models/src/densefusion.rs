@@ -77,7 +77,7 @@ impl Config {
 
 /// A `Conv1d(cin, cout, 1)` (keys `weight (cout, cin, 1)`, `bias`) as the linear layer over
 /// point rows it is.
-fn pointwise(mut w: WeightScope, cin: usize, cout: usize) -> Result<Linear, GraphError> {
+pub(crate) fn pointwise(mut w: WeightScope, cin: usize, cout: usize) -> Result<Linear, GraphError> {
     let conv = Conv::load(w.by_ref(), cin, cout, &[1], ConvOptions::conv2d([1, 1], [0, 0]), true)?;
     conv.pointwise(w.graph())
 }
@@ -138,13 +138,14 @@ pub(crate) fn select_object(g: &mut Graph, x: Value, object: Value, k: usize) ->
     g.reshape(picked, &[b as isize, n as isize, k as isize])
 }
 
-struct Head {
-    layers: [Linear; 4],
-    sigmoid: bool,
+/// A pose head: three ReLU 1×1 layers and the output layer (sigmoid on the confidence).
+pub(crate) struct Head {
+    pub(crate) layers: [Linear; 4],
+    pub(crate) sigmoid: bool,
 }
 
 impl Head {
-    fn forward(&self, g: &mut Graph, x: Value) -> Result<Value, GraphError> {
+    pub(crate) fn forward(&self, g: &mut Graph, x: Value) -> Result<Value, GraphError> {
         let mut h = x;
         for l in &self.layers[..3] {
             h = l.forward_act(g, h, UnaryOp::Relu)?;
@@ -236,22 +237,25 @@ impl PoseNet {
     }
 }
 
-/// The most confident point's pose, in the graph: `(rotation (B, 4) normalised (w, x, y, z),
-/// translation (B, 3) = point + offset, confidence (B,), index (B,) i32)`.
-fn select_pose(g: &mut Graph, out: &PoseNetOutput, points: Value) -> Result<[Value; 4], GraphError> {
+/// The most confident point's pose, in the graph, from `quaternions (B, N, 4)`,
+/// `translations (B, N, 3)` (offsets), `confidences (B, N)`, `points (B, N, 3)`:
+/// `[rotation (B, 4) normalised (w, x, y, z), translation (B, 3) = point + offset,
+/// confidence (B,), index (B,) i32]` (the first maximum on ties, as `torch.max`).
+pub(crate) fn select_pose(g: &mut Graph, per_point: [Value; 3], points: Value) -> Result<[Value; 4], GraphError> {
+    let [quaternions, translations, confidences] = per_point;
     let s = g.shape(points).to_vec();
     let b = s[0] as isize;
-    let index = g.argmax(out.confidences, 1, true)?;
-    let q = g.gather_rows(out.quaternions, index)?;
+    let index = g.argmax(confidences, 1, true)?;
+    let q = g.gather_rows(quaternions, index)?;
     let sq = g.mul(q, q)?;
     let norm2 = g.reduce(posefuse_engine::ReduceOp::Sum, sq, -1, true)?;
     let inv = g.activation(norm2, UnaryOp::Rsqrt)?;
     let q = g.mul(q, inv)?;
     let rotation = g.reshape(q, &[b, 4])?;
-    let t = g.add(points, out.translations)?;
+    let t = g.add(points, translations)?;
     let t = g.gather_rows(t, index)?;
     let translation = g.reshape(t, &[b, 3])?;
-    let c = g.reshape(out.confidences, &[b, s[1] as isize, 1])?;
+    let c = g.reshape(confidences, &[b, s[1] as isize, 1])?;
     let c = g.gather_rows(c, index)?;
     let confidence = g.reshape(c, &[b])?;
     let index = g.reshape(index, &[b])?;
@@ -318,12 +322,16 @@ pub(crate) fn expected_weights(cfg: &Config) -> Result<Vec<(String, Vec<usize>)>
     Ok(r.missing().to_vec())
 }
 
-/// The shapes of the inputs: `(B, H, W, N)`.
-fn check_inputs(inputs: &crate::InputShapes) -> Result<(usize, usize, usize, usize), ModelError> {
-    let image = input_shape(NAME, inputs, "image_crop", "(B, 3, H, W)")?;
+/// The shapes of `image_crop`, `points`, `choose`, `object` (DenseFusion's and DTTDNet's):
+/// `(B, H, W, N)`.
+pub(crate) fn check_inputs(
+    model: &'static str,
+    inputs: &crate::InputShapes,
+) -> Result<(usize, usize, usize, usize), ModelError> {
+    let image = input_shape(model, inputs, "image_crop", "(B, 3, H, W)")?;
     if image.len() != 4 || image[0] == 0 || image[1] != 3 || image[2] == 0 || image[3] == 0 {
         return Err(ModelError::input(
-            NAME,
+            model,
             "image_crop",
             "(B ≥ 1, 3, H, W)",
             format!("{image:?}"),
@@ -332,35 +340,35 @@ fn check_inputs(inputs: &crate::InputShapes) -> Result<(usize, usize, usize, usi
     let (b, h, w) = (image[0], image[2], image[3]);
     if !h.is_multiple_of(8) || !w.is_multiple_of(8) {
         return Err(ModelError::input(
-            NAME,
+            model,
             "image_crop",
             "H and W multiples of 8 (the up-blocks' ×2 steps must land on the crop)",
             format!("{image:?}"),
         ));
     }
-    let points = input_shape(NAME, inputs, "points", "(B, N, 3)")?;
+    let points = input_shape(model, inputs, "points", "(B, N, 3)")?;
     if points.len() != 3 || points[0] != b || points[1] == 0 || points[2] != 3 {
         return Err(ModelError::input(
-            NAME,
+            model,
             "points",
             format!("({b}, N ≥ 1, 3)"),
             format!("{points:?}"),
         ));
     }
     let n = points[1];
-    let choose = input_shape(NAME, inputs, "choose", "(B, N)")?;
+    let choose = input_shape(model, inputs, "choose", "(B, N)")?;
     if choose != [b, n] {
         return Err(ModelError::input(
-            NAME,
+            model,
             "choose",
             format!("({b}, {n})"),
             format!("{choose:?}"),
         ));
     }
-    let object = input_shape(NAME, inputs, "object", "(B,)")?;
+    let object = input_shape(model, inputs, "object", "(B,)")?;
     if object != [b] {
         return Err(ModelError::input(
-            NAME,
+            model,
             "object",
             format!("({b},)"),
             format!("{object:?}"),
@@ -394,24 +402,42 @@ pub fn check_indices(choose: &[i32], object: &[i32], pixels: usize, num_obj: usi
 /// may be in the weights (they are not read here).
 pub fn build_graph(cfg: &Config, weights: &Weights, inputs: &crate::InputShapes, budget: MemoryBudget) -> crate::Built {
     cfg.validate()?;
-    let (b, h, w, n) = check_inputs(inputs)?;
+    let (b, h, w, n) = check_inputs(NAME, inputs)?;
     let mut g = Graph::for_budget(budget);
-    let image = g.input("image_crop", &[b, 3, h, w])?;
-    let points = g.input("points", &[b, n, 3])?;
-    let choose = g.input_i32("choose", &[b, n])?;
-    let object = g.input_i32("object", &[b])?;
-    let object = g.reshape(object, &[b as isize, 1])?;
+    let [image, points, choose, object] = declare_inputs(&mut g, (b, h, w, n))?;
     let mut r = WeightReader::new(weights, NAME);
     r.ignore_prefix("refiner.");
     let net = PoseNet::new(WeightScope::new(&mut r, &mut g), cfg)?;
     r.finish()?;
     let out = net.forward(&mut g, image, points, choose, object)?;
-    let [rotation, translation, confidence, index] = select_pose(&mut g, &out, points)?;
+    output_poses(&mut g, [out.quaternions, out.translations, out.confidences], points)?;
+    g.output("embedding", out.embedding)?;
+    Ok(g)
+}
+
+/// Declares the inputs `image_crop (B, 3, H, W)`, `points (B, N, 3)`, i32 `choose (B, N)`,
+/// i32 `object (B,)` (returned as `(B, 1)`, the gather's index) from `(B, H, W, N)`.
+pub(crate) fn declare_inputs(
+    g: &mut Graph,
+    (b, h, w, n): (usize, usize, usize, usize),
+) -> Result<[Value; 4], GraphError> {
+    let image = g.input("image_crop", &[b, 3, h, w])?;
+    let points = g.input("points", &[b, n, 3])?;
+    let choose = g.input_i32("choose", &[b, n])?;
+    let object = g.input_i32("object", &[b])?;
+    let object = g.reshape(object, &[b as isize, 1])?;
+    Ok([image, points, choose, object])
+}
+
+/// Marks the per-point outputs `quaternions`, `translations`, `confidences` and the selected
+/// `rotation`, `translation`, `confidence`, `index` ([`select_pose`]).
+pub(crate) fn output_poses(g: &mut Graph, per_point: [Value; 3], points: Value) -> Result<(), GraphError> {
+    let [rotation, translation, confidence, index] = select_pose(g, per_point, points)?;
+    let names = ["quaternions", "translations", "confidences"];
+    for (name, v) in names.into_iter().zip(per_point) {
+        g.output(name, v)?;
+    }
     for (name, v) in [
-        ("quaternions", out.quaternions),
-        ("translations", out.translations),
-        ("confidences", out.confidences),
-        ("embedding", out.embedding),
         ("rotation", rotation),
         ("translation", translation),
         ("confidence", confidence),
@@ -419,7 +445,7 @@ pub fn build_graph(cfg: &Config, weights: &Weights, inputs: &crate::InputShapes,
     ] {
         g.output(name, v)?;
     }
-    Ok(g)
+    Ok(())
 }
 
 /// The refiner graph for [`refine_poses`]: inputs `points (B, N, 3)` (moved into the current

@@ -8,8 +8,8 @@ use std::collections::HashMap;
 use posefuse_engine::{Graph, MemoryBudget, Weights};
 
 use crate::{
-    densefusion, hmr2, lifnet, maxvit, mm_pvnet, pnp, pointnet2, pvnet, ransac_voting, resnet, smpl, tflite, vifpe,
-    vit, voxelposenet, ModelError,
+    densefusion, dttdnet, hmr2, lifnet, maxvit, mm_pvnet, pnp, pointnet2, pvnet, ransac_voting, resnet, smpl, tflite,
+    vifpe, vit, voxelposenet, ModelError,
 };
 
 /// The shapes of a model's input tensors, by name (the batch size comes from them).
@@ -101,6 +101,7 @@ const fn entry<M: Model>(runs: Runs) -> Registered {
 /// Every model, by name.
 pub static REGISTRY: &[Registered] = &[
     entry::<densefusion::DenseFusion>(Runs::Graph),
+    entry::<dttdnet::DttdNetModel>(Runs::Graph),
     entry::<hmr2::Hmr2>(Runs::Graph),
     entry::<lifnet::LifNet>(Runs::Graph),
     entry::<maxvit::MaxVitT>(Runs::Graph),

@@ -247,3 +247,30 @@ pub fn vit_image(fx: &Weights) -> (Vec<usize>, Vec<f32>) {
         .collect();
     (shape, data)
 }
+
+/// Input shapes by name.
+pub type Shapes = std::collections::HashMap<String, Vec<usize>>;
+
+/// The input shapes of the RGB-D object-pose runners (`densefusion`, `dttdnet`) at batch 1:
+/// a crop `h × w` and `n` points.
+pub fn object_pose_shapes(h: usize, w: usize, n: usize) -> Shapes {
+    std::collections::HashMap::from([
+        ("image_crop".to_string(), vec![1, 3, h, w]),
+        ("points".to_string(), vec![1, n, 3]),
+        ("choose".to_string(), vec![1, n]),
+        ("object".to_string(), vec![1]),
+    ])
+}
+
+/// Asserts that building `model` on each shape set fails with `ModelError::Input` on the
+/// named input, its expectation containing the needle.
+pub fn assert_input_errors(model: &str, config: &serde_json::Value, weights: &Weights, cases: &[(Shapes, &str, &str)]) {
+    for (shapes, name, needle) in cases {
+        let err = posefuse::models::build(model, config, weights, shapes).err().unwrap();
+        assert!(
+            matches!(&err, posefuse::models::ModelError::Input { name: n, expected, .. }
+                if n == name && expected.contains(needle)),
+            "{model} {shapes:?}: {err}"
+        );
+    }
+}

@@ -160,6 +160,7 @@ fn dttdnet_refuses_bad_configs_and_inputs() {
         ("embedding_dim", 48, "embedding_dim"),
         ("base_latent", 18, "base_latent"),
         ("layer_num_m", 0, "layer_num_m"),
+        ("num_points", 4097, "num_points"),
     ] {
         let mut bad = cfg.clone();
         bad[key] = value.into();
@@ -169,6 +170,13 @@ fn dttdnet_refuses_bad_configs_and_inputs() {
             "{key}: {err}"
         );
     }
+    let mut plain = cfg.clone();
+    plain["filter_enhance"] = false.into();
+    plain["num_points"] = 4097.into();
+    assert!(
+        dttdnet::Config::from_json(&plain).is_ok(),
+        "no filter, no DFT matrices: no such limit"
+    );
     // The released checkpoint's key count; without the filter its two groups are absent.
     let released = models::expected_weights("dttdnet", &serde_json::json!({}), &HashMap::new(), None).unwrap();
     assert_eq!(released.len(), 238);

@@ -35,6 +35,9 @@ pub use crate::spectral::FilterLayer;
 const NAME: &str = "dttdnet";
 /// Feed-forward width of every encoder layer (`Transformer(feedforward_dim=512)`).
 const FFN: usize = 512;
+/// The most points the filter takes: its forward DFT matrix, (N + 2) × N f32, must fit the
+/// portable 128 MiB binding (4098 · 4096 · 4 B = 64 MiB; 8192 points would need 256 MiB).
+pub const MAX_FILTER_POINTS: usize = 4096;
 /// `nn.LayerNorm`'s default ε (encoder layers and BaseFormer's final norm).
 const LN_EPS: f32 = 1e-5;
 
@@ -84,7 +87,7 @@ impl Config {
         Ok(cfg)
     }
 
-    /// `num_points` 1 to 2^20, `num_obj` 1 to 2^16, `base_latent` a positive multiple of 4
+    /// `num_points` 1 to 2^20 (to [`MAX_FILTER_POINTS`] with the filter), `num_obj` 1 to 2^16, `base_latent` a positive multiple of 4
     /// (4 heads), `embedding_dim` = 2 · base_latent (a multiple of 8: 8 heads), each layer
     /// count 1 to [`MAX_CONFIG_DEPTH`].
     pub fn validate(&self) -> Result<(), ModelError> {
@@ -93,6 +96,16 @@ impl Config {
         check_size(NAME, "base_latent", self.base_latent, 1, MAX_CONFIG_COUNT)?;
         check_size(NAME, "layer_num_m", self.layer_num_m, 1, MAX_CONFIG_DEPTH)?;
         check_size(NAME, "layer_num_p", self.layer_num_p, 1, MAX_CONFIG_DEPTH)?;
+        if self.filter_enhance && self.num_points > MAX_FILTER_POINTS {
+            return Err(ModelError::config(
+                NAME,
+                "num_points",
+                format!(
+                    "at most {MAX_FILTER_POINTS} with filter_enhance (its DFT matrices, (N + 2) · N floats, must fit one 128 MiB binding)"
+                ),
+                self.num_points.to_string(),
+            ));
+        }
         if !self.base_latent.is_multiple_of(4) {
             return Err(ModelError::config(
                 NAME,

@@ -7,11 +7,12 @@
 //!   (conv → ReLU → conv, + identity or 1×1 downsample, ReLU). layer3 and layer4 keep stride 1;
 //!   only their block 1 is dilated (2 and 4): the originals' `_make_layer` builds block 0
 //!   without the dilation argument, and its 1×1 downsample has stride 1. Output stride 8.
-//! - PSP: adaptive average pools 1, 2, 3, 6 (each a constant pooling matrix applied by a
-//!   matmul: the engine has no adaptive pool, and PyTorch's overlapping bins at sizes that do
-//!   not divide the map are exact that way) → 1×1 conv 512 → 512 without bias → bilinear
-//!   upsampling with `align_corners = False` (`F.upsample` / `F.interpolate`'s default) →
-//!   concat with the features (2560) → 1×1 conv to 1024 (bias) → ReLU.
+//! - PSP: adaptive average pools 1, 2, 3, 6 (each two small constant pooling matrices, rows
+//!   and columns, applied by matmuls: the engine has no adaptive pool, and PyTorch's
+//!   overlapping bins at sizes that do not divide the map are exact that way) → 1×1 conv
+//!   512 → 512 without bias → bilinear upsampling with `align_corners = False`
+//!   (`F.upsample` / `F.interpolate`'s default) → concat with the features (2560) → 1×1 conv
+//!   to 1024 (bias) → ReLU.
 //! - Up-blocks: ×2 bilinear (`align_corners = True`) → conv 3×3 (bias) → PReLU (one
 //!   parameter), widths `up` (DenseFusion 256, 64, 64; DTTDNet 512, 256, 256).
 //! - `final`: 1×1 conv → `out_dim` (32; DTTDNet 256) → LogSoftmax over channels.
@@ -249,18 +250,15 @@ impl PspNet {
 
     fn psp(&self, g: &mut Graph, f: Value) -> Result<Value, GraphError> {
         let s = g.shape(f).to_vec();
-        let (b, c, h, w) = (s[0], s[1], s[2], s[3]);
-        let flat = g.reshape(f, &[b as isize, c as isize, (h * w) as isize])?;
+        let (h, w) = (s[2], s[3]);
         let mut priors = Vec::new();
         for (i, (&size, conv)) in SIZES.iter().zip(&self.stage_convs).enumerate() {
             let pooled = g.scoped(format_args!("stages.{i}"), |g| {
-                let m = g.weight(
-                    &format!("psp.adaptive_pool_{size}_{h}x{w}"),
-                    &[size * size, h * w],
-                    adaptive_pool_matrix(size, h, w),
-                )?;
-                let p = g.linear(flat, m, None, UnaryOp::None)?;
-                let p = g.reshape(p, &[b as isize, c as isize, size as isize, size as isize])?;
+                // Separable: columns (B, C, h, w) · Pxᵀ (w, s), then rows Py (s, h) · that.
+                let px = g.weight(&format!("psp.pool_{size}_of_{w}"), &[w, size], pool_matrix_t(size, w))?;
+                let py = g.weight(&format!("psp.pool_{size}_of_{h}"), &[size, h], pool_matrix(size, h))?;
+                let p = g.matmul(f, px)?;
+                let p = g.matmul(py, p)?;
                 let p = conv.forward(g, p, UnaryOp::None)?;
                 g.upsample_bilinear(p, [h, w], false)
             })?;
@@ -272,23 +270,22 @@ impl PspNet {
     }
 }
 
-/// `adaptive_avg_pool2d` to `size × size` as a `(size², h·w)` matrix: PyTorch's bins
-/// `[⌊i·h/size⌋, ⌈(i+1)·h/size⌉)` (overlapping where `size` does not divide `h`).
-fn adaptive_pool_matrix(size: usize, h: usize, w: usize) -> Vec<f32> {
-    let bin = |i: usize, n: usize| (i * n / size, ((i + 1) * n).div_ceil(size));
-    let mut m = vec![0f32; size * size * h * w];
-    for oy in 0..size {
-        let (y0, y1) = bin(oy, h);
-        for ox in 0..size {
-            let (x0, x1) = bin(ox, w);
-            let v = 1.0 / ((y1 - y0) * (x1 - x0)) as f32;
-            let row = &mut m[(oy * size + ox) * h * w..][..h * w];
-            for y in y0..y1 {
-                row[y * w + x0..y * w + x1].fill(v);
-            }
-        }
+/// One axis of `adaptive_avg_pool2d` to `size` bins as a `(size, n)` matrix: PyTorch's bins
+/// `[⌊i·n/size⌋, ⌈(i+1)·n/size⌉)` (overlapping where `size` does not divide `n`), each row
+/// the bin's mean. The 2-D pool is this along the rows and along the columns.
+fn pool_matrix(size: usize, n: usize) -> Vec<f32> {
+    let mut m = vec![0f32; size * n];
+    for i in 0..size {
+        let (start, end) = (i * n / size, ((i + 1) * n).div_ceil(size));
+        m[i * n + start..i * n + end].fill(1.0 / (end - start) as f32);
     }
     m
+}
+
+/// [`pool_matrix`] transposed, `(n, size)`.
+fn pool_matrix_t(size: usize, n: usize) -> Vec<f32> {
+    let m = pool_matrix(size, n);
+    (0..n * size).map(|j| m[(j % size) * n + j / size]).collect()
 }
 
 /// LogSoftmax over the last axis: `z − ln Σ e^z` with `z = x − max x`.

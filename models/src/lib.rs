@@ -22,6 +22,7 @@ pub mod hmr2;
 pub mod lifnet;
 pub mod maxvit;
 pub mod mm_pvnet;
+pub mod object_input;
 pub mod pnp;
 pub mod pointnet2;
 pub mod pose_math;

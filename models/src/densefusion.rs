@@ -27,7 +27,7 @@ use posefuse_engine::{ConvOptions, Graph, GraphError, MemoryBudget, UnaryOp, Val
 use serde::Deserialize;
 
 use crate::psp::{PspConfig, PspNet};
-use crate::{check_size, input_shape, ModelError, MAX_CONFIG_COUNT};
+use crate::{check_size, input_shape, ModelError};
 
 const NAME: &str = "densefusion";
 
@@ -65,13 +65,11 @@ impl Config {
     }
 
     /// `num_obj` 1 to 2^16 (its heads have 4·O rows), `refine_iterations` at most 64, the
-    /// image widths 1 to [`MAX_CONFIG_COUNT`].
+    /// image widths 1 to [`MAX_CONFIG_COUNT`](crate::MAX_CONFIG_COUNT).
     pub fn validate(&self) -> Result<(), ModelError> {
         check_size(NAME, "num_obj", self.num_obj, 1, 1 << 16)?;
         check_size(NAME, "refine_iterations", self.refine_iterations, 0, 64)?;
-        self.image.validate(NAME)?;
-        check_size(NAME, "image.out_dim", self.image.out_dim, 1, MAX_CONFIG_COUNT)?;
-        Ok(())
+        self.image.validate(NAME)
     }
 }
 
@@ -193,17 +191,12 @@ impl PoseNet {
                 )?);
             }
         }
-        let heads = layers.map(|l| Head {
+        let mut heads = layers.map(|l| Head {
             sigmoid: false,
             layers: l.try_into().unwrap_or_else(|_| unreachable!("four layers per head")),
         });
-        let [r, t, mut c] = heads;
-        c.sigmoid = true;
-        Ok(PoseNet {
-            cnn,
-            feat,
-            heads: [r, t, c],
-        })
+        heads[2].sigmoid = true;
+        Ok(PoseNet { cnn, feat, heads })
     }
 
     /// # Shapes

@@ -37,6 +37,17 @@ fn check(what: &str, got: &[f32], want: &[f32]) {
     common::assert_close(what, got, want, common::REL_L2_TOL);
 }
 
+/// `got`'s quaternions (rows of 4) with the sign of `want`'s (q and −q are one rotation).
+fn up_to_sign(got: &[f32], want: &[f32]) -> Vec<f32> {
+    got.chunks(4)
+        .zip(want.chunks(4))
+        .flat_map(|(g, w)| {
+            let dot: f32 = g.iter().zip(w).map(|(a, b)| a * b).sum();
+            g.iter().map(move |v| v * dot.signum()).collect::<Vec<_>>()
+        })
+        .collect()
+}
+
 fn run_case(case: &str) {
     let fx = common::fixture("densefusion.safetensors");
     let meta = fx.metadata();
@@ -130,16 +141,9 @@ fn run_case(case: &str) {
         &t1,
         &input("refiner_translation"),
     );
-    // Quaternions are compared up to sign (q and −q are one rotation).
     let want_q = input("refined_rotation");
-    let got_q: Vec<f32> = poses
-        .iter()
-        .enumerate()
-        .flat_map(|(i, p)| {
-            let dot: f64 = (0..4).map(|c| p.rotation[c] * want_q[4 * i + c] as f64).sum();
-            p.rotation.map(|v| (v * dot.signum()) as f32)
-        })
-        .collect();
+    let got_q: Vec<f32> = poses.iter().flat_map(|p| p.rotation.map(|v| v as f32)).collect();
+    let got_q = up_to_sign(&got_q, &want_q);
     check(&format!("{case} refined_rotation"), &got_q, &want_q);
     let got_t: Vec<f32> = poses.iter().flat_map(|p| p.translation.map(|v| v as f32)).collect();
     check(
@@ -200,4 +204,84 @@ fn densefusion_refuses_bad_inputs() {
         .err()
         .unwrap();
     assert!(matches!(err, ModelError::Weights(_)), "{err}");
+}
+
+/// `posefuse run densefusion` with `refine_iterations`: the estimator graph, then the
+/// refinement on the host, `refined_rotation` / `refined_translation` as the reference's; a
+/// `choose` outside the crop is a one-line data error before anything runs.
+#[test]
+fn cli_run_refines_and_checks_indices() {
+    let fx = common::fixture("densefusion.safetensors");
+    let meta = fx.metadata();
+    let case = "small";
+    let cfg = config(meta, case, true);
+    let shapes = shapes(&fx, case);
+    let seed: u64 = meta["seed"].parse().unwrap();
+    let specs = models::expected_weights("densefusion", &cfg, &shapes, None).unwrap();
+    let dir = common::test_dir("densefusion", "cli");
+    let floats: Vec<_> = specs
+        .iter()
+        .map(|(k, s)| {
+            (
+                k.clone(),
+                s.clone(),
+                posefuse::engine::weights::seeded_tensor(k, s, seed),
+            )
+        })
+        .collect();
+    let (weights, config, output) = (dir.join("w.safetensors"), dir.join("c.json"), dir.join("o.safetensors"));
+    common::save_mixed(&weights, &floats, &[]);
+    std::fs::write(&config, cfg.to_string()).unwrap();
+    let tensor = |n: &str| {
+        (
+            n.to_string(),
+            shapes[n].clone(),
+            fx.f32(&format!("{case}.{n}")).unwrap().1,
+        )
+    };
+    let mut choose = fx.i32(&format!("{case}.choose")).unwrap().1;
+    let object = fx.i32(&format!("{case}.object")).unwrap().1;
+    let run = |input: &std::path::Path, choose: &[i32]| {
+        let ints = [
+            ("choose".to_string(), shapes["choose"].clone(), choose.to_vec()),
+            ("object".to_string(), shapes["object"].clone(), object.clone()),
+        ];
+        common::save_mixed(input, &[tensor("image_crop"), tensor("points")], &ints);
+        common::run_cmd(std::process::Command::new(env!("CARGO_BIN_EXE_posefuse")).args([
+            "run",
+            "densefusion",
+            "--config",
+            common::p(&config),
+            "--weights",
+            common::p(&weights),
+            "--input",
+            common::p(input),
+            "--output",
+            common::p(&output),
+        ]))
+    };
+    let (code, _, stderr) = run(&dir.join("in.safetensors"), &choose);
+    assert_eq!(code, Some(0), "{stderr}");
+    let out = Weights::open(&output).unwrap();
+    let want_q = fx.f32(&format!("{case}.refined_rotation")).unwrap().1;
+    let got_q: Vec<f32> = out.f32("refined_rotation").unwrap().1;
+    let signed = up_to_sign(&got_q, &want_q);
+    check("cli refined_rotation", &signed, &want_q);
+    check(
+        "cli refined_translation",
+        &out.f32("refined_translation").unwrap().1,
+        &fx.f32(&format!("{case}.refined_translation")).unwrap().1,
+    );
+    let pixels = (shapes["image_crop"][2] * shapes["image_crop"][3]) as i32;
+    choose[7] = pixels;
+    let (code, _, stderr) = run(&dir.join("bad.safetensors"), &choose);
+    let found = format!("{pixels} at element 7");
+    common::assert_one_line_error(
+        "choose out of range",
+        common::exit::DATA,
+        code,
+        &stderr,
+        &["choose", &found],
+    );
+    std::fs::remove_dir_all(&dir).ok();
 }

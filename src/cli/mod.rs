@@ -22,6 +22,7 @@ mod pose_object;
 mod report;
 mod rgbd;
 mod run;
+mod run_object;
 
 use std::ffi::OsString;
 use std::process::ExitCode;

@@ -198,9 +198,11 @@ fn run_graph(a: &RunArgs, weight_files: &[PathBuf], mut files: OutputSet) -> Res
     let graph = entry.build(&config, &weights, &shapes, MemoryBudget::of(&gpu))?;
     let mut c = CompiledGraph::compile_with(&gpu, &graph, options)?;
     drop(graph);
+    super::run_object::check_indices(entry.name, &config, &input)?;
     set_inputs(&mut c, entry.name, &input)?;
     c.run()?;
-    let outputs = read_outputs(&mut c)?;
+    let mut outputs = read_outputs(&mut c)?;
+    super::run_object::refine(&gpu, entry.name, &config, &weights, &input, &mut outputs)?;
     let cold_ms = report::ms_since(t_cold);
     let profile = if a.profile.enabled() {
         // The first run includes the driver's lazy shader compilation (llvmpipe compiles at

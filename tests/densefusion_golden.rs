@@ -126,12 +126,12 @@ fn run_case(case: &str) {
     let iterations: usize = meta[&format!("{case}.iterations")].parse().unwrap();
     let mut first = None;
     densefusion::refine_poses(&points, &mut poses, iterations, |moved| {
-        r.set_input("points", moved)?;
-        let o = r.run_and_read(&["quaternion", "translation"])?;
+        r.set_input("points", moved).map_err(Box::new)?;
+        let o = r.run_and_read(&["quaternion", "translation"]).map_err(Box::new)?;
         let q = o.f32("quaternion").expect("quaternion");
         let t = o.f32("translation").expect("translation");
         first.get_or_insert_with(|| (q.clone(), t.clone()));
-        Ok::<_, posefuse::engine::ExecError>((q, t))
+        Ok::<_, Box<dyn std::error::Error>>((q, t))
     })
     .unwrap();
     let (q1, t1) = first.unwrap();

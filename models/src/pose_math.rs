@@ -2,6 +2,10 @@
 //! `lib/transformations.py`): quaternion ↔ matrix and the refinement loop around a compiled
 //! refiner graph. In f64, as NumPy does it there; the moved cloud in f32, as torch does.
 
+use crate::ModelError;
+
+const NAME: &str = "densefusion";
+
 /// A rigid pose: `rotation` a unit quaternion (w, x, y, z), `translation` in the cloud's units.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Pose {
@@ -69,7 +73,11 @@ fn matmul3(a: [[f64; 3]; 3], b: [[f64; 3]; 3]) -> [[f64; 3]; 3] {
 ///
 /// A zero correction quaternion (PyTorch would divide by zero and give NaN) reads as the
 /// identity rotation, as `quaternion_matrix` does.
-pub fn refine_poses<E>(
+///
+/// # Errors
+/// `run`'s errors, and [`ModelError::Input`] (through `E: From<ModelError>`) when `points` is
+/// not B clouds of N ≥ 1 points or `run` returns other than B quaternions and translations.
+pub fn refine_poses<E: From<ModelError>>(
     points: &[f32],
     poses: &mut [Pose],
     iterations: usize,
@@ -77,6 +85,10 @@ pub fn refine_poses<E>(
 ) -> Result<(), E> {
     let b = poses.len();
     let n = if b == 0 { 0 } else { points.len() / (3 * b) };
+    if b == 0 || n == 0 || points.len() != 3 * b * n {
+        let found = format!("{} values for {b} poses", points.len());
+        return Err(ModelError::input(NAME, "points", "(B ≥ 1, N ≥ 1, 3) for B poses", found).into());
+    }
     let mut moved = vec![0f32; points.len()];
     for _ in 0..iterations {
         for (row, pose) in poses.iter().enumerate() {
@@ -90,6 +102,11 @@ pub fn refine_poses<E>(
             }
         }
         let (q, t2) = run(&moved)?;
+        if q.len() != 4 * b || t2.len() != 3 * b {
+            let found = format!("{} and {} values", q.len(), t2.len());
+            let expected = format!("{} quaternion and {} translation values", 4 * b, 3 * b);
+            return Err(ModelError::input(NAME, "refiner output", expected, found).into());
+        }
         for (row, pose) in poses.iter_mut().enumerate() {
             let q2: [f32; 4] = std::array::from_fn(|c| q[4 * row + c]);
             // Normalised in f32 first, as torch does, then to f64 for the matrix.
@@ -134,5 +151,32 @@ mod tests {
             }
         }
         assert_eq!(quaternion_matrix([0.0; 4])[1], [0.0, 1.0, 0.0]);
+    }
+
+    #[test]
+    fn refinement_checks_its_shapes_and_reads_a_zero_correction_as_identity() {
+        let start = Pose {
+            rotation: [0.9f64, 0.1, -0.2, 0.3].map(|v| v / 0.95f64.sqrt()),
+            translation: [0.1, -0.2, 0.7],
+        };
+        let mut poses = [start];
+        let points = [0.0f32; 6];
+        let zero = |_: &[f32]| Ok::<_, ModelError>((vec![0.0; 4], vec![0.0; 3]));
+        refine_poses(&points, &mut poses, 2, zero).unwrap();
+        for c in 0..4 {
+            assert!((poses[0].rotation[c] - start.rotation[c]).abs() < 1e-12);
+        }
+        assert_eq!(poses[0].translation, start.translation);
+        let err = refine_poses(&points[..5], &mut poses, 1, zero).unwrap_err();
+        assert!(
+            matches!(&err, ModelError::Input { name, .. } if name == "points"),
+            "{err}"
+        );
+        let short = |_: &[f32]| Ok::<_, ModelError>((vec![1.0; 3], vec![0.0; 3]));
+        let err = refine_poses(&points, &mut poses, 1, short).unwrap_err();
+        assert!(
+            matches!(&err, ModelError::Input { name, .. } if name == "refiner output"),
+            "{err}"
+        );
     }
 }

@@ -74,7 +74,7 @@ pub(super) fn refine(
     densefusion::refine_poses(&points, &mut poses, cfg.refine_iterations, |moved| {
         c.set_input("points", moved)?;
         c.run()?;
-        Ok::<_, posefuse::engine::ExecError>((c.read_output("quaternion")?, c.read_output("translation")?))
+        Ok::<_, super::error::CliError>((c.read_output("quaternion")?, c.read_output("translation")?))
     })?;
     let q: Vec<f32> = poses.iter().flat_map(|p| p.rotation.map(|v| v as f32)).collect();
     let t: Vec<f32> = poses.iter().flat_map(|p| p.translation.map(|v| v as f32)).collect();

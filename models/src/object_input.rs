@@ -12,6 +12,14 @@
 //!   the N pixels of smallest [`pcg_hash`]`(seed ^ index)`, in increasing index order as the
 //!   original keeps them (DTTDNet's filter depends on the point order: sorted either way).
 //!   Fewer mask pixels than N are wrap-padded (`np.pad(…, 'wrap')`), as there.
+//!
+//! DTTDNet's loader (augcog/DTTD2 `dataset/dttd_iphone/dataset.py`) differs in three places:
+//! its box is the mask's own (`rmax + 1`, no clamp of the far edge to the last row), its
+//! borders run to 1920 (the same rounding up to 40 otherwise), and it samples **with**
+//! replacement (`np.random.choice`, then sorted; an empty mask is zero-padded). Passing the
+//! mask's exclusive box to [`crop_box`] gives its crop except where the mask touches the last
+//! row or column; [`sample_choose`] never repeats a pixel. Either way the points stay in
+//! increasing index order, which DTTDNet's filter expects.
 
 use posefuse_engine::pcg_hash;
 

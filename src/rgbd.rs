@@ -17,7 +17,9 @@
 
 use std::collections::HashMap;
 
-use posefuse_engine::{wgpu, CompiledGraph, DType, ExecError, Gpu, MemoryBudget, Tensor, Weights};
+use posefuse_engine::{
+    wgpu, CompileOptions, CompiledGraph, DType, ExecError, Gpu, MemoryBudget, NodeTiming, Tensor, Weights,
+};
 use posefuse_models::voxelposenet::{self, Config};
 use posefuse_models::ModelError;
 
@@ -132,6 +134,10 @@ pub struct VoxelPoseEstimator {
     volumes: Option<Vec<f32>>,
     /// The last estimate's keypoints on the GPU, `(P, K, 3)`, and its people count.
     keypoints: Option<GpuKeypoints>,
+    /// How its graphs are compiled (profiling for [`VoxelPoseEstimator::timings`]).
+    options: CompileOptions,
+    /// The graphs the last estimate ran: its roots graph and its last keypoint pass.
+    last_run: (Option<(usize, usize, usize)>, Option<(usize, usize, usize)>),
 }
 
 /// The device-side result: a buffer grown to the largest frame seen, and the bones for as
@@ -182,6 +188,17 @@ pub struct KeypointBuffers<'a> {
 impl VoxelPoseEstimator {
     /// The pipeline for `config` (the `voxelposenet` runner's JSON) and the network weights.
     pub fn new(gpu: &Gpu, config: &Config, weights: Weights) -> Result<Self, RgbdError> {
+        Self::with_options(gpu, config, weights, CompileOptions::default())
+    }
+
+    /// As [`new`](Self::new), its graphs compiled with `options` (`profile: true` for
+    /// [`timings`](Self::timings)).
+    pub fn with_options(
+        gpu: &Gpu,
+        config: &Config,
+        weights: Weights,
+        options: CompileOptions,
+    ) -> Result<Self, RgbdError> {
         config.validate()?;
         let cfg = config.clone();
         // chunk_bytes sizes every binding of a pass; the device must bind that much. Without
@@ -211,7 +228,33 @@ impl VoxelPoseEstimator {
             keep_volumes: false,
             volumes: None,
             keypoints: None,
+            options,
+            last_run: (None, None),
         })
+    }
+
+    /// Per-node GPU times of the last [`estimate`](Self::estimate): the roots graph's nodes
+    /// (named `roots.…`), then its last keypoint pass's. `None` unless compiled with
+    /// `profile` on an adapter with timestamp queries, or before an estimate with people.
+    pub fn timings(&mut self) -> Result<Option<Vec<NodeTiming>>, RgbdError> {
+        let (roots, net) = self.last_run;
+        let mut all = Vec::new();
+        if let Some(c) = roots.and_then(|k| self.roots.get_mut(&k)) {
+            match c.timings()? {
+                Some(t) => all.extend(t.into_iter().map(|n| NodeTiming {
+                    name: format!("roots.{}", n.name),
+                    ..n
+                })),
+                None => return Ok(None),
+            }
+        }
+        if let Some(c) = net.and_then(|k| self.nets.get_mut(&k)) {
+            match c.timings()? {
+                Some(t) => all.extend(t),
+                None => return Ok(None),
+            }
+        }
+        Ok((!all.is_empty()).then_some(all))
     }
 
     /// The 3-D keypoints of the last [`estimate`](Self::estimate) on the GPU, with the
@@ -349,9 +392,11 @@ impl VoxelPoseEstimator {
         }
         let flat: Vec<f32> = keypoints.iter().flatten().flatten().copied().collect();
         let key = (h, w, people);
+        self.last_run = (Some(key), None);
         if !self.roots.contains_key(&key) {
             let g = voxelposenet::roots_graph(&self.cfg, h, w, people)?;
-            self.roots.insert(key, CompiledGraph::compile(&self.gpu, &g)?);
+            self.roots
+                .insert(key, CompiledGraph::compile_with(&self.gpu, &g, self.options)?);
         }
         let c = self.roots.get_mut(&key).expect("inserted above");
         c.set_input("depth", &depth.metres)?;
@@ -402,9 +447,11 @@ impl VoxelPoseEstimator {
         let (h, w) = (depth.height, depth.width);
         let f = pass.len();
         let key = (h, w, f);
+        self.last_run.1 = Some(key);
         if !self.nets.contains_key(&key) {
             let g = voxelposenet::keypoints_graph(&self.cfg, &self.weights, h, w, f, self.keep_volumes)?;
-            self.nets.insert(key, CompiledGraph::compile(&self.gpu, &g)?);
+            self.nets
+                .insert(key, CompiledGraph::compile_with(&self.gpu, &g, self.options)?);
         }
         let c = self.nets.get_mut(&key).expect("inserted above");
         let kp: Vec<f32> = pass

@@ -9,11 +9,15 @@ mod common;
 
 use std::collections::HashMap;
 
-use posefuse::engine::{wgpu, Weights};
+use posefuse::engine::{wgpu, CompileOptions, Weights};
 use posefuse::models::{self, ModelError};
 use posefuse::rgbd::{DepthMap, RgbdError, VoxelPoseEstimator};
 
 fn estimator(fx: &Weights) -> VoxelPoseEstimator {
+    estimator_with(fx, CompileOptions::default())
+}
+
+fn estimator_with(fx: &Weights, options: CompileOptions) -> VoxelPoseEstimator {
     let meta = fx.metadata();
     let config: serde_json::Value = serde_json::from_str(&meta["config"]).unwrap();
     let k = config["num_keypoints"].as_u64().unwrap() as usize;
@@ -27,7 +31,7 @@ fn estimator(fx: &Weights) -> VoxelPoseEstimator {
     assert_eq!(ours, theirs);
     let weights = Weights::seeded(&specs, meta["seed"].parse().unwrap()).unwrap();
     let config = posefuse::models::voxelposenet::Config::from_json(&config).unwrap();
-    VoxelPoseEstimator::new(&common::gpu(), &config, weights).unwrap()
+    VoxelPoseEstimator::with_options(&common::gpu(), &config, weights, options).unwrap()
 }
 
 fn frame(fx: &Weights) -> (DepthMap, Vec<Vec<[f32; 3]>>, [f32; 4]) {
@@ -183,4 +187,32 @@ fn bad_frames_give_clear_results_or_errors() {
         DepthMap::from_millimetres(2, 2, &[1, 2, 3]),
         Err(RgbdError::Input { .. })
     ));
+}
+
+/// Compiled with the profiler, the estimate is the same and `timings` gives the roots graph's
+/// nodes (`roots.` first) and then the keypoint network's; without it, none.
+#[test]
+fn profiled_estimates_report_both_graphs_timings() {
+    let fx = common::fixture("rgbd.safetensors");
+    let (depth, people, intrinsics) = frame(&fx);
+    let mut plain = estimator(&fx);
+    let want = plain.estimate(&depth, &people, intrinsics).unwrap();
+    assert!(plain.timings().unwrap().is_none(), "not compiled with the profiler");
+    let profile = CompileOptions {
+        profile: true,
+        ..Default::default()
+    };
+    let mut est = estimator_with(&fx, profile);
+    assert!(est.timings().unwrap().is_none(), "before an estimate");
+    let got = est.estimate(&depth, &people, intrinsics).unwrap();
+    assert_eq!(got, want, "profiling changes nothing");
+    if !common::gpu().supports_timestamps() {
+        assert!(est.timings().unwrap().is_none());
+        return;
+    }
+    let t = est.timings().unwrap().expect("timings of a profiled estimate");
+    let roots = t.iter().take_while(|n| n.name.starts_with("roots.")).count();
+    assert!(roots > 0 && roots < t.len(), "{roots} roots nodes of {}", t.len());
+    assert!(t[roots..].iter().all(|n| !n.name.starts_with("roots.")));
+    assert!(t.iter().all(|n| n.micros.is_finite() && n.micros >= 0.0));
 }

@@ -71,7 +71,22 @@ fn voxelposenet_overlay_over_the_depth_and_its_panel() {
         .query_by_label_contains(&format!("{found} of 4 people found"))
         .is_some());
     assert!(h.query_by_label_contains("network: ").is_some(), "the memory report");
-    assert!(h.query_by_label_contains("not exposed by this estimator").is_some());
+    // The estimator is compiled with the profiler: its stages (the roots graph's, then the
+    // keypoint network's), or the adapter's lack of timestamps.
+    let timestamps = h.state().as_ref().unwrap().gpu().supports_timestamps();
+    if timestamps {
+        assert!(h.query_by_label_contains("GPU time per stage (profiler)").is_some());
+        assert!(
+            h.query_by_label_contains("stage roots").is_some(),
+            "the roots graph's stage"
+        );
+        assert!(
+            h.query_all_by_label_contains("stage ").count() >= 2,
+            "the network's stages"
+        );
+    } else {
+        assert!(h.query_by_label_contains("no timestamp queries").is_some());
+    }
 }
 
 fn object_run(rgbd: bool) -> (ViewerOptions, usize, usize) {

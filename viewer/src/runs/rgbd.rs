@@ -5,7 +5,7 @@
 
 use std::time::Instant;
 
-use posefuse::engine::{Gpu, Weights};
+use posefuse::engine::{stage_times, CompileOptions, Gpu, Weights};
 use posefuse::keypoints::{BlazePose, LandmarkModel};
 use posefuse::models::voxelposenet::Config;
 use posefuse::pose::Frame;
@@ -72,8 +72,12 @@ fn run(gpu: &Gpu, spec: RgbdSpec, depth: &DepthMap, frame: Option<&Frame>) -> Re
         (None, None) => return Err("VoxelPoseNet-SE needs --keypoints or --rgb".into()),
     };
     let t = Instant::now();
-    let mut estimator =
-        VoxelPoseEstimator::new(gpu, &spec.config, spec.weights).map_err(|e| format!("VoxelPoseNet-SE: {e}"))?;
+    let profile = CompileOptions {
+        profile: true,
+        ..Default::default()
+    };
+    let mut estimator = VoxelPoseEstimator::with_options(gpu, &spec.config, spec.weights, profile)
+        .map_err(|e| format!("VoxelPoseNet-SE: {e}"))?;
     wall.push(("load".to_string(), t.elapsed()));
     let t = Instant::now();
     let people = estimator
@@ -91,7 +95,13 @@ fn run(gpu: &Gpu, spec: RgbdSpec, depth: &DepthMap, frame: Option<&Frame>) -> Re
         intrinsics: spec.intrinsics,
         report: RunReport {
             wall,
-            stages: Stages::NotExposed,
+            stages: match estimator.timings() {
+                Ok(Some(t)) => Stages::Measured(stage_times(&t)),
+                Ok(None) if !gpu.supports_timestamps() => Stages::Unsupported,
+                // Nobody found: the keypoint graph did not run.
+                Ok(None) => Stages::Measured(Vec::new()),
+                Err(e) => Stages::Failed(e.to_string()),
+            },
             memory,
         },
         estimator,

@@ -8,7 +8,8 @@
 //! [`rgbd`] runs VoxelPoseNet-SE from a depth map and 2-D keypoints to 3-D keypoints;
 //! [`keypoints`] runs MediaPipe's BlazePose (person detector + landmark model) on a frame;
 //! [`object_model`] builds and reads PVNet's object model (clean-pvnet's FPS keypoints, box
-//! corners and diameter).
+//! corners and diameter); [`object_dense`] runs DenseFusion / DTTDNet from a frame, its depth
+//! and the object's mask.
 //! [`output`] writes files atomically and refuses to overwrite an input; [`json`] reads JSON
 //! with duplicate keys refused.
 
@@ -27,6 +28,7 @@ pub mod localize;
 pub mod mesh;
 pub mod metrics;
 pub mod object;
+pub mod object_dense;
 pub mod object_model;
 pub mod output;
 pub mod pose;

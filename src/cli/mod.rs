@@ -19,6 +19,7 @@ mod localize;
 mod object_model;
 mod pose;
 mod pose_object;
+mod pose_object_dense;
 mod report;
 mod rgbd;
 mod run;

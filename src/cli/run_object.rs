@@ -7,6 +7,7 @@
 
 use posefuse::engine::{CompiledGraph, DType, Gpu, MemoryBudget, Weights};
 use posefuse::models::{densefusion, dttdnet};
+use posefuse::object_dense;
 use serde_json::Value;
 
 use super::error::Result;
@@ -62,8 +63,6 @@ pub(super) fn refine(
     let (b, n) = (shape[0], shape[1]);
     let graph = densefusion::build_refiner_graph(&cfg, weights, b, n, MemoryBudget::of(gpu))?;
     let mut c = CompiledGraph::compile(gpu, &graph)?;
-    c.set_input("embedding", &tensor_f32(outputs, "embedding"))?;
-    c.set_input_i32("object", &object)?;
     let (rotation, translation) = (tensor_f32(outputs, "rotation"), tensor_f32(outputs, "translation"));
     let mut poses: Vec<densefusion::Pose> = (0..b)
         .map(|i| densefusion::Pose {
@@ -71,11 +70,8 @@ pub(super) fn refine(
             translation: std::array::from_fn(|k| translation[3 * i + k] as f64),
         })
         .collect();
-    densefusion::refine_poses(&points, &mut poses, cfg.refine_iterations, |moved| {
-        c.set_input("points", moved)?;
-        c.run()?;
-        Ok::<_, super::error::CliError>((c.read_output("quaternion")?, c.read_output("translation")?))
-    })?;
+    let embedding = tensor_f32(outputs, "embedding");
+    object_dense::refine(&mut c, &embedding, &object, &points, &mut poses, cfg.refine_iterations)?;
     let q: Vec<f32> = poses.iter().flat_map(|p| p.rotation.map(|v| v as f32)).collect();
     let t: Vec<f32> = poses.iter().flat_map(|p| p.translation.map(|v| v as f32)).collect();
     outputs.push(("refined_rotation".into(), vec![b, 4], DType::F32, io::f32_bytes(&q)));

@@ -390,6 +390,36 @@ fn pose_object_dense_refuses_bad_inputs_in_one_line() {
         let (code, _, stderr) = run_cmd(posefuse().args(&a));
         common::assert_one_line_usage_error(what, "pose-object", code, &stderr, &needles);
     }
+    // DTTDNet's N is its config's: a different --points is refused.
+    let (dt_weights, dt_config) = model_files(&dir, "dttdnet");
+    let (code, _, stderr) = run_cmd(posefuse().args([
+        "pose-object",
+        "--model",
+        "dttdnet",
+        "--rgb",
+        p(&rgb),
+        "--depth",
+        p(&depth),
+        "--mask",
+        p(&mask_png),
+        "--intrinsics",
+        "60,60,32,24",
+        "--object-index",
+        "0",
+        "--weights",
+        p(&dt_weights),
+        "--config",
+        p(&dt_config),
+        "--points",
+        "50",
+    ]));
+    common::assert_one_line_usage_error(
+        "dttdnet --points",
+        "pose-object",
+        code,
+        &stderr,
+        &["--points", "num_points = 16"],
+    );
     let data: Vec<(&str, Vec<String>, Vec<&str>)> = vec![
         (
             "empty mask",

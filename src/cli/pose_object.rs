@@ -94,10 +94,10 @@ pub struct PoseObjectArgs {
     /// DenseFusion / DTTDNet: the object's index among the network's objects (0 to O − 1).
     #[arg(long, value_name = "N")]
     pub(super) object_index: Option<usize>,
-    /// DenseFusion: points sampled from the mask (LINEMOD 500, YCB-Video 1000); DTTDNet takes
-    /// its config's `num_points`.
-    #[arg(long, value_name = "N", default_value_t = 500)]
-    pub(super) points: usize,
+    /// Points sampled from the mask: DenseFusion's N (default 500, LINEMOD's; YCB-Video 1000);
+    /// DTTDNet's is its config's `num_points` (a different value here is refused).
+    #[arg(long, value_name = "N")]
+    pub(super) points: Option<usize>,
     /// DenseFusion / DTTDNet: the seed of the mask pixels' subsampling (a hash of the pixel
     /// index; the repos use np.random).
     #[arg(long, value_name = "SEED", default_value_t = 0)]

@@ -19,6 +19,8 @@ use super::pose_object::{
 use super::report;
 
 const CMD: &str = "pose-object";
+/// DenseFusion's N without `--points` (LINEMOD's `num_points`).
+const DENSEFUSION_POINTS: usize = 500;
 /// Length of the drawn axes without an object file, metres.
 const AXIS: f32 = 0.05;
 
@@ -70,15 +72,25 @@ pub(super) fn run(a: PoseObjectArgs) -> Result<()> {
         Some(p) => io::read_json(p)?,
         None => json!({}),
     };
+    if a.points == Some(0) {
+        return Err(CliError::usage(CMD, "--points", "needs at least 1 point"));
+    }
     let network = match a.model {
         Some(ObjectModelKind::Dttdnet) => DenseNetwork::DttdNet(dttdnet::Config::from_json(&config)?),
         _ => DenseNetwork::DenseFusion {
             config: densefusion::Config::from_json(&config)?,
-            num_points: a.points,
+            num_points: a.points.unwrap_or(DENSEFUSION_POINTS),
         },
     };
-    if a.points == 0 {
-        return Err(CliError::usage(CMD, "--points", "needs at least 1 point"));
+    if let Some(n) = a.points.filter(|&n| n != network.num_points()) {
+        return Err(CliError::usage(
+            CMD,
+            "--points",
+            format!(
+                "{n}: DTTDNet samples its config's num_points = {} (its filter is sized for it)",
+                network.num_points()
+            ),
+        ));
     }
     let num_obj = network.num_obj();
     if object_index >= num_obj {

@@ -122,13 +122,16 @@ pub struct Person {
     pub root: Option<[f32; 4]>,
 }
 
+/// A compiled graph's frame size and people: (height, width, people).
+type GraphKey = (usize, usize, usize);
+
 /// VoxelPoseNet-SE compiled on a device.
 pub struct VoxelPoseEstimator {
     gpu: Gpu,
     cfg: Config,
     weights: Weights,
-    roots: HashMap<(usize, usize, usize), CompiledGraph>,
-    nets: HashMap<(usize, usize, usize), CompiledGraph>,
+    roots: HashMap<GraphKey, CompiledGraph>,
+    nets: HashMap<GraphKey, CompiledGraph>,
     /// Also return the network inputs (for parity checks).
     keep_volumes: bool,
     volumes: Option<Vec<f32>>,
@@ -137,7 +140,7 @@ pub struct VoxelPoseEstimator {
     /// How its graphs are compiled (profiling for [`VoxelPoseEstimator::timings`]).
     options: CompileOptions,
     /// The graphs the last estimate ran: its roots graph and its last keypoint pass.
-    last_run: (Option<(usize, usize, usize)>, Option<(usize, usize, usize)>),
+    last_run: (Option<GraphKey>, Option<GraphKey>),
 }
 
 /// The device-side result: a buffer grown to the largest frame seen, and the bones for as
@@ -344,7 +347,7 @@ impl VoxelPoseEstimator {
     /// The engine's memory reports of the graphs compiled so far: the root search's and the
     /// network's, per (people, height, width) or (people, …) key, named `roots` and `network`.
     pub fn memory_reports(&self) -> Vec<(&'static str, posefuse_engine::MemoryReport)> {
-        let reports = |name: &'static str, graphs: &HashMap<(usize, usize, usize), CompiledGraph>| {
+        let reports = |name: &'static str, graphs: &HashMap<GraphKey, CompiledGraph>| {
             let mut keyed: Vec<_> = graphs.iter().map(|(k, g)| (*k, g.report().clone())).collect();
             keyed.sort_by_key(|(k, _)| *k);
             keyed.into_iter().map(move |(_, r)| (name, r))

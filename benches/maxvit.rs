@@ -20,35 +20,12 @@ use posefuse::engine::{CompileOptions, CompiledGraph, Gpu, Weights};
 use posefuse::models;
 
 mod support;
-use support::{median, python_reference, FmaKernel};
+use support::{python_reference, ratio, time_runs as time, FmaKernel};
 
 /// Seeded floats for every key; the relative_position_index buffers as torchvision's.
 fn weights(model: &str, config: &serde_json::Value) -> Weights {
     let specs = models::expected_weights(model, config, &HashMap::new(), None).unwrap();
     models::maxvit::seeded_weights(&specs, 1).unwrap()
-}
-
-/// Median seconds of `runs` calls of `f` after one warm-up (one call in quick mode: NaN).
-fn time(quick: bool, runs: usize, mut f: impl FnMut()) -> f64 {
-    f();
-    if quick {
-        return f64::NAN;
-    }
-    let t: Vec<f64> = (0..runs)
-        .map(|_| {
-            let t = Instant::now();
-            f();
-            t.elapsed().as_secs_f64()
-        })
-        .collect();
-    median(&t)
-}
-
-fn ratio(torch: &Option<serde_json::Value>, key: &str, secs: f64) -> String {
-    match torch.as_ref().and_then(|t| t.get(key)?.as_f64()) {
-        Some(t) => format!(", PyTorch {t:.1} ms, {:.2}× PyTorch", secs * 1e3 / t),
-        None => String::new(),
-    }
 }
 
 /// GPU time of MaxViT (batch 1, or as built) per stage (`stem`, `blocks.S` split into MBConv, window and grid

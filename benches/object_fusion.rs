@@ -11,14 +11,13 @@
 //! DTTDNet's GPU time per stage (timestamp queries).
 
 use std::collections::HashMap;
-use std::time::Instant;
 
 use posefuse::engine::weights::seeded_tensor;
 use posefuse::engine::{CompileOptions, CompiledGraph, Gpu, MemoryBudget, Weights};
 use posefuse::models::{self, densefusion};
 
 mod support;
-use support::{median, python_reference, FmaKernel};
+use support::{python_reference, ratio, time_runs as time, FmaKernel};
 
 const N: usize = 1000;
 const CROP: usize = 160;
@@ -30,29 +29,6 @@ fn shapes() -> HashMap<String, Vec<usize>> {
         ("choose".to_string(), vec![1, N]),
         ("object".to_string(), vec![1]),
     ])
-}
-
-/// Median seconds of `runs` calls of `f` after one warm-up (one call in quick mode: NaN).
-fn time(quick: bool, runs: usize, mut f: impl FnMut()) -> f64 {
-    f();
-    if quick {
-        return f64::NAN;
-    }
-    let t: Vec<f64> = (0..runs)
-        .map(|_| {
-            let t = Instant::now();
-            f();
-            t.elapsed().as_secs_f64()
-        })
-        .collect();
-    median(&t)
-}
-
-fn ratio(torch: &Option<serde_json::Value>, key: &str, secs: f64) -> String {
-    match torch.as_ref().and_then(|t| t.get(key)?.as_f64()) {
-        Some(t) => format!(", PyTorch {t:.1} ms, {:.2}× PyTorch", secs * 1e3 / t),
-        None => String::new(),
-    }
 }
 
 /// The seeded inputs of one model: a crop, a cloud 0.7 m away, sorted `choose`, an object.
@@ -124,8 +100,25 @@ fn profile(c: &mut CompiledGraph, x: &Inputs) {
         nodes.len(),
         total / 1e3
     );
+    by.retain(|(_, us)| *us >= 0.01 * total);
     for (s, us) in &by {
         println!("  {s:<36} {:8.1} ms {:5.1}%", us / 1e3, 100.0 * us / total);
+    }
+    let mut ops: Vec<(&str, f64)> = Vec::new();
+    for n in &nodes {
+        match ops.iter_mut().find(|(o, _)| *o == n.op) {
+            Some(e) => e.1 += n.micros,
+            None => ops.push((n.op, n.micros)),
+        }
+    }
+    ops.sort_by(|a, b| b.1.total_cmp(&a.1));
+    for (op, us) in ops.iter().take(6) {
+        println!("  op {op:<33} {:8.1} ms {:5.1}%", us / 1e3, 100.0 * us / total);
+    }
+    let mut slowest: Vec<_> = nodes.iter().collect();
+    slowest.sort_by(|a, b| b.micros.total_cmp(&a.micros));
+    for n in slowest.iter().take(6) {
+        println!("  node {:<70} {:<12} {:7.2} ms", n.name, n.op, n.micros / 1e3);
     }
 }
 

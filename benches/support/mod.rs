@@ -25,6 +25,25 @@ pub fn time_once(f: &mut impl FnMut()) -> f64 {
     t.elapsed().as_secs_f64()
 }
 
+/// Median seconds of `runs` calls of `f` after one warm-up (one call in quick mode: NaN).
+pub fn time_runs(quick: bool, runs: usize, mut f: impl FnMut()) -> f64 {
+    f();
+    if quick {
+        return f64::NAN;
+    }
+    let t: Vec<f64> = (0..runs).map(|_| time_once(&mut f)).collect();
+    median(&t)
+}
+
+/// ", PyTorch X ms, R× PyTorch" for `secs` against the reference JSON's `key` (milliseconds);
+/// empty without it.
+pub fn ratio(torch: &Option<serde_json::Value>, key: &str, secs: f64) -> String {
+    match torch.as_ref().and_then(|t| t.get(key)?.as_f64()) {
+        Some(t) => format!(", PyTorch {t:.1} ms, {:.2}× PyTorch", secs * 1e3 / t),
+        None => String::new(),
+    }
+}
+
 pub struct FmaKernel {
     gpu: Gpu,
     pipeline: wgpu::ComputePipeline,

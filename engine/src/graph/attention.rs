@@ -20,7 +20,11 @@ pub enum AttentionKernel {
 }
 
 /// Score bytes (B·H·Nq·Nk·4) above which [`AttentionKernel::Auto`] switches to the fused kernel.
-pub const FLASH_ATTENTION_THRESHOLD_BYTES: usize = 32 << 20;
+/// Half of the 128 MiB binding every adapter grants, so the score block always fits one
+/// binding; up to it the two passes on the tuned matmul are far faster on lavapipe (DTTDNet's
+/// 4 heads × 2000² scores, 64 MB: 0.38 s per encoder layer with its FFN against 2.1 s for the
+/// fused attention alone; benches/RESULTS.md).
+pub const FLASH_ATTENTION_THRESHOLD_BYTES: usize = 64 << 20;
 
 /// Up to this many keys [`AttentionKernel::Auto`] also uses the fused kernel: one dispatch
 /// beats three when there is almost nothing to reduce (cross-attention to one LiDAR token:

@@ -224,22 +224,9 @@ fn run_smpl_writes_vertices_and_a_mesh() {
     let _ = common::gpu();
     let dir = std::env::temp_dir().join(format!("posefuse-cli-smpl-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
+    let (cfg, model_path, in_path) = smpl_case(&dir);
     let fx = common::fixture("smpl.safetensors");
     let case = "full_axis_angle_b1";
-    let meta: serde_json::Value = serde_json::from_str(&fx.metadata()[case]).unwrap();
-    let model_path = dir.join("smpl_synthetic.safetensors");
-    save_synthetic_smpl(&model_path, meta["seed"].as_u64().unwrap());
-    let inputs: Vec<_> = ["betas", "global_orient", "body_pose", "transl"]
-        .iter()
-        .map(|n| {
-            let (s, d) = fx.f32(&format!("{case}.{n}")).unwrap();
-            (n.to_string(), s, d)
-        })
-        .collect();
-    let in_path = dir.join("pose.safetensors");
-    save(&in_path, &inputs);
-    let cfg = dir.join("smpl.json");
-    std::fs::write(&cfg, meta["config"].to_string()).unwrap();
     let out = dir.join("body.safetensors");
     let obj = dir.join("body.obj");
     let (code, stdout, stderr) = posefuse(&[

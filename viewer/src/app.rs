@@ -206,12 +206,18 @@ impl Viewer {
         let camera = self.view3d.camera;
         self.points = frame.points;
         let points = self.points.clone().unwrap_or_default();
-        self.view3d = View3d::install(&rs, &points);
+        self.view3d.set_scene(&rs, &points);
         let (gpu, intrinsics) = (self.gpu.clone(), self.intrinsics);
         let view3d = &mut self.view3d;
+        let previous = self.cloud.take().and_then(Result::ok);
         self.cloud = self.depth.as_ref().map(|(d, _)| {
             let k = intrinsics.unwrap_or_else(|| Intrinsics::guess(d.width, d.height));
-            let cloud = DepthCloud::new(&gpu, d, k).map_err(|e| e.to_string())?;
+            // A sequence's frames keep their size and camera: the compiled graph is reused.
+            let cloud = match previous {
+                Some(mut c) if c.fits(d.width, d.height, k) => c.set_depth(&gpu, d).map(|()| c),
+                _ => DepthCloud::new(&gpu, d, k),
+            }
+            .map_err(|e| e.to_string())?;
             let points = cloud.points().map_err(|e| e.to_string())?;
             let (lo, hi) = d.range().unwrap_or((0.0, 1.0));
             let half = |extent: f32, c: f32, f: f32| (extent - c).abs().max(c.abs()) / f * hi;

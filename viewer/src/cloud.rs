@@ -53,6 +53,9 @@ pub enum CloudError {
 pub struct DepthCloud {
     graph: CompiledGraph,
     points: usize,
+    /// The depth size and camera the graph's rays were made for.
+    size: (usize, usize),
+    intrinsics: Intrinsics,
 }
 
 impl DepthCloud {
@@ -72,21 +75,40 @@ impl DepthCloud {
                 r.extend_from_slice(&[(x as f32 - k.cx) / k.fx, 1.0, -(y as f32 - k.cy) / k.fy]);
             }
         }
+        graph.set_input("rays", &r)?;
+        let mut cloud = DepthCloud {
+            graph,
+            points: n,
+            size: (depth.width, depth.height),
+            intrinsics: k,
+        };
+        cloud.set_depth(gpu, depth)?;
+        Ok(cloud)
+    }
+
+    /// Whether [`set_depth`](Self::set_depth) can take a `width × height` depth seen through
+    /// `k` (the compiled graph and its rays fit it).
+    pub fn fits(&self, width: usize, height: usize, k: Intrinsics) -> bool {
+        self.size == (width, height) && self.intrinsics == k
+    }
+
+    /// A new depth map of the same size and camera ([`fits`](Self::fits)): uploaded and the
+    /// run submitted into the same output buffer, nothing recompiled.
+    pub fn set_depth(&mut self, gpu: &Gpu, depth: &Depth) -> Result<(), CloudError> {
         let valid: Vec<f32> = depth
             .metres
             .iter()
             .map(|&m| if m.is_finite() && m > 0.0 { m } else { 0.0 })
             .collect();
-        graph.set_input("depth", &valid)?;
-        graph.set_input("rays", &r)?;
+        self.graph.set_input("depth", &valid)?;
         let mut encoder = gpu
             .device()
             .create_command_encoder(&posefuse::engine::wgpu::CommandEncoderDescriptor {
                 label: Some("posefuse-viewer depth cloud"),
             });
-        graph.encode(&mut encoder)?;
+        self.graph.encode(&mut encoder)?;
         gpu.queue().submit([encoder.finish()]);
-        Ok(DepthCloud { graph, points: n })
+        Ok(())
     }
 
     /// The points on the GPU: the engine's output buffer (`VERTEX` usage), offset and shape

@@ -161,24 +161,39 @@ impl View3d {
     /// puts them in its `callback_resources`. `points` is uploaded once, here; non-finite points
     /// are dropped.
     pub fn install(render_state: &egui_wgpu::RenderState, points: &[[f32; 3]]) -> View3d {
-        let mut resources = Resources::new(render_state);
+        let resources = Resources::new(render_state);
+        render_state.renderer.write().callback_resources.insert(resources);
+        let mut view = View3d {
+            camera: OrbitCamera::default(),
+            point_size: 2.0,
+            points: 0,
+        };
+        view.set_scene(render_state, points);
+        view
+    }
+
+    /// A new scene on the installed pipelines (a sequence's next frame, a file opened): what
+    /// was drawn is dropped (points, the engine's buffers, objects, frustum) and `points` is
+    /// uploaded; the camera frames them. Nothing is recompiled.
+    pub fn set_scene(&mut self, render_state: &egui_wgpu::RenderState, points: &[[f32; 3]]) {
         let finite: Vec<[f32; 3]> = points
             .iter()
             .copied()
             .filter(|p| p.iter().all(|v| v.is_finite()))
             .collect();
-        resources.points = upload(render_state, "view3d points", &finite, wgpu::BufferUsages::VERTEX);
-        if !finite.is_empty() {
-            resources.ramp = finite
-                .iter()
-                .fold([f32::MAX, f32::MIN], |[lo, hi], p| [lo.min(p[2]), hi.max(p[2])]);
+        let buffer = upload(render_state, "view3d points", &finite, wgpu::BufferUsages::VERTEX);
+        let mut renderer = render_state.renderer.write();
+        if let Some(r) = renderer.callback_resources.get_mut::<Resources>() {
+            r.clear_scene();
+            r.points = buffer;
+            if !finite.is_empty() {
+                r.ramp = finite
+                    .iter()
+                    .fold([f32::MAX, f32::MIN], |[lo, hi], p| [lo.min(p[2]), hi.max(p[2])]);
+            }
         }
-        render_state.renderer.write().callback_resources.insert(resources);
-        View3d {
-            camera: OrbitCamera::framing(&finite),
-            point_size: 2.0,
-            points: finite.len() as u32,
-        }
+        self.camera = OrbitCamera::framing(&finite);
+        self.points = finite.len() as u32;
     }
 
     /// Points in the scene (the application's and the engine's).

@@ -362,6 +362,21 @@ impl Resources {
         }
     }
 
+    /// Drops everything the scene shows (points, engine buffers, objects, frustum), keeping the
+    /// pipelines, the grid and the offscreen target.
+    pub fn clear_scene(&mut self) {
+        self.points = None;
+        self.engine_points = None;
+        self.engine_joints = None;
+        self.mesh = None;
+        self.body_joints = None;
+        self.objects = None;
+        self.frustum = None;
+        self.ramp = [0.0, 1.0];
+        self.mesh_translation = glam::Vec3::ZERO;
+        self.joints_translation = glam::Vec3::ZERO;
+    }
+
     /// The offscreen target of `size` pixels, remade when the size changes.
     fn target(&mut self, device: &wgpu::Device, size: [u32; 2]) -> &Target {
         if self.target.as_ref().is_none_or(|t| t.size != size) {
